@@ -1,0 +1,124 @@
+"""Canonical signals: the names, SI units and per-cycle snapshot that the bus
+edge hands to the pipeline (design 05-can-interface.md 5.1).
+
+The decoder (monitor.busio.decoder) turns CAN frames into
+:class:`SignalValue` records; :class:`SignalSnapshot` is the pipeline's view
+of every canonical signal at one cycle time: value in SI units, receive
+timestamp and a status that says whether it is usable now and why not.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Iterator, Mapping
+
+
+class SignalStatus(enum.Enum):
+    """Why a canonical signal is or is not usable at this cycle."""
+
+    OK = "ok"
+    NOT_MAPPED = "not_mapped"  #: the config maps no message/signal to it
+    MISSING = "missing"  #: mapped, but no frame received yet
+    TIMEOUT = "timeout"  #: last good frame older than the message timeout
+    COUNTER = "counter"  #: alive-counter failures (repeated / wrong sequence)
+    CRC = "crc"  #: checksum failures
+    LENGTH = "length"  #: DLC/length does not match the database
+    RANGE = "range"  #: decoded value outside the signal's range
+    INVALID = "invalid"  #: marked invalid by the sender (quality/invalid value)
+
+    @property
+    def usable(self) -> bool:
+        return self is SignalStatus.OK
+
+
+#: canonical name -> (SI unit, required, description). "required" marks the
+#: signals every cycle needs; groups with alternatives (engine vs. e-axle
+#: torque, per-wheel vs. per-axle brake pressure) are checked by the pipeline.
+CANONICAL_SIGNALS: dict[str, tuple[str, bool, str]] = {
+    "wheel_speed_fl": ("rad/s", True, "front-left wheel spin rate"),
+    "wheel_speed_fr": ("rad/s", True, "front-right wheel spin rate"),
+    "wheel_speed_rl": ("rad/s", True, "rear-left wheel spin rate"),
+    "wheel_speed_rr": ("rad/s", True, "rear-right wheel spin rate"),
+    "yaw_rate": ("rad/s", True, "yaw rate, positive turning left (ISO 8855)"),
+    "accel_x": ("m/s^2", True, "longitudinal acceleration, positive forward"),
+    "accel_y": ("m/s^2", True, "lateral acceleration, positive left"),
+    "steering_wheel_angle": ("rad", True, "steering-wheel angle, positive left"),
+    "steering_wheel_rate": ("rad/s", False, "steering-wheel rate (derived if absent)"),
+    "engine_torque": ("Nm", False, "engine output torque"),
+    "engine_speed": ("rad/s", False, "engine speed"),
+    "gear": ("-", False, "engaged gear, 1..n (0 neutral)"),
+    "front_axle_torque": ("Nm", False, "front-axle (e-axle / wheel) propulsion torque"),
+    "brake_pressure_fl": ("Pa", False, "front-left brake pressure"),
+    "brake_pressure_fr": ("Pa", False, "front-right brake pressure"),
+    "brake_pressure_rl": ("Pa", False, "rear-left brake pressure"),
+    "brake_pressure_rr": ("Pa", False, "rear-right brake pressure"),
+    "brake_pressure_front": ("Pa", False, "front-axle brake pressure"),
+    "brake_pressure_rear": ("Pa", False, "rear-axle brake pressure"),
+    "brake_pressure_master": ("Pa", False, "master-cylinder pressure"),
+    "friction_estimate": ("-", False, "road friction estimate mu"),
+    "friction_quality": ("-", False, "friction estimate quality 0..1"),
+    "excitation_request": ("-", False, "1 when the friction estimator requests an excitation"),
+    "requested_torque": ("Nm", False, "requested excitation torque T"),
+    "requested_bias": ("-", False, "requested front bias b_f"),
+    "requested_front_torque": ("Nm", False, "requested front-axle excitation torque"),
+    "requested_rear_torque": ("Nm", False, "requested rear-axle excitation torque (braking negative)"),
+    "excitation_active": ("-", False, "1 while the excitation controller applies torque"),
+    "esc_active": ("-", False, "ESC intervention"),
+    "abs_active": ("-", False, "ABS intervention"),
+    "tcs_active": ("-", False, "traction control intervention"),
+    "brake_pedal": ("-", False, "driver brake pedal pressed"),
+    "sideslip_angle": ("rad", False, "measured vehicle side-slip angle beta"),
+    "lateral_velocity": ("m/s", False, "measured lateral velocity at the CoG"),
+    "ground_speed": ("m/s", False, "measured longitudinal ground speed (GNSS/INS)"),
+}
+
+REQUIRED_SIGNALS: tuple[str, ...] = tuple(n for n, (_, req, _) in CANONICAL_SIGNALS.items() if req)
+
+
+@dataclass(slots=True)
+class SignalValue:
+    """One canonical signal as the pipeline sees it at a cycle."""
+
+    value: float  #: SI units of CANONICAL_SIGNALS; NaN when never received
+    timestamp: float  #: receive time of the frame it came from [s]; NaN if none
+    status: SignalStatus
+
+    @property
+    def ok(self) -> bool:
+        return self.status is SignalStatus.OK
+
+
+class SignalSnapshot(Mapping[str, SignalValue]):
+    """Every canonical signal at cycle time ``time`` [s]. Unknown or unmapped
+    names read as NOT_MAPPED with a NaN value, never a KeyError."""
+
+    __slots__ = ("time", "_values")
+
+    _UNMAPPED = SignalValue(float("nan"), float("nan"), SignalStatus.NOT_MAPPED)
+
+    def __init__(self, time: float, values: Mapping[str, SignalValue]):
+        self.time = float(time)
+        self._values = dict(values)
+
+    def __getitem__(self, name: str) -> SignalValue:
+        return self._values.get(name, self._UNMAPPED)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def ok(self, name: str) -> bool:
+        """True when the signal is mapped, fresh and valid."""
+        return self[name].status is SignalStatus.OK
+
+    def value(self, name: str, default: float = float("nan")) -> float:
+        """The signal's SI value if it is OK, else ``default``."""
+        v = self[name]
+        return v.value if v.status is SignalStatus.OK else default
+
+    def problems(self, names: tuple[str, ...] = REQUIRED_SIGNALS) -> dict[str, SignalStatus]:
+        """The named signals that are not OK, with their status."""
+        return {n: self[n].status for n in names if self[n].status is not SignalStatus.OK}
