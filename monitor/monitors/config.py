@@ -1,0 +1,42 @@
+"""The ``monitors`` config section (design 04-monitor.md 4.2-4.3b)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from monitor.config.schema import field
+
+
+@dataclass(frozen=True)
+class RearSlipMonitorConfig:
+    """Rear-axle side-slip limit monitor (04 section 4.3)."""
+
+    limit_mode: Literal["tire_peak", "constant"] = field(default="tire_peak", metadata={"doc": "limit from the rear tire's peak, or a constant"})
+    limit_constant_deg: float = field(default=4.0, metadata={"gt": 0, "unit": "deg"})
+    safety_factor: float = field(default=0.8, metadata={"gt": 0, "max": 1.5, "unit": "-", "doc": "times the peak-force slip angle"})
+    hysteresis_deg: float = field(default=0.5, metadata={"min": 0, "unit": "deg"})
+
+
+@dataclass(frozen=True)
+class EnvelopeMonitorConfig:
+    """Stable handling envelope (Beal & Gerdes 2013), comparison only by default."""
+
+    gates: bool = field(default=False, metadata={"doc": "let this monitor abort"})
+    yaw_limit: Literal["mu_g", "rear_force"] = field(default="mu_g", metadata={"doc": "r_max = mu g / vx or the rear-force form"})
+
+
+@dataclass(frozen=True)
+class BetaPhasePlaneMonitorConfig:
+    """beta / beta-dot phase plane |B1 beta_dot + B2 beta| <= 1 (Inagaki 1995)."""
+
+    gates: bool = field(default=False)
+    b1_s: float = field(default=2.49, metadata={"gt": 0, "unit": "s", "doc": "dry-road value"})
+    b2: float = field(default=9.55, metadata={"gt": 0, "unit": "1/rad"})
+
+
+@dataclass(frozen=True)
+class MonitorsConfig:
+    rear_slip: RearSlipMonitorConfig = field(default_factory=RearSlipMonitorConfig)
+    envelope: EnvelopeMonitorConfig = field(default_factory=EnvelopeMonitorConfig)
+    beta_phase_plane: BetaPhasePlaneMonitorConfig = field(default_factory=BetaPhasePlaneMonitorConfig)
