@@ -1,0 +1,261 @@
+"""Opening the daemon's CAN bus: where the settings come from, and a link
+that survives bus errors and vanished interfaces by reopening with
+exponential backoff.
+
+Settings, first match wins (design 06-service.md 6.2):
+
+1. command-line flags ``--interface/--channel/--bitrate``;
+2. the config file's ``bus`` section, when it names an interface;
+3. python-can's own configuration: ``CAN_INTERFACE``/``CAN_CHANNEL``/
+   ``CAN_BITRATE`` and the files ``~/can.conf``, ``/etc/can.conf``,
+   ``~/.can``, ``~/.canrc`` (via :func:`can.util.load_config`);
+4. a ``vcan0`` present on this host: socketcan ``vcan0``;
+5. otherwise the demo: a python-can ``virtual`` bus shared with the
+   simulated car in the same process.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import can
+
+from monitor.service.config import ReconnectConfig
+
+log = logging.getLogger("stabmon.bus")
+
+__all__ = ["BusSettings", "resolve_bus_settings", "BusLink", "DEMO_CHANNEL", "vcan0_present"]
+
+#: virtual-bus channel of the built-in demo (daemon + simulated car)
+DEMO_CHANNEL = "stabmon-demo"
+
+#: errors that mean "the bus failed", as opposed to bugs
+BUS_ERRORS: tuple[type[BaseException], ...] = (can.CanError, OSError)
+
+
+@dataclass(frozen=True)
+class BusSettings:
+    """How to open the bus, and where that choice came from."""
+
+    interface: str
+    channel: Any
+    options: dict = field(default_factory=dict)  #: further can.Bus keyword arguments (bitrate, ...)
+    source: str = ""  #: "command line", "config file", "python-can configuration", "vcan0 present", "demo"
+    demo: bool = False  #: True: run the simulated car next to the daemon
+
+    def describe(self) -> str:
+        extra = "".join(f" {k}={v}" for k, v in self.options.items())
+        return f"{self.interface} {self.channel}{extra} (from {self.source})"
+
+
+def vcan0_present() -> bool:
+    """True when this Linux host has a network interface named vcan0."""
+    return os.path.exists("/sys/class/net/vcan0")
+
+
+def _section_value(section: Any, name: str) -> Any:
+    if section is None:
+        return None
+    if isinstance(section, dict):
+        return section.get(name)
+    return getattr(section, name, None)
+
+
+def resolve_bus_settings(
+    interface: str | None = None,
+    channel: str | None = None,
+    bitrate: int | None = None,
+    config_bus: Any = None,
+    *,
+    python_can_config: Callable[[], dict] | None = None,
+    has_vcan0: Callable[[], bool] = vcan0_present,
+) -> BusSettings:
+    """Pick the bus settings by the precedence of this module's docstring.
+
+    ``config_bus`` is the config's ``bus`` section (an object or mapping
+    with ``interface``, ``channel``, ``bitrate`` and optionally ``options``);
+    ``python_can_config`` defaults to :func:`can.util.load_config`."""
+    if interface or channel:
+        if not interface:
+            interface = _section_value(config_bus, "interface") or "socketcan"
+        opts = {"bitrate": bitrate} if bitrate else {}
+        return BusSettings(interface, channel if channel is not None else _default_channel(interface), opts, "command line")
+
+    cfg_interface = _section_value(config_bus, "interface")
+    if cfg_interface:
+        opts = dict(_section_value(config_bus, "options") or {})
+        br = bitrate or _section_value(config_bus, "bitrate")
+        if br:
+            opts["bitrate"] = int(br)
+        ch = _section_value(config_bus, "channel")
+        return BusSettings(cfg_interface, ch if ch is not None else _default_channel(cfg_interface), opts, "config file")
+
+    loader = python_can_config or can.util.load_config
+    try:
+        found = dict(loader())
+    except (can.CanInterfaceNotImplementedError, ValueError):
+        found = {}
+    if found.get("interface"):
+        iface = found.pop("interface")
+        ch = found.pop("channel", None)
+        opts = {k: v for k, v in found.items() if v is not None}
+        if bitrate:
+            opts["bitrate"] = bitrate
+        return BusSettings(iface, ch if ch is not None else _default_channel(iface), opts, "python-can configuration")
+
+    if has_vcan0():
+        return BusSettings("socketcan", "vcan0", {"bitrate": bitrate} if bitrate else {}, "vcan0 present")
+    return BusSettings("virtual", DEMO_CHANNEL, {}, "demo: no bus configured and no vcan0", demo=True)
+
+
+def _default_channel(interface: str) -> Any:
+    return {"socketcan": "vcan0", "virtual": DEMO_CHANNEL}.get(interface)
+
+
+class BusLink:
+    """A CAN bus that reopens itself after errors.
+
+    ``recv`` and ``send`` never raise bus errors: a failure closes the bus,
+    logs it once and schedules a reopen after a delay that grows by
+    ``reconnect.factor`` per failed attempt up to ``reconnect.max_s``; the
+    delay resets once a frame is received again. While the link is down,
+    ``recv`` sleeps for its timeout (so the caller's timer cycles keep
+    running) and ``send`` returns False.
+
+    ``factory`` builds the bus from the settings (``can.Bus`` by default;
+    tests pass fault injectors)."""
+
+    def __init__(
+        self,
+        settings: BusSettings,
+        reconnect: ReconnectConfig = ReconnectConfig(),
+        factory: Callable[..., can.BusABC] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ):
+        self.settings = settings
+        self.reconnect = reconnect
+        self._factory = factory or can.Bus
+        self._clock = clock
+        self._sleep = sleep
+        self.bus: can.BusABC | None = None
+        self.retry_at = 0.0
+        self._delay = reconnect.initial_s
+        self._down_since: float | None = None
+        self._last_error = ""
+        self.errors = 0  #: bus failures (open, recv or send) since start
+        self.outages = 0  #: times the link went down
+
+    @property
+    def up(self) -> bool:
+        return self.bus is not None
+
+    def open(self) -> bool:
+        """Try to open now; on failure schedule the next attempt. After an
+        outage the link counts as back only once a frame was received or
+        sent on it (a socketcan bus opens on a link that is down)."""
+        try:
+            self.bus = self._factory(interface=self.settings.interface, channel=self.settings.channel, **self.settings.options)
+        except BUS_ERRORS as exc:
+            self.bus = None
+            self._failed(f"cannot open {self.settings.interface} {self.settings.channel}: {exc}")
+            return False
+        return True
+
+    def _working(self) -> None:
+        """A frame went through: end an outage and reset the backoff."""
+        if self._down_since is not None:
+            down = self._clock() - self._down_since
+            log.warning(
+                "bus %s %s works again after %.1f s down; inputs count as stale until fresh frames arrive",
+                self.settings.interface,
+                self.settings.channel,
+                down,
+                extra={"fields": {"event": "bus_up", "down_s": round(down, 3)}},
+            )
+            self._down_since = None
+        self._delay = self.reconnect.initial_s
+
+    @property
+    def in_outage(self) -> bool:
+        """True from a failure until a frame goes through again."""
+        return self._down_since is not None
+
+    def _failed(self, what: str) -> None:
+        now = self._clock()
+        self.errors += 1
+        if self._down_since is None:
+            self._down_since = now
+            self.outages += 1
+            self._delay = self.reconnect.initial_s
+            level = logging.ERROR
+        else:
+            self._delay = min(self._delay * self.reconnect.factor, self.reconnect.max_s)
+            level = logging.WARNING if what != self._last_error else logging.INFO
+        self._last_error = what
+        self.retry_at = now + self._delay
+        log.log(
+            level,
+            "bus error: %s; retrying in %.2f s",
+            what,
+            self._delay,
+            extra={"fields": {"event": "bus_error", "error": what, "retry_in_s": round(self._delay, 3)}},
+        )
+
+    def _drop(self, what: str) -> None:
+        bus, self.bus = self.bus, None
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except Exception:  # noqa: BLE001 - a broken bus may fail to close; it is dropped anyway
+                pass
+        self._failed(what)
+
+    def poll(self) -> None:
+        """Reopen when the link is down and the retry time has come."""
+        if self.bus is None and self._clock() >= self.retry_at:
+            self.open()
+
+    def recv(self, timeout: float) -> can.Message | None:
+        """Next frame within ``timeout`` [s], or None."""
+        bus = self.bus
+        if bus is None:
+            wait = min(timeout, max(self.retry_at - self._clock(), 0.0))
+            if wait > 0:
+                self._sleep(wait)
+            self.poll()
+            return None
+        try:
+            msg = bus.recv(timeout)
+        except BUS_ERRORS as exc:
+            self._drop(f"receive on {self.settings.interface} {self.settings.channel} failed: {exc}")
+            return None
+        if msg is not None and self._down_since is not None:
+            self._working()
+        return msg
+
+    def send(self, msg: can.Message) -> bool:
+        """Send one frame; False when the link is down or the send failed."""
+        bus = self.bus
+        if bus is None:
+            return False
+        try:
+            bus.send(msg)
+        except BUS_ERRORS as exc:
+            self._drop(f"send on {self.settings.interface} {self.settings.channel} failed: {exc}")
+            return False
+        if self._down_since is not None:
+            self._working()
+        return True
+
+    def close(self) -> None:
+        bus, self.bus = self.bus, None
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except BUS_ERRORS:
+                pass
