@@ -1,26 +1,12 @@
-"""The ``service`` config section: cycle timing, output rates, health
-reporting and bus reconnection of the daemon and the replay (design
-06-service.md 6.2, 04-monitor.md: one cycle per key message or timer)."""
+"""The ``service`` config section: which message completes a cycle and how
+the daemon reconnects to a failed bus (design 06-service.md 6.2,
+04-monitor.md: one cycle per key message, or by timer)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from monitor.config.schema import field
-
-
-@dataclass(frozen=True)
-class CycleConfig:
-    """When a monitor cycle runs (monitor.service.scheduler)."""
-
-    period_s: float = field(default=0.01, metadata={"gt": 0, "max": 1.0, "unit": "s", "doc": "nominal cycle period (timer fallback)"})
-    key_messages: tuple[str, ...] = field(
-        default=(),
-        metadata={"doc": "database message name(s) whose arrival completes a cycle; empty: the message of the mapped wheel_speed_rr"},
-    )
-    fallback_delay_periods: float = field(
-        default=1.5, metadata={"min": 1.0, "max": 10.0, "unit": "periods", "doc": "silence after a cycle before the timer makes cycles"}
-    )
 
 
 @dataclass(frozen=True)
@@ -38,9 +24,15 @@ class ReconnectConfig:
 
 @dataclass(frozen=True)
 class ServiceConfig:
-    cycle: CycleConfig = field(default_factory=CycleConfig)
-    diagnostics_period_s: float | None = field(
-        default=None, metadata={"gt": 0, "unit": "s", "doc": "diagnostics frame period; null: the database's cycle time of the message (else 0.1 s)"}
+    """What the daemon and the replay need beyond the ``bus`` section (cycle
+    period ``bus.command_period_s``, diagnostics ``bus.diagnostics_period_s``)
+    and the ``logging`` section (``health_period_s``)."""
+
+    key_messages: tuple[str, ...] = field(
+        default=(),
+        metadata={"doc": "database message name(s) whose arrival completes a cycle; empty: the message carrying wheel_speed_rr"},
     )
-    health_interval_s: float = field(default=10.0, metadata={"gt": 0, "unit": "s", "doc": "period of the health log line"})
+    fallback_delay_periods: float = field(
+        default=1.5, metadata={"min": 1.0, "max": 10.0, "unit": "periods", "doc": "silence after a cycle before the timer makes the cycles"}
+    )
     reconnect: ReconnectConfig = field(default_factory=ReconnectConfig)
