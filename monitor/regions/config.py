@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from monitor.config.schema import field
 
 
@@ -24,6 +26,37 @@ class RegionGrid:
     beta0_step_deg: float = field(default=1.0, metadata={"gt": 0, "unit": "deg"})
     r0_step_degps: float = field(default=3.0, metadata={"gt": 0, "unit": "deg/s"})
 
+    def validate(self) -> None:
+        for name, (lo, hi), step in (
+            ("beta0_deg", self.beta0_deg, self.beta0_step_deg),
+            ("r0_degps", self.r0_degps, self.r0_step_degps),
+        ):
+            if not lo < hi:
+                raise ValueError(f"{name}: lower end must be below the upper end")
+            if abs(lo + hi) > 1e-9 * (hi - lo):
+                raise ValueError(f"{name}: range must be symmetric about 0 (the -steer half is the point reflection)")
+            n = (hi - lo) / step
+            if abs(n - round(n)) > 1e-6 or round(n) < 2:
+                raise ValueError(f"{name}: the step must divide the range into at least 2 intervals")
+
+    def state_axes_si(self) -> tuple[np.ndarray, np.ndarray]:
+        """Initial-state grid nodes: (beta0 [rad], r0 [rad/s]), symmetric about 0."""
+        nb = int(round((self.beta0_deg[1] - self.beta0_deg[0]) / self.beta0_step_deg)) + 1
+        nr = int(round((self.r0_degps[1] - self.r0_degps[0]) / self.r0_step_degps)) + 1
+        return (np.deg2rad(np.linspace(self.beta0_deg[0], self.beta0_deg[1], nb)),
+                np.deg2rad(np.linspace(self.r0_degps[0], self.r0_degps[1], nr)))
+
+    def input_axes_si(self) -> dict[str, np.ndarray]:
+        """Input grid in SI: mu [-], vx [m/s], steering-wheel angle [rad],
+        excitation torque T [Nm], front bias b_f [-] (table axis order)."""
+        return {
+            "mu": np.asarray(self.mu, float),
+            "vx_mps": np.asarray(self.speed_kmh, float) / 3.6,
+            "steer_wheel_rad": np.deg2rad(np.asarray(self.steer_deg, float)),
+            "torque_nm": np.asarray(self.torque_nm, float),
+            "bias_front": np.asarray(self.bias_front, float),
+        }
+
 
 @dataclass(frozen=True)
 class ClassificationSettings:
@@ -36,6 +69,24 @@ class ClassificationSettings:
     r_bound_radps: float = field(default=2.0, metadata={"gt": 0, "unit": "rad/s"})
     rear_lock_max_s: float = field(default=0.5, metadata={"min": 0, "unit": "s", "doc": "rear wheel locked longer is unstable"})
     speed_floor_kmh: float = field(default=5.0, metadata={"min": 0, "unit": "km/h"})
+    beta_rate_tol_degps: float = field(default=2.0, metadata={"gt": 0, "unit": "deg/s", "doc": "|beta'| at the end must be below this"})
+    r_rate_tol_degps2: float = field(default=6.0, metadata={"gt": 0, "unit": "deg/s^2", "doc": "|r'| at the end must be below this"})
+    rear_lock_slip: float = field(default=-0.9, metadata={"min": -1, "lt": 0, "unit": "-", "doc": "rear slip ratio below this counts as locked"})
+    settle_hold_s: float = field(default=0.3, metadata={"gt": 0, "unit": "s", "doc": "settled this long (tolerances halved) stops a trajectory early as stable"})
+    settle_min_time_s: float = field(default=0.5, metadata={"min": 0, "unit": "s", "doc": "no early stop as stable before this time"})
+
+    def validate(self) -> None:
+        if self.settle_min_time_s + self.settle_hold_s > self.horizon_s:
+            raise ValueError("settle_min_time_s + settle_hold_s must not exceed horizon_s")
+
+
+@dataclass(frozen=True)
+class BuilderSettings:
+    """Numerics of the region builder; they change the table, so the table
+    file records them beside the classification settings."""
+
+    dt_s: float = field(default=2e-3, metadata={"gt": 0, "max": 0.02, "unit": "s", "doc": "integration step"})
+    coarse_stride: int = field(default=4, metadata={"min": 1, "max": 64, "unit": "nodes", "doc": "initial-state grid stride of the first (coarse) pass; 1 = brute force"})
 
 
 @dataclass(frozen=True)
@@ -44,3 +95,4 @@ class TableConfig:
     allow_hash_mismatch: bool = field(default=False, metadata={"doc": "load a table built for other vehicle parameters (unsafe)"})
     grid: RegionGrid = field(default_factory=RegionGrid)
     classification: ClassificationSettings = field(default_factory=ClassificationSettings)
+    builder: BuilderSettings = field(default_factory=BuilderSettings)

@@ -1,0 +1,254 @@
+"""The stability-region table file (design 03-stability-regions.md 3.3).
+
+One ``.npz`` file (numpy zip, no pickled objects) holding
+
+* the input axes in SI units, table axis order :data:`INPUT_AXES`
+  (mu [-], vx [m/s], steering-wheel angle >= 0 [rad], excitation torque T [Nm],
+  front bias b_f [-]) and the initial-state grid (beta [rad], r [rad/s]);
+* the regions, one boolean (beta0, r0) grid per input combination, bit-packed
+  (``numpy.packbits``) with their shape; only delta_sw >= 0 is stored, the
+  negative half is the point reflection;
+* per condition: a status code (:data:`STATUS_SIMULATED`,
+  :data:`STATUS_NO_STABLE_EQUILIBRIUM`), the stable equilibrium (beta_eq [rad],
+  r_eq [rad/s], NaN where none) and the number of trajectories simulated;
+* ``meta_json``: the vehicle/driveline/tire parameters the table was built
+  from and their SHA-256 (:func:`monitor.regions.params.model_params_hash`),
+  the grid, classification and builder settings, the builder version;
+* ``content_sha256``: SHA-256 over every other entry, so truncation or any
+  edit is detected on load.
+
+:func:`load_table` validates all of it and raises :class:`TableError` with the
+file name and what is wrong.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from monitor.errors import TableError
+from monitor.regions.region import Region, StateGrid
+
+log = logging.getLogger(__name__)
+
+FORMAT_NAME = "stabmon-region-table"
+FORMAT_VERSION = 1
+
+#: table axis order (names of the SI input axes)
+INPUT_AXES = ("mu", "vx_mps", "steer_wheel_rad", "torque_nm", "bias_front")
+
+#: the region was classified by simulating initial states
+STATUS_SIMULATED = 0
+#: no stable equilibrium exists at these inputs: the region is empty
+STATUS_NO_STABLE_EQUILIBRIUM = 1
+STATUS_NAMES = {STATUS_SIMULATED: "simulated", STATUS_NO_STABLE_EQUILIBRIUM: "no stable equilibrium"}
+
+_ARRAY_KEYS = (
+    *(f"axis_{n}" for n in INPUT_AXES),
+    "state_beta_rad",
+    "state_r_radps",
+    "regions_packed",
+    "regions_shape",
+    "status",
+    "equilibrium",
+    "n_simulated",
+)
+_KEYS = (*_ARRAY_KEYS, "format", "format_version", "meta_json", "content_sha256")
+
+
+@dataclass(frozen=True, eq=False)
+class RegionTable:
+    """Regions over the input grid (module docstring). ``masks`` has shape
+    (*input_shape, n_beta, n_r); ``status``, ``n_simulated`` the input shape;
+    ``equilibrium`` (*input_shape, 2)."""
+
+    axes: dict[str, np.ndarray]
+    grid: StateGrid
+    masks: np.ndarray
+    status: np.ndarray
+    equilibrium: np.ndarray
+    n_simulated: np.ndarray
+    params: dict
+    params_hash: str
+    settings: dict
+    builder_version: str
+
+    @property
+    def input_shape(self) -> tuple[int, ...]:
+        return tuple(self.axes[n].size for n in INPUT_AXES)
+
+    def region(self, index: tuple[int, ...]) -> Region:
+        """The stored region at a full input index (steer >= 0)."""
+        return Region(self.grid, self.masks[tuple(index)])
+
+    def area_fraction(self) -> np.ndarray:
+        """Conservative region area / grid area for every condition [-]."""
+        m = self.masks
+        cells = m[..., :-1, :-1] & m[..., 1:, :-1] & m[..., :-1, 1:] & m[..., 1:, 1:]
+        return cells.mean(axis=(-2, -1))
+
+    def validate(self, source: str = "table") -> None:
+        """Consistency of shapes, dtypes, axes, status (raises TableError)."""
+        shp = self.input_shape
+        for n in INPUT_AXES:
+            ax = self.axes[n]
+            if ax.ndim != 1 or ax.size < 2 or not np.all(np.isfinite(ax)) or np.any(np.diff(ax) <= 0):
+                raise TableError(f"{source}: axis {n} must be a strictly increasing finite list of >= 2 values")
+        if self.axes["steer_wheel_rad"][0] < 0:
+            raise TableError(f"{source}: steering axis must be >= 0 (negative steering is the point reflection)")
+        if self.masks.shape != (*shp, *self.grid.shape) or self.masks.dtype != bool:
+            raise TableError(f"{source}: regions have shape {self.masks.shape}, expected {(*shp, *self.grid.shape)}")
+        if self.status.shape != shp or self.n_simulated.shape != shp or self.equilibrium.shape != (*shp, 2):
+            raise TableError(f"{source}: per-condition arrays do not match the input grid {shp}")
+        if not np.isin(self.status, list(STATUS_NAMES)).all():
+            raise TableError(f"{source}: unknown status codes {sorted(set(np.unique(self.status)) - set(STATUS_NAMES))}")
+        empty_status = self.status == STATUS_NO_STABLE_EQUILIBRIUM
+        if self.masks[empty_status].any():
+            raise TableError(f"{source}: a condition without stable equilibrium has a non-empty region")
+
+
+def _canonical_json(obj) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def _content_hash(arrays: dict[str, np.ndarray], fmt: str, fmt_version: int, meta_json: str) -> str:
+    h = hashlib.sha256()
+    h.update(f"{fmt}\0{fmt_version}\0".encode())
+    for key in _ARRAY_KEYS:
+        a = np.ascontiguousarray(arrays[key])
+        h.update(f"{key}\0{a.dtype.str}\0{a.shape}\0".encode())
+        h.update(a.tobytes())
+    h.update(meta_json.encode())
+    return h.hexdigest()
+
+
+def save_table(table: RegionTable, path: str | os.PathLike) -> None:
+    """Write the table (compressed npz, written to a temporary file first and
+    renamed, so an interrupted save never leaves a half file under ``path``)."""
+    table.validate(str(path))
+    arrays: dict[str, np.ndarray] = {f"axis_{n}": np.asarray(table.axes[n], np.float64) for n in INPUT_AXES}
+    arrays["state_beta_rad"] = table.grid.beta_rad.astype(np.float64)
+    arrays["state_r_radps"] = table.grid.r_radps.astype(np.float64)
+    arrays["regions_packed"] = np.packbits(table.masks.reshape(-1))
+    arrays["regions_shape"] = np.asarray(table.masks.shape, np.int64)
+    arrays["status"] = table.status.astype(np.int8)
+    arrays["equilibrium"] = table.equilibrium.astype(np.float64)
+    arrays["n_simulated"] = table.n_simulated.astype(np.int32)
+    meta = {
+        "params": table.params,
+        "params_hash": table.params_hash,
+        "settings": table.settings,
+        "builder_version": table.builder_version,
+        "state_scales": [table.grid.beta_scale_rad, table.grid.r_scale_radps],
+    }
+    meta_json = _canonical_json(meta)
+    digest = _content_hash(arrays, FORMAT_NAME, FORMAT_VERSION, meta_json)
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(
+        tmp,
+        format=np.array(FORMAT_NAME),
+        format_version=np.array(FORMAT_VERSION, np.int64),
+        meta_json=np.array(meta_json),
+        content_sha256=np.array(digest),
+        **arrays,
+    )
+    os.replace(tmp, path)
+
+
+def load_table(
+    path: str | os.PathLike,
+    *,
+    expected_params_hash: str | None = None,
+    allow_hash_mismatch: bool = False,
+) -> RegionTable:
+    """Read and validate a table file.
+
+    Raises TableError when the file is missing, not a table, truncated,
+    tampered (content hash), internally inconsistent, or built for other
+    parameters than ``expected_params_hash`` (unless ``allow_hash_mismatch``,
+    which only logs a warning)."""
+    src = str(path)
+    if not Path(path).is_file():
+        raise TableError(f"{src}: region table file not found")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in _KEYS if k not in z.files]
+            if missing:
+                raise TableError(f"{src}: not a complete region table (missing {', '.join(missing)})")
+            raw = {k: z[k] for k in _KEYS}
+    except TableError:
+        raise
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, zipfile.LargeZipFile) as exc:
+        raise TableError(f"{src}: cannot read the region table (truncated or not an npz file: {exc})") from None
+    except Exception as exc:  # zlib errors and the like from a corrupted member
+        raise TableError(f"{src}: cannot read the region table (corrupted: {type(exc).__name__}: {exc})") from None
+
+    try:
+        fmt = str(raw["format"][()])
+        fmt_version = int(raw["format_version"][()])
+        meta_json = str(raw["meta_json"][()])
+        digest = str(raw["content_sha256"][()])
+    except (TypeError, ValueError) as exc:
+        raise TableError(f"{src}: malformed header entries ({exc})") from None
+    if fmt != FORMAT_NAME:
+        raise TableError(f"{src}: format is {fmt!r}, expected {FORMAT_NAME!r}")
+    if fmt_version != FORMAT_VERSION:
+        raise TableError(f"{src}: format version {fmt_version}, this stabmon reads version {FORMAT_VERSION}; rebuild the table")
+    if _content_hash(raw, fmt, fmt_version, meta_json) != digest:
+        raise TableError(f"{src}: content hash mismatch: the file is corrupted or was modified after it was built")
+    try:
+        meta = json.loads(meta_json)
+        params = meta["params"]
+        params_hash = str(meta["params_hash"])
+        settings = meta["settings"]
+        builder_version = str(meta["builder_version"])
+        beta_scale, r_scale = (float(v) for v in meta["state_scales"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise TableError(f"{src}: malformed meta_json ({exc})") from None
+
+    from monitor.regions.params import hash_params_document
+
+    if hash_params_document(params) != params_hash:
+        raise TableError(f"{src}: the stored parameter hash does not match the stored parameters")
+    if expected_params_hash is not None and expected_params_hash != params_hash:
+        msg = (
+            f"{src}: table was built for other vehicle/tire parameters "
+            f"(table hash {params_hash[:12]}, active config {expected_params_hash[:12]}); "
+            "rebuild it with `stabmon build-table` or set table.allow_hash_mismatch: true (unsafe)"
+        )
+        if not allow_hash_mismatch:
+            raise TableError(msg)
+        log.warning("%s -- loading anyway because allow_hash_mismatch is set", msg)
+
+    try:
+        shape = tuple(int(v) for v in raw["regions_shape"])
+        n_bits = int(np.prod(shape))
+        packed = raw["regions_packed"]
+        if packed.dtype != np.uint8 or packed.ndim != 1 or packed.size != (n_bits + 7) // 8:
+            raise TableError(f"{src}: packed regions hold {packed.size} bytes, shape {shape} needs {(n_bits + 7) // 8}")
+        masks = np.unpackbits(packed, count=n_bits).astype(bool).reshape(shape)
+        grid = StateGrid(raw["state_beta_rad"], raw["state_r_radps"], beta_scale, r_scale)
+    except ValueError as exc:
+        raise TableError(f"{src}: malformed region arrays ({exc})") from None
+    table = RegionTable(
+        axes={n: np.asarray(raw[f"axis_{n}"], np.float64) for n in INPUT_AXES},
+        grid=grid,
+        masks=masks,
+        status=np.asarray(raw["status"]),
+        equilibrium=np.asarray(raw["equilibrium"], np.float64),
+        n_simulated=np.asarray(raw["n_simulated"]),
+        params=params,
+        params_hash=params_hash,
+        settings=settings,
+        builder_version=builder_version,
+    )
+    table.validate(src)
+    return table
