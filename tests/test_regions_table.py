@@ -1,0 +1,159 @@
+"""Table file: round trip, strict validation (truncation, tampering, hash
+mismatch) and the parameter hash (monitor.regions.table / params)."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import zipfile
+
+import numpy as np
+import pytest
+
+from monitor.errors import ConfigError, TableError
+from monitor.regions.params import hash_params_document, model_params_document, model_params_hash
+from monitor.regions.region import StateGrid
+from monitor.regions.table import (
+    INPUT_AXES,
+    STATUS_NO_STABLE_EQUILIBRIUM,
+    RegionTable,
+    load_table,
+    save_table,
+)
+from monitor.tires.config import TireConfig
+from regions_synthetic import small_table
+from monitor.vehicle.params import DrivelineParams, VehicleParams
+
+
+def test_round_trip(tmp_path):
+    t = small_table()
+    p = tmp_path / "t.npz"
+    save_table(t, p)
+    u = load_table(p, expected_params_hash=t.params_hash)
+    assert np.array_equal(u.masks, t.masks)
+    assert np.array_equal(u.status, t.status)
+    np.testing.assert_array_equal(u.equilibrium, t.equilibrium)
+    for n in INPUT_AXES:
+        assert np.array_equal(u.axes[n], t.axes[n])
+    assert u.params == t.params and u.settings == t.settings and u.builder_version == "test"
+    assert np.array_equal(u.grid.beta_rad, t.grid.beta_rad)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(TableError, match="not found"):
+        load_table(tmp_path / "nope.npz")
+
+
+@pytest.mark.parametrize("keep", [0.1, 0.5, 0.9, 0.999])
+def test_truncated_file(tmp_path, keep):
+    p = tmp_path / "t.npz"
+    save_table(small_table(), p)
+    data = p.read_bytes()
+    p.write_bytes(data[: int(len(data) * keep)])
+    with pytest.raises(TableError):
+        load_table(p)
+
+
+def test_not_a_table(tmp_path):
+    p = tmp_path / "t.npz"
+    np.savez(p, something=np.zeros(3))
+    with pytest.raises(TableError, match="missing"):
+        load_table(p)
+    p.write_text("hello")
+    with pytest.raises(TableError):
+        load_table(p)
+
+
+def test_tampered_region_is_detected(tmp_path):
+    p = tmp_path / "t.npz"
+    save_table(small_table(), p)
+    with np.load(p) as z:
+        entries = {k: z[k] for k in z.files}
+    packed = entries["regions_packed"].copy()
+    packed[len(packed) // 2] ^= 0x10  # one region node flipped
+    entries["regions_packed"] = packed
+    np.savez_compressed(p, **entries)
+    with pytest.raises(TableError, match="content hash"):
+        load_table(p)
+
+
+def test_tampered_parameters_are_detected(tmp_path):
+    """Editing the stored parameters and fixing the content hash still fails:
+    the parameter hash no longer matches."""
+    import json
+
+    from monitor.regions import table as tmod
+
+    p = tmp_path / "t.npz"
+    save_table(small_table(), p)
+    with np.load(p) as z:
+        entries = {k: z[k] for k in z.files}
+    meta = json.loads(str(entries["meta_json"][()]))
+    meta["params"]["vehicle"]["mass_kg"] = 1500.0
+    entries["meta_json"] = np.array(json.dumps(meta, sort_keys=True, separators=(",", ":")))
+    entries["content_sha256"] = np.array(
+        tmod._content_hash(entries, str(entries["format"][()]), int(entries["format_version"][()]), str(entries["meta_json"][()]))
+    )
+    np.savez_compressed(p, **entries)
+    with pytest.raises(TableError, match="parameter hash"):
+        load_table(p)
+
+
+def test_flipped_byte_in_the_zip(tmp_path):
+    p = tmp_path / "t.npz"
+    save_table(small_table(), p)
+    data = bytearray(p.read_bytes())
+    with zipfile.ZipFile(p) as z:
+        info = z.getinfo("regions_packed.npy")
+    pos = info.header_offset + 30 + len(info.filename) + len(info.extra) + info.compress_size // 2
+    data[pos] ^= 0xFF
+    p.write_bytes(bytes(data))
+    with pytest.raises(TableError):
+        load_table(p)
+
+
+def test_hash_mismatch_is_an_error_unless_allowed(tmp_path, caplog):
+    t = small_table()
+    p = tmp_path / "t.npz"
+    save_table(t, p)
+    with pytest.raises(TableError, match="other vehicle"):
+        load_table(p, expected_params_hash="0" * 64)
+    with caplog.at_level(logging.WARNING):
+        u = load_table(p, expected_params_hash="0" * 64, allow_hash_mismatch=True)
+    assert "allow_hash_mismatch" in caplog.text
+    assert np.array_equal(u.masks, t.masks)
+
+
+def test_inconsistent_table_is_refused(tmp_path):
+    t = small_table()
+    masks = t.masks.copy()
+    masks[0, 1, 1, 1, 0, 10, 10] = True  # a region where no stable equilibrium exists
+    bad = dataclasses.replace(t, masks=masks)
+    with pytest.raises(TableError, match="without stable equilibrium"):
+        save_table(bad, tmp_path / "t.npz")
+
+
+def test_params_hash_tracks_every_parameter(tmp_path):
+    v, d, tc = VehicleParams(), DrivelineParams(), TireConfig()
+    h0 = model_params_hash(v, d, tc)
+    assert model_params_hash(VehicleParams(), DrivelineParams(), TireConfig()) == h0
+    assert model_params_hash(dataclasses.replace(v, mass_kg=1851.0), d, tc) != h0
+    assert model_params_hash(v, dataclasses.replace(d, final_drive_ratio=3.5), tc) != h0
+    assert model_params_hash(v, d, dataclasses.replace(tc, model="linear")) != h0
+
+
+def test_params_hash_uses_tir_content_not_path(tmp_path):
+    v, d = VehicleParams(), DrivelineParams()
+    a = tmp_path / "a.tir"
+    b = tmp_path / "sub" / "b.tir"
+    b.parent.mkdir()
+    a.write_text("[MODEL]\nFITTYP = 6\n")
+    b.write_text("[MODEL]\nFITTYP = 6\n")
+    ha = model_params_hash(v, d, TireConfig(tir_file_front="a.tir"), base_dir=tmp_path)
+    hb = model_params_hash(v, d, TireConfig(tir_file_front="sub/b.tir"), base_dir=tmp_path)
+    assert ha == hb
+    b.write_text("[MODEL]\nFITTYP = 62\n")
+    assert model_params_hash(v, d, TireConfig(tir_file_front="sub/b.tir"), base_dir=tmp_path) != ha
+    assert "tir_file_front" not in model_params_document(v, d, TireConfig(tir_file_front="a.tir"), tmp_path)["tires"]
+    with pytest.raises(ConfigError, match="tir_file_rear"):
+        model_params_hash(v, d, TireConfig(tir_file_rear="missing.tir"), base_dir=tmp_path)
