@@ -1,0 +1,334 @@
+"""The receive side of the bus edge: CAN frames -> canonical signals in SI
+units with receive timestamps and per-signal validity (design 05 5.1-5.2).
+
+:class:`SignalDecoder` keeps one precomputed plan per arbitration ID (only the
+mapped signals, plus counter, CRC and qualifiers, compiled to shift/mask
+extraction, monitor.busio.bitcodec) and a :class:`MessageSupervisor` per
+message. ``feed(msg)`` runs per frame and never raises for any frame content;
+``snapshot(t)`` gives the pipeline the :class:`SignalSnapshot` at cycle time t.
+Multiplexed messages and IEEE-float signals take cantools' decoder instead.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Iterable
+
+import can
+
+from monitor.busio.bitcodec import FieldLayout
+from monitor.busio.crc import CRC8_TABLE, e2e_p01_start
+from monitor.busio.derived import FUNCTIONS
+from monitor.busio.mapping import MessageSpec, ResolvedMapping, resolve_mapping
+from monitor.busio.signals import SignalSnapshot, SignalStatus, SignalValue
+from monitor.busio.supervision import FrameStatus, MessageSupervisor, classify_counter
+
+if TYPE_CHECKING:
+    from monitor.config.model import StabmonConfig
+
+__all__ = ["SignalDecoder", "DecoderCounters", "MessageCounters"]
+
+_NAN = float("nan")
+_OK = SignalStatus.OK
+_RANGE = SignalStatus.RANGE
+_INVALID = SignalStatus.INVALID
+
+
+@dataclass
+class MessageCounters:
+    """Frames of one message by classification."""
+
+    received: int = 0
+    accepted: int = 0
+    lost: int = 0  #: frames missed according to the counter (OK_SOME_LOST jumps)
+    timeouts: int = 0
+    range_violations: int = 0
+    qualifier_invalid: int = 0
+    by_status: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass
+class DecoderCounters:
+    """Totals over all messages."""
+
+    received: int = 0  #: frames of mapped messages
+    accepted: int = 0  #: frames decoded into signals
+    unknown: int = 0  #: frames whose ID is not mapped (ignored)
+    ignored: int = 0  #: error and remote frames
+    rejected: dict[str, int] = field(default_factory=dict)  #: by FrameStatus value
+    lost: int = 0
+    timeouts: int = 0
+    range_violations: int = 0
+    qualifier_invalid: int = 0
+    messages: dict[str, MessageCounters] = field(default_factory=dict)
+
+
+class _Field:
+    __slots__ = ("name", "layout", "a", "b", "lo", "hi", "qual", "qual_ok", "value", "status", "time", "plan")
+
+    def __init__(self, name, layout, a, b, lo, hi, qual, qual_ok, plan):
+        self.name = name
+        self.layout = layout
+        self.a = a
+        self.b = b
+        self.lo = lo
+        self.hi = hi
+        self.qual = qual
+        self.qual_ok = qual_ok
+        self.value = _NAN
+        self.status = _OK
+        self.time = _NAN
+        self.plan = plan
+
+
+class _Plan:
+    __slots__ = ("spec", "name", "message", "length", "check_length", "extended", "fields", "need_be", "slow",
+                 "counter", "modulus", "max_delta", "crc_byte", "crc_start", "sup", "counts", "received",
+                 "accepted", "lost", "range_violations", "qualifier_invalid")
+
+    def __init__(self, spec: MessageSpec):
+        msg = spec.message
+        self.spec = spec
+        self.name = spec.name
+        self.message = msg
+        self.length = msg.length
+        self.check_length = spec.check_length
+        self.extended = bool(msg.is_extended_frame)
+        self.fields: list[_Field] = []
+        self.need_be = False
+        self.slow = bool(msg.is_multiplexed()) or any(getattr(s.conversion, "is_float", False) for s in msg.signals)
+        prot = spec.protection
+        self.counter = self._layout(prot.counter) if prot.counter is not None else None
+        self.modulus = prot.modulus
+        self.max_delta = prot.max_delta
+        self.crc_byte = prot.crc_byte if prot.crc is not None else None
+        self.crc_start = e2e_p01_start(prot.data_id) if self.crc_byte is not None else 0
+        self.sup = MessageSupervisor(spec.timeout_s, spec.failure_window, spec.failures_to_invalid,
+                                     spec.good_frames_to_recover)
+        self.counts = {s: 0 for s in FrameStatus}
+        self.received = self.accepted = self.lost = self.range_violations = self.qualifier_invalid = 0
+
+    def _layout(self, signal) -> FieldLayout | str:
+        if self.slow:
+            return signal.name  # looked up in cantools' decoded dict
+        layout = FieldLayout.from_signal(signal, self.length)
+        self.need_be = self.need_be or layout.big_endian
+        return layout
+
+    def add_field(self, name, sspec) -> _Field:
+        f = _Field(name, self._layout(sspec.signal), sspec.a, sspec.b, sspec.minimum, sspec.maximum,
+                   self._layout(sspec.qualifier) if sspec.qualifier is not None else None, sspec.qualifier_ok, self)
+        if f.lo is not None:
+            f.lo -= 1e-9 * max(1.0, abs(f.lo))
+        if f.hi is not None:
+            f.hi += 1e-9 * max(1.0, abs(f.hi))
+        self.fields.append(f)
+        return f
+
+
+class SignalDecoder:
+    """Decode and supervise the mapped messages (see module docstring)."""
+
+    def __init__(self, mapping: ResolvedMapping):
+        self.mapping = mapping
+        self._plans: dict[int, _Plan] = {}
+        self._by_name: dict[str, _Plan] = {}
+        for name, spec in mapping.messages.items():
+            plan = _Plan(spec)
+            self._plans[spec.message.frame_id] = plan
+            self._by_name[name] = plan
+        self._fields: dict[str, _Field] = {}
+        for name, sspec in mapping.signals.items():
+            self._fields[name] = self._by_name[sspec.message].add_field(name, sspec)
+        # canonical outputs (aux_* are inputs of derived signals only)
+        self._public = [(n, f) for n, f in self._fields.items() if not n.startswith("aux_")]
+        self._derived = [(d.name, FUNCTIONS[d.function], tuple(self._fields[i] for i in d.inputs))
+                         for d in mapping.derived.values()]
+        self.unknown = 0
+        self.ignored = 0
+
+    @classmethod
+    def from_config(cls, cfg: "StabmonConfig", mapping: ResolvedMapping | None = None) -> "SignalDecoder":
+        """Decoder for ``cfg`` (loads its databases and checks the mapping)."""
+        return cls(mapping if mapping is not None else resolve_mapping(cfg))
+
+    # ------------------------------------------------------------------ per frame
+    def feed(self, msg: can.Message) -> FrameStatus | None:
+        """Decode and supervise one received frame. Returns its classification,
+        or None for frames not mapped (unknown IDs, error/remote frames).
+        Never raises for any frame content."""
+        plan = self._plans.get(msg.arbitration_id)
+        if plan is None or plan.extended != msg.is_extended_id:
+            self.unknown += 1
+            return None
+        if msg.is_error_frame or msg.is_remote_frame:
+            self.ignored += 1
+            return None
+        plan.received += 1
+        data = msg.data
+        n = len(data)
+        if n != plan.length:
+            if plan.check_length or n < plan.length:
+                return self._failed(plan, FrameStatus.LENGTH_ERROR)
+            data = data[: plan.length]
+        t = msg.timestamp
+        sup = plan.sup
+        sup.check_gap(t)
+        cb = plan.crc_byte
+        if cb is not None:
+            table = CRC8_TABLE
+            crc = plan.crc_start
+            for i, byte in enumerate(data):
+                if i != cb:
+                    crc = table[crc ^ byte]
+            if crc != data[cb]:
+                return self._failed(plan, FrameStatus.CRC_ERROR)
+        if plan.slow:
+            return self._feed_slow(plan, data, t)
+        le = int.from_bytes(data, "little")
+        be = int.from_bytes(data, "big") if plan.need_be else 0
+        status = FrameStatus.OK
+        counter = plan.counter
+        if counter is not None:
+            c = (le >> counter.shift) & counter.mask if not counter.big_endian else (be >> counter.shift) & counter.mask
+            status = classify_counter(sup.last_counter, c, plan.modulus, plan.max_delta)
+            if status is FrameStatus.OK_SOME_LOST:
+                plan.lost += (c - sup.last_counter) % plan.modulus - 1
+            elif status is not FrameStatus.OK:
+                if status is FrameStatus.WRONG_SEQUENCE and c < plan.modulus:
+                    sup.last_counter = c  # resynchronise
+                return self._failed(plan, status)
+            sup.last_counter = c
+        for f in plan.fields:
+            lay = f.layout
+            v = ((be if lay.big_endian else le) >> lay.shift) & lay.mask
+            if lay.sign_bit and v & lay.sign_bit:
+                v -= lay.sign_bit << 1
+            phys = v * lay.scale + lay.offset
+            st = _OK
+            if (f.lo is not None and phys < f.lo) or (f.hi is not None and phys > f.hi):
+                st = _RANGE
+                plan.range_violations += 1
+            q = f.qual
+            if q is not None and q.raw(le, be) not in f.qual_ok:
+                st = _INVALID
+                plan.qualifier_invalid += 1
+            f.value = phys * f.a + f.b
+            f.status = st
+            f.time = t
+        sup.accepted(t)
+        plan.accepted += 1
+        plan.counts[status] += 1
+        return status
+
+    def _feed_slow(self, plan: _Plan, data, t: float) -> FrameStatus:
+        try:
+            decoded = plan.message.decode(bytes(data), decode_choices=False, scaling=True)
+        except Exception:
+            return self._failed(plan, FrameStatus.DECODE_ERROR)
+        sup = plan.sup
+        status = FrameStatus.OK
+        if plan.counter is not None:
+            sig = plan.message.get_signal_by_name(plan.counter)
+            c = decoded.get(plan.counter)
+            if c is None:
+                return self._failed(plan, FrameStatus.DECODE_ERROR)
+            c = int(round((c - sig.offset) / sig.scale))
+            status = classify_counter(sup.last_counter, c, plan.modulus, plan.max_delta)
+            if status is FrameStatus.OK_SOME_LOST:
+                plan.lost += (c - sup.last_counter) % plan.modulus - 1
+            elif status is not FrameStatus.OK:
+                if status is FrameStatus.WRONG_SEQUENCE and 0 <= c < plan.modulus:
+                    sup.last_counter = c
+                return self._failed(plan, status)
+            sup.last_counter = c
+        for f in plan.fields:
+            phys = decoded.get(f.layout)
+            if phys is None:
+                continue  # not in this multiplexed variant
+            phys = float(phys)
+            st = _OK
+            if (f.lo is not None and phys < f.lo) or (f.hi is not None and phys > f.hi):
+                st = _RANGE
+                plan.range_violations += 1
+            if f.qual is not None:
+                qsig = plan.message.get_signal_by_name(f.qual)
+                qv = decoded.get(f.qual)
+                if qv is None or int(round((qv - qsig.offset) / qsig.scale)) not in f.qual_ok:
+                    st = _INVALID
+                    plan.qualifier_invalid += 1
+            f.value = phys * f.a + f.b
+            f.status = st if math.isfinite(f.value) else _INVALID
+            f.time = t
+        sup.accepted(t)
+        plan.accepted += 1
+        plan.counts[status] += 1
+        return status
+
+    @staticmethod
+    def _failed(plan: _Plan, status: FrameStatus) -> FrameStatus:
+        plan.counts[status] += 1
+        plan.sup.failed(status)
+        return status
+
+    def feed_many(self, msgs: Iterable[can.Message]) -> None:
+        for m in msgs:
+            self.feed(m)
+
+    # ----------------------------------------------------------------- per cycle
+    def snapshot(self, t: float) -> SignalSnapshot:
+        """Every mapped (and derived) canonical signal at cycle time ``t`` [s]."""
+        values: dict[str, SignalValue] = {}
+        for name, f in self._public:
+            st = f.plan.sup.status(t)
+            if st is _OK:
+                st = f.status
+            values[name] = SignalValue(f.value, f.time, st)
+        for name, fn, inputs in self._derived:
+            st = _OK
+            ts = math.inf
+            args = []
+            for f in inputs:
+                s = f.plan.sup.status(t)
+                if s is _OK:
+                    s = f.status
+                if s is not _OK and st is _OK:
+                    st = s
+                args.append(f.value)
+                ts = min(ts, f.time) if f.time == f.time else _NAN
+            try:
+                value = float(fn(args))
+            except (ArithmeticError, ValueError):
+                value = _NAN
+            if st is _OK and not math.isfinite(value):
+                st = _INVALID
+            values[name] = SignalValue(value, ts if ts != math.inf else _NAN, st)
+        return SignalSnapshot(t, values)
+
+    def message_status(self, name: str, t: float) -> SignalStatus:
+        """Message-level validity of mapped message ``name`` at ``t``."""
+        return self._by_name[name].sup.status(t)
+
+    @property
+    def message_names(self) -> list[str]:
+        return list(self._by_name)
+
+    def counters(self) -> DecoderCounters:
+        """Frames received, accepted and rejected by reason (a fresh copy)."""
+        out = DecoderCounters(unknown=self.unknown, ignored=self.ignored)
+        for name, p in self._by_name.items():
+            mc = MessageCounters(received=p.received, accepted=p.accepted, lost=p.lost, timeouts=p.sup.timeouts,
+                                 range_violations=p.range_violations, qualifier_invalid=p.qualifier_invalid,
+                                 by_status={s.value: c for s, c in p.counts.items() if c})
+            out.messages[name] = mc
+            out.received += p.received
+            out.accepted += p.accepted
+            out.lost += p.lost
+            out.timeouts += p.sup.timeouts
+            out.range_violations += p.range_violations
+            out.qualifier_invalid += p.qualifier_invalid
+            for s, c in p.counts.items():
+                if not s.good and c:
+                    out.rejected[s.value] = out.rejected.get(s.value, 0) + c
+        return out

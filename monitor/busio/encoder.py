@@ -1,0 +1,136 @@
+"""The send side of the bus edge: database messages from physical values,
+with alive counter and CRC filled in (design 05 5.2-5.3).
+
+:class:`FrameEncoder` encodes any message of a database by name from a dict
+of physical values in the database's units (missing signals take 0 clipped
+into their range), advances the message's alive counter (modulo its modulus:
+15 under E2E Profile 1, 16 for a plain 4-bit counter) and writes the E2E
+Profile 1 CRC. The simulator uses it for the car's input frames, the daemon
+(through monitor.busio.outputs) for the monitor's own frames.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Mapping
+
+import can
+from cantools.database.can import Database, Message
+
+from monitor.busio.bitcodec import FieldLayout
+from monitor.busio.config import SupervisionDefaults
+from monitor.busio.crc import e2e_p01_crc
+from monitor.busio.database import CanDatabase
+from monitor.busio.mapping import ProtectionSpec, ResolvedMapping, protection_for, resolve_mapping
+from monitor.errors import DatabaseError
+
+if TYPE_CHECKING:
+    from monitor.config.model import StabmonConfig
+
+__all__ = ["FrameEncoder"]
+
+
+class _Entry:
+    __slots__ = ("message", "protection", "counter", "defaults", "next_counter")
+
+    def __init__(self, message: Message, protection: ProtectionSpec):
+        self.message = message
+        self.protection = protection
+        self.counter = FieldLayout.from_signal(protection.counter, message.length) if protection.counter is not None else None
+        self.defaults = {s.name: _default_value(s) for s in message.signals}
+        self.next_counter = 0
+
+
+def _default_value(signal) -> float:
+    lo = signal.minimum if signal.minimum is not None else float("-inf")
+    hi = signal.maximum if signal.maximum is not None else float("inf")
+    return min(max(0.0, lo), hi)
+
+
+class FrameEncoder:
+    """Encode messages of ``database`` by name with counter and CRC.
+
+    ``protection`` maps message names to :class:`ProtectionSpec`; messages not
+    in it take the protection the database's attributes declare (E2EProfile /
+    E2EDataID in dbc/stabmon.dbc), else none.
+    """
+
+    def __init__(self, database: Database | CanDatabase, protection: Mapping[str, ProtectionSpec] | None = None):
+        self.database = database if isinstance(database, CanDatabase) else CanDatabase([("<database>", database)])
+        self._protection = dict(protection or {})
+        self._entries: dict[str, _Entry] = {}
+
+    @classmethod
+    def from_config(cls, cfg: "StabmonConfig", mapping: ResolvedMapping | None = None, *, outputs: bool = False) -> "FrameEncoder":
+        """Encoder for the config's input databases (the simulator's side), or
+        with ``outputs=True`` for its output database (the monitor's side), with
+        the protection the config's mapping sets."""
+        m = mapping if mapping is not None else resolve_mapping(cfg)
+        specs = m.outputs if outputs else m.messages
+        return cls(m.output_database if outputs else m.database, {n: s.protection for n, s in specs.items()})
+
+    def _entry(self, name: str) -> _Entry:
+        entry = self._entries.get(name)
+        if entry is None:
+            message = self.database.message(name)
+            if message is None:
+                raise DatabaseError(f"{', '.join(self.database.files)}: no message {name!r} to encode")
+            prot = self._protection.get(name)
+            if prot is None:
+                problems: list = []
+                prot = protection_for(message, None, SupervisionDefaults(), name, problems)
+            entry = _Entry(message, prot)
+            self._entries[name] = entry
+        return entry
+
+    def message(self, name: str) -> Message:
+        return self._entry(name).message
+
+    def protection(self, name: str) -> ProtectionSpec:
+        return self._entry(name).protection
+
+    def encode(self, name: str, values: Mapping[str, Any] | None = None, *, counter: int | None = None,
+               timestamp: float = 0.0, strict: bool = True, corrupt_crc: bool = False) -> can.Message:
+        """Frame of message ``name`` from physical ``values`` (database units;
+        choice names allowed). ``counter`` overrides the alive counter (else it
+        advances by one per call); ``strict=False`` lets values outside the
+        database range through (saturated to the field); ``corrupt_crc`` writes
+        a wrong CRC (fault injection)."""
+        entry = self._entry(name)
+        message = entry.message
+        prot = entry.protection
+        full = dict(entry.defaults)
+        if values:
+            unknown = [k for k in values if k not in full]
+            if unknown:
+                raise DatabaseError(f"message {name} has no signal {unknown[0]!r}; expected one of: {', '.join(full)}")
+            full.update(values)
+        if strict:
+            data = bytearray(message.encode(full, scaling=True, strict=True))
+        else:
+            data = bytearray(self._encode_saturated(message, full))
+        n = len(data)
+        if entry.counter is not None:
+            c = entry.next_counter if counter is None else int(counter)
+            entry.next_counter = (c + 1) % prot.modulus
+            le = int.from_bytes(data, "little")
+            be = int.from_bytes(data, "big")
+            le, be = entry.counter.insert(le, be, c)
+            data = bytearray(be.to_bytes(n, "big") if entry.counter.big_endian else le.to_bytes(n, "little"))
+        if prot.crc_byte is not None and prot.data_id is not None:
+            crc = e2e_p01_crc(prot.data_id, data, prot.crc_byte)
+            data[prot.crc_byte] = crc ^ 0xFF if corrupt_crc else crc
+        return can.Message(arbitration_id=message.frame_id, is_extended_id=bool(message.is_extended_frame),
+                           data=bytes(data), dlc=n, timestamp=timestamp)
+
+    @staticmethod
+    def _encode_saturated(message: Message, values: Mapping[str, Any]) -> bytes:
+        """Encode without range checks: each value is saturated to its field."""
+        raw = {}
+        for sig in message.signals:
+            v = values[sig.name]
+            if isinstance(v, str):
+                v = sig.choice_to_number(v) * sig.scale + sig.offset if sig.choices else 0
+            r = round((float(v) - sig.offset) / sig.scale)
+            lo, hi = (-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1) if sig.is_signed else (0, (1 << sig.length) - 1)
+            raw[sig.name] = int(min(max(r, lo), hi))
+        return message.encode(raw, scaling=False, strict=False)
