@@ -11,6 +11,7 @@ load Fz [N] and road friction mu [-] given.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -42,3 +43,56 @@ class TireModel(ABC):
         """Inverse: the slip ratio s [-] on the stable (pre-peak) branch that
         gives longitudinal force fx [N]; fx beyond the peak returns the slip at
         the peak (sign kept)."""
+
+    def slip_stiffness(self, fz: ArrayLike, mu: ArrayLike = 1.0) -> np.ndarray:
+        """dFx/ds at s = 0, alpha = 0 [N] (central difference, h = 1e-6)."""
+        h = 1e-6
+        return (self.fx_pure(h, fz, mu) - self.fx_pure(-h, fz, mu)) / (2 * h)
+
+    def cornering_stiffness(self, fz: ArrayLike, mu: ArrayLike = 1.0) -> np.ndarray:
+        """-dFy/dalpha at alpha = 0, s = 0 [N/rad] (positive number; central
+        difference, h = 1e-6 rad)."""
+        h = 1e-6
+        return -(self.fy_pure(h, fz, mu) - self.fy_pure(-h, fz, mu)) / (2 * h)
+
+
+class KernelTireModel(TireModel):
+    """A tire model whose physics is one numba-compiled scalar kernel
+    ``kernel(s, alpha, fz, mu, p) -> (fx, fy)`` with a float64 parameter
+    vector ``p = kernel_params()``. Compiled code (e.g. a vehicle integrator
+    under ``numba.njit``) may call ``kernel`` directly; :meth:`forces` runs the
+    same kernel through a numpy gufunc (``gufunc(s, alpha, fz, mu, p)``), so
+    array and compiled paths share one source of truth."""
+
+    #: scalar njit kernel (s, alpha, fz, mu, p) -> (fx, fy), set by subclasses
+    kernel: Callable
+    #: numba gufunc "(),(),(),(),(n)->(),()" running ``kernel``, set by subclasses
+    gufunc: Callable
+
+    @abstractmethod
+    def kernel_params(self) -> np.ndarray:
+        """The float64 parameter vector the kernel takes (read-only copy)."""
+
+    def forces(self, s: ArrayLike, alpha: ArrayLike, fz: ArrayLike, mu: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        fx, fy = type(self).gufunc(
+            np.asarray(s, dtype=float),
+            np.asarray(alpha, dtype=float),
+            np.asarray(fz, dtype=float),
+            np.asarray(mu, dtype=float),
+            self._params,
+        )
+        return np.asarray(fx), np.asarray(fy)
+
+    @property
+    def _params(self) -> np.ndarray:
+        p = self.__dict__.get("_params_cache")
+        if p is None:
+            p = np.ascontiguousarray(self.kernel_params(), dtype=np.float64)
+            p.setflags(write=False)
+            self.__dict__["_params_cache"] = p
+        return p
+
+    def slip_for_fx(self, fx: ArrayLike, fz: ArrayLike, mu: ArrayLike, alpha: ArrayLike = 0.0) -> np.ndarray:
+        from monitor.tires.inverse import slip_for_fx
+
+        return slip_for_fx(self, fx, fz, mu, alpha)

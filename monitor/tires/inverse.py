@@ -1,0 +1,90 @@
+"""Inverse of the longitudinal characteristic: slip ratio for a given Fx.
+
+Used by the analysis (design 02-models.md 2.3: "invert Fx -> s first").
+Vectorized over all samples at once: every step is one call of the model's
+``forces`` on the whole array, no Python loop over samples.
+
+Method (for each sample, at its alpha, Fz, mu):
+1. sample Fx(s) on a fixed grid in [-1, 1] (geometric spacing, dense near 0);
+   the grid's arg-max / arg-min bracket the traction and braking peaks;
+2. refine both peaks by golden-section search inside their bracket;
+3. the stable branch is [s_peak-, s_peak+], on which Fx increases; solve
+   Fx(s) = fx there by bisection (the bracket always holds a sign change).
+   fx beyond a peak returns that peak's slip.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+_GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
+
+
+def _slip_grid(n_half: int = 40) -> np.ndarray:
+    """Symmetric slip grid in [-1, 1] with 0 and geometric spacing 1e-4..1."""
+    pos = np.geomspace(1e-4, 1.0, n_half)
+    return np.concatenate([-pos[::-1], [0.0], pos])
+
+
+def _golden_max(f, lo: np.ndarray, hi: np.ndarray, iterations: int) -> np.ndarray:
+    """Arg-max of a unimodal f on [lo, hi] per element (golden section)."""
+    a, b = lo.copy(), hi.copy()
+    c = b - _GOLDEN * (b - a)
+    d = a + _GOLDEN * (b - a)
+    fc, fd = f(c), f(d)
+    for _ in range(iterations):
+        left = fc >= fd  # maximum in [a, d]
+        b = np.where(left, d, b)
+        a = np.where(left, a, c)
+        new_c = b - _GOLDEN * (b - a)
+        new_d = a + _GOLDEN * (b - a)
+        c_next = np.where(left, new_c, d)
+        d_next = np.where(left, c, new_d)
+        # one new evaluation per element: at new_c (left) or new_d (right)
+        x_new = np.where(left, new_c, new_d)
+        f_new = f(x_new)
+        fc_next = np.where(left, f_new, fd)
+        fd_next = np.where(left, fc, f_new)
+        c, d, fc, fd = c_next, d_next, fc_next, fd_next
+    return np.where(fc >= fd, c, d)
+
+
+def peak_slips(model, fz: ArrayLike, mu: ArrayLike, alpha: ArrayLike = 0.0, iterations: int = 40) -> tuple[np.ndarray, np.ndarray]:
+    """(s_peak_braking, s_peak_traction) [-]: slip ratios of the most negative
+    and most positive Fx in [-1, 1] at the given alpha [rad], fz [N], mu [-]."""
+    fz, mu, alpha = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (fz, mu, alpha)))
+    grid = _slip_grid()
+    ex = (...,) + (None,)
+    fx_grid = model.forces(grid, alpha[ex], fz[ex], mu[ex])[0]
+    n = grid.size
+    i_max = np.argmax(fx_grid, axis=-1)
+    i_min = np.argmin(fx_grid, axis=-1)
+
+    def bracket(i):
+        return grid[np.clip(i - 1, 0, n - 1)], grid[np.clip(i + 1, 0, n - 1)]
+
+    lo_p, hi_p = bracket(i_max)
+    lo_m, hi_m = bracket(i_min)
+    s_plus = _golden_max(lambda s: model.forces(s, alpha, fz, mu)[0], lo_p, hi_p, iterations)
+    s_minus = _golden_max(lambda s: -model.forces(s, alpha, fz, mu)[0], lo_m, hi_m, iterations)
+    return s_minus, s_plus
+
+
+def slip_for_fx(model, fx: ArrayLike, fz: ArrayLike, mu: ArrayLike, alpha: ArrayLike = 0.0, iterations: int = 52) -> np.ndarray:
+    """Slip ratio s [-] on the stable branch giving longitudinal force fx [N]
+    at slip angle alpha [rad], load fz [N], friction mu [-] (module doc)."""
+    fx, fz, mu, alpha = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (fx, fz, mu, alpha)))
+    s_minus, s_plus = peak_slips(model, fz, mu, alpha)
+    f_minus = model.forces(s_minus, alpha, fz, mu)[0]
+    f_plus = model.forces(s_plus, alpha, fz, mu)[0]
+    lo, hi = s_minus.copy(), s_plus.copy()
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        below = model.forces(mid, alpha, fz, mu)[0] < fx
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+    s = 0.5 * (lo + hi)
+    s = np.where(fx >= f_plus, s_plus, s)
+    s = np.where(fx <= f_minus, s_minus, s)
+    return s

@@ -1,0 +1,65 @@
+"""Linear tire model (seed 2.2.1, eq. 2.2; design 02-models.md 2.2 item 1).
+
+    Fx = Cx(Fz) s,   Fy = -Cy(Fz) alpha
+
+with stiffnesses proportional to load, Cx(Fz) = cx Fz, Cy(Fz) = cy Fz
+(cx = Cx0 / Fz0 [-], cy = Cy0 / Fz0 [1/rad] from the stiffness at a nominal
+load), so at the nominal load they are the configured stiffnesses. No
+saturation and no friction dependence: only valid for small slip.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import guvectorize, njit
+from numpy.typing import ArrayLike
+
+from monitor.tires.base import KernelTireModel
+
+
+@njit(cache=True)
+def linear_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -> tuple[float, float]:
+    """(Fx, Fy) [N] = (cx Fz s, -cy Fz alpha); p = (cx [-], cy [1/rad]); mu unused."""
+    if not fz > 0.0:
+        return 0.0, 0.0
+    return p[0] * fz * s, -p[1] * fz * alpha
+
+
+@guvectorize(
+    ["void(float64, float64, float64, float64, float64[:], float64[:], float64[:])"],
+    "(),(),(),(),(n)->(),()",
+    cache=True,
+)
+def linear_forces_gufunc(s, alpha, fz, mu, p, fx, fy):  # pragma: no cover - compiled
+    """numpy gufunc running :func:`linear_forces` element-wise."""
+    fx[0], fy[0] = linear_forces(s, alpha, fz, mu, p)
+
+
+@dataclass(frozen=True, eq=False)
+class LinearTire(KernelTireModel):
+    """Linear model with slip stiffness per load cx [-] and cornering stiffness
+    per load cy [1/rad] (Cx = cx Fz [N], Cy = cy Fz [N/rad])."""
+
+    slip_stiffness_per_load: float
+    cornering_stiffness_per_load: float
+    name = "linear"
+
+    kernel = staticmethod(linear_forces)
+    gufunc = staticmethod(linear_forces_gufunc)
+
+    @classmethod
+    def from_stiffness(cls, slip_stiffness_n: float, cornering_stiffness_npr: float, nominal_load_n: float) -> "LinearTire":
+        """From Cx [N] and Cy [N/rad] at the nominal load Fz0 [N]."""
+        return cls(slip_stiffness_n / nominal_load_n, cornering_stiffness_npr / nominal_load_n)
+
+    def kernel_params(self) -> np.ndarray:
+        return np.array([self.slip_stiffness_per_load, self.cornering_stiffness_per_load], dtype=np.float64)
+
+    def slip_for_fx(self, fx: ArrayLike, fz: ArrayLike, mu: ArrayLike, alpha: ArrayLike = 0.0) -> np.ndarray:
+        """s = Fx / (cx Fz), limited to [-1, 1] (closed form)."""
+        fx, fz, mu, alpha = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (fx, fz, mu, alpha)))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = fx / (self.slip_stiffness_per_load * fz)
+        return np.clip(np.where(fz > 0, s, 0.0), -1.0, 1.0)
