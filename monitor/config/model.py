@@ -16,6 +16,7 @@ monitors       monitor.monitors.config.MonitorsConfig
 activation     monitor.activation.config.ActivationConfig
 table          monitor.regions.config.TableConfig
 logging        LoggingConfig (below)
+service        monitor.service.config.ServiceConfig
 =============  ==============================================
 
 ``load_config`` (monitor.config.loader) builds it from YAML; ``StabmonConfig()``
@@ -33,6 +34,7 @@ from monitor.config.schema import field
 from monitor.estimation.config import EstimatorConfig
 from monitor.monitors.config import MonitorsConfig
 from monitor.regions.config import TableConfig
+from monitor.service.config import ServiceConfig
 from monitor.tires.config import TireConfig
 from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
 
@@ -65,4 +67,5 @@ class StabmonConfig:
     activation: ActivationConfig = field(default_factory=ActivationConfig)
     table: TableConfig = field(default_factory=TableConfig)
     logging: LoggingConfig = field(default_factory=LoggingConfig)
+    service: ServiceConfig = field(default_factory=ServiceConfig)
     source: str | None = field(default=None, init=False, compare=False, metadata={"doc": "config file this was loaded from"})
