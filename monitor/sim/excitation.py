@@ -1,0 +1,113 @@
+"""The friction estimator's excitation controller as the simulated car runs
+it: requests an excitation on the bus, applies it (ramp to T, hold, ramp
+off) and, when gated by the monitor, applies it only while the monitor's
+command says ACTIVATE and ramps it off at once on anything else.
+
+Open loop (``gated=False``): a recording in which the excitation happens
+whatever the monitor says: the request and the application start together.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from monitor.sim.manoeuvres import ExcitationSchedule
+
+__all__ = ["MonitorVerdict", "ExcitationPhase", "ExcitationOutput", "ExcitationController"]
+
+
+class MonitorVerdict(enum.IntEnum):
+    """The monitor's Command signal (dbc/stabmon.dbc, MonitorCommand)."""
+
+    INHIBIT = 0
+    ACTIVATE = 1
+    ABORT = 2
+
+
+class ExcitationPhase(enum.Enum):
+    IDLE = "idle"  #: before the request
+    REQUESTING = "requesting"  #: request on the bus, waiting for ACTIVATE
+    APPLYING = "applying"  #: following the planned trapezoid
+    ABORTING = "aborting"  #: ramping off after ABORT / lost permission
+    DONE = "done"  #: finished (or withdrawn), never again in this run
+
+
+@dataclass(frozen=True)
+class ExcitationOutput:
+    """What the excitation controller does and says this control period."""
+
+    request: bool  #: ExcitationRequested on the bus
+    active: bool  #: ExcitationActive: torque is being applied
+    requested_torque: float  #: requested T [Nm] (the plan's full T while requesting)
+    bias: float  #: requested b_f [-]
+    applied_torque: float  #: T applied now [Nm] (before the actuator lags)
+    front_torque: float  #: +b_f T applied [Nm]
+    rear_torque: float  #: -(1 - b_f) T applied [Nm]
+    phase: ExcitationPhase
+
+
+class ExcitationController:
+    """State machine IDLE -> REQUESTING -> APPLYING -> DONE (or ABORTING ->
+    DONE). ``update`` is called once per control period."""
+
+    def __init__(self, schedule: ExcitationSchedule | None, gated: bool, command_timeout_s: float = 0.03):
+        self.schedule = schedule
+        self.gated = gated
+        self.command_timeout = command_timeout_s
+        self.phase = ExcitationPhase.IDLE if schedule is not None and schedule.torque_nm > 0 else ExcitationPhase.DONE
+        self.level_nm = 0.0
+        self.t_request: float | None = None
+        self.t_apply: float | None = None
+        self.t_end: float | None = None
+        self.t_abort: float | None = None
+        self.abort_cause: str | None = None
+
+    def update(self, t: float, dt: float, verdict: MonitorVerdict | None, verdict_age_s: float = 0.0) -> ExcitationOutput:
+        """Advance to time t [s] (end of the period of length dt [s]) given the
+        latest monitor verdict and its age [s] (None: none received)."""
+        sch = self.schedule
+        permitted = (not self.gated) or (verdict is MonitorVerdict.ACTIVATE and verdict_age_s <= self.command_timeout)
+        ph = self.phase
+        if ph is ExcitationPhase.IDLE and t >= sch.start_s:
+            self.t_request = t
+            ph = ExcitationPhase.REQUESTING
+        if ph is ExcitationPhase.REQUESTING:
+            if permitted:
+                self.t_apply = t - dt  # the ramp starts at the period's beginning
+                ph = ExcitationPhase.APPLYING
+            elif t - self.t_request > sch.wait_s:
+                ph = ExcitationPhase.DONE
+                self.t_end = t
+                self.abort_cause = "no ACTIVATE within the wait time"
+        if ph is ExcitationPhase.APPLYING:
+            if not permitted:
+                ph = ExcitationPhase.ABORTING
+                self.t_abort = t
+                self.abort_cause = verdict.name if verdict is not None else "no monitor command"
+            else:
+                self.level_nm = sch.level(t - self.t_apply) * sch.torque_nm
+                if t - self.t_apply >= sch.duration_s:
+                    self.level_nm = 0.0
+                    ph = ExcitationPhase.DONE
+                    self.t_end = t
+        if ph is ExcitationPhase.ABORTING:
+            self.level_nm = max(self.level_nm - sch.torque_nm * dt / sch.abort_ramp_s, 0.0)
+            if self.level_nm <= 0.0:
+                ph = ExcitationPhase.DONE
+                self.t_end = t
+        self.phase = ph
+
+        bias = sch.bias if sch is not None else 0.5
+        request = ph in (ExcitationPhase.REQUESTING, ExcitationPhase.APPLYING)
+        level = self.level_nm
+        return ExcitationOutput(
+            request=request,
+            active=level > 0.0,
+            requested_torque=sch.torque_nm if request else 0.0,
+            bias=bias,
+            applied_torque=level,
+            front_torque=bias * level,
+            rear_torque=-(1.0 - bias) * level,
+            phase=ph,
+        )
