@@ -77,11 +77,12 @@ class MessageConfig:
     take the database's attributes (GenMsgCycleTime, E2EDataID) or the
     mapping defaults."""
 
-    protection: ProtectionKind = field(default="none", metadata={"doc": "none | counter (alive counter only) | e2e_p01 (AUTOSAR E2E Profile 1: CRC8 0x1D + data ID + counter)"})
+    protection: ProtectionKind | None = field(default=None, metadata={"doc": "none | counter (alive counter only) | e2e_p01 (AUTOSAR E2E Profile 1: CRC8 0x1D + data ID + counter); null = what the database attributes declare (E2EProfile), else none"})
     counter_signal: str | None = field(default=None, metadata={"doc": "alive-counter signal"})
     crc_signal: str | None = field(default=None, metadata={"doc": "CRC signal (8 bits, byte aligned)"})
     data_id: int | None = field(default=None, metadata={"min": 0, "max": 0xFFFF, "doc": "E2E data ID; null = the database attribute E2EDataID"})
     counter_modulus: int | None = field(default=None, metadata={"min": 2, "max": 256, "doc": "counter wraps at this value; null = 15 for e2e_p01, 2^bits otherwise"})
+    frame_id: int | None = field(default=None, metadata={"min": 0, "max": 0x1FFFFFFF, "doc": "CAN ID to use instead of the database's (e.g. the stabmon messages on a car whose bus already uses their IDs)"})
     period_s: float | None = field(default=None, metadata={"gt": 0, "unit": "s", "doc": "cycle time; null = database GenMsgCycleTime"})
     timeout_s: float | None = field(default=None, metadata={"gt": 0, "unit": "s", "doc": "timeout; null = timeout_periods x period"})
     timeout_periods: float | None = field(default=None, metadata={"gt": 1.0, "unit": "periods"})
@@ -93,6 +94,8 @@ class MessageConfig:
     check_range: bool | None = field(default=None)
 
     def validate(self) -> None:
+        if self.protection is None and (self.counter_signal or self.crc_signal or self.data_id is not None):
+            raise ValueError("counter_signal/crc_signal/data_id need protection: counter or e2e_p01")
         if self.protection == "none" and (self.counter_signal or self.crc_signal):
             raise ValueError("protection 'none' takes no counter_signal/crc_signal")
         if self.protection in ("counter", "e2e_p01") and not self.counter_signal:

@@ -136,7 +136,7 @@ class SignalDecoder:
         self._by_name: dict[str, _Plan] = {}
         for name, spec in mapping.messages.items():
             plan = _Plan(spec)
-            self._plans[spec.message.frame_id] = plan
+            self._plans[spec.frame_id] = plan
             self._by_name[name] = plan
         self._fields: dict[str, _Field] = {}
         for name, sspec in mapping.signals.items():

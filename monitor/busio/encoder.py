@@ -54,9 +54,11 @@ class FrameEncoder:
     E2EDataID in dbc/stabmon.dbc), else none.
     """
 
-    def __init__(self, database: Database | CanDatabase, protection: Mapping[str, ProtectionSpec] | None = None):
+    def __init__(self, database: Database | CanDatabase, protection: Mapping[str, ProtectionSpec] | None = None,
+                 frame_ids: Mapping[str, int] | None = None):
         self.database = database if isinstance(database, CanDatabase) else CanDatabase([("<database>", database)])
         self._protection = dict(protection or {})
+        self._frame_ids = dict(frame_ids or {})
         self._entries: dict[str, _Entry] = {}
 
     @classmethod
@@ -66,7 +68,8 @@ class FrameEncoder:
         the protection the config's mapping sets."""
         m = mapping if mapping is not None else resolve_mapping(cfg)
         specs = m.outputs if outputs else m.messages
-        return cls(m.output_database if outputs else m.database, {n: s.protection for n, s in specs.items()})
+        return cls(m.output_database if outputs else m.database, {n: s.protection for n, s in specs.items()},
+                   {n: s.frame_id for n, s in specs.items()})
 
     def _entry(self, name: str) -> _Entry:
         entry = self._entries.get(name)
@@ -119,7 +122,7 @@ class FrameEncoder:
         if prot.crc_byte is not None and prot.data_id is not None:
             crc = e2e_p01_crc(prot.data_id, data, prot.crc_byte)
             data[prot.crc_byte] = crc ^ 0xFF if corrupt_crc else crc
-        return can.Message(arbitration_id=message.frame_id, is_extended_id=bool(message.is_extended_frame),
+        return can.Message(arbitration_id=self._frame_ids.get(name, message.frame_id), is_extended_id=bool(message.is_extended_frame),
                            data=bytes(data), dlc=n, timestamp=timestamp)
 
     @staticmethod

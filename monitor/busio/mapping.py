@@ -87,6 +87,7 @@ class MessageSpec:
     name: str
     message: Message
     file: str
+    frame_id: int  #: the database's ID unless the config overrides it
     period_s: float | None
     timeout_s: float | None
     protection: ProtectionSpec
@@ -95,10 +96,6 @@ class MessageSpec:
     good_frames_to_recover: int
     check_length: bool
     check_range: bool
-
-    @property
-    def frame_id(self) -> int:
-        return self.message.frame_id
 
 
 @dataclass(frozen=True)
@@ -152,14 +149,16 @@ def protection_for(message: Message, entry: MessageConfig | None, defaults: Supe
     (E2EProfile / E2EDataID, counter/CRC signals named *_Counter / *_CRC)."""
     db_profile, db_data_id = e2e_attributes(message)
     names = [s.name for s in message.signals]
-    if entry is None:
+    if entry is None or entry.protection is None:
         if db_profile not in ("P01", "COUNTER"):
             return NO_PROTECTION
         counter = next((n for n in names if n.lower().endswith("counter")), None)
         crc = next((n for n in names if n.lower().endswith("crc")), None)
         kind = "e2e_p01" if db_profile == "P01" else "counter"
         entry = MessageConfig(protection=kind, counter_signal=counter, crc_signal=crc if kind == "e2e_p01" else None,
-                              data_id=db_data_id if kind == "e2e_p01" else None)
+                              data_id=db_data_id if kind == "e2e_p01" else None,
+                              counter_modulus=entry.counter_modulus if entry else None,
+                              max_counter_delta=entry.max_counter_delta if entry else None)
         if counter is None or (kind == "e2e_p01" and crc is None):
             problems.append((path, f"database says {db_profile} protection but has no *_Counter/*_CRC signal; configure mapping.messages.{message.name}"))
             return NO_PROTECTION
@@ -213,8 +212,11 @@ def _message_spec(name: str, message: Message, file: str, entry: MessageConfig |
     to_invalid = _pick(entry.failures_to_invalid if entry else None, defaults.failures_to_invalid)
     if to_invalid > window:
         problems.append((f"{path}.failures_to_invalid", f"expected at most failure_window ({window}), got {to_invalid}"))
+    frame_id = entry.frame_id if entry and entry.frame_id is not None else message.frame_id
+    if not message.is_extended_frame and frame_id > 0x7FF:
+        problems.append((f"{path}.frame_id", f"expected an 11-bit ID (<= 0x7FF) for the standard frame {name}, got 0x{frame_id:X}"))
     return MessageSpec(
-        name=name, message=message, file=file, period_s=period, timeout_s=timeout, protection=protection,
+        name=name, message=message, file=file, frame_id=frame_id, period_s=period, timeout_s=timeout, protection=protection,
         failure_window=window, failures_to_invalid=to_invalid,
         good_frames_to_recover=_pick(entry.good_frames_to_recover if entry else None, defaults.good_frames_to_recover),
         check_length=_pick(entry.check_length if entry else None, defaults.check_length),
@@ -269,10 +271,18 @@ def resolve_mapping(cfg: "StabmonConfig", database: CanDatabase | None = None,
                                         mapping.defaults, f"mapping.messages.{mname}", problems, need_period=True)
     by_id: dict[tuple[int, bool], str] = {}
     for mname, spec in messages.items():
-        key = (spec.message.frame_id, spec.message.is_extended_frame)
+        key = (spec.frame_id, bool(spec.message.is_extended_frame))
         if key in by_id:
             problems.append((f"mapping.messages.{mname}", f"frame ID 0x{key[0]:X} is also used by mapped message {by_id[key]}; expected distinct IDs"))
         by_id[key] = mname
+    db_ids: dict[tuple[int, bool], str] = {}
+    for m in database.messages:
+        db_ids.setdefault((m.frame_id, bool(m.is_extended_frame)), m.name)
+    for mname, spec in messages.items():
+        key = (spec.frame_id, bool(spec.message.is_extended_frame))
+        other = db_ids.get(key)
+        if spec.frame_id != spec.message.frame_id and other is not None and other != mname:
+            problems.append((f"mapping.messages.{mname}.frame_id", f"0x{key[0]:X} is used by {other} in the database; expected a free ID"))
 
     signals: dict[str, SignalSpec] = {}
     radius = cfg.vehicle.wheel_radius_m
@@ -342,8 +352,13 @@ def resolve_mapping(cfg: "StabmonConfig", database: CanDatabase | None = None,
             missing = [s for s in COMMAND_SIGNALS if s not in {x.name for x in msg.signals}]
             if missing:
                 problems.append((path, f"output message {oname} lacks the signals {', '.join(missing)}"))
-        outputs[oname] = _message_spec(oname, msg, output_database.file_of(oname), mapping.messages.get(oname),
-                                       mapping.defaults, f"mapping.messages.{oname}", problems, need_period=False)
+        ospec = _message_spec(oname, msg, output_database.file_of(oname), mapping.messages.get(oname),
+                              mapping.defaults, f"mapping.messages.{oname}", problems, need_period=False)
+        outputs[oname] = ospec
+        key = (ospec.frame_id, bool(msg.is_extended_frame))
+        clash = by_id.get(key) or (db_ids.get(key) if db_ids.get(key) != oname else None)
+        if clash:
+            problems.append((f"mapping.messages.{oname}", f"output frame ID 0x{key[0]:X} is also used by {clash} on the input bus; expected a free ID (set mapping.messages.{oname}.frame_id)"))
     if problems:
         raise MappingError(cfg.source, f"mapping does not match the database ({', '.join(database.files)})", problems)
     return ResolvedMapping(database, output_database, messages, signals, derived, outputs,

@@ -137,9 +137,30 @@ def _with_line(exc: ConfigError, file: str, index: dict[str, int]) -> ConfigErro
     return ConfigError(f"{file}:{line}: {rest}")
 
 
+PACKAGE_PREFIX = "pkg:"
+
+
+def _package_path(path: str) -> str:
+    """``pkg:<package>/<file>``: a file shipped inside an installed Python
+    package (e.g. pkg:opendbc/dbc/hyundai_2015_ccan.dbc)."""
+    import importlib.util
+
+    spec_text = path[len(PACKAGE_PREFIX):].lstrip("/")
+    package, _, rest = spec_text.partition("/")
+    try:
+        spec = importlib.util.find_spec(package) if package else None
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None or not spec.submodule_search_locations:
+        raise ConfigError(f"{path}: Python package {package!r} is not installed; expected pkg:<installed package>/<file> (pip install {package})")
+    return str(Path(list(spec.submodule_search_locations)[0]) / rest)
+
+
 def _resolve(path: str | None, base: Path) -> str | None:
     if path is None:
         return None
+    if path.startswith(PACKAGE_PREFIX):
+        return _package_path(path)
     p = Path(os.path.expanduser(path))
     return str(p if p.is_absolute() else (base / p).resolve())
 
@@ -177,7 +198,10 @@ def _load(path: str | os.PathLike, check_database: bool):
         cfg = build(StabmonConfig, data, file=file)
     except ConfigError as exc:
         raise _with_line(exc, file, index) from None
-    cfg = _resolve_paths(cfg, Path(file).resolve().parent)
+    try:
+        cfg = _resolve_paths(cfg, Path(file).resolve().parent)
+    except ConfigError as exc:
+        raise ConfigError(f"{file}: {exc}") from None
     object.__setattr__(cfg, "source", str(Path(file).resolve()))
     mapping = None
     if check_database:
