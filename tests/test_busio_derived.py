@@ -1,0 +1,44 @@
+"""Derived canonical signals: T and b_f from front and rear torque requests."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from monitor.busio.config import DerivedSignalConfig
+from monitor.busio.decoder import SignalDecoder
+from monitor.busio.derived import excitation_front_bias, excitation_torque
+from monitor.busio.mapping import resolve_mapping
+from monitor.busio.signals import SignalStatus
+
+
+@pytest.mark.parametrize("T, bf", [(400.0, 0.5), (1200.0, 0.3), (600.0, 0.7), (200.0, 1.0)])
+def test_t_and_bias_inverse_of_axle_split(T, bf):
+    front, rear = bf * T, -(1.0 - bf) * T  # 03-stability-regions.md
+    assert excitation_torque(front, rear) == pytest.approx(T)
+    assert excitation_front_bias(front, rear) == pytest.approx(bf)
+
+
+def test_zero_torque_bias_is_force_neutral():
+    assert excitation_front_bias(0.0, 0.0) == 0.5
+
+
+def test_decoder_derives_t_and_bias(default_config, car_encoder):
+    mapping_cfg = default_config.mapping
+    signals = {k: v for k, v in mapping_cfg.signals.items() if k not in ("requested_torque", "requested_bias")}
+    derived = {
+        "requested_torque": DerivedSignalConfig("excitation_torque", ("requested_front_torque", "requested_rear_torque")),
+        "requested_bias": DerivedSignalConfig("excitation_front_bias", ("requested_front_torque", "requested_rear_torque")),
+    }
+    cfg = dataclasses.replace(default_config, mapping=dataclasses.replace(mapping_cfg, signals=signals, derived=derived))
+    object.__setattr__(cfg, "source", default_config.source)
+    dec = SignalDecoder(resolve_mapping(cfg))
+    dec.feed(car_encoder.encode("ExcitationRequest", {"RequestedFrontTorque": 240, "RequestedRearTorque": -560}, timestamp=1.0))
+    snap = dec.snapshot(1.0)
+    assert snap["requested_torque"].value == pytest.approx(800.0)
+    assert snap["requested_bias"].value == pytest.approx(0.3)
+    assert snap["requested_bias"].status is SignalStatus.OK
+    assert snap["requested_torque"].timestamp == 1.0
+    # inputs stale -> derived stale
+    assert dec.snapshot(1.1)["requested_torque"].status is SignalStatus.TIMEOUT
