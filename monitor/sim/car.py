@@ -23,7 +23,8 @@ import numpy as np
 from monitor.sim import plant_kernel as K
 from monitor.sim.can_output import CarFrameSource, MonitorCommandReader
 from monitor.sim.driver import Driver, DriverParams
-from monitor.sim.excitation import ExcitationController, ExcitationOutput, MonitorVerdict
+from monitor.busio.outputs import Command
+from monitor.sim.excitation import ExcitationController, ExcitationOutput
 from monitor.sim.loss_of_control import LossOfControl, LossOfControlCriteria, LossOfControlDetector
 from monitor.sim.manoeuvres import CirclePath, Manoeuvre
 from monitor.sim.plant_params import G, PlantParams
@@ -86,14 +87,15 @@ class SimulatedCar:
         self.command_reader = MonitorCommandReader(setup.database)
         self.detector = LossOfControlDetector(v, manoeuvre.mu, setup.criteria)
         self.truth = TruthRecorder()
-        self.verdict: MonitorVerdict | None = None
+        self.verdict: Command | None = None
         self.verdict_time = -math.inf
         self.verdicts_received = 0
+        self.frames_sent = 0  #: frames produced so far
         self.commands_rejected = 0
         self.first_abort_t: float | None = None
         self.last_excitation: ExcitationOutput | None = None
         self._mu = (manoeuvre.mu,) * 4
-        self._last_row: np.ndarray | None = None
+        self.last_record: PlantRecord | None = None  #: the plant's 1 kHz record of the last control period
         self._driver_brake = 0.0
         self._start()
 
@@ -132,7 +134,7 @@ class SimulatedCar:
         self.verdict = verdict
         self.verdict_time = self.time if t is None else t
         self.verdicts_received += 1
-        if verdict is MonitorVerdict.ABORT and self.first_abort_t is None:
+        if verdict is Command.ABORT and self.first_abort_t is None:
             self.first_abort_t = self.verdict_time
 
     @property
@@ -157,12 +159,13 @@ class SimulatedCar:
         x, y, psi = self.plant.pose
         speed = self.plant.vx
         cmd = self.driver.command(t0, x, y, psi, speed)
-        exc = self.excitation.update(t0 + dt, dt, self.verdict, t0 + dt - self.verdict_time)
+        exc = self.excitation.update(t0, dt, self.verdict, t0 - self.verdict_time)
         self.last_excitation = exc
         carrier = float(np.mean(self.plant.state[K.S_W:K.S_W + 2]))
         act = self.powertrain.command(cmd.force_demand, exc.front_torque, exc.rear_torque, carrier, dt)
         rec = self.plant.advance(PlantInputs(cmd.steering_wheel_angle, act.engine_torque, act.total_ratio,
                                              act.brake_torque, self._mu), dt)
+        self.last_record = rec
         delta_mean = 0.5 * (rec.data[-1, K.R_DELTA] + rec.data[-1, K.R_DELTA + 1])
         self.detector.update(rec.t, rec.vx, rec.vy, rec.yaw_rate, delta_mean, dt)
         self._driver_brake = act.driver_brake_torque
@@ -229,6 +232,7 @@ class SimulatedCar:
             stamp = setup.time_origin + t_frame + (self.rng.uniform(0.0, setup.bus_jitter_s) if setup.bus_jitter_s > 0 else 0.0)
             out.append(self.frames.encode(content, sample, stamp))
         out.sort(key=lambda m: m.timestamp)
+        self.frames_sent += len(out)
         return out
 
     # -------------------------------------------------------------- outcome

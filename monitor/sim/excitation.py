@@ -12,17 +12,10 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
+from monitor.busio.outputs import Command
 from monitor.sim.manoeuvres import ExcitationSchedule
 
-__all__ = ["MonitorVerdict", "ExcitationPhase", "ExcitationOutput", "ExcitationController"]
-
-
-class MonitorVerdict(enum.IntEnum):
-    """The monitor's Command signal (dbc/stabmon.dbc, MonitorCommand)."""
-
-    INHIBIT = 0
-    ACTIVATE = 1
-    ABORT = 2
+__all__ = ["ExcitationPhase", "ExcitationOutput", "ExcitationController"]
 
 
 class ExcitationPhase(enum.Enum):
@@ -63,20 +56,21 @@ class ExcitationController:
         self.t_abort: float | None = None
         self.abort_cause: str | None = None
 
-    def update(self, t: float, dt: float, verdict: MonitorVerdict | None, verdict_age_s: float = 0.0) -> ExcitationOutput:
-        """Advance to time t [s] (end of the period of length dt [s]) given the
-        latest monitor verdict and its age [s] (None: none received)."""
+    def update(self, t: float, dt: float, verdict: Command | None, verdict_age_s: float = 0.0) -> ExcitationOutput:
+        """Decide for the control period [t, t + dt] [s] given the latest
+        monitor verdict and its age [s] at t (None: none received yet); the
+        applied torque is the plan's level at the period's end."""
         sch = self.schedule
-        permitted = (not self.gated) or (verdict is MonitorVerdict.ACTIVATE and verdict_age_s <= self.command_timeout)
+        permitted = (not self.gated) or (verdict is Command.ACTIVATE and verdict_age_s <= self.command_timeout)
         ph = self.phase
-        if ph is ExcitationPhase.IDLE and t >= sch.start_s:
+        if ph is ExcitationPhase.IDLE and t >= sch.start_s - 1e-9:
             self.t_request = t
             ph = ExcitationPhase.REQUESTING
         if ph is ExcitationPhase.REQUESTING:
             if permitted:
-                self.t_apply = t - dt  # the ramp starts at the period's beginning
+                self.t_apply = t
                 ph = ExcitationPhase.APPLYING
-            elif t - self.t_request > sch.wait_s:
+            elif t - self.t_request >= sch.wait_s - 1e-9:
                 ph = ExcitationPhase.DONE
                 self.t_end = t
                 self.abort_cause = "no ACTIVATE within the wait time"
@@ -85,17 +79,19 @@ class ExcitationController:
                 ph = ExcitationPhase.ABORTING
                 self.t_abort = t
                 self.abort_cause = verdict.name if verdict is not None else "no monitor command"
+                if verdict is Command.ACTIVATE:
+                    self.abort_cause = "monitor command timed out"
+            elif t + dt - self.t_apply >= sch.duration_s - 1e-9:
+                self.level_nm = 0.0
+                ph = ExcitationPhase.DONE
+                self.t_end = t + dt
             else:
-                self.level_nm = sch.level(t - self.t_apply) * sch.torque_nm
-                if t - self.t_apply >= sch.duration_s:
-                    self.level_nm = 0.0
-                    ph = ExcitationPhase.DONE
-                    self.t_end = t
+                self.level_nm = sch.level(t + dt - self.t_apply) * sch.torque_nm
         if ph is ExcitationPhase.ABORTING:
             self.level_nm = max(self.level_nm - sch.torque_nm * dt / sch.abort_ramp_s, 0.0)
             if self.level_nm <= 0.0:
                 ph = ExcitationPhase.DONE
-                self.t_end = t
+                self.t_end = t + dt
         self.phase = ph
 
         bias = sch.bias if sch is not None else 0.5

@@ -125,128 +125,186 @@ def road_wheel_angles(sw, ratio, wheelbase, track_front, ackermann, out):
     out[3] = 0.0
 
 
+# ---- auxiliary outputs of evaluate() -----------------------------------------
+A_DELTA = 0  # 0..3 road-wheel angles [rad]
+A_FZ = 4  # 4..7 wheel loads [N]
+A_FX = 8  # 8..11 wheel-frame longitudinal forces [N]
+A_FY = 12  # 12..15 wheel-frame lateral forces [N]
+A_S = 16  # 16..19 slip ratios [-]
+A_ALPHA = 20  # 20..23 slip angles [rad]
+A_TNET = 24  # 24..27 net wheel torque without the drive torque [Nm]
+A_JAC = 28  # 28..31 -d(net torque)/dw >= 0 [Nm s/rad]
+A_AX, A_AY, A_RDOT, A_TP = 32, 33, 34, 35
+N_AUX = 36
+
+
 @njit(cache=True)
-def advance(state, n_steps, dt, inp, par, coef, rec):
-    """Integrate ``n_steps`` steps of ``dt`` [s] in place on ``state`` with
-    inputs ``inp`` held; row k of ``rec`` gets the record after step k."""
+def evaluate(state, sw, inp, par, coef, aux):
+    """Forces, accelerations and wheel torques at ``state`` for the
+    steering-wheel angle sw [rad] and inputs ``inp``; fills ``aux``
+    (A_* layout). Pure function of its arguments: the stepper and the
+    continuous right-hand side :func:`derivatives` share it."""
     m = par[P_M]
-    iz = par[P_IZ]
     lf = par[P_LF]
     lr = par[P_LR]
     h = par[P_H]
     tf = par[P_TF]
     tr = par[P_TR]
     re = par[P_RE]
-    jw = par[P_JW]
-    sr = par[P_SR]
-    je = par[P_JE]
-    eta = par[P_ETA]
     g = par[P_G]
     v_stand = par[P_VSTAND]
     frr = par[P_FRR]
     wb = lf + lr
+    ratio = inp[I_RATIO]
+    aux[A_TP] = state[S_TE] * ratio * par[P_ETA] if ratio > 0.0 else 0.0
 
-    xs = np.array((lf, lf, -lr, -lr))
-    ys = np.array((0.5 * tf, -0.5 * tf, 0.5 * tr, -0.5 * tr))
-    fz_static = np.array((0.5 * m * g * lr / wb, 0.5 * m * g * lr / wb, 0.5 * m * g * lf / wb, 0.5 * m * g * lf / wb))
+    road_wheel_angles(sw, par[P_SR], wb, tf, par[P_ACK], aux[A_DELTA:A_DELTA + 4])
+
+    vx = state[S_VX]
+    vy = state[S_VY]
+    r = state[S_R]
+
+    # quasi-static loads from the lagged accelerations
+    fz_f = 0.5 * m * g * lr / wb
+    fz_r = 0.5 * m * g * lf / wb
+    d_long = m * h * state[S_AXF] / wb
+    d_lat_f = par[P_PHI_F] * m * h * state[S_AYF] / tf
+    d_lat_r = (1.0 - par[P_PHI_F]) * m * h * state[S_AYF] / tr
+    aux[A_FZ + 0] = max(fz_f - 0.5 * d_long - d_lat_f, 0.0)
+    aux[A_FZ + 1] = max(fz_f - 0.5 * d_long + d_lat_f, 0.0)
+    aux[A_FZ + 2] = max(fz_r + 0.5 * d_long - d_lat_r, 0.0)
+    aux[A_FZ + 3] = max(fz_r + 0.5 * d_long + d_lat_r, 0.0)
+
+    sum_fx = 0.0
+    sum_fy = 0.0
+    sum_mz = 0.0
+    for i in range(4):
+        xi = lf if i < 2 else -lr
+        half_t = 0.5 * tf if i < 2 else 0.5 * tr
+        yi = half_t if i % 2 == 0 else -half_t
+        vxi = vx - r * yi
+        vyi = vy + r * xi
+        d = aux[A_DELTA + i]
+        c = math.cos(d)
+        s_ = math.sin(d)
+        v_long = vxi * c + vyi * s_
+        v_lat = -vxi * s_ + vyi * c
+        w = state[S_W + i]
+        fz = aux[A_FZ + i]
+        mu = inp[I_MU + i]
+        if math.hypot(v_long, v_lat) < v_stand and abs(w * re) < v_stand:
+            alpha = 0.0
+        else:
+            alpha = math.atan2(v_lat, abs(v_long))
+        kappa = slip_ratio(w * re, v_long, v_stand)
+        fxi, fyi = mf_forces(kappa, alpha, fz, mu, coef[i])
+        aux[A_S + i] = kappa
+        aux[A_ALPHA + i] = alpha
+        aux[A_FX + i] = fxi
+        aux[A_FY + i] = fyi
+        fbx = fxi * c - fyi * s_
+        fby = fxi * s_ + fyi * c
+        sum_fx += fbx
+        sum_fy += fby
+        sum_mz += xi * fby - yi * fbx
+
+        # net wheel torque without the drive torque, and its slope -d/dw (numeric)
+        resist = state[S_TB + i] + frr * fz * re
+        t_net = -re * fxi - resist * _sat(w / _W_EPS)
+        w2 = w + _DW
+        fx2, _fy2 = mf_forces(slip_ratio(w2 * re, v_long, v_stand), alpha, fz, mu, coef[i])
+        t_net2 = -re * fx2 - resist * _sat(w2 / _W_EPS)
+        aux[A_TNET + i] = t_net
+        aux[A_JAC + i] = max(-(t_net2 - t_net) / _DW, 0.0)
+
+    f_drag = 0.5 * par[P_RHO] * par[P_CDA] * vx * abs(vx)
+    aux[A_AX] = (sum_fx - f_drag) / m
+    aux[A_AY] = sum_fy / m
+    aux[A_RDOT] = sum_mz / par[P_IZ]
+
+
+@njit(cache=True)
+def derivatives(state, inp, par, coef):
+    """Continuous-time right-hand side dx/dt of the plant with inputs held
+    and the steering-wheel angle at inp[I_SW1] (for reference solvers such as
+    scipy's Radau); the front wheels solve the open differential's 2x2
+    inertia system M w' = tau exactly."""
+    aux = np.empty(N_AUX)
+    evaluate(state, inp[I_SW1], inp, par, coef, aux)
+    out = np.zeros(N_STATE)
+    vx = state[S_VX]
+    vy = state[S_VY]
+    r = state[S_R]
+    psi = state[S_PSI]
+    out[S_X] = vx * math.cos(psi) - vy * math.sin(psi)
+    out[S_Y] = vx * math.sin(psi) + vy * math.cos(psi)
+    out[S_PSI] = r
+    out[S_VX] = aux[A_AX] + vy * r
+    out[S_VY] = aux[A_AY] - vx * r
+    out[S_R] = aux[A_RDOT]
+    jw = par[P_JW]
+    a = 0.25 * par[P_JE] * inp[I_RATIO] * inp[I_RATIO]
+    b1 = 0.5 * aux[A_TP] + aux[A_TNET + 0]
+    b2 = 0.5 * aux[A_TP] + aux[A_TNET + 1]
+    det = (jw + a) * (jw + a) - a * a
+    out[S_W + 0] = (b1 * (jw + a) - a * b2) / det
+    out[S_W + 1] = ((jw + a) * b2 - a * b1) / det
+    out[S_W + 2] = aux[A_TNET + 2] / jw
+    out[S_W + 3] = aux[A_TNET + 3] / jw
+    out[S_AXF] = (aux[A_AX] - state[S_AXF]) / par[P_TAU_LT]
+    out[S_AYF] = (aux[A_AY] - state[S_AYF]) / par[P_TAU_LT]
+    out[S_TE] = (inp[I_TE_CMD] - state[S_TE]) / par[P_TAU_D]
+    for i in range(4):
+        out[S_TB + i] = (max(inp[I_TB_CMD + i], 0.0) - state[S_TB + i]) / par[P_TAU_B]
+    out[S_T] = 1.0
+    return out
+
+
+@njit(cache=True)
+def advance(state, n_steps, dt, inp, par, coef, rec):
+    """Integrate ``n_steps`` steps of ``dt`` [s] in place on ``state`` with
+    inputs ``inp`` held (steering linear from inp[I_SW0] to inp[I_SW1]);
+    row k of ``rec`` gets the record after step k."""
+    jw = par[P_JW]
+    ratio = inp[I_RATIO]
     k_drive = 1.0 - math.exp(-dt / par[P_TAU_D])
     k_brake = 1.0 - math.exp(-dt / par[P_TAU_B])
     k_lt = 1.0 - math.exp(-dt / par[P_TAU_LT])
-    ratio = inp[I_RATIO]
-    j_carrier = je * ratio * ratio  # reflected engine inertia at the front axle
-
-    delta = np.empty(4)
-    fz = np.empty(4)
-    fx = np.empty(4)
-    fy = np.empty(4)
-    sl = np.empty(4)
-    al = np.empty(4)
-    vl = np.empty(4)
-    f_net = np.empty(4)
-    g_jac = np.empty(4)
+    a = 0.25 * par[P_JE] * ratio * ratio  # quarter of the reflected engine inertia at the front axle
+    aux = np.empty(N_AUX)
+    t0 = state[S_T]
 
     for k in range(n_steps):
         # actuators (exact first-order lag over the step)
         state[S_TE] += k_drive * (inp[I_TE_CMD] - state[S_TE])
         for i in range(4):
             state[S_TB + i] += k_brake * (max(inp[I_TB_CMD + i], 0.0) - state[S_TB + i])
-        tp = state[S_TE] * ratio * eta if ratio > 0.0 else 0.0
 
-        # steering (linear over the block), parallel or Ackermann
-        frac = (k + 1.0) / n_steps
-        sw = inp[I_SW0] + (inp[I_SW1] - inp[I_SW0]) * frac
-        road_wheel_angles(sw, sr, wb, tf, par[P_ACK], delta)
-
+        sw = inp[I_SW0] + (inp[I_SW1] - inp[I_SW0]) * ((k + 1.0) / n_steps)
+        evaluate(state, sw, inp, par, coef, aux)
         vx = state[S_VX]
         vy = state[S_VY]
         r = state[S_R]
+        ax = aux[A_AX]
+        ay = aux[A_AY]
+        tp = aux[A_TP]
 
-        # quasi-static loads from the lagged accelerations
-        d_long = m * h * state[S_AXF] / wb
-        d_lat_f = par[P_PHI_F] * m * h * state[S_AYF] / tf
-        d_lat_r = (1.0 - par[P_PHI_F]) * m * h * state[S_AYF] / tr
-        fz[0] = max(fz_static[0] - 0.5 * d_long - d_lat_f, 0.0)
-        fz[1] = max(fz_static[1] - 0.5 * d_long + d_lat_f, 0.0)
-        fz[2] = max(fz_static[2] + 0.5 * d_long - d_lat_r, 0.0)
-        fz[3] = max(fz_static[3] + 0.5 * d_long + d_lat_r, 0.0)
-
-        sum_fx = 0.0
-        sum_fy = 0.0
-        sum_mz = 0.0
-        for i in range(4):
-            vxi = vx - r * ys[i]
-            vyi = vy + r * xs[i]
-            c = math.cos(delta[i])
-            s_ = math.sin(delta[i])
-            v_long = vxi * c + vyi * s_
-            v_lat = -vxi * s_ + vyi * c
-            vl[i] = v_long
-            w = state[S_W + i]
-            if math.hypot(v_long, v_lat) < v_stand and abs(w * re) < v_stand:
-                alpha = 0.0
-            else:
-                alpha = math.atan2(v_lat, abs(v_long))
-            kappa = slip_ratio(w * re, v_long, v_stand)
-            fxi, fyi = mf_forces(kappa, alpha, fz[i], inp[I_MU + i], coef[i])
-            sl[i] = kappa
-            al[i] = alpha
-            fx[i] = fxi
-            fy[i] = fyi
-            fbx = fxi * c - fyi * s_
-            fby = fxi * s_ + fyi * c
-            sum_fx += fbx
-            sum_fy += fby
-            sum_mz += xs[i] * fby - ys[i] * fbx
-
-            # net wheel torque without the drive torque, and its slope -d/dw
-            f_net[i] = -re * fxi - (state[S_TB + i] + frr * fz[i] * re) * _sat(w / _W_EPS)
-            w2 = w + _DW
-            kappa2 = slip_ratio(w2 * re, v_long, v_stand)
-            fx2, _fy2 = mf_forces(kappa2, alpha, fz[i], inp[I_MU + i], coef[i])
-            f2 = -re * fx2 - (state[S_TB + i] + frr * fz[i] * re) * _sat(w2 / _W_EPS)
-            g_jac[i] = max(-(f2 - f_net[i]) / _DW, 0.0)
-
-        f_drag = 0.5 * par[P_RHO] * par[P_CDA] * vx * abs(vx)
-        ax = (sum_fx - f_drag) / m
-        ay = sum_fy / m
-        rdot = sum_mz / iz
-
-        # wheels: linearly implicit Euler; front pair coupled by the open differential
-        a = 0.25 * j_carrier
-        a11 = jw + dt * g_jac[0] + a
-        a22 = jw + dt * g_jac[1] + a
-        b1 = dt * (0.5 * tp + f_net[0])
-        b2 = dt * (0.5 * tp + f_net[1])
+        # wheels: linearly implicit Euler, (M + dt G) dw = dt tau; the front
+        # pair is coupled by the open differential
+        a11 = jw + dt * aux[A_JAC + 0] + a
+        a22 = jw + dt * aux[A_JAC + 1] + a
+        b1 = dt * (0.5 * tp + aux[A_TNET + 0])
+        b2 = dt * (0.5 * tp + aux[A_TNET + 1])
         det = a11 * a22 - a * a
         state[S_W + 0] += (b1 * a22 - a * b2) / det
         state[S_W + 1] += (a11 * b2 - a * b1) / det
         for i in range(2, 4):
-            state[S_W + i] += dt * f_net[i] / (jw + dt * g_jac[i])
+            state[S_W + i] += dt * aux[A_TNET + i] / (jw + dt * aux[A_JAC + i])
 
         # body: semi-implicit Euler
         state[S_VX] = vx + dt * (ax + vy * r)
         state[S_VY] = vy + dt * (ay - vx * r)
-        state[S_R] = r + dt * rdot
+        state[S_R] = r + dt * aux[A_RDOT]
         psi = state[S_PSI]
         vxn = state[S_VX]
         vyn = state[S_VY]
@@ -257,7 +315,7 @@ def advance(state, n_steps, dt, inp, par, coef, rec):
         state[S_Y] += dt * (vxn * sp + vyn * cp)
         state[S_AXF] += k_lt * (ax - state[S_AXF])
         state[S_AYF] += k_lt * (ay - state[S_AYF])
-        state[S_T] += dt
+        state[S_T] = t0 + (k + 1) * dt
 
         row = rec[k]
         row[R_T] = state[S_T]
@@ -269,18 +327,17 @@ def advance(state, n_steps, dt, inp, par, coef, rec):
         row[R_R] = state[S_R]
         for i in range(4):
             row[R_W + i] = state[S_W + i]
-            row[R_DELTA + i] = delta[i]
-            row[R_FZ + i] = fz[i]
-            row[R_FX + i] = fx[i]
-            row[R_FY + i] = fy[i]
-            row[R_S + i] = sl[i]
-            row[R_ALPHA + i] = al[i]
+            row[R_DELTA + i] = aux[A_DELTA + i]
+            row[R_FZ + i] = aux[A_FZ + i]
+            row[R_FX + i] = aux[A_FX + i]
+            row[R_FY + i] = aux[A_FY + i]
+            row[R_S + i] = aux[A_S + i]
+            row[R_ALPHA + i] = aux[A_ALPHA + i]
             row[R_TB + i] = state[S_TB + i]
         row[R_SW] = sw
         row[R_AX] = ax
         row[R_AY] = ay
         row[R_TE] = state[S_TE]
         row[R_TP] = tp
-        row[R_RDOT] = rdot
+        row[R_RDOT] = aux[A_RDOT]
         row[R_ENGINE_SPEED] = 0.5 * (state[S_W + 0] + state[S_W + 1]) * ratio
-

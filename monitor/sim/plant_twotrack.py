@@ -108,6 +108,8 @@ class TwoTrackPlant:
         self._par = self._pack(params)
         self.state = np.zeros(K.N_STATE)
         self._sw_prev = 0.0
+        self._t0 = 0.0
+        self._steps = 0
 
     # ------------------------------------------------------------------ setup
     @staticmethod
@@ -159,6 +161,8 @@ class TwoTrackPlant:
             s[K.S_W + i] = (vxi * math.cos(d[i]) + vyi * math.sin(d[i])) / p.vehicle.wheel_radius_m
         self.state = s
         self._sw_prev = steering_wheel_angle
+        self._t0 = t
+        self._steps = 0
 
     def wheel_positions(self) -> tuple[tuple[float, float], ...]:
         """(x_i, y_i) [m] of fl, fr, rl, rr in body axes."""
@@ -193,6 +197,8 @@ class TwoTrackPlant:
         inp[K.I_MU:K.I_MU + 4] = inputs.mu
         rec = np.empty((n, K.N_RECORD))
         K.advance(self.state, n, dt, inp, self._par, self._coef, rec)
+        self._steps += n
+        self.state[K.S_T] = self._t0 + self._steps * dt  # no drift from summing dt
         self._sw_prev = inputs.steering_wheel_angle
         return PlantRecord(rec)
 

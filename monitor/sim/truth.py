@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from monitor.sim import plant_kernel as K
-from monitor.sim.excitation import ExcitationOutput, MonitorVerdict
+from monitor.busio.outputs import Command
+from monitor.sim.excitation import ExcitationOutput
 
 __all__ = ["TruthRecorder", "TRUTH_COLUMNS"]
 
@@ -43,7 +44,7 @@ class TruthRecorder:
         self._rows: list[np.ndarray] = []
 
     def append(self, row: np.ndarray, r_ref: float, exc: ExcitationOutput, gear: int,
-               verdict: MonitorVerdict | None) -> None:
+               verdict: Command | None) -> None:
         extra = {
             "beta": math.atan2(row[K.R_VY], row[K.R_VX]), "r_ref": r_ref, "gear": gear,
             "request": float(exc.request), "active": float(exc.active), "applied": exc.applied_torque,
