@@ -107,6 +107,8 @@ class FrameEncoder:
             if unknown:
                 raise DatabaseError(f"message {name} has no signal {unknown[0]!r}; expected one of: {', '.join(full)}")
             full.update(values)
+        if message.is_multiplexed():
+            full = self._multiplexed_selection(message, full)
         if strict:
             data = bytearray(message.encode(full, scaling=True, strict=True))
         else:
@@ -126,10 +128,28 @@ class FrameEncoder:
                            data=bytes(data), dlc=n, timestamp=timestamp)
 
     @staticmethod
+    def _multiplexed_selection(message: Message, values: dict) -> dict:
+        """Only the signals of the multiplexed variant the values select."""
+        out = {}
+        for sig in message.signals:
+            ids = sig.multiplexer_ids
+            if ids is None:
+                out[sig.name] = values[sig.name]
+                continue
+            selector = values.get(sig.multiplexer_signal)
+            if isinstance(selector, str):
+                selector = message.get_signal_by_name(sig.multiplexer_signal).choice_to_number(selector)
+            if selector is not None and int(selector) in ids:
+                out[sig.name] = values[sig.name]
+        return out
+
+    @staticmethod
     def _encode_saturated(message: Message, values: Mapping[str, Any]) -> bytes:
         """Encode without range checks: each value is saturated to its field."""
         raw = {}
         for sig in message.signals:
+            if sig.name not in values:
+                continue
             v = values[sig.name]
             if isinstance(v, str):
                 v = sig.choice_to_number(v) * sig.scale + sig.offset if sig.choices else 0

@@ -104,6 +104,10 @@ class SignalSnapshot(Mapping[str, SignalValue]):
     def __getitem__(self, name: str) -> SignalValue:
         return self._values.get(name, self._UNMAPPED)
 
+    def __contains__(self, name: object) -> bool:
+        """True for the names this snapshot carries (mapped or derived)."""
+        return name in self._values
+
     def __iter__(self) -> Iterator[str]:
         return iter(self._values)
 

@@ -131,6 +131,7 @@ def _with_line(exc: ConfigError, file: str, index: dict[str, int]) -> ConfigErro
     # a section's validate() message may name a deeper key ("mapping: signals.x: ...")
     if len(parts) > 2 and re.fullmatch(r"[A-Za-z_][\w.\[\]]*", parts[1]):
         path = f"{path}.{parts[1]}"
+        rest = ": ".join([path, *parts[2:]])
     line = _line_for(path, index)
     if line is None:
         return exc

@@ -1,0 +1,193 @@
+"""Config loading and validation: the default loads; every kind of mistake
+gives one paragraph naming file, line, key path and expectation."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from monitor.cli import main
+from monitor.config.loader import default_config_path, load_config
+from monitor.config.model import StabmonConfig
+from monitor.errors import ConfigError, DatabaseError
+
+DEFAULT = default_config_path()
+ROOT = DEFAULT.parents[1]
+
+
+def variant(tmp_path: Path, old: str, new: str, name: str = "cfg.yaml") -> Path:
+    """config/default.yaml with one text replacement, written next to a copy of
+    the dbc/ folder so the relative database path still resolves."""
+    text = DEFAULT.read_text()
+    assert old in text, old
+    (tmp_path / "config").mkdir(exist_ok=True)
+    (tmp_path / "dbc").mkdir(exist_ok=True)
+    (tmp_path / "dbc" / "stabmon.dbc").write_bytes((ROOT / "dbc" / "stabmon.dbc").read_bytes())
+    out = tmp_path / "config" / name
+    out.write_text(text.replace(old, new, 1))
+    return out
+
+
+def line_of(path: Path, needle: str) -> int:
+    return next(i for i, line in enumerate(path.read_text().splitlines(), 1) if needle in line)
+
+
+def test_default_config_loads_with_design_defaults():
+    cfg = load_config(DEFAULT)
+    assert isinstance(cfg, StabmonConfig)
+    assert cfg.vehicle.mass_kg == 1850.0 and cfg.vehicle.wheel_radius_m == 0.32
+    assert cfg.driveline.gear_ratios[0] == 5.25 and cfg.brakes.gain_rear_nm_per_bar == 12.0
+    assert cfg.activation.default_friction == 0.3 and cfg.mapping.defaults.timeout_periods == 3.0
+    assert cfg.mapping.messages["WheelSpeeds"].data_id == 0x10B0
+    # relative paths are resolved against the config file
+    assert cfg.database.path == str((ROOT / "dbc" / "stabmon.dbc").resolve())
+    assert cfg.table.path == str((ROOT / "config" / "regions_default.npz").resolve())
+    assert cfg.source == str(DEFAULT.resolve())
+
+
+def test_config_is_immutable():
+    cfg = load_config(DEFAULT)
+    with pytest.raises(AttributeError):
+        cfg.vehicle.mass_kg = 1.0  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        cfg.mapping.signals["yaw_rate"] = None  # type: ignore[index]
+
+
+def test_unknown_key(tmp_path):
+    p = variant(tmp_path, "  mass_kg: 1850.0", "  mass_kg: 1850.0\n  mass_lbs: 4000")
+    with pytest.raises(ConfigError) as e:
+        load_config(p)
+    msg = str(e.value)
+    assert msg.startswith(f"{p}:{line_of(p, 'mass_lbs')}: vehicle.mass_lbs: unknown key; expected one of:")
+    assert "mass_kg" in msg and "\n" not in msg
+
+
+def test_wrong_type(tmp_path):
+    p = variant(tmp_path, "  bitrate: 500000 ", "  bitrate: fast ")
+    with pytest.raises(ConfigError, match=r"cfg.yaml:\d+: bus.bitrate: expected an integer, got 'fast'"):
+        load_config(p)
+
+
+def test_out_of_range(tmp_path):
+    p = variant(tmp_path, "  efficiency: 0.90", "  efficiency: 1.3")
+    with pytest.raises(ConfigError, match=r"driveline.efficiency: expected a value <= 1, got 1.3"):
+        load_config(p)
+
+
+def test_cross_field_validation_names_the_section(tmp_path):
+    p = variant(tmp_path, "  speed_max_kmh: 120.0", "  speed_max_kmh: 10.0")
+    with pytest.raises(ConfigError, match=r"activation: speed_max_kmh must be greater than speed_min_kmh"):
+        load_config(p)
+
+
+def test_missing_signal_and_message_are_all_named(tmp_path):
+    text_old = "signal: YawRate,"
+    p = variant(tmp_path, text_old, "signal: YawRte,")
+    p.write_text(p.read_text().replace("message: FrictionEstimate, signal: RoadFriction,",
+                                       "message: FrictionEstim, signal: RoadFriction,"))
+    with pytest.raises(ConfigError) as e:
+        load_config(p)
+    msg = str(e.value)
+    assert "2 problems" in msg and "\n" not in msg
+    assert f"mapping.signals.yaw_rate.signal (line {line_of(p, 'YawRte')}): signal 'YawRte' not in message YawRateAccel (did you mean 'YawRate'?)" in msg
+    assert "message 'FrictionEstim'" in msg and "did you mean 'FrictionEstimate'?" in msg
+
+
+def test_not_a_canonical_name(tmp_path):
+    p = variant(tmp_path, "    yaw_rate:", "    yawrate:")
+    with pytest.raises(ConfigError, match=r"mapping.signals.yawrate: not a canonical signal name"):
+        load_config(p)
+
+
+def test_required_signal_unmapped(tmp_path):
+    text = DEFAULT.read_text()
+    line = next(l for l in text.splitlines() if l.strip().startswith("accel_y:"))
+    p = variant(tmp_path, line + "\n", "")
+    with pytest.raises(ConfigError, match=r"mapping.signals.accel_y \(line \d+\): required canonical signal is not mapped"):
+        load_config(p)
+
+
+def test_data_id_must_match_database(tmp_path):
+    p = variant(tmp_path, "data_id: 0x10B1}", "data_id: 0x10B9}")
+    with pytest.raises(ConfigError, match=r"mapping.messages.YawRateAccel.data_id \(line \d+\): 0x10B9 differs from the database's E2EDataID 0x10B1"):
+        load_config(p)
+
+
+def test_unconvertible_unit(tmp_path):
+    p = variant(tmp_path, "signal: EngineSpeed, unit: rpm}", "signal: EngineSpeed, unit: bar}")
+    with pytest.raises(ConfigError, match=r"mapping.signals.engine_speed.unit.*'bar' is a Pa quantity, cannot convert to rad/s"):
+        load_config(p)
+
+
+def test_protection_needs_its_signals(tmp_path):
+    p = variant(tmp_path, "counter_signal: WheelSpeeds_Counter, ", "")
+    with pytest.raises(ConfigError, match=r"mapping.messages.WheelSpeeds: protection 'e2e_p01' needs counter_signal"):
+        load_config(p)
+
+
+def test_yaml_syntax_error_has_line(tmp_path):
+    p = variant(tmp_path, "  channel: null", "  channel: [vcan0")
+    with pytest.raises(ConfigError, match=r"cfg.yaml:\d+:\d+: invalid YAML"):
+        load_config(p)
+
+
+def test_duplicate_key(tmp_path):
+    p = variant(tmp_path, "  lf_m: 1.15", "  lf_m: 1.15\n  lf_m: 1.2")
+    with pytest.raises(ConfigError, match=r"duplicate key 'lf_m'"):
+        load_config(p)
+
+
+def test_missing_database_file(tmp_path):
+    p = variant(tmp_path, "path: ../dbc/stabmon.dbc", "path: ../dbc/nothere.dbc")
+    with pytest.raises(DatabaseError, match=r"nothere.dbc: no such CAN database file"):
+        load_config(p)
+
+
+def test_broken_database_file(tmp_path):
+    p = variant(tmp_path, "path: ../dbc/stabmon.dbc", "path: ../dbc/broken.dbc")
+    (tmp_path / "dbc" / "broken.dbc").write_text("BO_ this is not a dbc\n")
+    with pytest.raises(DatabaseError, match=r"broken.dbc: cannot load CAN database"):
+        load_config(p)
+
+
+def test_missing_config_file(tmp_path):
+    with pytest.raises(ConfigError, match="no such config file"):
+        load_config(tmp_path / "none.yaml")
+
+
+def test_empty_file_means_defaults_but_paths_relative_to_it(tmp_path):
+    (tmp_path / "config").mkdir()
+    p = tmp_path / "config" / "empty.yaml"
+    p.write_text("# nothing\n")
+    cfg = load_config(p, check_database=False)
+    assert cfg.database.path == str((tmp_path / "dbc" / "stabmon.dbc").resolve())
+
+
+# --- the CLI: exit codes and one paragraph without traceback ------------------------
+
+
+def test_check_config_cli_ok(capsys):
+    assert main(["check-config", str(DEFAULT)]) == 0
+    assert ": ok:" in capsys.readouterr().out
+
+
+def test_check_config_cli_errors_exit_2(tmp_path, capsys):
+    p = variant(tmp_path, "  mass_kg: 1850.0", "  mass_kg: 1850.0\n  mass_lbs: 4000")
+    assert main(["check-config", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.count("\n") == 1 and "vehicle.mass_lbs: unknown key" in err
+
+
+def test_check_config_subprocess_no_traceback(tmp_path):
+    """As a user runs it: `python -m monitor check-config FILE`."""
+    p = variant(tmp_path, "signal: YawRate,", "signal: YawRte,")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    bad = subprocess.run([sys.executable, "-m", "monitor", "check-config", str(p)], capture_output=True, text=True, env=env, timeout=120)
+    assert bad.returncode == 2
+    assert "Traceback" not in bad.stderr and "YawRte" in bad.stderr
+    good = subprocess.run([sys.executable, "-m", "monitor", "check-config", str(DEFAULT)], capture_output=True, text=True, env=env, timeout=120)
+    assert good.returncode == 0, good.stderr
