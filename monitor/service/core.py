@@ -1,0 +1,278 @@
+"""The monitor core shared by the daemon and the replay: frames in, one
+decision per cycle and its output frames out. No I/O, no clock.
+
+It wires the bus edge (monitor.busio.decoder.SignalDecoder and
+monitor.busio.outputs.OutputSender without a bus) to the pipeline
+(monitor.pipeline.Pipeline). Two service rules live here, not in the
+pipeline:
+
+* while the bus is down (``inputs_down``) every mapped input is handed to
+  the pipeline as TIMEOUT, whatever was received before the outage, so the
+  state machine cannot ACTIVATE until fresh frames arrive (04 section 4.5);
+* a cycle that raises is answered fail-safe: ABORT if the last command was
+  ACTIVATE (or ABORT), else INHIBIT, state FAULT, reason internal_error; the
+  error is logged once per run of failures.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import can
+
+from monitor.activation.codes import Command, Reason, State
+from monitor.busio.signals import SignalSnapshot, SignalStatus, SignalValue
+from monitor.errors import ConfigError
+
+log = logging.getLogger("stabmon.core")
+
+__all__ = ["MonitorCore", "CycleOutput", "FailSafeDecision", "key_message_ids", "stale_snapshot"]
+
+_NAN = float("nan")
+
+
+@dataclass(slots=True)
+class FailSafeDecision:
+    """The decision sent when the pipeline could not produce one."""
+
+    command: Command
+    state: State
+    reason: Reason
+    margin: float = _NAN
+    active_time_s: float = 0.0
+    record: dict | None = None
+    error: str = ""
+
+
+@dataclass(slots=True)
+class CycleOutput:
+    """One cycle's result: cycle time [s], the snapshot the pipeline saw,
+    its decision and the frames to send (MonitorCommand first)."""
+
+    t: float
+    snapshot: SignalSnapshot
+    decision: Any
+    frames: list
+
+
+def stale_snapshot(snap: SignalSnapshot) -> SignalSnapshot:
+    """``snap`` with every mapped signal marked TIMEOUT (bus outage)."""
+    values = {}
+    for name in snap:
+        v = snap[name]
+        if v.status is SignalStatus.NOT_MAPPED:
+            values[name] = v
+        else:
+            values[name] = SignalValue(v.value, v.timestamp, SignalStatus.TIMEOUT)
+    return SignalSnapshot(snap.time, values)
+
+
+def key_message_ids(mapping: Any, names: tuple[str, ...], file: str | None = None) -> frozenset[int]:
+    """Arbitration IDs of the cycle's key messages. ``names`` empty: the
+    message carrying ``wheel_speed_rr`` (the wheel-speed message)."""
+    if not names:
+        spec = mapping.signals.get("wheel_speed_rr")
+        if spec is None:
+            raise ConfigError(
+                f"{file or '<config>'}: service.key_messages: empty and wheel_speed_rr is not mapped; "
+                "expected the name of the message that completes a cycle"
+            )
+        names = (spec.message,)
+    ids = []
+    for name in names:
+        msg = mapping.database.message(name)
+        if msg is None:
+            raise ConfigError(
+                f"{file or '<config>'}: service.key_messages: no message {name!r} in the database; "
+                f"expected one of {', '.join(sorted(mapping.database.message_names())[:12])}"
+            )
+        ids.append(msg.frame_id)
+    return frozenset(ids)
+
+
+class MonitorCore:
+    """Decoder + pipeline + output encoder (see the module doc).
+
+    ``decoder``: has ``feed(msg)``, ``snapshot(t)`` and ``counters()``;
+    ``pipeline``: ``step(snapshot) -> decision`` with ``command``, ``state``,
+    ``reason`` and ``margin``; ``sender``: an OutputSender (its ``frames``
+    method builds the cycle's frames); ``diagnostics``: maps a decision to
+    the diagnostics values (or None)."""
+
+    def __init__(
+        self,
+        decoder: Any,
+        pipeline: Any,
+        sender: Any,
+        key_ids: frozenset[int],
+        diagnostics: Callable[[Any], Any] | None = None,
+    ):
+        self.decoder = decoder
+        self.pipeline = pipeline
+        self.sender = sender
+        self.key_ids = frozenset(key_ids)
+        self._diagnostics = diagnostics
+        self.last_decision: Any = None
+        self.failures = 0
+        self._failing = False
+        self.latency_s = _NAN  #: the previous cycle's decision latency [s], sent in the diagnostics
+
+    # -- per frame ------------------------------------------------------------
+    def feed(self, msg: can.Message) -> None:
+        self.decoder.feed(msg)
+
+    # -- per cycle ------------------------------------------------------------
+    def decide(self, t: float, inputs_down: bool = False) -> tuple[SignalSnapshot, Any]:
+        """Snapshot at ``t`` [s] and the pipeline's decision (fail-safe on error)."""
+        snap = self.decoder.snapshot(t)
+        if inputs_down:
+            snap = stale_snapshot(snap)
+        try:
+            decision = self.pipeline.step(snap)
+        except Exception as exc:  # noqa: BLE001 - any failure inside a cycle must still yield a safe frame
+            decision = self._fail_safe(t, exc)
+        else:
+            self._failing = False
+        self.last_decision = decision
+        return snap, decision
+
+    def cycle(self, t: float, inputs_down: bool = False) -> CycleOutput:
+        """One cycle: decision and its frames (command, then diagnostics when due)."""
+        snap, d = self.decide(t, inputs_down)
+        diag = None
+        if self._diagnostics is not None:
+            try:
+                diag = self._diagnostics(d, self.latency_s)
+            except Exception:  # noqa: BLE001 - diagnostics are informative; never block the command
+                diag = None
+        frames = self.sender.frames(
+            t, d.command, d.state, d.reason, getattr(d, "margin", _NAN), diag, getattr(d, "active_time_s", 0.0)
+        )
+        return CycleOutput(t, snap, d, frames)
+
+    def _fail_safe(self, t: float, exc: BaseException) -> FailSafeDecision:
+        self.failures += 1
+        if not self._failing:
+            log.error(
+                "cycle at t=%.3f failed (%s: %s); sending the fail-safe command",
+                t,
+                type(exc).__name__,
+                exc,
+                exc_info=exc,
+                extra={"fields": {"event": "cycle_error", "error": f"{type(exc).__name__}: {exc}"}},
+            )
+            self._failing = True
+        force = getattr(self.pipeline, "force_fault", None)
+        if callable(force):
+            try:
+                res = force(t, Reason.INTERNAL_ERROR)
+                return FailSafeDecision(res.command, res.state, res.reason, error=str(exc))
+            except Exception:  # noqa: BLE001 - fall through to the static rule
+                pass
+        last = self.last_decision
+        was_active = last is not None and int(last.command) in (int(Command.ACTIVATE), int(Command.ABORT))
+        cmd = Command.ABORT if was_active else Command.INHIBIT
+        return FailSafeDecision(cmd, State.FAULT, Reason.INTERNAL_ERROR, error=str(exc))
+
+    def final_frames(self, t: float) -> list[can.Message]:
+        """The command frame sent when the daemon stops: INHIBIT, state INIT
+        (no monitor from now on), counter and CRC continuing the sequence.
+        INHIBIT also ends a running excitation (only ACTIVATE permits one)."""
+        return [self.sender.command.encode(Command.INHIBIT, State.INIT, Reason.NONE, _NAN, 0.0, timestamp=t)]
+
+    def rejected(self) -> dict[str, int]:
+        """Cumulative rejected frames by reason (plus unknown IDs)."""
+        c = self.decoder.counters()
+        out = dict(c.rejected)
+        out["unknown_id"] = c.unknown
+        return out
+
+    @property
+    def command_name(self) -> str:
+        d = self.last_decision
+        return d.command.name if d is not None else ""
+
+    @staticmethod
+    def margin_of(decision: Any) -> float:
+        m = getattr(decision, "margin", _NAN)
+        try:
+            return float(m)
+        except (TypeError, ValueError):
+            return math.nan
+
+
+# -- building the core from a config ------------------------------------------------
+def diagnostics_from_decision(decision: Any, latency_s: float = _NAN):
+    """The diagnostics frames' values (monitor.busio.outputs.DiagnosticsValues)
+    from a pipeline decision's record; NaN where the record has no value."""
+    from monitor.busio.outputs import DiagnosticsValues
+
+    r = getattr(decision, "record", None) or {}
+    g = r.get
+
+    def f(key: str) -> float:
+        v = g(key, _NAN)
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            return _NAN
+
+    def flag(key: str, good: int = 1) -> bool:
+        v = g(key)
+        return v is not None and v == v and int(v) == good
+
+    return DiagnosticsValues(
+        beta_rad=f("beta_rad"),
+        alpha_r_rad=f("rear_slip_alpha_rad"),
+        utilization_front=f("utilization_front"),
+        utilization_rear=f("utilization_rear"),
+        mu_used=f("mu"),
+        vx_mps=f("vx_mps"),
+        region_margin=f("lookup_margin"),
+        rear_slip_limit_rad=f("rear_slip_limit_rad"),
+        decision_latency_s=latency_s,
+        region_found=flag("lookup_in_table"),
+        lookup_ok=flag("lookup_stable"),
+        rear_slip_ok=flag("rear_slip_tripped", 0),
+        rear_lock_ok=flag("rear_locked", 0),
+        envelope_ok=flag("envelope_slip_ok") and flag("envelope_yaw_ok"),
+        phase_plane_ok=flag("phase_plane_ok"),
+    )
+
+
+def load_region_lookup(cfg: Any):
+    """The region lookup of the config's ``table`` section; the table must
+    have been built for the configured vehicle, driveline and tires
+    (TableError otherwise, naming the file)."""
+    import os
+
+    from monitor.regions.lookup import RegionLookup
+    from monitor.regions.params import model_params_hash
+    from monitor.regions.table import load_table
+
+    base = os.path.dirname(os.path.abspath(cfg.source)) if getattr(cfg, "source", None) else None
+    expected = model_params_hash(cfg.vehicle, cfg.driveline, cfg.tires, base_dir=base)
+    table = load_table(cfg.table.path, expected_params_hash=expected, allow_hash_mismatch=cfg.table.allow_hash_mismatch)
+    return RegionLookup(table)
+
+
+def build_core(cfg: Any, mapping: Any = None, *, lookup: Any = None) -> MonitorCore:
+    """Decoder, pipeline (with the region table of ``cfg.table``) and output
+    encoder for a loaded config (monitor.config.loader.load_config)."""
+    from monitor.busio.decoder import SignalDecoder
+    from monitor.busio.mapping import resolve_mapping
+    from monitor.busio.outputs import OutputSender
+    from monitor.pipeline import Pipeline
+
+    if mapping is None:
+        mapping = resolve_mapping(cfg)
+    if lookup is None:
+        lookup = load_region_lookup(cfg)
+    decoder = SignalDecoder(mapping)
+    sender = OutputSender.from_config(cfg, None, mapping)
+    pipeline = Pipeline.from_config(cfg, lookup)
+    keys = key_message_ids(mapping, cfg.service.key_messages, cfg.source)
+    return MonitorCore(decoder, pipeline, sender, keys, diagnostics_from_decision)

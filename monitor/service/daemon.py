@@ -1,0 +1,247 @@
+"""The monitor daemon's loop (design 06-service.md 6.2, 04-monitor.md 4.5).
+
+One thread does everything, so no lock or thread hand-over sits between a
+frame and its decision:
+
+* ``bus.recv`` with a timeout that ends at the next timer deadline;
+* every frame is decoded as it arrives (``core.feed``);
+* a key frame makes a cycle at once; without key frames the timer makes the
+  cycles (monitor.service.scheduler), so a silent or dead bus still yields
+  INHIBIT/ABORT on time;
+* each cycle sends the MonitorCommand (and the diagnostics when due);
+* one log line per change of state or command, with its reason; a health
+  line every ``health_interval_s``; sd_notify READY=1 at start and
+  WATCHDOG=1 at half the watchdog interval;
+* while the bus is down the core sees every input as stale, so the state
+  machine can never ACTIVATE before fresh frames arrive again;
+* :meth:`Daemon.stop` (from a signal handler or another thread) ends the loop;
+  the last frame sent is an INHIBIT command.
+
+The core (:class:`monitor.service.core.MonitorCore`) holds the decoder, the
+pipeline and the frame encoder; the daemon adds only timing and I/O.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from typing import Any, Callable, Protocol
+
+import can
+
+from monitor.service.busio_link import BusLink
+from monitor.service.metrics import HealthMetrics
+from monitor.service.scheduler import CycleScheduler
+from monitor.service.sdnotify import SdNotifier
+
+log = logging.getLogger("stabmon.daemon")
+
+__all__ = ["Daemon", "CoreProtocol"]
+
+#: frames whose timestamp differs from the local clock by more than this [s]
+#: come from a hardware clock with another epoch; they are restamped on receipt
+_CLOCK_MISMATCH_S = 1.0
+#: longest single blocking receive [s] (bounds the reaction to stop())
+_MAX_WAIT_S = 0.05
+
+
+class CoreProtocol(Protocol):
+    """What the daemon needs from the monitor core."""
+
+    key_ids: frozenset[int]
+
+    def feed(self, msg: can.Message) -> None: ...
+
+    def cycle(self, t: float, inputs_down: bool = False) -> Any: ...
+
+    def final_frames(self, t: float) -> list[can.Message]: ...
+
+    def rejected(self) -> dict[str, int]: ...
+
+
+def _name(x: Any) -> str:
+    return getattr(x, "name", str(x))
+
+
+class Daemon:
+    """Runs the monitor on one bus until :meth:`stop`.
+
+    ``core``: decoder + pipeline + encoder; ``link``: the (self-reopening)
+    bus; ``period_s``: cycle period [s]; ``fallback_delay_s``: silence after
+    a cycle before the timer makes cycles [s]; ``health_interval_s``: period
+    of the health line [s]; ``clock``: wall-clock time in the epoch of the
+    frames' timestamps (``time.time`` for socketcan and virtual buses).
+    ``on_cycle(output, latency_s)`` is called after each cycle (tests,
+    benchmarks)."""
+
+    def __init__(
+        self,
+        core: CoreProtocol,
+        link: BusLink,
+        *,
+        period_s: float = 0.01,
+        fallback_delay_s: float | None = None,
+        health_interval_s: float = 10.0,
+        notifier: SdNotifier | None = None,
+        clock: Callable[[], float] = time.time,
+        on_cycle: Callable[[Any, float], None] | None = None,
+    ):
+        self.core = core
+        self.link = link
+        self.period_s = float(period_s)
+        self.scheduler = CycleScheduler(self.period_s, core.key_ids, fallback_delay_s)
+        self.health_interval_s = float(health_interval_s)
+        self.notifier = notifier if notifier is not None else SdNotifier()
+        self.clock = clock
+        self.on_cycle = on_cycle
+        self.metrics = HealthMetrics(period_s=self.period_s)
+        self._stop = threading.Event()
+        self._running = threading.Event()
+        self._last_state: tuple[str, str] | None = None
+        self.last_output: Any = None
+        self.last_health = None
+        self._link_errors_seen = 0
+        self.exit_code: int | None = None
+
+    # -- control ------------------------------------------------------------
+    def stop(self) -> None:
+        """Ask the loop to end (safe from signal handlers and other threads)."""
+        self._stop.set()
+
+    def wait_running(self, timeout: float = 5.0) -> bool:
+        """Block until the loop has started (tests and the demo)."""
+        return self._running.wait(timeout)
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    # -- the loop -----------------------------------------------------------
+    def run(self) -> int:
+        """The daemon's main loop; returns the exit code (0 after stop())."""
+        clock = self.clock
+        link = self.link
+        sched = self.scheduler
+        core = self.core
+        metrics = self.metrics
+        if not link.up:
+            link.open()
+        now = clock()
+        sched.start(now)
+        metrics.start(now)
+        next_health = now + self.health_interval_s
+        wd_period = self.notifier.watchdog_period_s
+        next_watchdog = now + wd_period if wd_period else math.inf
+        self.notifier.ready(f"monitoring {link.settings.interface} {link.settings.channel}")
+        self._running.set()
+        try:
+            while not self._stop.is_set():
+                now = clock()
+                if sched.timer_due(now):
+                    dropped = sched.skip_to(now)
+                    if dropped:
+                        metrics.skipped_deadlines(dropped)
+                    deadline = sched.pop_deadline()
+                    self._cycle(now, deadline, by_timer=True)
+                    continue
+                if now >= next_health:
+                    self._health(now)
+                    next_health = now + self.health_interval_s
+                if now >= next_watchdog:
+                    self.notifier.watchdog()
+                    next_watchdog = now + wd_period
+                msg = link.recv(sched.timeout(now, _MAX_WAIT_S))
+                if msg is None:
+                    continue
+                if msg.is_error_frame:
+                    metrics.bus_errors += 1
+                    continue
+                t = msg.timestamp
+                now = clock()
+                if abs(t - now) > _CLOCK_MISMATCH_S:
+                    msg.timestamp = t = now
+                core.feed(msg)
+                metrics.frames += 1
+                if msg.arbitration_id in sched.key_ids and not msg.is_remote_frame:
+                    # never step back in time behind a timer cycle that ran first
+                    t_cycle = max(t, sched.last_cycle_t + 1e-6)
+                    sched.key_cycle(t_cycle)
+                    self._cycle(t_cycle, t_cycle, by_timer=False)
+        finally:
+            self._shutdown()
+        self.exit_code = 0
+        return 0
+
+    def _cycle(self, t: float, due: float, by_timer: bool) -> None:
+        """One decision at time ``t`` [s] for a cycle that became due at ``due``."""
+        out = self.core.cycle(t, inputs_down=self.link.in_outage or not self.link.up)
+        link = self.link
+        for frame in out.frames:
+            if not link.send(frame):
+                self.metrics.send_errors += 1
+                break
+        latency = self.clock() - due
+        self.core.latency_s = latency  # reported in the next diagnostics frame
+        self.metrics.cycle(latency, by_timer)
+        self.last_output = out
+        self._log_change(t, out)
+        if self.on_cycle is not None:
+            self.on_cycle(out, latency)
+
+    def _log_change(self, t: float, out: Any) -> None:
+        d = out.decision
+        key = (_name(d.state), _name(d.command))
+        if key == self._last_state:
+            return
+        before = self._last_state
+        self._last_state = key
+        reason = getattr(d.reason, "label", _name(d.reason).lower())
+        was = f"{before[0]}/{before[1]}" if before else "start"
+        log.info(
+            "state %s -> %s, command %s, reason %s",
+            was,
+            key[0],
+            key[1],
+            reason,
+            extra={
+                "fields": {
+                    "event": "state_change",
+                    "t": round(t, 6),
+                    "state": key[0],
+                    "command": key[1],
+                    "reason": reason,
+                    "previous_state": before[0] if before else None,
+                    "margin": getattr(d, "margin", None),
+                }
+            },
+        )
+
+    def _health(self, now: float) -> None:
+        state = self._last_state[0] if self._last_state else ""
+        self.metrics.bus_errors += self.link.errors - self._link_errors_seen  # failures of open/recv/send
+        self._link_errors_seen = self.link.errors
+        rep = self.metrics.report(now, self.core.rejected(), bus_up=self.link.up and not self.link.in_outage, state=state)
+        self.last_health = rep
+        log.info(rep.text(), extra={"fields": rep.as_fields()})
+        self.notifier.status(f"{state or 'starting'}; {rep.frames_per_s:.0f} frames/s; p99 {rep.cycle_time_p99_s * 1e3:.2f} ms")
+
+    def _shutdown(self) -> None:
+        """Send the final INHIBIT, report, close the bus."""
+        self.notifier.stopping()
+        now = self.clock()
+        sent = True
+        for frame in self.core.final_frames(now):
+            sent = self.link.send(frame) and sent
+        if sent:
+            log.info("stopped; final command INHIBIT sent", extra={"fields": {"event": "stopped", "final_command": "INHIBIT"}})
+        else:
+            log.warning(
+                "stopped; the final INHIBIT could not be sent (bus down)",
+                extra={"fields": {"event": "stopped", "final_command": None}},
+            )
+        self._health(now)
+        self.link.close()
+        self.notifier.close()
+        self._running.clear()

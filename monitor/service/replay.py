@@ -1,0 +1,337 @@
+"""Log replay: the daemon's decoder and pipeline over recorded CAN logs
+(design 06-service.md 6.2, issue 7).
+
+Cycles follow the daemon's rule (monitor.service.scheduler) on the log's own
+timestamps: a key frame makes a cycle at its time, silence lets the timer
+make cycles every period. As fast as the machine goes, or paced in real time
+onto a bus (``pace=BusLink``), frame by frame at the recorded intervals.
+
+In a recording the excitation happened whatever the monitor said; the
+commands in the output are those the monitor would have sent.
+
+Per log, in ``<out>/<log name>/``:
+
+* ``cycles.csv``: one row per cycle: ``t`` (s since the log's first frame),
+  ``trigger`` (key / timer), then the pipeline's record (every input with
+  its status, every estimate, the four monitors' values and flags, command,
+  state, reason, margin), in the order of ``Pipeline.record_fields``;
+* ``summary.json``: log, frames, cycles, duration_s, rejected_frames by
+  reason, transitions, excitations (monitor.service.summary) and the
+  problems met reading the log;
+* plots (monitor.service.replay_plots) unless ``plots=False``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import pathlib
+import re
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+from monitor.service import summary as summ
+from monitor.service.logread import LogProblem, LogSource
+from monitor.service.scheduler import CycleScheduler
+
+log = logging.getLogger("stabmon.replay")
+
+__all__ = ["ReplayResult", "CycleTable", "replay_log", "replay_logs", "output_folder"]
+
+_NAN = float("nan")
+#: a CSV cell holding exactly "nan" (written empty)
+_NAN_CELL = re.compile(r"(?<![^,\n])nan(?![^,\n])")
+
+
+@dataclass
+class CycleTable:
+    """Per-cycle rows of one replay: ``columns`` names, ``rows`` tuples."""
+
+    columns: tuple[str, ...]
+    rows: list[tuple] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def column(self, name: str) -> list:
+        i = self.columns.index(name)
+        return [r[i] for r in self.rows]
+
+    def numeric(self, name: str) -> np.ndarray:
+        """A column as float64 (NaN where not a number)."""
+        if name not in self.columns:
+            return np.full(len(self.rows), np.nan)
+        col = self.column(name)
+        try:
+            return np.asarray(col, dtype=float)
+        except (TypeError, ValueError):
+            return np.array([v if isinstance(v, (int, float)) else np.nan for v in col], dtype=float)
+
+    def strings(self, name: str) -> np.ndarray:
+        return np.asarray(self.column(name), dtype=object)
+
+    def write_csv(self, path: pathlib.Path) -> None:
+        """Write as CSV: floats with 9 significant digits, NaN as empty."""
+        kinds = self._kinds()
+        fmt = ",".join(
+            "%s" if k == "s" else ("%d" if k == "i" else ("%.6f" if c == "time" else "%.9g"))
+            for k, c in zip(kinds, self.columns)
+        ) + "\n"
+        with open(path, "w", encoding="utf-8", newline="") as f:
+            f.write(",".join(self.columns) + "\n")
+            chunk: list[str] = []
+            for row in self.rows:
+                try:
+                    chunk.append(fmt % row)
+                except (TypeError, ValueError):  # a cell of another type than its column's first value
+                    chunk.append(",".join(_cell(v) for v in row) + "\n")
+                if len(chunk) >= 4096:
+                    f.write(_NAN_CELL.sub("", "".join(chunk)))
+                    chunk.clear()
+            if chunk:
+                f.write(_NAN_CELL.sub("", "".join(chunk)))
+
+    def _kinds(self) -> list[str]:
+        if not self.rows:
+            return ["s"] * len(self.columns)
+        kinds = []
+        for v in self.rows[0]:
+            if isinstance(v, bool) or isinstance(v, (int, np.integer)):
+                kinds.append("i")
+            elif isinstance(v, (float, np.floating)):
+                kinds.append("f")
+            else:
+                kinds.append("s")
+        # a column whose first value is an int may hold floats (NaN) later: use %s-safe float format
+        for j, k in enumerate(kinds):
+            if k == "i" and any(not isinstance(r[j], (int, np.integer)) for r in self.rows[:: max(1, len(self.rows) // 200)]):
+                kinds[j] = "f"
+        return kinds
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, float):
+        return "" if v != v else format(v, ".9g")
+    return str(v)
+
+
+@dataclass
+class ReplayResult:
+    """What one log's replay produced."""
+
+    log: str
+    out_dir: pathlib.Path | None
+    frames: int
+    cycles: int
+    duration_s: float
+    wall_s: float
+    summary: dict
+    problems: list[LogProblem]
+    table: CycleTable
+
+    @property
+    def speed_x_realtime(self) -> float:
+        return self.duration_s / self.wall_s if self.wall_s > 0 else math.inf
+
+
+def output_folder(out_root: pathlib.Path, log_path: pathlib.Path, taken: set[str]) -> pathlib.Path:
+    """``<out>/<log name without format/compression suffixes>``, made unique."""
+    name = log_path.name
+    name = re.sub(r"(\.(log|asc|blf|trc|csv|db|mf4))?(\.gz)?$", "", name, flags=re.IGNORECASE) or "log"
+    base, i = name, 2
+    while name in taken:
+        name = f"{base}-{i}"
+        i += 1
+    taken.add(name)
+    return out_root / name
+
+
+def replay_log(
+    path: str | pathlib.Path,
+    core: Any,
+    *,
+    period_s: float,
+    fallback_delay_s: float | None = None,
+    out_dir: pathlib.Path | None = None,
+    plots: bool = True,
+    pace: Any = None,
+    send_commands: bool = False,
+    plot_context: dict | None = None,
+    on_cycle: Callable[[float, Any], None] | None = None,
+) -> ReplayResult:
+    """Replay one log through ``core`` (a fresh monitor.service.core.MonitorCore).
+
+    ``pace``: a BusLink to play the log onto in real time (None: as fast as
+    possible); with ``send_commands`` the replay's own command frames go to
+    that bus too. ``out_dir`` None writes nothing (tests, benchmarks)."""
+    path = pathlib.Path(path)
+    source = LogSource(path)
+    sched = CycleScheduler(period_s, core.key_ids, fallback_delay_s)
+    key_ids = sched.key_ids
+    pipeline = core.pipeline
+    fields = tuple(dict.fromkeys(getattr(pipeline, "record_fields", ())))  # a record holds each key once
+    table = CycleTable(("t", "trigger") + fields)
+    rows = table.rows
+    nan_row = (_NAN,) * len(fields)
+    decide = core.decide
+    feed = core.feed
+    first_t: float | None = None
+    last_cycle_t = -math.inf
+    last_t = 0.0
+    frames = 0
+    timer_cycles = 0
+    wall0 = time.perf_counter()
+    pace_t0 = None
+
+    def cycle(t: float, trigger: str) -> None:
+        nonlocal last_cycle_t
+        if t <= last_cycle_t:
+            t = last_cycle_t + 1e-6  # out-of-order timestamps: never step back in time
+        last_cycle_t = t
+        if send_commands and pace is not None:
+            out = core.cycle(t)
+            for f in out.frames:
+                pace.send(f)
+            d = out.decision
+        else:
+            d = decide(t)[1]
+        rec = getattr(d, "record", None)
+        if rec is not None and len(rec) == len(fields):
+            rows.append((t - first_t, trigger, *rec.values()))
+        else:
+            vals = dict.fromkeys(fields, _NAN)
+            if rec:
+                vals.update({k: v for k, v in rec.items() if k in vals})
+            vals.update(command=d.command.name, state=d.state.name, reason=d.reason.name)
+            rows.append((t - first_t, trigger, *(vals[k] for k in fields)) if fields else (t - first_t, trigger))
+        if on_cycle is not None:
+            on_cycle(t, d)
+
+    for msg in source:
+        t = msg.timestamp
+        if first_t is None:
+            first_t = t
+            sched.start(t)
+        if pace is not None:
+            if pace_t0 is None:
+                pace_t0 = time.perf_counter() - (t - first_t)
+            wait = pace_t0 + (t - first_t) - time.perf_counter()
+            if wait > 1e-4:
+                time.sleep(wait)
+            pace.send(msg)
+        while t >= sched.next_deadline:
+            cycle(sched.pop_deadline(), "timer")
+            timer_cycles += 1
+        feed(msg)
+        frames += 1
+        last_t = t
+        if msg.arbitration_id in key_ids and not msg.is_error_frame and not msg.is_remote_frame:
+            sched.key_cycle(t)
+            cycle(t, "key")
+    wall = time.perf_counter() - wall0
+
+    duration = (last_t - first_t) if first_t is not None else 0.0
+    summary = build_summary(path, table, frames, duration, core, source.problems, timer_cycles, wall)
+    result = ReplayResult(str(path), out_dir, frames, len(rows), duration, wall, summary, list(source.problems), table)
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        table.write_csv(out_dir / "cycles.csv")
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        if plots and len(rows):
+            from monitor.service import replay_plots
+
+            replay_plots.plot_replay(table, summary, out_dir, **(plot_context or {}))
+    return result
+
+
+def _excitation_flags(table: CycleTable) -> tuple[np.ndarray, str]:
+    """Per cycle: was the excitation applied, and from which signal."""
+    for name in ("excitation_active", "excitation_request"):
+        if f"{name}_status" not in table.columns:
+            continue
+        status = table.strings(f"{name}_status")
+        if np.any((status != "not_mapped") & (status != "missing")):
+            v = table.numeric(name)
+            return np.nan_to_num(v, nan=0.0) >= 0.5, name
+    return np.zeros(len(table), dtype=bool), "none"
+
+
+def build_summary(
+    path: pathlib.Path,
+    table: CycleTable,
+    frames: int,
+    duration: float,
+    core: Any,
+    problems: Sequence[LogProblem],
+    timer_cycles: int,
+    wall_s: float,
+) -> dict:
+    """summary.json of one replay (module doc; fields of issue 7 first)."""
+    n = len(table)
+    t = table.numeric("t")
+    cmd = table.strings("command") if n else np.array([], dtype=object)
+    st = table.strings("state") if n else np.array([], dtype=object)
+    rsn = [str(x).lower() for x in table.column("reason")] if n else []
+    trans = summ.transitions(t, list(cmd), list(st), rsn)
+    active, source_signal = _excitation_flags(table)
+    lookup_unstable = table.numeric("lookup_stable") == 0
+    rear_trip = table.numeric("rear_slip_tripped") == 1
+    exc = summ.excitations(t, active, cmd == "ABORT", rsn, lookup_unstable, rear_trip)
+    rejected = core.rejected()
+    return {
+        "log": str(path),
+        "frames": frames,
+        "cycles": n,
+        "duration_s": round(duration, 6),
+        "rejected_frames": {k: int(v) for k, v in sorted(rejected.items())},
+        "transitions": trans,
+        "excitations": exc,
+        "excitation_signal": source_signal,
+        "timer_cycles": timer_cycles,
+        "aborts": int(np.count_nonzero(cmd == "ABORT")) if n else 0,
+        "first_abort_t": next((e["t"] for e in trans if e["command"] == "ABORT"), None),
+        "unreadable": [{"where": p.where, "what": p.what, "fatal": p.fatal} for p in problems],
+        "replay_wall_s": round(wall_s, 3),
+        "replay_speed_x_realtime": round(duration / wall_s, 1) if wall_s > 0 else None,
+    }
+
+
+def replay_logs(
+    paths: Iterable[str | pathlib.Path],
+    make_core: Callable[[], Any],
+    *,
+    period_s: float,
+    fallback_delay_s: float | None,
+    out_root: pathlib.Path | None,
+    plots: bool = True,
+    pace: Any = None,
+    send_commands: bool = False,
+    plot_context: dict | None = None,
+) -> list[ReplayResult]:
+    """Replay each log with a fresh core; logs a one-line result per log."""
+    results = []
+    taken: set[str] = set()
+    for p in paths:
+        p = pathlib.Path(p)
+        out_dir = output_folder(out_root, p, taken) if out_root is not None else None
+        res = replay_log(
+            p, make_core(), period_s=period_s, fallback_delay_s=fallback_delay_s, out_dir=out_dir, plots=plots,
+            pace=pace, send_commands=send_commands, plot_context=plot_context,
+        )
+        s = res.summary
+        aborts = [e for e in s["transitions"] if e["command"] == "ABORT"]
+        log.info(
+            "%s: %d frames, %d cycles, %.1f s of log in %.2f s (%.0fx real time), %d excitation(s), %d abort(s)%s",
+            p, res.frames, res.cycles, res.duration_s, res.wall_s, res.speed_x_realtime, len(s["excitations"]),
+            len(aborts), f" -> {out_dir}" if out_dir is not None else "",
+            extra={"fields": {"event": "replayed", "log": str(p), "frames": res.frames, "cycles": res.cycles,
+                              "excitations": len(s["excitations"]), "aborts": len(aborts)}},
+        )
+        for prob in res.problems:
+            log.error("%s", prob, extra={"fields": {"event": "log_error", "log": str(p), "where": prob.where}})
+        results.append(res)
+    return results

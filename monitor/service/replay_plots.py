@@ -1,0 +1,242 @@
+"""Replay figures in the manner of seed figs. 6.9-6.16 (thesis 6.3):
+
+* ``monitors.png``: monitoring variables against time (figs. 6.9-6.11,
+  6.14): speed and steering, excitation torque, side-slip and yaw rate, the
+  rear slip angle against its limit, the region margin, axle utilization and
+  the command; excitations shaded, ABORTs and each monitor's first flag
+  marked;
+* ``beta_r_plane.png``: the state's track in the beta-r plane over the
+  stability region looked up at the worst moment of each excitation (the
+  cycle of smallest region margin; figs. 6.12, 6.15);
+* ``monitor_comparison.png``: both monitors' stability signals against the
+  wheel speeds (figs. 6.13, 6.16).
+
+Units convert to deg, deg/s and km/h here only.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["plot_replay"]
+
+_DEG = 180.0 / math.pi
+_COMMAND_LEVEL = {"INHIBIT": 0, "ACTIVATE": 1, "ABORT": 2}
+
+
+def _mark_events(ax, summary: dict) -> None:
+    for e in summary.get("excitations", []):
+        ax.axvspan(e["t_start"], e["t_end"], color="tab:orange", alpha=0.12, lw=0)
+        if e.get("first_abort_t") is not None:
+            ax.axvline(e["first_abort_t"], color="tab:red", lw=1.2)
+        if e.get("lookup_first_unstable_t") is not None:
+            ax.axvline(e["lookup_first_unstable_t"], color="tab:purple", lw=0.9, ls="--")
+        if e.get("rear_slip_first_trip_t") is not None:
+            ax.axvline(e["rear_slip_first_trip_t"], color="tab:green", lw=0.9, ls=":")
+
+
+def _legend_handles():
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    return [
+        Patch(color="tab:orange", alpha=0.25, label="excitation applied"),
+        Line2D([], [], color="tab:red", lw=1.2, label="first ABORT"),
+        Line2D([], [], color="tab:purple", lw=0.9, ls="--", label="lookup monitor: first unstable"),
+        Line2D([], [], color="tab:green", lw=0.9, ls=":", label="rear-slip monitor: first trip"),
+    ]
+
+
+def _monitors_figure(table, summary: dict, path: pathlib.Path, title: str) -> None:
+    t = table.numeric("t")
+    num = table.numeric
+    fig, axes = plt.subplots(7, 1, figsize=(10, 14), sharex=True)
+    ax = axes[0]
+    ax.plot(t, num("vx_mps") * 3.6, label="vx estimate [km/h]")
+    ax.set_ylabel("speed [km/h]")
+    ax2 = ax.twinx()
+    ax2.plot(t, num("steering_wheel_angle") * _DEG, color="tab:gray", lw=0.8, label="steering wheel [deg]")
+    ax2.set_ylabel("steering [deg]")
+    ax.legend(loc="upper left", fontsize=7)
+    ax2.legend(loc="upper right", fontsize=7)
+
+    ax = axes[1]
+    ax.plot(t, num("lookup_torque_nm"), label="T used by the lookup [Nm]")
+    ax.plot(t, num("requested_torque"), lw=0.8, ls="--", label="requested T [Nm]")
+    ax.plot(t, num("front_net_torque_nm"), lw=0.8, label="front axle net torque est. [Nm]")
+    ax.plot(t, num("brake_torque_rear_nm"), lw=0.8, label="rear brake torque est. [Nm]")
+    ax.set_ylabel("torque [Nm]")
+    ax.legend(loc="upper left", fontsize=7)
+
+    ax = axes[2]
+    ax.plot(t, num("beta_rad") * _DEG, label="beta estimate [deg]")
+    if np.isfinite(num("sideslip_angle")).any():
+        ax.plot(t, num("sideslip_angle") * _DEG, lw=0.8, ls="--", label="beta measured [deg]")
+    ax.set_ylabel("beta [deg]")
+    ax2 = ax.twinx()
+    ax2.plot(t, num("yaw_rate_radps") * _DEG, color="tab:brown", lw=0.8, label="yaw rate [deg/s]")
+    ax2.set_ylabel("r [deg/s]")
+    ax.legend(loc="upper left", fontsize=7)
+    ax2.legend(loc="upper right", fontsize=7)
+
+    ax = axes[3]
+    ax.plot(t, num("rear_slip_alpha_rad") * _DEG, label="rear slip angle alpha_r [deg]")
+    lim = num("rear_slip_limit_rad") * _DEG
+    ax.plot(t, lim, color="k", lw=0.8, ls="--", label="+- limit [deg]")
+    ax.plot(t, -lim, color="k", lw=0.8, ls="--")
+    ax.set_ylabel("alpha_r [deg]")
+    ax.legend(loc="upper left", fontsize=7)
+
+    ax = axes[4]
+    ax.plot(t, np.clip(num("lookup_margin"), -1.5, 3.0), label="region margin (lookup) [-]")
+    ax.plot(t, np.clip(num("rear_slip_margin"), -1.5, 3.0), lw=0.8, label="rear-slip margin [-]")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_ylabel("margin [-]")
+    ax.legend(loc="upper left", fontsize=7)
+    ax2 = ax.twinx()
+    ax2.step(t, num("lookup_stable"), where="post", lw=0.8, color="tab:purple", label="lookup stable (1/0)")
+    ax2.step(t, 1.0 - num("rear_slip_tripped") - 0.03, where="post", lw=0.8, color="tab:green", label="rear slip ok (1/0)")
+    ax2.set_ylim(-0.2, 1.2)
+    ax2.set_yticks([0, 1], ["no", "yes"])
+    ax2.legend(loc="upper right", fontsize=7)
+
+    ax = axes[5]
+    ax.plot(t, num("utilization_front"), label="utilization front [-]")
+    ax.plot(t, num("utilization_rear"), label="utilization rear [-]")
+    ax.set_ylabel("eta [-]")
+    ax.legend(loc="upper left", fontsize=7)
+
+    ax = axes[6]
+    cmd = np.array([_COMMAND_LEVEL.get(str(c), np.nan) for c in table.column("command")], dtype=float)
+    ax.step(t, cmd, where="post", color="k", label="command")
+    ax.set_yticks([0, 1, 2], ["INHIBIT", "ACTIVATE", "ABORT"])
+    ax.set_ylim(-0.3, 2.3)
+    ax.set_xlabel("time since the log's first frame [s]")
+    ax.legend(loc="upper left", fontsize=7)
+    for a in axes:
+        _mark_events(a, summary)
+        a.grid(True, lw=0.3)
+    fig.legend(handles=_legend_handles(), loc="upper center", ncol=4, fontsize=8, bbox_to_anchor=(0.5, 0.995))
+    fig.suptitle(title, y=0.975, fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.965))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _comparison_figure(table, summary: dict, path: pathlib.Path, title: str) -> None:
+    t = table.numeric("t")
+    num = table.numeric
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    for w, lab in (("fl", "FL"), ("fr", "FR"), ("rl", "RL"), ("rr", "RR")):
+        a1.plot(t, num(f"wheel_speed_{w}"), lw=0.9, label=f"wheel {lab} [rad/s]")
+    a1.set_ylabel("wheel speed [rad/s]")
+    a1.legend(loc="upper left", fontsize=7, ncol=4)
+    a2.step(t, num("lookup_stable"), where="post", color="tab:purple", label="lookup monitor stable")
+    a2.step(t, 1 - num("rear_slip_tripped") - 0.05, where="post", color="tab:green", label="rear-slip monitor ok")
+    a2.set_yticks([0, 1], ["unstable", "stable"])
+    a2.set_xlabel("time since the log's first frame [s]")
+    a2.legend(loc="lower left", fontsize=7)
+    for a in (a1, a2):
+        _mark_events(a, summary)
+        a.grid(True, lw=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _worst_index(table, a: int, b: int) -> int:
+    m = table.numeric("lookup_margin")[a : b + 1]
+    if not np.isfinite(m).any():
+        return a
+    return a + int(np.nanargmin(m))
+
+
+def _plane_figure(table, summary: dict, path: pathlib.Path, title: str, lookup: Any) -> None:
+    t = table.numeric("t")
+    num = table.numeric
+    beta = num("beta_rad") * _DEG
+    r = num("yaw_rate_radps") * _DEG
+    exc = summary.get("excitations", [])[:4]
+    windows = []
+    for e in exc:
+        a = int(np.searchsorted(t, e["t_start"]))
+        b = max(a, int(np.searchsorted(t, e["t_end"], side="right")) - 1)
+        windows.append((e, a, b))
+    if not windows:  # no excitation: the whole log, worst moment overall
+        windows.append((None, 0, len(t) - 1))
+    fig, axes = plt.subplots(1, len(windows), figsize=(5.5 * len(windows), 5), squeeze=False)
+    for ax, (e, a, b) in zip(axes[0], windows):
+        k = _worst_index(table, a, b)
+        lo = int(np.searchsorted(t, t[a] - 1.0))
+        hi = min(len(t), int(np.searchsorted(t, t[b] + 1.0)))
+        note = ""
+        if lookup is not None:
+            inputs = (num("mu")[k], num("vx_mps")[k], num("steering_wheel_angle_rad")[k],
+                      num("lookup_torque_nm")[k], num("lookup_bias_front")[k])
+            region = None
+            if all(np.isfinite(inputs)):
+                try:
+                    region, res = lookup.intersected_region(*map(float, inputs))
+                except Exception as exc:  # noqa: BLE001 - a figure must not stop the replay
+                    note = f"region unavailable: {exc}"
+                    region = None
+                else:
+                    if region is None:
+                        note = f"no region: {res.reason}"
+            else:
+                note = "no region: inputs unknown"
+            if region is not None:
+                # the lookup returns the region already reflected for negative steering
+                bb, rr = region.grid.mesh()
+                ax.contourf(bb * _DEG, rr * _DEG, region.mask.astype(float), levels=[0.5, 1.5],
+                            colors=["tab:blue"], alpha=0.25)
+                ax.contour(bb * _DEG, rr * _DEG, region.mask.astype(float), levels=[0.5],
+                           colors=["tab:blue"], linewidths=0.8)
+                note = (f"region at t={t[k]:.2f} s: mu {inputs[0]:.2f}, vx {inputs[1] * 3.6:.0f} km/h, "
+                        f"steer {inputs[2] * _DEG:.0f} deg, T {inputs[3]:.0f} Nm, b_f {inputs[4]:.2f}")
+        else:
+            note = "no region table given"
+        ax.plot(beta[lo:hi], r[lo:hi], color="0.6", lw=0.8, label="track (+-1 s)")
+        ax.plot(beta[a : b + 1], r[a : b + 1], color="tab:orange", lw=1.4, label="during excitation" if e else "track")
+        ax.plot(beta[k], r[k], "kx", ms=8, label="worst moment (smallest margin)")
+        if e and e.get("first_abort_t") is not None:
+            j = int(np.searchsorted(t, e["first_abort_t"]))
+            if j < len(t):
+                ax.plot(beta[j], r[j], "o", color="tab:red", ms=6, label="first ABORT")
+        fb, fr = beta[lo:hi], r[lo:hi]
+        if np.isfinite(fb).any() and np.isfinite(fr).any():
+            span_b = max(2.0, 1.5 * np.nanmax(np.abs(fb)))
+            span_r = max(5.0, 1.5 * np.nanmax(np.abs(fr)))
+            ax.set_xlim(-span_b, span_b)
+            ax.set_ylim(-span_r, span_r)
+        ax.set_xlabel("side-slip beta [deg]")
+        ax.set_ylabel("yaw rate r [deg/s]")
+        head = f"excitation {e['t_start']:.2f}-{e['t_end']:.2f} s" if e else "whole log"
+        ax.set_title(f"{head}\n{note}", fontsize=8)
+        ax.grid(True, lw=0.3)
+        ax.legend(loc="best", fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_replay(table, summary: dict, out_dir: pathlib.Path, lookup: Any = None) -> list[pathlib.Path]:
+    """Write the three figures of the module doc into ``out_dir``; returns
+    their paths. ``lookup``: the RegionLookup used (for the region drawn in
+    the beta-r plane)."""
+    name = pathlib.Path(summary.get("log", "log")).name
+    out = [out_dir / "monitors.png", out_dir / "beta_r_plane.png", out_dir / "monitor_comparison.png"]
+    _monitors_figure(table, summary, out[0], f"{name}: monitoring variables")
+    _plane_figure(table, summary, out[1], f"{name}: states in the beta-r plane", lookup)
+    _comparison_figure(table, summary, out[2], f"{name}: both monitors against the wheel speeds")
+    return out
