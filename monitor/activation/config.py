@@ -25,6 +25,8 @@ class ActivationConfig:
     max_yaw_rate_degps: float = field(default=40.0, metadata={"gt": 0, "unit": "deg/s", "doc": "yaw-rate limit for ACTIVATE"})
     hard_brake_pressure_bar: float = field(default=60.0, metadata={"gt": 0, "unit": "bar", "doc": "driver brake pressure that aborts"})
     abort_debounce_cycles: int = field(default=1, metadata={"min": 1, "max": 10, "unit": "cycles", "doc": "cycles outside the region before ABORT when the margin is small"})
+    debounce_margin: float = field(default=0.05, metadata={"min": 0, "unit": "-", "doc": "outside the region by more than this (normalized) aborts at once, without the debounce"})
+    require_request_release: bool = field(default=True, metadata={"doc": "after an excitation (ended or aborted) the request must drop before the next ACTIVATE"})
     fusion: Literal["either", "lookup", "rear_slip"] = field(default="either", metadata={"doc": "which monitor(s) abort"})
 
     def validate(self) -> None:

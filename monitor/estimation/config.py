@@ -9,8 +9,49 @@ from monitor.config.schema import field
 
 
 @dataclass(frozen=True)
+class SpeedEstimatorConfig:
+    """Wheel-speed / ax fusion (monitor.estimation.speed)."""
+
+    sigma_ax: float = field(default=0.3, metadata={"gt": 0, "unit": "m/s^2", "doc": "accelerometer noise driving the speed prediction"})
+    sigma_bias_rw: float = field(default=0.002, metadata={"min": 0, "unit": "m/s^2/sqrt(s)", "doc": "ax bias random walk"})
+    sigma_wheel: float = field(default=0.08, metadata={"gt": 0, "unit": "m/s", "doc": "wheel-speed noise floor"})
+    sigma_wheel_rel: float = field(default=0.004, metadata={"min": 0, "unit": "-", "doc": "rolling-radius uncertainty"})
+    slip_uncertainty: float = field(default=0.5, metadata={"min": 0, "unit": "-", "doc": "relative error of the linear slip correction"})
+    utilization_linear: float = field(default=0.4, metadata={"min": 0, "lt": 1, "unit": "-", "doc": "|Fx|/(mu Fz) up to which wheel slip counts as linear"})
+    saturation_sigma_rel: float = field(default=0.5, metadata={"min": 0, "unit": "-", "doc": "extra relative wheel-speed noise at full utilization"})
+    sigma_ground: float = field(default=0.05, metadata={"gt": 0, "unit": "m/s", "doc": "ground-speed signal noise"})
+    gate_sigmas: float = field(default=5.0, metadata={"gt": 0, "unit": "-", "doc": "wheel measurements further from the prediction (in standard deviations) are rejected"})
+    accel_mismatch_mps2: float = field(default=2.0, metadata={"gt": 0, "unit": "m/s^2", "doc": "|w' Re - vx'| that marks an axle as slipping"})
+    slip_hold_s: float = field(default=0.5, metadata={"min": 0, "unit": "s", "doc": "how long a slipping axle stays distrusted"})
+
+
+@dataclass(frozen=True)
+class SideslipObserverConfig:
+    """Side-slip EKF (monitor.estimation.sideslip)."""
+
+    sigma_vy: float = field(default=0.2, metadata={"gt": 0, "unit": "m/s/sqrt(s)", "doc": "vy process noise"})
+    sigma_bias_rw: float = field(default=0.003, metadata={"min": 0, "unit": "m/s^2/sqrt(s)", "doc": "ay bias random walk"})
+    sigma_ay: float = field(default=0.3, metadata={"gt": 0, "unit": "m/s^2", "doc": "ay noise plus model error in the linear tire range"})
+    utilization_linear: float = field(default=0.5, metadata={"gt": 0, "lt": 1, "unit": "-", "doc": "below: model fully trusted"})
+    utilization_saturated: float = field(default=0.85, metadata={"gt": 0, "max": 1.5, "unit": "-", "doc": "at and above: kinematic integration"})
+    min_weight: float = field(default=0.03, metadata={"gt": 0, "max": 1, "unit": "-", "doc": "smallest model weight (bounds the drift of long saturation)"})
+    min_speed_kmh: float = field(default=10.8, metadata={"gt": 0, "unit": "km/h", "doc": "below: vy held at 0"})
+
+    def validate(self) -> None:
+        if not self.utilization_saturated > self.utilization_linear:
+            raise ValueError("utilization_saturated must be greater than utilization_linear")
+
+
+@dataclass(frozen=True)
 class EstimatorConfig:
     wheel_accel_cutoff_hz: float = field(default=8.0, metadata={"gt": 0, "unit": "Hz", "doc": "filtered derivative of wheel speeds"})
-    yaw_accel_cutoff_hz: float = field(default=5.0, metadata={"gt": 0, "unit": "Hz", "doc": "filtered derivative of yaw rate"})
+    yaw_accel_cutoff_hz: float = field(default=5.0, metadata={"gt": 0, "unit": "Hz", "doc": "filtered derivative of yaw rate (ay gets the same filter)"})
+    steering_rate_cutoff_hz: float = field(default=5.0, metadata={"gt": 0, "unit": "Hz", "doc": "derived steering-wheel rate when no rate signal is usable"})
     propulsion_source: Literal["engine", "front_axle_torque"] = field(default="engine", metadata={"doc": "engine torque through the driveline, or a reported e-axle torque"})
+    gear_tolerance: float = field(default=0.15, metadata={"gt": 0, "max": 0.5, "unit": "-", "doc": "relative ratio error accepted when inferring the gear"})
+    gear_hold_s: float = field(default=1.0, metadata={"min": 0, "unit": "s", "doc": "how long the last gear is held while no ratio matches (shifts)"})
+    axle_motor_inertia_kgm2: float = field(default=0.0, metadata={"min": 0, "unit": "kg m^2", "doc": "e-axle rotor inertia reflected to the wheels"})
     sideslip_source: Literal["auto", "measured", "observer"] = field(default="auto", metadata={"doc": "auto: measured when mapped, else observer"})
+    friction_quality_min: float = field(default=0.0, metadata={"min": 0, "max": 1, "unit": "-", "doc": "friction estimates of lower quality are replaced by the default mu"})
+    speed: SpeedEstimatorConfig = field(default_factory=SpeedEstimatorConfig)
+    sideslip: SideslipObserverConfig = field(default_factory=SideslipObserverConfig)

@@ -33,6 +33,14 @@ class BetaPhasePlaneMonitorConfig:
     gates: bool = field(default=False)
     b1_s: float = field(default=2.49, metadata={"gt": 0, "unit": "s", "doc": "dry-road value"})
     b2: float = field(default=9.55, metadata={"gt": 0, "unit": "1/rad"})
+    mu_points: tuple[float, ...] = field(default=(), metadata={"gt": 0, "increasing": True, "doc": "optional mu grid for per-mu coefficients (linear interpolation, clamped); empty: b1_s, b2 for every mu"})
+    b1_s_points: tuple[float, ...] = field(default=(), metadata={"gt": 0, "unit": "s", "doc": "B1 at each mu_points value"})
+    b2_points: tuple[float, ...] = field(default=(), metadata={"gt": 0, "unit": "1/rad", "doc": "B2 at each mu_points value"})
+
+    def validate(self) -> None:
+        n = len(self.mu_points)
+        if len(self.b1_s_points) != n or len(self.b2_points) != n:
+            raise ValueError("mu_points, b1_s_points and b2_points must have the same length")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,406 @@
+"""The monitor pipeline: one :class:`~monitor.busio.signals.SignalSnapshot`
+in, one :class:`Decision` out, every cycle (design 04-monitor.md, fig. 6.1).
+The daemon, the replay and the tests all use this object; it does no I/O.
+
+Per cycle:
+
+1. signal health (4.5): every required signal fresh and valid - the
+   always-required ones of 05 section 5.1, the propulsion group of the
+   configured source (engine torque with gear or engine speed, or the e-axle
+   torque), one brake-pressure form per axle, any mapped ESC/ABS/TCS/brake
+   pedal flag, and the side-slip measurement when ``sideslip_source`` is
+   ``measured``. An OK signal whose value is not finite is invalid. The
+   request signals are checked separately: they gate ACTIVATE and abort an
+   excitation, but do not put the monitor into FAULT;
+2. the estimators (monitor.estimation.bank);
+3. the four monitors: region lookup (with T, b_f from the request before the
+   excitation runs, and once it runs from the estimated axle torques or the
+   request, whichever has the larger T, so the ramp-up is judged by its
+   target), rear
+   slip limit, stable handling envelope, beta / beta-dot phase plane; below
+   1 m/s the slip angles use vx = 1 m/s;
+4. numerical check: a non-finite estimate the decision needs, with healthy
+   signals, is an internal error (a fault, never a number);
+5. the activation state machine (monitor.activation.state_machine).
+
+Anything raised inside a cycle gives ABORT (when ACTIVE or within an abort's
+hold-off) or INHIBIT with reason internal_error and the FAULT state; no
+exception leaves :meth:`Pipeline.step`.
+
+``Decision.margin`` is the smallest margin of the gating monitors (1 deep
+inside, 0 on the boundary, negative outside; -1 when unknown), clamped to
+[-3, 3]. ``Decision.record`` is a flat dict of every input, estimate,
+monitor value and the decision, keys in the fixed order of
+:attr:`Pipeline.record_fields` (one row of the replay's cycles.csv): signal
+values are NaN when not usable, statuses their SignalStatus value, booleans
+0/1, enums their names.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, fields
+
+from monitor.activation.codes import Command, Reason, State
+from monitor.activation.config import ActivationConfig
+from monitor.activation.state_machine import ActivationStateMachine, CycleConditions
+from monitor.busio.signals import CANONICAL_SIGNALS, REQUIRED_SIGNALS, SignalSnapshot, SignalStatus, SignalValue
+from monitor.estimation.bank import EstimatorBank, Estimates
+from monitor.estimation.config import EstimatorConfig
+from monitor.monitors.config import MonitorsConfig
+from monitor.monitors.envelope import EnvelopeMonitor
+from monitor.monitors.lookup import (
+    LookupMonitor,
+    RegionLookupLike,
+    excitation_from_axle_torques,
+    excitation_from_request,
+)
+from monitor.monitors.phase_plane import BetaPhasePlaneMonitor
+from monitor.monitors.rear_slip import RearPeakSlipTable, RearSlipMonitor
+from monitor.tires.base import TireModel
+from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
+
+_NAN = math.nan
+_OK = SignalStatus.OK
+_NOT_MAPPED = SignalStatus.NOT_MAPPED
+_TIMEOUT_LIKE = frozenset({SignalStatus.NOT_MAPPED, SignalStatus.MISSING, SignalStatus.TIMEOUT})
+_MIN_MONITOR_SPEED_MPS = 1.0
+_MARGIN_CLAMP = 3.0
+_PA_PER_BAR = 1e5
+
+_SAFETY_FLAGS = ("esc_active", "abs_active", "tcs_active", "brake_pedal")
+_SIGNAL_NAMES = tuple(CANONICAL_SIGNALS)
+_EST_FIELDS = tuple(f.name for f in fields(Estimates))
+
+
+def signal_reason(sv: SignalValue) -> Reason:
+    """NONE for a usable signal, else SIGNAL_TIMEOUT (never received, timed
+    out, not mapped) or SIGNAL_INVALID (counter, CRC, length, range, invalid
+    flag, or an OK status carrying a non-finite value)."""
+    st = sv.status
+    if st is _OK:
+        return Reason.NONE if math.isfinite(sv.value) else Reason.SIGNAL_INVALID
+    return Reason.SIGNAL_TIMEOUT if st in _TIMEOUT_LIKE else Reason.SIGNAL_INVALID
+
+
+def _worst(a: Reason, b: Reason) -> Reason:
+    """Combine two signal reasons: invalid beats timeout beats none."""
+    if a is Reason.SIGNAL_INVALID or b is Reason.SIGNAL_INVALID:
+        return Reason.SIGNAL_INVALID
+    if a is Reason.NONE:
+        return b
+    return a
+
+
+def _any_of(snap: SignalSnapshot, alternatives: tuple[tuple[str, ...], ...]) -> Reason:
+    """NONE when every signal of at least one alternative is usable, else
+    the worst reason over all of them."""
+    worst = Reason.NONE
+    for group in alternatives:
+        r = Reason.NONE
+        for name in group:
+            r = _worst(r, signal_reason(snap[name]))
+        if r is Reason.NONE:
+            return Reason.NONE
+        worst = _worst(worst, r) if worst is not Reason.NONE else r
+    return worst
+
+
+@dataclass(slots=True)
+class Decision:
+    """One cycle's output (module doc)."""
+
+    time: float  #: cycle time [s]
+    command: Command
+    state: State
+    reason: Reason
+    margin: float  #: smallest gating margin [-], -1 when unknown, clamped to [-3, 3]
+    active_time_s: float  #: time since ACTIVATE began [s], 0 when not ACTIVE
+    record: dict
+
+
+class Pipeline:
+    """Signals in, decision out (module doc)."""
+
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        driveline: DrivelineParams,
+        brakes: BrakeParams,
+        front_tire: TireModel,
+        rear_tire: TireModel,
+        estimators: EstimatorConfig,
+        monitors: MonitorsConfig,
+        activation: ActivationConfig,
+        region_lookup: RegionLookupLike | None,
+    ):
+        self.vehicle = vehicle
+        self.estimator_cfg = estimators
+        self.monitors_cfg = monitors
+        self.activation_cfg = activation
+        self.bank = EstimatorBank(vehicle, driveline, brakes, front_tire, rear_tire, estimators,
+                                  activation.default_friction)
+        self.lookup = LookupMonitor(region_lookup)
+        table = None
+        if monitors.rear_slip.limit_mode == "tire_peak":
+            table = RearPeakSlipTable(rear_tire, vehicle.static_axle_loads_n()[1])
+        self.rear_slip = RearSlipMonitor(monitors.rear_slip, vehicle.lr_m, table)
+        self.envelope = EnvelopeMonitor(monitors.envelope, vehicle)
+        self.phase_plane = BetaPhasePlaneMonitor(monitors.beta_phase_plane)
+        self.state_machine = ActivationStateMachine(
+            activation, envelope_gates=monitors.envelope.gates, phase_plane_gates=monitors.beta_phase_plane.gates
+        )
+        if estimators.propulsion_source == "engine":
+            self._propulsion_groups = ((("engine_torque", "gear"), ("engine_torque", "engine_speed")),)
+        else:
+            self._propulsion_groups = ((("front_axle_torque",),),)
+        self._brake_groups = (
+            (("brake_pressure_fl", "brake_pressure_fr"), ("brake_pressure_front",), ("brake_pressure_master",)),
+            (("brake_pressure_rl", "brake_pressure_rr"), ("brake_pressure_rear",), ("brake_pressure_master",)),
+        )
+        self._measured_sideslip = estimators.sideslip_source == "measured"
+        self._hard_brake_pa = activation.hard_brake_pressure_bar * _PA_PER_BAR
+        self.record_fields: tuple[str, ...] = self._record_template()
+        self.last_error: str = ""
+
+    @classmethod
+    def from_config(cls, cfg, region_lookup: RegionLookupLike | None, *, config_dir: str | None = None) -> "Pipeline":
+        """Build from the root config (monitor.config.model.StabmonConfig):
+        its vehicle, driveline, brakes, tires, estimators, monitors and
+        activation sections; tire files resolve against ``config_dir``
+        (default: the config file's directory)."""
+        from monitor.tires.factory import axle_tire_models
+
+        if config_dir is None and getattr(cfg, "source", None):
+            config_dir = os.path.dirname(os.path.abspath(cfg.source))
+        front, rear = axle_tire_models(cfg.tires, cfg.vehicle, config_dir=config_dir)
+        return cls(cfg.vehicle, cfg.driveline, cfg.brakes, front, rear, cfg.estimators, cfg.monitors,
+                   cfg.activation, region_lookup)
+
+    # ------------------------------------------------------------- health
+    def signal_health(self, snap: SignalSnapshot) -> Reason:
+        """NONE when every required signal is usable, else the reason (module doc, step 1)."""
+        worst = Reason.NONE
+        for name in REQUIRED_SIGNALS:
+            r = signal_reason(snap[name])
+            if r is not Reason.NONE:
+                worst = _worst(worst, r)
+        for alts in self._propulsion_groups:
+            worst = _worst(worst, _any_of(snap, alts))
+        for alts in self._brake_groups:
+            worst = _worst(worst, _any_of(snap, alts))
+        for name in _SAFETY_FLAGS:
+            sv = snap[name]
+            if sv.status is not _NOT_MAPPED:
+                worst = _worst(worst, signal_reason(sv))
+        if self._measured_sideslip:
+            worst = _worst(worst, _any_of(snap, (("sideslip_angle",), ("lateral_velocity",))))
+        return worst
+
+    @staticmethod
+    def request_state(snap: SignalSnapshot) -> tuple[bool, Reason]:
+        """(requested, fault of the request signals). Without a mapped
+        request signal nothing is ever requested (and nothing is wrong)."""
+        sv = snap["excitation_request"]
+        if sv.status is _NOT_MAPPED:
+            return False, Reason.NONE
+        fault = signal_reason(sv)
+        act = snap["excitation_active"]
+        if act.status is not _NOT_MAPPED:
+            fault = _worst(fault, signal_reason(act))
+        requested = fault is Reason.NONE and sv.value >= 0.5
+        if requested:
+            fault = _any_of(snap, (("requested_torque", "requested_bias"),
+                                   ("requested_front_torque", "requested_rear_torque")))
+            if fault is Reason.NONE:
+                t, bf = excitation_from_request(snap.value("requested_torque"), snap.value("requested_bias"),
+                                                snap.value("requested_front_torque"), snap.value("requested_rear_torque"))
+                if not (t >= 0.0 and 0.0 <= bf <= 1.0):
+                    fault = Reason.SIGNAL_INVALID
+        return requested and fault is Reason.NONE, fault
+
+    def _driver_braking(self, snap: SignalSnapshot) -> bool:
+        """Hard braking: master-cylinder pressure (else the front brake
+        pressure) above the threshold; with no pressure to judge, the brake pedal."""
+        pm = snap.value("brake_pressure_master")
+        if pm == pm:
+            return pm > self._hard_brake_pa
+        pl, pr = snap.value("brake_pressure_fl"), snap.value("brake_pressure_fr")
+        pf = 0.5 * (pl + pr) if (pl == pl and pr == pr) else snap.value("brake_pressure_front")
+        if pf == pf:
+            return pf > self._hard_brake_pa
+        return snap.value("brake_pedal", 0.0) >= 0.5
+
+    @staticmethod
+    def _intervention(snap: SignalSnapshot) -> bool:
+        v = snap.value
+        return v("esc_active", 0.0) >= 0.5 or v("abs_active", 0.0) >= 0.5 or v("tcs_active", 0.0) >= 0.5
+
+    # -------------------------------------------------------------- cycle
+    def step(self, snap: SignalSnapshot) -> Decision:
+        """One cycle: never raises (module doc)."""
+        try:
+            return self._step(snap)
+        except Exception as exc:  # noqa: BLE001 - fail-safe boundary
+            return self._failsafe(snap, exc)
+
+    def _step(self, snap: SignalSnapshot) -> Decision:
+        t = snap.time
+        sm = self.state_machine
+        prev_state = sm.state
+        signal_fault = self.signal_health(snap)
+        requested, request_fault = self.request_state(snap)
+        e = self.bank.update(snap)
+
+        # -- monitors
+        vx = e.vx_mps
+        vx_m = vx if vx > _MIN_MONITOR_SPEED_MPS else (_MIN_MONITOR_SPEED_MPS if vx == vx else _NAN)
+        beta, r, mu = e.beta_rad, e.yaw_rate_radps, e.mu
+        act = snap["excitation_active"]
+        started = prev_state is State.ACTIVE and (
+            (act.value >= 0.5) if act.status is _OK else act.status is _NOT_MAPPED
+        )
+        T_req, bf_req = excitation_from_request(snap.value("requested_torque"), snap.value("requested_bias"),
+                                                snap.value("requested_front_torque"), snap.value("requested_rear_torque"))
+        T, bf = excitation_from_axle_torques(e.front_net_torque_nm, e.brake_torque_rear_nm)
+        torque_source = "estimated"
+        if T_req == T_req and (not started or not T >= T_req):
+            # before the excitation runs, and while it ramps up (estimated T
+            # below the request), the requested excitation is the one to check
+            T, bf, torque_source = T_req, bf_req, "request"
+        lk = self.lookup
+        lk.update(mu, vx, e.steering_wheel_angle_rad, T, bf, beta, r)
+        rs = self.rear_slip
+        rs.update(beta, r, vx_m, mu, e.fx_rear_n, e.fz_rear_n)
+        env = self.envelope
+        env.update(beta, r, vx_m, mu, e.fz_rear_n, e.fx_rear_n)
+        pp = self.phase_plane
+        pp.update(beta, e.beta_dot_radps, mu)
+
+        # -- numerical trouble with healthy signals is an internal error
+        if signal_fault is Reason.NONE and not self._estimates_finite(e):
+            signal_fault = Reason.INTERNAL_ERROR
+
+        c = CycleConditions(
+            time=t,
+            signal_fault=signal_fault,
+            request=requested,
+            request_fault=request_fault,
+            speed_mps=vx,
+            steering_angle_rad=e.steering_wheel_angle_rad,
+            steering_rate_radps=e.steering_wheel_rate_radps,
+            yaw_rate_radps=r,
+            intervention=self._intervention(snap),
+            driver_braking=self._driver_braking(snap),
+            rear_slip_ratio=e.rear_slip_ratio_min,
+            lookup_in_table=lk.in_table,
+            lookup_stable=lk.stable,
+            lookup_margin=lk.margin,
+            rear_slip_tripped=rs.tripped,
+            envelope_slip_ok=env.slip_ok,
+            envelope_yaw_ok=env.yaw_ok,
+            phase_plane_ok=pp.ok,
+        )
+        res = sm.step(c)
+        margin = self._margin()
+        rec = self._record(snap, e)
+        rec.update(
+            lookup_stable=int(lk.stable), lookup_in_table=int(lk.in_table), lookup_margin=lk.margin,
+            lookup_cell=str(lk.cell) if lk.cell is not None else "", lookup_reason=lk.reason,
+            lookup_torque_nm=T, lookup_bias_front=bf, lookup_torque_source=torque_source,
+            rear_slip_alpha_rad=rs.alpha_r_rad, rear_slip_limit_rad=rs.limit_rad, rear_slip_peak_rad=rs.peak_rad,
+            rear_slip_utilization_x=rs.utilization_x, rear_slip_margin=rs.margin, rear_slip_tripped=int(rs.tripped),
+            envelope_alpha_r_rad=env.alpha_r_rad, envelope_alpha_lim_rad=env.alpha_lim_rad,
+            envelope_r_max_radps=env.r_max_radps, envelope_slip_ok=int(env.slip_ok), envelope_yaw_ok=int(env.yaw_ok),
+            envelope_margin=env.margin,
+            phase_plane_index=pp.index, phase_plane_ok=int(pp.ok), phase_plane_margin=pp.margin,
+            phase_plane_b1_s=pp.b1_s, phase_plane_b2=pp.b2,
+            rear_locked=int(res.rear_locked), intervention=int(c.intervention), driver_braking=int(c.driver_braking),
+            request=int(requested), request_fault=request_fault.name, signal_fault=signal_fault.name,
+            previous_state=res.previous_state.name,
+            command=res.command.name, state=res.state.name, reason=res.reason.name,
+            margin=margin, active_time_s=res.active_time_s, error="",
+        )
+        return Decision(t, res.command, res.state, res.reason, margin, res.active_time_s, rec)
+
+    @staticmethod
+    def _estimates_finite(e: Estimates) -> bool:
+        isf = math.isfinite
+        return (
+            isf(e.vx_mps) and isf(e.beta_rad) and isf(e.beta_dot_radps) and isf(e.mu)
+            and isf(e.fx_front_n) and isf(e.fx_rear_n) and isf(e.fy_front_n) and isf(e.fy_rear_n)
+            and isf(e.fz_front_n) and isf(e.fz_rear_n) and isf(e.slip_rl) and isf(e.slip_rr)
+            and isf(e.steering_wheel_rate_radps) and isf(e.yaw_rate_radps)
+        )
+
+    def _margin(self) -> float:
+        sm = self.state_machine
+        ms = []
+        if sm.lookup_gates:
+            ms.append(self.lookup.margin)
+        if sm.rear_slip_gates:
+            ms.append(self.rear_slip.margin)
+        if sm.envelope_gates:
+            ms.append(self.envelope.margin)
+        if sm.phase_plane_gates:
+            ms.append(self.phase_plane.margin)
+        if not ms:
+            return -1.0
+        m = min(ms)
+        if not all(x == x for x in ms):
+            return -1.0
+        return max(-_MARGIN_CLAMP, min(_MARGIN_CLAMP, m))
+
+    # ------------------------------------------------------------- record
+    def _record_template(self) -> tuple[str, ...]:
+        keys = ["time"]
+        for n in _SIGNAL_NAMES:
+            keys += [n, n + "_status"]
+        keys += list(_EST_FIELDS)
+        keys += [
+            "lookup_stable", "lookup_in_table", "lookup_margin", "lookup_cell", "lookup_reason",
+            "lookup_torque_nm", "lookup_bias_front", "lookup_torque_source",
+            "rear_slip_alpha_rad", "rear_slip_limit_rad", "rear_slip_peak_rad", "rear_slip_utilization_x",
+            "rear_slip_margin", "rear_slip_tripped",
+            "envelope_alpha_r_rad", "envelope_alpha_lim_rad", "envelope_r_max_radps", "envelope_slip_ok",
+            "envelope_yaw_ok", "envelope_margin",
+            "phase_plane_index", "phase_plane_ok", "phase_plane_margin", "phase_plane_b1_s", "phase_plane_b2",
+            "rear_locked", "intervention", "driver_braking", "request", "request_fault", "signal_fault",
+            "previous_state", "command", "state", "reason", "margin", "active_time_s", "error",
+        ]
+        return tuple(keys)
+
+    def _record(self, snap: SignalSnapshot, e: Estimates | None) -> dict:
+        rec: dict = {"time": snap.time}
+        for n in _SIGNAL_NAMES:
+            sv = snap[n]
+            rec[n] = sv.value if sv.status is _OK else _NAN
+            rec[n + "_status"] = sv.status.value
+        if e is None:
+            for f in _EST_FIELDS:
+                rec[f] = _NAN
+        else:
+            for f in _EST_FIELDS:
+                v = getattr(e, f)
+                rec[f] = int(v) if isinstance(v, bool) else v
+        return rec
+
+    def _failsafe(self, snap: SignalSnapshot, exc: BaseException) -> Decision:
+        """Decision of a cycle that raised: ABORT/INHIBIT, internal_error, FAULT."""
+        try:
+            t = float(snap.time)
+        except Exception:  # noqa: BLE001
+            t = _NAN
+        self.last_error = f"{type(exc).__name__}: {exc}"
+        res = self.state_machine.force_fault(t, Reason.INTERNAL_ERROR)
+        try:
+            rec = dict.fromkeys(self.record_fields, _NAN)
+            rec.update(self._record(snap, None))
+        except Exception:  # noqa: BLE001
+            rec = dict.fromkeys(self.record_fields, _NAN)
+            rec["time"] = t
+        rec.update(command=res.command.name, state=res.state.name, reason=res.reason.name,
+                   previous_state=res.previous_state.name, signal_fault=Reason.INTERNAL_ERROR.name,
+                   margin=-1.0, active_time_s=0.0, error=self.last_error)
+        return Decision(t, res.command, res.state, res.reason, -1.0, 0.0, rec)
