@@ -179,9 +179,10 @@ class SignalDecoder:
         if cb is not None:
             table = CRC8_TABLE
             crc = plan.crc_start
-            for i, byte in enumerate(data):
-                if i != cb:
-                    crc = table[crc ^ byte]
+            for byte in data[:cb]:
+                crc = table[crc ^ byte]
+            for byte in data[cb + 1:]:
+                crc = table[crc ^ byte]
             if crc != data[cb]:
                 return self._failed(plan, FrameStatus.CRC_ERROR)
         if plan.slow:
