@@ -79,3 +79,14 @@ def test_feature_missing_every_coarse_node_is_filled_over():
     assert got.all()
     got4, _ = _run(truth, 4)  # a finer first pass sees it
     assert np.array_equal(got4, truth)
+
+
+def test_seed_nodes_find_a_region_smaller_than_a_coarse_cell():
+    truth = np.zeros((41, 41), bool)
+    truth[9:12, 13:15] = True  # between coarse lines: invisible to the coarse pass alone
+    assert not _run(truth, 4)[0].any()
+    ref = RegionRefinement(truth.shape, 4, seeds=(np.array([10, 11]), np.array([13, 14])))
+    while not ref.done:
+        bi, ri = ref.pending()
+        ref.receive(truth[bi, ri])
+    assert np.array_equal(ref.result(), truth)

@@ -73,11 +73,10 @@ class ClassificationSettings:
     r_rate_tol_degps2: float = field(default=6.0, metadata={"gt": 0, "unit": "deg/s^2", "doc": "|r'| at the end must be below this"})
     rear_lock_slip: float = field(default=-0.9, metadata={"min": -1, "lt": 0, "unit": "-", "doc": "rear slip ratio below this counts as locked"})
     settle_hold_s: float = field(default=0.3, metadata={"gt": 0, "unit": "s", "doc": "settled this long (tolerances halved) stops a trajectory early as stable"})
-    settle_min_time_s: float = field(default=0.5, metadata={"min": 0, "unit": "s", "doc": "no early stop as stable before this time"})
 
     def validate(self) -> None:
-        if self.settle_min_time_s + self.settle_hold_s > self.horizon_s:
-            raise ValueError("settle_min_time_s + settle_hold_s must not exceed horizon_s")
+        if self.settle_hold_s >= self.horizon_s:
+            raise ValueError("settle_hold_s must be shorter than horizon_s")
 
 
 @dataclass(frozen=True)
@@ -85,7 +84,7 @@ class BuilderSettings:
     """Numerics of the region builder; they change the table, so the table
     file records them beside the classification settings."""
 
-    dt_s: float = field(default=2e-3, metadata={"gt": 0, "max": 0.02, "unit": "s", "doc": "integration step"})
+    dt_s: float = field(default=5e-3, metadata={"gt": 0, "max": 0.02, "unit": "s", "doc": "integration step"})
     coarse_stride: int = field(default=4, metadata={"min": 1, "max": 64, "unit": "nodes", "doc": "initial-state grid stride of the first (coarse) pass; 1 = brute force"})
 
 

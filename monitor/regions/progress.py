@@ -48,6 +48,7 @@ class ProgressBar:
         self.width = width
         self.t0 = time.monotonic()
         self._last = -1e9
+        self._last_done = -1
         self.render(force=True)
 
     def rate(self) -> float:
@@ -82,7 +83,10 @@ class ProgressBar:
         now = time.monotonic()
         if not force and now - self._last < self.min_interval:
             return
+        if not self.tty and self._last_done == self.done and self._last > 0:
+            return  # nothing new for a log line
         self._last = now
+        self._last_done = self.done
         if self.tty:
             self.stream.write("\r" + self.text())
         else:

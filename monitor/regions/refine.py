@@ -2,7 +2,8 @@
 03-stability-regions.md 3.5: "refine only near the boundary").
 
 The fine grid (n_beta x n_r nodes) is first classified on every
-``stride``-th node; the resulting coarse cells are the leaves of a quadtree.
+``stride``-th node (plus optional seed nodes, e.g. around the equilibrium);
+the resulting coarse cells are the leaves of a quadtree.
 Each round:
 
 * a leaf whose closed rectangle contains simulated nodes of both classes
@@ -40,7 +41,10 @@ def _axis_nodes(n: int, stride: int) -> np.ndarray:
 class RegionRefinement:
     """Quadtree refinement of one condition's (beta0, r0) grid (module docstring)."""
 
-    def __init__(self, shape: tuple[int, int], stride: int):
+    def __init__(self, shape: tuple[int, int], stride: int, seeds: tuple[np.ndarray, np.ndarray] | None = None):
+        """seeds: extra (beta index, r index) nodes for the first pass, e.g.
+        the nodes around the equilibrium, so that a region smaller than a
+        coarse cell is not missed."""
         if stride < 1:
             raise ValueError("stride must be >= 1")
         self.shape = tuple(shape)
@@ -54,7 +58,13 @@ class RegionRefinement:
         #: leaf rectangles (b0, b1, r0, r1), closed node-index ranges
         self.leaves = np.stack([b0.ravel(), b1.ravel(), r0.ravel(), r1.ravel()], axis=1).astype(np.intp)
         bi, ri = np.meshgrid(ab, ar, indexing="ij")
-        self._pending = (bi.ravel().astype(np.intp), ri.ravel().astype(np.intp))
+        nodes = np.stack([bi.ravel(), ri.ravel()], axis=1).astype(np.intp)
+        if seeds is not None:
+            sb = np.asarray(seeds[0], np.intp).ravel()
+            sr = np.asarray(seeds[1], np.intp).ravel()
+            okay = (sb >= 0) & (sb < nb) & (sr >= 0) & (sr < nr)
+            nodes = np.unique(np.concatenate([nodes, np.stack([sb[okay], sr[okay]], axis=1)]), axis=0)
+        self._pending = (nodes[:, 0].copy(), nodes[:, 1].copy())
         self.rounds = 0
 
     @property

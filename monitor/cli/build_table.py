@@ -1,0 +1,100 @@
+"""`stabmon build-table`: build the stability-region table offline
+(design 03-stability-regions.md 3.3, 3.5; monitor.regions.builder)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from monitor.errors import ConfigError
+
+
+def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "build-table",
+        help="build the stability-region table offline",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "Classify phase-portrait trajectories of the 5-DoF bicycle model over the input grid "
+            "(mu, speed, steering-wheel angle >= 0, excitation torque T, front bias b_f) and write the "
+            "stability-region table (one .npz file with the grid, the regions, the vehicle/tire parameters "
+            "and their hash, the classification settings and the builder version).\n\n"
+            "Excitation: front axle +b_f*T propulsive, rear axle -(1-b_f)*T braking. Negative steering is "
+            "the point reflection (beta, r) -> (-beta, -r) of the stored half."
+        ),
+        epilog=(
+            "examples:\n"
+            "  stabmon build-table                                  # default grid, all cores\n"
+            "  stabmon build-table --grid small.yaml --out small.npz --workers 2\n"
+            "  stabmon build-table --resume                         # continue an interrupted build\n"
+            "  stabmon build-table --scheduler tcp://10.0.0.5:8786  # work units on a Dask cluster"
+        ),
+    )
+    parser.add_argument("--config", metavar="FILE", help="stabmon config with the vehicle, tires and table sections (default config/default.yaml)")
+    parser.add_argument("--grid", metavar="FILE", help="YAML mapping of table.grid keys (mu, speed_kmh, steer_deg, torque_nm, bias_front, beta0_deg, r0_degps, ...) replacing the config's grid")
+    parser.add_argument("--out", metavar="FILE", help="table file to write (default: the config's table.path)")
+    parser.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: all cores; 1 = in this process)")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="run the work units on this Dask distributed scheduler instead of local processes")
+    parser.add_argument("--resume", action="store_true", help="continue from the partial-results file of an interrupted build of the same table")
+    parser.add_argument("--partial", metavar="FILE", help="partial-results file (default: OUT + .partial.jsonl)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def _load_grid(path: str):
+    from monitor.config.loader import parse_yaml
+    from monitor.config.schema import build
+    from monitor.regions.config import RegionGrid
+
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read grid file ({exc.strerror}); expected a YAML mapping of table.grid keys") from None
+    data, _ = parse_yaml(text, path)
+    return build(RegionGrid, data, file=path, path="grid")
+
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from monitor.config.loader import default_config_path, load_config
+    from monitor.regions.builder import BuildContext, build_table
+    from monitor.regions.progress import format_duration
+    from monitor.regions.table import STATUS_NO_STABLE_EQUILIBRIUM, save_table
+
+    cfg = load_config(args.config or default_config_path(), check_database=False)
+    table_cfg = cfg.table
+    if args.grid:
+        table_cfg = dataclasses.replace(table_cfg, grid=_load_grid(args.grid))
+    out = Path(args.out or table_cfg.path)
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers: expected a positive number of processes, got {args.workers}")
+    if args.workers is not None and args.scheduler:
+        raise ConfigError("--workers and --scheduler exclude each other (the scheduler's workers do the work)")
+    partial = Path(args.partial) if args.partial else out.with_name(out.name + ".partial.jsonl")
+    if args.resume and not partial.exists():
+        print(f"stabmon build-table: no partial results at {partial}; building from the start", file=sys.stderr)
+    ctx = BuildContext(cfg.vehicle, cfg.driveline, cfg.tires, table_cfg, None)
+    report = build_table(
+        ctx,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        partial_path=partial,
+        resume=args.resume,
+        progress=not args.no_progress,
+    )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_table(report.table, out)
+    partial.unlink(missing_ok=True)
+    t = report.table
+    n = t.status.size
+    empty = int((t.status == STATUS_NO_STABLE_EQUILIBRIUM).sum())
+    print(
+        f"wrote {out} ({os.path.getsize(out) / 1e6:.2f} MB): {n} conditions ({empty} without stable equilibrium), "
+        f"{report.trajectories} trajectories, {format_duration(report.seconds)}"
+        + (f", {report.units_resumed} of {report.units_total} units resumed" if report.units_resumed else "")
+    )
+    return 0

@@ -1,0 +1,321 @@
+"""Phase portraits and their classification into stable regions (design
+03-stability-regions.md 3.1, 3.2).
+
+A condition is one input set (mu [-], vx [m/s], steering-wheel angle [rad],
+excitation torque T [Nm], front bias b_f [-]). The excitation splits T as
+the project defines it (03 section 3.1): front axle +b_f T (propulsion), rear
+axle -(1 - b_f) T (brake). Road-wheel angle = steering-wheel angle /
+steering ratio. Initial states: side-slip beta0 and yaw rate r0 from the
+state grid at speed vx, wheels free rolling; the torques step on at t = 0.
+
+Classification of one trajectory (settings: ClassificationSettings):
+
+* unstable when it leaves the bounds: |beta| > beta_bound, |r| > r_bound,
+  vx below the speed floor, rear slip ratio below rear_lock_slip for longer
+  than rear_lock_max_s (the integrator's stop rule);
+* stable when it settles early: within half the tolerances (beta_tol, r_tol)
+  of the equilibrium at the initial speed with |beta'|, |r'| below half their
+  rate tolerances for settle_hold_s;
+* otherwise, at the horizon: stable when it ends within beta_tol / r_tol of
+  the equilibrium *at its final speed* (vx drifts when b_f != 0.5; the
+  equilibrium is tabulated at three speeds along the drift and interpolated)
+  with |beta'| < beta_rate_tol and |r'| < r_rate_tol.
+
+Empty region, without simulating: when no frozen-speed equilibrium exists, or
+it is unstable (an eigenvalue in the right half plane), or it violates the
+bounds itself (rear wheel locked, |beta| or |r| beyond the bounds)
+(:mod:`monitor.regions.equilibrium`).
+
+The region of a condition is classified coarse-to-fine
+(:mod:`monitor.regions.refine`, first stride BuilderSettings.coarse_stride),
+with the requests of all conditions of a batch integrated in one call of the
+compiled batch integrator (:func:`monitor.vehicle.integrate.simulate_batch`);
+trajectories are independent, so a condition's result does not depend on the
+batch it is in. At delta_sw = 0 the region is made exactly point-symmetric by
+intersecting it with its reflection (conservative; differences are at the
+level of integration round-off).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from monitor.regions.config import TableConfig
+from monitor.regions.equilibrium import Equilibria, find_equilibria
+from monitor.regions.refine import RegionRefinement
+from monitor.regions.table import STATUS_NO_STABLE_EQUILIBRIUM, STATUS_SIMULATED
+from monitor.vehicle import equations as eq
+from monitor.vehicle.fivedof import FiveDofInputs, FiveDofModel
+from monitor.vehicle.integrate import BatchResult, Status, StopRule, simulate_batch
+
+#: settle test guard on the wheel-slip acceleration |w' Re - vx'| [m/s^2]: only
+#: excludes the first wheel transient after the torque step (the body states decide)
+SETTLE_WHEEL_MPS2 = 3.0
+
+
+def excitation_inputs(rows: np.ndarray, steering_ratio: float) -> FiveDofInputs:
+    """Model inputs for condition rows (n, 5) = (mu, vx, steer_wheel, T, b_f):
+    delta = steer / ratio, Tf = +b_f T, Tr = -(1 - b_f) T (03 section 3.1)."""
+    rows = np.atleast_2d(rows)
+    mu, _, steer, torque, bias = rows.T
+    return FiveDofInputs(steer / steering_ratio, bias * torque, -(1.0 - bias) * torque, mu)
+
+
+@dataclass
+class ConditionBatch:
+    """Results for n conditions: masks (n, n_beta, n_r) bool, status (n,)
+    int8 (table STATUS_*), equilibrium (n, 2) [rad, rad/s] (NaN when none),
+    n_simulated (n,) trajectories integrated."""
+
+    masks: np.ndarray
+    status: np.ndarray
+    equilibrium: np.ndarray
+    n_simulated: np.ndarray
+
+
+class ConditionSolver:
+    """Classifies initial-state grids of conditions (module docstring)."""
+
+    def __init__(self, model: FiveDofModel, table: TableConfig, backend: str = "auto"):
+        self.model = model
+        self.table = table
+        self.cls = table.classification
+        self.dt = table.builder.dt_s
+        self.n_steps = int(round(self.cls.horizon_s / self.dt))
+        self.stride = table.builder.coarse_stride
+        self.backend = backend
+        beta, r = table.grid.state_axes_si()
+        self.beta_nodes = beta
+        self.r_nodes = r
+        c = self.cls
+        self.beta_tol = math.radians(c.beta_tol_deg)
+        self.r_tol = math.radians(c.r_tol_degps)
+        self.beta_rate_tol = math.radians(c.beta_rate_tol_degps)
+        self.r_rate_tol = math.radians(c.r_rate_tol_degps2)
+        self.stop_rule = StopRule(
+            beta_max_rad=math.radians(c.beta_bound_deg),
+            r_max_radps=c.r_bound_radps,
+            vx_min_mps=c.speed_floor_kmh / 3.6,
+            lock_slip=c.rear_lock_slip,
+            rear_lock_max_s=c.rear_lock_max_s,
+            settle=True,
+            settle_beta_rate_radps=0.5 * self.beta_rate_tol,
+            settle_r_rate_radps2=0.5 * self.r_rate_tol,
+            settle_wheel_mps2=SETTLE_WHEEL_MPS2,
+            settle_hold_s=c.settle_hold_s,
+            settle_beta_tol_rad=0.5 * self.beta_tol,
+            settle_r_tol_radps=0.5 * self.r_tol,
+        )
+
+    @classmethod
+    def from_context(cls, ctx) -> "ConditionSolver":
+        """Model from a BuildContext: axle tire models of the configured type."""
+        from monitor.tires.factory import axle_tire_models
+
+        front, rear = axle_tire_models(ctx.tires, ctx.vehicle, config_dir=ctx.config_dir)
+        return cls(FiveDofModel(ctx.vehicle, front, rear), ctx.table)
+
+    # ------------------------------------------------------------ equilibria
+    def equilibria(self, rows: np.ndarray) -> tuple[Equilibria, np.ndarray]:
+        """Frozen-speed equilibria of the rows and whether each is an
+        acceptable stable equilibrium (stable and inside the bounds)."""
+        rows = np.atleast_2d(rows)
+        e = find_equilibria(self.model, rows[:, 1], excitation_inputs(rows, self.model.vehicle.steering_ratio))
+        ok = (
+            e.stable
+            & (np.abs(e.beta_rad) < self.stop_rule.beta_max_rad)
+            & (np.abs(e.r_radps) < self.stop_rule.r_max_radps)
+            & (e.slip_rear > self.cls.rear_lock_slip)
+        )
+        return e, ok
+
+    def _drift_tables(self, rows: np.ndarray, e0: Equilibria) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Equilibria at vx0, vx0 + ax H/2, vx0 + ax H (H the horizon): speeds
+        (n, 3) increasing, beta_eq and r_eq (n, 3); NaN where none."""
+        n = rows.shape[0]
+        drift = np.nan_to_num(e0.ax_mps2) * self.cls.horizon_s
+        speeds = rows[:, 1:2] + drift[:, None] * np.array([0.0, 0.5, 1.0])[None, :]
+        rep = np.repeat(rows, 3, axis=0)
+        rep[:, 1] = speeds.reshape(-1)
+        e, ok = self.equilibria(rep)
+        beta = np.where(ok, e.beta_rad, np.nan).reshape(n, 3)
+        r = np.where(ok, e.r_radps, np.nan).reshape(n, 3)
+        order = np.argsort(speeds, axis=1)
+        take = np.take_along_axis
+        return take(speeds, order, 1), take(beta, order, 1), take(r, order, 1)
+
+    # -------------------------------------------------------------- simulate
+    def simulate(self, rows: np.ndarray, beta0: np.ndarray, r0: np.ndarray, targets, record_every: int = 0) -> BatchResult:
+        """Integrate trajectories: row k of ``rows`` (conditions, one per
+        trajectory) from (beta0[k], r0[k]) with free-rolling wheels."""
+        m = self.model
+        delta = rows[:, 2] / m.vehicle.steering_ratio
+        x0 = m.free_rolling_state(rows[:, 1], beta0, r0, delta)
+        return simulate_batch(m, x0, excitation_inputs(rows, m.vehicle.steering_ratio), dt=self.dt,
+                              n_steps=self.n_steps, stop=self.stop_rule, targets=targets,
+                              record_every=record_every, backend=self.backend)
+
+    def classify(self, res: BatchResult, rows: np.ndarray, speeds: np.ndarray, beta_tab: np.ndarray,
+                 r_tab: np.ndarray) -> np.ndarray:
+        """Stable flags of simulated trajectories (module docstring).
+        speeds / beta_tab / r_tab: per trajectory (n, 3) equilibrium tables."""
+        stable = res.status == Status.SETTLED
+        open_ = np.flatnonzero(res.status == Status.HORIZON)
+        if open_.size:
+            x = res.x_final[open_]
+            ev = self.model.evaluate_consistent(x, excitation_inputs(rows[open_], self.model.vehicle.steering_ratio))
+            beta = np.arctan2(x[:, 1], x[:, 0])
+            beta_dot = eq.side_slip_rate(x[:, 0], x[:, 1], ev.xdot[:, 0], ev.xdot[:, 1])
+            r_dot = ev.xdot[:, 2]
+            b_eq = _interp_rows(x[:, 0], speeds[open_], beta_tab[open_])
+            r_eq = _interp_rows(x[:, 0], speeds[open_], r_tab[open_])
+            near = (np.abs(beta - b_eq) < self.beta_tol) & (np.abs(x[:, 2] - r_eq) < self.r_tol)
+            calm = (np.abs(beta_dot) < self.beta_rate_tol) & (np.abs(r_dot) < self.r_rate_tol)
+            stable[open_] = near & calm
+        return stable
+
+    # ----------------------------------------------------------------- solve
+    def solve(self, rows: np.ndarray, stride: int | None = None) -> ConditionBatch:
+        """Regions of the conditions ``rows`` (n, 5) (module docstring).
+
+        Work saved without changing any result: conditions with T = 0 differ
+        only in b_f, which then has no effect, so they are solved once; at
+        delta_sw = 0 each initial state and its point reflection share one
+        simulation."""
+        rows = np.atleast_2d(np.asarray(rows, float))
+        key = rows.copy()
+        key[key[:, 3] == 0.0, 4] = 0.5
+        uniq, inverse = np.unique(key, axis=0, return_inverse=True)
+        res = self._solve_unique(uniq, stride or self.stride)
+        inverse = inverse.reshape(-1)
+        first = np.zeros(rows.shape[0], bool)  # the work is counted once, at the first duplicate
+        first[np.unique(inverse, return_index=True)[1]] = True
+        return ConditionBatch(res.masks[inverse], res.status[inverse], res.equilibrium[inverse],
+                              np.where(first, res.n_simulated[inverse], 0).astype(np.int32))
+
+    def _solve_unique(self, rows: np.ndarray, stride: int) -> ConditionBatch:
+        n = rows.shape[0]
+        nb, nr = self.beta_nodes.size, self.r_nodes.size
+        masks = np.zeros((n, nb, nr), bool)
+        status = np.full(n, STATUS_NO_STABLE_EQUILIBRIUM, np.int8)
+        equilibrium = np.full((n, 2), np.nan)
+        n_sim = np.zeros(n, np.int32)
+        e0, ok = self.equilibria(rows)
+        live = np.flatnonzero(ok)
+        if live.size == 0:
+            return ConditionBatch(masks, status, equilibrium, n_sim)
+        status[live] = STATUS_SIMULATED
+        equilibrium[live, 0] = e0.beta_rad[live]
+        equilibrium[live, 1] = e0.r_radps[live]
+        sub = rows[live]
+        sub_e = _take(e0, live)
+        speeds, beta_tab, r_tab = self._drift_tables(sub, sub_e)
+        refs = [RegionRefinement((nb, nr), stride, seeds=self._seeds(sub_e.beta_rad[k], sub_e.r_radps[k]))
+                for k in range(live.size)]
+        symmetric = sub[:, 2] == 0.0
+        cache = np.full((live.size, nb, nr), -1, np.int8)  # labels by (condition, node); -1 unknown
+        while True:
+            req_k, req_b, req_r = [], [], []
+            for k, ref in enumerate(refs):
+                if not ref.done:
+                    bi, ri = ref.pending()
+                    if symmetric[k]:  # simulate the canonical one of each mirror pair
+                        mirror = (nb - 1 - bi) * nr + (nr - 1 - ri) < bi * nr + ri
+                        bi = np.where(mirror, nb - 1 - bi, bi)
+                        ri = np.where(mirror, nr - 1 - ri, ri)
+                    req_k.append(np.full(bi.size, k))
+                    req_b.append(bi)
+                    req_r.append(ri)
+            if not req_k:
+                break
+            own = np.concatenate(req_k)
+            bi = np.concatenate(req_b)
+            ri = np.concatenate(req_r)
+            todo = cache[own, bi, ri] < 0
+            flat = np.unique((own * nb + bi) * nr + ri)  # sorted, deduplicated requests
+            flat = flat[cache.reshape(-1)[flat] < 0]
+            if todo.any() and flat.size:
+                own_s, rem = np.divmod(flat, nb * nr)
+                bi_s, ri_s = np.divmod(rem, nr)
+                trows = sub[own_s]
+                result = self.simulate(trows, self.beta_nodes[bi_s], self.r_nodes[ri_s],
+                                       (sub_e.beta_rad[own_s], sub_e.r_radps[own_s]))
+                stable = self.classify(result, trows, speeds[own_s], beta_tab[own_s], r_tab[own_s])
+                cache.reshape(-1)[flat] = stable.astype(np.int8)
+                np.add.at(n_sim, live[own_s], 1)
+            for k, ref in enumerate(refs):
+                if ref.done:
+                    continue
+                bi, ri = ref.pending()
+                labels = cache[k, bi, ri]
+                if symmetric[k]:
+                    labels = np.maximum(labels, cache[k, nb - 1 - bi, nr - 1 - ri])
+                ref.receive(labels == 1)
+        for k, ref in enumerate(refs):
+            m = ref.result()
+            if symmetric[k]:
+                m = m & m[::-1, ::-1]
+            masks[live[k]] = m
+        return ConditionBatch(masks, status, equilibrium, n_sim)
+
+    def _seeds(self, beta_eq: float, r_eq: float) -> tuple[np.ndarray, np.ndarray]:
+        """Node indices of the state cell holding the equilibrium (so a region
+        smaller than a coarse cell is found)."""
+        hb = self.beta_nodes[1] - self.beta_nodes[0]
+        hr = self.r_nodes[1] - self.r_nodes[0]
+        ub = (beta_eq - self.beta_nodes[0]) / hb
+        ur = (r_eq - self.r_nodes[0]) / hr
+        b = np.array([math.floor(ub), math.floor(ub) + 1])
+        r = np.array([math.floor(ur), math.floor(ur) + 1])
+        B, R = np.meshgrid(b, r, indexing="ij")
+        return B.ravel(), R.ravel()
+
+    def portrait(self, row, beta0: np.ndarray, r0: np.ndarray, record_every: int = 5):
+        """Trajectories of one condition from the given initial states, with
+        records every ``record_every`` steps, run to the horizon unless they
+        leave the bounds (the settle stop is off so the curves reach the
+        equilibrium). Returns (BatchResult, stable flags or None when there is
+        no stable equilibrium, Equilibria of the row)."""
+        row = np.asarray(row, float).reshape(1, 5)
+        e0, ok = self.equilibria(row)
+        rows = np.repeat(row, np.size(beta0), axis=0)
+        rule = self.stop_rule
+        saved = rule
+        try:
+            self.stop_rule = StopRule(beta_max_rad=rule.beta_max_rad, r_max_radps=rule.r_max_radps,
+                                      vx_min_mps=rule.vx_min_mps, lock_slip=rule.lock_slip,
+                                      rear_lock_max_s=rule.rear_lock_max_s, settle=False)
+            res = self.simulate(rows, np.asarray(beta0, float).ravel(), np.asarray(r0, float).ravel(), None, record_every)
+        finally:
+            self.stop_rule = saved
+        if not ok[0]:
+            return res, None, e0
+        sub_e = _take(e0, np.array([0]))
+        speeds, beta_tab, r_tab = self._drift_tables(row, sub_e)
+        n = rows.shape[0]
+        stable = self.classify(res, rows, np.repeat(speeds, n, 0), np.repeat(beta_tab, n, 0), np.repeat(r_tab, n, 0))
+        return res, stable, e0
+
+
+def _take(e: Equilibria, idx: np.ndarray) -> Equilibria:
+    return Equilibria(*(a[idx] for a in (e.found, e.stable, e.state, e.beta_rad, e.r_radps, e.ax_mps2,
+                                         e.slip_rear, e.max_real_eig)))
+
+
+def _interp_rows(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """Row-wise linear interpolation of fp (n, 3) at x (n,) over increasing
+    xp (n, 3), clamped at the ends. A segment with a NaN end (no stable
+    equilibrium at that speed) gives NaN, which no tolerance test passes."""
+    x0, x1, x2 = xp[:, 0], xp[:, 1], xp[:, 2]
+    xc = np.clip(x, x0, x2)
+    upper = xc > x1
+    lo = np.where(upper, x1, x0)
+    hi = np.where(upper, x2, x1)
+    f_lo = np.where(upper, fp[:, 1], fp[:, 0])
+    f_hi = np.where(upper, fp[:, 2], fp[:, 1])
+    span = hi - lo
+    w = np.where(span > 0, (xc - lo) / np.where(span > 0, span, 1.0), 0.0)
+    return f_lo + w * (f_hi - f_lo)
