@@ -48,6 +48,7 @@ from monitor.regions.equilibrium import Equilibria, find_equilibria
 from monitor.regions.refine import RegionRefinement
 from monitor.regions.table import STATUS_NO_STABLE_EQUILIBRIUM, STATUS_SIMULATED
 from monitor.vehicle import equations as eq
+from monitor.vehicle.excitation import excitation_axle_torques
 from monitor.vehicle.fivedof import FiveDofInputs, FiveDofModel
 from monitor.vehicle.integrate import BatchResult, Status, StopRule, simulate_batch
 
@@ -61,7 +62,8 @@ def excitation_inputs(rows: np.ndarray, steering_ratio: float) -> FiveDofInputs:
     delta = steer / ratio, Tf = +b_f T, Tr = -(1 - b_f) T (03 section 3.1)."""
     rows = np.atleast_2d(rows)
     mu, _, steer, torque, bias = rows.T
-    return FiveDofInputs(steer / steering_ratio, bias * torque, -(1.0 - bias) * torque, mu)
+    tf, tr = excitation_axle_torques(torque, bias)
+    return FiveDofInputs(steer / steering_ratio, tf, tr, mu)
 
 
 @dataclass
