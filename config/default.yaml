@@ -55,6 +55,10 @@ mapping:
     BrakePedal:        {protection: e2e_p01, counter_signal: BrakePedal_Counter, crc_signal: BrakePedal_CRC, data_id: 0x1111}
     EscAbsStatus:      {protection: e2e_p01, counter_signal: EscAbsStatus_Counter, crc_signal: EscAbsStatus_CRC, data_id: 0x1118}
     FrictionEstimate:  {protection: e2e_p01, counter_signal: FrictionEstimate_Counter, crc_signal: FrictionEstimate_CRC, data_id: 0x1200}
+    # the monitor's own outputs: counter (and CRC) filled in on every frame sent
+    MonitorCommand:     {protection: e2e_p01, counter_signal: MonitorCommand_Counter, crc_signal: MonitorCommand_CRC, data_id: 0x1080}
+    MonitorDiagnostics: {protection: counter, counter_signal: MonitorDiagnostics_Counter}   # plain 4-bit counter 0..15
+    MonitorMargins:     {protection: counter, counter_signal: MonitorMargins_Counter}
 
   # canonical name -> message.signal. unit: the signal's physical unit on the
   # bus (null = take it from the database); it is converted to the canonical SI

@@ -76,3 +76,13 @@ def test_diagnostics_rate_and_si_conversion(bus_pair, default_config, default_ma
     assert m["EstLongitudinalVelocity"] == pytest.approx(72.0, abs=0.01)
     assert (m["RegionFound"], m["LookupMonitorOk"], m["RearSlipMonitorOk"]) == (1, 1, 0)
     assert m["RegionMargin"] == pytest.approx(0.25, abs=1e-4)
+
+
+def test_diagnostics_plain_counter_wraps_at_16(sender, default_mapping):
+    msg = default_mapping.output_database.message("MonitorDiagnostics")
+    counters = []
+    for k in range(18):
+        frames = sender.frames(k * 0.05, Command.INHIBIT, MonitorState.STANDBY, diagnostics=DiagnosticsValues())
+        assert len(frames) == 3
+        counters.append(msg.decode(frames[1].data, decode_choices=False)["MonitorDiagnostics_Counter"])
+    assert counters == [k % 16 for k in range(18)]
