@@ -228,9 +228,18 @@ def _cpio_newc(entries: list[tuple[str, int, bytes, int]]) -> bytes:
     return bytes(out)
 
 
+def _statically_linked(path: Path) -> bool:
+    """True if the ELF64 executable has no program interpreter (PT_INTERP)."""
+    data = path.read_bytes()[:65536]
+    endian = "<" if data[5] == 1 else ">"
+    (phoff,) = struct.unpack_from(endian + "Q", data, 0x20)
+    phentsize, phnum = struct.unpack_from(endian + "HH", data, 0x36)
+    return all(struct.unpack_from(endian + "I", data, phoff + i * phentsize)[0] != 3 for i in range(phnum))
+
+
 def _build_initramfs(kernel_dir: Path, dest: Path) -> None:
-    if not BUSYBOX.exists():
-        raise ImageError(f"{BUSYBOX} missing; apt-get install busybox-static")
+    if not BUSYBOX.exists() or not _statically_linked(BUSYBOX):
+        raise ImageError(f"no statically linked {BUSYBOX}; apt-get install busybox-static")
     entries: list[tuple[str, int, bytes, int]] = [
         (d, 0o40755, b"", 0) for d in ("bin", "dev", "etc", "lib", "lib/modules", "newroot", "proc", "sys")
     ]
