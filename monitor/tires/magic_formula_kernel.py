@@ -107,17 +107,39 @@ def default_params() -> np.ndarray:
 
 
 @njit(cache=True)
+def cos_atan(x: float) -> float:
+    """cos(atan(x)) = 1 / sqrt(1 + x^2) (exact identity, no trig call)."""
+    return 1.0 / math.sqrt(1.0 + x * x)
+
+
+@njit(cache=True)
+def sin_atan(x: float) -> float:
+    """sin(atan(x)) = x / sqrt(1 + x^2) (exact identity, no trig call)."""
+    return x / math.sqrt(1.0 + x * x)
+
+
+@njit(cache=True)
+def _phase(b: float, e: float, x: float) -> float:
+    """B x - E (B x - atan(B x))."""
+    bx = b * x
+    if e == 0.0:
+        return bx
+    return bx - e * (bx - math.atan(bx))
+
+
+@njit(cache=True)
 def magic_sine(b: float, c: float, d: float, e: float, x: float) -> float:
     """D sin(C atan(B x - E (B x - atan(B x)))) (seed/02-models.md 2.2 item 5)."""
-    bx = b * x
-    return d * math.sin(c * math.atan(bx - e * (bx - math.atan(bx))))
+    return d * math.sin(c * math.atan(_phase(b, e, x)))
 
 
 @njit(cache=True)
 def magic_cosine(b: float, c: float, e: float, x: float) -> float:
     """cos(C atan(B x - E (B x - atan(B x)))): the PAC2002 weighting shape."""
-    bx = b * x
-    return math.cos(c * math.atan(bx - e * (bx - math.atan(bx))))
+    phi = _phase(b, e, x)
+    if c == 1.0:
+        return cos_atan(phi)
+    return math.cos(c * math.atan(phi))
 
 
 @njit(cache=True)
@@ -157,7 +179,9 @@ def mf_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -> tu
     dx = mux * fzt
     ex = (p[PEX1] + p[PEX2] * dfz + p[PEX3] * dfz * dfz) * (1.0 - p[PEX4] * _sign(kx)) * p[LEX]
     ex = min(ex, 1.0)
-    kkx = fzt * (p[PKX1] + p[PKX2] * dfz) * math.exp(p[PKX3] * dfz) * p[LKX]
+    kkx = fzt * (p[PKX1] + p[PKX2] * dfz) * p[LKX]
+    if p[PKX3] != 0.0:
+        kkx *= math.exp(p[PKX3] * dfz)
     svx = fzt * (p[PVX1] + p[PVX2] * dfz) * p[LVX] * p[LMUX] * mu
     fx0 = svx
     if dx > 0.0:
@@ -191,20 +215,27 @@ def mf_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -> tu
         aw = alpha
 
     # combined slip: longitudinal weighting G_x_alpha
-    bxa = p[RBX1] * math.cos(math.atan(p[RBX2] * kw)) * p[LXAL]
+    bxa = p[RBX1] * cos_atan(p[RBX2] * kw) * p[LXAL]
     cxa = p[RCX1]
     exa = min(p[REX1] + p[REX2] * dfz, 1.0)
     shxa = p[RHX1]
-    gxa = magic_cosine(bxa, cxa, exa, aw + shxa) / magic_cosine(bxa, cxa, exa, shxa)
+    gxa = magic_cosine(bxa, cxa, exa, aw + shxa)
+    if shxa != 0.0:
+        gxa /= magic_cosine(bxa, cxa, exa, shxa)
 
     # combined slip: lateral weighting G_y_kappa and kappa-induced side force
-    byk = p[RBY1] * math.cos(math.atan(p[RBY2] * (aw - p[RBY3]))) * p[LYKA]
+    byk = p[RBY1] * cos_atan(p[RBY2] * (aw - p[RBY3])) * p[LYKA]
     cyk = p[RCY1]
     eyk = min(p[REY1] + p[REY2] * dfz, 1.0)
     shyk = p[RHY1] + p[RHY2] * dfz
-    gyk = magic_cosine(byk, cyk, eyk, kw + shyk) / magic_cosine(byk, cyk, eyk, shyk)
-    dvyk = muy * fzt * (p[RVY1] + p[RVY2] * dfz) * math.cos(math.atan(p[RVY4] * alpha))
-    svyk = dvyk * math.sin(p[RVY5] * math.atan(p[RVY6] * kappa)) * p[LVYKA]
+    gyk = magic_cosine(byk, cyk, eyk, kw + shyk)
+    if shyk != 0.0:
+        gyk /= magic_cosine(byk, cyk, eyk, shyk)
+    svyk = 0.0
+    dvy_coef = p[RVY1] + p[RVY2] * dfz
+    if dvy_coef != 0.0:
+        dvyk = muy * fzt * dvy_coef * cos_atan(p[RVY4] * alpha)
+        svyk = dvyk * math.sin(p[RVY5] * math.atan(p[RVY6] * kappa)) * p[LVYKA]
 
     return n * gxa * fx0, n * (gyk * fy0 + svyk)
 
