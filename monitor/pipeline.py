@@ -237,6 +237,13 @@ class Pipeline:
         v = snap.value
         return v("esc_active", 0.0) >= 0.5 or v("abs_active", 0.0) >= 0.5 or v("tcs_active", 0.0) >= 0.5
 
+    def force_fault(self, t: float, reason: Reason = Reason.INTERNAL_ERROR):
+        """For a caller whose cycle failed outside :meth:`step` (e.g. the
+        decoder): the state machine's fail-safe exit (ABORT when ACTIVE or
+        within an abort's hold-off, else INHIBIT; -> FAULT). Returns an
+        object with ``command``, ``state``, ``reason``."""
+        return self.state_machine.force_fault(t, reason)
+
     # -------------------------------------------------------------- cycle
     def step(self, snap: SignalSnapshot) -> Decision:
         """One cycle: never raises (module doc)."""

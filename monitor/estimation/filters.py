@@ -58,7 +58,8 @@ class FilteredDerivative:
 
     Unlike a raw finite difference it does not turn the quantization steps
     of a wheel-speed or yaw-rate signal into spikes. Group delay at low
-    frequency: 2 / wn [s]."""
+    frequency: 2 / wn [s], less dt / 2 (each update applies the new sample
+    over the step that ends with it)."""
 
     __slots__ = ("wn", "x1", "x2", "reset_gap_s", "_dt", "_p")
 
