@@ -1,0 +1,136 @@
+"""`stabmon run`: the monitor daemon on a CAN bus (design 06-service.md 6.2).
+
+Loads the config and the region table (exit 2 with one message if either is
+unreadable), opens the bus (flags, else the config's bus section, else
+python-can's own configuration, else socketcan vcan0 if present, else the
+demo: a virtual bus with the simulated car), then runs until SIGINT/SIGTERM,
+which send a final INHIBIT and exit 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import threading
+
+log = logging.getLogger("stabmon.run")
+
+
+def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "run",
+        help="run the monitor daemon on a CAN bus",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "Run the stability monitor on a CAN bus: decode the car's frames, run one monitor cycle per "
+            "key message (timer fallback when the bus is silent) and send the MonitorCommand every cycle "
+            "and the diagnostics at their rate.\n\n"
+            "Bus: --interface/--channel, else the config's bus section, else python-can's configuration "
+            "(CAN_INTERFACE, CAN_CHANNEL, ~/.canrc, /etc/can.conf), else socketcan vcan0 when it exists, "
+            "else a demo: a python-can virtual bus together with the simulated car.\n\n"
+            "Logs one line per state change with its reason and a health line every --health-interval "
+            "seconds. SIGINT/SIGTERM stop it cleanly: the last frame sent is INHIBIT, exit code 0. "
+            "Under systemd (Type=notify) it reports READY=1 and pings the watchdog."
+        ),
+        epilog=(
+            "examples:\n"
+            "  stabmon run                                   # demo, or vcan0 if present\n"
+            "  stabmon run --interface socketcan --channel vcan0\n"
+            "  stabmon run --config car.yaml --log-format json --health-interval 5"
+        ),
+    )
+    parser.add_argument("--config", metavar="FILE", help="config YAML (default: config/default.yaml)")
+    parser.add_argument("--interface", help="python-can interface, e.g. socketcan, virtual, pcan")
+    parser.add_argument("--channel", help="python-can channel, e.g. vcan0, can0")
+    parser.add_argument("--bitrate", type=int, metavar="BIT/S", help="bus bitrate (default: config bus.bitrate)")
+    parser.add_argument("--log-format", choices=("text", "json"), help="log lines as text or JSON (default: config logging.json)")
+    parser.add_argument("--health-interval", type=float, metavar="S", help="seconds between health lines (default: config logging.health_period_s)")
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (as if SIGTERM came)")
+    parser.add_argument("--no-demo-car", action="store_true", help="in demo mode, do not start the simulated car")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def _log_level(name: str, verbose: int) -> int:
+    """The config's logging.level; -v (or more) means debug."""
+    if verbose:
+        return logging.DEBUG
+    return {"debug": logging.DEBUG, "info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}[name]
+
+
+def run(args: argparse.Namespace) -> int:
+    from monitor.config.loader import default_config_path, load_config_and_mapping
+    from monitor.service.busio_link import BusLink, resolve_bus_settings
+    from monitor.service.core import build_core
+    from monitor.service.daemon import Daemon
+    from monitor.service.logsetup import configure_logging
+
+    cfg, mapping = load_config_and_mapping(args.config or default_config_path())
+    fmt = args.log_format or ("json" if cfg.logging.json else "text")
+    stream = None
+    if cfg.logging.file:
+        stream = open(cfg.logging.file, "a", encoding="utf-8", buffering=1)  # noqa: SIM115 - lives as long as the process
+    configure_logging(fmt, _log_level(cfg.logging.level, getattr(args, "verbose", 0)), stream=stream)
+
+    core = build_core(cfg, mapping)  # TableError / ConfigError -> exit 2 via the CLI
+    health = args.health_interval if args.health_interval is not None else cfg.logging.health_period_s
+    if not health > 0:
+        from monitor.errors import ConfigError
+
+        raise ConfigError(f"--health-interval: expected a positive number of seconds, got {health}")
+    settings = resolve_bus_settings(args.interface, args.channel, args.bitrate or None, cfg.bus)
+    link = BusLink(settings, cfg.service.reconnect)
+    period = cfg.bus.command_period_s
+    daemon = Daemon(
+        core,
+        link,
+        period_s=period,
+        fallback_delay_s=cfg.service.fallback_delay_periods * period,
+        health_interval_s=health,
+    )
+    keys = ", ".join(f"0x{k:03X}" for k in sorted(core.key_ids))
+    log.info(
+        "stabmon monitoring %s; cycle %.0f ms on key frame(s) %s, timer after %.0f ms of silence; config %s; table %s",
+        settings.describe(), period * 1e3, keys, cfg.service.fallback_delay_periods * period * 1e3, cfg.source,
+        cfg.table.path,
+        extra={"fields": {"event": "start", "interface": settings.interface, "channel": str(settings.channel),
+                          "bus_source": settings.source, "demo": settings.demo, "config": cfg.source,
+                          "table": cfg.table.path}},
+    )
+
+    demo = None
+    if settings.demo and not args.no_demo_car:
+        from monitor.service.demo import DemoCar
+
+        log.info("no bus configured and no vcan0: demo mode, the simulated car drives on the virtual bus %r",
+                 settings.channel, extra={"fields": {"event": "demo"}})
+        link.open()  # join the virtual channel before the car sends
+        demo = DemoCar(str(settings.channel))
+
+    def on_signal(signum, _frame):
+        log.info("received %s, stopping", signal.Signals(signum).name,
+                 extra={"fields": {"event": "signal", "signal": signal.Signals(signum).name}})
+        daemon.stop()
+
+    in_main = threading.current_thread() is threading.main_thread()
+    old = {}
+    if in_main:
+        for s in (signal.SIGINT, signal.SIGTERM):
+            old[s] = signal.signal(s, on_signal)
+    timer = None
+    if args.duration is not None:
+        timer = threading.Timer(max(args.duration, 0.0), daemon.stop)
+        timer.daemon = True
+        timer.start()
+    try:
+        if demo is not None:
+            demo.start()
+        return daemon.run()
+    finally:
+        if timer is not None:
+            timer.cancel()
+        if demo is not None:
+            demo.stop()
+        for s, h in old.items():
+            signal.signal(s, h)

@@ -1,0 +1,222 @@
+"""The daemon loop (monitor.service.daemon) with the real decoder, pipeline
+and encoder: in virtual time over a scripted bus (deterministic), and in a
+thread on python-can's virtual bus against the simulated car."""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import threading
+import uuid
+
+import can
+import pytest
+
+from monitor.activation.codes import Command
+from monitor.service.busio_link import BusLink, BusSettings
+from monitor.service.config import ReconnectConfig
+from monitor.service.core import MonitorCore
+from monitor.service.daemon import Daemon
+from monitor.service.logsetup import configure_logging
+from monitor.service.sdnotify import SdNotifier
+from monitor.sim.car import CarSetup, SimulatedCar
+from monitor.sim.manoeuvres import build_manoeuvre
+from tests.service_harness import BusScript, CommandDecoder, FakeClock, ScriptedBus
+
+T0 = 1000.0
+WHEEL_SPEEDS_ID = 0xB0
+
+
+@pytest.fixture(scope="module")
+def cmd_decoder():
+    return CommandDecoder()
+
+
+@pytest.fixture(scope="module")
+def car_frames():
+    """3 s of open-loop straight driving at 50 km/h (the car's frames)."""
+    car = SimulatedCar(build_manoeuvre("straight", speed_kmh=50.0, duration_s=3.0), CarSetup(time_origin=T0))
+    return car.run()
+
+
+@pytest.fixture
+def make_core(default_config, default_mapping):
+    """A fresh core over the default config. No region table is loaded
+    (``region_lookup=None``: the lookup finds no region, so the monitor never
+    ACTIVATEs); these tests are about timing, frames and fail-safety."""
+    from monitor.busio.decoder import SignalDecoder
+    from monitor.busio.outputs import OutputSender
+    from monitor.pipeline import Pipeline
+    from monitor.service.core import diagnostics_from_decision, key_message_ids
+
+    def make() -> MonitorCore:
+        keys = key_message_ids(default_mapping, default_config.service.key_messages)
+        return MonitorCore(SignalDecoder(default_mapping), Pipeline.from_config(default_config, None),
+                           OutputSender.from_config(default_config, None, default_mapping), keys,
+                           diagnostics_from_decision)
+
+    return make
+
+
+def _run_scripted(core, frames, until, *, faults=(), health_s=10.0, reconnect=ReconnectConfig()):
+    clock = FakeClock(T0)
+    script = BusScript(sorted(frames, key=lambda m: m.timestamp), list(faults))
+    link = BusLink(BusSettings("scripted", "x", {}, "test"), reconnect,
+                   factory=lambda **kw: ScriptedBus(script, clock), clock=clock, sleep=clock.sleep)
+    latencies = []
+
+    def on_cycle(out, lat):
+        latencies.append(lat)
+        if clock.now >= until:
+            daemon.stop()
+
+    daemon = Daemon(core, link, period_s=0.01, fallback_delay_s=0.015, health_interval_s=health_s,
+                    notifier=SdNotifier({}), clock=clock, on_cycle=on_cycle)
+    assert daemon.run() == 0
+    return daemon, script
+
+
+def test_one_command_per_key_frame_then_timer_on_silence(make_core, car_frames, cmd_decoder):
+    core = make_core()
+    daemon, script = _run_scripted(core, car_frames, until=T0 + 3.5)
+    cmds = cmd_decoder.commands(script.sent)
+    keys = [m.timestamp for m in car_frames if m.arbitration_id == WHEEL_SPEEDS_ID]
+    t_last_key = keys[-1]
+    during = [t for t, _ in cmds if t <= t_last_key + 1e-9]
+    after = [t for t, _ in cmds if t > t_last_key + 1e-9]
+    # while the car talks: exactly one command per key frame, sent at the key frame's time
+    assert len(during) == len(keys)
+    assert during == pytest.approx(keys, abs=1e-9)
+    # silence: the timer takes over 1.5 periods after the last key frame, then every period
+    assert after[0] == pytest.approx(t_last_key + 0.015, abs=1e-9)
+    gaps = [b - a for a, b in zip(after[:-1], after[1:-1])]  # the last frame is the final INHIBIT at stop
+    assert gaps == pytest.approx([0.01] * len(gaps), abs=1e-9)
+    assert len(after) >= 45
+    # counters continue and every frame has a good CRC; the final frame is INHIBIT
+    assert CommandDecoder.counters_continuous(cmds)
+    assert cmds[-1][1]["Command"] == "INHIBIT"
+    # once the inputs time out, the timer cycles say INHIBIT because of the signals
+    late = [d for t, d in cmds if t > t_last_key + 0.1]
+    assert {d["Command"] for d in late} == {"INHIBIT"}
+    assert {d["AbortReason"] for d in late[:-1]} == {"SIGNAL_TIMEOUT"}
+    # diagnostics went out at their lower rate
+    diag = [m for m in script.sent if m.arbitration_id == 0x3F0]
+    assert 0.8 * 3.5 / 0.05 < len(diag) < 1.2 * 3.5 / 0.05
+
+
+def test_silent_bus_yields_inhibit_every_period(make_core, cmd_decoder):
+    daemon, script = _run_scripted(make_core(), [], until=T0 + 1.0)
+    cmds = cmd_decoder.commands(script.sent)
+    times = [t for t, _ in cmds]
+    assert times[0] == pytest.approx(T0 + 0.015)  # first timer deadline
+    assert len(cmds) == pytest.approx(1.0 / 0.01, abs=2)
+    assert {d["Command"] for _, d in cmds} == {"INHIBIT"}
+    assert {d["MonitorState"] for _, d in cmds[:-1]} == {"INIT"}
+    assert daemon.metrics.total_cycles + daemon.metrics.cycles == len(cmds) - 1  # + the final frame
+
+
+def test_bus_outage_backs_off_feeds_stale_and_recovers(make_core, car_frames, cmd_decoder, caplog):
+    caplog.set_level(logging.INFO)
+    core = make_core()
+    seen = []
+    orig = core.cycle
+
+    def spy(t, inputs_down=False):
+        out = orig(t, inputs_down)
+        seen.append((t, inputs_down, out.snapshot["yaw_rate"].status.value))
+        return out
+
+    core.cycle = spy
+    fault = (T0 + 1.0, T0 + 1.8)
+    daemon, script = _run_scripted(core, car_frames, until=T0 + 2.9, faults=[fault],
+                                   reconnect=ReconnectConfig(initial_s=0.05, max_s=0.4, factor=2.0))
+    # cycles kept running through the outage (timer), every input stale meanwhile
+    down = [s for s in seen if fault[0] < s[0] < fault[1]]
+    assert len(down) >= 0.7 * (fault[1] - fault[0]) / 0.01
+    assert all(d and status == "timeout" for _, d, status in down)
+    # reopen attempts: initial 0.05 s, doubling, capped at 0.4 s -> a handful of opens
+    assert 4 <= script.opens <= 8
+    # after the outage: the first cycles see stale inputs until a frame goes through, then fresh ones
+    after = [s for s in seen if s[0] >= fault[1] + 0.1]
+    assert after and not after[-1][1] and after[-1][2] == "ok"
+    cmds = cmd_decoder.commands(script.sent)
+    assert all(d["Command"] != "ACTIVATE" for _, d in cmds)
+    msgs = [r.getMessage() for r in caplog.records if r.name == "stabmon.bus"]
+    assert any("bus error" in m for m in msgs) and any("works again" in m for m in msgs)
+
+
+def test_cycle_exception_sends_fail_safe_frame(make_core, car_frames, cmd_decoder, caplog):
+    core = make_core()
+
+    class Broken:
+        record_fields = ()
+
+        def step(self, snap):
+            raise RuntimeError("estimator blew up")
+
+    core.pipeline = Broken()
+    caplog.set_level(logging.ERROR)
+    daemon, script = _run_scripted(core, car_frames[:200], until=T0 + 0.3)
+    cmds = cmd_decoder.commands(script.sent)
+    assert cmds and all(d["Command"] == "INHIBIT" for _, d in cmds)
+    assert {d["AbortReason"] for _, d in cmds[:-1]} == {"INTERNAL_ERROR"}
+    assert {d["MonitorState"] for _, d in cmds[:-1]} == {"FAULT"}
+    assert sum("estimator blew up" in r.getMessage() for r in caplog.records) == 1  # logged once, not per cycle
+
+
+def test_json_log_has_state_changes_and_health(make_core, car_frames):
+    buf = io.StringIO()
+    handler = configure_logging("json", logging.INFO, stream=buf)
+    try:
+        _run_scripted(make_core(), car_frames, until=T0 + 3.3, health_s=1.0)
+    finally:
+        logging.getLogger().removeHandler(handler)
+    records = [json.loads(line) for line in buf.getvalue().splitlines()]
+    events = [r.get("event") for r in records]
+    assert "state_change" in events and "health" in events and events[-1] == "health"
+    changes = [r for r in records if r.get("event") == "state_change"]
+    assert changes[0]["previous_state"] is None and changes[0]["state"] == "INIT"
+    assert any(r["state"] != "INIT" for r in changes)  # fresh inputs moved it on
+    assert all({"t", "state", "command", "reason"} <= set(r) for r in changes)
+    health = [r for r in records if r.get("event") == "health"]
+    first = health[0]
+    assert first["frames_per_s"] > 400 and first["cycles"] >= 95 and first["missed_deadlines"] == 0
+    assert first["cycle_time_p99_ms"] >= first["cycle_time_p50_ms"] >= 0
+    assert isinstance(first["rejected"], dict)
+
+
+# -- real time, python-can virtual bus, daemon in a thread ----------------------------------
+def test_daemon_thread_answers_the_simulated_car_and_stops_with_inhibit(make_core, cmd_decoder):
+    from monitor.sim.closed_loop import BusCarRunner
+
+    channel = f"stabmon-daemon-test-{uuid.uuid4().hex}"
+    link = BusLink(BusSettings("virtual", channel, {}, "test"))
+    daemon = Daemon(make_core(), link, period_s=0.01, health_interval_s=60.0, notifier=SdNotifier({}))
+    link.open()
+    car_bus = can.Bus(interface="virtual", channel=channel)
+    spy = can.Bus(interface="virtual", channel=channel)
+    th = threading.Thread(target=daemon.run, daemon=True)
+    th.start()
+    try:
+        assert daemon.wait_running()
+        car = SimulatedCar(build_manoeuvre("straight", speed_kmh=50.0, duration_s=1.5), CarSetup(), gated=True)
+        runner = BusCarRunner(car, car_bus, pace="realtime")
+        stats = runner.run()
+    finally:
+        daemon.stop()
+        th.join(5.0)
+        car_bus.shutdown()
+    frames = []
+    while (m := spy.recv(0.2)) is not None:
+        frames.append(m)
+    spy.shutdown()
+    assert not th.is_alive() and daemon.exit_code == 0
+    keys = sum(1 for m in frames if m.arbitration_id == WHEEL_SPEEDS_ID)
+    cmds = cmd_decoder.commands(frames)
+    assert keys == 150 and stats.commands_received >= 140
+    # one command per key frame (plus timer cycles only where the car's thread was late, and the final one)
+    assert len(cmds) >= keys
+    assert cmds[-1][1]["Command"] == "INHIBIT"
+    assert CommandDecoder.counters_continuous(cmds)
+    assert car.verdict is not None and car.verdict is not Command.ACTIVATE
