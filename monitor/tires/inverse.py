@@ -9,8 +9,9 @@ Method (for each sample, at its alpha, Fz, mu):
    the grid's arg-max / arg-min bracket the traction and braking peaks;
 2. refine both peaks by golden-section search inside their bracket;
 3. the stable branch is [s_peak-, s_peak+], on which Fx increases; solve
-   Fx(s) = fx there by bisection (the bracket always holds a sign change).
-   fx beyond a peak returns that peak's slip.
+   Fx(s) = fx there by the Illinois variant of regula falsi (bracketing, so
+   it always converges; stops when every sample's bracket or residual is
+   below tolerance). fx beyond a peak returns that peak's slip.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ def _golden_max(f, lo: np.ndarray, hi: np.ndarray, iterations: int) -> np.ndarra
     return np.where(fc >= fd, c, d)
 
 
-def peak_slips(model, fz: ArrayLike, mu: ArrayLike, alpha: ArrayLike = 0.0, iterations: int = 40) -> tuple[np.ndarray, np.ndarray]:
+def peak_slips(model, fz: ArrayLike, mu: ArrayLike, alpha: ArrayLike = 0.0, iterations: int = 30) -> tuple[np.ndarray, np.ndarray]:
     """(s_peak_braking, s_peak_traction) [-]: slip ratios of the most negative
     and most positive Fx in [-1, 1] at the given alpha [rad], fz [N], mu [-]."""
     fz, mu, alpha = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (fz, mu, alpha)))
@@ -71,20 +72,42 @@ def peak_slips(model, fz: ArrayLike, mu: ArrayLike, alpha: ArrayLike = 0.0, iter
     return s_minus, s_plus
 
 
-def slip_for_fx(model, fx: ArrayLike, fz: ArrayLike, mu: ArrayLike, alpha: ArrayLike = 0.0, iterations: int = 52) -> np.ndarray:
+def slip_for_fx(model, fx: ArrayLike, fz: ArrayLike, mu: ArrayLike, alpha: ArrayLike = 0.0,
+                max_iterations: int = 60, tolerance: float = 1e-12) -> np.ndarray:
     """Slip ratio s [-] on the stable branch giving longitudinal force fx [N]
-    at slip angle alpha [rad], load fz [N], friction mu [-] (module doc)."""
+    at slip angle alpha [rad], load fz [N], friction mu [-] (module doc).
+    Converged when the bracket is below ``tolerance`` in s or the residual
+    below 1e-10 |Fz|."""
     fx, fz, mu, alpha = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (fx, fz, mu, alpha)))
     s_minus, s_plus = peak_slips(model, fz, mu, alpha)
     f_minus = model.forces(s_minus, alpha, fz, mu)[0]
     f_plus = model.forces(s_plus, alpha, fz, mu)[0]
+    inside = (fx > f_minus) & (fx < f_plus)
     lo, hi = s_minus.copy(), s_plus.copy()
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        below = model.forces(mid, alpha, fz, mu)[0] < fx
-        lo = np.where(below, mid, lo)
-        hi = np.where(below, hi, mid)
+    g_lo, g_hi = f_minus - fx, f_plus - fx  # g_lo < 0 < g_hi inside the branch
     s = 0.5 * (lo + hi)
+    tol_f = 1e-10 * np.maximum(np.abs(fz), 1.0)
+    side = np.zeros(fx.shape, dtype=np.int8)  # last endpoint kept: -1 lo, +1 hi
+    for _ in range(max_iterations):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = hi - g_hi * (hi - lo) / (g_hi - g_lo)
+        bad = ~np.isfinite(s) | (s <= lo) | (s >= hi)
+        s = np.where(bad, 0.5 * (lo + hi), s)
+        g = model.forces(s, alpha, fz, mu)[0] - fx
+        below = g < 0
+        # Illinois: halve the function value of an endpoint kept twice in a row
+        keep_hi = below & (side == 1)
+        keep_lo = ~below & (side == -1)
+        g_hi = np.where(keep_hi, 0.5 * g_hi, g_hi)
+        g_lo = np.where(keep_lo, 0.5 * g_lo, g_lo)
+        lo = np.where(below, s, lo)
+        g_lo = np.where(below, g, g_lo)
+        hi = np.where(below, hi, s)
+        g_hi = np.where(below, g_hi, g)
+        side = np.where(below, 1, -1).astype(np.int8)
+        done = (hi - lo <= tolerance) | (np.abs(g) <= tol_f) | ~inside
+        if np.all(done):
+            break
     s = np.where(fx >= f_plus, s_plus, s)
     s = np.where(fx <= f_minus, s_minus, s)
     return s
