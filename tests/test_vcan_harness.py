@@ -1,0 +1,112 @@
+"""The vcan harness itself (no vcan0 needed): QEMU command line, guest environment,
+module order from the cached Debian kernel, initramfs archive, candump log format."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.vcan import guest, image
+from tests.vcan.canutils import Frame, format_candump_line, parse_candump_log
+
+
+def _fake_image(tmp_path: Path) -> image.GuestImage:
+    return image.GuestImage(kernel=tmp_path / "vmlinuz", initramfs=tmp_path / "initrd", release="r", package="p")
+
+
+def test_qemu_command_line_is_tcg_without_network(tmp_path):
+    argv = guest.qemu_argv(_fake_image(tmp_path), tmp_path / "run", smp=2, memory_mb=1024)
+    joined = " ".join(argv)
+    assert argv[argv.index("-nic") + 1] == "none"
+    assert argv[argv.index("-accel") + 1] == "tcg"
+    assert "kvm" not in joined.lower()
+    assert "-netdev" not in argv and "-net" not in argv
+    shares = [argv[i + 1] for i, a in enumerate(argv) if a == "-virtfs"]
+    root = next(s for s in shares if "mount_tag=host" in s)
+    assert "path=/," in root and "readonly=on" in root
+    results = next(s for s in shares if "mount_tag=results" in s)
+    assert f"path={tmp_path / 'run'}," in results and "readonly" not in results
+    assert f"stabmon.run={tmp_path / 'run'}" in argv[argv.index("-append") + 1]
+
+
+def test_qemu_refuses_run_directory_the_kernel_command_line_cannot_carry(tmp_path):
+    with pytest.raises(guest.GuestError, match="spaces"):
+        guest.qemu_argv(_fake_image(tmp_path), tmp_path / "a b", smp=1, memory_mb=512)
+
+
+def test_guest_environment_passes_only_chosen_variables(monkeypatch):
+    monkeypatch.setenv("SOME_TOKEN_FOR_SOMETHING", "x")
+    monkeypatch.setenv("CAN_CHANNEL", "vcan0")
+    env = guest.guest_environment({"EXTRA": "1"})
+    assert "SOME_TOKEN_FOR_SOMETHING" not in env
+    assert env["CAN_CHANNEL"] == "vcan0" and env["EXTRA"] == "1"
+    assert env[guest.GUEST_ENV] == "1"
+    assert env["HOME"].startswith("/tmp")  # the guest's root is read-only
+    assert env["PATH"].split(":")[0].endswith("bin") and "/usr/sbin" in env["PATH"].split(":")
+
+
+def test_command_script_quotes_arguments():
+    script = guest._command_script(["echo", "a b", "$HOME", "it's"], Path("/x y"), {"K": "v w"})
+    assert "cd '/x y'" in script
+    assert "export K='v w'" in script
+    assert "exec echo 'a b' '$HOME' 'it'\"'\"'s'" in script
+
+
+def _read_newc(data: bytes) -> dict[str, tuple[int, bytes, int]]:
+    """Independent reader of the newc format: name -> (mode, data, rdev)."""
+    entries, pos = {}, 0
+    while True:
+        assert data[pos : pos + 6] == b"070701"
+        fields = [int(data[pos + 6 + 8 * i : pos + 14 + 8 * i], 16) for i in range(13)]
+        mode, size, rmaj, rmin, namesize = fields[1], fields[6], fields[9], fields[10], fields[11]
+        name = data[pos + 110 : pos + 110 + namesize - 1].decode()
+        pos += 110 + namesize
+        pos += -pos % 4
+        body = data[pos : pos + size]
+        pos += size
+        pos += -pos % 4
+        if name == "TRAILER!!!":
+            return entries
+        entries[name] = (mode, body, (rmaj << 8) | rmin)
+
+
+def test_cpio_newc_round_trip():
+    blob = image._cpio_newc([("dir", 0o40755, b"", 0), ("dir/f", 0o100644, b"abc", 0), ("dev/console", 0o20600, b"", (5 << 8) | 1)])
+    entries = _read_newc(blob)
+    assert entries["dir/f"] == (0o100644, b"abc", 0)
+    assert entries["dev/console"] == (0o20600, b"", (5 << 8) | 1)
+    assert entries["dir"][0] == 0o40755
+    assert len(blob) % 4 == 0
+
+
+def test_module_load_order_of_the_cached_kernel_puts_dependencies_first():
+    img = image.cached_image()
+    if img is None:
+        pytest.skip(f"no guest image cached in {image.cache_dir()} (bash tests/vcan/ci_setup.sh prepares it)")
+    kernel_dir = img.kernel.parent
+    order = (kernel_dir / "load-order").read_text().split()
+    position = {name: i for i, name in enumerate(order)}
+    for name in order:
+        info = image._modinfo((kernel_dir / "modules" / f"{name}.ko").read_bytes())
+        assert info["name"].replace("-", "_") == name
+        for dep in filter(None, info.get("depends", "").split(",")):
+            assert position[dep.replace("-", "_")] < position[name], f"{dep} must load before {name}"
+    for root in image.ROOT_MODULES:
+        assert root in position
+    initramfs = _read_newc(img.initramfs.read_bytes())
+    assert initramfs["etc/modules-load-order"][1].decode().split() == order
+    assert initramfs["init"][1] == image.INIT_SCRIPT.read_bytes()
+    assert initramfs["dev/console"][2] == (5 << 8) | 1
+
+
+def test_candump_log_lines_round_trip():
+    frames = [
+        Frame(1.5, "vcan0", 0x080, bytes.fromhex("0011223344556677"), False),
+        Frame(2.000001, "vcan0", 0x1ABCDE12, b"", True),
+        Frame(3.25, "can1", 0x123, b"", False, remote=True),
+    ]
+    text = "\n".join(format_candump_line(f) for f in frames) + "\nDROPCOUNT: ignored\n(4.0) vcan0 12#01##"
+    parsed = parse_candump_log(text)
+    assert parsed[:3] == frames
+    assert format_candump_line(frames[1]) == "(2.000001) vcan0 1ABCDE12#"
