@@ -105,6 +105,13 @@ def plot_curves(curves: TireCurves, path: Path) -> None:
         ax.axvline(0, color="k", lw=0.6)
         ax.legend(loc="lower right" if ax is axes[1] else ("upper left" if ax is axes[0] else "lower center"),
                   fontsize=9, framealpha=0.9)
+    if curves.model == "linear":
+        # no saturation: show the range the other models use; mu has no effect
+        for ax in axes[:2]:
+            ax.set_ylim(-1.5, 1.5)
+        axes[2].set_xlim(-1.5, 1.5)
+        axes[2].set_ylim(0, 3.0)
+        axes[0].set_title("Pure longitudinal slip (no saturation, μ has no effect)", fontsize=11)
     axes[0].legend(loc="upper left", bbox_to_anchor=(0.0, 0.88), fontsize=9, framealpha=0.9)
     axes[1].legend(loc="upper right", fontsize=9, framealpha=0.9)
     fig.suptitle(
