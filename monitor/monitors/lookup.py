@@ -51,10 +51,10 @@ def excitation_from_axle_torques(front_net_nm: float, rear_brake_nm: float) -> t
     -(1 - b_f) T): the front net torque (propulsion minus brake) counts when
     positive, the rear brake torque as the rear's part. The front share
     includes what the driver's own propulsion adds. b_f = 0.5 when T = 0."""
+    if not (front_net_nm == front_net_nm and rear_brake_nm == rear_brake_nm):
+        return _NAN, _NAN
     tf = front_net_nm if front_net_nm > 0.0 else 0.0
     tr = rear_brake_nm if rear_brake_nm > 0.0 else 0.0
-    if not (tf == tf and tr == tr):
-        return _NAN, _NAN
     t = tf + tr
     return t, (tf / t if t > 0.0 else 0.5)
 
