@@ -42,6 +42,7 @@ class TruthRecorder:
 
     def __init__(self):
         self._rows: list[np.ndarray] = []
+        self._array: np.ndarray | None = None
 
     def append(self, row: np.ndarray, r_ref: float, exc: ExcitationOutput, gear: int,
                verdict: Command | None) -> None:
@@ -51,6 +52,7 @@ class TruthRecorder:
             "bias": exc.bias, "verdict": -1.0 if verdict is None else float(verdict),
         }
         self._rows.append(np.array([row[src] if isinstance(src, int) else extra[src] for _, src in TRUTH_COLUMNS]))
+        self._array = None
 
     def __len__(self) -> int:
         return len(self._rows)
@@ -59,7 +61,9 @@ class TruthRecorder:
         """(n, len(TRUTH_COLUMNS)) array of all rows."""
         if not self._rows:
             return np.empty((0, len(TRUTH_COLUMNS)))
-        return np.vstack(self._rows)
+        if self._array is None:
+            self._array = np.vstack(self._rows)
+        return self._array
 
     def column(self, name: str) -> np.ndarray:
         """One column by its name in :data:`TRUTH_COLUMNS` (e.g. ``"beta_rad"``)."""
