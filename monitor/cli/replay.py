@@ -1,0 +1,104 @@
+"""`stabmon replay LOG...`: the daemon's decoder and pipeline over recorded
+CAN logs, with per-cycle CSV, a summary and plots (design 06-service.md 6.2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import pathlib
+import sys
+
+log = logging.getLogger("stabmon.replay")
+
+
+def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "replay",
+        help="replay recorded CAN logs through the monitor, with plots",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "Run the monitor exactly as the daemon does (same decoder, pipeline, key-message/timer cycle "
+            "rule, on the log's own timestamps) over recorded CAN logs, as fast as possible, or paced in "
+            "real time onto a bus with --realtime.\n\n"
+            "Logs: any format python-can reads (candump -L .log, .asc, .blf, .trc, .csv, ...), also "
+            "gzip-compressed (.log.gz). In a recording the excitation happened whatever the monitor said; "
+            "the commands written are those the monitor would have sent.\n\n"
+            "Per log, OUT/<log name>/ gets cycles.csv (every cycle's inputs, estimates, monitor values, "
+            "command, state, reason), summary.json (frames, cycles, rejects, transitions, per excitation "
+            "the first ABORT and each monitor's first flag; times in s since the log's first frame) and "
+            "the plots monitors.png, beta_r_plane.png, monitor_comparison.png.\n\n"
+            "A corrupt or truncated log is reported with its file and line (or record) and the readable "
+            "part is still replayed; the exit code is then 2."
+        ),
+        epilog=(
+            "examples:\n"
+            "  stabmon replay replay/*.log.gz --out out/replay\n"
+            "  stabmon replay drive.blf --config car.yaml --no-plots\n"
+            "  stabmon replay drive.log --realtime --interface socketcan --channel vcan0"
+        ),
+    )
+    parser.add_argument("logs", nargs="+", metavar="LOG", help="CAN log file(s)")
+    parser.add_argument("--config", metavar="FILE", help="config YAML (default: config/default.yaml)")
+    parser.add_argument("--out", metavar="DIR", default="out/replay", help="output folder (default out/replay)")
+    parser.add_argument("--no-plots", action="store_true", help="write cycles.csv and summary.json only")
+    rt = parser.add_argument_group("real time onto a bus")
+    rt.add_argument("--realtime", action="store_true", help="play each log onto a bus at its recorded pace")
+    rt.add_argument("--interface", help="python-can interface for --realtime (default: config / python-can config)")
+    rt.add_argument("--channel", help="python-can channel for --realtime, e.g. vcan0")
+    rt.add_argument("--send-commands", action="store_true",
+                    help="with --realtime, also send the replay's own MonitorCommand frames")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    from monitor.config.loader import default_config_path, load_config_and_mapping
+    from monitor.errors import ConfigError
+    from monitor.service.core import build_core, load_region_lookup
+    from monitor.service.logread import LogSource
+    from monitor.service.logsetup import configure_logging
+    from monitor.service.replay import replay_logs
+
+    configure_logging("text", logging.DEBUG if getattr(args, "verbose", 0) else logging.INFO)
+    cfg, mapping = load_config_and_mapping(args.config or default_config_path())
+    for p in args.logs:  # every named log must exist and have a known format before any replay starts
+        LogSource(p)
+    if args.send_commands and not args.realtime:
+        raise ConfigError("--send-commands: only with --realtime (a bus to send to)")
+    lookup = load_region_lookup(cfg)
+    pace = None
+    if args.realtime:
+        from monitor.service.busio_link import BusLink, resolve_bus_settings
+
+        settings = resolve_bus_settings(args.interface, args.channel, None, cfg.bus)
+        pace = BusLink(settings, cfg.service.reconnect)
+        if not pace.open():
+            from monitor.errors import StabmonError
+
+            raise StabmonError(f"--realtime: cannot open the bus {settings.describe()}")
+        log.info("playing onto %s in real time", settings.describe())
+    period = cfg.bus.command_period_s
+    try:
+        results = replay_logs(
+            args.logs,
+            lambda: build_core(cfg, mapping, lookup=lookup),
+            period_s=period,
+            fallback_delay_s=cfg.service.fallback_delay_periods * period,
+            out_root=pathlib.Path(args.out),
+            plots=not args.no_plots,
+            pace=pace,
+            send_commands=args.send_commands,
+            plot_context={"lookup": lookup},
+        )
+    finally:
+        if pace is not None:
+            pace.close()
+    bad = [r for r in results if r.problems]
+    if bad:
+        for r in bad:
+            first = r.problems[0]
+            more = f" (and {len(r.problems) - 1} more)" if len(r.problems) > 1 else ""
+            print(f"stabmon replay: error: {first}{more}", file=sys.stderr)
+        return 2
+    return 0

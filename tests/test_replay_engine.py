@@ -1,0 +1,223 @@
+"""Replay (monitor.service.replay): virtual-time cycles, cycles.csv and
+summary.json contents, formats, corrupt logs, and agreement with the daemon."""
+
+from __future__ import annotations
+
+import csv
+import gzip
+import json
+
+import can
+import numpy as np
+import pytest
+
+from monitor.service import summary as summ
+from monitor.service.core import MonitorCore, diagnostics_from_decision, key_message_ids
+from monitor.service.replay import replay_log
+from monitor.sim.can_output import write_candump
+from monitor.sim.car import CarSetup, SimulatedCar
+from monitor.sim.manoeuvres import ExcitationSchedule, build_manoeuvre
+
+T0 = 1700000000.0
+WHEEL_SPEEDS_ID = 0xB0
+SUMMARY_KEYS = {"log", "frames", "cycles", "duration_s", "rejected_frames", "transitions", "excitations"}
+EXCITATION_KEYS = {"t_start", "t_end", "first_abort_t", "first_abort_reason", "lookup_first_unstable_t", "rear_slip_first_trip_t"}
+
+
+@pytest.fixture
+def make_core(default_config, default_mapping):
+    """Core without a region table (no region: never ACTIVATE); the replay's
+    bookkeeping is what these tests check."""
+    from monitor.busio.decoder import SignalDecoder
+    from monitor.busio.outputs import OutputSender
+    from monitor.pipeline import Pipeline
+
+    def make() -> MonitorCore:
+        return MonitorCore(SignalDecoder(default_mapping), Pipeline.from_config(default_config, None),
+                           OutputSender.from_config(default_config, None, default_mapping),
+                           key_message_ids(default_mapping, ()), diagnostics_from_decision)
+
+    return make
+
+
+@pytest.fixture(scope="module")
+def excited_run():
+    """4 s straight at 40 km/h with an excitation requested at 1 s (open loop)."""
+    exc = ExcitationSchedule(torque_nm=400.0, bias=0.5, start_s=1.0, ramp_s=0.3, hold_s=1.0)
+    car = SimulatedCar(build_manoeuvre("straight", speed_kmh=40.0, duration_s=4.0, excitation=exc), CarSetup(time_origin=T0))
+    frames = car.run()
+    return frames, car.outcome()
+
+
+def _write_log(path, frames):
+    if str(path).endswith(".log.gz"):
+        plain = path.with_suffix("")
+        write_candump(frames, plain)
+        path.write_bytes(gzip.compress(plain.read_bytes()))
+        plain.unlink()
+    elif str(path).endswith(".log"):
+        write_candump(frames, path)
+    else:
+        with can.Logger(str(path)) as w:
+            for m in frames:
+                w.on_message_received(m)
+
+
+def test_replay_writes_cycles_csv_and_summary_with_the_issue_fields(tmp_path, make_core, excited_run):
+    frames, outcome = excited_run
+    log_path = tmp_path / "straight40.log.gz"
+    _write_log(log_path, frames)
+    res = replay_log(log_path, make_core(), period_s=0.01, out_dir=tmp_path / "out", plots=True)
+    out = tmp_path / "out"
+    summary = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(summary)
+    assert summary["log"] == str(log_path)
+    assert summary["frames"] == len(frames)
+    keys = sum(1 for m in frames if m.arbitration_id == WHEEL_SPEEDS_ID)
+    assert summary["cycles"] == keys + summary["timer_cycles"] and summary["timer_cycles"] == 0
+    assert summary["duration_s"] == pytest.approx(frames[-1].timestamp - frames[0].timestamp, abs=2e-6)
+    assert isinstance(summary["rejected_frames"], dict) and summary["rejected_frames"]["unknown_id"] == 0
+    # the first transition is the first cycle; every entry has the four fields
+    tr = summary["transitions"]
+    assert tr[0]["t"] == pytest.approx(next(m.timestamp for m in frames if m.arbitration_id == WHEEL_SPEEDS_ID) - frames[0].timestamp, abs=2e-6)
+    assert all(set(e) == {"t", "command", "state", "reason"} for e in tr)
+    # one excitation, from the controller's "applying" flag; times since the log's first frame
+    (exc,) = summary["excitations"]
+    assert set(exc) == EXCITATION_KEYS
+    assert summary["excitation_signal"] == "excitation_active"
+    t_apply = outcome["excitation"]["t_apply"] - (frames[0].timestamp - T0)
+    assert exc["t_start"] == pytest.approx(t_apply, abs=0.03)
+    assert exc["t_end"] - exc["t_start"] == pytest.approx(0.3 + 1.0 + 0.3, abs=0.06)
+    assert exc["first_abort_t"] is None and exc["first_abort_reason"] is None  # never ACTIVE without a table
+    # cycles.csv: header = t, trigger, the pipeline's record; one row per cycle
+    with open(out / "cycles.csv", newline="") as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], rows[1:]
+    assert header[:2] == ["t", "trigger"] and {"command", "state", "reason", "lookup_stable", "rear_slip_tripped",
+                                                "beta_rad", "rear_slip_alpha_rad", "margin"} <= set(header)
+    assert len(body) == summary["cycles"] == res.cycles
+    assert all(len(r) == len(header) for r in body)
+    col = {name: i for i, name in enumerate(header)}
+    t_csv = np.array([float(r[col["t"]]) for r in body])
+    assert np.all(np.diff(t_csv) > 0) and t_csv[0] == pytest.approx(tr[0]["t"], abs=1e-6)
+    assert {r[col["trigger"]] for r in body} == {"key"}
+    # the speed estimate in the CSV is the car's speed (SI: m/s)
+    vx = np.array([float(r[col["vx_mps"]]) for r in body if r[col["vx_mps"]]])
+    assert np.median(vx) == pytest.approx(40 / 3.6, rel=0.03)
+    for name in ("monitors.png", "beta_r_plane.png", "monitor_comparison.png"):
+        assert (out / name).stat().st_size > 10_000
+
+
+def test_silence_in_a_log_makes_timer_cycles_in_log_time(make_core, excited_run, tmp_path):
+    frames, _ = excited_run
+    t_cut = frames[0].timestamp + 1.5
+    gapped = [m for m in frames if not (t_cut <= m.timestamp < t_cut + 0.5)]
+    p = tmp_path / "gap.log"
+    _write_log(p, gapped)
+    res = replay_log(p, make_core(), period_s=0.01)
+    t = res.table.numeric("t")
+    trig = res.table.strings("trigger")
+    timer_t = t[trig == "timer"]
+    assert 45 <= len(timer_t) <= 52 and res.summary["timer_cycles"] == len(timer_t)
+    assert np.allclose(np.diff(timer_t), 0.01, atol=1e-6)
+    last_key_before = t[(trig == "key") & (t < timer_t[0])][-1]
+    assert timer_t[0] - last_key_before == pytest.approx(0.015, abs=1e-6)
+    # the monitor saw the silence: the inputs timed out during the gap
+    reasons = set(res.table.strings("reason")[trig == "timer"][10:])
+    assert reasons == {"SIGNAL_TIMEOUT"}
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".trc", ".csv"])
+def test_every_format_gives_the_same_decisions(make_core, excited_run, tmp_path, suffix):
+    frames, _ = excited_run
+    ref_path = tmp_path / "ref.log"
+    _write_log(ref_path, frames[:1500])
+    other = tmp_path / f"same{suffix}"
+    _write_log(other, frames[:1500])
+    a = replay_log(ref_path, make_core(), period_s=0.01)
+    b = replay_log(other, make_core(), period_s=0.01)
+    assert b.cycles == a.cycles
+    for name in ("command", "state", "reason"):
+        assert list(b.table.strings(name)) == list(a.table.strings(name))
+    assert np.allclose(b.table.numeric("t"), a.table.numeric("t"), atol=2e-5)
+    assert np.allclose(b.table.numeric("vx_mps"), a.table.numeric("vx_mps"), atol=1e-3, equal_nan=True)
+
+
+def test_corrupt_line_is_reported_and_the_rest_replayed(make_core, excited_run, tmp_path):
+    frames, _ = excited_run
+    p = tmp_path / "bad.log"
+    _write_log(p, frames)
+    lines = p.read_text().splitlines()
+    lines[500] = "(1700000001.0) can0 0B0#NOTHEX"
+    p.write_text("\n".join(lines) + "\n")
+    res = replay_log(p, make_core(), period_s=0.01, out_dir=tmp_path / "o", plots=False)
+    assert res.frames == len(frames) - 1
+    (prob,) = res.problems
+    assert prob.where == "line 501" and str(p) in str(prob)
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["unreadable"] == [{"where": "line 501", "what": prob.what, "fatal": False}]
+
+
+def test_replay_and_daemon_decide_the_same(make_core, excited_run, tmp_path):
+    """The daemon (virtual time, scripted bus) and the replay of the same
+    frames produce the same command/state/reason sequence."""
+    from monitor.service.busio_link import BusLink, BusSettings
+    from monitor.service.daemon import Daemon
+    from monitor.service.sdnotify import SdNotifier
+    from tests.service_harness import BusScript, FakeClock, ScriptedBus
+
+    frames, _ = excited_run
+    p = tmp_path / "same.log"
+    _write_log(p, frames)
+    logged = list(can.LogReader(str(p)))  # the daemon gets the log's (rounded) timestamps too
+    rep = replay_log(p, make_core(), period_s=0.01)
+
+    clock = FakeClock(logged[0].timestamp)
+    script = BusScript(logged)
+    link = BusLink(BusSettings("scripted", "x", {}, "test"), factory=lambda **kw: ScriptedBus(script, clock),
+                   clock=clock, sleep=clock.sleep)
+    decided = []
+    end = logged[-1].timestamp
+
+    def on_cycle(out, lat):
+        decided.append((out.t, out.decision.command.name, out.decision.state.name, out.decision.reason.name))
+        if clock.now >= end:
+            daemon.stop()
+
+    daemon = Daemon(make_core(), link, period_s=0.01, fallback_delay_s=0.015, notifier=SdNotifier({}),
+                    clock=clock, on_cycle=on_cycle)
+    daemon.run()
+    n = rep.cycles
+    t0 = logged[0].timestamp
+    assert len(decided) >= n
+    assert [d[1:] for d in decided[:n]] == list(zip(rep.table.strings("command"), rep.table.strings("state"),
+                                                   rep.table.strings("reason")))
+    assert np.allclose([d[0] - t0 for d in decided[:n]], rep.table.numeric("t"), atol=1e-6)
+
+
+# -- summary functions -----------------------------------------------------------------
+def test_transitions_and_excitations_from_arrays():
+    t = np.arange(12) * 0.01
+    cmd = ["INHIBIT"] * 3 + ["ACTIVATE"] * 4 + ["ABORT"] * 2 + ["INHIBIT"] * 3
+    st = ["STANDBY", "ARMED", "ARMED"] + ["ACTIVE"] * 4 + ["ABORTED"] * 5
+    rsn = ["none"] * 7 + ["outside_region"] * 5
+    tr = summ.transitions(t, cmd, st, rsn)
+    assert [(e["t"], e["command"], e["state"]) for e in tr] == [
+        (0.0, "INHIBIT", "STANDBY"), (0.01, "INHIBIT", "ARMED"), (0.03, "ACTIVATE", "ACTIVE"),
+        (0.07, "ABORT", "ABORTED"), (0.09, "INHIBIT", "ABORTED")]
+    active = np.zeros(12, bool)
+    active[3:9] = True
+    active[10] = True  # 20 ms after the first run ends: merged with min_gap 25 ms, separate with 1 ms
+    lookup_unstable = np.zeros(12, bool)
+    lookup_unstable[6:] = True
+    rear = np.zeros(12, bool)
+    rear[8] = True
+    ex = summ.excitations(t, active, np.asarray(cmd, object) == "ABORT", rsn, lookup_unstable, rear, min_gap_s=0.025)
+    assert len(ex) == 1
+    e = ex[0]
+    assert (e["t_start"], e["t_end"], e["first_abort_t"], e["first_abort_reason"]) == (0.03, 0.1, 0.07, "outside_region")
+    assert (e["lookup_first_unstable_t"], e["rear_slip_first_trip_t"]) == (0.06, 0.08)
+    two = summ.excitations(t, active, np.zeros(12, bool), rsn, np.zeros(12, bool), np.zeros(12, bool), min_gap_s=0.001)
+    assert [(x["t_start"], x["t_end"]) for x in two] == [(0.03, 0.08), (0.1, 0.1)]
+    assert all(x["first_abort_t"] is None and x["lookup_first_unstable_t"] is None for x in two)
+    assert summ.excitations(t, np.zeros(12, bool), np.zeros(12, bool), rsn, lookup_unstable, rear) == []
