@@ -16,11 +16,11 @@ class RegionGrid:
     """Input grid of the region table (replaces seed tables 5.1, 5.2).
     Units are those of the key names; converted to SI by the builder."""
 
-    mu: tuple[float, ...] = field(default=(0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0), metadata={"gt": 0, "increasing": True, "min_len": 2})
-    speed_kmh: tuple[float, ...] = field(default=(20, 30, 40, 50, 60, 70, 80, 100, 120), metadata={"gt": 0, "increasing": True, "min_len": 2})
-    steer_deg: tuple[float, ...] = field(default=(0, 10, 20, 30, 45, 60, 90), metadata={"min": 0, "increasing": True, "min_len": 2, "doc": "steering-wheel angle >= 0; negative by symmetry"})
-    torque_nm: tuple[float, ...] = field(default=(0, 200, 400, 600, 800, 1000, 1200), metadata={"min": 0, "increasing": True, "min_len": 2, "doc": "excitation torque T"})
-    bias_front: tuple[float, ...] = field(default=(0.3, 0.4, 0.5, 0.6, 0.7), metadata={"min": 0, "max": 1, "increasing": True, "min_len": 2})
+    mu: tuple[float, ...] = field(default=(0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0), metadata={"gt": 0, "increasing": True, "min_len": 1})
+    speed_kmh: tuple[float, ...] = field(default=(20, 30, 40, 50, 60, 70, 80, 100, 120), metadata={"gt": 0, "increasing": True, "min_len": 1})
+    steer_deg: tuple[float, ...] = field(default=(0, 10, 20, 30, 45, 60, 90), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "steering-wheel angle >= 0; negative by symmetry"})
+    torque_nm: tuple[float, ...] = field(default=(0, 200, 400, 600, 800, 1000, 1200), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "excitation torque T"})
+    bias_front: tuple[float, ...] = field(default=(0.3, 0.4, 0.5, 0.6, 0.7), metadata={"min": 0, "max": 1, "increasing": True, "min_len": 1})
     beta0_deg: tuple[float, float] = field(default=(-20.0, 20.0), metadata={"doc": "initial side-slip range"})
     r0_degps: tuple[float, float] = field(default=(-60.0, 60.0), metadata={"doc": "initial yaw-rate range"})
     beta0_step_deg: float = field(default=1.0, metadata={"gt": 0, "unit": "deg"})

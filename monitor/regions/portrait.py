@@ -15,11 +15,12 @@ Classification of one trajectory (settings: ClassificationSettings):
   than rear_lock_max_s (the integrator's stop rule);
 * stable when it settles early: within half the tolerances (beta_tol, r_tol)
   of the equilibrium at the initial speed with |beta'|, |r'| below half their
-  rate tolerances for settle_hold_s;
+  rate tolerances for settle_hold_s, and the rear wheel not locked;
 * otherwise, at the horizon: stable when it ends within beta_tol / r_tol of
   the equilibrium *at its final speed* (vx drifts when b_f != 0.5; the
   equilibrium is tabulated at three speeds along the drift and interpolated)
-  with |beta'| < beta_rate_tol and |r'| < r_rate_tol.
+  with |beta'| < beta_rate_tol and |r'| < r_rate_tol and the rear wheel not
+  locked (slip ratio above rear_lock_slip).
 
 Empty region, without simulating: when no frozen-speed equilibrium exists, or
 it is unstable (an eigenvalue in the right half plane), or it violates the
@@ -38,6 +39,7 @@ level of integration round-off).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -150,22 +152,28 @@ class ConditionSolver:
         return take(speeds, order, 1), take(beta, order, 1), take(r, order, 1)
 
     # -------------------------------------------------------------- simulate
-    def simulate(self, rows: np.ndarray, beta0: np.ndarray, r0: np.ndarray, targets, record_every: int = 0) -> BatchResult:
+    def simulate(self, rows: np.ndarray, beta0: np.ndarray, r0: np.ndarray, targets, record_every: int = 0,
+                 stop: StopRule | None = None) -> BatchResult:
         """Integrate trajectories: row k of ``rows`` (conditions, one per
-        trajectory) from (beta0[k], r0[k]) with free-rolling wheels."""
+        trajectory) from (beta0[k], r0[k]) with free-rolling wheels; stop rule
+        of the classification unless ``stop`` is given."""
         m = self.model
         delta = rows[:, 2] / m.vehicle.steering_ratio
         x0 = m.free_rolling_state(rows[:, 1], beta0, r0, delta)
         return simulate_batch(m, x0, excitation_inputs(rows, m.vehicle.steering_ratio), dt=self.dt,
-                              n_steps=self.n_steps, stop=self.stop_rule, targets=targets,
+                              n_steps=self.n_steps, stop=stop or self.stop_rule, targets=targets,
                               record_every=record_every, backend=self.backend)
 
     def classify(self, res: BatchResult, rows: np.ndarray, speeds: np.ndarray, beta_tab: np.ndarray,
                  r_tab: np.ndarray) -> np.ndarray:
         """Stable flags of simulated trajectories (module docstring).
         speeds / beta_tab / r_tab: per trajectory (n, 3) equilibrium tables."""
-        stable = res.status == Status.SETTLED
-        open_ = np.flatnonzero(res.status == Status.HORIZON)
+        x = res.x_final
+        s_r = eq.slip_ratio_and_rate(x[:, 4] * self.model.vehicle.wheel_radius_m, x[:, 0],
+                                     self.model.standstill_speed_mps)[0]
+        rolling = s_r > self.cls.rear_lock_slip  # a locked rear wheel never counts as settled
+        stable = (res.status == Status.SETTLED) & rolling
+        open_ = np.flatnonzero((res.status == Status.HORIZON) & rolling)
         if open_.size:
             x = res.x_final[open_]
             ev = self.model.evaluate_consistent(x, excitation_inputs(rows[open_], self.model.vehicle.steering_ratio))
@@ -284,15 +292,9 @@ class ConditionSolver:
         row = np.asarray(row, float).reshape(1, 5)
         e0, ok = self.equilibria(row)
         rows = np.repeat(row, np.size(beta0), axis=0)
-        rule = self.stop_rule
-        saved = rule
-        try:
-            self.stop_rule = StopRule(beta_max_rad=rule.beta_max_rad, r_max_radps=rule.r_max_radps,
-                                      vx_min_mps=rule.vx_min_mps, lock_slip=rule.lock_slip,
-                                      rear_lock_max_s=rule.rear_lock_max_s, settle=False)
-            res = self.simulate(rows, np.asarray(beta0, float).ravel(), np.asarray(r0, float).ravel(), None, record_every)
-        finally:
-            self.stop_rule = saved
+        rule = dataclasses.replace(self.stop_rule, settle=False, settle_beta_tol_rad=math.inf, settle_r_tol_radps=math.inf)
+        res = self.simulate(rows, np.asarray(beta0, float).ravel(), np.asarray(r0, float).ravel(), None,
+                            record_every, stop=rule)
         if not ok[0]:
             return res, None, e0
         sub_e = _take(e0, np.array([0]))

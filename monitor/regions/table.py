@@ -99,8 +99,8 @@ class RegionTable:
         shp = self.input_shape
         for n in INPUT_AXES:
             ax = self.axes[n]
-            if ax.ndim != 1 or ax.size < 2 or not np.all(np.isfinite(ax)) or np.any(np.diff(ax) <= 0):
-                raise TableError(f"{source}: axis {n} must be a strictly increasing finite list of >= 2 values")
+            if ax.ndim != 1 or ax.size < 1 or not np.all(np.isfinite(ax)) or np.any(np.diff(ax) <= 0):
+                raise TableError(f"{source}: axis {n} must be a strictly increasing finite list of >= 1 values")
         if self.axes["steer_wheel_rad"][0] < 0:
             raise TableError(f"{source}: steering axis must be >= 0 (negative steering is the point reflection)")
         if self.masks.shape != (*shp, *self.grid.shape) or self.masks.dtype != bool:

@@ -1,0 +1,222 @@
+"""Phase-portrait classification physics (monitor.regions.portrait /
+equilibrium): the issue's done-when checks on freshly computed regions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import ndimage
+from scipy.integrate import solve_ivp
+
+from monitor.regions.config import TableConfig
+from monitor.regions.portrait import ConditionSolver, excitation_inputs
+from monitor.regions.region import Region, StateGrid
+from monitor.regions.table import STATUS_NO_STABLE_EQUILIBRIUM, STATUS_SIMULATED
+from monitor.tires.config import TireConfig
+from monitor.tires.factory import axle_tire_models
+from monitor.vehicle.fivedof import FiveDofModel
+from monitor.vehicle.integrate import Status
+from monitor.vehicle.params import VehicleParams
+
+KMH = 1 / 3.6
+DEG = math.pi / 180
+
+
+@pytest.fixture(scope="module")
+def solver():
+    v = VehicleParams()
+    front, rear = axle_tire_models(TireConfig(), v)
+    return ConditionSolver(FiveDofModel(v, front, rear), TableConfig())
+
+
+@pytest.fixture(scope="module")
+def grid(solver):
+    return StateGrid(solver.beta_nodes, solver.r_nodes)
+
+
+def row(mu, kmh, steer_deg, torque, bias):
+    return np.array([mu, kmh * KMH, steer_deg * DEG, torque, bias])
+
+
+def near_boundary(mask: np.ndarray, cells: int = 1) -> np.ndarray:
+    """Nodes within ``cells`` grid cells (8-neighbourhood) of a node of the other class."""
+    st = np.ones((3, 3), bool)
+    inner = ndimage.binary_erosion(mask, st, iterations=cells, border_value=1)
+    outer = ndimage.binary_dilation(mask, st, iterations=cells)
+    return outer & ~inner
+
+
+def test_no_excitation_straight_ahead_mu1(solver, grid):
+    res = solver.solve(row(1.0, 55, 0, 0, 0.5)[None])
+    assert res.status[0] == STATUS_SIMULATED
+    assert np.allclose(res.equilibrium[0], 0.0, atol=1e-9)  # straight ahead: beta = r = 0
+    reg = Region(grid, res.masks[0])
+    B, R = grid.mesh()
+    neighbourhood = (np.abs(B) <= 5 * DEG) & (np.abs(R) <= 15 * DEG)
+    assert reg.mask[neighbourhood].all()
+    assert reg.margin(0.0, 0.0) > 0.2
+    # far states: large side slip that the yaw rate does not turn into
+    # (beta' ~ ay / vx - r: a yaw rate of the other sign feeds the slip)
+    for b, r in ((20, -60), (-20, 60), (20, 0), (-20, 0), (10, -60)):
+        assert not reg.contains(b * DEG, r * DEG), (b, r)
+    # large side slip with a yaw rate that turns the car into the slide recovers
+    assert reg.contains(15 * DEG, 60 * DEG) and reg.contains(-15 * DEG, -60 * DEG)
+    assert 0.2 < reg.area_fraction() < 0.9
+
+
+def test_region_shrinks_as_mu_falls(solver):
+    rows = np.stack([row(mu, 55, 0, 400, 0.5) for mu in (1.0, 0.6, 0.4, 0.3)])
+    res = solver.solve(rows)
+    sizes = res.masks.sum(axis=(1, 2))
+    assert np.all(np.diff(sizes) < 0), sizes
+    # the lower-friction region lies inside the higher-friction one (up to boundary nodes)
+    for hi, lo in zip(res.masks[:-1], res.masks[1:]):
+        assert not (lo & ~hi & ~near_boundary(hi)).any()
+
+
+@pytest.mark.parametrize("bias", [0.3, 0.5])
+def test_region_shrinks_as_rear_braking_torque_grows(solver, bias):
+    rows = np.stack([row(0.5, 55, 0, t, bias) for t in (0, 400, 800, 1200)])
+    res = solver.solve(rows)
+    sizes = np.where(res.status == STATUS_SIMULATED, res.masks.sum(axis=(1, 2)), 0)
+    assert np.all(np.diff(sizes) <= 0) and sizes[-1] < sizes[0], sizes
+    assert np.all(np.diff(sizes)[sizes[1:] > 0] < 0)
+
+
+def test_more_rear_braking_is_less_stable(solver):
+    rows = np.stack([row(0.5, 55, 20, 800, b) for b in (0.3, 0.4, 0.5)])
+    sizes = solver.solve(rows).masks.sum(axis=(1, 2))
+    assert sizes[0] < sizes[1] < sizes[2], sizes
+
+
+def test_empty_where_no_stable_equilibrium(solver):
+    """mu 0.2 with 840 Nm of rear brake: more than the rear tires can carry
+    (mu Fzr Re ~ 470 Nm), so the rear wheels lock: no equilibrium, and a
+    simulation from straight ahead indeed locks or spins."""
+    r_ = row(0.2, 55, 0, 1200, 0.3)
+    e, ok = solver.equilibria(r_[None])
+    assert not ok[0]
+    res = solver.solve(r_[None])
+    assert res.status[0] == STATUS_NO_STABLE_EQUILIBRIUM
+    assert not res.masks[0].any() and res.n_simulated[0] == 0
+    res, stable, _ = solver.portrait(r_, np.array([0.0, 0.5 * DEG]), np.array([0.0, 0.0]), record_every=0)
+    assert stable is None  # no equilibrium to converge to
+    assert res.status[0] == Status.REAR_LOCK  # exactly straight: the rear locks, the car does not yaw
+    assert res.status[1] in (Status.BETA_BOUND, Status.YAW_BOUND, Status.REAR_LOCK)  # perturbed: it spins
+
+
+def test_equilibrium_is_steady_and_matches_linear_theory(solver):
+    """Small steering, no excitation: the equilibrium yaw rate is the linear
+    one, vx delta / (L + K_us vx^2), and the state derivatives vanish."""
+    v = solver.model.vehicle
+    r_ = row(1.0, 50, 10, 0, 0.5)
+    e, ok = solver.equilibria(r_[None])
+    assert ok[0]
+    vx = r_[1]
+    delta = r_[2] / v.steering_ratio
+    r_lin = vx * delta / (v.wheelbase_m + v.understeer_gradient() * vx * vx)
+    assert e.r_radps[0] == pytest.approx(r_lin, rel=0.03)
+    xdot = solver.model.derivatives(e.state, excitation_inputs(r_[None], v.steering_ratio))
+    assert np.all(np.abs(xdot[0, 1:]) < 1e-5)
+    assert e.max_real_eig[0] < 0
+
+
+def test_point_reflection_symmetry_to_the_grid_cell(solver):
+    rows = np.stack([row(0.6, 60, 30, 400, 0.4), row(0.6, 60, -30, 400, 0.4)])
+    res = solver.solve(rows)
+    pos, neg = res.masks
+    assert res.equilibrium[1] == pytest.approx(-res.equilibrium[0], abs=1e-6)
+    differ = pos[::-1, ::-1] != neg
+    assert not (differ & ~near_boundary(neg)).any()
+    assert differ.sum() <= 0.02 * neg.sum()
+
+
+def test_straight_ahead_region_is_point_symmetric(solver):
+    m = solver.solve(row(0.5, 80, 0, 600, 0.4)[None]).masks[0]
+    assert np.array_equal(m, m[::-1, ::-1])
+
+
+def test_refinement_equals_brute_force(solver):
+    rows = np.stack([row(1.0, 55, 0, 0, 0.5), row(0.5, 55, 0, 400, 0.5), row(0.4, 80, 10, 800, 0.4),
+                     row(0.3, 20, 45, 200, 0.3), row(0.8, 100, 20, 600, 0.7)])
+    fine = solver.solve(rows, stride=4)
+    brute = solver.solve(rows, stride=1)
+    assert np.array_equal(fine.masks, brute.masks)
+    assert fine.n_simulated.sum() < 0.4 * brute.n_simulated.sum()
+
+
+def test_t_zero_conditions_share_one_solution(solver):
+    rows = np.stack([row(0.5, 55, 20, 0, b) for b in (0.3, 0.5, 0.7)])
+    res = solver.solve(rows)
+    assert np.array_equal(res.masks[0], res.masks[1]) and np.array_equal(res.masks[1], res.masks[2])
+    assert (res.n_simulated > 0).sum() == 1
+
+
+def _fresh_stable(solver, r_, beta0, r0, dt):
+    """Classify initial states by a fresh simulation with another step size."""
+    import dataclasses
+
+    from monitor.regions.config import BuilderSettings
+
+    fresh = ConditionSolver(solver.model, dataclasses.replace(solver.table, builder=BuilderSettings(dt_s=dt)))
+    res, stable, _ = fresh.portrait(r_, beta0, r0, record_every=0)
+    return stable, res
+
+
+@pytest.mark.parametrize("cond", [(1.0, 55, 0, 0, 0.5), (0.5, 55, 0, 400, 0.5), (0.4, 70, 20, 600, 0.4),
+                                  (0.8, 30, 60, 800, 0.6)])
+def test_table_membership_matches_fresh_simulation(solver, grid, cond):
+    """Random (off-grid) initial states, simulated afresh at dt = 1 ms: at least
+    98 % agreement with the region away from its boundary, and never 'stable'
+    in the region where the fresh run is unstable, outside one cell of the boundary."""
+    r_ = row(*cond)
+    reg = Region(grid, solver.solve(r_[None]).masks[0])
+    rng = np.random.default_rng(11)
+    n = 400
+    b = rng.uniform(grid.beta_rad[0], grid.beta_rad[-1], n)
+    r = rng.uniform(grid.r_radps[0], grid.r_radps[-1], n)
+    stable, _ = _fresh_stable(solver, r_, b, r, 0.001)
+    table = reg.contains_many(b, r)
+    nb = near_boundary(reg.mask)
+    hb = grid.beta_rad[1] - grid.beta_rad[0]
+    hr = grid.r_radps[1] - grid.r_radps[0]
+    i = np.clip(((b - grid.beta_rad[0]) / hb).astype(int), 0, grid.shape[0] - 2)
+    j = np.clip(((r - grid.r_radps[0]) / hr).astype(int), 0, grid.shape[1] - 2)
+    away = ~(nb[i, j] | nb[i + 1, j] | nb[i, j + 1] | nb[i + 1, j + 1])
+    assert away.sum() > 0.5 * n
+    agree = (table == stable)[away].mean()
+    assert agree >= 0.98, agree
+    assert not (table & ~stable & away).any()
+
+
+def test_classification_agrees_with_scipy_reference(solver):
+    """A few trajectories against scipy's Radau (exact load transfer): same
+    verdict by the same bounds."""
+    r_ = row(0.5, 55, 0, 400, 0.4)
+    e, ok = solver.equilibria(r_[None])
+    inputs = excitation_inputs(r_[None], solver.model.vehicle.steering_ratio)
+    cases = [(b * DEG, r * DEG) for b, r in ((0, 0), (6, 30), (-14, -40), (10, -30), (-8, 45), (18, 0))]
+    beta0 = np.array([c[0] for c in cases])
+    r0 = np.array([c[1] for c in cases])
+    stable, _ = _fresh_stable(solver, r_, beta0, r0, solver.dt)
+    assert stable.tolist() == [True, True, True, False, False, False]
+    f = solver.model.ode(inputs)
+
+    def beta_bound(t, y):
+        return 30 * DEG - abs(math.atan2(y[1], y[0]))
+
+    def yaw_bound(t, y):
+        return 2.0 - abs(y[2])
+
+    beta_bound.terminal = yaw_bound.terminal = True
+    for k, (b, r) in enumerate(cases):
+        x0 = solver.model.free_rolling_state(r_[1], b, r, r_[2] / solver.model.vehicle.steering_ratio)[0]
+        sol = solve_ivp(f, (0.0, 3.0), x0, method="Radau", rtol=1e-6, atol=[1e-6, 1e-6, 1e-7, 1e-5, 1e-5],
+                        events=(beta_bound, yaw_bound))
+        assert sol.success
+        diverged = sol.status == 1  # a bound was hit
+        beta_end = math.atan2(sol.y[1, -1], sol.y[0, -1])
+        settled = abs(beta_end - e.beta_rad[0]) < 1 * DEG and abs(sol.y[2, -1] - e.r_radps[0]) < 3 * DEG
+        assert stable[k] == (settled and not diverged), (b, r)
