@@ -57,7 +57,7 @@ from monitor.monitors.lookup import (
     excitation_from_request,
 )
 from monitor.monitors.phase_plane import BetaPhasePlaneMonitor
-from monitor.monitors.rear_slip import RearPeakSlipTable, RearSlipMonitor
+from monitor.monitors.rear_slip import RearSlipMonitor, peak_slip_table
 from monitor.tires.base import TireModel
 from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
 
@@ -135,6 +135,7 @@ class Pipeline:
         activation: ActivationConfig,
         region_lookup: RegionLookupLike | None,
     ):
+        self._parts = (vehicle, driveline, brakes, front_tire, rear_tire)
         self.vehicle = vehicle
         self.estimator_cfg = estimators
         self.monitors_cfg = monitors
@@ -144,7 +145,7 @@ class Pipeline:
         self.lookup = LookupMonitor(region_lookup)
         table = None
         if monitors.rear_slip.limit_mode == "tire_peak":
-            table = RearPeakSlipTable(rear_tire, vehicle.static_axle_loads_n()[1])
+            table = peak_slip_table(rear_tire, vehicle.static_axle_loads_n()[1])
         self.rear_slip = RearSlipMonitor(monitors.rear_slip, vehicle.lr_m, table)
         self.envelope = EnvelopeMonitor(monitors.envelope, vehicle)
         self.phase_plane = BetaPhasePlaneMonitor(monitors.beta_phase_plane)
@@ -163,6 +164,23 @@ class Pipeline:
         self._hard_brake_pa = activation.hard_brake_pressure_bar * _PA_PER_BAR
         self.record_fields: tuple[str, ...] = self._record_template()
         self.last_error: str = ""
+
+    def reset(self) -> None:
+        """Forget all state (estimators, monitors, state machine: back to
+        INIT), keeping the configuration and the precomputed tables; e.g.
+        between two replayed logs."""
+        vehicle, driveline, brakes, front, rear = self._parts
+        self.bank = EstimatorBank(vehicle, driveline, brakes, front, rear, self.estimator_cfg,
+                                  self.activation_cfg.default_friction)
+        self.lookup = LookupMonitor(self.lookup.lookup)
+        self.rear_slip = RearSlipMonitor(self.monitors_cfg.rear_slip, vehicle.lr_m, self.rear_slip.table)
+        self.envelope = EnvelopeMonitor(self.monitors_cfg.envelope, vehicle)
+        self.phase_plane = BetaPhasePlaneMonitor(self.monitors_cfg.beta_phase_plane)
+        self.state_machine = ActivationStateMachine(
+            self.activation_cfg, envelope_gates=self.monitors_cfg.envelope.gates,
+            phase_plane_gates=self.monitors_cfg.beta_phase_plane.gates,
+        )
+        self.last_error = ""
 
     @classmethod
     def from_config(cls, cfg, region_lookup: RegionLookupLike | None, *, config_dir: str | None = None) -> "Pipeline":

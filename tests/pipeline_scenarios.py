@@ -213,3 +213,28 @@ def snapshots(values: dict[str, np.ndarray], t: np.ndarray, extra: dict[str, flo
                 d[k] = SignalValue(float(v), ti, ok)
         out.append(SignalSnapshot(ti, d))
     return out
+
+
+def with_status(snaps: list[SignalSnapshot], name: str, status: SignalStatus, k0: int, k1: int | None = None,
+                value: float | None = None) -> list[SignalSnapshot]:
+    """Copy of ``snaps`` with signal ``name`` given ``status`` (and optionally
+    ``value``) in cycles k0 .. k1-1 (to the end when k1 is None)."""
+    out = list(snaps)
+    for k in range(k0, len(snaps) if k1 is None else k1):
+        s = snaps[k]
+        vals = {n: s[n] for n in s}
+        old = s[name]
+        vals[name] = SignalValue(old.value if value is None else value, old.timestamp, status)
+        out[k] = SignalSnapshot(s.time, vals)
+    return out
+
+
+def request_values(t: np.ndarray, t_request: float, torque: float, bias: float,
+                   t_end: float = math.inf) -> dict[str, np.ndarray]:
+    """Excitation request signals: requested from t_request to t_end."""
+    on = (t >= t_request - 1e-9) & (t < t_end - 1e-9)
+    return {
+        "excitation_request": on.astype(float),
+        "requested_torque": np.full(t.size, float(torque)),
+        "requested_bias": np.full(t.size, float(bias)),
+    }

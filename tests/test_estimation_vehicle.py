@@ -67,7 +67,7 @@ def test_gear_inferred_when_no_gear_signal(straight_excitation):
     tr = straight_excitation
     e = run_bank(tr, gear_signal=False)
     w = tr.window(2.3, 4.95)
-    assert np.all(e["gear"][w] == tr.gear)
+    assert np.all(e["gear_used"][w] == tr.gear)
     assert np.max(np.abs(e["fx_front_n"][w] / tr.fxf[w] - 1.0)) < 0.05
 
 

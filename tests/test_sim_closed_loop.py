@@ -47,7 +47,7 @@ def test_open_loop_applies_at_the_request_time_whatever_the_monitor_says():
     assert np.all(levels[:10] == 0) and levels[10] > 0
     assert levels.max() == pytest.approx(500.0)
     assert levels[-1] == 0 and out[-1].phase is ExcitationPhase.DONE
-    assert all(o.request for o in out[10:40]) and not out[-1].request
+    assert all(o.request for o in out[:40]) and not out[-1].request  # requested 0.1 s ahead
 
 
 def test_gated_waits_for_activate_and_ramps_off_on_abort():
@@ -98,7 +98,7 @@ class ScriptedMonitor:
         for msg in frames:
             self.t = msg.timestamp if self.clock is None else self.clock()
             if msg.arbitration_id == REQ_ID:
-                self.requested = bool(DB.decode_message(REQ_ID, msg.data)["ExcitationRequested"])
+                self.requested = bool(DB.decode_message(REQ_ID, msg.data, decode_choices=False)["ExcitationRequested"])
         if self.abort_at is not None and self.t >= self.abort_at:
             command = Command.ABORT
         else:
@@ -116,7 +116,9 @@ def test_open_loop_spin_is_prevented_by_an_early_abort_in_closed_loop():
     car = loop.run()
     out = car.outcome()
     assert out["stable"], out
-    assert out["excitation"]["t_apply"] == pytest.approx(4.01, abs=0.011)  # the period after the first ACTIVATE
+    # requested 0.1 s before the planned start; applied the period after the first ACTIVATE
+    assert out["excitation"]["t_request"] == pytest.approx(3.9)
+    assert out["excitation"]["t_apply"] == pytest.approx(3.91, abs=1e-6)
     assert out["excitation"]["t_abort"] == pytest.approx(4.21, abs=0.011)
     assert car.first_abort_t == pytest.approx(4.2, abs=0.011)
     applied = car.truth.column("excitation_torque_nm")

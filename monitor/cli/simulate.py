@@ -31,7 +31,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "Manoeuvres: straight (30 km/h), constant-radius (30 km/h; radius for 0.4 mu g unless --radius), "
             "step-steer (65 km/h; step at --step-time, angle for 0.4 mu g unless --steer-deg).\n"
             "Excitation (with --torque > 0): front axle +b_f*T propulsive, rear axle -(1-b_f)*T braking; "
-            "requested at --start, ramp to T in --ramp, hold --hold, ramp off."
+            "requested 0.1 s before --start, applied at --start (closed loop: on ACTIVATE), ramp to T in --ramp, "
+            "hold --hold, ramp off."
         ),
         epilog=(
             "examples:\n"
@@ -54,7 +55,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     exc = parser.add_argument_group("excitation")
     exc.add_argument("--torque", type=float, default=0.0, metavar="NM", help="excitation torque T in Nm (default 0: none)")
     exc.add_argument("--bias", type=float, default=0.5, metavar="B", help="front bias b_f (default 0.5, force neutral)")
-    exc.add_argument("--start", type=float, metavar="S", help="request time in s (default 4, step steer step time + 1.5)")
+    exc.add_argument("--start", type=float, metavar="S", help="planned start in s (default 4, step steer step time + 1.5); requested 0.1 s earlier")
     exc.add_argument("--ramp", type=float, default=0.5, metavar="S", help="ramp time in s (default 0.5)")
     exc.add_argument("--hold", type=float, default=2.0, metavar="S", help="hold time in s (default 2)")
     exc.add_argument("--abort-ramp", type=float, default=0.1, metavar="S", help="ramp-off time after ABORT (default 0.1)")

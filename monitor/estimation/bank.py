@@ -70,7 +70,7 @@ class Estimates:
     steering_wheel_angle_rad: float = _NAN
     steering_wheel_rate_radps: float = _NAN
     delta_rad: float = _NAN  #: road-wheel angle
-    gear: int = -1
+    gear_used: int = -1  #: gear of the propulsion estimate (-1 unknown, 0 neutral)
     gear_inferred: bool = False
     propulsion_torque_nm: float = _NAN  #: front-axle hub torque, net of reflected inertia
     brake_torque_fl_nm: float = _NAN
@@ -218,7 +218,7 @@ class EstimatorBank:
 
         prop = self.propulsion
         prop.update(val("engine_torque"), val("engine_speed"), val("gear"), val("front_axle_torque"), wf, wf_dot, dt)
-        e.gear, e.gear_inferred = prop.gear, prop.gear_inferred
+        e.gear_used, e.gear_inferred = prop.gear, prop.gear_inferred
         e.propulsion_torque_nm = prop.torque_nm
         b = self.brakes
         b.update(val("brake_pressure_fl"), val("brake_pressure_fr"), val("brake_pressure_rl"),

@@ -16,6 +16,7 @@ clamps at the grid edges are documented there).
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import numpy as np
 
@@ -116,6 +117,27 @@ class RearPeakSlipTable:
         a = t[i][j] + fy * (t[i][j + 1] - t[i][j])
         b = t[i + 1][j] + fy * (t[i + 1][j + 1] - t[i + 1][j])
         return a + fx * (b - a)
+
+
+_TABLE_CACHE: "OrderedDict[tuple, tuple[TireModel, RearPeakSlipTable]]" = OrderedDict()
+
+
+def peak_slip_table(tire: TireModel, fz_n: float) -> RearPeakSlipTable:
+    """A :class:`RearPeakSlipTable` for (tire, fz), shared between pipelines
+    built for the same tire (a kernel model is identified by its parameter
+    vector, any other model by identity); the 8 most recent are kept."""
+    params = getattr(tire, "kernel_params", None)
+    ident = params().tobytes() if callable(params) else id(tire)
+    key = (type(tire).__qualname__, ident, float(fz_n))
+    hit = _TABLE_CACHE.get(key)
+    if hit is not None:
+        _TABLE_CACHE.move_to_end(key)
+        return hit[1]
+    table = RearPeakSlipTable(tire, fz_n)
+    _TABLE_CACHE[key] = (tire, table)  # the tire is kept alive so its id is not reused
+    while len(_TABLE_CACHE) > 8:
+        _TABLE_CACHE.popitem(last=False)
+    return table
 
 
 def rear_slip_angle(beta_rad: float, r_radps: float, vx_mps: float, lr_m: float) -> float:

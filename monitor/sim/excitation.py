@@ -4,7 +4,8 @@ off) and, when gated by the monitor, applies it only while the monitor's
 command says ACTIVATE and ramps it off at once on anything else.
 
 Open loop (``gated=False``): a recording in which the excitation happens
-whatever the monitor says: the request and the application start together.
+whatever the monitor says: requested ``request_lead_s`` before the planned
+start, applied at the planned start.
 """
 
 from __future__ import annotations
@@ -63,11 +64,15 @@ class ExcitationController:
         sch = self.schedule
         permitted = (not self.gated) or (verdict is Command.ACTIVATE and verdict_age_s <= self.command_timeout)
         ph = self.phase
-        if ph is ExcitationPhase.IDLE and t >= sch.start_s - 1e-9:
+        if ph is ExcitationPhase.IDLE and t >= sch.request_s - 1e-9:
             self.t_request = t
             ph = ExcitationPhase.REQUESTING
         if ph is ExcitationPhase.REQUESTING:
-            if permitted:
+            if not self.gated:
+                if t >= sch.start_s - 1e-9:
+                    self.t_apply = t
+                    ph = ExcitationPhase.APPLYING
+            elif permitted:
                 self.t_apply = t
                 ph = ExcitationPhase.APPLYING
             elif t - self.t_request >= sch.wait_s - 1e-9:

@@ -35,12 +35,13 @@ KMH = 1.0 / 3.6  #: km/h -> m/s
 class ExcitationSchedule:
     """The friction estimator's plan for one excitation.
 
-    The request goes on the bus at ``start_s`` [s]; once applying (at once in
-    open loop, on the first ACTIVATE in closed loop), the torque ramps
-    linearly from 0 to ``torque_nm`` [Nm] in ``ramp_s`` [s], holds for
-    ``hold_s`` [s] and ramps off in ``ramp_s``. An ABORT ramps it off in
-    ``abort_ramp_s`` [s]. In closed loop the request is withdrawn when no
-    ACTIVATE came within ``wait_s`` [s].
+    The request goes on the bus ``request_lead_s`` [s] before ``start_s``
+    [s]; the application starts at ``start_s`` in open loop (whatever the
+    monitor says) and on the first ACTIVATE after the request in closed loop.
+    The torque ramps linearly from 0 to ``torque_nm`` [Nm] in ``ramp_s`` [s],
+    holds for ``hold_s`` [s] and ramps off in ``ramp_s``. An ABORT ramps it
+    off in ``abort_ramp_s`` [s]. In closed loop the request is withdrawn when
+    no ACTIVATE came within ``wait_s`` [s].
     """
 
     torque_nm: float = 600.0
@@ -50,14 +51,21 @@ class ExcitationSchedule:
     hold_s: float = 2.0
     abort_ramp_s: float = 0.1
     wait_s: float = 2.0
+    request_lead_s: float = 0.1
 
     def __post_init__(self):
         if not self.torque_nm >= 0:
             raise ValueError(f"excitation torque must be >= 0 Nm, got {self.torque_nm}")
         if not 0.0 <= self.bias <= 1.0:
             raise ValueError(f"excitation bias b_f must be within 0..1, got {self.bias}")
-        if self.ramp_s < 0 or self.hold_s < 0 or self.abort_ramp_s <= 0 or self.wait_s < 0 or self.start_s < 0:
+        if (self.ramp_s < 0 or self.hold_s < 0 or self.abort_ramp_s <= 0 or self.wait_s < 0 or self.start_s < 0
+                or self.request_lead_s < 0):
             raise ValueError("excitation times must be >= 0 (abort ramp > 0)")
+
+    @property
+    def request_s(self) -> float:
+        """Time the request goes on the bus [s] (not before 0)."""
+        return max(self.start_s - self.request_lead_s, 0.0)
 
     @property
     def front_torque_nm(self) -> float:
