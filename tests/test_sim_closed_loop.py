@@ -4,7 +4,6 @@ standing in for the real pipeline."""
 
 from __future__ import annotations
 
-import can
 import cantools
 import numpy as np
 import pytest
