@@ -23,6 +23,7 @@ pipeline and the frame encoder; the daemon adds only timing and I/O.
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import threading
@@ -128,6 +129,11 @@ class Daemon:
         metrics = self.metrics
         if not link.up:
             link.open()
+        # everything built so far (decoder plans, region table, pipeline) lives
+        # as long as the process: keep it out of the cyclic GC's full passes,
+        # which would otherwise stall a cycle now and then (latency p99)
+        gc.collect()
+        gc.freeze()
         now = clock()
         sched.start(now)
         metrics.start(now)
