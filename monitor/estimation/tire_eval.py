@@ -35,6 +35,7 @@ class ScalarTire:
         else:
             self._kernel = None
             self._params = None
+        self.forces(0.0, 0.0, 1000.0, 1.0)  # warm the compiled dispatch now, not in the first cycle
 
     def forces(self, s: float, alpha: float, fz: float, mu: float) -> tuple[float, float]:
         if self._kernel is not None:
