@@ -101,11 +101,20 @@ def guest_environment(extra: Mapping[str, str] | None = None) -> dict[str, str]:
     return env
 
 
-def qemu_argv(img: guest_image.GuestImage, run_dir: Path, smp: int, memory_mb: int) -> list[str]:
-    """QEMU's command line: TCG only, no NIC, host root read-only plus the writable run share."""
-    if any(ch.isspace() for ch in str(run_dir)) or "," in str(run_dir):
-        raise GuestError(f"run directory {run_dir} must not contain spaces or commas")
+def state_dir() -> Path:
+    """Writable directory kept across boots (the guest's numba cache: its CPU differs from the host's)."""
+    return guest_image.cache_dir() / "guest-state"
+
+
+def qemu_argv(img: guest_image.GuestImage, run_dir: Path, smp: int, memory_mb: int, state: Path | None = None) -> list[str]:
+    """QEMU's command line: TCG only, no NIC, host root read-only, the writable run share
+    and (``state``) a writable share kept across boots, each mounted at its host path."""
+    for path in (run_dir, state):
+        if path is not None and (any(ch.isspace() for ch in str(path)) or "," in str(path)):
+            raise GuestError(f"shared directory {path} must not contain spaces or commas")
     cmdline = f"console=ttyS0 panic=-1 quiet loglevel=4 mitigations=off stabmon.run={run_dir}"
+    if state is not None:
+        cmdline += f" stabmon.state={state}"
     return [
         QEMU,
         "-accel", "tcg",
@@ -124,7 +133,7 @@ def qemu_argv(img: guest_image.GuestImage, run_dir: Path, smp: int, memory_mb: i
         "-append", cmdline,
         "-virtfs", "local,path=/,mount_tag=host,security_model=passthrough,multidevs=remap,readonly=on",
         "-virtfs", f"local,path={run_dir},mount_tag=results,security_model=none",
-    ]  # fmt: skip
+    ] + (["-virtfs", f"local,path={state},mount_tag=state,security_model=none"] if state else [])  # fmt: skip
 
 
 def _read(path: Path) -> str:
@@ -160,15 +169,21 @@ def run_in_guest(
     img = img or guest_image.prepare()
     runs = guest_image.cache_dir() / "runs"
     runs.mkdir(parents=True, exist_ok=True)
+    for old in runs.iterdir():  # kept runs (failures, --keep) live three days
+        if time.time() - old.stat().st_mtime > 3 * 86400:
+            shutil.rmtree(old, ignore_errors=True)
     run_dir = runs / f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:8]}"
     run_dir.mkdir()
     try:
+        state = state_dir()
+        (state / "numba").mkdir(parents=True, exist_ok=True)
         command_env = guest_environment(env)
         command_env["STABMON_VCAN_RUN"] = str(run_dir)
+        command_env.setdefault("NUMBA_CACHE_DIR", str(state / "numba"))
         for name, text in (run_dir_files or {}).items():
             (run_dir / name).write_text(text)
         (run_dir / "command.sh").write_text(_command_script(argv, Path(cwd or os.getcwd()), command_env))
-        args = qemu_argv(img, run_dir, smp, memory_mb)
+        args = qemu_argv(img, run_dir, smp, memory_mb, state)
         started = time.monotonic()
         boot_s = None
         timed_out = False

@@ -2,9 +2,11 @@
 # /init of the vcan test guest (busybox ash; see tests/vcan/image.py, guest.py).
 # Loads the modules in dependency order, mounts the host root read-only over
 # 9p (tag "host") and the run directory writable (tag "results") at the same
-# path it has on the host, chroots, creates vcan0, runs RUN/command.sh, writes
-# RUN/output and RUN/exitcode and powers off. RUN comes from the kernel
-# command line (stabmon.run=PATH). Progress goes to the serial console.
+# path it has on the host (and, if given, the writable share "state" kept
+# across boots at its host path), chroots, creates vcan0, runs RUN/command.sh,
+# writes RUN/output and RUN/exitcode and powers off. RUN and STATE come from
+# the kernel command line (stabmon.run=PATH stabmon.state=PATH). Progress goes
+# to the serial console.
 /bin/busybox mkdir -p /proc /sys /dev /bin
 /bin/busybox mount -t devtmpfs devtmpfs /dev
 exec </dev/console >/dev/console 2>&1
@@ -14,8 +16,12 @@ mount -t proc proc /proc
 mount -t sysfs sysfs /sys
 
 RUN=
+STATE=
 for arg in $(cat /proc/cmdline); do
-    case "$arg" in stabmon.run=*) RUN="${arg#stabmon.run=}" ;; esac
+    case "$arg" in
+        stabmon.run=*) RUN="${arg#stabmon.run=}" ;;
+        stabmon.state=*) STATE="${arg#stabmon.state=}" ;;
+    esac
 done
 
 stage() { echo "$1 $(cut -d' ' -f1 /proc/uptime)" >> /stage-times; echo "vcan-guest: $1"; }
@@ -56,6 +62,11 @@ mkdir -p "$NEWROOT$RUN" 2>/dev/null
 mount -t 9p -o trans=virtio,version=9p2000.L,msize=512000 results "$NEWROOT$RUN" \
     || fail "mount results share at $RUN"
 RESULTS="$NEWROOT$RUN"
+if [ -n "$STATE" ]; then
+    mkdir -p "$NEWROOT$STATE" 2>/dev/null
+    mount -t 9p -o trans=virtio,version=9p2000.L,msize=512000 state "$NEWROOT$STATE" \
+        || fail "mount state share at $STATE"
+fi
 mkdir -p "$NEWROOT/tmp/home"
 stage mounts
 
