@@ -11,14 +11,14 @@ from scipy import ndimage
 from scipy.integrate import solve_ivp
 
 from monitor.regions.config import TableConfig
-from monitor.regions.portrait import ConditionSolver, excitation_inputs
+from monitor.regions.portrait import ConditionSolver
 from monitor.regions.region import Region, StateGrid
 from monitor.regions.table import STATUS_NO_STABLE_EQUILIBRIUM, STATUS_SIMULATED
 from monitor.tires.config import TireConfig
 from monitor.tires.factory import axle_tire_models
 from monitor.vehicle.fivedof import FiveDofModel
 from monitor.vehicle.integrate import Status
-from monitor.vehicle.params import VehicleParams
+from monitor.vehicle.params import DrivelineParams, VehicleParams
 
 KMH = 1 / 3.6
 DEG = math.pi / 180
@@ -28,7 +28,7 @@ DEG = math.pi / 180
 def solver():
     v = VehicleParams()
     front, rear = axle_tire_models(TireConfig(), v)
-    return ConditionSolver(FiveDofModel(v, front, rear), TableConfig())
+    return ConditionSolver(FiveDofModel(v, front, rear), TableConfig(), driveline=DrivelineParams())
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +118,7 @@ def test_equilibrium_is_steady_and_matches_linear_theory(solver):
     delta = r_[2] / v.steering_ratio
     r_lin = vx * delta / (v.wheelbase_m + v.understeer_gradient() * vx * vx)
     assert e.r_radps[0] == pytest.approx(r_lin, rel=0.03)
-    xdot = solver.model.derivatives(e.state, excitation_inputs(r_[None], v.steering_ratio))
+    xdot = solver.model.derivatives(e.state, solver.inputs(r_[None]))
     assert np.all(np.abs(xdot[0, 1:]) < 1e-5)
     assert e.max_real_eig[0] < 0
 
@@ -147,6 +147,16 @@ def test_refinement_equals_brute_force(solver):
     assert fine.n_simulated.sum() < 0.4 * brute.n_simulated.sum()
 
 
+def test_front_inertia_includes_the_driveline_in_gear(solver):
+    from monitor.vehicle.driveline import front_axle_inertia_for_speed
+
+    rows = np.stack([row(0.5, 20, 0, 400, 0.5), row(0.5, 120, 0, 400, 0.5)])
+    jf = np.asarray(solver.inputs(rows).front_inertia_kgm2)
+    v, d = solver.model.vehicle, solver.driveline
+    assert jf[0] > jf[1] > 2 * v.wheel_inertia_kgm2  # low gear at low speed reflects more engine inertia
+    assert jf[1] == pytest.approx(front_axle_inertia_for_speed(v, d, rows[1, 1])[1])
+
+
 def test_t_zero_conditions_share_one_solution(solver):
     rows = np.stack([row(0.5, 55, 20, 0, b) for b in (0.3, 0.5, 0.7)])
     res = solver.solve(rows)
@@ -160,7 +170,8 @@ def _fresh_stable(solver, r_, beta0, r0, dt):
 
     from monitor.regions.config import BuilderSettings
 
-    fresh = ConditionSolver(solver.model, dataclasses.replace(solver.table, builder=BuilderSettings(dt_s=dt)))
+    fresh = ConditionSolver(solver.model, dataclasses.replace(solver.table, builder=BuilderSettings(dt_s=dt)),
+                            driveline=solver.driveline)
     res, stable, _ = fresh.portrait(r_, beta0, r0, record_every=0)
     return stable, res
 
@@ -196,7 +207,7 @@ def test_classification_agrees_with_scipy_reference(solver):
     verdict by the same bounds."""
     r_ = row(0.5, 55, 0, 400, 0.4)
     e, ok = solver.equilibria(r_[None])
-    inputs = excitation_inputs(r_[None], solver.model.vehicle.steering_ratio)
+    inputs = solver.inputs(r_[None])
     cases = [(b * DEG, r * DEG) for b, r in ((0, 0), (6, 30), (-14, -40), (10, -30), (-8, 45), (18, 0))]
     beta0 = np.array([c[0] for c in cases])
     r0 = np.array([c[1] for c in cases])

@@ -138,6 +138,7 @@ def test_params_hash_tracks_every_parameter(tmp_path):
     h0 = model_params_hash(v, d, tc)
     assert model_params_hash(VehicleParams(), DrivelineParams(), TireConfig()) == h0
     assert model_params_hash(dataclasses.replace(v, mass_kg=1851.0), d, tc) != h0
+    # the reflected engine inertia enters the front-axle spin inertia
     assert model_params_hash(v, dataclasses.replace(d, final_drive_ratio=3.5), tc) != h0
     assert model_params_hash(v, d, dataclasses.replace(tc, model="linear")) != h0
 

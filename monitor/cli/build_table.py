@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -44,6 +45,10 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt
+
+
 def _load_grid(path: str):
     from monitor.config.loader import parse_yaml
     from monitor.config.schema import build
@@ -78,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
     if args.resume and not partial.exists():
         print(f"stabmon build-table: no partial results at {partial}; building from the start", file=sys.stderr)
     ctx = BuildContext(cfg.vehicle, cfg.driveline, cfg.tires, table_cfg, None)
+    signal.signal(signal.SIGTERM, _terminate)  # stop the workers and keep the partial file on `kill`
     report = build_table(
         ctx,
         workers=args.workers,

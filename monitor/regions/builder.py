@@ -19,7 +19,6 @@ file of another build (TableError), and computes only the missing units.
 from __future__ import annotations
 
 import base64
-import concurrent.futures as cf
 import hashlib
 import json
 import multiprocessing
@@ -178,15 +177,15 @@ def _run_local(ctx: BuildContext, units: list[WorkUnit], workers: int) -> Iterat
             yield solve_unit(ctx, u)
         return
     mp = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp, initializer=_init_worker, initargs=(ctx,)) as pool:
-        futures = [pool.submit(_solve_in_worker, u) for u in units]
-        try:
-            for fut in cf.as_completed(futures):
-                yield fut.result()
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+    pool = mp.Pool(processes=workers, initializer=_init_worker, initargs=(ctx,))
+    try:
+        yield from pool.imap_unordered(_solve_in_worker, units, chunksize=1)
+        pool.close()
+    except BaseException:
+        pool.terminate()  # interrupted (Ctrl-C, SIGTERM, error): stop the workers now
+        raise
+    finally:
+        pool.join()
 
 
 def _run_dask(ctx: BuildContext, units: list[WorkUnit], scheduler) -> Iterator[UnitResult]:

@@ -2,9 +2,12 @@
 (design 03-stability-regions.md 3.3).
 
 The document holds the ``vehicle``, ``driveline`` and ``tires`` config
-sections as plain values. Tire property files (.tir) enter by the SHA-256 of
-their content, not by their path, so moving a file keeps the hash and editing
-it changes it. The hash is SHA-256 over the canonical JSON (sorted keys, no
+sections as plain values: everything the region model depends on
+(monitor.regions.portrait: the 5-DoF model with the axle tire models and the
+front-axle inertia of the wheels plus the engine reflected through the gear
+for the speed). Tire property files (.tir) enter by the SHA-256 of their
+content, not by their path, so moving a file keeps the hash and editing it
+changes it. The hash is SHA-256 over the canonical JSON (sorted keys, no
 whitespace, floats by ``repr``) of the document.
 """
 

@@ -5,8 +5,11 @@ A condition is one input set (mu [-], vx [m/s], steering-wheel angle [rad],
 excitation torque T [Nm], front bias b_f [-]). The excitation splits T as
 the project defines it (03 section 3.1): front axle +b_f T (propulsion), rear
 axle -(1 - b_f) T (brake). Road-wheel angle = steering-wheel angle /
-steering ratio. Initial states: side-slip beta0 and yaw rate r0 from the
-state grid at speed vx, wheels free rolling; the torques step on at t = 0.
+steering ratio. Front-axle spin inertia: two wheels plus the engine inertia
+reflected through the gear the driveline picks for the initial speed (the
+excitation's propulsion comes through the engaged driveline). Initial
+states: side-slip beta0 and yaw rate r0 from the state grid at speed vx,
+wheels free rolling; the torques step on at t = 0.
 
 Classification of one trajectory (settings: ClassificationSettings):
 
@@ -59,13 +62,29 @@ from monitor.vehicle.integrate import BatchResult, Status, StopRule, simulate_ba
 SETTLE_WHEEL_MPS2 = 3.0
 
 
-def excitation_inputs(rows: np.ndarray, steering_ratio: float) -> FiveDofInputs:
+def excitation_inputs(rows: np.ndarray, steering_ratio: float, front_inertia_kgm2=None) -> FiveDofInputs:
     """Model inputs for condition rows (n, 5) = (mu, vx, steer_wheel, T, b_f):
-    delta = steer / ratio, Tf = +b_f T, Tr = -(1 - b_f) T (03 section 3.1)."""
+    delta = steer / ratio, Tf = +b_f T, Tr = -(1 - b_f) T (03 section 3.1);
+    front_inertia_kgm2 per row (None: the model's)."""
     rows = np.atleast_2d(rows)
     mu, _, steer, torque, bias = rows.T
     tf, tr = excitation_axle_torques(torque, bias)
-    return FiveDofInputs(steer / steering_ratio, tf, tr, mu)
+    return FiveDofInputs(steer / steering_ratio, tf, tr, mu, front_inertia_kgm2)
+
+
+def front_inertia_for_speeds(vehicle, driveline, vx_mps: np.ndarray) -> np.ndarray:
+    """Front-axle spin inertia [kg m^2] per speed: two wheels plus the engine
+    inertia reflected through the gear the driveline picks for that speed
+    (monitor.vehicle.driveline.front_axle_inertia_for_speed); wheels only
+    without a driveline."""
+    vx = np.asarray(vx_mps, float)
+    if driveline is None:
+        return np.full(vx.shape, 2.0 * vehicle.wheel_inertia_kgm2)
+    from monitor.vehicle.driveline import front_axle_inertia_for_speed
+
+    speeds, inverse = np.unique(vx, return_inverse=True)
+    values = np.array([front_axle_inertia_for_speed(vehicle, driveline, float(v))[1] for v in speeds])
+    return values[inverse.reshape(vx.shape)]
 
 
 @dataclass
@@ -83,8 +102,9 @@ class ConditionBatch:
 class ConditionSolver:
     """Classifies initial-state grids of conditions (module docstring)."""
 
-    def __init__(self, model: FiveDofModel, table: TableConfig, backend: str = "auto"):
+    def __init__(self, model: FiveDofModel, table: TableConfig, driveline=None, backend: str = "auto"):
         self.model = model
+        self.driveline = driveline
         self.table = table
         self.cls = table.classification
         self.dt = table.builder.dt_s
@@ -120,14 +140,21 @@ class ConditionSolver:
         from monitor.tires.factory import axle_tire_models
 
         front, rear = axle_tire_models(ctx.tires, ctx.vehicle, config_dir=ctx.config_dir)
-        return cls(FiveDofModel(ctx.vehicle, front, rear), ctx.table)
+        return cls(FiveDofModel(ctx.vehicle, front, rear), ctx.table, driveline=ctx.driveline)
+
+    def inputs(self, rows: np.ndarray) -> FiveDofInputs:
+        """Model inputs of condition rows (excitation torques, road-wheel
+        angle, mu, front-axle inertia for the initial speed)."""
+        rows = np.atleast_2d(rows)
+        jf = front_inertia_for_speeds(self.model.vehicle, self.driveline, rows[:, 1])
+        return excitation_inputs(rows, self.model.vehicle.steering_ratio, jf)
 
     # ------------------------------------------------------------ equilibria
     def equilibria(self, rows: np.ndarray) -> tuple[Equilibria, np.ndarray]:
         """Frozen-speed equilibria of the rows and whether each is an
         acceptable stable equilibrium (stable and inside the bounds)."""
         rows = np.atleast_2d(rows)
-        e = find_equilibria(self.model, rows[:, 1], excitation_inputs(rows, self.model.vehicle.steering_ratio))
+        e = find_equilibria(self.model, rows[:, 1], self.inputs(rows))
         ok = (
             e.stable
             & (np.abs(e.beta_rad) < self.stop_rule.beta_max_rad)
@@ -160,7 +187,7 @@ class ConditionSolver:
         m = self.model
         delta = rows[:, 2] / m.vehicle.steering_ratio
         x0 = m.free_rolling_state(rows[:, 1], beta0, r0, delta)
-        return simulate_batch(m, x0, excitation_inputs(rows, m.vehicle.steering_ratio), dt=self.dt,
+        return simulate_batch(m, x0, self.inputs(rows), dt=self.dt,
                               n_steps=self.n_steps, stop=stop or self.stop_rule, targets=targets,
                               record_every=record_every, backend=self.backend)
 
@@ -176,7 +203,7 @@ class ConditionSolver:
         open_ = np.flatnonzero((res.status == Status.HORIZON) & rolling)
         if open_.size:
             x = res.x_final[open_]
-            ev = self.model.evaluate_consistent(x, excitation_inputs(rows[open_], self.model.vehicle.steering_ratio))
+            ev = self.model.evaluate_consistent(x, self.inputs(rows[open_]))
             beta = np.arctan2(x[:, 1], x[:, 0])
             beta_dot = eq.side_slip_rate(x[:, 0], x[:, 1], ev.xdot[:, 0], ev.xdot[:, 1])
             r_dot = ev.xdot[:, 2]

@@ -1,0 +1,93 @@
+"""`stabmon plot sensitivity`: stable-region area against each input (seed
+fig. 5.8; design 03-stability-regions.md 3.3).
+
+One panel per input (mu, speed, steering-wheel angle, excitation torque,
+front bias): the area of the conservative region (fraction of the
+initial-state grid) over the input's grid values, with the other inputs at
+the base point (solid), and averaged over every combination of the other
+inputs' grid values (dashed, the input's overall effect).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from monitor.plots.regions import ORDER, VARY, add_input_arguments, base_inputs, display, load_lookup, regions_varying
+
+
+def sensitivity_data(lookup, base: dict[str, float]) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """name -> (grid values [SI], area at the base point, mean area over the other inputs)."""
+    area = lookup.table.area_fraction()
+    out = {}
+    for axis_no, name in enumerate(ORDER):
+        items = regions_varying(lookup, base, name)
+        values = np.array([v for v, _, _ in items])
+        at_base = np.array([np.nan if r is None else r.area_fraction() for _, r, _ in items])
+        others = tuple(i for i in range(area.ndim) if i != axis_no)
+        out[name] = (values, at_base, area.mean(axis=others))
+    return out
+
+
+def plot_sensitivity(data, base: dict[str, float], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 5, figsize=(18, 4.2), dpi=100, sharey=True)
+    for ax, name in zip(axes, ORDER):
+        values, at_base, mean = data[name]
+        _, label, unit, f = VARY[name]
+        x = values * f
+        ax.plot(x, 100 * at_base, "o-", color="tab:blue", label="at the base point")
+        ax.plot(x, 100 * mean, "s--", color="tab:orange", label="mean over the other inputs")
+        ax.axvline(base[name] * f, color="k", lw=0.6, ls=":")
+        ax.set_xlabel(f"{label}" + (f" [{unit}]" if unit else " [-]"))
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("stable region area [% of the state grid]")
+    axes[0].set_ylim(0, 100)
+    axes[0].legend(loc="upper left", fontsize=9)
+    fig.suptitle("Sensitivity of the stable region to each input; base point: "
+                 + ", ".join(display(k, base[k]) for k in ORDER), fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    lookup = load_lookup(args)
+    base = base_inputs(args)
+    data = sensitivity_data(lookup, base)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    png = out / "sensitivity.png"
+    plot_sensitivity(data, base, png)
+    print(png)
+    if args.csv:
+        p = out / "sensitivity.csv"
+        with p.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["input", "value [display unit]", "area at base point [-]", "mean area over other inputs [-]"])
+            for name in ORDER:
+                values, at_base, mean = data[name]
+                f = VARY[name][3]
+                for v, a, m in zip(values, at_base, mean):
+                    w.writerow([name, round(v * f, 6), round(float(a), 6), round(float(m), 6)])
+        print(p)
+    return 0
+
+
+def register(targets: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    parser = targets.add_parser(
+        "sensitivity",
+        help="stable-region area against each input (seed fig. 5.8)",
+        description=(
+            "Area of the table's conservative stable region against each input's grid values, at the base "
+            "point given by the options and averaged over the other inputs. Writes sensitivity.png "
+            "(and with --csv sensitivity.csv)."
+        ),
+    )
+    add_input_arguments(parser)
+    parser.set_defaults(func=run)
+    return parser
