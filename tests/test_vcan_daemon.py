@@ -198,16 +198,27 @@ def test_closed_loop_simulator_against_daemon_over_vcan0(tmp_path, mdb, daemons,
     _require_tools("candump", "cansend")
     case = _case(stable=False)  # the manoeuvre that is unstable open loop
     data = case.data
-    manoeuvre = str(data.get("manoeuvre", ""))
+    manoeuvre = str(data.get("manoeuvre", "")).replace("_", "-")
     help_text = command_help("simulate")[1]
     if not manoeuvre or manoeuvre not in help_text:
         pytest.skip(f"{case.expected_file.name} names manoeuvre {manoeuvre!r}, which `stabmon simulate --help` does not list")
+    # the same run as the open-loop log, now with the excitation gated by the daemon
     args = ["simulate", manoeuvre, "--closed-loop", "--interface", "socketcan", "--channel", CHANNEL]
     excitation = data.get("excitation") or {}
-    for option, value in (("--speed", data.get("speed_kmh")), ("--mu", data.get("mu")),
-                          ("--torque", excitation.get("torque_nm")), ("--bias", excitation.get("bias"))):
+    direction = data.get("direction")
+    for option, value in (
+        ("--speed", data.get("speed_kmh")), ("--mu", data.get("mu")), ("--radius", data.get("radius_m")),
+        ("--steer-deg", data.get("steer_deg")), ("--duration", data.get("duration_s")),
+        ("--torque", excitation.get("torque_nm")), ("--bias", excitation.get("bias")),
+        ("--start", excitation.get("start_s")), ("--ramp", excitation.get("ramp_s")), ("--hold", excitation.get("hold_s")),
+    ):  # fmt: skip
         if value is not None and option in help_text:
-            args += [option, f"{value:g}"]
+            args += [option, f"{float(value):g}"]
+    if direction in (1, -1) and "--direction" in help_text:
+        args += ["--direction", "left" if direction == 1 else "right"]
+    outcome_file = tmp_path / "closed_loop.outcome.json"
+    if "--outcome" in help_text:
+        args += ["--outcome", str(outcome_file)]
     record_property("simulate_args", " ".join(args[1:]))
     request_msg = mdb.message_named(r"^ExcitationRequest$") or mdb.message_named("Excitation")
     assert request_msg is not None, f"{mdb.path.name} has no excitation request message"
@@ -255,23 +266,15 @@ def test_closed_loop_simulator_against_daemon_over_vcan0(tmp_path, mdb, daemons,
     record_property("aborts", len(aborts))
     if aborts:
         record_property("first_abort_reason", aborts[0].reason)
-    outcome = _json_with_key(sim.text(), "stable")
-    if outcome is not None:
-        record_property("closed_loop_stable", outcome["stable"])
-        assert outcome["stable"] is True, f"the car lost control in closed loop: {outcome}"
-
-
-def _json_with_key(text: str, key: str) -> dict | None:
-    for line in reversed(text.splitlines()):
-        line = line.strip()
-        if line.startswith("{"):
-            try:
-                record = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if key in record:
-                return record
-    return None
+    if "--outcome" in help_text:
+        assert outcome_file.exists(), f"the simulator wrote no {outcome_file.name}:\n{sim.text()[-2000:]}"
+        outcome = json.loads(outcome_file.read_text())
+        record_property("closed_loop_stable", outcome.get("stable"))
+        record_property("open_loop_loss_of_control_t_s", case.loss_of_control_t)
+        assert outcome.get("stable") is True, (
+            f"{manoeuvre} lost control in closed loop too (at {outcome.get('loss_of_control_t')} s, "
+            f"{outcome.get('loss_of_control_criterion')}); open loop at {case.loss_of_control_t} s"
+        )
 
 
 # --- 3. flood of unrelated frames -------------------------------------------------------
