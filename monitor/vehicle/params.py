@@ -5,11 +5,15 @@ sections of the config (monitor.config), and what every model takes.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+
+import numpy as np
 
 from monitor.config.schema import field
 
 G = 9.81  #: gravitational acceleration [m/s^2]
+PA_PER_BAR = 1e5  #: pressure conversion [Pa/bar]
 
 
 @dataclass(frozen=True)
@@ -61,6 +65,7 @@ class DrivelineParams:
     final_drive_ratio: float = field(default=3.33, metadata={"gt": 0, "unit": "-"})
     efficiency: float = field(default=0.90, metadata={"gt": 0, "max": 1, "unit": "-"})
     engine_inertia_kgm2: float = field(default=0.18, metadata={"min": 0, "unit": "kg m^2"})
+    min_engine_speed_rpm: float = field(default=1300.0, metadata={"gt": 0, "unit": "rpm", "doc": "gear choice for a speed (analysis, region builder): the highest gear keeping the engine at least this fast"})
 
     def total_ratio(self, gear: int) -> float:
         """i_gear(gear) * i_final for gear 1..n [-]."""
@@ -76,10 +81,30 @@ class DrivelineParams:
         """Engine inertia seen at the front axle, (i_gear i_final)^2 J_engine [kg m^2]."""
         return self.total_ratio(gear) ** 2 * self.engine_inertia_kgm2
 
+    def gear_for_speed(self, vx_mps: float, wheel_radius_m: float) -> int:
+        """The highest gear (1..n) whose engine speed at vx [m/s] (wheels
+        rolling freely) is at least min_engine_speed_rpm; gear 1 below that."""
+        wheel = abs(vx_mps) / wheel_radius_m  # rad/s
+        for gear in range(len(self.gear_ratios), 0, -1):
+            if wheel * self.total_ratio(gear) * 60.0 / (2.0 * math.pi) >= self.min_engine_speed_rpm:
+                return gear
+        return 1
+
 
 @dataclass(frozen=True)
 class BrakeParams:
-    """Brake torque per wheel Tb = k p (02-models.md 2.4; 07-defaults.md)."""
+    """Brake torque per wheel Tb = k p (02-models.md 2.4; 07-defaults.md).
+    Gains are per bar as in the config; pressures are Pa inside the program."""
 
     gain_front_nm_per_bar: float = field(default=25.0, metadata={"gt": 0, "unit": "Nm/bar", "doc": "per wheel"})
     gain_rear_nm_per_bar: float = field(default=12.0, metadata={"gt": 0, "unit": "Nm/bar", "doc": "per wheel"})
+
+    def wheel_torque_nm(self, pressure_pa, front: bool):
+        """Brake torque of one wheel [Nm] (magnitude) for its pressure [Pa]:
+        Tb = k p, k in Nm/bar, p / 1e5 bar; negative pressures count as 0."""
+        gain = self.gain_front_nm_per_bar if front else self.gain_rear_nm_per_bar
+        return gain * np.maximum(np.asarray(pressure_pa, dtype=float), 0.0) / PA_PER_BAR
+
+    def axle_torque_nm(self, pressure_left_pa, pressure_right_pa, front: bool):
+        """Brake torque of an axle [Nm] (magnitude): the sum of its two wheels."""
+        return self.wheel_torque_nm(pressure_left_pa, front) + self.wheel_torque_nm(pressure_right_pa, front)
