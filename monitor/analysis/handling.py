@@ -43,15 +43,23 @@ class AxleCharacteristic:
     fx: float
     fz: float
     fz_static: float  #: the normalizing static axle load [N]
+    holds_fx: np.ndarray  #: False where the axle can no longer carry fx (wheel would lock / spin)
+
+    def _peak_index(self) -> int:
+        """Index of the peak among the points where fx is still carried
+        (where it no longer is the axle is past its limit anyway)."""
+        held = np.flatnonzero(self.holds_fx)
+        last = held[-1] if held.size and held[0] == 0 else 0
+        return int(np.argmax(self.mu_y[: last + 1]))
 
     def peak(self) -> tuple[float, float]:
-        """(alpha at the peak [rad], peak mu_y [-])."""
-        i = int(np.argmax(self.mu_y))
+        """(alpha at the peak [rad], peak mu_y [-]) while fx is carried."""
+        i = self._peak_index()
         return float(self.alpha[i]), float(self.mu_y[i])
 
     def alpha_for(self, level: ArrayLike) -> np.ndarray:
         """Slip angle [rad] on the rising branch giving mu_y = level (NaN above the peak)."""
-        i = int(np.argmax(self.mu_y))
+        i = self._peak_index()
         a, m = self.alpha[: i + 1], self.mu_y[: i + 1]
         m = np.maximum.accumulate(m)
         level = np.asarray(level, dtype=float)
@@ -80,8 +88,10 @@ def axle_characteristics(vehicle: VehicleParams, front: AxleLateral, rear: AxleL
     fz0f, fz0r = vehicle.static_axle_loads_n()
     muf = -front.fy(alpha, fx_front, fzf, mu) / fz0f
     mur = -rear.fy(alpha, fx_rear, fzr, mu) / fz0r
-    return (AxleCharacteristic(alpha, np.asarray(muf), float(fx_front), fzf, fz0f),
-            AxleCharacteristic(alpha, np.asarray(mur), float(fx_rear), fzr, fz0r))
+    return (AxleCharacteristic(alpha, np.asarray(muf), float(fx_front), fzf, fz0f,
+                               np.asarray(front.holds_fx(alpha, fx_front, fzf, mu))),
+            AxleCharacteristic(alpha, np.asarray(mur), float(fx_rear), fzr, fz0r,
+                               np.asarray(rear.holds_fx(alpha, fx_rear, fzr, mu))))
 
 
 def handling_curve(front: AxleCharacteristic, rear: AxleCharacteristic, n: int = 200, speed_mps: float | None = None,

@@ -46,6 +46,11 @@ class AxleLateral(ABC):
         h = ALPHA_STEP_RAD
         return -(self.fy(h, fx, fz, mu) - self.fy(-h, fx, fz, mu)) / (2 * h)
 
+    def holds_fx(self, alpha: ArrayLike, fx: ArrayLike, fz: ArrayLike, mu: ArrayLike) -> np.ndarray:
+        """Whether the axle can still carry fx at this slip angle (True for
+        models that always do; see TireAxle)."""
+        return np.ones(np.broadcast_shapes(np.shape(alpha), np.shape(fx), np.shape(fz), np.shape(mu)), dtype=bool)
+
 
 def fiala_lateral(alpha: ArrayLike, stiffness: ArrayLike, limit: ArrayLike) -> np.ndarray:
     """Pure lateral brush (Fiala) force [N]: with lam = C |tan alpha| / (3 F_max),
@@ -116,6 +121,14 @@ class TireAxle(AxleLateral):
         alpha, fx, fz, mu = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (alpha, fx, fz, mu)))
         s = self.slip(alpha, fx, fz, mu)
         return self.tire.forces(s, alpha, fz, mu)[1]
+
+    def holds_fx(self, alpha, fx, fz, mu, rtol: float = 1e-4):
+        """False where fx exceeds what the tire gives at this slip angle (the
+        inverse then returns the peak slip: in a real car the wheel would
+        lock or spin up)."""
+        alpha, fx, fz, mu = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (alpha, fx, fz, mu)))
+        got = self.tire.forces(self.slip(alpha, fx, fz, mu), alpha, fz, mu)[0]
+        return np.abs(got - fx) <= rtol * np.maximum(np.abs(fx), 1.0)
 
     def cornering_stiffness(self, fx, fz, mu):
         """-dFy/dalpha at alpha = 0 at the slip that gives fx at alpha = 0
