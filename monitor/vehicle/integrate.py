@@ -206,9 +206,11 @@ def simulate_batch(model: FiveDofModel, x0: ArrayLike, inputs: FiveDofInputs, dt
         out_status = np.empty(n, dtype=np.int8)
         out_t, out_lock, out_b, out_r = (np.empty(n) for _ in range(4))
         rec = records if records is not None else np.empty((0, 0, 5))
-        kn.simulate_kernel(x0, delta, tf, tr, mu, jf, np.ascontiguousarray(model.params), kt[0], kt[1],
-                           float(dt), int(n_steps), stop.vector(), beta_eq, r_eq, int(record_every),
-                           out_x, out_status, out_t, out_lock, out_b, out_r, rec)
+        # fresh writable C arrays: one compiled signature whatever the callers pass
+        c = [np.array(a, dtype=np.float64, order="C", copy=True)
+             for a in (x0, delta, tf, tr, mu, jf, model.params, kt[0], kt[1], stop.vector(), beta_eq, r_eq)]
+        kn.simulate_kernel(c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], float(dt), int(n_steps), c[9],
+                           c[10], c[11], int(record_every), out_x, out_status, out_t, out_lock, out_b, out_r, rec)
         return BatchResult(out_x, out_status, out_t, out_lock, out_b, out_r, records, float(dt), int(record_every))
     if backend != "numpy":
         raise ValueError(f"unknown backend {backend!r}; expected 'auto', 'numba' or 'numpy'")

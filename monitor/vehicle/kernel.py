@@ -29,7 +29,12 @@ def _drop_stale_cache() -> None:
     """numba's on-disk cache is keyed on this file only, not on the files
     whose compiled functions it calls. Hash those (the shared equations, the
     tire kernel and its slip helpers, the parameter layout) and drop this
-    module's cached machine code when any of them changed."""
+    module's cached machine code in its default location (__pycache__ next
+    to this file) when any of them changed. With NUMBA_CACHE_DIR set, numba
+    keeps the cache elsewhere and this guard does nothing (clear that cache
+    by hand after editing those files)."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
     import monitor.tires.magic_formula_kernel as mfk
     import monitor.tires.slip as slip
     import monitor.vehicle.equations as equations
@@ -38,17 +43,17 @@ def _drop_stale_cache() -> None:
     digest = hashlib.sha256()
     for mod in (equations, fivedof, mfk, slip):
         digest.update(Path(mod.__file__).read_bytes())
-    cache_dir = Path(os.environ.get("NUMBA_CACHE_DIR") or Path(__file__).parent / "__pycache__")
+    cache_dir = Path(__file__).parent / "__pycache__"
     stamp = cache_dir / "kernel.dependencies.sha256"
     try:
         if stamp.exists() and stamp.read_text() == digest.hexdigest():
             return
-        for f in cache_dir.glob("*kernel.*.nb[ci]"):
+        for f in cache_dir.glob("kernel.*.nb[ci]"):
             f.unlink(missing_ok=True)
         cache_dir.mkdir(parents=True, exist_ok=True)
         stamp.write_text(digest.hexdigest())
     except OSError:
-        pass  # read-only install: numba then recompiles or keeps its own cache
+        pass  # read-only install: numba then recompiles in memory
 
 
 _drop_stale_cache()
