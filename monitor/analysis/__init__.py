@@ -1,1 +1,8 @@
-"""analysis"""
+"""Steady-state analysis (design 02-models.md 2.5, 2.6).
+
+steady_state  equilibria of the 2-DoF and (frozen-speed) 5-DoF models, eigenvalues
+understeer    K_us, characteristic / critical speed, cornering stiffness under Fx
+handling      axle characteristics and handling curve
+newton        batched damped Newton
+linearize     finite-difference Jacobians, eigenvalues
+"""
