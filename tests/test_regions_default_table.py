@@ -1,0 +1,156 @@
+"""The shipped default table config/regions_default.npz: valid for the default
+config, reproducible by the builder, conservative in its lookup, physical in
+its trends (issue 5, done-when)."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from monitor.config.loader import default_config_path, load_config
+from monitor.regions.builder import BuildContext, build_table
+from monitor.regions.config import RegionGrid
+from monitor.regions.lookup import RegionLookup
+from monitor.regions.params import model_params_hash
+from monitor.regions.table import INPUT_AXES, STATUS_NO_STABLE_EQUILIBRIUM, STATUS_SIMULATED, load_table
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLE = ROOT / "config" / "regions_default.npz"
+DEG = math.pi / 180
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(default_config_path(), check_database=False)
+
+
+@pytest.fixture(scope="module")
+def table(cfg):
+    return load_table(TABLE, expected_params_hash=model_params_hash(cfg.vehicle, cfg.driveline, cfg.tires))
+
+
+@pytest.fixture(scope="module")
+def lookup(table):
+    return RegionLookup(table)
+
+
+def test_default_config_points_at_the_shipped_table(cfg):
+    assert Path(cfg.table.path).resolve() == TABLE.resolve()
+    assert os.path.getsize(TABLE) < 5e6
+
+
+def test_table_has_the_default_grid_and_settings(table, cfg):
+    g = RegionGrid()
+    assert np.allclose(table.axes["mu"], g.mu)
+    assert np.allclose(table.axes["vx_mps"] * 3.6, g.speed_kmh)
+    assert np.allclose(np.rad2deg(table.axes["steer_wheel_rad"]), g.steer_deg)
+    assert np.allclose(table.axes["torque_nm"], g.torque_nm)
+    assert np.allclose(table.axes["bias_front"], g.bias_front)
+    assert table.grid.shape == (41, 41)
+    assert table.settings == BuildContext(cfg.vehicle, cfg.driveline, cfg.tires, cfg.table).settings_document()
+    assert table.masks.shape == (7, 9, 7, 7, 5, 41, 41)
+
+
+def test_rebuilding_a_slice_gives_identical_regions(table, cfg):
+    idx = {"mu": [1, 5], "vx_mps": [2, 7], "steer_wheel_rad": [0, 3], "torque_nm": [0, 3], "bias_front": [1]}
+    g = cfg.table.grid
+    sub = dataclasses.replace(
+        g,
+        mu=tuple(g.mu[i] for i in idx["mu"]),
+        speed_kmh=tuple(g.speed_kmh[i] for i in idx["vx_mps"]),
+        steer_deg=tuple(g.steer_deg[i] for i in idx["steer_wheel_rad"]),
+        torque_nm=tuple(g.torque_nm[i] for i in idx["torque_nm"]),
+        bias_front=tuple(g.bias_front[i] for i in idx["bias_front"]),
+    )
+    ctx = BuildContext(cfg.vehicle, cfg.driveline, cfg.tires, dataclasses.replace(cfg.table, grid=sub))
+    rebuilt = build_table(ctx, workers=1, progress=False).table
+    sl = np.ix_(*(idx[n] for n in INPUT_AXES))
+    assert np.array_equal(rebuilt.masks, table.masks[sl])
+    assert np.array_equal(rebuilt.status, table.status[sl])
+    np.testing.assert_array_equal(rebuilt.equilibrium, table.equilibrium[sl])
+    assert rebuilt.params_hash == table.params_hash
+
+
+def test_interpolated_lookup_never_less_conservative_than_its_corners(table, lookup):
+    rng = np.random.default_rng(0)
+    exercised = 0
+    for _ in range(3000):
+        inputs = [rng.uniform(table.axes[n][0], table.axes[n][-1]) for n in INPUT_AXES]
+        if rng.random() < 0.3:
+            inputs[2] = -inputs[2]
+        b, r = rng.uniform(-0.3, 0.3), rng.uniform(-0.9, 0.9)
+        res = lookup.query(*inputs, b, r)
+        if not res.inside:
+            continue
+        exercised += 1
+        sb, sr = (-b, -r) if res.mirrored else (b, r)
+        for corner in itertools.product(*(sorted({lo, hi}) for lo, hi in res.cell)):
+            assert table.status[corner] == STATUS_SIMULATED
+            reg = table.region(corner)
+            assert reg.contains(sb, sr)
+            assert res.margin <= reg.margin(sb, sr) + 1e-9
+    assert exercised > 200
+
+
+def test_origin_is_stable_without_excitation_straight_ahead(table, lookup):
+    for v in table.axes["vx_mps"]:
+        for mu in table.axes["mu"]:
+            res = lookup.query(mu, v, 0.0, 0.0, 0.5, 0.0, 0.0)
+            assert res.inside, (mu, v * 3.6, res)
+            if mu >= 0.4:
+                assert res.margin > 0.1, (mu, v * 3.6, res)
+
+
+def test_regions_grow_with_friction(table):
+    """The mu clamp above the grid (lookup module docstring) relies on this."""
+    area = table.area_fraction()
+    d = np.diff(area, axis=0)
+    assert (d >= -0.01).mean() >= 0.97
+    # and the grid's top mu region contains the one below it almost everywhere
+    hi, lo = table.masks[-1], table.masks[-2]
+    assert (lo & ~hi).sum() <= 0.01 * lo.sum()
+
+
+def test_regions_shrink_with_rear_braking_excitation(table):
+    """Area against T at b_f < 0.6: with net rear braking (b_f < 0.5) it does
+    not grow (by more than a few boundary cells); at the force-neutral b_f = 0.5 it falls almost everywhere (front
+    propulsion adds understeer, which can let a tiny region appear at large
+    steering on low friction). Front-biased excitation (b_f >= 0.6) is where
+    the region may grow: the stabilizing understeer of front drive."""
+    area = table.area_fraction()
+    for k, b in enumerate(table.axes["bias_front"]):
+        d = np.diff(area[:, :, :, :, k], axis=3)
+        if b < 0.5:
+            assert np.all(d <= 0.01) and (d <= 0).mean() >= 0.999, b
+        elif b < 0.6:
+            assert (d <= 0.01).mean() >= 0.99, b
+            assert np.all(area[:, :, :, -1, k] <= area[:, :, :, 0, k] + 0.02)
+    # the excitation shrinks the region markedly: mean area at T = 1200 vs T = 0, b_f = 0.3
+    assert area[:, :, :, -1, 0].mean() < 0.7 * area[:, :, :, 0, 0].mean()
+
+
+def test_empty_exactly_where_no_stable_equilibrium(table):
+    empty = table.status == STATUS_NO_STABLE_EQUILIBRIUM
+    assert empty.any() and (~empty).any()
+    assert not table.masks[empty].any()
+    assert np.isnan(table.equilibrium[empty]).all()
+    # low friction, strong rear braking: the rear tires cannot carry the brake torque
+    mu02 = table.axes["mu"][0]
+    assert mu02 == pytest.approx(0.2)
+    assert empty[0, :, :, -1, 0].all()
+
+
+def test_negative_steering_is_the_reflection(lookup):
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        mu, v, s, t, bias = 0.3 + 0.7 * rng.random(), rng.uniform(6, 33), rng.uniform(0, 1.5), rng.uniform(0, 1200), rng.uniform(0.3, 0.7)
+        b, r = rng.uniform(-0.3, 0.3), rng.uniform(-0.9, 0.9)
+        pos = lookup.query(mu, v, s, t, bias, b, r)
+        neg = lookup.query(mu, v, -s, t, bias, -b, -r)
+        assert (pos.inside, pos.margin, pos.cell) == (neg.inside, neg.margin, neg.cell)
