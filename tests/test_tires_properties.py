@@ -172,3 +172,21 @@ def test_slip_for_fx_round_trips(case, alpha, mu):
     assert np.all((s >= s_minus) & (s <= s_plus))
     np.testing.assert_allclose(model.forces(s, alpha, fz, mu)[0], fx, rtol=1e-7, atol=1e-6 * fz)
     assert np.all(np.diff(s) > 0)  # the stable branch is monotone
+
+
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_slip_for_fx_of_unknown_or_unloaded_inputs(name):
+    """Unknown inputs give an unknown slip (NaN), never a plausible number;
+    a tire that carries no force (Fz <= 0 or mu <= 0) rolls freely (s = 0),
+    it is not reported as a locked wheel. Valid neighbours are unaffected."""
+    model, fz = MODELS[name][1], FZ[1]
+    nan = math.nan
+    fx = np.array([nan, 1000.0, 1000.0, 1000.0, 1000.0, -1000.0, 0.0, 800.0])
+    z = np.array([fz, nan, fz, fz, 0.0, -10.0, 0.0, fz])
+    mu = np.array([1.0, 1.0, nan, 1.0, 1.0, 1.0, 0.0, 1.0])
+    alpha = np.array([0.0, 0.0, 0.0, nan, 0.0, 0.0, 0.05, 0.02])
+    s = model.slip_for_fx(fx, z, mu, alpha)
+    assert np.all(np.isnan(s[:4]))
+    np.testing.assert_array_equal(s[4:7], 0.0)
+    assert s[7] == pytest.approx(float(model.slip_for_fx(800.0, fz, 1.0, 0.02)), abs=1e-12)
+    np.testing.assert_allclose(model.forces(s[7], 0.02, fz, 1.0)[0], 800.0, rtol=1e-7)

@@ -42,7 +42,8 @@ class TireModel(ABC):
     def slip_for_fx(self, fx: ArrayLike, fz: ArrayLike, mu: ArrayLike, alpha: ArrayLike = 0.0) -> np.ndarray:
         """Inverse: the slip ratio s [-] on the stable (pre-peak) branch that
         gives longitudinal force fx [N]; fx beyond the peak returns the slip at
-        the peak (sign kept)."""
+        the peak (sign kept). NaN where any input is NaN; 0 where the tire
+        carries no force (fz <= 0, or mu <= 0 for the saturating models)."""
 
     def slip_stiffness(self, fz: ArrayLike, mu: ArrayLike = 1.0) -> np.ndarray:
         """dFx/ds at s = 0, alpha = 0 [N] (central difference, h = 1e-6)."""

@@ -12,6 +12,10 @@ Method (for each sample, at its alpha, Fz, mu):
    Fx(s) = fx there by the Illinois variant of regula falsi (bracketing, so
    it always converges; stops when every sample's bracket or residual is
    below tolerance). fx beyond a peak returns that peak's slip.
+
+Inputs the tire cannot answer: NaN in fx, Fz, mu or alpha gives NaN (an
+unknown slip, never a plausible number); a tire that carries no force
+(Fz <= 0 or mu <= 0) gives s = 0 (free rolling, not a locked wheel).
 """
 
 from __future__ import annotations
@@ -51,10 +55,27 @@ def _golden_max(f, lo: np.ndarray, hi: np.ndarray, iterations: int) -> np.ndarra
     return np.where(fc >= fd, c, d)
 
 
+def _unanswerable(*arrays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(unknown, no_grip) masks for broadcast (fz, mu, alpha[, fx]) arrays:
+    any NaN input; Fz <= 0 or mu <= 0 (the tire carries no force)."""
+    unknown = np.any([np.isnan(a) for a in arrays], axis=0)
+    fz, mu = arrays[0], arrays[1]
+    no_grip = ~unknown & ((fz <= 0) | (mu <= 0))
+    return unknown, no_grip
+
+
 def peak_slips(model, fz: ArrayLike, mu: ArrayLike, alpha: ArrayLike = 0.0, iterations: int = 30) -> tuple[np.ndarray, np.ndarray]:
     """(s_peak_braking, s_peak_traction) [-]: slip ratios of the most negative
     and most positive Fx in [-1, 1] at the given alpha [rad], fz [N], mu [-]."""
     fz, mu, alpha = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (fz, mu, alpha)))
+    unknown, no_grip = _unanswerable(fz, mu, alpha)
+    if np.any(unknown | no_grip):
+        ok = ~(unknown | no_grip)
+        s_minus, s_plus = np.zeros(fz.shape), np.zeros(fz.shape)
+        if np.any(ok):
+            s_minus[ok], s_plus[ok] = peak_slips(model, fz[ok], mu[ok], alpha[ok], iterations)
+        s_minus[unknown] = s_plus[unknown] = np.nan
+        return s_minus, s_plus
     grid = _slip_grid()
     ex = (...,) + (None,)
     fx_grid = model.forces(grid, alpha[ex], fz[ex], mu[ex])[0]
@@ -79,6 +100,14 @@ def slip_for_fx(model, fx: ArrayLike, fz: ArrayLike, mu: ArrayLike, alpha: Array
     Converged when the bracket is below ``tolerance`` in s or the residual
     below 1e-10 |Fz|."""
     fx, fz, mu, alpha = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (fx, fz, mu, alpha)))
+    unknown, no_grip = _unanswerable(fz, mu, alpha, fx)
+    if np.any(unknown | no_grip):
+        ok = ~(unknown | no_grip)
+        s = np.zeros(fx.shape)
+        if np.any(ok):
+            s[ok] = slip_for_fx(model, fx[ok], fz[ok], mu[ok], alpha[ok], max_iterations, tolerance)
+        s[unknown] = np.nan
+        return s
     s_minus, s_plus = peak_slips(model, fz, mu, alpha)
     f_minus = model.forces(s_minus, alpha, fz, mu)[0]
     f_plus = model.forces(s_plus, alpha, fz, mu)[0]

@@ -58,8 +58,10 @@ class LinearTire(KernelTireModel):
         return np.array([self.slip_stiffness_per_load, self.cornering_stiffness_per_load], dtype=np.float64)
 
     def slip_for_fx(self, fx: ArrayLike, fz: ArrayLike, mu: ArrayLike, alpha: ArrayLike = 0.0) -> np.ndarray:
-        """s = Fx / (cx Fz), limited to [-1, 1] (closed form)."""
+        """s = Fx / (cx Fz), limited to [-1, 1] (closed form); 0 where Fz <= 0,
+        NaN where fx, Fz, mu or alpha is NaN (mu and alpha do not enter)."""
         fx, fz, mu, alpha = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (fx, fz, mu, alpha)))
         with np.errstate(divide="ignore", invalid="ignore"):
             s = fx / (self.slip_stiffness_per_load * fz)
-        return np.clip(np.where(fz > 0, s, 0.0), -1.0, 1.0)
+        s = np.clip(np.where(fz > 0, s, 0.0), -1.0, 1.0)
+        return np.where(np.isnan(fx) | np.isnan(fz) | np.isnan(mu) | np.isnan(alpha), np.nan, s)
