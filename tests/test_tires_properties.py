@@ -190,3 +190,15 @@ def test_slip_for_fx_of_unknown_or_unloaded_inputs(name):
     np.testing.assert_array_equal(s[4:7], 0.0)
     assert s[7] == pytest.approx(float(model.slip_for_fx(800.0, fz, 1.0, 0.02)), abs=1e-12)
     np.testing.assert_allclose(model.forces(s[7], 0.02, fz, 1.0)[0], 800.0, rtol=1e-7)
+
+
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_unknown_load_or_friction_gives_unknown_forces(name):
+    """A NaN load or friction is unknown, not 'no load': the forces are NaN
+    (0 is reserved for Fz <= 0 / mu <= 0, a tire that carries nothing)."""
+    model, fz = MODELS[name][0], FZ[0]
+    for z, mu in ((math.nan, 1.0), (fz, math.nan), (math.nan, math.nan)):
+        fx, fy = model.forces(np.array([0.05, -1.0]), np.array([0.02, 0.3]), z, mu)
+        assert np.all(np.isnan(fx)) and np.all(np.isnan(fy)), (z, mu)
+    fx, fy = model.forces(0.05, 0.02, np.array([fz, math.nan]), 1.0)
+    assert np.isfinite(fx[0]) and np.isfinite(fy[0]) and np.isnan(fx[1]) and np.isnan(fy[1])

@@ -43,7 +43,10 @@ from monitor.tires.slip import clip_slip
 def brush_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -> tuple[float, float]:
     """(Fx, Fy) [N] of the combined-slip brush model (module doc) for slip ratio
     s [-], slip angle alpha [rad], load fz [N], friction mu [-];
-    p = (cx [-], cy [1/rad]) stiffness per unit load."""
+    p = (cx [-], cy [1/rad]) stiffness per unit load. NaN fz or mu gives NaN;
+    fz <= 0 or mu <= 0 gives 0."""
+    if fz != fz or mu != mu:
+        return math.nan, math.nan
     if not (fz > 0.0 and mu > 0.0):
         return 0.0, 0.0
     s = clip_slip(s)

@@ -64,7 +64,9 @@ def _tan_clipped(alpha: float) -> float:
 @njit(cache=True)
 def dugoff_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -> tuple[float, float]:
     """(Fx, Fy) [N] of the Dugoff model (2.12-2.17); p = (cx [-], cy [1/rad])
-    stiffness per unit load."""
+    stiffness per unit load. NaN fz or mu gives NaN; fz <= 0 or mu <= 0 gives 0."""
+    if fz != fz or mu != mu:
+        return math.nan, math.nan
     if not (fz > 0.0 and mu > 0.0):
         return 0.0, 0.0
     s = clip_slip(s)
@@ -74,7 +76,10 @@ def dugoff_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -
 @njit(cache=True)
 def modified_dugoff_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -> tuple[float, float]:
     """(Fx, Fy) [N] of the modified Dugoff model (2.18-2.21 with 2.12-2.17);
-    p = (cx [-], cy [1/rad], mu_x_max, mu_x_min, mu_y_max, mu_y_min) at road mu 1."""
+    p = (cx [-], cy [1/rad], mu_x_max, mu_x_min, mu_y_max, mu_y_min) at road mu 1.
+    NaN fz or mu gives NaN; fz <= 0 or mu <= 0 gives 0."""
+    if fz != fz or mu != mu:
+        return math.nan, math.nan
     if not (fz > 0.0 and mu > 0.0):
         return 0.0, 0.0
     s = clip_slip(s)

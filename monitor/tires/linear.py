@@ -10,6 +10,7 @@ saturation and no friction dependence: only valid for small slip.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +22,10 @@ from monitor.tires.base import KernelTireModel
 
 @njit(cache=True)
 def linear_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -> tuple[float, float]:
-    """(Fx, Fy) [N] = (cx Fz s, -cy Fz alpha); p = (cx [-], cy [1/rad]); mu unused."""
+    """(Fx, Fy) [N] = (cx Fz s, -cy Fz alpha); p = (cx [-], cy [1/rad]); mu
+    unused (but NaN, like a NaN load, gives NaN); Fz <= 0 gives 0."""
+    if fz != fz or mu != mu:
+        return math.nan, math.nan
     if not fz > 0.0:
         return 0.0, 0.0
     return p[0] * fz * s, -p[1] * fz * alpha

@@ -51,7 +51,8 @@ friction ellipse at low mu (plain PAC2002 weights would let the combined force
 exceed it by ~40 % at mu = 0.3). MU_SIMILARITY = 0 gives plain PAC2002.
 
 N_TIRES lumps identical tires: the kernel returns N F_tire(Fz / N), so an axle
-model is one tire file with N_TIRES = 2. Fz <= 0 or mu <= 0 gives zero force.
+model is one tire file with N_TIRES = 2. Fz <= 0 or mu <= 0 gives zero force;
+a NaN Fz or mu gives NaN (unknown, not unloaded).
 """
 
 from __future__ import annotations
@@ -156,8 +157,11 @@ def mf_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -> tu
     """(Fx, Fy) [N] of the PAC2002 Magic Formula under combined slip for slip
     ratio s [-] (seed eq. 2.1), slip angle alpha [rad], load fz [N] (of all
     N_TIRES together) and road friction mu [-]; p from
-    ``MagicFormula.kernel_params()`` (layout :data:`PARAM_NAMES`)."""
+    ``MagicFormula.kernel_params()`` (layout :data:`PARAM_NAMES`). NaN fz or
+    mu gives NaN; fz <= 0 or mu <= 0 gives 0."""
     n = p[N_TIRES]
+    if fz != fz or mu != mu:
+        return math.nan, math.nan
     if not (fz > 0.0 and mu > 0.0):
         return 0.0, 0.0
     fzt = fz / n
