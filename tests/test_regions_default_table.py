@@ -154,3 +154,35 @@ def test_negative_steering_is_the_reflection(lookup):
         pos = lookup.query(mu, v, s, t, bias, b, r)
         neg = lookup.query(mu, v, -s, t, bias, -b, -r)
         assert (pos.inside, pos.margin, pos.cell) == (neg.inside, neg.margin, neg.cell)
+
+
+@pytest.mark.parametrize("index", [(6, 3, 0, 0, 2), (3, 4, 2, 3, 1), (1, 1, 4, 2, 0), (5, 7, 1, 5, 4)])
+def test_shipped_membership_matches_fresh_simulation(table, cfg, index):
+    """Random off-grid initial states of a grid condition, simulated afresh
+    (dt 1 ms instead of the builder's step): >= 98 % agreement with the table
+    away from the boundary, never 'stable' in the table where the fresh run
+    is not, outside one cell of the boundary."""
+    from scipy import ndimage
+
+    from monitor.regions.config import BuilderSettings
+    from monitor.regions.portrait import ConditionSolver
+
+    assert table.status[index] == STATUS_SIMULATED
+    row = np.array([table.axes[n][i] for n, i in zip(INPUT_AXES, index)])
+    fresh = ConditionSolver.from_context(BuildContext(cfg.vehicle, cfg.driveline, cfg.tires,
+                                                      dataclasses.replace(cfg.table, builder=BuilderSettings(dt_s=0.001))))
+    reg = table.region(index)
+    g = table.grid
+    rng = np.random.default_rng(sum(index))
+    b = rng.uniform(g.beta_rad[0], g.beta_rad[-1], 300)
+    r = rng.uniform(g.r_radps[0], g.r_radps[-1], 300)
+    _, stable, _ = fresh.portrait(row, b, r, record_every=0)
+    inside = reg.contains_many(b, r)
+    st = np.ones((3, 3), bool)
+    band = ndimage.binary_dilation(reg.mask, st) & ~ndimage.binary_erosion(reg.mask, st, border_value=1)
+    i = np.clip(((b - g.beta_rad[0]) / (g.beta_rad[1] - g.beta_rad[0])).astype(int), 0, g.shape[0] - 2)
+    j = np.clip(((r - g.r_radps[0]) / (g.r_radps[1] - g.r_radps[0])).astype(int), 0, g.shape[1] - 2)
+    away = ~(band[i, j] | band[i + 1, j] | band[i, j + 1] | band[i + 1, j + 1])
+    assert away.sum() > 100
+    assert (inside == stable)[away].mean() >= 0.98
+    assert not (inside & ~stable & away).any()
