@@ -220,3 +220,42 @@ def test_daemon_thread_answers_the_simulated_car_and_stops_with_inhibit(make_cor
     assert cmds[-1][1]["Command"] == "INHIBIT"
     assert CommandDecoder.counters_continuous(cmds)
     assert car.verdict is not None and car.verdict is not Command.ACTIVATE
+
+
+def test_sd_notify_ready_then_watchdog_pings_in_loop_time(make_core, tmp_path):
+    import socket
+
+    path = str(tmp_path / "notify.sock")
+    srv = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    srv.bind(path)
+    srv.settimeout(1.0)
+
+    class Recording(SdNotifier):
+        calls: list = []
+
+        def notify(self, **fields):
+            self.calls.append(fields)
+            return super().notify(**fields)
+
+    try:
+        clock = FakeClock(T0)
+        script = BusScript([])
+        link = BusLink(BusSettings("scripted", "x", {}, "test"), factory=lambda **kw: ScriptedBus(script, clock),
+                       clock=clock, sleep=clock.sleep)
+        notifier = Recording({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "200000"})  # ping every 0.1 s
+
+        def on_cycle(out, lat):
+            if clock.now >= T0 + 1.0:
+                daemon.stop()
+
+        daemon = Daemon(make_core(), link, period_s=0.01, health_interval_s=0.5, notifier=notifier, clock=clock,
+                        on_cycle=on_cycle)
+        daemon.run()
+        first = srv.recv(4096).decode()  # the datagram systemd reads first
+    finally:
+        srv.close()
+    calls = Recording.calls
+    assert first.startswith("READY=1\nSTATUS=monitoring scripted") and "READY" in calls[0]
+    assert 9 <= sum(1 for c in calls if c == {"WATCHDOG": 1}) <= 10  # every 0.1 s of loop time over 1 s
+    assert any(set(c) == {"STATUS"} for c in calls)  # health ticks update the status line
+    assert calls[-1] == {"STOPPING": 1} or {"STOPPING": 1} in calls[-3:]

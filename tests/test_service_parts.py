@@ -60,6 +60,16 @@ def test_sdnotify_abstract_socket_and_absent_environment():
     assert not quiet.enabled and not quiet.ready() and quiet.watchdog_period_s is None
 
 
+def test_sdnotify_never_blocks_on_a_full_queue(tmp_path):
+    srv, path = _listener(tmp_path)
+    try:
+        n = SdNotifier({"NOTIFY_SOCKET": path})
+        sent = [n.watchdog() for _ in range(500)]  # nobody reads: the queue fills up
+        assert sent[0] and not sent[-1]  # later ones are dropped, the call returns at once
+    finally:
+        srv.close()
+
+
 def test_sdnotify_watchdog_for_another_pid_is_ignored(tmp_path):
     n = SdNotifier({"NOTIFY_SOCKET": str(tmp_path / "x"), "WATCHDOG_USEC": "1000000", "WATCHDOG_PID": str(os.getpid() + 1)})
     assert n.watchdog_period_s is None

@@ -5,7 +5,8 @@ named in ``$NOTIFY_SOCKET`` (a path, or an abstract-namespace name written
 with a leading ``@``), holding newline-separated ``KEY=VALUE`` assignments
 such as ``READY=1``, ``WATCHDOG=1``, ``STOPPING=1`` and ``STATUS=...``.
 When the variable is unset (not started by systemd with ``Type=notify``),
-every call is a no-op.
+every call is a no-op. The socket is non-blocking: a notification that finds
+the receiver's queue full is dropped, never waited for.
 
 The watchdog interval comes from ``$WATCHDOG_USEC`` [microseconds]; when
 ``$WATCHDOG_PID`` is set it must name this process. systemd's advice is to
@@ -84,7 +85,9 @@ class SdNotifier:
         payload = "\n".join(f"{k}={v}" for k, v in fields.items()).encode()
         try:
             if self._sock is None:
-                self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+                # non-blocking: a full receive queue (systemd busy, at most
+                # net.unix.max_dgram_qlen datagrams) must never stall the loop
+                self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC | socket.SOCK_NONBLOCK)
             self._sock.sendto(payload, self._address)
         except OSError as exc:
             if not self._failed:  # say it once; the service keeps running
