@@ -39,6 +39,9 @@ import math
 import numpy as np
 from numba import njit
 
+import monitor.tires.magic_formula_kernel as mfk
+import monitor.tires.slip as slip
+from monitor.numba_cache import drop_stale_cache
 from monitor.tires.magic_formula_kernel import mf_forces
 
 # ---- state vector -----------------------------------------------------------
@@ -341,3 +344,7 @@ def advance(state, n_steps, dt, inp, par, coef, rec):
         row[R_TP] = tp
         row[R_RDOT] = aux[A_RDOT]
         row[R_ENGINE_SPEED] = 0.5 * (state[S_W + 0] + state[S_W + 1]) * ratio
+
+
+# the tire kernel (and its slip helpers) is compiled into evaluate/derivatives/advance
+drop_stale_cache(advance, [mfk, slip])

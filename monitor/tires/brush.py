@@ -35,6 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import guvectorize, njit
 
+from monitor.numba_cache import drop_stale_cache
+from monitor.tires import slip
 from monitor.tires.base import KernelTireModel
 from monitor.tires.slip import clip_slip
 
@@ -92,6 +94,9 @@ def brush_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) ->
 def brush_forces_gufunc(s, alpha, fz, mu, p, fx, fy):  # pragma: no cover - compiled
     """numpy gufunc running :func:`brush_forces` element-wise."""
     fx[0], fy[0] = brush_forces(s, alpha, fz, mu, p)
+
+
+drop_stale_cache(brush_forces, [slip])  # the kernel compiles slip.clip_slip in
 
 
 @dataclass(frozen=True, eq=False)

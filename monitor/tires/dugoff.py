@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import guvectorize, njit
 
+from monitor.numba_cache import drop_stale_cache
+from monitor.tires import slip
 from monitor.tires.base import KernelTireModel
 from monitor.tires.slip import clip_slip, speed_ratio
 
@@ -112,6 +114,9 @@ def dugoff_forces_gufunc(s, alpha, fz, mu, p, fx, fy):  # pragma: no cover - com
 def modified_dugoff_forces_gufunc(s, alpha, fz, mu, p, fx, fy):  # pragma: no cover - compiled
     """numpy gufunc running :func:`modified_dugoff_forces` element-wise."""
     fx[0], fy[0] = modified_dugoff_forces(s, alpha, fz, mu, p)
+
+
+drop_stale_cache(dugoff_forces, [slip])  # the kernels compile slip's helpers in
 
 
 @dataclass(frozen=True, eq=False)

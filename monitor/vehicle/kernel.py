@@ -16,48 +16,16 @@ stop early at no cost to the others.
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-from pathlib import Path
 
 import numpy as np
 from numba import njit
 
-
-def _drop_stale_cache() -> None:
-    """numba's on-disk cache is keyed on this file only, not on the files
-    whose compiled functions it calls. Hash those (the shared equations, the
-    tire kernel and its slip helpers, the parameter layout) and drop this
-    module's cached machine code in its default location (__pycache__ next
-    to this file) when any of them changed. With NUMBA_CACHE_DIR set, numba
-    keeps the cache elsewhere and this guard does nothing (clear that cache
-    by hand after editing those files)."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return
-    import monitor.tires.magic_formula_kernel as mfk
-    import monitor.tires.slip as slip
-    import monitor.vehicle.equations as equations
-    import monitor.vehicle.fivedof as fivedof
-
-    digest = hashlib.sha256()
-    for mod in (equations, fivedof, mfk, slip):
-        digest.update(Path(mod.__file__).read_bytes())
-    cache_dir = Path(__file__).parent / "__pycache__"
-    stamp = cache_dir / "kernel.dependencies.sha256"
-    try:
-        if stamp.exists() and stamp.read_text() == digest.hexdigest():
-            return
-        for f in cache_dir.glob("kernel.*.nb[ci]"):
-            f.unlink(missing_ok=True)
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        stamp.write_text(digest.hexdigest())
-    except OSError:
-        pass  # read-only install: numba then recompiles in memory
-
-
-_drop_stale_cache()
-
+import monitor.tires.magic_formula_kernel as mfk
+import monitor.tires.slip as slip
+import monitor.vehicle.equations as equations
+import monitor.vehicle.fivedof as fivedof
+from monitor.numba_cache import drop_stale_cache
 from monitor.tires.magic_formula_kernel import mf_forces
 from monitor.vehicle.equations import (
     axle_loads_nb,
@@ -270,3 +238,9 @@ def simulate_kernel(x0, delta, tf, tr, mu, jf, p, pf, pr, dt, n_steps, rule, bet
                 out_rec[i, j, 2] = r
                 out_rec[i, j, 3] = wf
                 out_rec[i, j, 4] = wr
+
+
+# numba's cache is keyed on this file only: drop it when the shared
+# equations, the tire kernel and its slip helpers or the parameter layout
+# (fivedof's P_* constants are frozen into the machine code) change
+drop_stale_cache(simulate_kernel, [equations, fivedof, mfk, slip])
