@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import uuid
 
 import can
@@ -62,3 +63,22 @@ def test_simulate_closed_loop_on_a_virtual_bus_without_monitor(capsys):
     assert rc == 0
     out = capsys.readouterr().out
     assert "20 periods" in out and "20 missed replies" in out and "never applied" in out
+
+
+def test_step_steer_default_angle_follows_the_configured_car(tmp_path):
+    """The default step-steer angle (0.4 mu g by the linear bicycle model)
+    uses the simulated car's steering ratio, wheelbase and understeer
+    gradient, not the default car's."""
+    from monitor.config.schema import build
+    from monitor.sim.plant_params import PlantParams
+
+    plant = tmp_path / "plant.yaml"
+    plant.write_text("vehicle:\n  steering_ratio: 20.0\n  lf_m: 1.3\n  lr_m: 1.6\n")
+    out = tmp_path / "o.json"
+    assert main(["simulate", "step-steer", "--duration", "0.2", "--mu", "0.5", "--plant", str(plant),
+                 "--outcome", str(out)]) == 0
+    v = build(PlantParams, {"vehicle": {"steering_ratio": 20.0, "lf_m": 1.3, "lr_m": 1.6}}).vehicle
+    speed = 65 / 3.6
+    ay = 0.4 * 0.5 * 9.81
+    want = v.steering_ratio * (v.wheelbase_m + v.understeer_gradient() * speed**2) * ay / speed**2
+    assert json.loads(out.read_text())["steer_deg"] == pytest.approx(math.degrees(want), rel=1e-9)

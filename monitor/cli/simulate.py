@@ -168,15 +168,20 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--radius: expected a radius > 0 m, got {args.radius}")
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration: expected > 0 s, got {args.duration}")
+    setup = _setup(args)
     try:
         exc = _excitation(args)
-        step_kwargs = {"start_s": args.step_time, "rate_degps": args.steer_rate} if args.manoeuvre == "step-steer" else {}
+        step_kwargs = {}
+        if args.manoeuvre == "step-steer":
+            car_v = setup.plant.vehicle  # the default angle (0.4 mu g) is for this car
+            step_kwargs = {"start_s": args.step_time, "rate_degps": args.steer_rate,
+                           "steering_ratio": car_v.steering_ratio, "wheelbase_m": car_v.wheelbase_m,
+                           "understeer_gradient": car_v.understeer_gradient()}
         man = build_manoeuvre(args.manoeuvre, speed_kmh=args.speed, mu=args.mu, radius_m=args.radius,
                               steer_deg=args.steer_deg, direction=1 if args.direction == "left" else -1,
                               duration_s=args.duration, excitation=exc, **step_kwargs)
     except ValueError as e:
         raise ConfigError(f"simulate {args.manoeuvre}: {e}") from None
-    setup = _setup(args)
     t_wall = time.monotonic()
     car = SimulatedCar(man, setup, gated=args.closed_loop, seed=args.seed)
 
