@@ -15,7 +15,6 @@ import math
 import numpy as np
 import pytest
 
-from monitor.busio.signals import SignalValue, SignalStatus
 from monitor.estimation.bank import EstimatorBank
 from monitor.estimation.config import EstimatorConfig
 from pipeline_scenarios import BRAKES, DRIVELINE, VEHICLE, const, ramp, signals, simulate, snapshots, tires

@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from hand_region import AXES, HandRegionLookup, semi_axes
+from hand_region import HandRegionLookup, semi_axes
 from monitor.monitors.lookup import LookupMonitor, excitation_from_axle_torques, excitation_from_request
 
 MU, VX, STEER, T, BF = 0.5, 60 / 3.6, 0.0, 600.0, 0.5  # exactly a grid node
