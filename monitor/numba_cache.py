@@ -10,8 +10,11 @@ reach the vehicle integrator or the simulator's plant that call it.
 :func:`drop_stale_cache` closes the gap: a module calls it once at import,
 naming the source files its compiled functions call into (transitively); it
 hashes them, and when the hash differs from the one stamped beside the
-module's cache it deletes that module's cache files, so numba recompiles on
-the first call. The cache directory is numba's own (``__pycache__`` next to
+module's cache it deletes all of that module's cache files, so numba
+recompiles on the first call. The call must come before the module's first decorator
+(gufuncs compile at decoration). All means also numba's library caches (the
+``guf-`` wrappers of gufuncs): a wrapper left behind while its kernel is
+recompiled does not match it and crashes the process. The cache directory is numba's own (``__pycache__`` next to
 the file, or under ``NUMBA_CACHE_DIR``). On a read-only install nothing is
 deleted and numba keeps compiling in memory as it would anyway.
 """
@@ -19,6 +22,7 @@ deleted and numba keeps compiling in memory as it would anyway.
 from __future__ import annotations
 
 import hashlib
+import re
 from pathlib import Path
 from types import ModuleType
 from typing import Iterable
@@ -28,6 +32,9 @@ __all__ = ["drop_stale_cache", "GUARDED"]
 #: source file of each guarded module -> the dependency files it declared
 GUARDED: dict[str, tuple[str, ...]] = {}
 
+#: part of every stamp: a change of what this guard deletes re-drops once
+_GUARD_VERSION = b"drop_stale_cache 3: module and library (guf-) caches, before the first decorator"
+
 
 def _source(dep: ModuleType | str | Path) -> Path:
     return Path(dep.__file__ if isinstance(dep, ModuleType) else dep).resolve()
@@ -35,27 +42,51 @@ def _source(dep: ModuleType | str | Path) -> Path:
 
 def dependency_digest(dependencies: Iterable[ModuleType | str | Path]) -> str:
     """sha256 over the names and contents of the dependency files."""
-    digest = hashlib.sha256()
+    digest = hashlib.sha256(_GUARD_VERSION)
     for path in sorted({_source(d) for d in dependencies}):
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()
 
 
-def drop_stale_cache(dispatcher, dependencies: Iterable[ModuleType | str | Path]) -> bool:
-    """Invalidate the on-disk cache of the module defining ``dispatcher`` (a
-    ``cache=True`` numba function of that module) when any of
-    ``dependencies`` (modules or source paths whose compiled functions the
-    module calls) changed since the cache was written. Returns True when
-    cache files were deleted. Call it at import, before the first call."""
+def module_cache_files(cache_dir: Path, stem: str) -> list[Path]:
+    """Every numba cache file (index .nbi, data .nbc) of the module ``stem``
+    in ``cache_dir``: ``stem.<function>-<line>...`` and the library caches
+    ``<prefix>-stem.<function>...`` (e.g. gufunc wrappers, ``guf-``)."""
+    pattern = re.compile(rf"^(?:[A-Za-z0-9_]+-)?{re.escape(stem)}\..+\.nb[ci]$")
+    try:
+        return [f for f in cache_dir.iterdir() if pattern.match(f.name)]
+    except OSError:
+        return []
+
+
+def cache_dir_of(module_file: str | Path) -> Path:
+    """The directory numba caches ``module_file``'s functions in: under
+    NUMBA_CACHE_DIR when set (numba's own sub-path for the file's folder),
+    else ``__pycache__`` next to the file."""
+    from numba.core import config
+    from numba.core.caching import _CacheLocator
+
+    module_file = str(Path(module_file).resolve())
+    if config.CACHE_DIR:
+        return Path(config.CACHE_DIR) / _CacheLocator.get_suitable_cache_subpath(module_file)
+    return Path(module_file).parent / "__pycache__"
+
+
+def drop_stale_cache(module_file: str | Path, dependencies: Iterable[ModuleType | str | Path]) -> bool:
+    """Invalidate the on-disk numba cache of ``module_file`` (pass the
+    module's ``__file__``) when any of ``dependencies`` (modules or source
+    paths whose compiled functions the module calls) changed since the cache
+    was written. Returns True when cache files were deleted.
+
+    Call it at the top of the module, before its first decorator: a gufunc
+    with explicit signatures is compiled (or loaded from the cache) when it
+    is decorated, and a guard that runs after it would leave this process
+    with the stale code."""
     deps = tuple(dependencies)
-    module_file = Path(dispatcher.py_func.__code__.co_filename).resolve()
+    module_file = Path(module_file).resolve()
     GUARDED[str(module_file)] = tuple(str(_source(d)) for d in deps)
-    cache = getattr(dispatcher, "_cache", None)
-    cache_dir = getattr(cache, "cache_path", None)
-    if cache_dir is None:
-        return False
-    cache_dir = Path(cache_dir)
+    cache_dir = cache_dir_of(module_file)
     stem = module_file.stem
     stamp = cache_dir / f"{stem}.dependencies.sha256"
     digest = dependency_digest(deps)
@@ -63,7 +94,7 @@ def drop_stale_cache(dispatcher, dependencies: Iterable[ModuleType | str | Path]
     try:
         if stamp.exists() and stamp.read_text() == digest:
             return False
-        for f in cache_dir.glob(f"{stem}.*.nb[ci]"):
+        for f in module_cache_files(cache_dir, stem):
             f.unlink(missing_ok=True)
             dropped = True
         cache_dir.mkdir(parents=True, exist_ok=True)

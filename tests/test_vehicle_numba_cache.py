@@ -75,7 +75,8 @@ def _write(path: Path, text: str) -> None:
 def _run(pkg_dir: Path) -> list[str]:
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     env["PYTHONPATH"] = os.pathsep.join([str(pkg_dir), str(ROOT)])
-    out = subprocess.run([sys.executable, "-c", "import caller; print(caller.g(1.0), caller.DROPPED)"],
+    code = "import numpy as np, caller; print(caller.g(1.0), float(caller.gg(np.array([1.0]))[0]), caller.DROPPED)"
+    out = subprocess.run([sys.executable, "-c", code],
                          capture_output=True, text=True, env=env, timeout=120, cwd=pkg_dir)
     assert out.returncode == 0, out.stderr
     return out.stdout.split()
@@ -84,8 +85,10 @@ def _run(pkg_dir: Path) -> list[str]:
 @pytest.mark.parametrize("guarded", [False, True])
 def test_an_edited_callee_reaches_the_cached_caller(tmp_path, guarded):
     """Without the guard numba serves the caller's stale machine code after
-    the callee's file changed (the defect); with it the caller recompiles,
-    and an unchanged dependency keeps the cache."""
+    the callee's file changed (the defect); with it the caller and its
+    gufunc recompile (kernel and wrapper together: a wrapper left over from
+    the old kernel crashes the process), and an unchanged dependency keeps
+    the cache."""
     _write(tmp_path / "callee.py", """
         from numba import njit
 
@@ -93,23 +96,28 @@ def test_an_edited_callee_reaches_the_cached_caller(tmp_path, guarded):
         def f(x):
             return x + 1.0
     """)
-    guard = ("from monitor.numba_cache import drop_stale_cache\nDROPPED = drop_stale_cache(g, [callee])"
+    guard = ("from monitor.numba_cache import drop_stale_cache\nDROPPED = drop_stale_cache(__file__, [callee])"
              if guarded else "DROPPED = None")
     _write(tmp_path / "caller.py", textwrap.dedent("""
-        from numba import njit
+        from numba import guvectorize, njit
         import callee
         from callee import f
+    """) + guard + textwrap.dedent("""
 
         @njit(cache=True)
         def g(x):
             return 2.0 * f(x)
-    """) + guard + "\n")
-    assert _run(tmp_path)[0] == "4.0"
+
+        @guvectorize(["void(float64, float64[:])"], "()->()", cache=True)
+        def gg(x, out):  # a gufunc: its kernel and its wrapper (guf-) are cached apart
+            out[0] = g(x)
+    """))
+    assert _run(tmp_path)[:2] == ["4.0", "4.0"]
     text = (tmp_path / "callee.py").read_text().replace("x + 1.0", "x + 10.0")
     _write(tmp_path / "callee.py", text)
-    value, dropped = _run(tmp_path)
+    value, gufunc_value, dropped = _run(tmp_path)
     if guarded:
-        assert value == "22.0" and dropped == "True"
-        assert _run(tmp_path) == ["22.0", "False"]  # unchanged since: the cache is kept
+        assert (value, gufunc_value, dropped) == ("22.0", "22.0", "True")
+        assert _run(tmp_path) == ["22.0", "22.0", "False"]  # unchanged since: the cache is kept
     else:
-        assert value == "4.0"  # numba alone: stale
+        assert (value, gufunc_value) == ("4.0", "4.0")  # numba alone: stale

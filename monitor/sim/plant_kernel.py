@@ -44,6 +44,9 @@ import monitor.tires.slip as slip
 from monitor.numba_cache import drop_stale_cache
 from monitor.tires.magic_formula_kernel import mf_forces
 
+# the tire kernel (and its slip helpers) is compiled into evaluate/derivatives/advance
+drop_stale_cache(__file__, [mfk, slip])
+
 # ---- state vector -----------------------------------------------------------
 S_X, S_Y, S_PSI, S_VX, S_VY, S_R = 0, 1, 2, 3, 4, 5
 S_W = 6  # 6..9 wheel spin rates fl, fr, rl, rr [rad/s]
@@ -344,7 +347,3 @@ def advance(state, n_steps, dt, inp, par, coef, rec):
         row[R_TP] = tp
         row[R_RDOT] = aux[A_RDOT]
         row[R_ENGINE_SPEED] = 0.5 * (state[S_W + 0] + state[S_W + 1]) * ratio
-
-
-# the tire kernel (and its slip helpers) is compiled into evaluate/derivatives/advance
-drop_stale_cache(advance, [mfk, slip])

@@ -40,6 +40,8 @@ from monitor.tires import slip
 from monitor.tires.base import KernelTireModel
 from monitor.tires.slip import clip_slip
 
+drop_stale_cache(__file__, [slip])  # the kernel compiles slip.clip_slip in
+
 
 @njit(cache=True)
 def brush_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -> tuple[float, float]:
@@ -94,9 +96,6 @@ def brush_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) ->
 def brush_forces_gufunc(s, alpha, fz, mu, p, fx, fy):  # pragma: no cover - compiled
     """numpy gufunc running :func:`brush_forces` element-wise."""
     fx[0], fy[0] = brush_forces(s, alpha, fz, mu, p)
-
-
-drop_stale_cache(brush_forces, [slip])  # the kernel compiles slip.clip_slip in
 
 
 @dataclass(frozen=True, eq=False)

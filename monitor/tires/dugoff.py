@@ -35,6 +35,8 @@ from monitor.tires import slip
 from monitor.tires.base import KernelTireModel
 from monitor.tires.slip import clip_slip, speed_ratio
 
+drop_stale_cache(__file__, [slip])  # the kernels compile slip's helpers in
+
 #: floor of 1 - |s| (seed 2.12, 2.13 at a locked or spinning wheel)
 DENOMINATOR_EPS = 1e-9
 
@@ -114,9 +116,6 @@ def dugoff_forces_gufunc(s, alpha, fz, mu, p, fx, fy):  # pragma: no cover - com
 def modified_dugoff_forces_gufunc(s, alpha, fz, mu, p, fx, fy):  # pragma: no cover - compiled
     """numpy gufunc running :func:`modified_dugoff_forces` element-wise."""
     fx[0], fy[0] = modified_dugoff_forces(s, alpha, fz, mu, p)
-
-
-drop_stale_cache(dugoff_forces, [slip])  # the kernels compile slip's helpers in
 
 
 @dataclass(frozen=True, eq=False)

@@ -66,6 +66,8 @@ from monitor.numba_cache import drop_stale_cache
 from monitor.tires import slip
 from monitor.tires.slip import clip_slip, practical_slip
 
+drop_stale_cache(__file__, [slip])  # the kernel compiles slip's helpers in
+
 #: layout of the kernel's parameter vector p (float64), in this order
 PARAM_NAMES: tuple[str, ...] = (
     "N_TIRES", "KY_MODE", "MU_SIMILARITY", "FNOMIN",
@@ -254,6 +256,3 @@ def mf_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -> tu
 def mf_forces_gufunc(s, alpha, fz, mu, p, fx, fy):  # pragma: no cover - compiled
     """numpy gufunc running :func:`mf_forces` element-wise with broadcasting."""
     fx[0], fy[0] = mf_forces(s, alpha, fz, mu, p)
-
-
-drop_stale_cache(mf_forces, [slip])  # the kernel compiles slip's helpers in

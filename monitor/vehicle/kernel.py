@@ -26,6 +26,12 @@ import monitor.tires.slip as slip
 import monitor.vehicle.equations as equations
 import monitor.vehicle.fivedof as fivedof
 from monitor.numba_cache import drop_stale_cache
+
+# numba's cache is keyed on this file only: drop it when the shared
+# equations, the tire kernel and its slip helpers or the parameter layout
+# (fivedof's P_* constants are frozen into the machine code) change
+drop_stale_cache(__file__, [equations, fivedof, mfk, slip])
+
 from monitor.tires.magic_formula_kernel import mf_forces
 from monitor.vehicle.equations import (
     axle_loads_nb,
@@ -238,9 +244,3 @@ def simulate_kernel(x0, delta, tf, tr, mu, jf, p, pf, pr, dt, n_steps, rule, bet
                 out_rec[i, j, 2] = r
                 out_rec[i, j, 3] = wf
                 out_rec[i, j, 4] = wr
-
-
-# numba's cache is keyed on this file only: drop it when the shared
-# equations, the tire kernel and its slip helpers or the parameter layout
-# (fivedof's P_* constants are frozen into the machine code) change
-drop_stale_cache(simulate_kernel, [equations, fivedof, mfk, slip])
