@@ -123,12 +123,20 @@ vehicle:
   cornering_stiffness_rear_npr: 190000.0
   slip_stiffness_front_n: 180000.0
   slip_stiffness_rear_n: 120000.0
+  # driving resistances of the 5-DoF model (0 disables; the bicycle models
+  # and the region table are built without them)
+  drag_coefficient_area_m2: 0.0  # Cd*A
+  air_density_kgpm3: 1.2
+  rolling_resistance: 0.0        # coefficient f_rr
 
 driveline:
   gear_ratios: [5.25, 3.03, 1.95, 1.46, 1.22, 1.00, 0.81, 0.67]
   final_drive_ratio: 3.33
   efficiency: 0.90
   engine_inertia_kgm2: 0.18
+  # gear assumed for a speed (reflected engine inertia in the analysis and
+  # the region builder): the highest gear keeping the engine at least this fast
+  min_engine_speed_rpm: 1300.0
 
 brakes:
   gain_front_nm_per_bar: 25.0

@@ -191,3 +191,33 @@ def test_check_config_subprocess_no_traceback(tmp_path):
     assert "Traceback" not in bad.stderr and "YawRte" in bad.stderr
     good = subprocess.run([sys.executable, "-m", "monitor", "check-config", str(DEFAULT)], capture_output=True, text=True, env=env, timeout=120)
     assert good.returncode == 0, good.stderr
+
+
+def test_default_config_states_every_vehicle_driveline_and_brake_key():
+    """config/default.yaml is the default car of 07-defaults.md written out:
+    every key of the vehicle, driveline and brakes sections appears in it
+    (a user tunes what they can see) with the value the code defaults to."""
+    import dataclasses
+
+    import yaml
+
+    from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
+
+    data = yaml.safe_load(DEFAULT.read_text())
+    for section, cls in (("vehicle", VehicleParams), ("driveline", DrivelineParams), ("brakes", BrakeParams)):
+        written = data[section]
+        for f in dataclasses.fields(cls):
+            assert f.name in written, f"{section}.{f.name} missing from {DEFAULT.name}"
+            value = written[f.name]
+            assert (tuple(value) if isinstance(value, list) else value) == f.default, f"{section}.{f.name}"
+
+
+def test_stabmon_help_lists_every_command(capsys):
+    from monitor.cli import COMMANDS
+
+    with pytest.raises(SystemExit) as e:
+        main(["--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    for name in COMMANDS:
+        assert f"    {name} " in out or f"    {name}\n" in out, name
