@@ -7,10 +7,11 @@ Criteria (each debounced by ``hold_s``; the reported time is the onset):
   ``yaw_excess_max`` [rad/s] (|r| > |r_ref|, or opposite signs), the
   reference being the ESC-style linear single-track model (02-models.md 2.3
   with the nominal axle stiffnesses) driven by the actual road-wheel angle at
-  the true speed, its steady state bounded by mu g / vx;
-- spin: the heading has turned more than ``spin_heading`` away from the
-  velocity direction (|beta| > 90 deg is covered by the first criterion, so
-  this catches a car that slides backwards after a spin).
+  the true speed, its steady state bounded by mu g / vx.
+
+A spin needs no criterion of its own: |beta| passes ``beta_max`` long
+before the car turns sideways (beta = atan2(vy, vx) covers |beta| > 90 deg,
+and a car sliding sideways counts as moving through |vy| > ``min_speed``).
 
 The monitor never sees these numbers; they are the expected outcomes beside
 the simulated logs.
