@@ -11,6 +11,7 @@ load Fz [N] and road friction mu [-] given.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -18,6 +19,11 @@ from numpy.typing import ArrayLike
 
 #: below this wheel-centre speed [m/s] slips are defined as 0 (standstill)
 STANDSTILL_SPEED_MPS = 0.5
+
+#: numba signature and layout of every tire kernel's gufunc,
+#: ``gufunc(s, alpha, fz, mu, p) -> (fx, fy)`` (see KernelTireModel)
+GUFUNC_SIGNATURES = ["void(float64, float64, float64, float64, float64[:], float64[:], float64[:])"]
+GUFUNC_LAYOUT = "(),(),(),(),(n)->(),()"
 
 
 class TireModel(ABC):
@@ -97,3 +103,29 @@ class KernelTireModel(TireModel):
         from monitor.tires.inverse import slip_for_fx
 
         return slip_for_fx(self, fx, fz, mu, alpha)
+
+
+@dataclass(frozen=True, eq=False)
+class StiffnessPerLoadTire(KernelTireModel):
+    """A kernel model parameterized by its slip stiffness per load cx [-] and
+    cornering stiffness per load cy [1/rad] (Cx = cx Fz [N], Cy = cy Fz
+    [N/rad]): the linear, brush and Dugoff models. Kernel parameters
+    p = (cx, cy, *extra_kernel_params())."""
+
+    slip_stiffness_per_load: float
+    cornering_stiffness_per_load: float
+
+    @classmethod
+    def from_stiffness(cls, slip_stiffness_n: float, cornering_stiffness_npr: float, nominal_load_n: float,
+                       *extra: float, **named: float):
+        """From Cx [N] and Cy [N/rad] at the nominal load Fz0 [N]; the
+        subclass's own fields follow (in order or by name)."""
+        return cls(slip_stiffness_n / nominal_load_n, cornering_stiffness_npr / nominal_load_n, *extra, **named)
+
+    def extra_kernel_params(self) -> tuple[float, ...]:
+        """Kernel parameters after (cx, cy); none by default."""
+        return ()
+
+    def kernel_params(self) -> np.ndarray:
+        return np.array([self.slip_stiffness_per_load, self.cornering_stiffness_per_load, *self.extra_kernel_params()],
+                        dtype=np.float64)

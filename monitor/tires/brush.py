@@ -37,8 +37,8 @@ from numba import guvectorize, njit
 
 from monitor.numba_cache import drop_stale_cache
 from monitor.tires import slip
-from monitor.tires.base import KernelTireModel
-from monitor.tires.slip import clip_slip
+from monitor.tires.base import GUFUNC_LAYOUT, GUFUNC_SIGNATURES, StiffnessPerLoadTire
+from monitor.tires.slip import clip_slip, clip_slip_angle
 
 drop_stale_cache(__file__, [slip])  # the kernel compiles slip.clip_slip in
 
@@ -54,12 +54,7 @@ def brush_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) ->
     if not (fz > 0.0 and mu > 0.0):
         return 0.0, 0.0
     s = clip_slip(s)
-    half_pi = 0.5 * math.pi
-    if alpha > half_pi:
-        alpha = half_pi
-    elif alpha < -half_pi:
-        alpha = -half_pi
-    ta = math.tan(alpha)
+    ta = math.tan(clip_slip_angle(alpha))
     # slips scaled by q = w Re / v: n = q * sigma, finite at lock
     if s >= 0.0:
         q = 1.0 / max(1.0 - s, 1e-12)
@@ -88,32 +83,18 @@ def brush_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) ->
     return fx, -fy
 
 
-@guvectorize(
-    ["void(float64, float64, float64, float64, float64[:], float64[:], float64[:])"],
-    "(),(),(),(),(n)->(),()",
-    cache=True,
-)
+@guvectorize(GUFUNC_SIGNATURES, GUFUNC_LAYOUT, cache=True)
 def brush_forces_gufunc(s, alpha, fz, mu, p, fx, fy):  # pragma: no cover - compiled
     """numpy gufunc running :func:`brush_forces` element-wise."""
     fx[0], fy[0] = brush_forces(s, alpha, fz, mu, p)
 
 
 @dataclass(frozen=True, eq=False)
-class BrushTire(KernelTireModel):
+class BrushTire(StiffnessPerLoadTire):
     """Brush model (module doc) with slip stiffness per load cx [-] and
-    cornering stiffness per load cy [1/rad]."""
+    cornering stiffness per load cy [1/rad]; ``from_stiffness(Cx, Cy, Fz0)``."""
 
-    slip_stiffness_per_load: float
-    cornering_stiffness_per_load: float
     name = "brush"
 
     kernel = staticmethod(brush_forces)
     gufunc = staticmethod(brush_forces_gufunc)
-
-    @classmethod
-    def from_stiffness(cls, slip_stiffness_n: float, cornering_stiffness_npr: float, nominal_load_n: float) -> "BrushTire":
-        """From Cx [N] and Cy [N/rad] at the nominal load Fz0 [N]."""
-        return cls(slip_stiffness_n / nominal_load_n, cornering_stiffness_npr / nominal_load_n)
-
-    def kernel_params(self) -> np.ndarray:
-        return np.array([self.slip_stiffness_per_load, self.cornering_stiffness_per_load], dtype=np.float64)

@@ -32,8 +32,8 @@ from numba import guvectorize, njit
 
 from monitor.numba_cache import drop_stale_cache
 from monitor.tires import slip
-from monitor.tires.base import KernelTireModel
-from monitor.tires.slip import clip_slip, speed_ratio
+from monitor.tires.base import GUFUNC_LAYOUT, GUFUNC_SIGNATURES, StiffnessPerLoadTire
+from monitor.tires.slip import clip_slip, clip_slip_angle, speed_ratio
 
 drop_stale_cache(__file__, [slip])  # the kernels compile slip's helpers in
 
@@ -56,16 +56,6 @@ def _dugoff_core(s: float, ta: float, cx_fz: float, cy_fz: float, mux_fz: float,
 
 
 @njit(cache=True)
-def _tan_clipped(alpha: float) -> float:
-    half_pi = 0.5 * math.pi
-    if alpha > half_pi:
-        alpha = half_pi
-    elif alpha < -half_pi:
-        alpha = -half_pi
-    return math.tan(alpha)
-
-
-@njit(cache=True)
 def dugoff_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -> tuple[float, float]:
     """(Fx, Fy) [N] of the Dugoff model (2.12-2.17); p = (cx [-], cy [1/rad])
     stiffness per unit load. NaN fz or mu gives NaN; fz <= 0 or mu <= 0 gives 0."""
@@ -74,7 +64,7 @@ def dugoff_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -
     if not (fz > 0.0 and mu > 0.0):
         return 0.0, 0.0
     s = clip_slip(s)
-    return _dugoff_core(s, _tan_clipped(alpha), p[0] * fz, p[1] * fz, mu * fz, mu * fz)
+    return _dugoff_core(s, math.tan(clip_slip_angle(alpha)), p[0] * fz, p[1] * fz, mu * fz, mu * fz)
 
 
 @njit(cache=True)
@@ -87,8 +77,7 @@ def modified_dugoff_forces(s: float, alpha: float, fz: float, mu: float, p: np.n
     if not (fz > 0.0 and mu > 0.0):
         return 0.0, 0.0
     s = clip_slip(s)
-    half_pi = 0.5 * math.pi
-    a = min(max(alpha, -half_pi), half_pi)
+    a = clip_slip_angle(alpha)
     s_s = abs(s)
     q = speed_ratio(s)
     s_a = min(1.0, abs(math.sin(a)) / max(math.cos(a), q))
@@ -98,53 +87,35 @@ def modified_dugoff_forces(s: float, alpha: float, fz: float, mu: float, p: np.n
     return _dugoff_core(s, math.tan(a), p[0] * fz, p[1] * fz, max(mu_x, tiny) * fz, max(mu_y, tiny) * fz)
 
 
-@guvectorize(
-    ["void(float64, float64, float64, float64, float64[:], float64[:], float64[:])"],
-    "(),(),(),(),(n)->(),()",
-    cache=True,
-)
+@guvectorize(GUFUNC_SIGNATURES, GUFUNC_LAYOUT, cache=True)
 def dugoff_forces_gufunc(s, alpha, fz, mu, p, fx, fy):  # pragma: no cover - compiled
     """numpy gufunc running :func:`dugoff_forces` element-wise."""
     fx[0], fy[0] = dugoff_forces(s, alpha, fz, mu, p)
 
 
-@guvectorize(
-    ["void(float64, float64, float64, float64, float64[:], float64[:], float64[:])"],
-    "(),(),(),(),(n)->(),()",
-    cache=True,
-)
+@guvectorize(GUFUNC_SIGNATURES, GUFUNC_LAYOUT, cache=True)
 def modified_dugoff_forces_gufunc(s, alpha, fz, mu, p, fx, fy):  # pragma: no cover - compiled
     """numpy gufunc running :func:`modified_dugoff_forces` element-wise."""
     fx[0], fy[0] = modified_dugoff_forces(s, alpha, fz, mu, p)
 
 
 @dataclass(frozen=True, eq=False)
-class DugoffTire(KernelTireModel):
-    """Dugoff model (module doc) with stiffness per unit load cx [-], cy [1/rad]."""
+class DugoffTire(StiffnessPerLoadTire):
+    """Dugoff model (module doc) with stiffness per unit load cx [-], cy
+    [1/rad]; ``from_stiffness(Cx, Cy, Fz0)``."""
 
-    slip_stiffness_per_load: float
-    cornering_stiffness_per_load: float
     name = "dugoff"
 
     kernel = staticmethod(dugoff_forces)
     gufunc = staticmethod(dugoff_forces_gufunc)
 
-    @classmethod
-    def from_stiffness(cls, slip_stiffness_n: float, cornering_stiffness_npr: float, nominal_load_n: float) -> "DugoffTire":
-        """From Cx [N] and Cy [N/rad] at the nominal load Fz0 [N]."""
-        return cls(slip_stiffness_n / nominal_load_n, cornering_stiffness_npr / nominal_load_n)
-
-    def kernel_params(self) -> np.ndarray:
-        return np.array([self.slip_stiffness_per_load, self.cornering_stiffness_per_load], dtype=np.float64)
-
 
 @dataclass(frozen=True, eq=False)
-class ModifiedDugoffTire(KernelTireModel):
+class ModifiedDugoffTire(StiffnessPerLoadTire):
     """Modified Dugoff model (module doc): stiffness per unit load cx [-],
-    cy [1/rad] and the friction coefficients of seed Table 2.1 at road mu = 1."""
+    cy [1/rad] and the friction coefficients of seed Table 2.1 at road mu = 1;
+    ``from_stiffness(Cx, Cy, Fz0[, mu_x_max, mu_x_min, mu_y_max, mu_y_min])``."""
 
-    slip_stiffness_per_load: float
-    cornering_stiffness_per_load: float
     mu_x_max: float = 1.215
     mu_x_min: float = 0.8
     mu_y_max: float = 1.265
@@ -158,14 +129,5 @@ class ModifiedDugoffTire(KernelTireModel):
         if not (self.mu_x_max > 0 and self.mu_y_max > 0 and self.mu_x_min >= 0 and self.mu_y_min >= 0):
             raise ValueError("modified Dugoff friction coefficients must be >= 0 (maxima > 0)")
 
-    @classmethod
-    def from_stiffness(cls, slip_stiffness_n: float, cornering_stiffness_npr: float, nominal_load_n: float,
-                       mu_x_max: float = 1.215, mu_x_min: float = 0.8, mu_y_max: float = 1.265,
-                       mu_y_min: float = 0.13) -> "ModifiedDugoffTire":
-        """From Cx [N], Cy [N/rad] at the nominal load Fz0 [N] and Table 2.1."""
-        return cls(slip_stiffness_n / nominal_load_n, cornering_stiffness_npr / nominal_load_n,
-                   mu_x_max, mu_x_min, mu_y_max, mu_y_min)
-
-    def kernel_params(self) -> np.ndarray:
-        return np.array([self.slip_stiffness_per_load, self.cornering_stiffness_per_load,
-                         self.mu_x_max, self.mu_x_min, self.mu_y_max, self.mu_y_min], dtype=np.float64)
+    def extra_kernel_params(self) -> tuple[float, ...]:
+        return self.mu_x_max, self.mu_x_min, self.mu_y_max, self.mu_y_min

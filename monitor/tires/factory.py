@@ -94,14 +94,14 @@ def _tir_models(tire_cfg: TireConfig, vehicle: VehicleParams, n_tires: int, conf
     out = []
     for axle, (path, fz0, (cx, cy)) in enumerate(zip(files, loads, stiff)):
         label = ("front", "rear")[axle]
+        share = n_tires / 2
+        fz, want_x, want_y = fz0 * share, cx * share, cy * share
         if path is None:
-            out.append(_build("magic_formula", tire_cfg, getattr(tire_cfg.magic_formula, label), cx / 2 * n_tires, cy / 2 * n_tires, fz0 / 2 * n_tires))
+            out.append(_build("magic_formula", tire_cfg, getattr(tire_cfg.magic_formula, label), want_x, want_y, fz))
             continue
         model = MagicFormula.from_tir(_resolve(path, config_dir), n_tires=n_tires)
-        fz = fz0 / 2 * n_tires
         got_x = float(model.slip_stiffness(fz))
         got_y = float(model.cornering_stiffness(fz))
-        want_x, want_y = cx / 2 * n_tires, cy / 2 * n_tires
         if abs(got_x / want_x - 1) > 0.1 or abs(got_y / want_y - 1) > 0.1:
             warnings.warn(
                 f"{path}: {label} stiffness at the static load {fz:.0f} N is Cx {got_x:.0f} N, Cy {got_y:.0f} N/rad; "
@@ -113,21 +113,30 @@ def _tir_models(tire_cfg: TireConfig, vehicle: VehicleParams, n_tires: int, conf
     return out[0], out[1]
 
 
+def _vehicle_models(name: str, tire_cfg: TireConfig, vehicle: VehicleParams, n_tires: int,
+                    config_dir) -> tuple[TireModel, TireModel]:
+    """(front, rear) models of ``n_tires`` wheels of an axle (2: the axle, 1:
+    one wheel): stiffness and load n_tires / 2 of the axle's (module doc)."""
+    if name == "magic_formula":
+        from_tir = _tir_models(tire_cfg, vehicle, n_tires, config_dir)
+        if from_tir is not None:
+            return from_tir
+    share = n_tires / 2
+    fzf, fzr = vehicle.static_axle_loads_n()
+    mf = tire_cfg.magic_formula
+    front = _build(name, tire_cfg, mf.front, vehicle.slip_stiffness_front_n * share,
+                   vehicle.cornering_stiffness_front_npr * share, fzf * share)
+    rear = _build(name, tire_cfg, mf.rear, vehicle.slip_stiffness_rear_n * share,
+                  vehicle.cornering_stiffness_rear_npr * share, fzr * share)
+    return front, rear
+
+
 def axle_tire_models(tire_cfg: TireConfig, vehicle: VehicleParams, *, model: str | None = None,
                      config_dir: str | Path | None = None) -> tuple[TireModel, TireModel]:
     """(front, rear) axle models of ``model`` (default tire_cfg.model): forces
     for the axle load; zero-slip stiffnesses equal the vehicle section's at the
     static axle loads (module doc). ``.tir`` paths resolve against config_dir."""
-    name = model or tire_cfg.model
-    if name == "magic_formula":
-        from_tir = _tir_models(tire_cfg, vehicle, 2, config_dir)
-        if from_tir is not None:
-            return from_tir
-    fzf, fzr = vehicle.static_axle_loads_n()
-    mf = tire_cfg.magic_formula
-    front = _build(name, tire_cfg, mf.front, vehicle.slip_stiffness_front_n, vehicle.cornering_stiffness_front_npr, fzf)
-    rear = _build(name, tire_cfg, mf.rear, vehicle.slip_stiffness_rear_n, vehicle.cornering_stiffness_rear_npr, fzr)
-    return front, rear
+    return _vehicle_models(model or tire_cfg.model, tire_cfg, vehicle, 2, config_dir)
 
 
 def wheel_tire_models(tire_cfg: TireConfig, vehicle: VehicleParams, *, model: str | None = None,
@@ -135,13 +144,4 @@ def wheel_tire_models(tire_cfg: TireConfig, vehicle: VehicleParams, *, model: st
     """(front wheel, rear wheel) models for a four-wheel simulation: stiffness
     half the axle's at half the static axle load (module doc); with a ``.tir``
     file the file's tire itself."""
-    name = model or tire_cfg.model
-    if name == "magic_formula":
-        from_tir = _tir_models(tire_cfg, vehicle, 1, config_dir)
-        if from_tir is not None:
-            return from_tir
-    fzf, fzr = vehicle.static_axle_loads_n()
-    mf = tire_cfg.magic_formula
-    front = _build(name, tire_cfg, mf.front, vehicle.slip_stiffness_front_n / 2, vehicle.cornering_stiffness_front_npr / 2, fzf / 2)
-    rear = _build(name, tire_cfg, mf.rear, vehicle.slip_stiffness_rear_n / 2, vehicle.cornering_stiffness_rear_npr / 2, fzr / 2)
-    return front, rear
+    return _vehicle_models(model or tire_cfg.model, tire_cfg, vehicle, 1, config_dir)

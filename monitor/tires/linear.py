@@ -17,7 +17,7 @@ import numpy as np
 from numba import guvectorize, njit
 from numpy.typing import ArrayLike
 
-from monitor.tires.base import KernelTireModel
+from monitor.tires.base import GUFUNC_LAYOUT, GUFUNC_SIGNATURES, StiffnessPerLoadTire
 
 
 @njit(cache=True)
@@ -31,35 +31,22 @@ def linear_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -
     return p[0] * fz * s, -p[1] * fz * alpha
 
 
-@guvectorize(
-    ["void(float64, float64, float64, float64, float64[:], float64[:], float64[:])"],
-    "(),(),(),(),(n)->(),()",
-    cache=True,
-)
+@guvectorize(GUFUNC_SIGNATURES, GUFUNC_LAYOUT, cache=True)
 def linear_forces_gufunc(s, alpha, fz, mu, p, fx, fy):  # pragma: no cover - compiled
     """numpy gufunc running :func:`linear_forces` element-wise."""
     fx[0], fy[0] = linear_forces(s, alpha, fz, mu, p)
 
 
 @dataclass(frozen=True, eq=False)
-class LinearTire(KernelTireModel):
+class LinearTire(StiffnessPerLoadTire):
     """Linear model with slip stiffness per load cx [-] and cornering stiffness
-    per load cy [1/rad] (Cx = cx Fz [N], Cy = cy Fz [N/rad])."""
+    per load cy [1/rad] (Cx = cx Fz [N], Cy = cy Fz [N/rad]);
+    ``from_stiffness(Cx, Cy, Fz0)``."""
 
-    slip_stiffness_per_load: float
-    cornering_stiffness_per_load: float
     name = "linear"
 
     kernel = staticmethod(linear_forces)
     gufunc = staticmethod(linear_forces_gufunc)
-
-    @classmethod
-    def from_stiffness(cls, slip_stiffness_n: float, cornering_stiffness_npr: float, nominal_load_n: float) -> "LinearTire":
-        """From Cx [N] and Cy [N/rad] at the nominal load Fz0 [N]."""
-        return cls(slip_stiffness_n / nominal_load_n, cornering_stiffness_npr / nominal_load_n)
-
-    def kernel_params(self) -> np.ndarray:
-        return np.array([self.slip_stiffness_per_load, self.cornering_stiffness_per_load], dtype=np.float64)
 
     def slip_for_fx(self, fx: ArrayLike, fz: ArrayLike, mu: ArrayLike, alpha: ArrayLike = 0.0) -> np.ndarray:
         """s = Fx / (cx Fz), limited to [-1, 1] (closed form); 0 where Fz <= 0,

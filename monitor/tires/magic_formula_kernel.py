@@ -64,7 +64,8 @@ from numba import guvectorize, njit
 
 from monitor.numba_cache import drop_stale_cache
 from monitor.tires import slip
-from monitor.tires.slip import clip_slip, practical_slip
+from monitor.tires.base import GUFUNC_LAYOUT, GUFUNC_SIGNATURES
+from monitor.tires.slip import clip_slip, clip_slip_angle, practical_slip
 
 drop_stale_cache(__file__, [slip])  # the kernel compiles slip's helpers in
 
@@ -170,11 +171,7 @@ def mf_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -> tu
         return 0.0, 0.0
     fzt = fz / n
     s = clip_slip(s)
-    half_pi = 0.5 * math.pi
-    if alpha > half_pi:
-        alpha = half_pi
-    elif alpha < -half_pi:
-        alpha = -half_pi
+    alpha = clip_slip_angle(alpha)
     kappa = practical_slip(s)
     fz0 = p[FNOMIN] * p[LFZO]
     dfz = (fzt - fz0) / fz0
@@ -248,11 +245,7 @@ def mf_forces(s: float, alpha: float, fz: float, mu: float, p: np.ndarray) -> tu
     return n * gxa * fx0, n * (gyk * fy0 + svyk)
 
 
-@guvectorize(
-    ["void(float64, float64, float64, float64, float64[:], float64[:], float64[:])"],
-    "(),(),(),(),(n)->(),()",
-    cache=True,
-)
+@guvectorize(GUFUNC_SIGNATURES, GUFUNC_LAYOUT, cache=True)
 def mf_forces_gufunc(s, alpha, fz, mu, p, fx, fy):  # pragma: no cover - compiled
     """numpy gufunc running :func:`mf_forces` element-wise with broadcasting."""
     fx[0], fy[0] = mf_forces(s, alpha, fz, mu, p)

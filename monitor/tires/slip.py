@@ -18,6 +18,8 @@ vectorized numpy forms for measured or simulated wheel speeds.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
@@ -36,6 +38,18 @@ def clip_slip(s: float) -> float:
     if s < -1.0:
         return -1.0
     return s
+
+
+@njit(cache=True)
+def clip_slip_angle(alpha: float) -> float:
+    """Slip angle limited to [-pi/2, pi/2] [rad] (NaN stays NaN): beyond
+    90 deg the wheel rolls backwards, which the models do not describe."""
+    half_pi = 0.5 * math.pi
+    if alpha > half_pi:
+        return half_pi
+    if alpha < -half_pi:
+        return -half_pi
+    return alpha
 
 
 @njit(cache=True)
