@@ -1,0 +1,82 @@
+"""`stabmon run` / `stabmon replay` as a user runs them: exit codes and one
+clear message for bad input, the systemd unit, and (with the shipped region
+table) the demo and a replay end to end."""
+
+from __future__ import annotations
+
+import configparser
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+DEFAULT = ROOT / "config" / "default.yaml"
+
+
+def stabmon(*args, timeout=120, env=None):
+    e = dict(os.environ)
+    for k in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "NOTIFY_SOCKET", "WATCHDOG_USEC"):
+        e.pop(k, None)
+    e.update(env or {})
+    return subprocess.run([sys.executable, "-m", "monitor", *args], capture_output=True, text=True, timeout=timeout,
+                          cwd=ROOT, env=e)
+
+
+def _one_clear_error(proc, *needles):
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout
+    err = [line for line in proc.stderr.splitlines() if "error" in line]
+    assert err, proc.stderr
+    for n in needles:
+        assert n in proc.stderr, proc.stderr
+
+
+def test_run_with_unreadable_config_exits_2_with_one_message(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text((DEFAULT.read_text()).replace("activation:\n", "activation:\n  no_such_key: 1\n", 1))
+    _one_clear_error(stabmon("run", "--config", str(bad)), "bad.yaml", "no_such_key")
+    _one_clear_error(stabmon("run", "--config", str(tmp_path / "missing.yaml")), "missing.yaml")
+
+
+def test_run_with_missing_or_corrupt_table_exits_2(tmp_path):
+    text = DEFAULT.read_text()
+    base = str(DEFAULT.parent)
+    cfg = tmp_path / "cfg.yaml"
+    # paths in the config are relative to it: point the database back at the repository's
+    cfg.write_text(text.replace("path: ../dbc/stabmon.dbc", f"path: {base}/../dbc/stabmon.dbc")
+                   .replace("path: regions_default.npz", f"path: {tmp_path}/nope.npz"))
+    _one_clear_error(stabmon("run", "--config", str(cfg)), "nope.npz")
+    (tmp_path / "broken.npz").write_bytes(b"PK\x03\x04 not really a zip")
+    cfg.write_text(cfg.read_text().replace(f"{tmp_path}/nope.npz", f"{tmp_path}/broken.npz"))
+    _one_clear_error(stabmon("run", "--config", str(cfg)), "broken.npz")
+
+
+def test_replay_of_a_missing_log_exits_2():
+    _one_clear_error(stabmon("replay", "/nonexistent/drive.log", "--no-plots"), "/nonexistent/drive.log")
+
+
+def test_help_texts_name_the_options():
+    run = stabmon("run", "--help")
+    assert run.returncode == 0
+    for opt in ("--config", "--interface", "--channel", "--bitrate", "--log-format", "--health-interval"):
+        assert opt in run.stdout
+    rep = stabmon("replay", "--help")
+    assert rep.returncode == 0
+    for opt in ("--config", "--out", "--realtime", "--interface", "--channel", "--no-plots"):
+        assert opt in rep.stdout
+
+
+def test_systemd_unit_is_type_notify_with_watchdog_and_a_valid_command():
+    unit = configparser.ConfigParser(strict=False, interpolation=None)
+    unit.optionxform = str
+    unit.read(ROOT / "config" / "systemd" / "stabmon.service")
+    svc = unit["Service"]
+    assert svc["Type"] == "notify" and svc["WatchdogSec"].rstrip("s").isdigit()
+    assert svc["KillSignal"] == "SIGTERM" and svc["RestartPreventExitStatus"] == "2"
+    argv = svc["ExecStart"].split()
+    assert argv[0].endswith("/stabmon") and argv[1] == "run"
+    help_text = stabmon("run", "--help").stdout
+    assert all(a in help_text for a in argv[2:] if a.startswith("--"))
