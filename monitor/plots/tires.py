@@ -122,32 +122,33 @@ def plot_curves(curves: TireCurves, path: Path) -> None:
     plt.close(fig)
 
 
+def _write_table(path: Path, header: list[str], rows: np.ndarray) -> Path:
+    """One CSV: the header row, then ``rows`` rounded to 8 decimals."""
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(np.asarray(rows).round(8).tolist())
+    return path
+
+
 def write_csv(curves: TireCurves, out_dir: Path) -> list[Path]:
     """Three CSV files of the curves, each with a header naming column and unit."""
     stem = f"tires_{curves.model}"
-    paths = []
-    p = out_dir / f"{stem}_longitudinal.csv"
-    with p.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["slip_ratio [-]"] + [f"Fx/Fz at mu={mu:g} [-]" for mu in MU_VALUES])
-        w.writerows(np.column_stack([curves.slip, curves.fx_pure.T]).round(8).tolist())
-    paths.append(p)
-    p = out_dir / f"{stem}_lateral.csv"
-    with p.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["slip_angle [deg]"] + [f"Fy/Fz at mu={mu:g} [-]" for mu in MU_VALUES])
-        w.writerows(np.column_stack([curves.alpha_deg, curves.fy_pure.T]).round(8).tolist())
-    paths.append(p)
-    p = out_dir / f"{stem}_combined.csv"
-    with p.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["slip_angle [deg]", "slip_ratio [-]", "Fx/Fz at mu=1 [-]", "|Fy|/Fz at mu=1 [-]"])
-        for k, a in enumerate(COMBINED_ALPHA_DEG):
-            rows = np.column_stack([np.full(curves.combined_slip.size, a), curves.combined_slip,
-                                    curves.combined_fx[k], curves.combined_fy[k]])
-            w.writerows(rows.round(8).tolist())
-    paths.append(p)
-    return paths
+    combined = np.vstack([
+        np.column_stack([np.full(curves.combined_slip.size, a), curves.combined_slip,
+                         curves.combined_fx[k], curves.combined_fy[k]])
+        for k, a in enumerate(COMBINED_ALPHA_DEG)
+    ])
+    return [
+        _write_table(out_dir / f"{stem}_longitudinal.csv",
+                     ["slip_ratio [-]"] + [f"Fx/Fz at mu={mu:g} [-]" for mu in MU_VALUES],
+                     np.column_stack([curves.slip, curves.fx_pure.T])),
+        _write_table(out_dir / f"{stem}_lateral.csv",
+                     ["slip_angle [deg]"] + [f"Fy/Fz at mu={mu:g} [-]" for mu in MU_VALUES],
+                     np.column_stack([curves.alpha_deg, curves.fy_pure.T])),
+        _write_table(out_dir / f"{stem}_combined.csv",
+                     ["slip_angle [deg]", "slip_ratio [-]", "Fx/Fz at mu=1 [-]", "|Fy|/Fz at mu=1 [-]"], combined),
+    ]
 
 
 def run(args: argparse.Namespace) -> int:
