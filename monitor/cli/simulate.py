@@ -135,24 +135,12 @@ def _setup(args):
 
 
 def _write_log(frames, path: str, channel: str) -> int:
-    import can
+    from monitor.sim.can_output import write_log
 
-    from monitor.sim.can_output import write_candump
-
-    if path.endswith(".log") or path.endswith(".candump"):
-        return write_candump(frames, path, channel)
-    n = 0
     try:
-        logger = can.Logger(path)
+        return write_log(frames, path, channel)
     except ValueError as exc:
         raise StabmonError(f"{path}: cannot write this log format ({exc}); expected .log (candump), .asc, .blf, .csv, ...") from None
-    try:
-        for msg in frames:
-            logger.on_message_received(msg)
-            n += 1
-    finally:
-        logger.stop()
-    return n
 
 
 def run(args: argparse.Namespace) -> int:

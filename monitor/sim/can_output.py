@@ -22,7 +22,7 @@ from monitor.busio.outputs import Command
 from monitor.errors import DatabaseError
 from monitor.sim.vehicle_messages import DEFAULT_MESSAGES, INS_MESSAGE, BusSample, MessageContent
 
-__all__ = ["CarFrameSource", "MonitorCommandReader", "write_candump"]
+__all__ = ["CarFrameSource", "MonitorCommandReader", "write_candump", "write_log"]
 
 
 class CarFrameSource:
@@ -119,11 +119,9 @@ class MonitorCommandReader:
             return None
 
 
-def write_candump(frames: Iterable[can.Message], path: str | Path, channel: str = "can0") -> int:
-    """Write frames as a candump -L log (``(timestamp) can0 123#DEADBEEF``)
-    with python-can's writer; returns the number of frames."""
+def _write_all(writer, frames: Iterable[can.Message]) -> int:
+    """Hand every frame to a python-can writer, stop it; returns the count."""
     n = 0
-    writer = can.CanutilsLogWriter(str(path), channel=channel)
     try:
         for msg in frames:
             writer.on_message_received(msg)
@@ -131,3 +129,19 @@ def write_candump(frames: Iterable[can.Message], path: str | Path, channel: str 
     finally:
         writer.stop()
     return n
+
+
+def write_candump(frames: Iterable[can.Message], path: str | Path, channel: str = "can0") -> int:
+    """Write frames as a candump -L log (``(timestamp) can0 123#DEADBEEF``)
+    with python-can's writer; returns the number of frames."""
+    return _write_all(can.CanutilsLogWriter(str(path), channel=channel), frames)
+
+
+def write_log(frames: Iterable[can.Message], path: str | Path, channel: str = "can0") -> int:
+    """Write frames in the format the suffix names: candump -L for ``.log``
+    and ``.candump``, else python-can's Logger (.asc, .blf, .csv, .trc, ...;
+    ValueError for a suffix it does not know). Returns the number of frames."""
+    path = str(path)
+    if path.endswith((".log", ".candump")):
+        return write_candump(frames, path, channel)
+    return _write_all(can.Logger(path), frames)
