@@ -107,6 +107,11 @@ def run(args: argparse.Namespace) -> int:
                  settings.channel, extra={"fields": {"event": "demo"}})
         link.open()  # join the virtual channel before the car sends
         demo = DemoCar(str(settings.channel))
+        # the car's plant runs in a thread of this process: let the daemon's
+        # thread take the GIL within 0.5 ms instead of the default 5 ms
+        import sys
+
+        sys.setswitchinterval(0.0005)
 
     def on_signal(signum, _frame):
         log.info("received %s, stopping", signal.Signals(signum).name,
