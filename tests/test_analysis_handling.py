@@ -8,24 +8,10 @@ import pytest
 
 from monitor.analysis.handling import axle_characteristics, handling_curve, handling_points_5dof
 from monitor.analysis.understeer import understeer_gradient
-from monitor.tires.config import TireConfig
-from monitor.tires.factory import axle_tire_models
 from monitor.vehicle.axle_lateral import LinearAxle, TireAxle
 from monitor.vehicle.excitation import excitation_axle_forces, excitation_axle_torques
-from monitor.vehicle.fivedof import FiveDofModel
-from monitor.vehicle.params import G, VehicleParams
-
-KMH = 1 / 3.6
-
-
-@pytest.fixture(scope="module")
-def vehicle():
-    return VehicleParams()
-
-
-@pytest.fixture(scope="module")
-def tires(vehicle):
-    return axle_tire_models(TireConfig(), vehicle)
+from monitor.vehicle.params import G
+from vehicle_cases import KMH, model, tires, vehicle  # noqa: F401 (fixtures)
 
 
 def test_linear_axles_give_the_understeer_gradient(vehicle):
@@ -69,8 +55,7 @@ def test_excitation_on_one_axle_shifts_the_balance(vehicle, tires):
     assert x_at(0.0, -800.0 / re) < none  # rear braking: less understeer
 
 
-def test_5dof_steady_states_lie_on_the_handling_curve(vehicle, tires):
-    model = FiveDofModel(vehicle, *tires)
+def test_5dof_steady_states_lie_on_the_handling_curve(vehicle, tires, model):
     axles = TireAxle(tires[0]), TireAxle(tires[1])
     vx = 55 * KMH
     for torque in (0.0, 800.0):

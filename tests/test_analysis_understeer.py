@@ -24,15 +24,8 @@ from monitor.analysis.understeer import (
 )
 from monitor.tires.config import TireConfig
 from monitor.tires.factory import axle_tire_models
-from monitor.vehicle.params import VehicleParams
 from monitor.vehicle.twodof import TwoDofInputs, TwoDofModel
-
-KMH = 1 / 3.6
-
-
-@pytest.fixture(scope="module")
-def vehicle():
-    return VehicleParams()
+from vehicle_cases import KMH, tires, vehicle  # noqa: F401 (fixtures)
 
 
 @pytest.fixture(scope="module")
@@ -127,10 +120,10 @@ def test_kus_critical_speed_matches_the_nonlinear_2dof_eigenvalue(vehicle, brush
     assert v0 == pytest.approx(v_crit, rel=0.01)
 
 
-def test_magic_formula_keeps_more_cornering_stiffness_than_the_brush(vehicle):
+def test_magic_formula_keeps_more_cornering_stiffness_than_the_brush(vehicle, tires):
     """Under the force-neutral excitation the default Magic Formula keeps the
     car understeering up to its rear force limit (its combined-slip weighting
     keeps over half the stiffness), unlike the brush."""
-    mf = tire_axles(*axle_tire_models(TireConfig(), vehicle))
+    mf = tire_axles(*tires)
     sw = sweep_understeer_rear_fx(vehicle, 0.5, 70 * KMH, method=mf, n=40)
     assert math.isnan(sw.fx_oversteer) and np.all(sw.k_us > 0)

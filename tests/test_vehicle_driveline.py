@@ -21,8 +21,7 @@ from monitor.vehicle.driveline import (
 from monitor.vehicle.fivedof import VX, FiveDofInputs, FiveDofModel
 from monitor.vehicle.integrate import StopRule, simulate_batch
 from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
-
-KMH = 1 / 3.6
+from vehicle_cases import KMH
 
 
 def test_propulsion_torque_and_reflected_inertia():

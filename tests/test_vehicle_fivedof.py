@@ -16,29 +16,13 @@ from monitor.tires.linear import LinearTire
 from monitor.vehicle.excitation import excitation_axle_forces, excitation_axle_torques
 from monitor.vehicle.fivedof import VX, VY, WF, WR, R, FiveDofInputs, FiveDofModel
 from monitor.vehicle.integrate import Status, StopRule, simulate_batch
-from monitor.vehicle.params import G, VehicleParams
-
-KMH = 1 / 3.6
-
-
-@pytest.fixture(scope="module")
-def vehicle():
-    return VehicleParams()
-
-
-@pytest.fixture(scope="module")
-def model(vehicle):
-    front, rear = axle_tire_models(TireConfig(), vehicle)
-    return FiveDofModel(vehicle, front, rear)
+from monitor.vehicle.params import G
+from vehicle_cases import KMH, model, road_wheel, tires, vehicle  # noqa: F401 (fixtures)
 
 
 def slips(model, x, inputs):
     ev = model.evaluate_consistent(x, inputs)
     return ev.s_f, ev.s_r
-
-
-def road_wheel(vehicle, steer_deg):
-    return math.radians(steer_deg) / vehicle.steering_ratio
 
 
 def test_excitation_torques_split_and_validate():

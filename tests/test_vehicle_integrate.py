@@ -8,30 +8,15 @@ import math
 import numpy as np
 import pytest
 
-from monitor.tires.config import TireConfig
-from monitor.tires.factory import axle_tire_models
 from monitor.vehicle.excitation import excitation_axle_torques
 from monitor.vehicle.fivedof import VX, VY, WR, R, FiveDofInputs, FiveDofModel
 from monitor.vehicle.integrate import Status, StopRule, simulate_batch, simulate_reference
-from monitor.vehicle.params import VehicleParams
-
-KMH = 1 / 3.6
-
-
-@pytest.fixture(scope="module")
-def vehicle():
-    return VehicleParams()
-
-
-@pytest.fixture(scope="module")
-def model(vehicle):
-    front, rear = axle_tire_models(TireConfig(), vehicle)
-    return FiveDofModel(vehicle, front, rear)
+from vehicle_cases import KMH, model, road_wheel, tires, vehicle  # noqa: F401 (fixtures)
 
 
 def inputs(vehicle, steer_deg, torque, bias, mu):
     tf, tr = excitation_axle_torques(torque, bias)
-    return FiveDofInputs(math.radians(steer_deg) / vehicle.steering_ratio, tf, tr, mu)
+    return FiveDofInputs(road_wheel(vehicle, steer_deg), tf, tr, mu)
 
 
 # name: (speed km/h, beta0 deg, r0 deg/s, steer deg, T Nm, b_f, mu, t_end s)

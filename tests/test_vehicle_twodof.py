@@ -23,13 +23,7 @@ from monitor.tires.factory import axle_tire_models
 from monitor.vehicle.axle_lateral import FrictionCircleAxle, LinearAxle, TireAxle
 from monitor.vehicle.params import G, VehicleParams
 from monitor.vehicle.twodof import TwoDofInputs, TwoDofModel
-
-KMH = 1 / 3.6
-
-
-@pytest.fixture(scope="module")
-def vehicle():
-    return VehicleParams()
+from vehicle_cases import KMH, vehicle  # noqa: F401 (fixtures)
 
 
 @pytest.fixture(scope="module")
