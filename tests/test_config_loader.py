@@ -66,21 +66,36 @@ def test_unknown_key(tmp_path):
     assert "mass_kg" in msg and "\n" not in msg
 
 
-def test_wrong_type(tmp_path):
-    p = variant(tmp_path, "  bitrate: 500000 ", "  bitrate: fast ")
-    with pytest.raises(ConfigError, match=r"cfg.yaml:\d+: bus.bitrate: expected an integer, got 'fast'"):
-        load_config(p)
+#: (old text, new text, error, message pattern): one mistake in config/default.yaml each
+MISTAKES = {
+    "wrong_type": ("  bitrate: 500000 ", "  bitrate: fast ", ConfigError,
+                   r"cfg.yaml:\d+: bus.bitrate: expected an integer, got 'fast'"),
+    "out_of_range": ("  efficiency: 0.90", "  efficiency: 1.3", ConfigError,
+                     r"driveline.efficiency: expected a value <= 1, got 1.3"),
+    "cross_field_validation_names_the_section": (
+        "  speed_max_kmh: 120.0", "  speed_max_kmh: 10.0", ConfigError,
+        r"activation: speed_max_kmh must be greater than speed_min_kmh"),
+    "not_a_canonical_name": ("    yaw_rate:", "    yawrate:", ConfigError,
+                             r"mapping.signals.yawrate: not a canonical signal name"),
+    "data_id_must_match_database": (
+        "data_id: 0x10B1}", "data_id: 0x10B9}", ConfigError,
+        r"mapping.messages.YawRateAccel.data_id \(line \d+\): 0x10B9 differs from the database's E2EDataID 0x10B1"),
+    "unconvertible_unit": ("signal: EngineSpeed, unit: rpm}", "signal: EngineSpeed, unit: bar}", ConfigError,
+                           r"mapping.signals.engine_speed.unit.*'bar' is a Pa quantity, cannot convert to rad/s"),
+    "protection_needs_its_signals": ("counter_signal: WheelSpeeds_Counter, ", "", ConfigError,
+                                     r"mapping.messages.WheelSpeeds: protection 'e2e_p01' needs counter_signal"),
+    "yaml_syntax_error_has_line": ("  channel: null", "  channel: [vcan0", ConfigError, r"cfg.yaml:\d+:\d+: invalid YAML"),
+    "duplicate_key": ("  lf_m: 1.15", "  lf_m: 1.15\n  lf_m: 1.2", ConfigError, r"duplicate key 'lf_m'"),
+    "missing_database_file": ("path: ../dbc/stabmon.dbc", "path: ../dbc/nothere.dbc", DatabaseError,
+                              r"nothere.dbc: no such CAN database file"),
+}
 
 
-def test_out_of_range(tmp_path):
-    p = variant(tmp_path, "  efficiency: 0.90", "  efficiency: 1.3")
-    with pytest.raises(ConfigError, match=r"driveline.efficiency: expected a value <= 1, got 1.3"):
-        load_config(p)
-
-
-def test_cross_field_validation_names_the_section(tmp_path):
-    p = variant(tmp_path, "  speed_max_kmh: 120.0", "  speed_max_kmh: 10.0")
-    with pytest.raises(ConfigError, match=r"activation: speed_max_kmh must be greater than speed_min_kmh"):
+@pytest.mark.parametrize("mistake", list(MISTAKES))
+def test_one_mistake_one_message(tmp_path, mistake):
+    old, new, error, pattern = MISTAKES[mistake]
+    p = variant(tmp_path, old, new)
+    with pytest.raises(error, match=pattern):
         load_config(p)
 
 
@@ -97,53 +112,11 @@ def test_missing_signal_and_message_are_all_named(tmp_path):
     assert "message 'FrictionEstim'" in msg and "did you mean 'FrictionEstimate'?" in msg
 
 
-def test_not_a_canonical_name(tmp_path):
-    p = variant(tmp_path, "    yaw_rate:", "    yawrate:")
-    with pytest.raises(ConfigError, match=r"mapping.signals.yawrate: not a canonical signal name"):
-        load_config(p)
-
-
 def test_required_signal_unmapped(tmp_path):
     text = DEFAULT.read_text()
     line = next(l for l in text.splitlines() if l.strip().startswith("accel_y:"))
     p = variant(tmp_path, line + "\n", "")
     with pytest.raises(ConfigError, match=r"mapping.signals.accel_y \(line \d+\): required canonical signal is not mapped"):
-        load_config(p)
-
-
-def test_data_id_must_match_database(tmp_path):
-    p = variant(tmp_path, "data_id: 0x10B1}", "data_id: 0x10B9}")
-    with pytest.raises(ConfigError, match=r"mapping.messages.YawRateAccel.data_id \(line \d+\): 0x10B9 differs from the database's E2EDataID 0x10B1"):
-        load_config(p)
-
-
-def test_unconvertible_unit(tmp_path):
-    p = variant(tmp_path, "signal: EngineSpeed, unit: rpm}", "signal: EngineSpeed, unit: bar}")
-    with pytest.raises(ConfigError, match=r"mapping.signals.engine_speed.unit.*'bar' is a Pa quantity, cannot convert to rad/s"):
-        load_config(p)
-
-
-def test_protection_needs_its_signals(tmp_path):
-    p = variant(tmp_path, "counter_signal: WheelSpeeds_Counter, ", "")
-    with pytest.raises(ConfigError, match=r"mapping.messages.WheelSpeeds: protection 'e2e_p01' needs counter_signal"):
-        load_config(p)
-
-
-def test_yaml_syntax_error_has_line(tmp_path):
-    p = variant(tmp_path, "  channel: null", "  channel: [vcan0")
-    with pytest.raises(ConfigError, match=r"cfg.yaml:\d+:\d+: invalid YAML"):
-        load_config(p)
-
-
-def test_duplicate_key(tmp_path):
-    p = variant(tmp_path, "  lf_m: 1.15", "  lf_m: 1.15\n  lf_m: 1.2")
-    with pytest.raises(ConfigError, match=r"duplicate key 'lf_m'"):
-        load_config(p)
-
-
-def test_missing_database_file(tmp_path):
-    p = variant(tmp_path, "path: ../dbc/stabmon.dbc", "path: ../dbc/nothere.dbc")
-    with pytest.raises(DatabaseError, match=r"nothere.dbc: no such CAN database file"):
         load_config(p)
 
 
