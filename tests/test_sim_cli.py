@@ -82,3 +82,21 @@ def test_step_steer_default_angle_follows_the_configured_car(tmp_path):
     ay = 0.4 * 0.5 * 9.81
     want = v.steering_ratio * (v.wheelbase_m + v.understeer_gradient() * speed**2) * ay / speed**2
     assert json.loads(out.read_text())["steer_deg"] == pytest.approx(math.degrees(want), rel=1e-9)
+
+
+def test_plant_tir_file_is_relative_to_the_plant_file(tmp_path, monkeypatch):
+    """Like every path in a YAML file, tires.tir_file of --plant resolves
+    against the file's folder, not the working directory."""
+    import shutil
+    from pathlib import Path
+
+    cfg_dir = tmp_path / "car"
+    cfg_dir.mkdir()
+    shutil.copy(Path(__file__).parent / "data" / "pac2002_test.tir", cfg_dir / "tyre.tir")
+    (cfg_dir / "plant.yaml").write_text("tires:\n  tir_file: tyre.tir\n")
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "o.json"
+    with pytest.warns(UserWarning):  # the .tir reader names the coefficients it ignores
+        rc = main(["simulate", "straight", "--duration", "0.2", "--plant", str(cfg_dir / "plant.yaml"),
+                   "--outcome", str(out)])
+    assert rc == 0 and json.loads(out.read_text())["stable"]

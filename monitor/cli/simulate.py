@@ -14,6 +14,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from monitor.errors import ConfigError, StabmonError
@@ -107,7 +108,11 @@ def _plant_params(path: str | None):
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read plant parameters ({exc.strerror})") from None
     data, _ = parse_yaml(text, path)
-    return build(PlantParams, data, file=path)
+    params = build(PlantParams, data, file=path)
+    tir = params.tires.tir_file
+    if tir is not None and not Path(tir).is_absolute():  # relative to the plant file, as in every config
+        params = replace(params, tires=replace(params.tires, tir_file=str((Path(path).resolve().parent / tir))))
+    return params
 
 
 def _setup(args):

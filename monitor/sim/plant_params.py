@@ -29,7 +29,7 @@ class PlantTireScaling:
     peak_friction_scale: float = field(default=0.97, metadata={"gt": 0, "max": 2, "unit": "-", "doc": "lambda_mu x and y"})
     slip_stiffness_scale: float = field(default=1.08, metadata={"gt": 0, "max": 3, "unit": "-", "doc": "lambda_Kx"})
     cornering_stiffness_scale: float = field(default=0.93, metadata={"gt": 0, "max": 3, "unit": "-", "doc": "lambda_Ky"})
-    tir_file: str | None = field(default=None, metadata={"doc": "TNO/Adams .tir file for all four wheels"})
+    tir_file: str | None = field(default=None, metadata={"doc": "TNO/Adams .tir file for all four wheels; relative to the plant file"})
 
 
 @dataclass(frozen=True)
