@@ -2,7 +2,8 @@
 MonitorCommand every cycle with alive counter and CRC, and the diagnostics
 frames (MonitorDiagnostics, MonitorMargins) at a lower rate.
 
-The enums mirror the value tables of dbc/stabmon.dbc (a test checks them).
+The enums are those of monitor.activation.codes; they mirror the value
+tables of dbc/stabmon.dbc (a test checks them).
 Inputs are SI; conversion to the database units (deg, km/h, ms) happens here.
 """
 
@@ -15,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import can
 
+from monitor.activation.codes import Command, Reason, State
 from monitor.busio.encoder import FrameEncoder
 from monitor.busio.mapping import ResolvedMapping, resolve_mapping
 
@@ -25,39 +27,10 @@ __all__ = ["Command", "MonitorState", "AbortReason", "DiagnosticsValues", "Monit
            "DiagnosticsEncoder", "OutputSender"]
 
 
-class Command(enum.IntEnum):
-    """MonitorCommand.Command: only ACTIVATE permits an excitation."""
-
-    INHIBIT = 0
-    ACTIVATE = 1
-    ABORT = 2
-
-
-class MonitorState(enum.IntEnum):
-    """MonitorCommand.MonitorState (design 04 4.4)."""
-
-    INIT = 0
-    STANDBY = 1
-    ARMED = 2
-    ACTIVE = 3
-    ABORTED = 4
-    FAULT = 5
-
-
-class AbortReason(enum.IntEnum):
-    """MonitorCommand.AbortReason."""
-
-    NONE = 0
-    OUTSIDE_REGION = 1
-    REAR_SLIP_LIMIT = 2
-    REAR_WHEEL_LOCK = 3
-    SIGNAL_TIMEOUT = 4
-    SIGNAL_INVALID = 5
-    ESC_ABS_ACTIVE = 6
-    DRIVER_INTERVENTION = 7
-    NO_REGION = 8
-    MAX_DURATION = 9
-    INTERNAL_ERROR = 10
+# One definition of the bus enums, owned by the activation logic; the names
+# here are the DBC value-table names (MonitorCommand.MonitorState/AbortReason).
+MonitorState = State
+AbortReason = Reason
 
 
 def _as_enum(enum_cls: type[enum.IntEnum], value: Any) -> enum.IntEnum:
