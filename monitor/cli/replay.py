@@ -28,8 +28,12 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "command, state, reason), summary.json (frames, cycles, rejects, transitions, per excitation "
             "the first ABORT and each monitor's first flag; times in s since the log's first frame) and "
             "the plots monitors.png, beta_r_plane.png, monitor_comparison.png.\n\n"
+            "With <name>.expected.json beside a log (the replay/ matrix) the result is judged against it: "
+            "an expected-stable run must have no ABORT, an unstable one an ABORT before its loss of "
+            "control; exit code 1 if any is not as expected.\n\n"
             "A corrupt or truncated log is reported with its file and line (or record) and the readable "
-            "part is still replayed; the exit code is then 2."
+            "part is still replayed; the exit code is then 2. Expected-outcome .json files named among "
+            "several logs are skipped, so `stabmon replay replay/*` works."
         ),
         epilog=(
             "examples:\n"
@@ -62,8 +66,15 @@ def run(args: argparse.Namespace) -> int:
 
     configure_logging("text", logging.DEBUG if getattr(args, "verbose", 0) else logging.INFO)
     cfg, mapping = load_config_and_mapping(args.config or default_config_path())
+    logs, skipped = [], []
     for p in args.logs:  # every named log must exist and have a known format before any replay starts
+        if p.endswith(".json") and len(args.logs) > 1:
+            skipped.append(p)  # the expected outcomes beside the logs (replay/*)
+            continue
         LogSource(p)
+        logs.append(p)
+    if skipped:
+        log.info("skipped %d .json file(s) named among the logs (expected outcomes, not CAN logs)", len(skipped))
     if args.send_commands and not args.realtime:
         raise ConfigError("--send-commands: only with --realtime (a bus to send to)")
     lookup = load_region_lookup(cfg)
@@ -81,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     period = cfg.bus.command_period_s
     try:
         results = replay_logs(
-            args.logs,
+            logs,
             lambda: build_core(cfg, mapping, lookup=lookup),
             period_s=period,
             fallback_delay_s=cfg.service.fallback_delay_periods * period,
@@ -101,4 +112,8 @@ def run(args: argparse.Namespace) -> int:
             more = f" (and {len(r.problems) - 1} more)" if len(r.problems) > 1 else ""
             print(f"stabmon replay: error: {first}{more}", file=sys.stderr)
         return 2
-    return 0
+    judged = [r for r in results if "verdict" in r.summary]
+    wrong = [r for r in judged if not r.summary["verdict"]["ok"]]
+    if judged:
+        log.info("%d of %d logs with an expected outcome replayed as expected", len(judged) - len(wrong), len(judged))
+    return 1 if wrong else 0

@@ -17,7 +17,8 @@ Per log, in ``<out>/<log name>/``:
   state, reason, margin), in the order of ``Pipeline.record_fields``;
 * ``summary.json``: log, frames, cycles, duration_s, rejected_frames by
   reason, transitions, excitations (monitor.service.summary) and the
-  problems met reading the log;
+  problems met reading the log; with ``<name>.expected.json`` beside the
+  log also the expectation and the verdict (monitor.service.verdict);
 * plots (monitor.service.replay_plots) unless ``plots=False``.
 """
 
@@ -37,7 +38,9 @@ import numpy as np
 
 from monitor.service import summary as summ
 from monitor.service.logread import LogProblem, LogSource
+from monitor.service.replay_set import expected_path_for
 from monitor.service.scheduler import CycleScheduler
+from monitor.service.verdict import describe, judge, load_expected
 
 log = logging.getLogger("stabmon.replay")
 
@@ -163,6 +166,7 @@ def replay_log(
     send_commands: bool = False,
     plot_context: dict | None = None,
     on_cycle: Callable[[float, Any], None] | None = None,
+    expected: dict | None = None,
 ) -> ReplayResult:
     """Replay one log through ``core`` (a fresh monitor.service.core.MonitorCore).
 
@@ -244,6 +248,10 @@ def replay_log(
 
     duration = (last_t - first_t) if first_t is not None else 0.0
     summary = build_summary(path, table, frames, duration, core, source.problems, timer_cycles, wall)
+    if expected is not None:
+        summary["expected"] = {k: expected.get(k) for k in ("stable", "loss_of_control_t", "loss_of_control_criterion",
+                                                             "manoeuvre", "speed_kmh", "mu", "friction_estimate")}
+        summary["verdict"] = judge(summary, expected)
     result = ReplayResult(str(path), out_dir, frames, len(rows), duration, wall, summary, list(source.problems), table)
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -326,9 +334,11 @@ def replay_logs(
     for p in paths:
         p = pathlib.Path(p)
         out_dir = output_folder(out_root, p, taken) if out_root is not None else None
+        expected_file = expected_path_for(p)
+        expected = load_expected(expected_file) if expected_file is not None else None
         res = replay_log(
             p, make_core(), period_s=period_s, fallback_delay_s=fallback_delay_s, out_dir=out_dir, plots=plots,
-            pace=pace, send_commands=send_commands, plot_context=plot_context,
+            pace=pace, send_commands=send_commands, plot_context=plot_context, expected=expected,
         )
         s = res.summary
         aborts = [e for e in s["transitions"] if e["command"] == "ABORT"]
@@ -339,6 +349,10 @@ def replay_logs(
             extra={"fields": {"event": "replayed", "log": str(p), "frames": res.frames, "cycles": res.cycles,
                               "excitations": len(s["excitations"]), "aborts": len(aborts)}},
         )
+        if "verdict" in s:
+            v = s["verdict"]
+            log.log(logging.INFO if v["ok"] else logging.WARNING, "%s: %s", p.name, describe(v),
+                    extra={"fields": {"event": "verdict", "log": str(p), **v}})
         for prob in res.problems:
             log.error("%s", prob, extra={"fields": {"event": "log_error", "log": str(p), "where": prob.where}})
         results.append(res)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import pathlib
+import textwrap
 from typing import Any
 
 import matplotlib
@@ -160,6 +161,30 @@ def _worst_index(table, a: int, b: int) -> int:
     return a + int(np.nanargmin(m))
 
 
+def _draw_region(ax, lookup: Any, num, k: int, color: str, alpha: float) -> str:
+    """Shade the region the lookup used at cycle ``k``; returns a note."""
+    inputs = (num("mu")[k], num("vx_mps")[k], num("steering_wheel_angle_rad")[k],
+              num("lookup_torque_nm")[k], num("lookup_bias_front")[k])
+    if not all(np.isfinite(inputs)):
+        return "no region (inputs unknown)"
+    try:
+        region, res = lookup.intersected_region(*map(float, inputs))
+    except Exception as exc:  # noqa: BLE001 - a figure must not stop the replay
+        return f"region unavailable ({exc})"
+    what = (f"mu {inputs[0]:.2f}, vx {inputs[1] * 3.6:.0f} km/h, steer {inputs[2] * _DEG:.0f} deg, "
+            f"T {inputs[3]:.0f} Nm, b_f {inputs[4]:.2f}")
+    if region is None:
+        return f"no region: {res.reason} ({what})"
+    if not region.mask.any():
+        return f"EMPTY region, no stable equilibrium ({what})"
+    # the lookup returns the region already reflected for negative steering
+    bb, rr = region.grid.mesh()
+    m = region.mask.astype(float)
+    ax.contourf(bb * _DEG, rr * _DEG, m, levels=[0.5, 1.5], colors=[color], alpha=alpha)
+    ax.contour(bb * _DEG, rr * _DEG, m, levels=[0.5], colors=[color], linewidths=0.8)
+    return f"region shaded ({what})"
+
+
 def _plane_figure(table, summary: dict, path: pathlib.Path, title: str, lookup: Any) -> None:
     t = table.numeric("t")
     num = table.numeric
@@ -173,38 +198,20 @@ def _plane_figure(table, summary: dict, path: pathlib.Path, title: str, lookup: 
         windows.append((e, a, b))
     if not windows:  # no excitation: the whole log, worst moment overall
         windows.append((None, 0, len(t) - 1))
-    fig, axes = plt.subplots(1, len(windows), figsize=(5.5 * len(windows), 5), squeeze=False)
+    fig, axes = plt.subplots(1, len(windows), figsize=(6.5 * len(windows), 6), squeeze=False)
     for ax, (e, a, b) in zip(axes[0], windows):
         k = _worst_index(table, a, b)
         lo = int(np.searchsorted(t, t[a] - 1.0))
         hi = min(len(t), int(np.searchsorted(t, t[b] + 1.0)))
-        note = ""
-        if lookup is not None:
-            inputs = (num("mu")[k], num("vx_mps")[k], num("steering_wheel_angle_rad")[k],
-                      num("lookup_torque_nm")[k], num("lookup_bias_front")[k])
-            region = None
-            if all(np.isfinite(inputs)):
-                try:
-                    region, res = lookup.intersected_region(*map(float, inputs))
-                except Exception as exc:  # noqa: BLE001 - a figure must not stop the replay
-                    note = f"region unavailable: {exc}"
-                    region = None
-                else:
-                    if region is None:
-                        note = f"no region: {res.reason}"
-            else:
-                note = "no region: inputs unknown"
-            if region is not None:
-                # the lookup returns the region already reflected for negative steering
-                bb, rr = region.grid.mesh()
-                ax.contourf(bb * _DEG, rr * _DEG, region.mask.astype(float), levels=[0.5, 1.5],
-                            colors=["tab:blue"], alpha=0.25)
-                ax.contour(bb * _DEG, rr * _DEG, region.mask.astype(float), levels=[0.5],
-                           colors=["tab:blue"], linewidths=0.8)
-                note = (f"region at t={t[k]:.2f} s: mu {inputs[0]:.2f}, vx {inputs[1] * 3.6:.0f} km/h, "
-                        f"steer {inputs[2] * _DEG:.0f} deg, T {inputs[3]:.0f} Nm, b_f {inputs[4]:.2f}")
+        notes = []
+        if lookup is None:
+            notes.append("no region table given")
         else:
-            note = "no region table given"
+            moments = [(k, "tab:blue", 0.25, "worst moment")]
+            if e is not None and a != k:
+                moments.insert(0, (a, "tab:green", 0.12, "excitation start"))
+            for idx, color, alpha, label in moments:
+                notes.append(f"{label} t={t[idx]:.2f} s: " + _draw_region(ax, lookup, num, idx, color, alpha))
         ax.plot(beta[lo:hi], r[lo:hi], color="0.6", lw=0.8, label="track (+-1 s)")
         ax.plot(beta[a : b + 1], r[a : b + 1], color="tab:orange", lw=1.4, label="during excitation" if e else "track")
         ax.plot(beta[k], r[k], "kx", ms=8, label="worst moment (smallest margin)")
@@ -221,7 +228,7 @@ def _plane_figure(table, summary: dict, path: pathlib.Path, title: str, lookup: 
         ax.set_xlabel("side-slip beta [deg]")
         ax.set_ylabel("yaw rate r [deg/s]")
         head = f"excitation {e['t_start']:.2f}-{e['t_end']:.2f} s" if e else "whole log"
-        ax.set_title(f"{head}\n{note}", fontsize=8)
+        ax.set_title("\n".join([head, *(textwrap.fill(n, 80) for n in notes)]), fontsize=7)
         ax.grid(True, lw=0.3)
         ax.legend(loc="best", fontsize=7)
     fig.suptitle(title, fontsize=10)
