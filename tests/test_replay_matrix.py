@@ -1,0 +1,95 @@
+"""The thesis matrix in replay/: `stabmon replay replay/*` reproduces the
+expected outcomes (no ABORT in stable runs, ABORT before the loss of control
+in unstable ones), and which monitor flags first is reported, not assumed."""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+from monitor.service.replay_set import MATRIX, expected_path_for, generate_case
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+REPLAY = ROOT / "replay"
+#: abort reasons that mean the inputs were bad, not that the car was unstable
+INPUT_REASONS = {"signal_timeout", "signal_invalid", "internal_error", "none"}
+
+
+def test_replay_folder_holds_the_matrix_with_expected_outcomes():
+    logs = sorted(REPLAY.glob("*.log.gz"))
+    assert sorted(p.name for p in logs) == sorted(f"{c.name}.log.gz" for c in MATRIX)
+    total = sum(p.stat().st_size for p in REPLAY.iterdir())
+    assert total < 5e6  # "a few MB"
+    kinds = {(c.manoeuvre, c.speed_kmh) for c in MATRIX}
+    assert kinds == {("straight", 30.0), ("constant-radius", 30.0), ("constant-radius", 55.0), ("step-steer", 65.0)}
+    for log in logs:
+        exp = json.loads(expected_path_for(log).read_text())
+        assert isinstance(exp["stable"], bool)
+        assert (exp["loss_of_control_t"] is None) == exp["stable"]
+        assert (exp["excitation"] is None) == log.name.endswith("_control.log.gz")
+    # the matrix has both outcomes among the excitation runs; the controls are all stable
+    excited = [json.loads(expected_path_for(p).read_text()) for p in logs if "_excitation" in p.name]
+    assert any(e["stable"] for e in excited) and any(not e["stable"] for e in excited)
+    assert all(json.loads(expected_path_for(p).read_text())["stable"] for p in logs if "_control" in p.name)
+
+
+def test_generator_reproduces_an_expected_outcome(tmp_path):
+    case = next(c for c in MATRIX if c.name == "constant_radius_55kmh_mu0.3_excitation")
+    _, fresh = generate_case(case, tmp_path)
+    stored = json.loads((REPLAY / f"{case.name}.expected.json").read_text())
+    assert fresh["stable"] == stored["stable"] is False
+    assert fresh["loss_of_control_t"] == pytest.approx(stored["loss_of_control_t"], abs=0.05)
+    assert fresh["frames"] == stored["frames"]
+
+
+@pytest.fixture(scope="module")
+def replayed(tmp_path_factory):
+    """`stabmon replay replay/* --no-plots` once for the module."""
+    out = tmp_path_factory.mktemp("matrix")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
+    paths = sorted(str(p) for p in REPLAY.iterdir())
+    proc = subprocess.run([sys.executable, "-m", "monitor", "replay", *paths, "--out", str(out), "--no-plots"],
+                          capture_output=True, text=True, timeout=900, cwd=ROOT, env=env)
+    summaries = {json.loads(p.read_text())["log"].split("/")[-1]: json.loads(p.read_text())
+                 for p in out.glob("*/summary.json")}
+    return proc, summaries
+
+
+def test_stabmon_replay_reproduces_the_expected_outcomes(replayed, record_property):
+    proc, summaries = replayed
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(summaries) == len(MATRIX)
+    report = []
+    for name, s in sorted(summaries.items()):
+        exp = json.loads(expected_path_for(REPLAY / name).read_text())
+        v = s["verdict"]
+        aborts = [e for e in s["transitions"] if e["command"] == "ABORT"]
+        if exp["stable"]:
+            assert not aborts, f"{name}: ABORT in a stable run: {aborts[0]}"
+        else:
+            assert aborts, f"{name}: no ABORT in an unstable run"
+            assert aborts[0]["t"] <= exp["loss_of_control_t"], f"{name}: ABORT at {aborts[0]['t']} after the loss of control"
+            assert aborts[0]["reason"] not in INPUT_REASONS, f"{name}: aborted for {aborts[0]['reason']}"
+            # the monitor had let the excitation start (ACTIVATE), then stopped it
+            assert any(e["command"] == "ACTIVATE" for e in s["transitions"] if e["t"] < aborts[0]["t"])
+        assert v["ok"]
+        if exp["excitation"] is not None:
+            report.append((name, v["first_monitor_to_flag"], v["lookup_first_unstable_t"], v["rear_slip_first_trip_t"],
+                           v["first_abort_reason"], v["abort_lead_s"]))
+    # reported, not assumed: does the lookup monitor flag before the rear-slip monitor?
+    lines = [f"{n}: first={m} lookup={lk} rear_slip={rs} abort={r} lead={lead}" for n, m, lk, rs, r, lead in report]
+    record_property("monitor_order", "; ".join(lines))
+    print("\n".join(lines))
+
+
+def test_stable_excitation_runs_were_activated(replayed):
+    """A stable excitation run is only informative if the monitor let it run."""
+    _, summaries = replayed
+    for name, s in summaries.items():
+        if "_excitation" in name and s["verdict"]["expected_stable"]:
+            assert any(e["command"] == "ACTIVATE" for e in s["transitions"]), f"{name}: never ACTIVATE"
