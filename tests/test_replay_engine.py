@@ -221,3 +221,38 @@ def test_transitions_and_excitations_from_arrays():
     assert [(x["t_start"], x["t_end"]) for x in two] == [(0.03, 0.08), (0.1, 0.1)]
     assert all(x["first_abort_t"] is None and x["lookup_first_unstable_t"] is None for x in two)
     assert summ.excitations(t, np.zeros(12, bool), np.zeros(12, bool), rsn, lookup_unstable, rear) == []
+
+
+def test_realtime_replay_paces_the_log_onto_a_bus(make_core, excited_run, tmp_path):
+    import time
+    import uuid
+
+    from monitor.service.busio_link import BusLink, BusSettings
+
+    frames, _ = excited_run
+    part = [m for m in frames if m.timestamp - frames[0].timestamp < 1.0]
+    p = tmp_path / "part.log"
+    _write_log(p, part)
+    channel = f"stabmon-rt-{uuid.uuid4().hex}"
+    listener = can.Bus(interface="virtual", channel=channel)
+    link = BusLink(BusSettings("virtual", channel, {}, "test"))
+    link.open()
+    try:
+        t = time.perf_counter()
+        res = replay_log(p, make_core(), period_s=0.01, pace=link, send_commands=True)
+        wall = time.perf_counter() - t
+        got = []
+        while (m := listener.recv(0.1)) is not None:
+            got.append(m)
+    finally:
+        link.close()
+        listener.shutdown()
+    assert wall >= 0.95 * (part[-1].timestamp - part[0].timestamp)  # not faster than recorded
+    monitor_ids = {0x80, 0x3F0, 0x3F1}  # MonitorCommand, MonitorDiagnostics, MonitorMargins
+    played = [m for m in got if m.arbitration_id not in monitor_ids]
+    commands = [m for m in got if m.arbitration_id == 0x80]
+    assert [(m.arbitration_id, bytes(m.data)) for m in played] == [(m.arbitration_id, bytes(m.data)) for m in part]
+    assert len(commands) == res.cycles  # --send-commands: the replay's own command frame per cycle
+    gaps = np.diff([m.timestamp for m in played])
+    rec_gaps = np.diff([m.timestamp for m in part])
+    assert np.median(np.abs(gaps - rec_gaps)) < 2e-3  # the recorded spacing, give or take the scheduler

@@ -80,3 +80,25 @@ def test_systemd_unit_is_type_notify_with_watchdog_and_a_valid_command():
     assert argv[0].endswith("/stabmon") and argv[1] == "run"
     help_text = stabmon("run", "--help").stdout
     assert all(a in help_text for a in argv[2:] if a.startswith("--"))
+
+
+def test_demo_shows_the_daemon_and_the_simulated_car_with_state_changes():
+    """What `make run` shows on a fresh machine (here forced with --demo, so a
+    host with vcan0 runs the same demo): the simulated car drives, the
+    monitor answers its excitation request, state changes are logged, and
+    SIGTERM-like stop (--duration) ends with INHIBIT and exit 0."""
+    proc = stabmon("run", "--demo", "--duration", "9", "--log-format", "json", "--health-interval", "4", timeout=180)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    import json
+
+    records = [json.loads(line) for line in proc.stderr.splitlines() if line.startswith("{")]
+    events = [r.get("event") for r in records]
+    assert "start" in events and "demo_run" in events and "health" in events
+    changes = [r for r in records if r.get("event") == "state_change"]
+    states = {r["state"] for r in changes}
+    assert "INIT" in states and states & {"ARMED", "STANDBY", "ACTIVE"}, states
+    assert any(r["command"] == "ACTIVATE" for r in changes), "the demo car's excitation request was never answered"
+    stop = next(r for r in records if r.get("event") == "stopped")
+    assert stop["final_command"] == "INHIBIT"
+    health = [r for r in records if r.get("event") == "health"]
+    assert health[0]["frames_per_s"] > 300 and health[0]["cycles"] > 200

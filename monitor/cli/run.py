@@ -47,6 +47,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--log-format", choices=("text", "json"), help="log lines as text or JSON (default: config logging.json)")
     parser.add_argument("--health-interval", type=float, metavar="S", help="seconds between health lines (default: config logging.health_period_s)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (as if SIGTERM came)")
+    parser.add_argument("--demo", action="store_true",
+                        help="run on a python-can virtual bus with the simulated car, whatever else is configured")
     parser.add_argument("--no-demo-car", action="store_true", help="in demo mode, do not start the simulated car")
     parser.set_defaults(func=run)
     return parser
@@ -79,7 +81,16 @@ def run(args: argparse.Namespace) -> int:
         from monitor.errors import ConfigError
 
         raise ConfigError(f"--health-interval: expected a positive number of seconds, got {health}")
-    settings = resolve_bus_settings(args.interface, args.channel, args.bitrate or None, cfg.bus)
+    if args.demo:
+        if args.interface or args.channel:
+            from monitor.errors import ConfigError
+
+            raise ConfigError("--demo: runs on its own virtual bus; leave out --interface/--channel")
+        from monitor.service.busio_link import DEMO_CHANNEL, BusSettings
+
+        settings = BusSettings("virtual", DEMO_CHANNEL, {}, "--demo", demo=True)
+    else:
+        settings = resolve_bus_settings(args.interface, args.channel, args.bitrate or None, cfg.bus)
     link = BusLink(settings, cfg.service.reconnect)
     period = cfg.bus.command_period_s
     daemon = Daemon(
