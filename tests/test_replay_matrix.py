@@ -57,11 +57,11 @@ def replayed(tmp_path_factory):
                           capture_output=True, text=True, timeout=900, cwd=ROOT, env=env)
     summaries = {json.loads(p.read_text())["log"].split("/")[-1]: json.loads(p.read_text())
                  for p in out.glob("*/summary.json")}
-    return proc, summaries
+    return proc, summaries, out
 
 
 def test_stabmon_replay_reproduces_the_expected_outcomes(replayed, record_property):
-    proc, summaries = replayed
+    proc, summaries, _ = replayed
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert len(summaries) == len(MATRIX)
     report = []
@@ -89,7 +89,24 @@ def test_stabmon_replay_reproduces_the_expected_outcomes(replayed, record_proper
 
 def test_stable_excitation_runs_were_activated(replayed):
     """A stable excitation run is only informative if the monitor let it run."""
-    _, summaries = replayed
+    _, summaries, _ = replayed
     for name, s in summaries.items():
         if "_excitation" in name and s["verdict"]["expected_stable"]:
             assert any(e["command"] == "ACTIVATE" for e in s["transitions"]), f"{name}: never ACTIVATE"
+
+
+def test_cycles_csv_of_a_real_run_parses(replayed):
+    """With the region table the record holds text with commas (the grid
+    cell); the CSV quotes it, every row has every column."""
+    import csv
+
+    _, summaries, out = replayed
+    path = out / "constant_radius_55kmh_mu0.3_excitation" / "cycles.csv"
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], rows[1:]
+    assert len(body) == summaries["constant_radius_55kmh_mu0.3_excitation.log.gz"]["cycles"]
+    assert all(len(r) == len(header) for r in body)
+    cells = [r[header.index("lookup_cell")] for r in body]
+    assert any(c.startswith("((") and "," in c for c in cells)
+    assert {r[header.index("command")] for r in body} >= {"INHIBIT", "ACTIVATE", "ABORT"}

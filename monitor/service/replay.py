@@ -47,8 +47,6 @@ log = logging.getLogger("stabmon.replay")
 __all__ = ["ReplayResult", "CycleTable", "replay_log", "replay_logs", "output_folder"]
 
 _NAN = float("nan")
-#: a CSV cell holding exactly "nan" (written empty)
-_NAN_CELL = re.compile(r"(?<![^,\n])nan(?![^,\n])")
 
 
 @dataclass
@@ -79,25 +77,45 @@ class CycleTable:
         return np.asarray(self.column(name), dtype=object)
 
     def write_csv(self, path: pathlib.Path) -> None:
-        """Write as CSV: floats with 9 significant digits, NaN as empty."""
+        """Write as CSV (RFC 4180): floats with 9 significant digits (the
+        absolute ``time`` with microseconds), NaN as an empty cell, text
+        cells with commas or quotes quoted."""
         kinds = self._kinds()
         fmt = ",".join(
             "%s" if k == "s" else ("%d" if k == "i" else ("%.6f" if c == "time" else "%.9g"))
             for k, c in zip(kinds, self.columns)
         ) + "\n"
+        quote = self._quoting([j for j, k in enumerate(kinds) if k == "s"])
         with open(path, "w", encoding="utf-8", newline="") as f:
             f.write(",".join(self.columns) + "\n")
             chunk: list[str] = []
             for row in self.rows:
+                if quote:
+                    row = list(row)
+                    for j, table in quote:
+                        row[j] = table.get(row[j], row[j])
+                    row = tuple(row)
                 try:
                     chunk.append(fmt % row)
                 except (TypeError, ValueError):  # a cell of another type than its column's first value
                     chunk.append(",".join(_cell(v) for v in row) + "\n")
                 if len(chunk) >= 4096:
-                    f.write(_NAN_CELL.sub("", "".join(chunk)))
+                    f.write(_blank_nan("".join(chunk)))
                     chunk.clear()
             if chunk:
-                f.write(_NAN_CELL.sub("", "".join(chunk)))
+                f.write(_blank_nan("".join(chunk)))
+
+    def _quoting(self, text_columns: list[int]) -> list[tuple[int, dict]]:
+        """(column, {value: quoted value}) for the text columns holding a
+        comma, quote or line break in any value."""
+        out = []
+        for j in text_columns:
+            values = {r[j] for r in self.rows}
+            special = {v: '"' + str(v).replace('"', '""') + '"' for v in values
+                       if isinstance(v, str) and any(c in v for c in ',"\n\r')}
+            if special:
+                out.append((j, special))
+        return out
 
     def _kinds(self) -> list[str]:
         if not self.rows:
@@ -120,7 +138,13 @@ class CycleTable:
 def _cell(v: Any) -> str:
     if isinstance(v, float):
         return "" if v != v else format(v, ".9g")
-    return str(v)
+    v = str(v)
+    return '"' + v.replace('"', '""') + '"' if any(c in v for c in ',"\n\r') else v
+
+
+def _blank_nan(text: str) -> str:
+    """Empty the cells that hold exactly "nan" (two passes catch neighbours)."""
+    return text.replace(",nan,", ",,").replace(",nan,", ",,").replace(",nan\n", ",\n")
 
 
 @dataclass

@@ -31,6 +31,54 @@ __all__ = ["plot_replay"]
 
 _DEG = 180.0 / math.pi
 _COMMAND_LEVEL = {"INHIBIT": 0, "ACTIVATE": 1, "ABORT": 2}
+#: a line with more samples than this is drawn as its per-bucket min/max envelope
+_MAX_POINTS = 4000
+
+
+def _envelope(t: np.ndarray, y: np.ndarray, max_points: int = _MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) reduced to the min and max of each of ``max_points / 2`` buckets
+    in time order, so a 10-minute replay draws fast and no spike is lost."""
+    n = len(t)
+    if n <= max_points:
+        return t, y
+    k = int(np.ceil(2 * n / max_points))
+    m = (n // k) * k
+    tb = t[:m].reshape(-1, k)
+    yb = y[:m].reshape(-1, k)
+    finite = np.isfinite(yb)
+    safe_hi = np.where(finite, yb, -np.inf)
+    safe_lo = np.where(finite, yb, np.inf)
+    i_hi = safe_hi.argmax(axis=1)
+    i_lo = safe_lo.argmin(axis=1)
+    rows = np.arange(len(tb))
+    first = np.minimum(i_lo, i_hi)
+    second = np.maximum(i_lo, i_hi)
+    tt = np.column_stack((tb[rows, first], tb[rows, second])).ravel()
+    yy = np.column_stack((yb[rows, first], yb[rows, second])).ravel()
+    none = ~finite.any(axis=1)
+    yy.reshape(-1, 2)[none] = np.nan
+    return np.concatenate((tt, t[m:])), np.concatenate((yy, y[m:]))
+
+
+def _changes(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A step signal reduced to its change points (and the last sample)."""
+    if len(t) < 2:
+        return t, y
+    keep = np.ones(len(t), dtype=bool)
+    same = (y[1:] == y[:-1]) | (np.isnan(y[1:]) & np.isnan(y[:-1]))
+    keep[1:] = ~same
+    keep[-1] = True
+    return t[keep], y[keep]
+
+
+def _line(ax, t, y, *args, **kw):
+    tt, yy = _envelope(t, np.asarray(y, dtype=float))
+    return ax.plot(tt, yy, *args, **kw)
+
+
+def _step(ax, t, y, **kw):
+    tt, yy = _changes(t, np.asarray(y, dtype=float))
+    return ax.step(tt, yy, where="post", **kw)
 
 
 def _mark_events(ax, summary: dict) -> None:
@@ -61,63 +109,63 @@ def _monitors_figure(table, summary: dict, path: pathlib.Path, title: str) -> No
     num = table.numeric
     fig, axes = plt.subplots(7, 1, figsize=(10, 14), sharex=True)
     ax = axes[0]
-    ax.plot(t, num("vx_mps") * 3.6, label="vx estimate [km/h]")
+    _line(ax, t, num("vx_mps") * 3.6, label="vx estimate [km/h]")
     ax.set_ylabel("speed [km/h]")
     ax2 = ax.twinx()
-    ax2.plot(t, num("steering_wheel_angle") * _DEG, color="tab:gray", lw=0.8, label="steering wheel [deg]")
+    _line(ax2, t, num("steering_wheel_angle") * _DEG, color="tab:gray", lw=0.8, label="steering wheel [deg]")
     ax2.set_ylabel("steering [deg]")
     ax.legend(loc="upper left", fontsize=7)
     ax2.legend(loc="upper right", fontsize=7)
 
     ax = axes[1]
-    ax.plot(t, num("lookup_torque_nm"), label="T used by the lookup [Nm]")
-    ax.plot(t, num("requested_torque"), lw=0.8, ls="--", label="requested T [Nm]")
-    ax.plot(t, num("front_net_torque_nm"), lw=0.8, label="front axle net torque est. [Nm]")
-    ax.plot(t, num("brake_torque_rear_nm"), lw=0.8, label="rear brake torque est. [Nm]")
+    _line(ax, t, num("lookup_torque_nm"), label="T used by the lookup [Nm]")
+    _line(ax, t, num("requested_torque"), lw=0.8, ls="--", label="requested T [Nm]")
+    _line(ax, t, num("front_net_torque_nm"), lw=0.8, label="front axle net torque est. [Nm]")
+    _line(ax, t, num("brake_torque_rear_nm"), lw=0.8, label="rear brake torque est. [Nm]")
     ax.set_ylabel("torque [Nm]")
     ax.legend(loc="upper left", fontsize=7)
 
     ax = axes[2]
-    ax.plot(t, num("beta_rad") * _DEG, label="beta estimate [deg]")
+    _line(ax, t, num("beta_rad") * _DEG, label="beta estimate [deg]")
     if np.isfinite(num("sideslip_angle")).any():
-        ax.plot(t, num("sideslip_angle") * _DEG, lw=0.8, ls="--", label="beta measured [deg]")
+        _line(ax, t, num("sideslip_angle") * _DEG, lw=0.8, ls="--", label="beta measured [deg]")
     ax.set_ylabel("beta [deg]")
     ax2 = ax.twinx()
-    ax2.plot(t, num("yaw_rate_radps") * _DEG, color="tab:brown", lw=0.8, label="yaw rate [deg/s]")
+    _line(ax2, t, num("yaw_rate_radps") * _DEG, color="tab:brown", lw=0.8, label="yaw rate [deg/s]")
     ax2.set_ylabel("r [deg/s]")
     ax.legend(loc="upper left", fontsize=7)
     ax2.legend(loc="upper right", fontsize=7)
 
     ax = axes[3]
-    ax.plot(t, num("rear_slip_alpha_rad") * _DEG, label="rear slip angle alpha_r [deg]")
+    _line(ax, t, num("rear_slip_alpha_rad") * _DEG, label="rear slip angle alpha_r [deg]")
     lim = num("rear_slip_limit_rad") * _DEG
-    ax.plot(t, lim, color="k", lw=0.8, ls="--", label="+- limit [deg]")
-    ax.plot(t, -lim, color="k", lw=0.8, ls="--")
+    _line(ax, t, lim, color="k", lw=0.8, ls="--", label="+- limit [deg]")
+    _line(ax, t, -lim, color="k", lw=0.8, ls="--")
     ax.set_ylabel("alpha_r [deg]")
     ax.legend(loc="upper left", fontsize=7)
 
     ax = axes[4]
-    ax.plot(t, np.clip(num("lookup_margin"), -1.5, 3.0), label="region margin (lookup) [-]")
-    ax.plot(t, np.clip(num("rear_slip_margin"), -1.5, 3.0), lw=0.8, label="rear-slip margin [-]")
+    _line(ax, t, np.clip(num("lookup_margin"), -1.5, 3.0), label="region margin (lookup) [-]")
+    _line(ax, t, np.clip(num("rear_slip_margin"), -1.5, 3.0), lw=0.8, label="rear-slip margin [-]")
     ax.axhline(0.0, color="k", lw=0.6)
     ax.set_ylabel("margin [-]")
     ax.legend(loc="upper left", fontsize=7)
     ax2 = ax.twinx()
-    ax2.step(t, num("lookup_stable"), where="post", lw=0.8, color="tab:purple", label="lookup stable (1/0)")
-    ax2.step(t, 1.0 - num("rear_slip_tripped") - 0.03, where="post", lw=0.8, color="tab:green", label="rear slip ok (1/0)")
+    _step(ax2, t, num("lookup_stable"), lw=0.8, color="tab:purple", label="lookup stable (1/0)")
+    _step(ax2, t, 1.0 - num("rear_slip_tripped") - 0.03, lw=0.8, color="tab:green", label="rear slip ok (1/0)")
     ax2.set_ylim(-0.2, 1.2)
     ax2.set_yticks([0, 1], ["no", "yes"])
     ax2.legend(loc="upper right", fontsize=7)
 
     ax = axes[5]
-    ax.plot(t, num("utilization_front"), label="utilization front [-]")
-    ax.plot(t, num("utilization_rear"), label="utilization rear [-]")
+    _line(ax, t, num("utilization_front"), label="utilization front [-]")
+    _line(ax, t, num("utilization_rear"), label="utilization rear [-]")
     ax.set_ylabel("eta [-]")
     ax.legend(loc="upper left", fontsize=7)
 
     ax = axes[6]
     cmd = np.array([_COMMAND_LEVEL.get(str(c), np.nan) for c in table.column("command")], dtype=float)
-    ax.step(t, cmd, where="post", color="k", label="command")
+    _step(ax, t, cmd, color="k", label="command")
     ax.set_yticks([0, 1, 2], ["INHIBIT", "ACTIVATE", "ABORT"])
     ax.set_ylim(-0.3, 2.3)
     ax.set_xlabel("time since the log's first frame [s]")
@@ -137,11 +185,11 @@ def _comparison_figure(table, summary: dict, path: pathlib.Path, title: str) -> 
     num = table.numeric
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     for w, lab in (("fl", "FL"), ("fr", "FR"), ("rl", "RL"), ("rr", "RR")):
-        a1.plot(t, num(f"wheel_speed_{w}"), lw=0.9, label=f"wheel {lab} [rad/s]")
+        _line(a1, t, num(f"wheel_speed_{w}"), lw=0.9, label=f"wheel {lab} [rad/s]")
     a1.set_ylabel("wheel speed [rad/s]")
     a1.legend(loc="upper left", fontsize=7, ncol=4)
-    a2.step(t, num("lookup_stable"), where="post", color="tab:purple", label="lookup monitor stable")
-    a2.step(t, 1 - num("rear_slip_tripped") - 0.05, where="post", color="tab:green", label="rear-slip monitor ok")
+    _step(a2, t, num("lookup_stable"), color="tab:purple", label="lookup monitor stable")
+    _step(a2, t, 1 - num("rear_slip_tripped") - 0.05, color="tab:green", label="rear-slip monitor ok")
     a2.set_yticks([0, 1], ["unstable", "stable"])
     a2.set_xlabel("time since the log's first frame [s]")
     a2.legend(loc="lower left", fontsize=7)
