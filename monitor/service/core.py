@@ -119,6 +119,7 @@ class MonitorCore:
         self.failures = 0
         self._failing = False
         self.latency_s = _NAN  #: the previous cycle's decision latency [s], sent in the diagnostics
+        self._last_diag_t = -math.inf
 
     # -- per frame ------------------------------------------------------------
     def feed(self, msg: can.Message) -> None:
@@ -143,7 +144,10 @@ class MonitorCore:
         """One cycle: decision and its frames (command, then diagnostics when due)."""
         snap, d = self.decide(t, inputs_down)
         diag = None
-        if self._diagnostics is not None:
+        # the diagnostics values only when the sender will send them (its rule)
+        period = getattr(self.sender, "diagnostics_period_s", 0.0)
+        if self._diagnostics is not None and t - self._last_diag_t >= period - 1e-6:
+            self._last_diag_t = t
             try:
                 diag = self._diagnostics(d, self.latency_s)
             except Exception:  # noqa: BLE001 - diagnostics are informative; never block the command
