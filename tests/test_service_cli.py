@@ -102,3 +102,19 @@ def test_demo_shows_the_daemon_and_the_simulated_car_with_state_changes():
     assert stop["final_command"] == "INHIBIT"
     health = [r for r in records if r.get("event") == "health"]
     assert health[0]["frames_per_s"] > 300 and health[0]["cycles"] > 200
+
+
+def test_replay_of_a_corrupt_log_names_file_and_line_and_replays_the_rest(tmp_path):
+    import gzip
+    import json
+
+    src = ROOT / "replay" / "straight_30kmh_mu1.0_control.log.gz"
+    lines = gzip.decompress(src.read_bytes()).decode().splitlines()
+    lines[1000] = "(garbage"
+    bad = tmp_path / "corrupt.log"
+    bad.write_text("\n".join(lines[:3000]) + "\n")
+    proc = stabmon("replay", str(bad), "--out", str(tmp_path / "out"), "--no-plots", timeout=300)
+    _one_clear_error(proc, str(bad), "line 1001")
+    summary = json.loads((tmp_path / "out" / "corrupt" / "summary.json").read_text())
+    assert summary["frames"] == 2999 and summary["cycles"] > 400
+    assert summary["unreadable"][0]["where"] == "line 1001"
