@@ -250,4 +250,5 @@ class Daemon:
         self._health(now)
         self.link.close()
         self.notifier.close()
+        gc.unfreeze()  # an embedding process (tests, the demo) collects as usual again
         self._running.clear()
