@@ -118,3 +118,34 @@ def test_replay_of_a_corrupt_log_names_file_and_line_and_replays_the_rest(tmp_pa
     summary = json.loads((tmp_path / "out" / "corrupt" / "summary.json").read_text())
     assert summary["frames"] == 2999 and summary["cycles"] > 400
     assert summary["unreadable"][0]["where"] == "line 1001"
+
+
+def test_sigterm_stops_the_daemon_with_inhibit_and_exit_0():
+    import json
+    import signal
+    import time
+
+    e = {k: v for k, v in os.environ.items() if not k.startswith(("CAN_", "NOTIFY_", "WATCHDOG_"))}
+    proc = subprocess.Popen([sys.executable, "-m", "monitor", "run", "--demo", "--no-demo-car", "--log-format", "json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=e)
+    try:
+        seen = []
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:  # wait until it runs (its first state change)
+            line = proc.stderr.readline()
+            if not line:
+                break
+            seen.append(line)
+            if '"event":"state_change"' in line:
+                break
+        assert any('"event":"state_change"' in s for s in seen), "".join(seen)
+        proc.send_signal(signal.SIGTERM)
+        _, rest = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, rest[-2000:]
+    records = [json.loads(s) for s in (seen + rest.splitlines()) if s.startswith("{")]
+    assert any(r.get("event") == "signal" and r.get("signal") == "SIGTERM" for r in records)
+    stopped = [r for r in records if r.get("event") == "stopped"]
+    assert stopped and stopped[0]["final_command"] == "INHIBIT"
