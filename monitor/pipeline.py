@@ -39,6 +39,7 @@ values are NaN when not usable, statuses their SignalStatus value, booleans
 from __future__ import annotations
 
 import math
+import operator
 import os
 from dataclasses import dataclass, fields
 
@@ -64,6 +65,7 @@ from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
 _NAN = math.nan
 _OK = SignalStatus.OK
 _NOT_MAPPED = SignalStatus.NOT_MAPPED
+_UNMAPPED = SignalSnapshot._UNMAPPED
 _TIMEOUT_LIKE = frozenset({SignalStatus.NOT_MAPPED, SignalStatus.MISSING, SignalStatus.TIMEOUT})
 _MIN_MONITOR_SPEED_MPS = 1.0
 _MARGIN_CLAMP = 3.0
@@ -72,6 +74,13 @@ _PA_PER_BAR = 1e5
 _SAFETY_FLAGS = ("esc_active", "abs_active", "tcs_active", "brake_pedal")
 _SIGNAL_NAMES = tuple(CANONICAL_SIGNALS)
 _EST_FIELDS = tuple(f.name for f in fields(Estimates))
+_EST_GETTER = operator.attrgetter(*_EST_FIELDS)
+_EST_NANS = (_NAN,) * len(_EST_FIELDS)
+_STATUS_VALUE = {s: s.value for s in SignalStatus}
+# enum member -> name, without the enum property machinery per cycle
+_REASON_NAME = {m: m.name for m in Reason}
+_COMMAND_NAME = {m: m.name for m in Command}
+_STATE_NAME = {m: m.name for m in State}
 
 
 def signal_reason(sv: SignalValue) -> Reason:
@@ -96,11 +105,15 @@ def _worst(a: Reason, b: Reason) -> Reason:
 def _any_of(snap: SignalSnapshot, alternatives: tuple[tuple[str, ...], ...]) -> Reason:
     """NONE when every signal of at least one alternative is usable, else
     the worst reason over all of them."""
+    isfinite = math.isfinite
     worst = Reason.NONE
     for group in alternatives:
         r = Reason.NONE
         for name in group:
-            r = _worst(r, signal_reason(snap[name]))
+            sv = snap[name]
+            if sv.status is _OK and isfinite(sv.value):
+                continue
+            r = _worst(r, signal_reason(sv))
         if r is Reason.NONE:
             return Reason.NONE
         worst = _worst(worst, r) if worst is not Reason.NONE else r
@@ -199,11 +212,15 @@ class Pipeline:
     # ------------------------------------------------------------- health
     def signal_health(self, snap: SignalSnapshot) -> Reason:
         """NONE when every required signal is usable, else the reason (module doc, step 1)."""
+        values = snap._values if type(snap) is SignalSnapshot else snap
+        unmapped = _UNMAPPED
+        isfinite = math.isfinite
         worst = Reason.NONE
         for name in REQUIRED_SIGNALS:
-            r = signal_reason(snap[name])
-            if r is not Reason.NONE:
-                worst = _worst(worst, r)
+            sv = values.get(name, unmapped)
+            if sv.status is _OK and isfinite(sv.value):
+                continue
+            worst = _worst(worst, signal_reason(sv))
         for alts in self._propulsion_groups:
             worst = _worst(worst, _any_of(snap, alts))
         for alts in self._brake_groups:
@@ -329,24 +346,20 @@ class Pipeline:
         )
         res = sm.step(c)
         margin = self._margin()
-        rec = self._record(snap, e)
-        rec.update(
-            lookup_stable=int(lk.stable), lookup_in_table=int(lk.in_table), lookup_margin=lk.margin,
-            lookup_cell=str(lk.cell) if lk.cell is not None else "", lookup_reason=lk.reason,
-            lookup_torque_nm=T, lookup_bias_front=bf, lookup_torque_source=torque_source,
-            rear_slip_alpha_rad=rs.alpha_r_rad, rear_slip_limit_rad=rs.limit_rad, rear_slip_peak_rad=rs.peak_rad,
-            rear_slip_utilization_x=rs.utilization_x, rear_slip_margin=rs.margin, rear_slip_tripped=int(rs.tripped),
-            envelope_alpha_r_rad=env.alpha_r_rad, envelope_alpha_lim_rad=env.alpha_lim_rad,
-            envelope_r_max_radps=env.r_max_radps, envelope_slip_ok=int(env.slip_ok), envelope_yaw_ok=int(env.yaw_ok),
-            envelope_margin=env.margin,
-            phase_plane_index=pp.index, phase_plane_ok=int(pp.ok), phase_plane_margin=pp.margin,
-            phase_plane_b1_s=pp.b1_s, phase_plane_b2=pp.b2,
-            rear_locked=int(res.rear_locked), intervention=int(c.intervention), driver_braking=int(c.driver_braking),
-            request=int(requested), request_fault=request_fault.name, signal_fault=signal_fault.name,
-            previous_state=res.previous_state.name,
-            command=res.command.name, state=res.state.name, reason=res.reason.name,
-            margin=margin, active_time_s=res.active_time_s, error="",
+        vals = self._record_head(snap, e)
+        lk_cell = lk.cell
+        vals += (
+            int(lk.stable), int(lk.in_table), lk.margin, str(lk_cell) if lk_cell is not None else "", lk.reason,
+            T, bf, torque_source,
+            rs.alpha_r_rad, rs.limit_rad, rs.peak_rad, rs.utilization_x, rs.margin, int(rs.tripped),
+            env.alpha_r_rad, env.alpha_lim_rad, env.r_max_radps, int(env.slip_ok), int(env.yaw_ok), env.margin,
+            pp.index, int(pp.ok), pp.margin, pp.b1_s, pp.b2,
+            int(res.rear_locked), int(c.intervention), int(c.driver_braking),
+            int(requested), _REASON_NAME[request_fault], _REASON_NAME[signal_fault],
+            _STATE_NAME[res.previous_state], _COMMAND_NAME[res.command], _STATE_NAME[res.state],
+            _REASON_NAME[res.reason], margin, res.active_time_s, "",
         )
+        rec = dict(zip(self.record_fields, vals))
         return Decision(t, res.command, res.state, res.reason, margin, res.active_time_s, rec)
 
     @staticmethod
@@ -397,19 +410,34 @@ class Pipeline:
         return tuple(keys)
 
     def _record(self, snap: SignalSnapshot, e: Estimates | None) -> dict:
-        rec: dict = {"time": snap.time}
-        for n in _SIGNAL_NAMES:
-            sv = snap[n]
-            rec[n] = sv.value if sv.status is _OK else _NAN
-            rec[n + "_status"] = sv.status.value
-        if e is None:
-            for f in _EST_FIELDS:
-                rec[f] = _NAN
+        """The record's leading part (time, signals with statuses, estimates)."""
+        return dict(zip(self.record_fields, self._record_head(snap, e)))
+
+    @staticmethod
+    def _record_head(snap: SignalSnapshot, e: Estimates | None) -> list:
+        """Values of the record's leading fields, in template order: time,
+        (signal value or NaN, status value) per canonical signal, estimates
+        (booleans as 0/1, all NaN when ``e`` is None)."""
+        vals: list = [snap.time]
+        append = vals.append
+        if type(snap) is SignalSnapshot:
+            get = snap._values.get
+            unmapped = SignalSnapshot._UNMAPPED
+            for n in _SIGNAL_NAMES:
+                sv = get(n, unmapped)
+                st = sv.status
+                append(sv.value if st is _OK else _NAN)
+                append(_STATUS_VALUE[st])
         else:
-            for f in _EST_FIELDS:
-                v = getattr(e, f)
-                rec[f] = int(v) if isinstance(v, bool) else v
-        return rec
+            for n in _SIGNAL_NAMES:
+                sv = snap[n]
+                append(sv.value if sv.status is _OK else _NAN)
+                append(sv.status.value)
+        if e is None:
+            vals.extend(_EST_NANS)
+        else:
+            vals.extend([int(v) if v.__class__ is bool else v for v in _EST_GETTER(e)])
+        return vals
 
     def _failsafe(self, snap: SignalSnapshot, exc: BaseException) -> Decision:
         """Decision of a cycle that raised: ABORT/INHIBIT, internal_error, FAULT."""

@@ -281,8 +281,12 @@ class SignalDecoder:
     def snapshot(self, t: float) -> SignalSnapshot:
         """Every mapped (and derived) canonical signal at cycle time ``t`` [s]."""
         values: dict[str, SignalValue] = {}
+        msg_status: dict = {}  # supervisor -> its status at t (pure in t; once per message, not per signal)
         for name, f in self._public:
-            st = f.plan.sup.status(t)
+            sup = f.plan.sup
+            st = msg_status.get(sup)
+            if st is None:
+                st = msg_status[sup] = sup.status(t)
             if st is _OK:
                 st = f.status
             values[name] = SignalValue(f.value, f.time, st)
@@ -291,7 +295,10 @@ class SignalDecoder:
             ts = math.inf
             args = []
             for f in inputs:
-                s = f.plan.sup.status(t)
+                sup = f.plan.sup
+                s = msg_status.get(sup)
+                if s is None:
+                    s = msg_status[sup] = sup.status(t)
                 if s is _OK:
                     s = f.status
                 if s is not _OK and st is _OK:

@@ -73,6 +73,8 @@ CANONICAL_SIGNALS: dict[str, tuple[str, bool, str]] = {
     "ground_speed": ("m/s", False, "measured longitudinal ground speed (GNSS/INS)"),
 }
 
+_OK = SignalStatus.OK
+
 REQUIRED_SIGNALS: tuple[str, ...] = tuple(n for n, (_, req, _) in CANONICAL_SIGNALS.items() if req)
 
 
@@ -102,7 +104,7 @@ class SignalSnapshot(Mapping[str, SignalValue]):
         self._values = dict(values)
 
     def __getitem__(self, name: str) -> SignalValue:
-        return self._values.get(name, self._UNMAPPED)
+        return self._values.get(name, _UNMAPPED)
 
     def __contains__(self, name: object) -> bool:
         """True for the names this snapshot carries (mapped or derived)."""
@@ -120,9 +122,12 @@ class SignalSnapshot(Mapping[str, SignalValue]):
 
     def value(self, name: str, default: float = float("nan")) -> float:
         """The signal's SI value if it is OK, else ``default``."""
-        v = self[name]
-        return v.value if v.status is SignalStatus.OK else default
+        v = self._values.get(name, _UNMAPPED)
+        return v.value if v.status is _OK else default
 
     def problems(self, names: tuple[str, ...] = REQUIRED_SIGNALS) -> dict[str, SignalStatus]:
         """The named signals that are not OK, with their status."""
         return {n: self[n].status for n in names if self[n].status is not SignalStatus.OK}
+
+
+_UNMAPPED = SignalSnapshot._UNMAPPED
