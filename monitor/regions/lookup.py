@@ -41,6 +41,7 @@ import bisect
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from monitor.regions.region import FAR_OUTSIDE, SD_SCALE, Region, node_signed_distance_fixed
@@ -75,6 +76,34 @@ class LookupResult:
     clamped: tuple[str, ...] = ()
 
 
+@numba.njit(cache=True, nogil=True)
+def _cell_query(node_distance, empty, a0, a1, b0, b1, c0, c1, d0, d1, e0, e1, i0, i1, j0, j1):
+    """(any node of the 5-D input cell [a0..a1] x ... x [e0..e1] empty, the
+    minimum of ``node_distance`` over that cell and the state nodes
+    [i0..i1] x [j0..j1]); the minimum is not computed (0) when empty. The
+    per-cycle core of :meth:`RegionLookup.query`, without numpy's per-call
+    slicing overhead; integer results, identical to the sliced any()/min()."""
+    for a in range(a0, a1 + 1):
+        for b in range(b0, b1 + 1):
+            for c in range(c0, c1 + 1):
+                for d in range(d0, d1 + 1):
+                    for e in range(e0, e1 + 1):
+                        if empty[a, b, c, d, e]:
+                            return True, 0
+    q = np.int64(node_distance[a0, b0, c0, d0, e0, i0, j0])
+    for a in range(a0, a1 + 1):
+        for b in range(b0, b1 + 1):
+            for c in range(c0, c1 + 1):
+                for d in range(d0, d1 + 1):
+                    for e in range(e0, e1 + 1):
+                        for i in range(i0, i1 + 1):
+                            for j in range(j0, j1 + 1):
+                                v = np.int64(node_distance[a, b, c, d, e, i, j])
+                                if v < q:
+                                    q = v
+    return False, q
+
+
 def _bracket(axis: list[float], x: float) -> tuple[int, int] | None:
     """(lo, hi) indices of the grid values around x (lo == hi on a grid
     value, within a relative 1e-9 of the axis span); None outside."""
@@ -100,6 +129,9 @@ class RegionLookup:
         r = table.grid.r_radps
         self._b0, self._hb, self._nb = float(beta[0]), float(beta[1] - beta[0]), beta.size - 1
         self._r0, self._hr, self._nr = float(r[0]), float(r[1] - r[0]), r.size - 1
+        if self._node_distance.ndim != 7 or self._empty.ndim != 5:
+            raise ValueError("region table: expected 5 input axes and a 2-D state grid")
+        _cell_query(self._node_distance, self._empty, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)  # compile now
 
     # ---------------------------------------------------------------- inputs
     def bracket_inputs(
@@ -107,8 +139,8 @@ class RegionLookup:
     ) -> tuple[tuple[tuple[int, int], ...] | None, str, bool, tuple[str, ...]]:
         """(cell, reason, mirrored, clamped) for a set of inputs; cell is None
         when there is no region (reason says why)."""
-        values = (mu, vx_mps, steer_wheel_rad, torque_nm, bias_front)
-        if not all(math.isfinite(v) for v in values):
+        isf = math.isfinite
+        if not (isf(mu) and isf(vx_mps) and isf(steer_wheel_rad) and isf(torque_nm) and isf(bias_front)):
             return None, REASON_INVALID, False, ()
         mirrored = steer_wheel_rad < 0
         steer = -steer_wheel_rad if mirrored else steer_wheel_rad
@@ -156,10 +188,11 @@ class RegionLookup:
         ir = self._state_bounds(r_radps, self._r0, self._hr, self._nr)
         if ib is None or ir is None:
             return LookupResult(False, -FAR_OUTSIDE, cell, REASON_OUTSIDE_STATE_GRID, mirrored, clamped)
-        sl = tuple(slice(lo, hi + 1) for lo, hi in cell)
-        if self._empty[sl].any():
+        (a0, a1), (b0, b1), (c0, c1), (d0, d1), (e0, e1) = cell
+        empty, q = _cell_query(self._node_distance, self._empty, a0, a1, b0, b1, c0, c1, d0, d1, e0, e1,
+                               ib[0], ib[1], ir[0], ir[1])
+        if empty:
             return LookupResult(False, -FAR_OUTSIDE, cell, REASON_EMPTY, mirrored, clamped)
-        q = int(self._node_distance[sl + (slice(ib[0], ib[1] + 1), slice(ir[0], ir[1] + 1))].min())
         margin = q / SD_SCALE
         inside = q >= 0
         return LookupResult(inside, margin, cell, REASON_INSIDE if inside else REASON_OUTSIDE, mirrored, clamped)
