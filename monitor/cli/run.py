@@ -118,8 +118,9 @@ def run(args: argparse.Namespace) -> int:
                  settings.channel, extra={"fields": {"event": "demo"}})
         link.open()  # join the virtual channel before the car sends
         demo = DemoCar(str(settings.channel))
-        # the car's plant runs in a thread of this process: let the daemon's
-        # thread take the GIL within 0.5 ms instead of the default 5 ms
+        # the car runs in its own process; only the bridge's two threads share
+        # this process's GIL: let the daemon's thread take it back within
+        # 0.5 ms of a bridge burst instead of the default 5 ms
         import sys
 
         sys.setswitchinterval(0.0005)

@@ -2,16 +2,18 @@
 ``stabmon run`` (``make run``) on a machine without vcan0 and without a
 configured bus shows the monitor working, state changes in the log.
 
-A background thread drives :class:`monitor.sim.closed_loop.BusCarRunner` in
+A separate process drives :class:`monitor.sim.closed_loop.BusCarRunner` in
 real time (``gated=True``: the car applies its excitation only while the
 monitor says ACTIVATE and ramps it off on ABORT), one manoeuvre after the
-other from :data:`DEMO_PROGRAMME`, with a short silence between them.
+other from :data:`DEMO_PROGRAMME`, without a silence between them (a silent
+bus is a real signal timeout, which the demo should not show between runs).
 """
 
 from __future__ import annotations
 
 import logging
-import threading
+import sys
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import can
@@ -44,71 +46,114 @@ DEMO_PROGRAMME: tuple[DemoRun, ...] = (
 
 
 class DemoCar:
-    """The simulated car in a thread on ``channel`` of python-can's virtual
-    interface; :meth:`stop` ends it after the current control period."""
+    """The simulated car in a process of its own (spawned), bridged onto
+    ``channel`` of python-can's virtual interface in this process by
+    :class:`monitor.service.bus_bridge.ParticipantProcess`; :meth:`stop`
+    ends it after the current control period.
 
-    def __init__(self, channel: str, programme: tuple[DemoRun, ...] = DEMO_PROGRAMME, pause_s: float = 1.0,
+    The car's plant (numba) and frame encoding are CPU work of several
+    milliseconds per burst: as a thread of the daemon's process they held
+    the daemon's GIL (cycle time p99 ~9 ms, missed deadlines) and their own
+    frames went out late enough to trip the 30 ms signal supervision. In its
+    own process only the bridge's two mostly-blocked threads share the
+    daemon's GIL."""
+
+    def __init__(self, channel: str, programme: tuple[DemoRun, ...] = DEMO_PROGRAMME, pause_s: float = 0.0,
                  seed: int = 0):
+        from monitor.service.bus_bridge import ParticipantProcess
+
         self.channel = channel
         self.programme = programme
         self.pause_s = pause_s
         self.seed = seed
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self.runs_done = 0
-        self.error: BaseException | None = None
+        self._participant = ParticipantProcess(drive_programme, (programme, pause_s, seed), channel=channel,
+                                               name="stabmon-demo-car", logger="stabmon.demo")
+
+    @property
+    def runs_done(self) -> int:
+        """Manoeuvres the car finished (counted from its outcome log lines)."""
+        return self._participant.bridge.records.get("demo_outcome", 0) if self._participant.bridge else 0
+
+    @property
+    def error(self) -> str | None:
+        """The car's error message, if it stopped on one."""
+        return self._participant.bridge.last_error if self._participant.bridge else None
+
+    @property
+    def frames_sent(self) -> int:
+        """Car frames put on the virtual bus so far."""
+        return self._participant.bridge.frames_in if self._participant.bridge else 0
 
     def start(self) -> None:
-        self._thread = threading.Thread(target=self._main, name="stabmon-demo-car", daemon=True)
-        self._thread.start()
+        self._participant.start()
 
-    def stop(self, timeout: float = 2.0) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
+    def stop(self, timeout: float = 3.0) -> None:
+        self._participant.stop(timeout)
 
-    def _main(self) -> None:
-        from monitor.sim.car import CarSetup, SimulatedCar
-        from monitor.sim.closed_loop import BusCarRunner
-        from monitor.sim.manoeuvres import ExcitationSchedule, build_manoeuvre
 
-        bus = can.Bus(interface="virtual", channel=self.channel)
-        try:
-            i = 0
-            while not self._stop.is_set():
-                run = self.programme[i % len(self.programme)]
-                exc = ExcitationSchedule(torque_nm=run.torque_nm, bias=run.bias, start_s=run.start_s) if run.torque_nm > 0 else None
-                man = build_manoeuvre(run.kind, speed_kmh=run.speed_kmh, mu=run.mu, excitation=exc, duration_s=run.duration_s)
-                car = SimulatedCar(man, CarSetup(), gated=True, seed=self.seed + i)
-                log.info(
-                    "demo car: %s at %.0f km/h, mu %.1f, excitation T %.0f Nm b_f %.2f at %.1f s (%s)",
-                    run.kind, run.speed_kmh, run.mu, run.torque_nm, run.bias, run.start_s, run.note,
-                    extra={"fields": {"event": "demo_run", "manoeuvre": run.kind, "speed_kmh": run.speed_kmh,
-                                      "mu": run.mu, "torque_nm": run.torque_nm, "bias": run.bias}},
-                )
-                runner = BusCarRunner(car, bus, pace="realtime")
-                while not self._stop.is_set() and not car.finished:
-                    runner.send_period()
-                    runner.collect(0.0)
-                if self._stop.is_set():
-                    break
-                out = car.outcome()
-                exc_out = out.get("excitation") or {}
-                log.info(
-                    "demo car: run finished, %s; excitation %s",
+def drive_programme(bus, stop, programme: tuple[DemoRun, ...], pause_s: float, seed: int) -> None:
+    """The car process: drive ``programme`` in a loop on ``bus`` (a
+    :class:`~monitor.service.bus_bridge.PipeBus`) in real time until
+    ``stop`` is set; log lines go to the daemon through the bridge."""
+    from monitor.sim.car import CarSetup, SimulatedCar
+    from monitor.sim.closed_loop import BusCarRunner
+    from monitor.sim.manoeuvres import ExcitationSchedule, build_manoeuvre
+
+    def build(i: int):
+        run = programme[i % len(programme)]
+        exc = ExcitationSchedule(torque_nm=run.torque_nm, bias=run.bias, start_s=run.start_s) if run.torque_nm > 0 else None
+        man = build_manoeuvre(run.kind, speed_kmh=run.speed_kmh, mu=run.mu, excitation=exc, duration_s=run.duration_s)
+        return run, SimulatedCar(man, CarSetup(), gated=True, seed=seed + i)
+
+    # building a car takes 15-50 ms of CPU, longer than the 30 ms signal
+    # supervision: the next run's car is built in a helper thread while the
+    # current one drives, so the bus never falls silent between runs; the
+    # short switch interval lets the pacing thread take the GIL back within
+    # 0.5 ms of its sleep's end
+    sys.setswitchinterval(0.0005)
+    builder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="demo-car-builder")
+    try:
+        i = 0
+        upcoming = builder.submit(build, 0)
+        while not stop.is_set():
+            run, car = upcoming.result()
+            upcoming = builder.submit(build, i + 1)
+            bus.send_log(
+                logging.INFO,
+                "demo car: %s at %.0f km/h, mu %.1f, excitation T %.0f Nm b_f %.2f at %.1f s (%s)" % (
+                    run.kind, run.speed_kmh, run.mu, run.torque_nm, run.bias, run.start_s, run.note),
+                {"event": "demo_run", "manoeuvre": run.kind, "speed_kmh": run.speed_kmh,
+                 "mu": run.mu, "torque_nm": run.torque_nm, "bias": run.bias},
+            )
+            runner = BusCarRunner(car, bus, pace="realtime")
+            while not stop.is_set() and not car.finished:
+                runner.send_period()
+                runner.collect(0.0)
+            if stop.is_set():
+                break
+            out = car.outcome()
+            exc_out = out.get("excitation") or {}
+            bus.send_log(
+                logging.INFO,
+                "demo car: run finished, %s; excitation %s; %d periods, %d late" % (
                     "stable" if out["stable"] else f"LOST CONTROL at {out['loss_of_control_t']:.2f} s",
                     "never applied (monitor did not ACTIVATE)" if exc_out and exc_out.get("t_apply") is None
                     else (f"aborted by the monitor at {exc_out['t_abort']:.2f} s" if exc_out.get("t_abort") is not None
                           else "completed" if exc_out else "none"),
-                    extra={"fields": {"event": "demo_outcome", "stable": out["stable"],
-                                      "loss_of_control_t": out["loss_of_control_t"],
-                                      "t_abort": exc_out.get("t_abort"), "t_apply": exc_out.get("t_apply")}},
-                )
-                self.runs_done += 1
-                i += 1
-                self._stop.wait(self.pause_s)
-        except Exception as exc:  # noqa: BLE001 - the demo car must not take the daemon down
-            self.error = exc
-            log.exception("demo car stopped: %s", exc)
-        finally:
-            bus.shutdown()
+                    runner.stats.periods, runner.stats.late_periods),
+                {"event": "demo_outcome", "stable": out["stable"], "loss_of_control_t": out["loss_of_control_t"],
+                 "t_abort": exc_out.get("t_abort"), "t_apply": exc_out.get("t_apply"),
+                 "late_periods": runner.stats.late_periods},
+            )
+            i += 1
+            if pause_s > 0:
+                stop.wait(pause_s)
+    except can.CanError:
+        pass  # the bridge closed: the daemon is gone
+    except Exception as exc:  # noqa: BLE001 - the demo car must not take the daemon down
+        import traceback
+
+        bus.send_log(logging.ERROR, f"demo car stopped: {exc}\n{traceback.format_exc()}",
+                     {"event": "demo_error", "error": str(exc)})
+    finally:
+        builder.shutdown(wait=False, cancel_futures=True)

@@ -1,0 +1,83 @@
+"""The process bridge (monitor.service.bus_bridge): a CAN participant in a
+spawned process talking on this process's python-can virtual bus."""
+
+from __future__ import annotations
+
+import logging
+import time
+import uuid
+
+import can
+import pytest
+
+from monitor.service.bus_bridge import ParticipantProcess, message_fields, message_from_fields
+
+ECHO_OFFSET = 0x100
+
+
+def echo_participant(bus, stop, n_own: int) -> None:
+    """Sends ``n_own`` frames 0x10.. in one batch and a log line, then answers
+    every frame it receives with the same data on ID + ECHO_OFFSET."""
+    bus.send_batch([can.Message(arbitration_id=0x10 + i, data=bytes([i, 2 * i]), is_extended_id=False)
+                    for i in range(n_own)])
+    bus.send_log(logging.INFO, "echo participant up", {"event": "echo_up", "n": n_own})
+    while not stop.is_set():
+        msg = bus.recv(0.05)
+        if msg is not None:
+            bus.send(can.Message(arbitration_id=msg.arbitration_id + ECHO_OFFSET, data=msg.data,
+                                 is_extended_id=msg.is_extended_id))
+
+
+def test_fields_round_trip_keeps_id_data_and_flags():
+    for msg in (can.Message(timestamp=12.5, arbitration_id=0x1ABCDEF0, data=b"\x01\x02\x03", is_extended_id=True),
+                can.Message(arbitration_id=0x7FF, is_remote_frame=True, dlc=0, is_extended_id=False),
+                can.Message(arbitration_id=0x123, data=bytes(range(12)), is_fd=True, bitrate_switch=True,
+                            is_extended_id=False)):
+        back = message_from_fields(message_fields(msg))
+        assert back.equals(msg, timestamp_delta=0.0, check_channel=False, check_direction=False)
+
+
+def test_participant_process_frames_and_logs_cross_both_ways(caplog):
+    channel = f"bridge-test-{uuid.uuid4().hex}"
+    bus = can.Bus(interface="virtual", channel=channel)
+    part = ParticipantProcess(echo_participant, (5,), channel=channel, name="echo", logger="stabmon.test_echo")
+    caplog.set_level(logging.INFO, logger="stabmon.test_echo")
+    part.start()
+    try:
+        own = []
+        deadline = time.monotonic() + 30.0  # spawning imports the package
+        while len(own) < 5 and time.monotonic() < deadline:
+            m = bus.recv(0.1)
+            if m is not None:
+                own.append(m)
+        assert [(m.arbitration_id, bytes(m.data)) for m in own] == [(0x10 + i, bytes([i, 2 * i])) for i in range(5)]
+        # python-can stamps the frames on arrival on this process's bus
+        assert all(abs(m.timestamp - time.time()) < 30.0 for m in own)
+        sent = [can.Message(arbitration_id=0x200 + i, data=bytes([i] * 8), is_extended_id=False) for i in range(20)]
+        for m in sent:
+            bus.send(m)
+        echoed = []
+        deadline = time.monotonic() + 10.0
+        while len(echoed) < len(sent) and time.monotonic() < deadline:
+            m = bus.recv(0.1)
+            if m is not None:
+                echoed.append(m)
+        assert [(m.arbitration_id, bytes(m.data)) for m in echoed] == [
+            (m.arbitration_id + ECHO_OFFSET, bytes(m.data)) for m in sent]
+        assert part.bridge.frames_in == 5 + len(sent) and part.bridge.frames_out == len(sent)
+        assert part.bridge.records.get("echo_up") == 1
+        assert any(r.getMessage() == "echo participant up" and r.fields == {"event": "echo_up", "n": 5}
+                   for r in caplog.records)
+    finally:
+        code = part.stop()
+        bus.shutdown()
+    assert code == 0, "the participant should end on its stop event, not be terminated"
+
+
+def test_stopped_participant_closes_the_bridge():
+    channel = f"bridge-test-{uuid.uuid4().hex}"
+    part = ParticipantProcess(echo_participant, (0,), channel=channel, name="echo")
+    part.start()
+    part.stop()
+    assert part.bridge.closed.wait(2.0)
+    assert part.process.exitcode == 0
