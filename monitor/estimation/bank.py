@@ -40,6 +40,24 @@ from monitor.tires.base import TireModel
 from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
 
 _NAN = math.nan
+_OK = SignalStatus.OK
+
+#: the signals EstimatorBank.update reads, in the order it unpacks them
+_INPUTS = (
+    "wheel_speed_fl", "wheel_speed_fr", "wheel_speed_rl", "wheel_speed_rr", "yaw_rate", "accel_x", "accel_y",
+    "steering_wheel_angle", "steering_wheel_rate", "engine_torque", "engine_speed", "gear", "front_axle_torque",
+    "brake_pressure_fl", "brake_pressure_fr", "brake_pressure_rl", "brake_pressure_rr", "brake_pressure_front",
+    "brake_pressure_rear", "brake_pressure_master", "ground_speed",
+)
+
+
+def _usable_values(snap: SignalSnapshot, names: tuple[str, ...]) -> list[float]:
+    """``snap.value(n)`` for each name (SI value when OK, else NaN) in one call."""
+    if type(snap) is not SignalSnapshot:
+        return [snap.value(n) for n in names]
+    get = snap._values.get
+    unmapped = SignalSnapshot._UNMAPPED
+    return [sv.value if sv.status is _OK else _NAN for sv in [get(n, unmapped) for n in names]]
 _MU_MAX = 1.5
 
 
@@ -193,37 +211,30 @@ class EstimatorBank:
         dt = t - self.t_prev if self.t_prev == self.t_prev else 0.0
         self.t_prev = t
         e.dt_s = dt
-        val = snap.value
-        w_fl, w_fr = val("wheel_speed_fl"), val("wheel_speed_fr")
-        w_rl, w_rr = val("wheel_speed_rl"), val("wheel_speed_rr")
+        (w_fl, w_fr, w_rl, w_rr, r, ax, ay, sw, sw_rate, eng_t, eng_w, gear, axle_t,
+         p_fl, p_fr, p_rl, p_rr, p_front, p_rear, p_master, v_ground) = _usable_values(snap, _INPUTS)
         wf, wr = 0.5 * (w_fl + w_fr), 0.5 * (w_rl + w_rr)
         e.wheel_speed_front_radps, e.wheel_speed_rear_radps = wf, wr
         wf_dot = self._deriv(self.f_wheel_front, wf, dt)
         wr_dot = self._deriv(self.f_wheel_rear, wr, dt)
         e.wheel_accel_front_radps2, e.wheel_accel_rear_radps2 = wf_dot, wr_dot
-        r = val("yaw_rate")
-        ax, ay = val("accel_x"), val("accel_y")
         e.yaw_rate_radps, e.ax_mps2, e.ay_mps2 = r, ax, ay
         r_dot = self._deriv(self.f_yaw, r, dt)
         self._deriv(self.f_ay, ay, dt)
         ay_f = self.f_ay.value if ay == ay else _NAN
         e.yaw_accel_radps2, e.ay_filtered_mps2 = r_dot, ay_f
-        sw = val("steering_wheel_angle")
         sw_rate_derived = self._deriv(self.f_steer, sw, dt)
-        sw_rate = val("steering_wheel_rate")
         e.steering_wheel_angle_rad = sw
         e.steering_wheel_rate_radps = sw_rate if sw_rate == sw_rate else sw_rate_derived
         delta = sw / self.steering_ratio
         e.delta_rad = delta
 
         prop = self.propulsion
-        prop.update(val("engine_torque"), val("engine_speed"), val("gear"), val("front_axle_torque"), wf, wf_dot, dt)
+        prop.update(eng_t, eng_w, gear, axle_t, wf, wf_dot, dt)
         e.gear_used, e.gear_inferred = prop.gear, prop.gear_inferred
         e.propulsion_torque_nm = prop.torque_nm
         b = self.brakes
-        b.update(val("brake_pressure_fl"), val("brake_pressure_fr"), val("brake_pressure_rl"),
-                 val("brake_pressure_rr"), val("brake_pressure_front"), val("brake_pressure_rear"),
-                 val("brake_pressure_master"))
+        b.update(p_fl, p_fr, p_rl, p_rr, p_front, p_rear, p_master)
         e.brake_torque_fl_nm, e.brake_torque_fr_nm, e.brake_torque_rl_nm, e.brake_torque_rr_nm = b.wheel_nm
         e.brake_torque_front_nm, e.brake_torque_rear_nm = b.front_nm, b.rear_nm
         e.front_net_torque_nm = prop.torque_nm - b.front_nm
@@ -246,7 +257,7 @@ class EstimatorBank:
 
         sp = self.speed
         vx = sp.update(dt, w_fl, w_fr, w_rl, w_rr, ax, r, self.vy_prev, delta, fxf, fxr, fzf, fzr, mu,
-                       val("ground_speed"), fyf, fyr, wf_dot, wr_dot)
+                       v_ground, fyf, fyr, wf_dot, wr_dot)
         e.vx_mps, e.vx_sigma_mps, e.ax_bias_mps2 = vx, sp.sigma_vx_mps, sp.ax_bias_mps2
         e.vx_front_wheels_mps, e.vx_rear_wheels_mps = sp.vx_front_mps, sp.vx_rear_mps
         u = self.utilization

@@ -56,9 +56,15 @@ class ScalarTire:
             return 0.0
         s = max(-s_max, min(s_max, s0 if s0 == s0 else 0.0))
         h = 1e-5
+        kernel, params = self._kernel, self._params
+        forces = self.forces
         for _ in range(iterations):
-            f0 = self.forces(s, alpha, fz, mu)[0]
-            f1 = self.forces(s + h, alpha, fz, mu)[0]
+            if kernel is not None:  # the kernel's fx directly (forces() would only wrap it)
+                f0 = float(kernel(s, alpha, fz, mu, params)[0])
+                f1 = float(kernel(s + h, alpha, fz, mu, params)[0])
+            else:
+                f0 = forces(s, alpha, fz, mu)[0]
+                f1 = forces(s + h, alpha, fz, mu)[0]
             slope = (f1 - f0) / h
             if not slope > 0.0:
                 break
