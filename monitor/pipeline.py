@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 import operator
 import os
-from dataclasses import dataclass, fields
+from dataclasses import fields
 
 from monitor.activation.codes import Command, Reason, State
 from monitor.activation.config import ActivationConfig
@@ -76,11 +76,6 @@ _SIGNAL_NAMES = tuple(CANONICAL_SIGNALS)
 _EST_FIELDS = tuple(f.name for f in fields(Estimates))
 _EST_GETTER = operator.attrgetter(*_EST_FIELDS)
 _EST_NANS = (_NAN,) * len(_EST_FIELDS)
-_STATUS_VALUE = {s: s.value for s in SignalStatus}
-# enum member -> name, without the enum property machinery per cycle
-_REASON_NAME = {m: m.name for m in Reason}
-_COMMAND_NAME = {m: m.name for m in Command}
-_STATE_NAME = {m: m.name for m in State}
 
 
 def signal_reason(sv: SignalValue) -> Reason:
@@ -120,17 +115,43 @@ def _any_of(snap: SignalSnapshot, alternatives: tuple[tuple[str, ...], ...]) -> 
     return worst
 
 
-@dataclass(slots=True)
 class Decision:
-    """One cycle's output (module doc)."""
+    """One cycle's output (module doc).
 
-    time: float  #: cycle time [s]
-    command: Command
-    state: State
-    reason: Reason
-    margin: float  #: smallest gating margin [-], -1 when unknown, clamped to [-3, 3]
-    active_time_s: float  #: time since ACTIVATE began [s], 0 when not ACTIVE
-    record: dict
+    ``values`` holds the record's values in the order of ``fields``
+    (:attr:`Pipeline.record_fields`); ``record``, the same as a dict, is
+    built on first access (most cycles of the daemon never read it)."""
+
+    __slots__ = ("time", "command", "state", "reason", "margin", "active_time_s", "values", "fields", "_record")
+
+    def __init__(self, time: float, command: Command, state: State, reason: Reason, margin: float,
+                 active_time_s: float, record: dict | None = None, *, values=None, fields: tuple[str, ...] = ()):
+        self.time = time  #: cycle time [s]
+        self.command = command
+        self.state = state
+        self.reason = reason
+        self.margin = margin  #: smallest gating margin [-], -1 when unknown, clamped to [-3, 3]
+        self.active_time_s = active_time_s  #: time since ACTIVATE began [s], 0 when not ACTIVE
+        if record is not None:
+            self._record = record
+            self.fields = tuple(record)
+            self.values = list(record.values())
+        else:
+            self._record = None
+            self.fields = fields
+            self.values = values if values is not None else []
+
+    @property
+    def record(self) -> dict:
+        """Flat dict of every input, estimate, monitor value and the decision (module doc)."""
+        rec = self._record
+        if rec is None:
+            rec = self._record = dict(zip(self.fields, self.values))
+        return rec
+
+    def __repr__(self) -> str:
+        return (f"Decision(time={self.time!r}, command={self.command!r}, state={self.state!r}, "
+                f"reason={self.reason!r}, margin={self.margin!r}, active_time_s={self.active_time_s!r})")
 
 
 class Pipeline:
@@ -355,12 +376,12 @@ class Pipeline:
             env.alpha_r_rad, env.alpha_lim_rad, env.r_max_radps, int(env.slip_ok), int(env.yaw_ok), env.margin,
             pp.index, int(pp.ok), pp.margin, pp.b1_s, pp.b2,
             int(res.rear_locked), int(c.intervention), int(c.driver_braking),
-            int(requested), _REASON_NAME[request_fault], _REASON_NAME[signal_fault],
-            _STATE_NAME[res.previous_state], _COMMAND_NAME[res.command], _STATE_NAME[res.state],
-            _REASON_NAME[res.reason], margin, res.active_time_s, "",
+            int(requested), request_fault._name_, signal_fault._name_,
+            res.previous_state._name_, res.command._name_, res.state._name_,
+            res.reason._name_, margin, res.active_time_s, "",
         )
-        rec = dict(zip(self.record_fields, vals))
-        return Decision(t, res.command, res.state, res.reason, margin, res.active_time_s, rec)
+        return Decision(t, res.command, res.state, res.reason, margin, res.active_time_s,
+                        values=vals, fields=self.record_fields)
 
     @staticmethod
     def _estimates_finite(e: Estimates) -> bool:
@@ -427,7 +448,7 @@ class Pipeline:
                 sv = get(n, unmapped)
                 st = sv.status
                 append(sv.value if st is _OK else _NAN)
-                append(_STATUS_VALUE[st])
+                append(st._value_)
         else:
             for n in _SIGNAL_NAMES:
                 sv = snap[n]

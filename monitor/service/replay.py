@@ -228,10 +228,14 @@ def replay_log(
             d = out.decision
         else:
             d = decide(t)[1]
-        rec = getattr(d, "record", None)
-        if rec is not None and len(rec) == len(fields):
+        vals = getattr(d, "values", None)  # the pipeline's record values, in record_fields order
+        rec = getattr(d, "record", None) if vals is None else None
+        if vals is not None and len(vals) == len(fields) and getattr(d, "fields", None) == fields:
+            rows.append((t - first_t, trigger, *vals))
+        elif rec is not None and len(rec) == len(fields):
             rows.append((t - first_t, trigger, *rec.values()))
         else:
+            rec = getattr(d, "record", None)
             vals = dict.fromkeys(fields, _NAN)
             if rec:
                 vals.update({k: v for k, v in rec.items() if k in vals})
