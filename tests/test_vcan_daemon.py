@@ -25,6 +25,7 @@ import pytest
 from tests.vcan.canutils import Frame, Process, Recorder, link_counters, missing_tools, set_link
 from tests.vcan.daemon import (
     START_TIMEOUT_S,
+    CommandWatch,
     DaemonProcess,
     MonitorDatabase,
     ReplayCase,
@@ -102,7 +103,8 @@ def _period_s(mdb: MonitorDatabase) -> float:
 
 def _wait_first_command(recorder: Recorder, mdb: MonitorDatabase, daemon: DaemonProcess) -> float:
     """Bus time of the daemon's first command frame (it needs a while to start under emulation)."""
-    commands = wait_for(lambda: mdb.commands(recorder.frames()), START_TIMEOUT_S, "the daemon's first command frame", daemon)
+    watch = CommandWatch(recorder, mdb)
+    commands = wait_for(watch.commands, START_TIMEOUT_S, "the daemon's first command frame", daemon)
     return commands[0].t
 
 
@@ -114,10 +116,9 @@ def _replayed(recorder: Recorder, mdb: MonitorDatabase) -> list[Frame]:
     return [f for f in recorder.frames() if f.can_id not in mdb.monitor_ids]
 
 
-def _assert_complete(recorder: Recorder, replayed: list[Frame], played: list[Frame]) -> None:
-    assert recorder.dropped() == 0, f"candump lost {recorder.dropped()} frames; the recording is incomplete"
+def _assert_complete(replayed: list[Frame], played: list[Frame], what: str = "log") -> None:
     assert [(f.can_id, f.data) for f in replayed] == [(f.can_id, f.data) for f in played], (
-        f"the recording holds {len(replayed)} of the {len(played)} replayed frames, or not in order"
+        f"the recording holds {len(replayed)} of the {len(played)} frames of the {what}, or not in order"
     )
 
 
@@ -130,54 +131,70 @@ def _log_time_at(t_bus: float, replayed: list[Frame], played: list[Frame]) -> fl
 # --- 1. replayed log, candump, cantools decode --------------------------------------------
 
 
-@pytest.mark.parametrize("stable", [False, True], ids=["unstable", "stable"])
-def test_replayed_log_gives_abort_only_for_the_unstable_run(stable, tmp_path, mdb, daemons, record_property):
+def test_replayed_logs_abort_the_unstable_run_and_not_the_stable_one(tmp_path, mdb, daemons, record_property):
+    """One daemon (started once: slow under emulation) hears a stable, then an unstable replay log."""
     _require_daemon()
     _require_tools("candump", "canplayer", "cansend")
-    case = _case(stable)
-    record_property("log", case.log.name)
-    played = write_player_log(read_log_frames(case.log), tmp_path / "play.log", mdb.monitor_ids)
+    cases = {"stable": _case(stable=True), "unstable": _case(stable=False)}
+    played = {}
+    for name, case in cases.items():
+        played[name] = write_player_log(read_log_frames(case.log), tmp_path / f"{name}.log", mdb.monitor_ids)
+        record_property(f"{name}_log", case.log.name)
+    windows = {}
     with Recorder(tmp_path / "rec.log", CHANNEL) as recorder:
         recorder.wait_ready()
         daemon = daemons()
         _wait_first_command(recorder, mdb, daemon)
-        with _play(tmp_path / "play.log", tmp_path) as player:
-            code = player.wait(played[-1].t + 120)
-        assert code == 0, f"canplayer: {player.text()}"
+        for name in cases:
+            time.sleep(2.0)  # inputs time out between the drives
+            t_start = time.time()
+            with _play(tmp_path / f"{name}.log", tmp_path, f"canplayer-{name}") as player:
+                code = player.wait(played[name][-1].t + 120)
+            assert code == 0, f"canplayer ({name}): {player.text()}"
+            windows[name] = (t_start, time.time())
         time.sleep(0.5)
         exit_code = daemon.stop()
         recorder.stop()
     assert exit_code == 0, daemon.text()[-3000:]
-    replayed = _replayed(recorder, mdb)
-    _assert_complete(recorder, replayed, played)
-    t_first, t_last = replayed[0].t, replayed[-1].t
+    assert recorder.dropped() == 0, f"candump lost {recorder.dropped()} frames; the recording is incomplete"
 
-    decoded = cantools_decode(recorder.path, mdb.path)
+    decoded = cantools_decode(recorder.path, mdb.path)  # the recording as a user would read it
     commands = [
         (float(values["__t__"]), values[mdb.command_signal], values.get(mdb.reason_signal or "", ""))
         for name, values in decoded
         if name == mdb.command_message.name
     ]
-    during = [c for c in commands if t_first <= c[0] <= t_last]
-    expected_cycles = (t_last - t_first) / _period_s(mdb)
-    record_property("command_frames_per_cycle", round(len(during) / expected_cycles, 3))
-    assert len(during) >= 0.5 * expected_cycles, f"{len(during)} command frames during {t_last - t_first:.1f} s of replay"
-    aborts = [c for c in during if c[1] == "ABORT"]
-    if stable:
-        assert not aborts, f"ABORT in a stable run {case.log.name}: first at log time " \
-            f"{_log_time_at(aborts[0][0], replayed, played):.3f} s, reason {aborts[0][2]}"
-        return
-    assert aborts, f"no ABORT while replaying the unstable run {case.log.name}"
-    t_abort, _, reason = aborts[0]
-    t_log = _log_time_at(t_abort, replayed, played)
-    record_property("first_abort_log_t_s", t_log)
-    record_property("first_abort_reason", reason)
-    record_property("loss_of_control_t_s", case.loss_of_control_t)
-    assert reason not in INPUT_REASONS, f"ABORT for reason {reason!r}: the inputs, not the car's stability"
-    if case.loss_of_control_t is not None:
-        assert t_log is not None and t_log <= case.loss_of_control_t, (
-            f"first ABORT after log time {t_log} s; the car lost control at {case.loss_of_control_t} s"
-        )
+    assert len(commands) == len(mdb.commands(recorder.frames())), "cantools decode skipped command frames"
+    replayed_all = _replayed(recorder, mdb)
+    for name, case in cases.items():
+        t0, t1 = windows[name]
+        replayed = [f for f in replayed_all if t0 <= f.t <= t1]
+        _assert_complete(replayed, played[name], name)
+        t_first, t_last = replayed[0].t, replayed[-1].t
+        during = [c for c in commands if t_first <= c[0] <= t_last]
+        expected_cycles = (t_last - t_first) / _period_s(mdb)
+        record_property(f"{name}_command_frames_per_cycle", round(len(during) / expected_cycles, 3))
+        assert len(during) >= 0.5 * expected_cycles, f"{len(during)} command frames in {t_last - t_first:.1f} s of {name} replay"
+        aborts = [c for c in during if c[1] == "ABORT"]
+        activates = [c for c in during if c[1] == "ACTIVATE"]
+        record_property(f"{name}_activate_frames", len(activates))
+        if case.stable:
+            assert not aborts, (
+                f"ABORT in the stable run {case.log.name}: first after log time "
+                f"{_log_time_at(aborts[0][0], replayed, played[name])} s, reason {aborts[0][2]}"
+            )
+            continue
+        assert aborts, f"no ABORT while replaying the unstable run {case.log.name}"
+        t_abort, _, reason = aborts[0]
+        t_log = _log_time_at(t_abort, replayed, played[name])
+        record_property("first_abort_log_t_s", t_log)
+        record_property("first_abort_reason", reason)
+        record_property("loss_of_control_t_s", case.loss_of_control_t)
+        assert reason not in INPUT_REASONS, f"ABORT for reason {reason!r}: the inputs, not the car's stability"
+        if case.loss_of_control_t is not None:
+            assert t_log is not None and t_log <= case.loss_of_control_t, (
+                f"first ABORT after log time {t_log} s; the car lost control at {case.loss_of_control_t} s"
+            )
 
 
 # --- 2. closed loop: simulator and daemon as two processes -----------------------------------
@@ -203,16 +220,19 @@ def test_closed_loop_simulator_against_daemon_over_vcan0(tmp_path, mdb, daemons,
     if not manoeuvre or manoeuvre not in help_text:
         pytest.skip(f"{case.expected_file.name} names manoeuvre {manoeuvre!r}, which `stabmon simulate --help` does not list")
     # the same run as the open-loop log, now with the excitation gated by the daemon
-    args = ["simulate", manoeuvre, "--closed-loop", "--interface", "socketcan", "--channel", CHANNEL]
     excitation = data.get("excitation") or {}
     direction = data.get("direction")
+    args = ["simulate", manoeuvre, "--closed-loop", "--interface", "socketcan", "--channel", CHANNEL]
+    if isinstance(data.get("simulate_args"), list):  # the log's own simulator arguments
+        args = ["simulate", *map(str, data["simulate_args"]), "--closed-loop", "--interface", "socketcan", "--channel", CHANNEL]
+        direction = None
     for option, value in (
         ("--speed", data.get("speed_kmh")), ("--mu", data.get("mu")), ("--radius", data.get("radius_m")),
         ("--steer-deg", data.get("steer_deg")), ("--duration", data.get("duration_s")),
         ("--torque", excitation.get("torque_nm")), ("--bias", excitation.get("bias")),
         ("--start", excitation.get("start_s")), ("--ramp", excitation.get("ramp_s")), ("--hold", excitation.get("hold_s")),
     ):  # fmt: skip
-        if value is not None and option in help_text:
+        if value is not None and option in help_text and option not in args:
             args += [option, f"{float(value):g}"]
     if direction in (1, -1) and "--direction" in help_text:
         args += ["--direction", "left" if direction == 1 else "right"]
@@ -360,7 +380,8 @@ def test_link_down_and_up_during_run(tmp_path, mdb, daemons, record_property):
     t_up = time.time()
     with Recorder(tmp_path / "after.log", CHANNEL) as after:
         after.wait_ready()
-        resumed = wait_for(lambda: [c for c in mdb.commands(after.frames()) if c.t > t_up], 60.0,
+        watch = CommandWatch(after, mdb)
+        resumed = wait_for(lambda: [c for c in watch.commands() if c.t > t_up], 60.0,
                            "command frames after vcan0 came back", daemon)  # fmt: skip
         record_property("commands_resumed_after_s", round(resumed[0].t - t_up, 2))
         time.sleep(1.0)
@@ -402,29 +423,28 @@ def _sigterm_and_check(daemon: DaemonProcess, recorder: Recorder, mdb: MonitorDa
     return commands
 
 
-def test_sigterm_idle_last_frame_inhibit_exit_0(tmp_path, mdb, daemons):
+def test_sigterm_last_command_frame_inhibit_exit_0(tmp_path, mdb, daemons, record_property):
+    """SIGTERM during an excitation (ACTIVATE) when a stable excitation log exists, else while idle."""
     _require_daemon()
     _require_tools("candump", "cansend")
+    case = pick_case(stable=True)
+    if isinstance(case, ReplayCase) and missing_tools(["canplayer"]):
+        case = "canplayer missing"
     with Recorder(tmp_path / "rec.log", CHANNEL, only_ids=[mdb.command_message.frame_id]) as recorder:
         recorder.wait_ready()
         daemon = daemons()
         _wait_first_command(recorder, mdb, daemon)
-        time.sleep(1.0)
-        _sigterm_and_check(daemon, recorder, mdb)
-
-
-def test_sigterm_while_activate_last_frame_inhibit_exit_0(tmp_path, mdb, daemons, record_property):
-    _require_daemon()
-    _require_tools("candump", "canplayer", "cansend")
-    case = _case(stable=True)
-    played = write_player_log(read_log_frames(case.log), tmp_path / "play.log", mdb.monitor_ids)
-    with Recorder(tmp_path / "rec.log", CHANNEL, only_ids=[mdb.command_message.frame_id]) as recorder:
-        recorder.wait_ready()
-        daemon = daemons()
-        _wait_first_command(recorder, mdb, daemon)
-        with _play(tmp_path / "play.log", tmp_path) as player:
-            wait_for(lambda: any(c.command == "ACTIVATE" for c in mdb.commands(recorder.frames())),
-                     played[-1].t + 60, f"ACTIVATE while replaying {case.log.name}", daemon)  # fmt: skip
-            commands = _sigterm_and_check(daemon, recorder, mdb)
-            player.stop()
-    record_property("commands_after_first_activate", sum(1 for c in commands if c.command == "ACTIVATE"))
+        if isinstance(case, ReplayCase):
+            played = write_player_log(read_log_frames(case.log), tmp_path / "play.log", mdb.monitor_ids)
+            watch = CommandWatch(recorder, mdb)
+            with _play(tmp_path / "play.log", tmp_path) as player:
+                wait_for(lambda: watch.commands() and watch.commands()[-1].command == "ACTIVATE",
+                         played[-1].t + 60, f"ACTIVATE while replaying {case.log.name}", daemon)  # fmt: skip
+                record_property("sigterm_while", f"ACTIVATE ({case.log.name})")
+                commands = _sigterm_and_check(daemon, recorder, mdb)
+                player.stop()
+            assert commands[-2].command == "ACTIVATE", f"the frame before the last: {commands[-2]}"
+        else:
+            time.sleep(1.0)
+            record_property("sigterm_while", f"idle ({case})")
+            _sigterm_and_check(daemon, recorder, mdb)

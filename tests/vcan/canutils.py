@@ -93,7 +93,8 @@ class Process:
 
     def text(self) -> str:
         """What the process wrote to ``output`` so far."""
-        self._out.flush()
+        if not self._out.closed:
+            self._out.flush()
         return self.output.read_text(errors="replace")
 
     def __enter__(self) -> Process:
@@ -186,6 +187,10 @@ class Recorder(Process):
             stop_signal=signal.SIGINT,
         )
         self.channel = channel
+        self._offset = 0
+        self._drops = 0
+        self._all: list[Frame] = []
+        self._data: list[Frame] = []
 
     def raw(self) -> str:
         if self._stdout is not None and not self._stdout.closed:
@@ -193,13 +198,26 @@ class Recorder(Process):
         return self.path.read_text(errors="replace")
 
     def frames(self, include_probes: bool = False) -> list[Frame]:
-        frames = parse_candump_log(self.raw())
-        return frames if include_probes else [f for f in frames if f.can_id != PROBE_ID]
+        """Every frame recorded so far, in order (parsed incrementally: cheap to poll)."""
+        if self._stdout is not None and not self._stdout.closed:
+            self._stdout.flush()
+        with open(self.path, "rb") as handle:
+            handle.seek(self._offset)
+            chunk = handle.read()
+        end = chunk.rfind(b"\n") + 1  # complete lines only
+        if end:
+            self._offset += end
+            text = chunk[:end].decode(errors="replace")
+            self._drops = max([self._drops, *(int(m) for m in re.findall(r"total drops (\d+)", text))])
+            new = parse_candump_log(text)
+            self._all.extend(new)
+            self._data.extend(f for f in new if f.can_id != PROBE_ID)
+        return list(self._all) if include_probes else list(self._data)
 
     def dropped(self) -> int:
         """Frames the kernel dropped on candump's socket (its DROPCOUNT lines; 0 = complete recording)."""
-        totals = [int(m) for m in re.findall(r"total drops (\d+)", self.raw())]
-        return max(totals, default=0)
+        self.frames()
+        return self._drops
 
     def wait_ready(self, timeout_s: float = 30.0) -> None:
         """Send probe frames with ``cansend`` until the recording shows one (candump has no ready signal)."""

@@ -31,7 +31,8 @@ DBC_DIR = REPO / "dbc"
 REPLAY_DIR = REPO / "replay"
 COMMANDS = ("INHIBIT", "ACTIVATE", "ABORT")
 #: seconds the daemon may take to start under emulation before its first command frame
-START_TIMEOUT_S = 180.0
+#: (about 3 min under TCG: the region lookup computes its signed distances at start)
+START_TIMEOUT_S = 600.0
 
 
 def stabmon_argv(*args: str) -> list[str]:
@@ -112,6 +113,22 @@ class MonitorDatabase:
             if candidate not in used:
                 return candidate
         raise LookupError("no free 11-bit ID")
+
+
+class CommandWatch:
+    """The command frames of a :class:`~tests.vcan.canutils.Recorder`, decoded incrementally (cheap to poll)."""
+
+    def __init__(self, recorder, mdb: MonitorDatabase) -> None:
+        self.recorder = recorder
+        self.mdb = mdb
+        self._seen = 0
+        self._commands: list[CommandFrame] = []
+
+    def commands(self) -> list[CommandFrame]:
+        frames = self.recorder.frames()
+        self._commands.extend(self.mdb.commands(frames[self._seen :]))
+        self._seen = len(frames)
+        return self._commands
 
 
 def _choice_names(signal_) -> set[str]:
@@ -202,7 +219,7 @@ class DaemonProcess(Process):
         return total
 
 
-def wait_for(predicate, timeout_s: float, what: str, alive: Process | None = None, poll_s: float = 0.1):
+def wait_for(predicate, timeout_s: float, what: str, alive: Process | None = None, poll_s: float = 0.25):
     """Poll ``predicate()`` until truthy (returned); fail with ``what`` on timeout or if ``alive`` exits."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -212,7 +229,8 @@ def wait_for(predicate, timeout_s: float, what: str, alive: Process | None = Non
         if alive is not None and not alive.running():
             raise AssertionError(f"{what}: {alive.argv[2:4]} exited with {alive.proc.returncode}:\n{alive.text()[-4000:]}")
         time.sleep(poll_s)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+    tail = f"; its output so far:\n{alive.text()[-4000:]}" if alive is not None else ""
+    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}{tail}")
 
 
 # --- replay logs and their expected outcomes ------------------------------------------

@@ -33,11 +33,11 @@ from tests.vcan import environment, guest
 
 REPORT_ENV = "STABMON_VCAN_REPORT"
 #: pytest-timeout per test inside the guest, s
-GUEST_TEST_TIMEOUT_S = 300
+GUEST_TEST_TIMEOUT_S = 1200
 #: guest session time limit: boot allowance + per-test allowance, s
 GUEST_BOOT_ALLOWANCE_S = 120
-GUEST_PER_TEST_S = 240
-GUEST_SESSION_MAX_S = 2700
+GUEST_PER_TEST_S = 600
+GUEST_SESSION_MAX_S = 3600
 
 
 # --- inside the guest: write one JSON line per test -------------------------
