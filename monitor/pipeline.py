@@ -443,12 +443,12 @@ class Pipeline:
         append = vals.append
         if type(snap) is SignalSnapshot:
             get = snap._values.get
-            unmapped = SignalSnapshot._UNMAPPED
-            for n in _SIGNAL_NAMES:
-                sv = get(n, unmapped)
-                st = sv.status
-                append(sv.value if st is _OK else _NAN)
-                append(st._value_)
+            unmapped = _UNMAPPED
+            svs = [get(n, unmapped) for n in _SIGNAL_NAMES]
+            pairs = [None] * (2 * len(svs))  # value, status value, per signal
+            pairs[0::2] = [sv.value if sv.status is _OK else _NAN for sv in svs]
+            pairs[1::2] = [sv.status._value_ for sv in svs]
+            vals += pairs
         else:
             for n in _SIGNAL_NAMES:
                 sv = snap[n]

@@ -143,6 +143,7 @@ class SignalDecoder:
             self._fields[name] = self._by_name[sspec.message].add_field(name, sspec)
         # canonical outputs (aux_* are inputs of derived signals only)
         self._public = [(n, f) for n, f in self._fields.items() if not n.startswith("aux_")]
+        self._last_values: dict[str, SignalValue] = {}
         self._derived = [(d.name, FUNCTIONS[d.function], tuple(self._fields[i] for i in d.inputs))
                          for d in mapping.derived.values()]
         self.unknown = 0
@@ -282,6 +283,7 @@ class SignalDecoder:
         """Every mapped (and derived) canonical signal at cycle time ``t`` [s]."""
         values: dict[str, SignalValue] = {}
         msg_status: dict = {}  # supervisor -> its status at t (pure in t; once per message, not per signal)
+        last = self._last_values  # the previous snapshot's SignalValue per signal, reused when unchanged
         for name, f in self._public:
             sup = f.plan.sup
             st = msg_status.get(sup)
@@ -289,7 +291,10 @@ class SignalDecoder:
                 st = msg_status[sup] = sup.status(t)
             if st is _OK:
                 st = f.status
-            values[name] = SignalValue(f.value, f.time, st)
+            sv = last.get(name)
+            if sv is None or sv.value is not f.value or sv.timestamp is not f.time or sv.status is not st:
+                sv = last[name] = SignalValue(f.value, f.time, st)
+            values[name] = sv
         for name, fn, inputs in self._derived:
             st = _OK
             ts = math.inf
