@@ -28,6 +28,7 @@ import gc
 import json
 import logging
 import math
+import operator
 import pathlib
 import re
 import time
@@ -60,8 +61,7 @@ class CycleTable:
         return len(self.rows)
 
     def column(self, name: str) -> list:
-        i = self.columns.index(name)
-        return [r[i] for r in self.rows]
+        return list(map(operator.itemgetter(self.columns.index(name)), self.rows))
 
     def numeric(self, name: str) -> np.ndarray:
         """A column as float64 (NaN where not a number)."""
@@ -110,7 +110,7 @@ class CycleTable:
         comma, quote or line break in any value."""
         out = []
         for j in text_columns:
-            values = {r[j] for r in self.rows}
+            values = set(map(operator.itemgetter(j), self.rows))
             special = {v: '"' + str(v).replace('"', '""') + '"' for v in values
                        if isinstance(v, str) and any(c in v for c in ',"\n\r')}
             if special:
