@@ -76,6 +76,7 @@ _SIGNAL_NAMES = tuple(CANONICAL_SIGNALS)
 _EST_FIELDS = tuple(f.name for f in fields(Estimates))
 _EST_GETTER = operator.attrgetter(*_EST_FIELDS)
 _EST_NANS = (_NAN,) * len(_EST_FIELDS)
+_EST_BOOL_INDEX = tuple(i for i, f in enumerate(fields(Estimates)) if f.type in (bool, "bool"))
 
 
 def signal_reason(sv: SignalValue) -> Reason:
@@ -407,8 +408,9 @@ class Pipeline:
         if not ms:
             return -1.0
         m = min(ms)
-        if not all(x == x for x in ms):
-            return -1.0
+        for x in ms:
+            if x != x:
+                return -1.0
         return max(-_MARGIN_CLAMP, min(_MARGIN_CLAMP, m))
 
     # ------------------------------------------------------------- record
@@ -457,7 +459,12 @@ class Pipeline:
         if e is None:
             vals.extend(_EST_NANS)
         else:
-            vals.extend([int(v) if v.__class__ is bool else v for v in _EST_GETTER(e)])
+            base = len(vals)
+            vals.extend(_EST_GETTER(e))
+            for k in _EST_BOOL_INDEX:  # booleans as 0/1 (only the bool-typed fields hold booleans)
+                v = vals[base + k]
+                if v.__class__ is bool:
+                    vals[base + k] = int(v)
         return vals
 
     def _failsafe(self, snap: SignalSnapshot, exc: BaseException) -> Decision:

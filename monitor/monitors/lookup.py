@@ -101,11 +101,12 @@ class LookupMonitor:
         if self.lookup is None:
             self.reason = "no_lookup"
             return False
-        args = (mu, vx_mps, steer_wheel_rad, torque_nm, bias_front, beta_rad, r_radps)
-        if not all(math.isfinite(a) for a in args):
+        isf = math.isfinite
+        if not (isf(mu) and isf(vx_mps) and isf(steer_wheel_rad) and isf(torque_nm) and isf(bias_front)
+                and isf(beta_rad) and isf(r_radps)):
             self.reason = "input_unknown"
             return False
-        res = self.lookup.query(*args)
+        res = self.lookup.query(mu, vx_mps, steer_wheel_rad, torque_nm, bias_front, beta_rad, r_radps)
         margin = float(res.margin)
         self.cell = res.cell
         self.in_table = res.cell is not None
