@@ -25,9 +25,11 @@ import logging
 import multiprocessing
 import multiprocessing.connection as mpc
 import threading
+import time
 from typing import Any, Callable, Iterable, Sequence
 
 import can
+import can.interfaces.virtual
 
 log = logging.getLogger("stabmon.bridge")
 
@@ -124,6 +126,7 @@ class BusBridge:
         self.closed = threading.Event()  #: set when the participant's pipe ended
         self.records: dict[str, int] = {}  #: the participant's log records by their "event" field
         self.last_error: str | None = None  #: the last ERROR-level record's text
+        self.last_fields: dict[str, dict] = {}  #: the fields of the participant's last record per "event"
 
     def start(self) -> None:
         for target, what in ((self._inbound, "in"), (self._outbound, "out")):
@@ -136,9 +139,38 @@ class BusBridge:
         for th in self._threads:
             th.join(timeout)
 
+    def _put_on_virtual(self):
+        """For python-can's virtual bus: a function that puts one frame from
+        its fields into every other participant's receive queue, stamped
+        with the arrival time as ``VirtualBus.send`` does, but building the
+        message once per receiver instead of building and deep-copying it
+        (a third of the cost per frame at 20,000 frames/s); None for other
+        interfaces or python-can versions without these attributes."""
+        bus = self.bus
+        own, peers, channel_id = getattr(bus, "queue", None), getattr(bus, "channel", None), getattr(bus, "channel_id", None)
+        if not isinstance(bus, can.interfaces.virtual.VirtualBus) or own is None or not isinstance(peers, list) \
+                or getattr(bus, "preserve_timestamps", False):
+            return None
+        now = time.time
+        Message = can.Message
+
+        def put(f: Fields) -> None:
+            t = now()
+            for q in peers:
+                if q is not own:
+                    q.put(Message(timestamp=t, arbitration_id=f[1], is_extended_id=f[2], is_remote_frame=f[3],
+                                  is_fd=f[4], bitrate_switch=f[5], data=f[6], dlc=0 if f[3] else len(f[6]),
+                                  channel=channel_id, is_rx=True))
+        return put
+
     def _inbound(self) -> None:
-        rx, send = self._rx, self.bus.send
-        make = message_from_fields
+        rx = self._rx
+        put = self._put_on_virtual()
+        if put is None:
+            send, make = self.bus.send, message_from_fields
+
+            def put(f: Fields) -> None:
+                send(make(f))
         try:
             while not self._stop.is_set():
                 if not rx.poll(0.05):
@@ -148,12 +180,13 @@ class BusBridge:
                     _, level, text, fields = item
                     ev = fields.get("event", "")
                     self.records[ev] = self.records.get(ev, 0) + 1
+                    self.last_fields[ev] = fields
                     if level >= logging.ERROR:
                         self.last_error = text
                     self.log.log(level, text, extra={"fields": fields})
                     continue
                 for f in item:
-                    send(make(f))
+                    put(f)
                 self.frames_in += len(item)
         except (EOFError, OSError):
             pass

@@ -11,6 +11,7 @@ bus is a real signal timeout, which the demo should not show between runs).
 
 from __future__ import annotations
 
+import gc
 import logging
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -111,12 +112,17 @@ def drive_programme(bus, stop, programme: tuple[DemoRun, ...], pause_s: float, s
     # short switch interval lets the pacing thread take the GIL back within
     # 0.5 ms of its sleep's end
     sys.setswitchinterval(0.0005)
+    # the cyclic GC's full passes over the car's long-lived objects (plant,
+    # tire models, database, recorders) took up to ~50 ms: freeze them, as
+    # the daemon does, after every build
+    gc.collect()
     builder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="demo-car-builder")
     try:
         i = 0
         upcoming = builder.submit(build, 0)
         while not stop.is_set():
             run, car = upcoming.result()
+            gc.freeze()
             upcoming = builder.submit(build, i + 1)
             bus.send_log(
                 logging.INFO,

@@ -8,21 +8,24 @@ the key frame (WheelSpeeds) that made the cycle, both stamped by the virtual
 bus / the same clock: receive, decode, pipeline, encode and send.
 
 Scenarios (each over --cycles cycles of the simulated car's real traffic,
-~560 frames/s, sent at its wall-clock times by a thread):
+~560 frames/s, sent at its wall-clock times):
 
-1. recv: the daemon's loop (bus.recv with a timeout to the next deadline);
-2. recv + flood: a second thread sends 20,000 frames/s of an ID the database
-   does not know;
-3. notifier (+ flood): frames handed over by a can.Notifier thread through a
-   queue instead (the alternative design), for comparison;
+1. threads: the car's traffic (and the flood: 20,000 frames/s of an ID the
+   database does not know) sent by threads of the daemon's process, so they
+   share its GIL (the demo's layout before it moved the car out);
+2. processes: the same traffic from spawned processes, bridged onto the
+   daemon's virtual bus by monitor.service.bus_bridge (two mostly-blocked
+   threads per participant in the daemon's process), so the measured
+   latency is the daemon's, not the generator's;
+3. --notifier: the thread variants with a 0.2 ms switch interval and with
+   frames handed over by a can.Notifier thread through a queue;
 4. capacity: the same loop in virtual time (scripted bus, no waiting), frames
    per second of CPU with the default traffic plus the 20,000 frames/s flood.
 
-All threads share one Python process (the virtual bus is in-process), so the
-GIL is shared with the car and flood threads; ``sys.setswitchinterval``
-(default 5 ms) bounds how long the daemon may wait for it. Scenario 2 is run
-with the default and with 0.2 ms. On SocketCAN the daemon is a process of
-its own.
+The machine's own scheduling noise (a fixed 0.2 ms of work, timed) is
+printed first: on a loaded host every wake-up pays it, whatever the daemon
+does. Run under ``chrt -f 10`` (real-time priority, as the systemd unit can
+grant with CPUSchedulingPolicy=fifo) to take other load out of the figures.
 
 Run: .venv/bin/python tests/bench/bench_daemon.py [--cycles N] [--quick]
 """
@@ -135,7 +138,53 @@ def flooder(bus: can.BusABC, rate: float, stop: threading.Event, stats: dict) ->
     stats["flood_rate"] = sent / (time.perf_counter() - t0)
 
 
-def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink, switch: float | None = None) -> dict:
+def car_participant(bus, stop, fields: list, lead_s: float) -> None:
+    """Process side of the car traffic: the frames (as bridge fields) at
+    their wall-clock times, the frames due together in one batch."""
+    import logging
+
+    from monitor.service.bus_bridge import message_from_fields
+
+    frames = [message_from_fields(f) for f in fields]
+    t0 = time.perf_counter() - frames[0].timestamp + lead_s
+    late = 0
+    i, n = 0, len(frames)
+    while i < n and not stop.is_set():
+        wait = t0 + frames[i].timestamp - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+        elif wait < -0.005:
+            late += 1
+        j = i + 1
+        while j < n and frames[j].timestamp - frames[i].timestamp < 1e-4:
+            j += 1
+        bus.send_batch(frames[i:j])
+        i = j
+    bus.send_log(logging.DEBUG, "car traffic done", {"event": "car_done", "late": late, "sent": i})
+
+
+def flood_participant(bus, stop, rate: float) -> None:
+    """Process side of the flood: ``rate`` frames/s of FLOOD_ID, one batch
+    per millisecond."""
+    import logging
+
+    msg = can.Message(arbitration_id=FLOOD_ID, data=bytes(8), is_extended_id=False)
+    per_ms = rate / 1000.0
+    sent = 0
+    t0 = time.perf_counter()
+    while not stop.is_set():
+        due = int((time.perf_counter() - t0) * rate) - sent
+        k = max(0, min(due, int(4 * per_ms) + 1))
+        if k:
+            bus.send_batch([msg] * k)
+            sent += k
+        time.sleep(0.001)
+    bus.send_log(logging.DEBUG, "flood done", {"event": "flood_done", "sent": sent,
+                                               "rate": sent / (time.perf_counter() - t0)})
+
+
+def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink, switch: float | None = None,
+             processes: bool = False) -> dict:
     old_switch = sys.getswitchinterval()
     if switch is not None:
         sys.setswitchinterval(switch)
@@ -170,31 +219,57 @@ def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink,
                     fallback_delay_s=cfg.service.fallback_delay_periods * cfg.bus.command_period_s,
                     health_interval_s=1e9, notifier=SdNotifier({}), on_cycle=on_cycle)
     link.open()
-    car_bus = can.Bus(interface="virtual", channel=channel)  # the car and the flood share it (no copies to each other)
     stop = threading.Event()
     stats: dict = {}
     th_d = threading.Thread(target=daemon.run, daemon=True)
-    th_d.start()
-    daemon.wait_running()
-    th_f = None
-    if flood:
-        th_f = threading.Thread(target=flooder, args=(car_bus, flood, stop, stats), daemon=True)
-        th_f.start()
-    load0 = os.getloadavg()[0]
-    sender(car_bus, frames, stop, stats)
-    time.sleep(0.05)
-    stop.set()
-    if th_f is not None:
-        th_f.join()
-    m = daemon.metrics
-    key_cycles, timer_cycles, missed = m.key_cycles, m.timer_cycles, m.missed_deadlines
-    daemon.stop()
-    th_d.join(5)
-    # drain the car bus's queue (the daemon's commands)
-    n_cmd = 0
-    while (x := car_bus.recv(0)) is not None:
-        n_cmd += x.arbitration_id == 0x80
-    car_bus.shutdown()
+    if processes:
+        from monitor.service.bus_bridge import ParticipantProcess, message_fields
+
+        car_p = ParticipantProcess(car_participant, ([message_fields(f) for f in frames], 1.5), channel=channel,
+                                   forward_ids=(0x80,), name="bench-car")
+        flood_p = ParticipantProcess(flood_participant, (flood,), channel=channel, forward_ids=(), name="bench-flood") \
+            if flood else None
+        car_p.start()
+        if flood_p is not None:
+            flood_p.start()
+        th_d.start()
+        daemon.wait_running()
+        load0 = os.getloadavg()[0]
+        car_p.join(len(frames) / 400 + 60)  # the car's traffic ends by itself
+        time.sleep(0.05)
+        m = daemon.metrics
+        key_cycles, timer_cycles, missed = m.key_cycles, m.timer_cycles, m.missed_deadlines
+        if flood_p is not None:
+            flood_p.stop()
+            stats.update(flood_rate=flood_p.bridge.last_fields.get("flood_done", {}).get("rate", 0.0))
+        stats.update(late=car_p.bridge.last_fields.get("car_done", {}).get("late", 0))
+        n_cmd = car_p.bridge.frames_out
+        car_p.stop()
+        daemon.stop()
+        th_d.join(5)
+    else:
+        car_bus = can.Bus(interface="virtual", channel=channel)  # the car and the flood share it (no copies to each other)
+        th_d.start()
+        daemon.wait_running()
+        th_f = None
+        if flood:
+            th_f = threading.Thread(target=flooder, args=(car_bus, flood, stop, stats), daemon=True)
+            th_f.start()
+        load0 = os.getloadavg()[0]
+        sender(car_bus, frames, stop, stats)
+        time.sleep(0.05)
+        stop.set()
+        if th_f is not None:
+            th_f.join()
+        m = daemon.metrics
+        key_cycles, timer_cycles, missed = m.key_cycles, m.timer_cycles, m.missed_deadlines
+        daemon.stop()
+        th_d.join(5)
+        # drain the car bus's queue (the daemon's commands)
+        n_cmd = 0
+        while (x := car_bus.recv(0)) is not None:
+            n_cmd += x.arbitration_id == 0x80
+        car_bus.shutdown()
     sys.setswitchinterval(old_switch)
     keys_sent = sum(1 for f in frames if f.arbitration_id == WHEEL_SPEEDS_ID)
     lat = np.asarray(lat_key) * 1e3
@@ -245,28 +320,54 @@ def capacity(cfg, mapping, frames, flood_rate: float) -> None:
               f"= {100 * wall / span:.0f} % of one core", flush=True)
 
 
+def scheduling_noise(n: int = 2000) -> tuple[float, float, float]:
+    """p50, p99, max [ms] of a fixed 0.2 ms piece of pure-Python work: what
+    the OS (other processes, a VM's steal time) adds to any wake-up here."""
+    d = np.empty(n)
+    for k in range(n):
+        t = time.perf_counter()
+        s = 0
+        for i in range(3500):
+            s += i
+        d[k] = time.perf_counter() - t
+    d *= 1e3
+    return float(np.percentile(d, 50)), float(np.percentile(d, 99)), float(d.max())
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cycles", type=int, default=10000)
     ap.add_argument("--flood", type=float, default=20000.0)
     ap.add_argument("--quick", action="store_true", help="1,000 cycles per scenario")
+    ap.add_argument("--notifier", action="store_true", help="also the thread variants with a 0.2 ms switch interval "
+                    "and with a can.Notifier")
+    ap.add_argument("--no-capacity", action="store_true", help="skip the virtual-time capacity measurement")
     args = ap.parse_args()
     n = 1000 if args.quick else args.cycles
     cfg, mapping = load_config_and_mapping(default_config_path())
     frames = car_frames(n * cfg.bus.command_period_s + 0.05)
     print(f"{len(frames)} car frames ({n} cycles); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
           f"(shared); GIL switch interval {sys.getswitchinterval() * 1e3:.1f} ms")
+    noise = scheduling_noise()
+    print(f"scheduling noise of this machine: 0.2 ms of pure-Python work takes p50 {noise[0]:.3f} ms, "
+          f"p99 {noise[1]:.3f} ms, max {noise[2]:.2f} ms (a p99 well above 0.2 ms means other load preempts this process)")
     results = [
-        scenario("recv, alone", cfg, mapping, frames, flood=0),
-        scenario("recv, flood", cfg, mapping, frames, flood=args.flood),
-        scenario("recv, flood, switch 0.2 ms", cfg, mapping, frames, flood=args.flood, switch=0.0002),
-        scenario("notifier, alone", cfg, mapping, frames, flood=0, link_cls=NotifierLink),
-        scenario("notifier, flood, switch 0.2 ms", cfg, mapping, frames, flood=args.flood, link_cls=NotifierLink,
-                 switch=0.0002),
+        scenario("threads: recv, alone", cfg, mapping, frames, flood=0),
+        scenario("threads: recv, flood", cfg, mapping, frames, flood=args.flood),
+        scenario("processes: recv, alone", cfg, mapping, frames, flood=0, processes=True),
+        scenario("processes: recv, flood", cfg, mapping, frames, flood=args.flood, processes=True),
     ]
-    capacity(cfg, mapping, frames[: min(len(frames), 56000)], args.flood)
+    if args.notifier:
+        results += [
+            scenario("threads: recv, flood, switch 0.2 ms", cfg, mapping, frames, flood=args.flood, switch=0.0002),
+            scenario("threads: notifier, alone", cfg, mapping, frames, flood=0, link_cls=NotifierLink),
+            scenario("threads: notifier, flood, switch 0.2 ms", cfg, mapping, frames, flood=args.flood,
+                     link_cls=NotifierLink, switch=0.0002),
+        ]
+    if not args.no_capacity:
+        capacity(cfg, mapping, frames[: min(len(frames), 56000)], args.flood)
     base = results[0]
-    print(f"baseline recv alone p99 {base['p99_ms']:.3f} ms; ratios of p99 to it: "
+    print(f"baseline threads: recv alone p99 {base['p99_ms']:.3f} ms; ratios of p99 to it: "
           + ", ".join(f"{r['name']}: {r['p99_ms'] / base['p99_ms']:.2f}" for r in results[1:]))
     ok = [r for r in results if r["p99_ms"] < 1.0 and r["missed_deadlines"] == 0 and r["key_cycles"] == r["key_frames_sent"]]
     print("goal (p99 < 1 ms, no missed cycle, one cycle per key frame) met by: " + (", ".join(r["name"] for r in ok) or "none"))
