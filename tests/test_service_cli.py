@@ -149,3 +149,11 @@ def test_sigterm_stops_the_daemon_with_inhibit_and_exit_0():
     assert any(r.get("event") == "signal" and r.get("signal") == "SIGTERM" for r in records)
     stopped = [r for r in records if r.get("event") == "stopped"]
     assert stopped and stopped[0]["final_command"] == "INHIBIT"
+
+
+def test_rt_priority_out_of_range_is_a_config_error_naming_the_flag():
+    from monitor.cli.run import request_realtime_priority
+    from monitor.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="--rt-priority"):
+        request_realtime_priority(150)

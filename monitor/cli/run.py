@@ -50,6 +50,10 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--demo", action="store_true",
                         help="run on a python-can virtual bus with the simulated car, whatever else is configured")
     parser.add_argument("--no-demo-car", action="store_true", help="in demo mode, do not start the simulated car")
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="run with real-time priority N (Linux SCHED_FIFO, 1-99; needs root or CAP_SYS_NICE, "
+                             "else a warning and normal priority); 0 (default): normal priority. On a loaded host "
+                             "this removes the preemption that otherwise dominates the cycle time p99")
     parser.set_defaults(func=run)
     return parser
 
@@ -59,6 +63,29 @@ def _log_level(name: str, verbose: int) -> int:
     if verbose:
         return logging.DEBUG
     return {"debug": logging.DEBUG, "info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}[name]
+
+
+def request_realtime_priority(priority: int) -> bool:
+    """Put this process's calling thread (and the threads and processes it
+    starts afterwards, which inherit it) under SCHED_FIFO at ``priority``.
+    Returns False, with a warning, where that is not allowed or not Linux."""
+    import os
+
+    from monitor.errors import ConfigError
+
+    lo, hi = (os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)) \
+        if hasattr(os, "SCHED_FIFO") else (1, 99)
+    if not lo <= priority <= hi:
+        raise ConfigError(f"--rt-priority: expected 0 (off) or {lo}..{hi}, got {priority}")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError) as exc:
+        log.warning("--rt-priority %d: real-time scheduling not available (%s); running at normal priority",
+                    priority, exc, extra={"fields": {"event": "rt_priority", "granted": False, "error": str(exc)}})
+        return False
+    log.info("running with real-time priority SCHED_FIFO %d", priority,
+             extra={"fields": {"event": "rt_priority", "granted": True, "priority": priority}})
+    return True
 
 
 def run(args: argparse.Namespace) -> int:
@@ -91,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
         settings = BusSettings("virtual", DEMO_CHANNEL, {}, "--demo", demo=True)
     else:
         settings = resolve_bus_settings(args.interface, args.channel, args.bitrate or None, cfg.bus)
+    if getattr(args, "rt_priority", 0):
+        request_realtime_priority(args.rt_priority)
     link = BusLink(settings, cfg.service.reconnect)
     period = cfg.bus.command_period_s
     daemon = Daemon(
