@@ -120,27 +120,47 @@ class Decision:
     """One cycle's output (module doc).
 
     ``values`` holds the record's values in the order of ``fields``
-    (:attr:`Pipeline.record_fields`); ``record``, the same as a dict, is
-    built on first access (most cycles of the daemon never read it)."""
+    (:attr:`Pipeline.record_fields`); ``record``, the same as a dict. Both
+    are built on first access from what the cycle captured (its snapshot,
+    its estimates and the monitor/decision values, copied in the cycle):
+    most cycles of the daemon never read them."""
 
-    __slots__ = ("time", "command", "state", "reason", "margin", "active_time_s", "values", "fields", "_record")
+    __slots__ = ("time", "command", "state", "reason", "margin", "active_time_s", "fields", "_values", "_lazy",
+                 "_record")
 
     def __init__(self, time: float, command: Command, state: State, reason: Reason, margin: float,
-                 active_time_s: float, record: dict | None = None, *, values=None, fields: tuple[str, ...] = ()):
+                 active_time_s: float, record: dict | None = None, *, values=None, fields: tuple[str, ...] = (),
+                 lazy=None):
         self.time = time  #: cycle time [s]
         self.command = command
         self.state = state
         self.reason = reason
         self.margin = margin  #: smallest gating margin [-], -1 when unknown, clamped to [-3, 3]
         self.active_time_s = active_time_s  #: time since ACTIVATE began [s], 0 when not ACTIVE
+        self._lazy = None
         if record is not None:
             self._record = record
             self.fields = tuple(record)
-            self.values = list(record.values())
+            self._values = list(record.values())
         else:
             self._record = None
             self.fields = fields
-            self.values = values if values is not None else []
+            if values is None and lazy is not None:
+                self._values = None
+                self._lazy = lazy  # (head function, snapshot, estimates, tail values)
+            else:
+                self._values = values if values is not None else []
+
+    @property
+    def values(self) -> list:
+        """The record's values in ``fields`` order."""
+        vals = self._values
+        if vals is None:
+            head, snap, e, tail = self._lazy
+            vals = head(snap, e)
+            vals += tail
+            self._values, self._lazy = vals, None
+        return vals
 
     @property
     def record(self) -> dict:
@@ -368,9 +388,8 @@ class Pipeline:
         )
         res = sm.step(c)
         margin = self._margin()
-        vals = self._record_head(snap, e)
         lk_cell = lk.cell
-        vals += (
+        tail = (  # copied now: the monitors change in the next cycle (snapshot and estimates do not)
             int(lk.stable), int(lk.in_table), lk.margin, str(lk_cell) if lk_cell is not None else "", lk.reason,
             T, bf, torque_source,
             rs.alpha_r_rad, rs.limit_rad, rs.peak_rad, rs.utilization_x, rs.margin, int(rs.tripped),
@@ -382,7 +401,7 @@ class Pipeline:
             res.reason._name_, margin, res.active_time_s, "",
         )
         return Decision(t, res.command, res.state, res.reason, margin, res.active_time_s,
-                        values=vals, fields=self.record_fields)
+                        fields=self.record_fields, lazy=(self._record_head, snap, e, tail))
 
     @staticmethod
     def _estimates_finite(e: Estimates) -> bool:
