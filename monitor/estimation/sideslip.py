@@ -165,8 +165,16 @@ class SideslipObserver:
         if fzf_n > 0.0 and fzr_n > 0.0:
             self.slip_front = self.front.slip_for_fx(fxf, fzf_n, mu_m, af, self.slip_front)
             self.slip_rear = self.rear.slip_for_fx(fxr, fzr_n, mu_m, ar, self.slip_rear)
-            h0 = self.model_ay(vy, vx, r, delta, fxf, fzf_n, fzr_n, mu_m)
-            g = (self.model_ay(vy + self.dv, vx, r, delta, fxf, fzf_n, fzr_n, mu_m) - h0) / self.dv
+            # model_ay at vy (slip angles af, ar above) and at vy + dv, inlined
+            ff, fr = self.front.forces, self.rear.forces
+            s_f, s_r, m, dv = self.slip_front, self.slip_rear, self.m, self.dv
+            cd, fx_sd = math.cos(delta), fxf * math.sin(delta)
+            h0 = (ff(s_f, af, fzf_n, mu_m)[1] * cd + fx_sd + fr(s_r, ar, fzr_n, mu_m)[1]) / m
+            vy1 = vy + dv
+            af1 = math.atan((vy1 + self.lf * r) / vx) - delta
+            ar1 = math.atan((vy1 - self.lr * r) / vx)
+            h1 = (ff(s_f, af1, fzf_n, mu_m)[1] * cd + fx_sd + fr(s_r, ar1, fzr_n, mu_m)[1]) / m
+            g = (h1 - h0) / dv
             w = self.linearity_weight(eta_front / max(1.0, 1.05 * eta_max), eta_rear / max(1.0, 1.05 * eta_max)) \
                 if eta_max == eta_max else self.min_weight
             self.weight, self.ay_model_mps2, self.ay_slope_1ps = w, h0, g
