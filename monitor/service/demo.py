@@ -120,9 +120,16 @@ def drive_programme(bus, stop, programme: tuple[DemoRun, ...], pause_s: float, s
     try:
         i = 0
         upcoming = builder.submit(build, 0)
+        encoder = None
         while not stop.is_set():
             run, car = upcoming.result()
             gc.freeze()
+            # the car's ECUs keep running between manoeuvres: their alive
+            # counters continue (a restart at 0 is an E2E sequence error, and
+            # the rejected frames a signal timeout, at every change of run)
+            if encoder is not None:
+                car.frames.encoder = encoder
+            encoder = car.frames.encoder
             upcoming = builder.submit(build, i + 1)
             bus.send_log(
                 logging.INFO,
