@@ -110,3 +110,19 @@ def test_candump_log_lines_round_trip():
     parsed = parse_candump_log(text)
     assert parsed[:3] == frames
     assert format_candump_line(frames[1]) == "(2.000001) vcan0 1ABCDE12#"
+
+
+def test_a_working_directory_under_a_guest_tmpfs_gets_its_own_share(tmp_path):
+    """A checkout under /tmp is hidden in the guest by its tmpfs on /tmp, so
+    the working directory is shared read-only and mounted at its own path."""
+    assert guest.hidden_by_guest_tmpfs(Path("/tmp/ci-clone"))
+    assert guest.hidden_by_guest_tmpfs(Path("/run/user/0/x"))
+    assert not guest.hidden_by_guest_tmpfs(Path("/work/main"))
+    assert not guest.hidden_by_guest_tmpfs(Path("/tmpfoo/x"))
+    work = Path("/tmp/ci-clone")
+    argv = guest.qemu_argv(_fake_image(tmp_path), tmp_path / "run", smp=2, memory_mb=1024, work=work)
+    shares = [argv[i + 1] for i, a in enumerate(argv) if a == "-virtfs"]
+    assert any(s.startswith(f"local,path={work},mount_tag=work,") and "readonly=on" in s for s in shares)
+    assert f"stabmon.work={work}" in argv[argv.index("-append") + 1]
+    plain = guest.qemu_argv(_fake_image(tmp_path), tmp_path / "run", smp=2, memory_mb=1024)
+    assert not any("mount_tag=work" in a for a in plain)

@@ -106,15 +106,36 @@ def state_dir() -> Path:
     return guest_image.cache_dir() / "guest-state"
 
 
-def qemu_argv(img: guest_image.GuestImage, run_dir: Path, smp: int, memory_mb: int, state: Path | None = None) -> list[str]:
-    """QEMU's command line: TCG only, no NIC, host root read-only, the writable run share
-    and (``state``) a writable share kept across boots, each mounted at its host path."""
-    for path in (run_dir, state):
+#: guest directories that are fresh tmpfs mounts, hiding what the host has there
+_GUEST_TMPFS = (Path("/tmp"), Path("/run"))
+
+
+def hidden_by_guest_tmpfs(path: Path) -> bool:
+    """True when ``path`` lies under a directory the guest mounts a tmpfs over
+    (a checkout under /tmp would otherwise be invisible in the guest)."""
+    path = Path(os.path.realpath(path))
+    return any(path == top or top in path.parents for top in _GUEST_TMPFS)
+
+
+def qemu_argv(
+    img: guest_image.GuestImage,
+    run_dir: Path,
+    smp: int,
+    memory_mb: int,
+    state: Path | None = None,
+    work: Path | None = None,
+) -> list[str]:
+    """QEMU's command line: TCG only, no NIC, host root read-only, the writable run share,
+    (``state``) a writable share kept across boots and (``work``) the working directory
+    read-only, each mounted at its host path."""
+    for path in (run_dir, state, work):
         if path is not None and (any(ch.isspace() for ch in str(path)) or "," in str(path)):
             raise GuestError(f"shared directory {path} must not contain spaces or commas")
     cmdline = f"console=ttyS0 panic=-1 quiet loglevel=4 mitigations=off stabmon.run={run_dir}"
     if state is not None:
         cmdline += f" stabmon.state={state}"
+    if work is not None:
+        cmdline += f" stabmon.work={work}"
     return [
         QEMU,
         "-accel", "tcg",
@@ -133,7 +154,10 @@ def qemu_argv(img: guest_image.GuestImage, run_dir: Path, smp: int, memory_mb: i
         "-append", cmdline,
         "-virtfs", "local,path=/,mount_tag=host,security_model=passthrough,multidevs=remap,readonly=on",
         "-virtfs", f"local,path={run_dir},mount_tag=results,security_model=none",
-    ] + (["-virtfs", f"local,path={state},mount_tag=state,security_model=none"] if state else [])  # fmt: skip
+    ] + (["-virtfs", f"local,path={state},mount_tag=state,security_model=none"] if state else []) + (
+        ["-virtfs", f"local,path={work},mount_tag=work,security_model=passthrough,multidevs=remap,readonly=on"]
+        if work else []
+    )  # fmt: skip
 
 
 def _read(path: Path) -> str:
@@ -182,8 +206,10 @@ def run_in_guest(
         command_env.setdefault("NUMBA_CACHE_DIR", str(state / "numba"))
         for name, text in (run_dir_files or {}).items():
             (run_dir / name).write_text(text)
-        (run_dir / "command.sh").write_text(_command_script(argv, Path(cwd or os.getcwd()), command_env))
-        args = qemu_argv(img, run_dir, smp, memory_mb, state)
+        workdir = Path(os.path.realpath(cwd or os.getcwd()))
+        (run_dir / "command.sh").write_text(_command_script(argv, workdir, command_env))
+        work = workdir if hidden_by_guest_tmpfs(workdir) else None
+        args = qemu_argv(img, run_dir, smp, memory_mb, state, work)
         started = time.monotonic()
         boot_s = None
         timed_out = False

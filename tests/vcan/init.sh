@@ -5,7 +5,8 @@
 # path it has on the host (and, if given, the writable share "state" kept
 # across boots at its host path), chroots, creates vcan0, runs RUN/command.sh,
 # writes RUN/output and RUN/exitcode and powers off. RUN and STATE come from
-# the kernel command line (stabmon.run=PATH stabmon.state=PATH). Progress goes
+# the kernel command line (stabmon.run=PATH stabmon.state=PATH); WORK
+# (stabmon.work=PATH), the working directory when a tmpfs here hides it. Progress goes
 # to the serial console.
 /bin/busybox mkdir -p /proc /sys /dev /bin
 /bin/busybox mount -t devtmpfs devtmpfs /dev
@@ -17,10 +18,12 @@ mount -t sysfs sysfs /sys
 
 RUN=
 STATE=
+WORK=
 for arg in $(cat /proc/cmdline); do
     case "$arg" in
         stabmon.run=*) RUN="${arg#stabmon.run=}" ;;
         stabmon.state=*) STATE="${arg#stabmon.state=}" ;;
+        stabmon.work=*) WORK="${arg#stabmon.work=}" ;;
     esac
 done
 
@@ -66,6 +69,12 @@ if [ -n "$STATE" ]; then
     mkdir -p "$NEWROOT$STATE" 2>/dev/null
     mount -t 9p -o trans=virtio,version=9p2000.L,msize=512000 state "$NEWROOT$STATE" \
         || fail "mount state share at $STATE"
+fi
+if [ -n "$WORK" ]; then
+    # the working directory lies under a tmpfs above (e.g. a checkout in /tmp)
+    mkdir -p "$NEWROOT$WORK" 2>/dev/null
+    mount -t 9p -o trans=virtio,version=9p2000.L,ro,msize=512000,cache=loose work "$NEWROOT$WORK" \
+        || fail "mount work share at $WORK"
 fi
 mkdir -p "$NEWROOT/tmp/home"
 stage mounts
