@@ -354,8 +354,10 @@ def main() -> int:
     results = [
         scenario("threads: recv, alone", cfg, mapping, frames, flood=0),
         scenario("threads: recv, flood", cfg, mapping, frames, flood=args.flood),
-        scenario("processes: recv, alone", cfg, mapping, frames, flood=0, processes=True),
-        scenario("processes: recv, flood", cfg, mapping, frames, flood=args.flood, processes=True),
+        # the daemon's process holds only the bridge threads then: the same
+        # 0.5 ms switch interval as `stabmon run` sets in demo mode
+        scenario("processes: recv, alone", cfg, mapping, frames, flood=0, processes=True, switch=0.0005),
+        scenario("processes: recv, flood", cfg, mapping, frames, flood=args.flood, processes=True, switch=0.0005),
     ]
     if args.notifier:
         results += [
