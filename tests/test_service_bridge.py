@@ -74,10 +74,15 @@ def test_participant_process_frames_and_logs_cross_both_ways(caplog):
     assert code == 0, "the participant should end on its stop event, not be terminated"
 
 
-def test_stopped_participant_closes_the_bridge():
+@pytest.mark.parametrize("method", ["fork", "spawn"])
+def test_stopped_participant_closes_the_bridge(method):
     channel = f"bridge-test-{uuid.uuid4().hex}"
-    part = ParticipantProcess(echo_participant, (0,), channel=channel, name="echo")
+    bus = can.Bus(interface="virtual", channel=channel)
+    part = ParticipantProcess(echo_participant, (3,), channel=channel, name="echo", start_method=method)
     part.start()
+    got = [bus.recv(30.0) for _ in range(3)]
+    bus.shutdown()
+    assert [m.arbitration_id for m in got if m is not None] == [0x10, 0x11, 0x12]
     part.stop()
     assert part.bridge.closed.wait(2.0)
     assert part.process.exitcode == 0

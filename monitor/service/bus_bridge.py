@@ -209,13 +209,19 @@ class BusBridge:
 
 
 class ParticipantProcess:
-    """Runs ``target(bus, stop_event, *args)`` in a spawned process with a
+    """Runs ``target(bus, stop_event, *args)`` in a process of its own with a
     :class:`PipeBus`, bridged onto the in-process bus ``channel`` of
-    interface ``interface`` (default python-can ``virtual``). ``target``
-    must be a module-level function (spawn pickles it by name)."""
+    interface ``interface`` (default python-can ``virtual``).
+
+    ``start_method``: "fork" where the OS has it (the child starts at once
+    with everything already imported; start it before other threads of this
+    process hold locks, e.g. before the daemon's loop), else "spawn" (the
+    child imports the package again: seconds on a loaded host); ``target``
+    must be a module-level function either way."""
 
     def __init__(self, target: Callable[..., Any], args: tuple = (), *, channel: str, interface: str = "virtual",
-                 forward_ids: Iterable[int] | None = None, name: str = "participant", logger: str = "stabmon.bridge"):
+                 forward_ids: Iterable[int] | None = None, name: str = "participant", logger: str = "stabmon.bridge",
+                 start_method: str | None = None):
         self.target = target
         self.logger = logger
         self.args = args
@@ -223,7 +229,9 @@ class ParticipantProcess:
         self.interface = interface
         self.forward_ids = forward_ids
         self.name = name
-        self._ctx = multiprocessing.get_context("spawn")
+        if start_method is None:
+            start_method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        self._ctx = multiprocessing.get_context(start_method)
         self.stop_event = self._ctx.Event()
         self.process: multiprocessing.process.BaseProcess | None = None
         self.bridge: BusBridge | None = None
