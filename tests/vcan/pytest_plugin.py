@@ -108,6 +108,8 @@ class GuestSession:
         argv += ["-v", "-rA", "--rootdir", str(self.rootdir), f"--timeout={GUEST_TEST_TIMEOUT_S}"]
         if self.inifile is not None:
             argv += ["-c", str(self.inifile)]
+        # the host already selected these node ids: no marker filter (addopts has one) in the guest
+        argv += ["-m", ""]
         argv += self.nodeids
         timeout = self.timeout_s
         try:
