@@ -185,10 +185,10 @@ def test_replayed_logs_abort_the_unstable_run_and_not_the_stable_one(tmp_path, m
         if case.stable:
             assert not aborts, (
                 f"ABORT in the stable run {case.log.name}: first after log time "
-                f"{_log_time_at(aborts[0][0], replayed, played[name])} s, reason {aborts[0][2]}"
+                f"{_log_time_at(aborts[0][0], replayed, played[name])} s, reason {aborts[0][2]}\n{daemon.summary()}"
             )
             continue
-        assert aborts, f"no ABORT while replaying the unstable run {case.log.name}"
+        assert aborts, f"no ABORT while replaying the unstable run {case.log.name}\n{daemon.summary()}"
         t_abort, _, reason = aborts[0]
         t_log = _log_time_at(t_abort, replayed, played[name])
         record_property("first_abort_log_t_s", t_log)
@@ -273,7 +273,7 @@ def test_closed_loop_simulator_against_daemon_over_vcan0(tmp_path, mdb, daemons,
     t_request = next((t for t, req, _ in requests if req == "REQUEST"), None)
     assert t_request is not None, "the simulator never requested an excitation"
     t_activate = next((c.t for c in commands if c.command == "ACTIVATE" and c.t >= t_request), None)
-    assert t_activate is not None, "the daemon never answered the request with ACTIVATE"
+    assert t_activate is not None, f"the daemon never answered the request with ACTIVATE\n{daemon.summary()}"
     applying = [t for t, _, act in requests if act == "APPLYING"]
     assert applying and applying[0] >= t_activate, "the simulator applied the excitation before ACTIVATE"
     # applied only while the monitor says ACTIVATE, plus the ramp-off after it stops saying so
@@ -348,8 +348,8 @@ def test_cangen_flood_while_daemon_runs(tmp_path, mdb, daemons, record_property)
     assert offered > 0
     assert quiet, "no command frames before the flood"
     # the command frame keeps coming every cycle: same rate as before the flood, within 10 %
-    assert len(during) / (t1 - t0) >= 0.9 * len(quiet) / quiet_s, "command frames thinned out under the flood"
-    assert len(during) / (t1 - t0) >= 0.5 / period, "fewer than half the cycles sent a command during the flood"
+    assert len(during) / (t1 - t0) >= 0.9 * len(quiet) / quiet_s, f"command frames thinned out under the flood\n{daemon.summary()}"
+    assert len(during) / (t1 - t0) >= 0.5 / period, f"fewer than half the cycles sent a command during the flood\n{daemon.summary()}"
     assert sum(rejected.values()) > 0, f"the daemon counted no rejected frame; health lines: {health[-2:]}"
     assert daemon.events("health"), "no health line"
 

@@ -210,6 +210,19 @@ class DaemonProcess(Process):
                 out.append(record)
         return out
 
+    def summary(self, changes: int = 25) -> str:
+        """Compact account for failure messages: state changes, warnings/errors, the last health line."""
+        lines = []
+        for r in self.events():
+            if r.get("event") == "state_change" or r.get("level") in ("warning", "error"):
+                lines.append(f"  {r.get('ts', 0):.3f} {r.get('level')}: {r.get('msg')}")
+        health = self.events("health")
+        if len(lines) > changes:
+            lines = lines[: changes // 2] + [f"  ... {len(lines) - changes} more ..."] + lines[-changes // 2 :]
+        if health:
+            lines.append(f"  last health: {health[-1].get('msg')}")
+        return "daemon log:\n" + "\n".join(lines)
+
     def rejected_total(self) -> dict[str, int]:
         """Rejected frames by reason, summed over every health line."""
         total: dict[str, int] = {}
@@ -217,6 +230,10 @@ class DaemonProcess(Process):
             for reason, count in (record.get("rejected") or {}).items():
                 total[reason] = total.get(reason, 0) + int(count)
         return total
+
+
+def _account(proc: Process) -> str:
+    return proc.summary() if isinstance(proc, DaemonProcess) else proc.text()[-4000:]
 
 
 def wait_for(predicate, timeout_s: float, what: str, alive: Process | None = None, poll_s: float = 0.25):
@@ -227,9 +244,9 @@ def wait_for(predicate, timeout_s: float, what: str, alive: Process | None = Non
         if value:
             return value
         if alive is not None and not alive.running():
-            raise AssertionError(f"{what}: {alive.argv[2:4]} exited with {alive.proc.returncode}:\n{alive.text()[-4000:]}")
+            raise AssertionError(f"{what}: {alive.argv[2:4]} exited with {alive.proc.returncode}:\n{_account(alive)}")
         time.sleep(poll_s)
-    tail = f"; its output so far:\n{alive.text()[-4000:]}" if alive is not None else ""
+    tail = f"; {alive.argv[2:4]} so far:\n{_account(alive)}" if alive is not None else ""
     raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}{tail}")
 
 
