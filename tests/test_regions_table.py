@@ -158,3 +158,98 @@ def test_params_hash_uses_tir_content_not_path(tmp_path):
     assert "tir_file_front" not in model_params_document(v, d, TireConfig(tir_file_front="a.tir"), tmp_path)["tires"]
     with pytest.raises(ConfigError, match="tir_file_rear"):
         model_params_hash(v, d, TireConfig(tir_file_rear="missing.tir"), base_dir=tmp_path)
+
+
+# --- format version 2: the stored node distance fields -----------------------
+
+
+def _rewrite(p, entries, version):
+    """Write ``entries`` back with a content hash valid for ``version``."""
+    from monitor.regions import table as tmod
+
+    entries["format_version"] = np.array(version, np.int64)
+    entries["content_sha256"] = np.array(tmod._content_hash(entries, str(entries["format"][()]), version, str(entries["meta_json"][()])))
+    np.savez_compressed(p, **entries)
+
+
+def _entries(p):
+    with np.load(p) as z:
+        return {k: z[k] for k in z.files}
+
+
+def test_node_distances_are_stored_and_equal_the_computed_ones(tmp_path):
+    from monitor.regions.region import node_signed_distance_fixed
+
+    t = small_table()
+    p = tmp_path / "t.npz"
+    save_table(t, p)
+    assert "node_distance" in _entries(p)
+    u = load_table(p)
+    assert u.node_distance is not None and u.node_distance.dtype == np.int16
+    np.testing.assert_array_equal(u.node_distance, node_signed_distance_fixed(t.masks, t.grid))
+    assert ((u.node_distance >= 0) == u.masks).all()
+
+
+def test_version_1_file_is_read_and_its_distances_computed(tmp_path, caplog):
+    from monitor.cli.build_table import upgrade
+
+    t = small_table()
+    p = tmp_path / "v1.npz"
+    save_table(t, p)
+    stored = load_table(p).node_distance
+    entries = _entries(p)
+    del entries["node_distance"]
+    _rewrite(p, entries, 1)
+    with caplog.at_level(logging.INFO, logger="monitor.regions.table"):
+        u = load_table(p)
+    assert u.node_distance is None and "format version 1" in caplog.text
+    np.testing.assert_array_equal(u.node_distance_fixed(), stored)
+    out = tmp_path / "v2.npz"
+    assert upgrade(p, out) == 0
+    assert int(_entries(out)["format_version"]) == 2
+    np.testing.assert_array_equal(load_table(out).node_distance, stored)
+
+
+def test_version_2_without_node_distances_is_refused(tmp_path):
+    p = tmp_path / "t.npz"
+    save_table(small_table(), p)
+    entries = _entries(p)
+    del entries["node_distance"]
+    np.savez_compressed(p, **entries)
+    with pytest.raises(TableError, match="missing node_distance"):
+        load_table(p)
+
+
+def test_node_distances_that_contradict_the_regions_are_refused(tmp_path):
+    """A distance field whose sign disagrees with a region (even with a
+    recomputed content hash) would give the monitor a wrong margin: refused."""
+    p = tmp_path / "t.npz"
+    save_table(small_table(), p)
+    entries = _entries(p)
+    sd = entries["node_distance"].copy()
+    inside = np.argwhere(sd >= 0)[0]
+    sd[tuple(inside)] = -1
+    entries["node_distance"] = sd
+    _rewrite(p, entries, 2)
+    with pytest.raises(TableError, match="disagree with the regions"):
+        load_table(p)
+
+
+def test_tampered_node_distance_is_detected_by_the_hash(tmp_path):
+    p = tmp_path / "t.npz"
+    save_table(small_table(), p)
+    entries = _entries(p)
+    sd = entries["node_distance"].copy()
+    sd[sd > 0] += 1  # same signs, larger margins
+    entries["node_distance"] = sd
+    np.savez_compressed(p, **entries)
+    with pytest.raises(TableError, match="content hash"):
+        load_table(p)
+
+
+def test_unknown_format_version_is_refused(tmp_path):
+    p = tmp_path / "t.npz"
+    save_table(small_table(), p)
+    _rewrite(p, _entries(p), 3)
+    with pytest.raises(TableError, match="format version 3"):
+        load_table(p)

@@ -30,7 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "  stabmon build-table                                  # default grid, all cores\n"
             "  stabmon build-table --grid small.yaml --out small.npz --workers 2\n"
             "  stabmon build-table --resume                         # continue an interrupted build\n"
-            "  stabmon build-table --scheduler tcp://10.0.0.5:8786  # work units on a Dask cluster"
+            "  stabmon build-table --scheduler tcp://10.0.0.5:8786  # work units on a Dask cluster\n"
+            "  stabmon build-table --upgrade old.npz                # rewrite an older table file in the current format"
         ),
     )
     parser.add_argument("--config", metavar="FILE", help="stabmon config with the vehicle, tires and table sections (default config/default.yaml)")
@@ -41,6 +42,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--resume", action="store_true", help="continue from the partial-results file of an interrupted build of the same table")
     parser.add_argument("--partial", metavar="FILE", help="partial-results file (default: OUT + .partial.jsonl)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    parser.add_argument("--upgrade", metavar="FILE", help="build nothing: read the table FILE (any readable format version) and write it in the current format to --out (default: FILE itself)")
     parser.set_defaults(func=run)
     return parser
 
@@ -62,8 +64,23 @@ def _load_grid(path: str):
     return build(RegionGrid, data, file=path, path="grid")
 
 
+def upgrade(src: Path, out: Path) -> int:
+    """Rewrite a readable table file in the current format (version 2 stores
+    the node distance fields the lookup would otherwise compute at start)."""
+    from monitor.regions.table import FORMAT_VERSION, load_table, save_table
+
+    table = load_table(src)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_table(table, out)
+    print(f"wrote {out} ({os.path.getsize(out) / 1e6:.2f} MB): table of {src} in format version {FORMAT_VERSION}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     import dataclasses
+
+    if args.upgrade:
+        return upgrade(Path(args.upgrade), Path(args.out or args.upgrade))
 
     from monitor.config.loader import default_config_path, load_config
     from monitor.regions.builder import BuildContext, build_table

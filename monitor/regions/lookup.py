@@ -6,8 +6,8 @@ region used is the intersection of the stored regions at all 2^k bounding
 grid points, which is conservative without assuming that the region changes
 monotonically between grid values. Membership and margin of (beta, r) follow
 :mod:`monitor.regions.region` (all nodes of the state cell in every corner
-region). The node distances of every stored region are precomputed when the
-lookup is built, so one query is a handful of bisections and one min over at
+region). The node distances of every stored region are stored in the table
+file (or computed when the lookup is built, for a version 1 table), so one query is a handful of bisections and one min over at
 most 2^5 * 4 stored int16 values (a few microseconds).
 
 Negative steering uses the point-reflection symmetry: the region for
@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from monitor.regions.region import FAR_OUTSIDE, SD_SCALE, Region, node_signed_distance_fixed
+from monitor.regions.region import FAR_OUTSIDE, SD_SCALE, Region
 from monitor.regions.table import INPUT_AXES, STATUS_NO_STABLE_EQUILIBRIUM, RegionTable
 
 #: reasons reported by :meth:`RegionLookup.query`
@@ -123,7 +123,7 @@ class RegionLookup:
         self.table = table
         self.grid = table.grid
         self._axes = [table.axes[n].tolist() for n in INPUT_AXES]
-        self._node_distance = node_signed_distance_fixed(table.masks, table.grid)
+        self._node_distance = table.node_distance_fixed()
         self._empty = table.status == STATUS_NO_STABLE_EQUILIBRIUM
         beta = table.grid.beta_rad
         r = table.grid.r_radps

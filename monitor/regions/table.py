@@ -11,6 +11,13 @@ One ``.npz`` file (numpy zip, no pickled objects) holding
 * per condition: a status code (:data:`STATUS_SIMULATED`,
   :data:`STATUS_NO_STABLE_EQUILIBRIUM`), the stable equilibrium (beta_eq [rad],
   r_eq [rad/s], NaN where none) and the number of trajectories simulated;
+* ``node_distance`` (format version 2): every region's signed node distance
+  field as the run-time lookup uses it (int16 fixed point,
+  :func:`monitor.regions.region.node_signed_distance_fixed`), computed once
+  when the table is written so that a daemon does not spend seconds (minutes
+  on an emulated CPU) recomputing it at every start; checked on load against
+  the regions (inside nodes >= 0, outside nodes < 0). Version 1 files, without
+  it, are still read: the lookup then computes the field itself;
 * ``meta_json``: the vehicle/driveline/tire parameters the table was built
   from and their SHA-256 (:func:`monitor.regions.params.model_params_hash`),
   the grid, classification and builder settings, the builder version;
@@ -39,7 +46,9 @@ from monitor.regions.region import Region, StateGrid
 log = logging.getLogger(__name__)
 
 FORMAT_NAME = "stabmon-region-table"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: versions load_table reads (1: without the stored node distances)
+READABLE_VERSIONS = (1, 2)
 
 #: table axis order (names of the SI input axes)
 INPUT_AXES = ("mu", "vx_mps", "steer_wheel_rad", "torque_nm", "bias_front")
@@ -60,14 +69,20 @@ _ARRAY_KEYS = (
     "equilibrium",
     "n_simulated",
 )
-_KEYS = (*_ARRAY_KEYS, "format", "format_version", "meta_json", "content_sha256")
+#: array entries by format version (the content hash covers exactly these)
+_ARRAY_KEYS_BY_VERSION = {1: _ARRAY_KEYS, 2: (*_ARRAY_KEYS, "node_distance")}
+_HEADER_KEYS = ("format", "format_version", "meta_json", "content_sha256")
+_KEYS = (*_ARRAY_KEYS, *_HEADER_KEYS)
 
 
 @dataclass(frozen=True, eq=False)
 class RegionTable:
     """Regions over the input grid (module docstring). ``masks`` has shape
     (*input_shape, n_beta, n_r); ``status``, ``n_simulated`` the input shape;
-    ``equilibrium`` (*input_shape, 2)."""
+    ``equilibrium`` (*input_shape, 2). ``node_distance``: the regions'
+    int16 node distance fields (same shape as ``masks``), None until
+    :meth:`node_distance_fixed` computes them (tables read from version 1
+    files, tables made in memory)."""
 
     axes: dict[str, np.ndarray]
     grid: StateGrid
@@ -79,6 +94,18 @@ class RegionTable:
     params_hash: str
     settings: dict
     builder_version: str
+    node_distance: np.ndarray | None = None
+
+    def node_distance_fixed(self) -> np.ndarray:
+        """The regions' node distance fields, int16 fixed point
+        (:func:`~monitor.regions.region.node_signed_distance_fixed`, in units of
+        1/SD_SCALE of the normalized state grid), computed on first use when
+        the table does not hold them."""
+        if self.node_distance is None:
+            from monitor.regions.region import node_signed_distance_fixed
+
+            object.__setattr__(self, "node_distance", node_signed_distance_fixed(self.masks, self.grid))
+        return self.node_distance
 
     @property
     def input_shape(self) -> tuple[int, ...]:
@@ -112,6 +139,15 @@ class RegionTable:
         empty_status = self.status == STATUS_NO_STABLE_EQUILIBRIUM
         if self.masks[empty_status].any():
             raise TableError(f"{source}: a condition without stable equilibrium has a non-empty region")
+        if self.node_distance is not None:
+            sd = self.node_distance
+            if sd.shape != self.masks.shape or sd.dtype != np.int16:
+                raise TableError(
+                    f"{source}: node distances have shape {sd.shape} and type {sd.dtype}, "
+                    f"expected {self.masks.shape} int16"
+                )
+            if not np.array_equal(sd >= 0, self.masks):
+                raise TableError(f"{source}: node distances disagree with the regions (sign differs from membership)")
 
 
 def _canonical_json(obj) -> str:
@@ -121,7 +157,7 @@ def _canonical_json(obj) -> str:
 def _content_hash(arrays: dict[str, np.ndarray], fmt: str, fmt_version: int, meta_json: str) -> str:
     h = hashlib.sha256()
     h.update(f"{fmt}\0{fmt_version}\0".encode())
-    for key in _ARRAY_KEYS:
+    for key in _ARRAY_KEYS_BY_VERSION.get(fmt_version, _ARRAY_KEYS):
         a = np.ascontiguousarray(arrays[key])
         h.update(f"{key}\0{a.dtype.str}\0{a.shape}\0".encode())
         h.update(a.tobytes())
@@ -132,6 +168,7 @@ def _content_hash(arrays: dict[str, np.ndarray], fmt: str, fmt_version: int, met
 def save_table(table: RegionTable, path: str | os.PathLike) -> None:
     """Write the table (compressed npz, written to a temporary file first and
     renamed, so an interrupted save never leaves a half file under ``path``)."""
+    table.node_distance_fixed()
     table.validate(str(path))
     arrays: dict[str, np.ndarray] = {f"axis_{n}": np.asarray(table.axes[n], np.float64) for n in INPUT_AXES}
     arrays["state_beta_rad"] = table.grid.beta_rad.astype(np.float64)
@@ -141,6 +178,7 @@ def save_table(table: RegionTable, path: str | os.PathLike) -> None:
     arrays["status"] = table.status.astype(np.int8)
     arrays["equilibrium"] = table.equilibrium.astype(np.float64)
     arrays["n_simulated"] = table.n_simulated.astype(np.int32)
+    arrays["node_distance"] = table.node_distance_fixed()
     meta = {
         "params": table.params,
         "params_hash": table.params_hash,
@@ -184,6 +222,8 @@ def load_table(
             if missing:
                 raise TableError(f"{src}: not a complete region table (missing {', '.join(missing)})")
             raw = {k: z[k] for k in _KEYS}
+            if "node_distance" in z.files:
+                raw["node_distance"] = z["node_distance"]
     except TableError:
         raise
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, zipfile.LargeZipFile) as exc:
@@ -200,8 +240,13 @@ def load_table(
         raise TableError(f"{src}: malformed header entries ({exc})") from None
     if fmt != FORMAT_NAME:
         raise TableError(f"{src}: format is {fmt!r}, expected {FORMAT_NAME!r}")
-    if fmt_version != FORMAT_VERSION:
-        raise TableError(f"{src}: format version {fmt_version}, this stabmon reads version {FORMAT_VERSION}; rebuild the table")
+    if fmt_version not in READABLE_VERSIONS:
+        raise TableError(
+            f"{src}: format version {fmt_version}, this stabmon reads versions "
+            f"{', '.join(map(str, READABLE_VERSIONS))}; rebuild the table"
+        )
+    if fmt_version >= 2 and "node_distance" not in raw:
+        raise TableError(f"{src}: not a complete region table (missing node_distance)")
     if _content_hash(raw, fmt, fmt_version, meta_json) != digest:
         raise TableError(f"{src}: content hash mismatch: the file is corrupted or was modified after it was built")
     try:
@@ -249,6 +294,10 @@ def load_table(
         params_hash=params_hash,
         settings=settings,
         builder_version=builder_version,
+        node_distance=np.asarray(raw["node_distance"]) if fmt_version >= 2 else None,
     )
     table.validate(src)
+    if fmt_version < FORMAT_VERSION:
+        log.info("%s: format version %d table; its node distances are computed at load "
+                 "(`stabmon build-table --upgrade FILE` stores them)", src, fmt_version)
     return table
