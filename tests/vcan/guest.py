@@ -31,8 +31,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from tests.vcan import image as guest_image
+from tests.vcan import warm
 
 QEMU = "qemu-system-x86_64"
+#: the emulated CPU model (``-cpu``); $STABMON_VCAN_CPU overrides it
+DEFAULT_CPU = "max"
+CPU_ENV = "STABMON_VCAN_CPU"
 #: environment variable set inside the guest (tests run directly there)
 GUEST_ENV = "STABMON_VCAN_GUEST"
 #: host variables handed to the guest command as they are
@@ -102,7 +106,8 @@ def guest_environment(extra: Mapping[str, str] | None = None) -> dict[str, str]:
 
 
 def state_dir() -> Path:
-    """Writable directory kept across boots (the guest's numba cache: its CPU differs from the host's)."""
+    """Writable directory kept across boots: the guest's numba cache (``numba/``, compiled for
+    the generic CPU; :mod:`tests.vcan.warm` fills it on the host)."""
     return guest_image.cache_dir() / "guest-state"
 
 
@@ -124,6 +129,7 @@ def qemu_argv(
     memory_mb: int,
     state: Path | None = None,
     work: Path | None = None,
+    cpu: str = "max",
 ) -> list[str]:
     """QEMU's command line: TCG only, no NIC, host root read-only, the writable run share,
     (``state``) a writable share kept across boots and (``work``) the working directory
@@ -140,7 +146,7 @@ def qemu_argv(
         QEMU,
         "-accel", "tcg",
         "-machine", "pc",
-        "-cpu", "max",
+        "-cpu", cpu,
         "-smp", str(smp),
         "-m", str(memory_mb),
         "-nodefaults",
@@ -179,6 +185,7 @@ def run_in_guest(
     on_output: Callable[[str], None] | None = None,
     run_dir_files: Mapping[str, str] | None = None,
     img: guest_image.GuestImage | None = None,
+    cpu: str | None = None,
 ) -> GuestResult:
     """Boot a guest, run ``argv`` in ``cwd`` (default: the current directory) and power off.
 
@@ -203,13 +210,14 @@ def run_in_guest(
         (state / "numba").mkdir(parents=True, exist_ok=True)
         command_env = guest_environment(env)
         command_env["STABMON_VCAN_RUN"] = str(run_dir)
-        command_env.setdefault("NUMBA_CACHE_DIR", str(state / "numba"))
+        for key, value in warm.numba_env(state / "numba").items():
+            command_env.setdefault(key, value)
         for name, text in (run_dir_files or {}).items():
             (run_dir / name).write_text(text)
         workdir = Path(os.path.realpath(cwd or os.getcwd()))
         (run_dir / "command.sh").write_text(_command_script(argv, workdir, command_env))
         work = workdir if hidden_by_guest_tmpfs(workdir) else None
-        args = qemu_argv(img, run_dir, smp, memory_mb, state, work)
+        args = qemu_argv(img, run_dir, smp, memory_mb, state, work, cpu or os.environ.get(CPU_ENV) or DEFAULT_CPU)
         started = time.monotonic()
         boot_s = None
         timed_out = False
@@ -274,6 +282,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--timeout", type=float, default=600.0, help="seconds for the whole boot (default 600)")
     run.add_argument("--smp", type=int, default=2, help="guest CPUs (default 2)")
     run.add_argument("--memory", type=int, default=2048, help="guest memory, MiB (default 2048)")
+    run.add_argument("--cpu", help=f"QEMU CPU model (default ${CPU_ENV} or {DEFAULT_CPU})")
     run.add_argument("--keep", action="store_true", help="keep the run directory and print its path")
     run.add_argument("--console", action="store_true", help="print the guest's serial console after the run")
     run.add_argument("command", nargs=argparse.REMAINDER, help="-- CMD [ARG...]")
@@ -293,6 +302,7 @@ def main(argv: list[str] | None = None) -> int:
             smp=args.smp,
             memory_mb=args.memory,
             keep=args.keep,
+            cpu=args.cpu,
             on_output=lambda text: (sys.stdout.write(text), sys.stdout.flush()),
         )
     except (guest_image.ImageError, GuestError) as exc:

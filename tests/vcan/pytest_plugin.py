@@ -29,7 +29,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.vcan import environment, guest
+from tests.vcan import environment, guest, warm
 
 REPORT_ENV = "STABMON_VCAN_REPORT"
 #: pytest-timeout per test inside the guest, s
@@ -95,6 +95,7 @@ class GuestSession:
     error: str | None = None
     timeout_s: float = 0.0
     on_output: object = None
+    warm_up: warm.WarmResult | None = None
 
     def __post_init__(self) -> None:
         self.timeout_s = float(
@@ -112,6 +113,8 @@ class GuestSession:
         argv += ["-m", ""]
         argv += self.nodeids
         timeout = self.timeout_s
+        # compile on the host what the guest would compile ~100x slower under emulation
+        self.warm_up = warm.warm_cache(guest.state_dir() / "numba")
         try:
             report_name = "pytest-report.jsonl"
             result = guest.run_in_guest(
@@ -249,6 +252,10 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
         tr.write_line(f"one guest boot for {len(session.nodeids)} tests: boot (QEMU start to vcan0 up) {boot}, "
                       f"whole run {res.wall_s:.1f} s, guest pytest exit code {res.returncode}")
         tr.write_line(f"guest uptime at /init stages, s: {stages}")
+    if session.warm_up is not None:
+        w = session.warm_up
+        tr.write_line(f"host numba warm-up for the guest: {w.seconds:.1f} s, cache files {w.files_before} -> {w.files_after}"
+                      + ("" if w.ok else f"; a warm-up command failed:\n{w.output}"))
     for nodeid in session.nodeids:
         record = session.records.get(nodeid)
         if record is None:
