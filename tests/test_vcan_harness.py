@@ -126,3 +126,56 @@ def test_a_working_directory_under_a_guest_tmpfs_gets_its_own_share(tmp_path):
     assert f"stabmon.work={work}" in argv[argv.index("-append") + 1]
     plain = guest.qemu_argv(_fake_image(tmp_path), tmp_path / "run", smp=2, memory_mb=1024)
     assert not any("mount_tag=work" in a for a in plain)
+
+
+def _result(**kw) -> guest.GuestResult:
+    base = dict(returncode=None, output="", console="", boot_s=None, wall_s=1.0, timed_out=False, guest_error="qemu exited with -11")
+    base.update(kw)
+    return guest.GuestResult(**base)
+
+
+def test_a_qemu_crash_during_boot_is_booted_again(monkeypatch):
+    results = [_result(), _result(returncode=0, boot_s=8.0, guest_error=None)]
+    calls = []
+    monkeypatch.setattr(guest, "run_once", lambda argv, **kw: calls.append(argv) or results[len(calls) - 1])
+    res = guest.run_in_guest(["true"])
+    assert res.ok and res.boot_attempts == 2 and len(calls) == 2
+
+
+def test_a_failing_command_or_a_timeout_is_not_run_again(monkeypatch):
+    for outcome in (_result(returncode=1, boot_s=8.0, guest_error=None), _result(boot_s=8.0, timed_out=True)):
+        calls = []
+        monkeypatch.setattr(guest, "run_once", lambda argv, **kw: calls.append(argv) or outcome)
+        res = guest.run_in_guest(["false"])
+        assert len(calls) == 1 and res.boot_attempts == 1 and not res.ok
+
+
+def test_crashing_boots_give_up_after_the_allowed_attempts(monkeypatch):
+    calls = []
+    monkeypatch.setattr(guest, "run_once", lambda argv, **kw: calls.append(argv) or _result())
+    res = guest.run_in_guest(["true"], boot_attempts=3)
+    assert len(calls) == 3 and res.returncode is None and res.guest_error
+
+
+def test_guest_and_warm_up_compile_numba_for_the_same_portable_cpu(tmp_path):
+    from tests.vcan import warm
+
+    import os
+    import subprocess
+    import sys
+
+    env = warm.numba_env(tmp_path)
+    assert env["NUMBA_CACHE_DIR"] == str(tmp_path)
+    assert warm.WARM_LOG.is_file(), "the warm-up replays a log of replay/"
+    # numba keys its cache on (triple, CPU name, CPU features): with these settings
+    # the key names no feature of the machine, so host and emulated guest share it
+    probe = "from numba.core.registry import cpu_target as t; print(repr(t.target_context.codegen().magic_tuple()))"
+    out = subprocess.run([sys.executable, "-c", probe], env={**os.environ, **env}, capture_output=True, text=True, check=True)
+    triple, cpu_name, features = eval(out.stdout)
+    assert cpu_name == "generic" and features == "", out.stdout
+
+
+def test_qemu_cpu_model_is_selectable(tmp_path):
+    argv = guest.qemu_argv(_fake_image(tmp_path), tmp_path / "run", smp=2, memory_mb=1024, cpu="Westmere")
+    assert argv[argv.index("-cpu") + 1] == "Westmere"
+    assert guest.qemu_argv(_fake_image(tmp_path), tmp_path / "run", smp=2, memory_mb=1024)[argv.index("-cpu") + 1] == "max"

@@ -19,6 +19,7 @@ Command line (from the repository root)::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import shlex
 import shutil
@@ -60,6 +61,7 @@ class GuestResult:
     guest_error: str | None  #: /init's message when it failed before the command
     stage_times: dict[str, float] = field(default_factory=dict)  #: guest uptime at each /init stage, s
     run_dir: Path | None = None  #: kept run directory (``keep=True``), else None
+    boot_attempts: int = 1  #: boots it took (a QEMU that crashed during boot is retried)
 
     @property
     def ok(self) -> bool:
@@ -173,7 +175,23 @@ def _read(path: Path) -> str:
         return ""
 
 
-def run_in_guest(
+def run_in_guest(argv: Sequence[str], *, boot_attempts: int = 2, **kwargs) -> GuestResult:
+    """Boot a guest, run ``argv`` in it and power off (:func:`run_once`'s arguments).
+
+    A guest whose QEMU died before vcan0 was up (QEMU 7.2's TCG was seen to
+    crash with SIGSEGV during boot, about once in ten boots here) is booted
+    again, up to ``boot_attempts`` boots in all; the command has not run then.
+    The result's ``boot_attempts`` says how many boots it took."""
+    for attempt in range(1, boot_attempts + 1):
+        result = run_once(argv, **kwargs)
+        crashed_in_boot = result.boot_s is None and result.returncode is None and not result.timed_out
+        if not crashed_in_boot or attempt == boot_attempts:
+            return dataclasses.replace(result, boot_attempts=attempt)
+        print(f"vcan guest: QEMU failed before vcan0 was up ({result.guest_error}); booting again", file=sys.stderr)
+    raise AssertionError("unreachable")
+
+
+def run_once(
     argv: Sequence[str],
     *,
     cwd: str | Path | None = None,

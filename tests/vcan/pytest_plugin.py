@@ -250,7 +250,8 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
         boot = f"{res.boot_s:.1f} s" if res.boot_s is not None else "not reached"
         stages = ", ".join(f"{k} {v:.2f}" for k, v in res.stage_times.items())
         tr.write_line(f"one guest boot for {len(session.nodeids)} tests: boot (QEMU start to vcan0 up) {boot}, "
-                      f"whole run {res.wall_s:.1f} s, guest pytest exit code {res.returncode}")
+                      f"whole run {res.wall_s:.1f} s, guest pytest exit code {res.returncode}"
+                      + (f" ({res.boot_attempts} boots: QEMU failed during boot)" if res.boot_attempts > 1 else ""))
         tr.write_line(f"guest uptime at /init stages, s: {stages}")
     if session.warm_up is not None:
         w = session.warm_up
