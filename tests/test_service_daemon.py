@@ -122,8 +122,8 @@ def test_bus_outage_backs_off_feeds_stale_and_recovers(make_core, car_frames, cm
     seen = []
     orig = core.cycle
 
-    def spy(t, inputs_down=False):
-        out = orig(t, inputs_down)
+    def spy(t, inputs_down=False, **kw):
+        out = orig(t, inputs_down, **kw)
         seen.append((t, inputs_down, out.snapshot["yaw_rate"].status.value))
         return out
 

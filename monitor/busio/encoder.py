@@ -11,6 +11,7 @@ Profile 1 CRC. The simulator uses it for the car's input frames, the daemon
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any, Mapping
 
 import can
@@ -18,7 +19,7 @@ from cantools.database.can import Database, Message
 
 from monitor.busio.bitcodec import FieldLayout
 from monitor.busio.config import SupervisionDefaults
-from monitor.busio.crc import e2e_p01_crc
+from monitor.busio.crc import CRC8_TABLE, e2e_p01_crc, e2e_p01_start
 from monitor.busio.database import CanDatabase
 from monitor.busio.mapping import ProtectionSpec, ResolvedMapping, protection_for, resolve_mapping
 from monitor.errors import DatabaseError
@@ -30,14 +31,52 @@ __all__ = ["FrameEncoder"]
 
 
 class _Entry:
-    __slots__ = ("message", "protection", "counter", "defaults", "next_counter")
+    __slots__ = ("message", "protection", "counter", "defaults", "next_counter", "names", "plan", "length",
+                 "frame_id", "extended", "crc_start", "crc_byte", "mixed")
 
-    def __init__(self, message: Message, protection: ProtectionSpec):
+    def __init__(self, message: Message, protection: ProtectionSpec, frame_id: int | None = None):
         self.message = message
         self.protection = protection
         self.counter = FieldLayout.from_signal(protection.counter, message.length) if protection.counter is not None else None
         self.defaults = {s.name: _default_value(s) for s in message.signals}
+        self.names = frozenset(self.defaults)
         self.next_counter = 0
+        self.length = message.length
+        self.frame_id = message.frame_id if frame_id is None else frame_id
+        self.extended = bool(message.is_extended_frame)
+        if protection.crc_byte is not None and protection.data_id is not None:
+            self.crc_start = e2e_p01_start(protection.data_id)
+            self.crc_byte = protection.crc_byte
+        else:
+            self.crc_start = None
+            self.crc_byte = None
+        self.plan = _fast_plan(message)
+        self.mixed = self.plan is not None and any(f[2] for f in self.plan)
+
+
+def _fast_plan(message: Message) -> tuple | None:
+    """Per signal (name, conversion, big_endian, shift, mask, lo, hi, raw_lo,
+    raw_hi, default) for packing without cantools; None where cantools must
+    encode (multiplexed messages, IEEE float signals)."""
+    if message.is_multiplexed():
+        return None
+    plan = []
+    for sig in message.signals:
+        if getattr(sig.conversion, "is_float", False):
+            return None
+        try:
+            lay = FieldLayout.from_signal(sig, message.length)
+        except ValueError:
+            return None
+        lo = sig.minimum - abs(sig.conversion.scale) * 1e-6 if sig.minimum is not None else -math.inf
+        hi = sig.maximum + abs(sig.conversion.scale) * 1e-6 if sig.maximum is not None else math.inf
+        if sig.is_signed:
+            raw_lo, raw_hi = -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
+        else:
+            raw_lo, raw_hi = 0, (1 << sig.length) - 1
+        plan.append((sig.name, sig.conversion.numeric_scaled_to_raw, lay.big_endian, lay.shift, lay.mask, lo, hi,
+                     raw_lo, raw_hi, _default_value(sig)))
+    return tuple(plan)
 
 
 def _default_value(signal) -> float:
@@ -81,7 +120,7 @@ class FrameEncoder:
             if prot is None:
                 problems: list = []
                 prot = protection_for(message, None, SupervisionDefaults(), name, problems)
-            entry = _Entry(message, prot)
+            entry = _Entry(message, prot, self._frame_ids.get(name))
             self._entries[name] = entry
         return entry
 
@@ -98,7 +137,14 @@ class FrameEncoder:
         advances by one per call); ``strict=False`` lets values outside the
         database range through (saturated to the field); ``corrupt_crc`` writes
         a wrong CRC (fault injection)."""
-        entry = self._entry(name)
+        entry = self._entries.get(name)
+        if entry is None:
+            entry = self._entry(name)
+        if entry.plan is not None and strict:
+            data = self._pack(entry, values, counter, corrupt_crc)
+            if data is not None:
+                return can.Message(arbitration_id=entry.frame_id, is_extended_id=entry.extended, data=data,
+                                   dlc=entry.length, timestamp=timestamp)
         message = entry.message
         prot = entry.protection
         full = dict(entry.defaults)
@@ -126,6 +172,51 @@ class FrameEncoder:
             data[prot.crc_byte] = crc ^ 0xFF if corrupt_crc else crc
         return can.Message(arbitration_id=self._frame_ids.get(name, message.frame_id), is_extended_id=bool(message.is_extended_frame),
                            data=bytes(data), dlc=n, timestamp=timestamp)
+
+    @staticmethod
+    def _pack(entry: _Entry, values: Mapping[str, Any] | None, counter: int | None, corrupt_crc: bool) -> bytes | None:
+        """The payload by shift and mask, bit-identical to cantools' strict
+        encoding followed by counter and CRC (the tests compare them); None
+        when a value needs cantools (a choice name, a value outside its range:
+        cantools then names the problem)."""
+        if values is None:
+            values = {}
+        elif not entry.names.issuperset(values):
+            return None  # cantools' path names the unknown signal
+        le = be = 0
+        get = values.get
+        for name, to_raw, big, shift, mask, lo, hi, raw_lo, raw_hi, default in entry.plan:
+            v = get(name, default)
+            if v.__class__ is not float and v.__class__ is not int:
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    return None
+            if not lo <= v <= hi:  # also NaN
+                return None
+            r = to_raw(v)
+            if r < raw_lo or r > raw_hi:
+                return None
+            if big:
+                be |= (r & mask) << shift
+            else:
+                le |= (r & mask) << shift
+        if entry.counter is not None:
+            c = entry.next_counter if counter is None else int(counter)
+            entry.next_counter = (c + 1) % entry.protection.modulus
+            le, be = entry.counter.insert(le, be, c)
+        n = entry.length
+        if entry.mixed:
+            data = bytearray((int.from_bytes(le.to_bytes(n, "little"), "big") | be).to_bytes(n, "big"))
+        else:
+            data = bytearray(le.to_bytes(n, "little"))
+        if entry.crc_start is not None:
+            table = CRC8_TABLE
+            crc = entry.crc_start
+            k = entry.crc_byte
+            for i in range(n):
+                if i != k:
+                    crc = table[crc ^ data[i]]
+            data[k] = crc ^ 0xFF if corrupt_crc else crc
+        return bytes(data)
 
     @staticmethod
     def _multiplexed_selection(message: Message, values: dict) -> dict:

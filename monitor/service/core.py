@@ -98,9 +98,10 @@ class MonitorCore:
 
     ``decoder``: has ``feed(msg)``, ``snapshot(t)`` and ``counters()``;
     ``pipeline``: ``step(snapshot) -> decision`` with ``command``, ``state``,
-    ``reason`` and ``margin``; ``sender``: an OutputSender (its ``frames``
-    method builds the cycle's frames); ``diagnostics``: maps a decision to
-    the diagnostics values (or None)."""
+    ``reason`` and ``margin``; ``sender``: an OutputSender (its ``command``
+    and ``diagnostics`` encoders build the cycle's frames, at its
+    ``diagnostics_period_s``); ``diagnostics``: maps a decision and the
+    decision latency to the diagnostics values (or None)."""
 
     def __init__(
         self,
@@ -140,22 +141,37 @@ class MonitorCore:
         self.last_decision = decision
         return snap, decision
 
-    def cycle(self, t: float, inputs_down: bool = False) -> CycleOutput:
-        """One cycle: decision and its frames (command, then diagnostics when due)."""
+    def cycle(self, t: float, inputs_down: bool = False, diagnostics: bool = True) -> CycleOutput:
+        """One cycle: decision and its frames (command, then diagnostics when due).
+
+        ``diagnostics=False``: only the command frame; the daemon sends it
+        first and asks for the diagnostics afterwards
+        (:meth:`diagnostics_frames`), so their values and encoding do not
+        delay the command."""
         snap, d = self.decide(t, inputs_down)
-        diag = None
-        # the diagnostics values only when the sender will send them (its rule)
-        period = getattr(self.sender, "diagnostics_period_s", 0.0)
-        if self._diagnostics is not None and t - self._last_diag_t >= period - 1e-6:
-            self._last_diag_t = t
-            try:
-                diag = self._diagnostics(d, self.latency_s)
-            except Exception:  # noqa: BLE001 - diagnostics are informative; never block the command
-                diag = None
-        frames = self.sender.frames(
-            t, d.command, d.state, d.reason, getattr(d, "margin", _NAN), diag, getattr(d, "active_time_s", 0.0)
-        )
-        return CycleOutput(t, snap, d, frames)
+        cmd = self.sender.command.encode(d.command, d.state, d.reason, getattr(d, "margin", _NAN),
+                                         getattr(d, "active_time_s", 0.0), timestamp=t)
+        out = CycleOutput(t, snap, d, [cmd])
+        if diagnostics:
+            out.frames.extend(self.diagnostics_frames(out))
+        return out
+
+    def diagnostics_frames(self, out: CycleOutput) -> list[can.Message]:
+        """The diagnostics frames of cycle ``out`` when they are due (every
+        ``diagnostics_period_s``), else an empty list; never raises (they
+        are informative, the command frame is what counts)."""
+        t = out.t
+        sender = self.sender
+        diag_enc = getattr(sender, "diagnostics", None)
+        period = getattr(sender, "diagnostics_period_s", 0.0)
+        if self._diagnostics is None or diag_enc is None or t - self._last_diag_t < period - 1e-6:
+            return []
+        self._last_diag_t = t
+        try:
+            values = self._diagnostics(out.decision, self.latency_s)
+            return diag_enc.encode(values, timestamp=t)
+        except Exception:  # noqa: BLE001 - diagnostics are informative; never block the command
+            return []
 
     def _fail_safe(self, t: float, exc: BaseException) -> FailSafeDecision:
         self.failures += 1

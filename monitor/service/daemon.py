@@ -8,7 +8,13 @@ frame and its decision:
 * a key frame makes a cycle at once; without key frames the timer makes the
   cycles (monitor.service.scheduler), so a silent or dead bus still yields
   INHIBIT/ABORT on time;
-* each cycle sends the MonitorCommand (and the diagnostics when due);
+* each cycle sends the MonitorCommand first, then the diagnostics when due
+  (their values and encoding never delay the command);
+* before a timer cycle the frames already waiting are read: a key frame
+  that came by the deadline, and was only read late, makes its cycle instead;
+* the GIL switch interval is short while the loop runs, so another thread
+  of the process (a bus bridge, a notifier) holds the woken loop up for at
+  most ``switch_interval_s``;
 * one log line per change of state or command, with its reason; a health
   line every ``health_interval_s``; sd_notify READY=1 at start and
   WATCHDOG=1 at half the watchdog interval;
@@ -26,6 +32,7 @@ from __future__ import annotations
 import gc
 import logging
 import math
+import sys
 import threading
 import time
 from typing import Any, Callable, Protocol
@@ -46,6 +53,10 @@ __all__ = ["Daemon", "CoreProtocol"]
 _CLOCK_MISMATCH_S = 1.0
 #: longest single blocking receive [s] (bounds the reaction to stop())
 _MAX_WAIT_S = 0.05
+#: most waiting frames handled before a timer cycle (bounds its delay under a flood)
+_MAX_CATCH_UP = 256
+#: GIL switch interval while the loop runs [s] (Python's default is 5 ms)
+SWITCH_INTERVAL_S = 0.0002
 
 
 class CoreProtocol(Protocol):
@@ -55,7 +66,9 @@ class CoreProtocol(Protocol):
 
     def feed(self, msg: can.Message) -> None: ...
 
-    def cycle(self, t: float, inputs_down: bool = False) -> Any: ...
+    def cycle(self, t: float, inputs_down: bool = False, diagnostics: bool = True) -> Any: ...
+
+    def diagnostics_frames(self, out: Any) -> list[can.Message]: ...
 
     def final_frames(self, t: float) -> list[can.Message]: ...
 
@@ -75,7 +88,9 @@ class Daemon:
     of the health line [s]; ``clock``: wall-clock time in the epoch of the
     frames' timestamps (``time.time`` for socketcan and virtual buses).
     ``on_cycle(output, latency_s)`` is called after each cycle (tests,
-    benchmarks)."""
+    benchmarks). ``switch_interval_s``: the interpreter's GIL switch
+    interval while :meth:`run` runs (restored after; None leaves it): how
+    long the woken loop may wait for another thread of this process."""
 
     def __init__(
         self,
@@ -88,6 +103,7 @@ class Daemon:
         notifier: SdNotifier | None = None,
         clock: Callable[[], float] = time.time,
         on_cycle: Callable[[Any, float], None] | None = None,
+        switch_interval_s: float | None = SWITCH_INTERVAL_S,
     ):
         self.core = core
         self.link = link
@@ -97,6 +113,8 @@ class Daemon:
         self.notifier = notifier if notifier is not None else SdNotifier()
         self.clock = clock
         self.on_cycle = on_cycle
+        self.switch_interval_s = switch_interval_s
+        self._held: can.Message | None = None  #: a frame read ahead by _catch_up, handled next
         self.metrics = HealthMetrics(period_s=self.period_s)
         self._stop = threading.Event()
         self._running = threading.Event()
@@ -125,7 +143,6 @@ class Daemon:
         clock = self.clock
         link = self.link
         sched = self.scheduler
-        core = self.core
         metrics = self.metrics
         if not link.up:
             link.open()
@@ -134,6 +151,12 @@ class Daemon:
         # which would otherwise stall a cycle now and then (latency p99)
         gc.collect()
         gc.freeze()
+        # a woken loop waits for the GIL while another thread of this process
+        # (a bridge, a notifier, a test's sender) holds it: at most one switch
+        # interval (5 ms by default, longer than the whole cycle budget)
+        old_switch = sys.getswitchinterval()
+        if self.switch_interval_s:
+            sys.setswitchinterval(self.switch_interval_s)
         now = clock()
         sched.start(now)
         metrics.start(now)
@@ -142,10 +165,18 @@ class Daemon:
         next_watchdog = now + wd_period if wd_period else math.inf
         self.notifier.ready(f"monitoring {link.settings.interface} {link.settings.channel}")
         self._running.set()
+        handle = self._handle
         try:
             while not self._stop.is_set():
                 now = clock()
                 if sched.timer_due(now):
+                    # frames already waiting were stamped before the loop got
+                    # to them: a key frame among them that came by the deadline
+                    # makes its cycle; only a key frame that really did not
+                    # come makes the timer cycle
+                    if self._held is None and self._catch_up(sched.next_deadline):
+                        continue
+                    now = clock()
                     dropped = sched.skip_to(now)
                     if dropped:
                         metrics.skipped_deadlines(dropped)
@@ -158,39 +189,85 @@ class Daemon:
                 if now >= next_watchdog:
                     self.notifier.watchdog()
                     next_watchdog = now + wd_period
-                msg = link.recv(sched.timeout(now, _MAX_WAIT_S))
-                if msg is None:
-                    continue
-                if msg.is_error_frame:
-                    metrics.bus_errors += 1
-                    continue
-                t = msg.timestamp
-                now = clock()
-                if abs(t - now) > _CLOCK_MISMATCH_S:
-                    msg.timestamp = t = now
-                core.feed(msg)
-                metrics.frames += 1
-                if msg.arbitration_id in sched.key_ids and not msg.is_remote_frame:
-                    # never step back in time behind a timer cycle that ran first
-                    t_cycle = max(t, sched.last_cycle_t + 1e-6)
-                    sched.key_cycle(t_cycle)
-                    self._cycle(t_cycle, t_cycle, by_timer=False)
+                msg = self._held
+                if msg is not None:
+                    self._held = None
+                else:
+                    msg = link.recv(sched.timeout(now, _MAX_WAIT_S))
+                    if msg is None:
+                        continue
+                    if not self._stamp(msg):
+                        continue
+                handle(msg)
         finally:
-            self._shutdown()
+            try:
+                self._shutdown()
+            finally:
+                sys.setswitchinterval(old_switch)
         self.exit_code = 0
         return 0
 
-    def _cycle(self, t: float, due: float, by_timer: bool) -> None:
-        """One decision at time ``t`` [s] for a cycle that became due at ``due``."""
-        out = self.core.cycle(t, inputs_down=self.link.in_outage or not self.link.up)
+    def _stamp(self, msg: can.Message) -> bool:
+        """Count error frames (False: not for the core); restamp frames whose
+        clock has another epoch."""
+        if msg.is_error_frame:
+            self.metrics.bus_errors += 1
+            return False
+        now = self.clock()
+        if abs(msg.timestamp - now) > _CLOCK_MISMATCH_S:
+            msg.timestamp = now
+        return True
+
+    def _handle(self, msg: can.Message) -> bool:
+        """Feed one frame; a key frame makes a cycle (True)."""
+        self.core.feed(msg)
+        self.metrics.frames += 1
+        sched = self.scheduler
+        if msg.arbitration_id in sched.key_ids and not msg.is_remote_frame:
+            # never step back in time behind a timer cycle that ran first
+            t_cycle = max(msg.timestamp, sched.last_cycle_t + 1e-6)
+            sched.key_cycle(t_cycle)
+            self._cycle(t_cycle, t_cycle, by_timer=False)
+            return True
+        return False
+
+    def _catch_up(self, deadline: float) -> bool:
+        """Before a timer cycle: handle the frames already waiting that were
+        stamped by ``deadline`` (without blocking); True when a key frame
+        among them made the cycle. The first frame stamped after the deadline
+        is held back until the timer cycle ran."""
         link = self.link
-        for frame in out.frames:
+        for _ in range(_MAX_CATCH_UP):
+            msg = link.recv(0.0)
+            if msg is None:
+                return False
+            if not self._stamp(msg):
+                continue
+            if msg.timestamp > deadline:
+                self._held = msg
+                return False
+            if self._handle(msg):
+                return True
+        return False
+
+    def _cycle(self, t: float, due: float, by_timer: bool) -> None:
+        """One decision at time ``t`` [s] for a cycle that became due at ``due``:
+        the command frame first, the diagnostics (when due) after it."""
+        core = self.core
+        link = self.link
+        out = core.cycle(t, inputs_down=link.in_outage or not link.up, diagnostics=False)
+        frames = out.frames
+        if not link.send(frames[0]):
+            self.metrics.send_errors += 1
+        latency = self.clock() - due
+        self.metrics.cycle(latency, by_timer)
+        core.latency_s = latency  # reported in this cycle's diagnostics frames
+        diag = core.diagnostics_frames(out) if link.up else ()
+        for frame in diag:
             if not link.send(frame):
                 self.metrics.send_errors += 1
                 break
-        latency = self.clock() - due
-        self.core.latency_s = latency  # reported in the next diagnostics frame
-        self.metrics.cycle(latency, by_timer)
+            frames.append(frame)
         self.last_output = out
         self._log_change(t, out)
         if self.on_cycle is not None:
