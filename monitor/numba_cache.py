@@ -17,17 +17,30 @@ recompiles on the first call. The call must come before the module's first decor
 recompiled does not match it and crashes the process. The cache directory is numba's own (``__pycache__`` next to
 the file, or under ``NUMBA_CACHE_DIR``). On a read-only install nothing is
 deleted and numba keeps compiling in memory as it would anyway.
+
+:func:`install_cache_lock` (done on import of this module) closes a second
+gap: numba's cache is not safe between processes. Two processes that compile
+new signatures of one function at the same time both read the index, both
+number their entry 1, and the last index written can name the other's machine
+code: a later process then calls code compiled for other argument types and
+crashes (seen here as a segmentation fault in a tire gufunc after a test run
+and a daemon compiled on a fresh checkout at the same time). The lock makes
+each index-and-data save exclusive (and a load shared) per cached function,
+with ``flock`` on ``<index>.lock`` beside numba's files.
 """
 
 from __future__ import annotations
 
+import fcntl
+import functools
 import hashlib
+import os
 import re
 from pathlib import Path
 from types import ModuleType
 from typing import Iterable
 
-__all__ = ["drop_stale_cache", "GUARDED"]
+__all__ = ["drop_stale_cache", "install_cache_lock", "GUARDED"]
 
 #: source file of each guarded module -> the dependency files it declared
 GUARDED: dict[str, tuple[str, ...]] = {}
@@ -102,3 +115,44 @@ def drop_stale_cache(module_file: str | Path, dependencies: Iterable[ModuleType 
     except OSError:
         pass  # read-only install: numba compiles in memory
     return dropped
+
+
+def _under_flock(method, exclusive: bool):
+    """``method(self, ...)`` of numba's IndexDataCacheFile run while holding
+    ``flock`` on ``self._index_path + '.lock'`` (no lock where the cache
+    directory is not writable: numba then saves nothing anyway)."""
+
+    @functools.wraps(method)
+    def locked(self, *args, **kwargs):
+        try:
+            os.makedirs(os.path.dirname(self._index_path), exist_ok=True)
+            fd = os.open(self._index_path + ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError:
+            return method(self, *args, **kwargs)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+            return method(self, *args, **kwargs)
+        finally:
+            os.close(fd)  # releases the lock
+
+    locked.stabmon_cache_lock = True
+    return locked
+
+
+def install_cache_lock() -> bool:
+    """Make numba's on-disk cache process-safe (module docstring); idempotent.
+    Returns False when this numba has no IndexDataCacheFile of the expected
+    shape (then nothing is changed)."""
+    from numba.core import caching
+
+    cls = getattr(caching, "IndexDataCacheFile", None)
+    if cls is None or not all(callable(getattr(cls, name, None)) for name in ("save", "load")):
+        return False
+    if getattr(cls.save, "stabmon_cache_lock", False):
+        return True
+    cls.save = _under_flock(cls.save, exclusive=True)
+    cls.load = _under_flock(cls.load, exclusive=False)
+    return True
+
+
+install_cache_lock()

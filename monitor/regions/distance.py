@@ -9,6 +9,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+import monitor.numba_cache  # noqa: F401  (numba's on-disk cache made process-safe before anything compiles)
+
 _INF = 1e30
 
 

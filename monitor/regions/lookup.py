@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+import monitor.numba_cache  # noqa: F401  (numba's on-disk cache made process-safe before anything compiles)
 from monitor.regions.region import FAR_OUTSIDE, SD_SCALE, Region
 from monitor.regions.table import INPUT_AXES, STATUS_NO_STABLE_EQUILIBRIUM, RegionTable
 

@@ -15,8 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import guvectorize, njit
+
 from numpy.typing import ArrayLike
 
+import monitor.numba_cache  # noqa: F401  (numba's on-disk cache made process-safe before anything compiles)
 from monitor.tires.base import GUFUNC_LAYOUT, GUFUNC_SIGNATURES, StiffnessPerLoadTire
 
 

@@ -24,6 +24,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
 
+import monitor.numba_cache  # noqa: F401  (numba's on-disk cache made process-safe before anything compiles)
 from monitor.tires.base import STANDSTILL_SPEED_MPS
 
 #: floor for 1 - |s| and similar denominators, so s = +-1 stays finite

@@ -22,6 +22,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+import monitor.numba_cache  # noqa: F401  (numba's on-disk cache made process-safe before anything compiles)
+
 
 @njit(cache=True)
 def slip_ratio_and_rate(w_re, v, v0):
