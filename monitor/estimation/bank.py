@@ -17,38 +17,77 @@
 
 Signals that are not usable enter as NaN; every output is NaN while its
 estimator is invalid. No I/O.
+
+The whole cycle is one compiled (numba) call, :func:`bank_step`, over one
+float64 parameter vector and one state vector shared by all estimators:
+each estimator object of the bank (``bank.speed``, ``bank.observer``, ...)
+is a view into its part of them, and the equations are each estimator
+module's own compiled functions, so the bank runs the same code as the
+estimators used on their own.
 """
+
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
+import numpy as np
+from numba import njit
+
+import monitor.estimation.filters as _filters
+import monitor.estimation.forces as _forces
+import monitor.estimation.sideslip as _sideslip
+import monitor.estimation.speed as _speed
+import monitor.estimation.tire_eval as _tire_eval
+import monitor.estimation.torques as _torques
+import monitor.tires.brush as _brush
+import monitor.tires.dugoff as _dugoff
+import monitor.tires.linear as _linear
+import monitor.tires.magic_formula_kernel as _mfk
+import monitor.tires.slip as _slip
 from monitor.busio.signals import SignalSnapshot, SignalStatus
 from monitor.estimation.config import EstimatorConfig
-from monitor.estimation.filters import FilteredDerivative
-from monitor.estimation.forces import (
-    AxleLoadEstimator,
-    LateralForceEstimator,
-    LongitudinalForceEstimator,
-    UtilizationEstimator,
-)
-from monitor.estimation.sideslip import SideslipObserver
-from monitor.estimation.speed import VehicleSpeedEstimator
-from monitor.estimation.torques import BrakeTorqueEstimator, PropulsionTorqueEstimator
+from monitor.numba_cache import drop_stale_cache
 from monitor.tires.base import TireModel
 from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
 
+# bank_step has every estimator's compiled functions (and the tire kernels) compiled into it
+drop_stale_cache(__file__, [_filters, _forces, _sideslip, _speed, _tire_eval, _torques, _brush, _dugoff, _linear,
+                            _mfk, _slip])
+
+from monitor.estimation.filters import FD_GAP, FD_N, FD_NP, FD_WN, FD_X1, FilteredDerivative, fd_update_or_reset  # noqa: E402,E501
+from monitor.estimation.forces import (  # noqa: E402
+    AL_FZF, AL_FZR, AL_NP, AL_NS, LA_FYF, LA_FYR, LA_NP, LA_NS, LO_FXF, LO_FXR, LO_NP, LO_NS, UT_FRONT, UT_NS,
+    UT_REAR, AxleLoadEstimator, LateralForceEstimator, LongitudinalForceEstimator, UtilizationEstimator,
+    axle_load_update, lateral_update, longitudinal_update, utilization_update,
+)
+from monitor.estimation.sideslip import (  # noqa: E402
+    SO_BETA, SO_BETA_DOT, SO_BIAS, SO_NP, SO_NS, SO_WEIGHT, SideslipObserver, observer_update,
+)
+from monitor.estimation.speed import (  # noqa: E402
+    SP_BIAS, SP_NP, SP_NS, SP_P11, SP_VX_FRONT, SP_VX_REAR, VehicleSpeedEstimator, speed_update,
+)
+from monitor.estimation.torques import (  # noqa: E402
+    BT_FL, BT_FR, BT_FRONT, BT_NP, BT_NS, BT_REAR, BT_RL, BT_RR, PT_GEAR, PT_INFERRED, PT_NP, PT_NS, PT_TORQUE,
+    BrakeTorqueEstimator, PropulsionTorqueEstimator, brake_update, propulsion_update,
+)
+
 _NAN = math.nan
 _OK = SignalStatus.OK
+_NOT_MAPPED = SignalStatus.NOT_MAPPED
 
-#: the signals EstimatorBank.update reads, in the order it unpacks them
+#: the signals EstimatorBank.update reads, in the order of the input vector
 _INPUTS = (
     "wheel_speed_fl", "wheel_speed_fr", "wheel_speed_rl", "wheel_speed_rr", "yaw_rate", "accel_x", "accel_y",
     "steering_wheel_angle", "steering_wheel_rate", "engine_torque", "engine_speed", "gear", "front_axle_torque",
     "brake_pressure_fl", "brake_pressure_fr", "brake_pressure_rl", "brake_pressure_rr", "brake_pressure_front",
-    "brake_pressure_rear", "brake_pressure_master", "ground_speed",
+    "brake_pressure_rear", "brake_pressure_master", "ground_speed", "friction_estimate", "friction_quality",
+    "sideslip_angle", "lateral_velocity",
 )
+(IN_W_FL, IN_W_FR, IN_W_RL, IN_W_RR, IN_R, IN_AX, IN_AY, IN_SW, IN_SW_RATE, IN_ENG_T, IN_ENG_W, IN_GEAR, IN_AXLE_T,
+ IN_P_FL, IN_P_FR, IN_P_RL, IN_P_RR, IN_P_FRONT, IN_P_REAR, IN_P_MASTER, IN_V_GROUND, IN_MU_BUS, IN_MU_QUALITY,
+ IN_BETA, IN_VY) = range(len(_INPUTS))
 
 
 def _usable_values(snap: SignalSnapshot, names: tuple[str, ...]) -> list[float]:
@@ -58,10 +97,16 @@ def _usable_values(snap: SignalSnapshot, names: tuple[str, ...]) -> list[float]:
     get = snap._values.get
     unmapped = SignalSnapshot._UNMAPPED
     return [sv.value if sv.status is _OK else _NAN for sv in [get(n, unmapped) for n in names]]
+
+
 _MU_MAX = 1.5
 
+#: EstimatorConfig.sideslip_source by code
+SIDESLIP_SOURCES = ("auto", "measured", "observer")
 
-def wheel_slip_ratio(w_re: float, v: float) -> float:
+
+@njit(cache=True, nogil=True)
+def wheel_slip_ratio(w_re, v):  # pragma: no cover - compiled
     """Slip ratio of seed eq. 2.1 [-] from w Re and the wheel-centre speed v
     [m/s]; 0 below 0.5 m/s (standstill, 02-models.md 2.1)."""
     if abs(w_re) < 0.5 and abs(v) < 0.5:
@@ -69,6 +114,29 @@ def wheel_slip_ratio(w_re: float, v: float) -> float:
     if abs(w_re) > abs(v):
         return (w_re - v) / abs(w_re)
     return (w_re - v) / abs(v)
+
+
+@njit(cache=True, nogil=True)
+def friction_used(mu_bus, quality, quality_mapped, quality_min, default_friction):  # pragma: no cover - compiled
+    """(mu used, came from the bus) (see EstimatorBank.friction); mu_bus and
+    quality NaN when not usable."""
+    if mu_bus == mu_bus and 0.0 < mu_bus <= _MU_MAX:
+        if quality_min > 0.0 and quality_mapped:
+            if not quality >= quality_min:
+                return default_friction, False
+        return mu_bus, True
+    return default_friction, False
+
+
+@njit(cache=True, nogil=True)
+def measured_beta(beta_signal, vy_signal, vx):  # pragma: no cover - compiled
+    """beta [rad] from a side-slip signal, or atan2(vy, vx) from a lateral
+    velocity signal; NaN when neither is usable."""
+    if beta_signal == beta_signal:
+        return beta_signal
+    if vy_signal == vy_signal and vx == vx and vx > 0.0:
+        return math.atan2(vy_signal, vx)
+    return math.nan
 
 
 @dataclass(slots=True)
@@ -133,6 +201,166 @@ class Estimates:
         return a if a < b else b
 
 
+#: Estimates fields in order (the output vector of bank_step)
+_EST_FIELDS = tuple(f.name for f in fields(Estimates))
+_E = {name: i for i, name in enumerate(_EST_FIELDS)}
+E_N = len(_EST_FIELDS)
+(E_DT, E_WF, E_WR, E_WF_DOT, E_WR_DOT, E_R, E_R_DOT, E_AX, E_AY, E_AY_F, E_SW, E_SW_RATE, E_DELTA, E_GEAR,
+ E_GEAR_INFERRED, E_PROP, E_TB_FL, E_TB_FR, E_TB_RL, E_TB_RR, E_TB_FRONT, E_TB_REAR, E_FRONT_NET, E_FZF, E_FZR,
+ E_FXF, E_FXR, E_FYF, E_FYR, E_MU, E_MU_FROM_BUS, E_VX, E_VX_SIGMA, E_AX_BIAS, E_VX_FRONT, E_VX_REAR, E_U_FRONT,
+ E_U_REAR, E_BETA, E_BETA_DOT, E_BETA_MEASURED, E_BETA_OBSERVER, E_BETA_MEASURED_RAD, E_VY, E_AY_BIAS, E_WEIGHT,
+ E_SLIP_RL, E_SLIP_RR) = range(E_N)
+assert _EST_FIELDS[E_SLIP_RR] == "slip_rr" and _EST_FIELDS[E_MU_FROM_BUS] == "mu_from_bus"  # layout in step
+_E_INT = (E_GEAR,)
+_E_BOOL = (E_GEAR_INFERRED, E_MU_FROM_BUS, E_BETA_MEASURED)
+
+# ---- the bank's own parameters and state, then every estimator's, in one vector each ----
+BK_STEERING_RATIO, BK_RE, BK_HALF_TR, BK_DEFAULT_MU, BK_QUALITY_MIN, BK_SIDESLIP_SOURCE = range(6)
+BK_NP = 6
+BK_T_PREV, BK_VY_PREV = range(2)
+BK_NS = 2
+
+
+def _layout(blocks: tuple[tuple[str, int], ...]) -> tuple[dict[str, int], int]:
+    off, at = {}, 0
+    for name, n in blocks:
+        off[name] = at
+        at += n
+    return off, at
+
+
+_P_OFF, N_PARAMS = _layout((("bank", BK_NP), ("f_wheel_front", FD_NP), ("f_wheel_rear", FD_NP), ("f_yaw", FD_NP),
+                            ("f_ay", FD_NP), ("f_steer", FD_NP), ("propulsion", PT_NP), ("brakes", BT_NP),
+                            ("loads", AL_NP), ("longitudinal", LO_NP), ("lateral", LA_NP), ("speed", SP_NP),
+                            ("observer", SO_NP)))
+_S_OFF, N_STATE = _layout((("bank", BK_NS), ("f_wheel_front", FD_N), ("f_wheel_rear", FD_N), ("f_yaw", FD_N),
+                           ("f_ay", FD_N), ("f_steer", FD_N), ("propulsion", PT_NS), ("brakes", BT_NS),
+                           ("loads", AL_NS), ("longitudinal", LO_NS), ("lateral", LA_NS), ("utilization", UT_NS),
+                           ("speed", SP_NS), ("observer", SO_NS)))
+P_BANK, P_FWF, P_FWR, P_FYAW, P_FAY, P_FSTEER = (_P_OFF[k] for k in ("bank", "f_wheel_front", "f_wheel_rear",
+                                                                     "f_yaw", "f_ay", "f_steer"))
+P_PROP, P_BRAKE, P_LOAD, P_LON, P_LAT, P_SPEED, P_OBS = (_P_OFF[k] for k in ("propulsion", "brakes", "loads",
+                                                                              "longitudinal", "lateral", "speed",
+                                                                              "observer"))
+S_BANK, S_FWF, S_FWR, S_FYAW, S_FAY, S_FSTEER = (_S_OFF[k] for k in ("bank", "f_wheel_front", "f_wheel_rear",
+                                                                     "f_yaw", "f_ay", "f_steer"))
+S_PROP, S_BRAKE, S_LOAD, S_LON, S_LAT, S_UTIL, S_SPEED, S_OBS = (_S_OFF[k] for k in (
+    "propulsion", "brakes", "loads", "longitudinal", "lateral", "utilization", "speed", "observer"))
+
+
+@njit(cache=True, nogil=True)
+def _deriv(st, pp, s0, p0, u, dt):  # pragma: no cover - compiled
+    return fd_update_or_reset(st[s0:s0 + FD_N], pp[p0 + FD_WN], pp[p0 + FD_GAP], u, dt)
+
+
+@njit(cache=True, nogil=True)
+def bank_step(st, pp, pf, pr, inp, t, quality_mapped, out):  # pragma: no cover - compiled
+    """One cycle of every estimator (module doc, steps 1-8): state st and
+    parameters pp (the bank's layout, S_* / P_*), front and rear tire kernel
+    parameters pf, pr, the input signals inp (order of _INPUTS, NaN when not
+    usable) at time t [s]; writes the Estimates fields into out."""
+    t_prev = st[S_BANK + BK_T_PREV]
+    dt = t - t_prev if t_prev == t_prev else 0.0
+    st[S_BANK + BK_T_PREV] = t
+    out[E_DT] = dt
+    w_fl, w_fr, w_rl, w_rr = inp[IN_W_FL], inp[IN_W_FR], inp[IN_W_RL], inp[IN_W_RR]
+    r, ax, ay = inp[IN_R], inp[IN_AX], inp[IN_AY]
+    sw, sw_rate = inp[IN_SW], inp[IN_SW_RATE]
+    wf, wr = 0.5 * (w_fl + w_fr), 0.5 * (w_rl + w_rr)
+    out[E_WF], out[E_WR] = wf, wr
+    # 1. filtered derivatives
+    wf_dot = _deriv(st, pp, S_FWF, P_FWF, wf, dt)
+    wr_dot = _deriv(st, pp, S_FWR, P_FWR, wr, dt)
+    out[E_WF_DOT], out[E_WR_DOT] = wf_dot, wr_dot
+    out[E_R], out[E_AX], out[E_AY] = r, ax, ay
+    r_dot = _deriv(st, pp, S_FYAW, P_FYAW, r, dt)
+    _deriv(st, pp, S_FAY, P_FAY, ay, dt)
+    ay_f = st[S_FAY + FD_X1] if ay == ay else math.nan
+    out[E_R_DOT], out[E_AY_F] = r_dot, ay_f
+    sw_rate_derived = _deriv(st, pp, S_FSTEER, P_FSTEER, sw, dt)
+    out[E_SW] = sw
+    out[E_SW_RATE] = sw_rate if sw_rate == sw_rate else sw_rate_derived
+    delta = sw / pp[P_BANK + BK_STEERING_RATIO]
+    out[E_DELTA] = delta
+
+    # 2. torques
+    sp = st[S_PROP:S_PROP + PT_NS]
+    tp = propulsion_update(sp, pp[P_PROP:P_PROP + PT_NP], inp[IN_ENG_T], inp[IN_ENG_W], inp[IN_GEAR],
+                           inp[IN_AXLE_T], wf, wf_dot, dt)  # = sp[PT_TORQUE]
+    out[E_GEAR], out[E_GEAR_INFERRED] = sp[PT_GEAR], sp[PT_INFERRED]
+    out[E_PROP] = tp
+    sb = st[S_BRAKE:S_BRAKE + BT_NS]
+    brake_update(sb, pp[P_BRAKE:P_BRAKE + BT_NP], inp[IN_P_FL], inp[IN_P_FR], inp[IN_P_RL], inp[IN_P_RR],
+                 inp[IN_P_FRONT], inp[IN_P_REAR], inp[IN_P_MASTER])
+    tb_front, tb_rear = sb[BT_FRONT], sb[BT_REAR]
+    out[E_TB_FL], out[E_TB_FR], out[E_TB_RL], out[E_TB_RR] = sb[BT_FL], sb[BT_FR], sb[BT_RL], sb[BT_RR]
+    out[E_TB_FRONT], out[E_TB_REAR] = tb_front, tb_rear
+    out[E_FRONT_NET] = tp - tb_front
+
+    # 3. axle loads and longitudinal forces
+    sl = st[S_LOAD:S_LOAD + AL_NS]
+    axle_load_update(sl, pp[P_LOAD:P_LOAD + AL_NP], ax)
+    fzf, fzr = sl[AL_FZF], sl[AL_FZR]
+    out[E_FZF], out[E_FZR] = fzf, fzr
+    so = st[S_LON:S_LON + LO_NS]
+    longitudinal_update(so, pp[P_LON:P_LON + LO_NP], tp, tb_front, tb_rear, wf_dot, wr_dot)
+    fxf, fxr = so[LO_FXF], so[LO_FXR]
+    out[E_FXF], out[E_FXR] = fxf, fxr
+
+    # 4. friction used
+    mu, from_bus = friction_used(inp[IN_MU_BUS], inp[IN_MU_QUALITY], quality_mapped, pp[P_BANK + BK_QUALITY_MIN],
+                                 pp[P_BANK + BK_DEFAULT_MU])
+    out[E_MU], out[E_MU_FROM_BUS] = mu, 1.0 if from_bus else 0.0
+
+    # 5. lateral forces
+    sa = st[S_LAT:S_LAT + LA_NS]
+    lateral_update(sa, pp[P_LAT:P_LAT + LA_NP], ay_f, r_dot, delta, fxf)
+    fyf, fyr = sa[LA_FYF], sa[LA_FYR]
+    out[E_FYF], out[E_FYR] = fyf, fyr
+
+    # 6. speed, utilization
+    ss = st[S_SPEED:S_SPEED + SP_NS]
+    vx = speed_update(ss, pp[P_SPEED:P_SPEED + SP_NP], dt, w_fl, w_fr, w_rl, w_rr, ax, r,
+                      st[S_BANK + BK_VY_PREV], delta, fxf, fxr, fzf, fzr, mu, inp[IN_V_GROUND], fyf, fyr, wf_dot,
+                      wr_dot)
+    out[E_VX], out[E_VX_SIGMA], out[E_AX_BIAS] = vx, math.sqrt(max(ss[SP_P11], 0.0)), ss[SP_BIAS]
+    out[E_VX_FRONT], out[E_VX_REAR] = ss[SP_VX_FRONT], ss[SP_VX_REAR]
+    su = st[S_UTIL:S_UTIL + UT_NS]
+    utilization_update(su, fxf, fyf, fzf, fxr, fyr, fzr, mu)
+    u_front, u_rear = su[UT_FRONT], su[UT_REAR]
+    out[E_U_FRONT], out[E_U_REAR] = u_front, u_rear
+
+    # 7. side-slip
+    sv = st[S_OBS:S_OBS + SO_NS]
+    observer_update(sv, pp[P_OBS:P_OBS + SO_NP], pf, pr, dt, vx, r, ay, ax, delta, fxf, fxr, fzf, fzr, mu, u_front,
+                    u_rear)
+    out[E_BETA_OBSERVER] = sv[SO_BETA]
+    out[E_AY_BIAS], out[E_WEIGHT] = sv[SO_BIAS], sv[SO_WEIGHT]
+    beta_meas = measured_beta(inp[IN_BETA], inp[IN_VY], vx)
+    out[E_BETA_MEASURED_RAD] = beta_meas
+    src = pp[P_BANK + BK_SIDESLIP_SOURCE]
+    if src == 1.0 or (src == 0.0 and beta_meas == beta_meas):  # measured, or auto with a measurement
+        beta = beta_meas
+        out[E_BETA_MEASURED] = 1.0
+    else:
+        beta = sv[SO_BETA]
+        out[E_BETA_MEASURED] = 0.0
+    out[E_BETA] = beta
+    # beta_dot: the kinematic rate of the observer (ay, r, vx measured) either way
+    out[E_BETA_DOT] = sv[SO_BETA_DOT]
+    vy = vx * math.tan(beta) if beta == beta and vx == vx else math.nan
+    out[E_VY] = vy
+    st[S_BANK + BK_VY_PREV] = vy if vy == vy else 0.0
+
+    # 8. rear wheel slip ratios
+    if vx == vx and r == r:
+        re, half_tr = pp[P_BANK + BK_RE], pp[P_BANK + BK_HALF_TR]
+        out[E_SLIP_RL] = wheel_slip_ratio(w_rl * re, vx - r * half_tr)
+        out[E_SLIP_RR] = wheel_slip_ratio(w_rr * re, vx + r * half_tr)
+    else:
+        out[E_SLIP_RL] = out[E_SLIP_RR] = math.nan
+
+
 class EstimatorBank:
     """The estimators of 4.1 wired together (module doc)."""
 
@@ -152,152 +380,98 @@ class EstimatorBank:
         self.re = vehicle.wheel_radius_m
         self.half_tr = 0.5 * vehicle.track_rear_m
         self.steering_ratio = vehicle.steering_ratio
-        self.f_wheel_front = FilteredDerivative(cfg.wheel_accel_cutoff_hz)
-        self.f_wheel_rear = FilteredDerivative(cfg.wheel_accel_cutoff_hz)
-        self.f_yaw = FilteredDerivative(cfg.yaw_accel_cutoff_hz)
-        self.f_ay = FilteredDerivative(cfg.yaw_accel_cutoff_hz)
-        self.f_steer = FilteredDerivative(cfg.steering_rate_cutoff_hz)
+        pp = self._pp = np.zeros(N_PARAMS, dtype=np.float64)
+        st = self._st = np.zeros(N_STATE, dtype=np.float64)
+
+        def views(name: str, n_params: int, n_state: int) -> dict:
+            out = {"state": st[_S_OFF[name]:_S_OFF[name] + n_state]}
+            if n_params:
+                out["params"] = pp[_P_OFF[name]:_P_OFF[name] + n_params]
+            return out
+
+        self.f_wheel_front = FilteredDerivative(cfg.wheel_accel_cutoff_hz, **views("f_wheel_front", FD_NP, FD_N))
+        self.f_wheel_rear = FilteredDerivative(cfg.wheel_accel_cutoff_hz, **views("f_wheel_rear", FD_NP, FD_N))
+        self.f_yaw = FilteredDerivative(cfg.yaw_accel_cutoff_hz, **views("f_yaw", FD_NP, FD_N))
+        self.f_ay = FilteredDerivative(cfg.yaw_accel_cutoff_hz, **views("f_ay", FD_NP, FD_N))
+        self.f_steer = FilteredDerivative(cfg.steering_rate_cutoff_hz, **views("f_steer", FD_NP, FD_N))
         self.propulsion = PropulsionTorqueEstimator(
             driveline, cfg.propulsion_source, gear_tolerance=cfg.gear_tolerance,
             motor_inertia_kgm2=cfg.axle_motor_inertia_kgm2, gear_hold_s=cfg.gear_hold_s,
+            **views("propulsion", PT_NP, PT_NS),
         )
-        self.brakes = BrakeTorqueEstimator(brakes)
-        self.loads = AxleLoadEstimator(vehicle)
-        self.longitudinal = LongitudinalForceEstimator(vehicle)
-        self.lateral = LateralForceEstimator(vehicle)
-        self.utilization = UtilizationEstimator()
+        self.brakes = BrakeTorqueEstimator(brakes, **views("brakes", BT_NP, BT_NS))
+        self.loads = AxleLoadEstimator(vehicle, **views("loads", AL_NP, AL_NS))
+        self.longitudinal = LongitudinalForceEstimator(vehicle, **views("longitudinal", LO_NP, LO_NS))
+        self.lateral = LateralForceEstimator(vehicle, **views("lateral", LA_NP, LA_NS))
+        self.utilization = UtilizationEstimator(**views("utilization", 0, UT_NS))
         sc = cfg.speed
         self.speed = VehicleSpeedEstimator(
             vehicle, sigma_ax=sc.sigma_ax, sigma_bias_rw=sc.sigma_bias_rw, sigma_wheel=sc.sigma_wheel,
             sigma_wheel_rel=sc.sigma_wheel_rel, slip_uncertainty=sc.slip_uncertainty,
             utilization_linear=sc.utilization_linear, saturation_sigma_rel=sc.saturation_sigma_rel,
             sigma_ground=sc.sigma_ground, gate_sigmas=sc.gate_sigmas, accel_mismatch_mps2=sc.accel_mismatch_mps2,
-            slip_hold_s=sc.slip_hold_s,
+            slip_hold_s=sc.slip_hold_s, **views("speed", SP_NP, SP_NS),
         )
         oc = cfg.sideslip
         self.observer = SideslipObserver(
             vehicle, front_tire, rear_tire, sigma_vy=oc.sigma_vy, sigma_bias_rw=oc.sigma_bias_rw,
             sigma_ay=oc.sigma_ay, utilization_linear=oc.utilization_linear,
             utilization_saturated=oc.utilization_saturated, min_weight=oc.min_weight,
-            min_speed_mps=oc.min_speed_kmh / 3.6,
+            min_speed_mps=oc.min_speed_kmh / 3.6, **views("observer", SO_NP, SO_NS),
         )
-        self.t_prev = _NAN
-        self.vy_prev = 0.0
+        if cfg.sideslip_source not in SIDESLIP_SOURCES:
+            raise ValueError(f"estimators.sideslip_source: unknown {cfg.sideslip_source!r}; "
+                             f"expected one of {', '.join(SIDESLIP_SOURCES)}")
+        b = P_BANK
+        pp[b + BK_STEERING_RATIO] = self.steering_ratio
+        pp[b + BK_RE] = self.re
+        pp[b + BK_HALF_TR] = self.half_tr
+        pp[b + BK_DEFAULT_MU] = self.default_friction
+        pp[b + BK_QUALITY_MIN] = cfg.friction_quality_min
+        pp[b + BK_SIDESLIP_SOURCE] = SIDESLIP_SOURCES.index(cfg.sideslip_source)
+        st[S_BANK + BK_T_PREV] = _NAN
+        st[S_BANK + BK_VY_PREV] = 0.0
+        self._pf = self.observer.front.params
+        self._pr = self.observer.rear.params
+        self._inp = np.full(len(_INPUTS), _NAN)
+        self._out = np.full(E_N, _NAN)
+        self._quality_checked = cfg.friction_quality_min > 0.0
 
-    @staticmethod
-    def _deriv(f: FilteredDerivative, u: float, dt: float) -> float:
-        if u != u:
-            f.reset()
-            return _NAN
-        return f.update(u, dt)
+    @property
+    def t_prev(self) -> float:
+        """Time of the previous cycle [s] (NaN before the first)."""
+        return float(self._st[S_BANK + BK_T_PREV])
+
+    @property
+    def vy_prev(self) -> float:
+        """Lateral velocity of the previous cycle [m/s] (0 when unknown)."""
+        return float(self._st[S_BANK + BK_VY_PREV])
 
     def friction(self, snap: SignalSnapshot) -> tuple[float, bool]:
         """(mu used, came from the bus): the bus estimate when usable, in
         (0, 1.5] and of quality >= friction_quality_min (when a quality signal
         is mapped), else the configured default."""
-        mu = snap.value("friction_estimate")
-        if mu == mu and 0.0 < mu <= _MU_MAX:
-            q = snap["friction_quality"]
-            if self.cfg.friction_quality_min > 0.0 and q.status is not SignalStatus.NOT_MAPPED:
-                if not (q.ok and q.value >= self.cfg.friction_quality_min):
-                    return self.default_friction, False
-            return mu, True
-        return self.default_friction, False
+        mu, from_bus = friction_used(snap.value("friction_estimate"), snap.value("friction_quality"),
+                                     snap["friction_quality"].status is not _NOT_MAPPED,
+                                     self.cfg.friction_quality_min, self.default_friction)
+        return float(mu), bool(from_bus)
 
     def update(self, snap: SignalSnapshot) -> Estimates:
         """Run every estimator once on this cycle's snapshot."""
-        e = Estimates()
-        t = snap.time
-        dt = t - self.t_prev if self.t_prev == self.t_prev else 0.0
-        self.t_prev = t
-        e.dt_s = dt
-        (w_fl, w_fr, w_rl, w_rr, r, ax, ay, sw, sw_rate, eng_t, eng_w, gear, axle_t,
-         p_fl, p_fr, p_rl, p_rr, p_front, p_rear, p_master, v_ground) = _usable_values(snap, _INPUTS)
-        wf, wr = 0.5 * (w_fl + w_fr), 0.5 * (w_rl + w_rr)
-        e.wheel_speed_front_radps, e.wheel_speed_rear_radps = wf, wr
-        wf_dot = self._deriv(self.f_wheel_front, wf, dt)
-        wr_dot = self._deriv(self.f_wheel_rear, wr, dt)
-        e.wheel_accel_front_radps2, e.wheel_accel_rear_radps2 = wf_dot, wr_dot
-        e.yaw_rate_radps, e.ax_mps2, e.ay_mps2 = r, ax, ay
-        r_dot = self._deriv(self.f_yaw, r, dt)
-        self._deriv(self.f_ay, ay, dt)
-        ay_f = self.f_ay.value if ay == ay else _NAN
-        e.yaw_accel_radps2, e.ay_filtered_mps2 = r_dot, ay_f
-        sw_rate_derived = self._deriv(self.f_steer, sw, dt)
-        e.steering_wheel_angle_rad = sw
-        e.steering_wheel_rate_radps = sw_rate if sw_rate == sw_rate else sw_rate_derived
-        delta = sw / self.steering_ratio
-        e.delta_rad = delta
-
-        prop = self.propulsion
-        prop.update(eng_t, eng_w, gear, axle_t, wf, wf_dot, dt)
-        e.gear_used, e.gear_inferred = prop.gear, prop.gear_inferred
-        e.propulsion_torque_nm = prop.torque_nm
-        b = self.brakes
-        b.update(p_fl, p_fr, p_rl, p_rr, p_front, p_rear, p_master)
-        e.brake_torque_fl_nm, e.brake_torque_fr_nm, e.brake_torque_rl_nm, e.brake_torque_rr_nm = b.wheel_nm
-        e.brake_torque_front_nm, e.brake_torque_rear_nm = b.front_nm, b.rear_nm
-        e.front_net_torque_nm = prop.torque_nm - b.front_nm
-
-        self.loads.update(ax)
-        fzf, fzr = self.loads.fzf_n, self.loads.fzr_n
-        e.fz_front_n, e.fz_rear_n = fzf, fzr
-        lon = self.longitudinal
-        lon.update(prop.torque_nm, b.front_nm, b.rear_nm, wf_dot, wr_dot)
-        fxf, fxr = lon.fxf_n, lon.fxr_n
-        e.fx_front_n, e.fx_rear_n = fxf, fxr
-
-        mu, from_bus = self.friction(snap)
-        e.mu, e.mu_from_bus = mu, from_bus
-
-        lat = self.lateral
-        lat.update(ay_f, r_dot, delta, fxf)
-        fyf, fyr = lat.fyf_n, lat.fyr_n
-        e.fy_front_n, e.fy_rear_n = fyf, fyr
-
-        sp = self.speed
-        vx = sp.update(dt, w_fl, w_fr, w_rl, w_rr, ax, r, self.vy_prev, delta, fxf, fxr, fzf, fzr, mu,
-                       v_ground, fyf, fyr, wf_dot, wr_dot)
-        e.vx_mps, e.vx_sigma_mps, e.ax_bias_mps2 = vx, sp.sigma_vx_mps, sp.ax_bias_mps2
-        e.vx_front_wheels_mps, e.vx_rear_wheels_mps = sp.vx_front_mps, sp.vx_rear_mps
-        u = self.utilization
-        u.update(fxf, fyf, fzf, fxr, fyr, fzr, mu)
-        e.utilization_front, e.utilization_rear = u.front, u.rear
-
-        ob = self.observer
-        ob.update(dt, vx, r, ay, ax, delta, fxf, fxr, fzf, fzr, mu, u.front, u.rear)
-        e.beta_observer_rad = ob.beta_rad
-        e.ay_bias_mps2, e.observer_weight = ob.ay_bias_mps2, ob.weight
-        beta_meas = self._measured_beta(snap, vx)
-        e.beta_measured_rad = beta_meas
-        src = self.cfg.sideslip_source
-        use_meas = src == "measured" or (src == "auto" and beta_meas == beta_meas)
-        if use_meas:
-            e.beta_rad, e.beta_measured = beta_meas, True
-            # beta_dot: the kinematic rate of the observer (ay, r, vx measured)
-            e.beta_dot_radps = ob.beta_dot_radps
-        else:
-            e.beta_rad, e.beta_measured = ob.beta_rad, False
-            e.beta_dot_radps = ob.beta_dot_radps
-        beta = e.beta_rad
-        vy = vx * math.tan(beta) if beta == beta and vx == vx else _NAN
-        e.vy_mps = vy
-        self.vy_prev = vy if vy == vy else 0.0
-
-        if vx == vx and r == r:
-            re = self.re
-            e.slip_rl = wheel_slip_ratio(w_rl * re, vx - r * self.half_tr)
-            e.slip_rr = wheel_slip_ratio(w_rr * re, vx + r * self.half_tr)
-        return e
+        inp = self._inp
+        inp[:] = _usable_values(snap, _INPUTS)
+        q_mapped = self._quality_checked and snap["friction_quality"].status is not _NOT_MAPPED
+        out = self._out
+        bank_step(self._st, self._pp, self._pf, self._pr, inp, float(snap.time), q_mapped, out)
+        vals = out.tolist()
+        vals[E_GEAR] = int(vals[E_GEAR])
+        vals[E_GEAR_INFERRED] = vals[E_GEAR_INFERRED] != 0.0
+        vals[E_MU_FROM_BUS] = vals[E_MU_FROM_BUS] != 0.0
+        vals[E_BETA_MEASURED] = vals[E_BETA_MEASURED] != 0.0
+        return Estimates(*vals)
 
     @staticmethod
     def _measured_beta(snap: SignalSnapshot, vx: float) -> float:
         """beta [rad] from a side-slip signal, or atan2(vy, vx) from a lateral
         velocity signal; NaN when neither is usable."""
-        b = snap.value("sideslip_angle")
-        if b == b:
-            return b
-        vy = snap.value("lateral_velocity")
-        if vy == vy and vx == vx and vx > 0.0:
-            return math.atan2(vy, vx)
-        return _NAN
+        return float(measured_beta(snap.value("sideslip_angle"), snap.value("lateral_velocity"), float(vx)))

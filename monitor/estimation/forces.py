@@ -3,15 +3,129 @@ the tire utilization (04-monitor.md 4.1; seed 6.1.3, 6.1.5, fig. 2.18).
 
 Forces are axle forces [N] in the axle's wheel frame (front: rotated by the
 road-wheel angle delta), ISO 8855 signs: Fx > 0 propels, Fy > 0 pushes left.
+
+The equations are numba functions over each estimator's float64 parameter
+and state vectors (monitor.estimation._state), called by the classes and,
+in one compiled call, by the estimator bank.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+from numba import njit
+
+from monitor.estimation._state import bind, flag, slot
 from monitor.vehicle.params import G, VehicleParams
 
 _NAN = math.nan
+
+# ---- parameter and state vectors ----------------------------------------------------
+#: axle loads: parameters m, lf, lr, h, L; state Fzf, Fzr, valid
+AL_M, AL_LF, AL_LR, AL_H, AL_L = range(5)
+AL_NP = 5
+AL_FZF, AL_FZR, AL_VALID = range(3)
+AL_NS = 3
+#: longitudinal forces: parameters Re, J per axle; state Fxf, Fxr, valid
+LO_RE, LO_J = range(2)
+LO_NP = 2
+LO_FXF, LO_FXR, LO_VALID = range(3)
+LO_NS = 3
+#: lateral forces: parameters m, Iz, lf, lr, L; state Fyf, Fyr, valid
+LA_M, LA_IZ, LA_LF, LA_LR, LA_L = range(5)
+LA_NP = 5
+LA_FYF, LA_FYR, LA_VALID = range(3)
+LA_NS = 3
+#: utilization: state front, rear, valid
+UT_FRONT, UT_REAR, UT_VALID = range(3)
+UT_NS = 3
+
+
+@njit(cache=True, nogil=True)
+def axle_load_update(s, p, ax_mps2):  # pragma: no cover - compiled
+    """AxleLoadEstimator.update on state s, parameters p."""
+    k = p[AL_M] / p[AL_L]
+    if ax_mps2 == ax_mps2:
+        s[AL_FZF] = max(k * (G * p[AL_LR] - p[AL_H] * ax_mps2), 0.0)
+        s[AL_FZR] = max(k * (G * p[AL_LF] + p[AL_H] * ax_mps2), 0.0)
+        s[AL_VALID] = 1.0
+    else:
+        s[AL_FZF] = s[AL_FZR] = math.nan
+        s[AL_VALID] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def longitudinal_update(s, p, propulsion_nm, brake_front_nm, brake_rear_nm, front_wheel_accel_radps2,
+                        rear_wheel_accel_radps2):  # pragma: no cover - compiled
+    """LongitudinalForceEstimator.update on state s, parameters p."""
+    fxf = (propulsion_nm - brake_front_nm - p[LO_J] * front_wheel_accel_radps2) / p[LO_RE]
+    fxr = (-brake_rear_nm - p[LO_J] * rear_wheel_accel_radps2) / p[LO_RE]
+    if math.isfinite(fxf) and math.isfinite(fxr):
+        s[LO_FXF], s[LO_FXR], s[LO_VALID] = fxf, fxr, 1.0
+    else:
+        s[LO_FXF], s[LO_FXR], s[LO_VALID] = math.nan, math.nan, 0.0
+
+
+@njit(cache=True, nogil=True)
+def lateral_update(s, p, ay_mps2, yaw_accel_radps2, delta_rad, fxf_n):  # pragma: no cover - compiled
+    """LateralForceEstimator.update on state s, parameters p."""
+    may = p[LA_M] * ay_mps2
+    izr = p[LA_IZ] * yaw_accel_radps2
+    a = (may * p[LA_LR] + izr) / p[LA_L]
+    fyr = (may * p[LA_LF] - izr) / p[LA_L]
+    # Fxf unknown makes the sin(delta) term unknown; at delta = 0 it drops out.
+    fx_term = fxf_n * math.sin(delta_rad) if delta_rad != 0.0 else 0.0
+    fyf = (a - fx_term) / math.cos(delta_rad)
+    if math.isfinite(fyf) and math.isfinite(fyr):
+        s[LA_FYF], s[LA_FYR], s[LA_VALID] = fyf, fyr, 1.0
+    else:
+        s[LA_FYF], s[LA_FYR], s[LA_VALID] = math.nan, math.nan, 0.0
+
+
+@njit(cache=True, nogil=True)
+def utilization(fx_n, fy_n, fz_n, mu):  # pragma: no cover - compiled
+    """Tire utilization eta = sqrt(Fx^2 + Fy^2) / (mu Fz) [-] (seed 6.1.5);
+    NaN for an unloaded axle or unknown inputs."""
+    cap = mu * fz_n
+    if not cap > 0.0:
+        return math.nan
+    return math.hypot(fx_n, fy_n) / cap
+
+
+@njit(cache=True, nogil=True)
+def utilization_update(s, fxf, fyf, fzf, fxr, fyr, fzr, mu):  # pragma: no cover - compiled
+    """UtilizationEstimator.update on state s."""
+    front = utilization(fxf, fyf, fzf, mu)
+    rear = utilization(fxr, fyr, fzr, mu)
+    s[UT_FRONT] = front
+    s[UT_REAR] = rear
+    s[UT_VALID] = 1.0 if (math.isfinite(front) and math.isfinite(rear)) else 0.0
+
+
+def axle_load_params(vehicle: VehicleParams, out: np.ndarray | None = None) -> np.ndarray:
+    p = bind(out, AL_NP, "AxleLoadEstimator parameters")
+    p[:] = (vehicle.mass_kg, vehicle.lf_m, vehicle.lr_m, vehicle.cog_height_m, vehicle.wheelbase_m)
+    return p
+
+
+def longitudinal_params(vehicle: VehicleParams, out: np.ndarray | None = None) -> np.ndarray:
+    p = bind(out, LO_NP, "LongitudinalForceEstimator parameters")
+    p[:] = (vehicle.wheel_radius_m, 2.0 * vehicle.wheel_inertia_kgm2)
+    return p
+
+
+def lateral_params(vehicle: VehicleParams, out: np.ndarray | None = None) -> np.ndarray:
+    p = bind(out, LA_NP, "LateralForceEstimator parameters")
+    p[:] = (vehicle.mass_kg, vehicle.yaw_inertia_kgm2, vehicle.lf_m, vehicle.lr_m, vehicle.wheelbase_m)
+    return p
+
+
+def _nan_state(state: np.ndarray | None, n: int, valid: int, name: str) -> np.ndarray:
+    s = bind(state, n, name)
+    s[:] = _NAN
+    s[valid] = 0.0
+    return s
 
 
 class AxleLoadEstimator:
@@ -19,22 +133,23 @@ class AxleLoadEstimator:
     Fzf = m (g lr - h ax) / L, Fzr = m (g lf + h ax) / L [N], from the
     measured longitudinal acceleration ax [m/s^2]; each floored at zero."""
 
-    __slots__ = ("m", "lf", "lr", "h", "L", "fzf_n", "fzr_n", "valid")
+    __slots__ = ("_p", "_s")
 
-    def __init__(self, vehicle: VehicleParams):
-        self.m = vehicle.mass_kg
-        self.lf, self.lr, self.h = vehicle.lf_m, vehicle.lr_m, vehicle.cog_height_m
-        self.L = vehicle.wheelbase_m
-        self.fzf_n = self.fzr_n = _NAN
-        self.valid = False
+    m = slot(AL_M, params=True)
+    lf = slot(AL_LF, params=True)
+    lr = slot(AL_LR, params=True)
+    h = slot(AL_H, params=True)
+    L = slot(AL_L, params=True)
+    fzf_n = slot(AL_FZF)
+    fzr_n = slot(AL_FZR)
+    valid = flag(AL_VALID)
+
+    def __init__(self, vehicle: VehicleParams, *, params: np.ndarray | None = None, state: np.ndarray | None = None):
+        self._p = axle_load_params(vehicle, params)
+        self._s = _nan_state(state, AL_NS, AL_VALID, "AxleLoadEstimator state")
 
     def update(self, ax_mps2: float) -> None:
-        k = self.m / self.L
-        self.fzf_n = max(k * (G * self.lr - self.h * ax_mps2), 0.0)
-        self.fzr_n = max(k * (G * self.lf + self.h * ax_mps2), 0.0)
-        self.valid = ax_mps2 == ax_mps2
-        if not self.valid:
-            self.fzf_n = self.fzr_n = _NAN
+        axle_load_update(self._s, self._p, float(ax_mps2))
 
 
 class LongitudinalForceEstimator:
@@ -48,13 +163,17 @@ class LongitudinalForceEstimator:
     axle, and w' the filtered wheel accelerations [rad/s^2] (never a raw
     finite difference)."""
 
-    __slots__ = ("re", "j_axle", "fxf_n", "fxr_n", "valid")
+    __slots__ = ("_p", "_s")
 
-    def __init__(self, vehicle: VehicleParams):
-        self.re = vehicle.wheel_radius_m
-        self.j_axle = 2.0 * vehicle.wheel_inertia_kgm2
-        self.fxf_n = self.fxr_n = _NAN
-        self.valid = False
+    re = slot(LO_RE, params=True)
+    j_axle = slot(LO_J, params=True)
+    fxf_n = slot(LO_FXF)
+    fxr_n = slot(LO_FXR)
+    valid = flag(LO_VALID)
+
+    def __init__(self, vehicle: VehicleParams, *, params: np.ndarray | None = None, state: np.ndarray | None = None):
+        self._p = longitudinal_params(vehicle, params)
+        self._s = _nan_state(state, LO_NS, LO_VALID, "LongitudinalForceEstimator state")
 
     def update(
         self,
@@ -64,11 +183,8 @@ class LongitudinalForceEstimator:
         front_wheel_accel_radps2: float,
         rear_wheel_accel_radps2: float,
     ) -> None:
-        self.fxf_n = (propulsion_nm - brake_front_nm - self.j_axle * front_wheel_accel_radps2) / self.re
-        self.fxr_n = (-brake_rear_nm - self.j_axle * rear_wheel_accel_radps2) / self.re
-        self.valid = math.isfinite(self.fxf_n) and math.isfinite(self.fxr_n)
-        if not self.valid:
-            self.fxf_n = self.fxr_n = _NAN
+        longitudinal_update(self._s, self._p, float(propulsion_nm), float(brake_front_nm), float(brake_rear_nm),
+                            float(front_wheel_accel_radps2), float(rear_wheel_accel_radps2))
 
 
 class LateralForceEstimator:
@@ -83,46 +199,37 @@ class LateralForceEstimator:
     Fyf = (A - Fxf sin(delta)) / cos(delta). ay [m/s^2] and r' [rad/s^2]
     should be filtered alike (same group delay)."""
 
-    __slots__ = ("m", "iz", "lf", "lr", "L", "fyf_n", "fyr_n", "valid")
+    __slots__ = ("_p", "_s")
 
-    def __init__(self, vehicle: VehicleParams):
-        self.m, self.iz = vehicle.mass_kg, vehicle.yaw_inertia_kgm2
-        self.lf, self.lr, self.L = vehicle.lf_m, vehicle.lr_m, vehicle.wheelbase_m
-        self.fyf_n = self.fyr_n = _NAN
-        self.valid = False
+    m = slot(LA_M, params=True)
+    iz = slot(LA_IZ, params=True)
+    lf = slot(LA_LF, params=True)
+    lr = slot(LA_LR, params=True)
+    L = slot(LA_L, params=True)
+    fyf_n = slot(LA_FYF)
+    fyr_n = slot(LA_FYR)
+    valid = flag(LA_VALID)
+
+    def __init__(self, vehicle: VehicleParams, *, params: np.ndarray | None = None, state: np.ndarray | None = None):
+        self._p = lateral_params(vehicle, params)
+        self._s = _nan_state(state, LA_NS, LA_VALID, "LateralForceEstimator state")
 
     def update(self, ay_mps2: float, yaw_accel_radps2: float, delta_rad: float, fxf_n: float) -> None:
-        may = self.m * ay_mps2
-        izr = self.iz * yaw_accel_radps2
-        a = (may * self.lr + izr) / self.L
-        self.fyr_n = (may * self.lf - izr) / self.L
-        # Fxf unknown makes the sin(delta) term unknown; at delta = 0 it drops out.
-        fx_term = fxf_n * math.sin(delta_rad) if delta_rad != 0.0 else 0.0
-        self.fyf_n = (a - fx_term) / math.cos(delta_rad)
-        self.valid = math.isfinite(self.fyf_n) and math.isfinite(self.fyr_n)
-        if not self.valid:
-            self.fyf_n = self.fyr_n = _NAN
-
-
-def utilization(fx_n: float, fy_n: float, fz_n: float, mu: float) -> float:
-    """Tire utilization eta = sqrt(Fx^2 + Fy^2) / (mu Fz) [-] (seed 6.1.5);
-    NaN for an unloaded axle or unknown inputs."""
-    cap = mu * fz_n
-    if not cap > 0.0:
-        return _NAN
-    return math.hypot(fx_n, fy_n) / cap
+        lateral_update(self._s, self._p, float(ay_mps2), float(yaw_accel_radps2), float(delta_rad), float(fxf_n))
 
 
 class UtilizationEstimator:
     """Per-axle utilization from the estimated forces and the friction used."""
 
-    __slots__ = ("front", "rear", "valid")
+    __slots__ = ("_s",)
 
-    def __init__(self) -> None:
-        self.front = self.rear = _NAN
-        self.valid = False
+    front = slot(UT_FRONT)
+    rear = slot(UT_REAR)
+    valid = flag(UT_VALID)
+
+    def __init__(self, *, state: np.ndarray | None = None) -> None:
+        self._s = _nan_state(state, UT_NS, UT_VALID, "UtilizationEstimator state")
 
     def update(self, fxf: float, fyf: float, fzf: float, fxr: float, fyr: float, fzr: float, mu: float) -> None:
-        self.front = utilization(fxf, fyf, fzf, mu)
-        self.rear = utilization(fxr, fyr, fzr, mu)
-        self.valid = math.isfinite(self.front) and math.isfinite(self.rear)
+        utilization_update(self._s, float(fxf), float(fyf), float(fzf), float(fxr), float(fyr), float(fzr),
+                           float(mu))

@@ -25,29 +25,195 @@ measured forces.
 
 Below ``min_speed_mps`` the side-slip is not defined by the tires; the
 observer holds vy = 0 there.
+
+The observer's equations are numba functions over its float64 parameter
+and state vectors (monitor.estimation._state), with the tires evaluated by
+monitor.estimation.tire_eval; the class calls them, and so does the
+estimator bank's compiled cycle.
 """
+
 
 from __future__ import annotations
 
 import math
 
-from monitor.estimation.tire_eval import ScalarTire
+import numpy as np
+from numba import njit
+
+import monitor.estimation.tire_eval as _tire_eval
+import monitor.tires.brush as _brush
+import monitor.tires.dugoff as _dugoff
+import monitor.tires.linear as _linear
+import monitor.tires.magic_formula_kernel as _mfk
+import monitor.tires.slip as _slip
+from monitor.estimation._state import bind, flag, slot
+from monitor.numba_cache import drop_stale_cache
 from monitor.tires.base import TireModel
 from monitor.vehicle.params import VehicleParams
 
+# the observer's compiled functions have the tire evaluation compiled into them
+drop_stale_cache(__file__, [_tire_eval, _brush, _dugoff, _linear, _mfk, _slip])
+
+from monitor.estimation.tire_eval import ScalarTire, slip_for_fx_nb, tire_forces  # noqa: E402
+
 _NAN = math.nan
+
+# ---- parameter vector -----------------------------------------------------------------
+(SO_M, SO_LF, SO_LR, SO_SIGMA_VY, SO_SIGMA_BIAS_RW, SO_SIGMA_AY, SO_U_LIN, SO_U_SAT, SO_MIN_WEIGHT,
+ SO_MIN_SPEED, SO_DV, SO_KIND_F, SO_SLOT_F, SO_KIND_R, SO_SLOT_R) = range(15)
+SO_NP = 15
+# ---- state vector
+(SO_VY, SO_BIAS, SO_P11, SO_P12, SO_P22, SO_BETA, SO_BETA_DOT, SO_WEIGHT, SO_AY_MODEL, SO_AY_SLOPE, SO_MU_MODEL,
+ SO_SLIP_F, SO_SLIP_R, SO_ALPHA_F, SO_ALPHA_R, SO_VALID, SO_INIT) = range(17)
+SO_NS = 17
+
+
+@njit(cache=True, nogil=True)
+def linearity_weight_nb(p, eta_front, eta_rear):  # pragma: no cover - compiled
+    """w in [min_weight, 1] from the larger axle utilization (NaN -> min_weight)."""
+    eta = max(eta_front, eta_rear)
+    if not eta == eta:
+        return p[SO_MIN_WEIGHT]
+    w = (p[SO_U_SAT] - eta) / (p[SO_U_SAT] - p[SO_U_LIN])
+    return max(p[SO_MIN_WEIGHT], min(1.0, w))
+
+
+@njit(cache=True, nogil=True)
+def model_ay_nb(s, p, pf, pr, vy, vx, r, delta, fxf, fzf, fzr, mu):  # pragma: no cover - compiled
+    """ay_model(vy) [m/s^2] at the current slips (module doc)."""
+    af = math.atan((vy + p[SO_LF] * r) / vx) - delta
+    ar = math.atan((vy - p[SO_LR] * r) / vx)
+    fyf = tire_forces(int(p[SO_KIND_F]), int(p[SO_SLOT_F]), s[SO_SLIP_F], af, fzf, mu, pf)[1]
+    fyr = tire_forces(int(p[SO_KIND_R]), int(p[SO_SLOT_R]), s[SO_SLIP_R], ar, fzr, mu, pr)[1]
+    return (fyf * math.cos(delta) + fxf * math.sin(delta) + fyr) / p[SO_M]
+
+
+@njit(cache=True, nogil=True)
+def observer_update(s, p, pf, pr, dt, vx_mps, yaw_rate_radps, ay_mps2, ax_mps2, delta_rad, fxf_n, fxr_n, fzf_n,
+                    fzr_n, mu, eta_front, eta_rear):  # pragma: no cover - compiled
+    """SideslipObserver.update on state s, parameters p, front and rear tire
+    kernel parameters pf, pr; returns beta [rad] (NaN when invalid)."""
+    vx, r, ay, delta = vx_mps, yaw_rate_radps, ay_mps2, delta_rad
+    if not (math.isfinite(vx) and r == r and ay == ay and delta == delta and mu == mu and mu > 0.0):
+        s[SO_VALID] = 0.0
+        s[SO_BETA] = s[SO_BETA_DOT] = math.nan
+        return math.nan
+    if vx < p[SO_MIN_SPEED]:
+        s[SO_VY] = 0.0
+        s[SO_P11], s[SO_P12] = 1.0, 0.0
+        s[SO_BETA] = 0.0
+        s[SO_BETA_DOT] = 0.0
+        s[SO_WEIGHT] = math.nan
+        s[SO_INIT] = 1.0
+        s[SO_VALID] = 1.0
+        return 0.0
+    if s[SO_INIT] == 0.0 or dt > 0.5:
+        s[SO_VY] = 0.0
+        s[SO_P11], s[SO_P12] = 1.0, 0.0
+        s[SO_INIT] = 1.0
+    b = s[SO_BIAS]
+    vy_dot_kin = ay - b - vx * r
+    if dt > 0.0:
+        # predict: vy += dt (ay - b - vx r); F = [[1, -dt], [0, 1]]
+        s[SO_VY] += dt * vy_dot_kin
+        p11, p12, p22 = s[SO_P11], s[SO_P12], s[SO_P22]
+        s[SO_P11] = p11 - 2.0 * dt * p12 + dt * dt * p22 + p[SO_SIGMA_VY] ** 2 * dt
+        s[SO_P12] = p12 - dt * p22
+        s[SO_P22] = p22 + p[SO_SIGMA_BIAS_RW] ** 2 * dt
+    # model correction
+    eta_max = max(eta_front, eta_rear)
+    mu_m = mu * max(1.0, 1.05 * eta_max) if eta_max == eta_max else mu
+    s[SO_MU_MODEL] = mu_m
+    fxf = fxf_n if fxf_n == fxf_n else 0.0
+    fxr = fxr_n if fxr_n == fxr_n else 0.0
+    vy = s[SO_VY]
+    lf, lr = p[SO_LF], p[SO_LR]
+    af = math.atan((vy + lf * r) / vx) - delta
+    ar = math.atan((vy - lr * r) / vx)
+    s[SO_ALPHA_F], s[SO_ALPHA_R] = af, ar
+    if fzf_n > 0.0 and fzr_n > 0.0:
+        kf, sl_f, kr, sl_r = int(p[SO_KIND_F]), int(p[SO_SLOT_F]), int(p[SO_KIND_R]), int(p[SO_SLOT_R])
+        s_f = slip_for_fx_nb(kf, sl_f, pf, fxf, fzf_n, mu_m, af, s[SO_SLIP_F], 0.3, 3)
+        s_r = slip_for_fx_nb(kr, sl_r, pr, fxr, fzr_n, mu_m, ar, s[SO_SLIP_R], 0.3, 3)
+        s[SO_SLIP_F], s[SO_SLIP_R] = s_f, s_r
+        # model_ay at vy (slip angles af, ar above) and at vy + dv, inlined
+        m, dv = p[SO_M], p[SO_DV]
+        cd, fx_sd = math.cos(delta), fxf * math.sin(delta)
+        h0 = (tire_forces(kf, sl_f, s_f, af, fzf_n, mu_m, pf)[1] * cd + fx_sd
+              + tire_forces(kr, sl_r, s_r, ar, fzr_n, mu_m, pr)[1]) / m
+        vy1 = vy + dv
+        af1 = math.atan((vy1 + lf * r) / vx) - delta
+        ar1 = math.atan((vy1 - lr * r) / vx)
+        h1 = (tire_forces(kf, sl_f, s_f, af1, fzf_n, mu_m, pf)[1] * cd + fx_sd
+              + tire_forces(kr, sl_r, s_r, ar1, fzr_n, mu_m, pr)[1]) / m
+        g = (h1 - h0) / dv
+        if eta_max == eta_max:
+            w = linearity_weight_nb(p, eta_front / max(1.0, 1.05 * eta_max), eta_rear / max(1.0, 1.05 * eta_max))
+        else:
+            w = p[SO_MIN_WEIGHT]
+        s[SO_WEIGHT], s[SO_AY_MODEL], s[SO_AY_SLOPE] = w, h0, g
+        rn = (p[SO_SIGMA_AY] / w) ** 2
+        p11, p12, p22 = s[SO_P11], s[SO_P12], s[SO_P22]
+        a1 = g * p11 + p12
+        a2 = g * p12 + p22
+        sv = g * a1 + a2 + rn
+        innov = ay - (h0 + b)
+        k1 = a1 / sv
+        if w >= 1.0:
+            k2 = a2 / sv
+            s[SO_BIAS] = b + k2 * innov
+            s[SO_P22] = p22 - k2 * a2
+        s[SO_VY] = vy + k1 * innov
+        s[SO_P11] = p11 - k1 * a1
+        s[SO_P12] = p12 - k1 * a2
+    else:
+        s[SO_WEIGHT] = s[SO_AY_MODEL] = s[SO_AY_SLOPE] = math.nan
+    vy = s[SO_VY]
+    beta = math.atan2(vy, vx)
+    s[SO_BETA] = beta
+    vx_dot = ax_mps2 + r * vy if ax_mps2 == ax_mps2 else 0.0
+    beta_dot = (vx * vy_dot_kin - vy * vx_dot) / (vx * vx + vy * vy)
+    s[SO_BETA_DOT] = beta_dot
+    s[SO_VALID] = 1.0 if (math.isfinite(beta) and math.isfinite(beta_dot)) else 0.0
+    return beta
 
 
 class SideslipObserver:
-    """Model-based / kinematic side-slip estimate beta [rad] (module doc)."""
+    """Model-based / kinematic side-slip estimate beta [rad] (module doc).
 
-    __slots__ = (
-        "m", "lf", "lr", "front", "rear", "sigma_vy", "sigma_bias_rw", "sigma_ay",
-        "utilization_linear", "utilization_saturated", "min_weight", "min_speed_mps", "dv",
-        "vy_mps", "ay_bias_mps2", "p11", "p12", "p22", "beta_rad", "beta_dot_radps",
-        "weight", "ay_model_mps2", "ay_slope_1ps", "mu_model", "slip_front", "slip_rear",
-        "alpha_front_rad", "alpha_rear_rad", "valid", "_init",
-    )
+    ``params``/``state``: float64 vectors of SO_NP/SO_NS to keep them in
+    (views into the estimator bank's arrays), else the observer owns its own."""
+
+    __slots__ = ("front", "rear", "_p", "_s")
+
+    m = slot(SO_M, params=True)
+    lf = slot(SO_LF, params=True)
+    lr = slot(SO_LR, params=True)
+    sigma_vy = slot(SO_SIGMA_VY, "vy process noise [m/s per sqrt(s)]", params=True)
+    sigma_bias_rw = slot(SO_SIGMA_BIAS_RW, "ay bias random walk [m/s^2 per sqrt(s)]", params=True)
+    sigma_ay = slot(SO_SIGMA_AY, "ay noise + model error in the linear range [m/s^2]", params=True)
+    utilization_linear = slot(SO_U_LIN, params=True)
+    utilization_saturated = slot(SO_U_SAT, params=True)
+    min_weight = slot(SO_MIN_WEIGHT, params=True)
+    min_speed_mps = slot(SO_MIN_SPEED, params=True)
+    dv = slot(SO_DV, "vy step of the numeric Jacobian [m/s]", params=True)
+    vy_mps = slot(SO_VY)
+    ay_bias_mps2 = slot(SO_BIAS)
+    p11 = slot(SO_P11)
+    p12 = slot(SO_P12)
+    p22 = slot(SO_P22)
+    beta_rad = slot(SO_BETA)
+    beta_dot_radps = slot(SO_BETA_DOT)
+    weight = slot(SO_WEIGHT)
+    ay_model_mps2 = slot(SO_AY_MODEL)
+    ay_slope_1ps = slot(SO_AY_SLOPE)
+    mu_model = slot(SO_MU_MODEL)
+    slip_front = slot(SO_SLIP_F)
+    slip_rear = slot(SO_SLIP_R)
+    alpha_front_rad = slot(SO_ALPHA_F)
+    alpha_rear_rad = slot(SO_ALPHA_R)
+    valid = flag(SO_VALID)
+    _init = flag(SO_INIT)
 
     def __init__(
         self,
@@ -61,34 +227,34 @@ class SideslipObserver:
         utilization_saturated: float = 0.85,
         min_weight: float = 0.03,
         min_speed_mps: float = 3.0,
+        *,
+        params: np.ndarray | None = None,
+        state: np.ndarray | None = None,
     ):
         if not utilization_saturated > utilization_linear:
             raise ValueError("utilization_saturated must exceed utilization_linear")
-        self.m = vehicle.mass_kg
-        self.lf, self.lr = vehicle.lf_m, vehicle.lr_m
         self.front = ScalarTire(front_tire)
         self.rear = ScalarTire(rear_tire)
-        self.sigma_vy = sigma_vy  #: vy process noise [m/s per sqrt(s)]
-        self.sigma_bias_rw = sigma_bias_rw  #: ay bias random walk [m/s^2 per sqrt(s)]
-        self.sigma_ay = sigma_ay  #: ay noise + model error in the linear range [m/s^2]
-        self.utilization_linear = utilization_linear
-        self.utilization_saturated = utilization_saturated
-        self.min_weight = min_weight
-        self.min_speed_mps = min_speed_mps
-        self.dv = 0.01  #: vy step of the numeric Jacobian [m/s]
-        self.vy_mps = 0.0
-        self.ay_bias_mps2 = 0.0
-        self.p11, self.p12, self.p22 = 1.0, 0.0, 0.2**2
-        self.beta_rad = _NAN
-        self.beta_dot_radps = _NAN
-        self.weight = _NAN
-        self.ay_model_mps2 = _NAN
-        self.ay_slope_1ps = _NAN
-        self.mu_model = _NAN
-        self.slip_front = self.slip_rear = 0.0
-        self.alpha_front_rad = self.alpha_rear_rad = _NAN
-        self.valid = False
-        self._init = False
+        p = self._p = bind(params, SO_NP, "SideslipObserver parameters")
+        p[SO_M] = vehicle.mass_kg
+        p[SO_LF], p[SO_LR] = vehicle.lf_m, vehicle.lr_m
+        p[SO_SIGMA_VY] = sigma_vy
+        p[SO_SIGMA_BIAS_RW] = sigma_bias_rw
+        p[SO_SIGMA_AY] = sigma_ay
+        p[SO_U_LIN] = utilization_linear
+        p[SO_U_SAT] = utilization_saturated
+        p[SO_MIN_WEIGHT] = min_weight
+        p[SO_MIN_SPEED] = min_speed_mps
+        p[SO_DV] = 0.01
+        p[SO_KIND_F], p[SO_SLOT_F] = self.front.kind, self.front.slot
+        p[SO_KIND_R], p[SO_SLOT_R] = self.rear.kind, self.rear.slot
+        s = self._s = bind(state, SO_NS, "SideslipObserver state")
+        s[:] = _NAN
+        s[SO_VY] = 0.0
+        s[SO_BIAS] = 0.0
+        s[SO_P11], s[SO_P12], s[SO_P22] = 1.0, 0.0, 0.2**2
+        s[SO_SLIP_F] = s[SO_SLIP_R] = 0.0
+        s[SO_VALID] = s[SO_INIT] = 0.0
 
     def reset(self) -> None:
         self._init = False
@@ -97,20 +263,14 @@ class SideslipObserver:
 
     def linearity_weight(self, eta_front: float, eta_rear: float) -> float:
         """w in [min_weight, 1] from the larger axle utilization (NaN -> min_weight)."""
-        eta = max(eta_front, eta_rear)
-        if not eta == eta:
-            return self.min_weight
-        w = (self.utilization_saturated - eta) / (self.utilization_saturated - self.utilization_linear)
-        return max(self.min_weight, min(1.0, w))
+        return float(linearity_weight_nb(self._p, float(eta_front), float(eta_rear)))
 
     def model_ay(self, vy: float, vx: float, r: float, delta: float, fxf: float, fzf: float,
                  fzr: float, mu: float) -> float:
         """ay_model(vy) [m/s^2] at the current slips (module doc)."""
-        af = math.atan((vy + self.lf * r) / vx) - delta
-        ar = math.atan((vy - self.lr * r) / vx)
-        fyf = self.front.forces(self.slip_front, af, fzf, mu)[1]
-        fyr = self.rear.forces(self.slip_rear, ar, fzr, mu)[1]
-        return (fyf * math.cos(delta) + fxf * math.sin(delta) + fyr) / self.m
+        f = float
+        return float(model_ay_nb(self._s, self._p, self.front.params, self.rear.params, f(vy), f(vx), f(r),
+                                 f(delta), f(fxf), f(fzf), f(fzr), f(mu)))
 
     def update(
         self,
@@ -125,78 +285,7 @@ class SideslipObserver:
         eta_front: float, eta_rear: float,
     ) -> float:
         """One cycle; returns beta [rad] (NaN when invalid)."""
-        vx, r, ay, delta = vx_mps, yaw_rate_radps, ay_mps2, delta_rad
-        if not (math.isfinite(vx) and r == r and ay == ay and delta == delta and mu == mu and mu > 0.0):
-            self.valid = False
-            self.beta_rad = self.beta_dot_radps = _NAN
-            return _NAN
-        if vx < self.min_speed_mps:
-            self.vy_mps = 0.0
-            self.p11, self.p12 = 1.0, 0.0
-            self.beta_rad = 0.0
-            self.beta_dot_radps = 0.0
-            self.weight = _NAN
-            self._init = True
-            self.valid = True
-            return 0.0
-        if not self._init or dt > 0.5:
-            self.vy_mps = 0.0
-            self.p11, self.p12 = 1.0, 0.0
-            self._init = True
-        b = self.ay_bias_mps2
-        vy_dot_kin = ay - b - vx * r
-        if dt > 0.0:
-            # predict: vy += dt (ay - b - vx r); F = [[1, -dt], [0, 1]]
-            self.vy_mps += dt * vy_dot_kin
-            p11, p12, p22 = self.p11, self.p12, self.p22
-            self.p11 = p11 - 2.0 * dt * p12 + dt * dt * p22 + self.sigma_vy**2 * dt
-            self.p12 = p12 - dt * p22
-            self.p22 = p22 + self.sigma_bias_rw**2 * dt
-        # model correction
-        eta_max = max(eta_front, eta_rear)
-        mu_m = mu * max(1.0, 1.05 * eta_max) if eta_max == eta_max else mu
-        self.mu_model = mu_m
-        fxf = fxf_n if fxf_n == fxf_n else 0.0
-        fxr = fxr_n if fxr_n == fxr_n else 0.0
-        vy = self.vy_mps
-        af = math.atan((vy + self.lf * r) / vx) - delta
-        ar = math.atan((vy - self.lr * r) / vx)
-        self.alpha_front_rad, self.alpha_rear_rad = af, ar
-        if fzf_n > 0.0 and fzr_n > 0.0:
-            self.slip_front = self.front.slip_for_fx(fxf, fzf_n, mu_m, af, self.slip_front)
-            self.slip_rear = self.rear.slip_for_fx(fxr, fzr_n, mu_m, ar, self.slip_rear)
-            # model_ay at vy (slip angles af, ar above) and at vy + dv, inlined
-            ff, fr = self.front.forces, self.rear.forces
-            s_f, s_r, m, dv = self.slip_front, self.slip_rear, self.m, self.dv
-            cd, fx_sd = math.cos(delta), fxf * math.sin(delta)
-            h0 = (ff(s_f, af, fzf_n, mu_m)[1] * cd + fx_sd + fr(s_r, ar, fzr_n, mu_m)[1]) / m
-            vy1 = vy + dv
-            af1 = math.atan((vy1 + self.lf * r) / vx) - delta
-            ar1 = math.atan((vy1 - self.lr * r) / vx)
-            h1 = (ff(s_f, af1, fzf_n, mu_m)[1] * cd + fx_sd + fr(s_r, ar1, fzr_n, mu_m)[1]) / m
-            g = (h1 - h0) / dv
-            w = self.linearity_weight(eta_front / max(1.0, 1.05 * eta_max), eta_rear / max(1.0, 1.05 * eta_max)) \
-                if eta_max == eta_max else self.min_weight
-            self.weight, self.ay_model_mps2, self.ay_slope_1ps = w, h0, g
-            rn = (self.sigma_ay / w) ** 2
-            p11, p12, p22 = self.p11, self.p12, self.p22
-            a1 = g * p11 + p12
-            a2 = g * p12 + p22
-            s = g * a1 + a2 + rn
-            innov = ay - (h0 + b)
-            k1 = a1 / s
-            if w >= 1.0:
-                k2 = a2 / s
-                self.ay_bias_mps2 = b + k2 * innov
-                self.p22 = p22 - k2 * a2
-            self.vy_mps = vy + k1 * innov
-            self.p11 = p11 - k1 * a1
-            self.p12 = p12 - k1 * a2
-        else:
-            self.weight = self.ay_model_mps2 = self.ay_slope_1ps = _NAN
-        vy = self.vy_mps
-        self.beta_rad = math.atan2(vy, vx)
-        vx_dot = ax_mps2 + r * vy if ax_mps2 == ax_mps2 else 0.0
-        self.beta_dot_radps = (vx * vy_dot_kin - vy * vx_dot) / (vx * vx + vy * vy)
-        self.valid = math.isfinite(self.beta_rad) and math.isfinite(self.beta_dot_radps)
-        return self.beta_rad
+        f = float
+        return observer_update(self._s, self._p, self.front.params, self.rear.params, f(dt), f(vx_mps),
+                               f(yaw_rate_radps), f(ay_mps2), f(ax_mps2), f(delta_rad), f(fxf_n), f(fxr_n),
+                               f(fzf_n), f(fzr_n), f(mu), f(eta_front), f(eta_rear))

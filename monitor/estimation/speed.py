@@ -33,18 +33,38 @@ wheel acceleration w' Re differs from the car's predicted acceleration by
 more than ``accel_mismatch_mps2`` is distrusted for ``slip_hold_s`` (its
 slip is changing faster than any model of it). A ground-speed signal
 (GNSS/INS), when usable, is one more measurement with a small noise.
+
+The filter's equations are numba functions over the estimator's float64
+parameter and state vectors (monitor.estimation._state), called by the
+class and, in one compiled call, by the estimator bank.
 """
+
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+from numba import njit
+
+from monitor.estimation._state import bind, flag, slot
 from monitor.vehicle.params import VehicleParams
 
 _NAN = math.nan
 
+# ---- parameter vector -----------------------------------------------------------------
+(SP_RE, SP_LF, SP_HALF_TF, SP_HALF_TR, SP_CX_F, SP_CX_R, SP_SIGMA_AX, SP_SIGMA_BIAS_RW, SP_SIGMA_WHEEL,
+ SP_SIGMA_WHEEL_REL, SP_SLIP_UNC, SP_U_LIN, SP_SAT_SIGMA_REL, SP_SIGMA_GROUND, SP_MAX_SLIP, SP_GATE,
+ SP_ACCEL_MISMATCH, SP_SLIP_HOLD_S) = range(18)
+SP_NP = 18
+# ---- state vector
+(SP_VX, SP_BIAS, SP_P11, SP_P12, SP_P22, SP_VX_FRONT, SP_VX_REAR, SP_SIGMA_FRONT, SP_SIGMA_REAR, SP_USED_FRONT,
+ SP_USED_REAR, SP_HOLD_FRONT, SP_HOLD_REAR, SP_VALID, SP_INIT) = range(15)
+SP_NS = 15
 
-def wheel_centre_speed(w_re: float, s: float) -> float:
+
+@njit(cache=True, nogil=True)
+def wheel_centre_speed(w_re, s):  # pragma: no cover - compiled
     """Wheel-centre speed v [m/s] from w Re [m/s] and slip ratio s (seed eq. 2.1):
     v = w Re (1 - s) in traction, w Re / (1 + s) when braking."""
     if s >= 0.0:
@@ -52,18 +72,175 @@ def wheel_centre_speed(w_re: float, s: float) -> float:
     return w_re / (1.0 + s)
 
 
-class VehicleSpeedEstimator:
-    """Fused longitudinal speed vx [m/s] and accelerometer bias [m/s^2] (module doc)."""
+@njit(cache=True, nogil=True)
+def _axle(p, w_l, w_r, fx, fy, fz, mu, cx, half_t, r, front, vy, delta, v_ref):  # pragma: no cover - compiled
+    """CoG speed [m/s] seen by one axle's least-slipping wheel, and its noise [m/s]."""
+    if fx == fx and cx > 0.0:
+        ms = p[SP_MAX_SLIP]
+        s = max(-ms, min(ms, fx / cx))
+        known = True
+    else:
+        s, known = 0.0, False
+    re = p[SP_RE]
+    v_l = wheel_centre_speed(w_l * re, s)
+    v_r = wheel_centre_speed(w_r * re, s)
+    if front:
+        sd, cd = math.sin(delta), math.cos(delta)
+        lat = (vy + p[SP_LF] * r) * sd if vy == vy else p[SP_LF] * r * sd
+        v_l = (v_l - lat) / cd
+        v_r = (v_r - lat) / cd
+    v_l += r * half_t
+    v_r -= r * half_t
+    if not known or abs(s) < 1e-3:
+        v = 0.5 * (v_l + v_r)
+    elif s > 0.0:
+        v = min(v_l, v_r)
+    else:
+        v = max(v_l, v_r)
+    va = max(abs(v), v_ref)  # a locked wheel's ~0 speed must not look precise
+    sigma = p[SP_SIGMA_WHEEL] + p[SP_SIGMA_WHEEL_REL] * va
+    if known:
+        cap = mu * fz
+        u = abs(fx) / cap if cap > 0.0 else 1.0
+        u_tot = math.hypot(fx, fy) / cap if (cap > 0.0 and fy == fy) else u
+        amp = 1.0 / (1.0 - min(u_tot, 0.95)) ** 2  # combined slip: lateral load raises the slip
+        sigma += p[SP_SLIP_UNC] * abs(s) * amp * va
+        u_lin = p[SP_U_LIN]
+        sat = (u - u_lin) / (1.0 - u_lin)
+        if sat > 0.0:
+            sigma += p[SP_SAT_SIGMA_REL] * min(sat, 1.0) ** 2 * va
+    else:
+        sigma += 0.05 * va  # torque unknown: slip unknown
+    return v, sigma
 
-    __slots__ = (
-        "re", "lf", "half_tf", "half_tr", "cx_f", "cx_r",
-        "sigma_ax", "sigma_bias_rw", "sigma_wheel", "sigma_wheel_rel", "slip_uncertainty",
-        "utilization_linear", "saturation_sigma_rel", "sigma_ground", "max_expected_slip",
-        "vx_mps", "ax_bias_mps2", "p11", "p12", "p22",
-        "vx_front_mps", "vx_rear_mps", "sigma_front_mps", "sigma_rear_mps", "gate_sigmas",
-        "used_front", "used_rear", "accel_mismatch_mps2", "slip_hold_s", "hold_front_s", "hold_rear_s",
-        "valid", "_init",
-    )
+
+@njit(cache=True, nogil=True)
+def _slip_hold(p, hold, w_dot, a_car, dt):  # pragma: no cover - compiled
+    if w_dot == w_dot and abs(w_dot * p[SP_RE] - a_car) > p[SP_ACCEL_MISMATCH]:
+        return p[SP_SLIP_HOLD_S]
+    return hold - max(dt, 0.0) if hold > 0.0 else 0.0
+
+
+@njit(cache=True, nogil=True)
+def _measure(s, p, z, sigma):  # pragma: no cover - compiled
+    """Scalar Kalman update with measurement z of vx; rejected (False)
+    when the innovation exceeds ``gate_sigmas`` standard deviations (a
+    locking or spinning wheel the slip model did not foresee)."""
+    p11 = s[SP_P11]
+    sv = p11 + sigma * sigma
+    y = z - s[SP_VX]
+    gate = p[SP_GATE]
+    if y * y > gate * gate * sv:
+        return False
+    k1 = p11 / sv
+    p12 = s[SP_P12]
+    k2 = p12 / sv
+    s[SP_VX] += k1 * y
+    s[SP_BIAS] += k2 * y
+    s[SP_P22] -= k2 * p12
+    s[SP_P11] = p11 * (1.0 - k1)
+    s[SP_P12] = p12 * (1.0 - k1)
+    return True
+
+
+@njit(cache=True, nogil=True)
+def speed_update(s, p, dt, w_fl, w_fr, w_rl, w_rr, ax_mps2, yaw_rate_radps, vy_mps, delta_rad, fxf_n, fxr_n,
+                 fzf_n, fzr_n, mu, ground_speed_mps, fyf_n, fyr_n, wf_dot, wr_dot):  # pragma: no cover - compiled
+    """VehicleSpeedEstimator.update on state s, parameters p; returns vx [m/s]
+    (NaN when invalid)."""
+    r = yaw_rate_radps
+    wheels_ok = w_fl == w_fl and w_fr == w_fr and w_rl == w_rl and w_rr == w_rr
+    if not (wheels_ok and r == r and delta_rad == delta_rad and ax_mps2 == ax_mps2):
+        s[SP_VALID] = 0.0
+        s[SP_VX_FRONT] = s[SP_VX_REAR] = math.nan
+        return math.nan
+    init = s[SP_INIT] != 0.0
+    vx0 = s[SP_VX]
+    v_ref = abs(vx0) if init and vx0 == vx0 else 0.0
+    vf, sf = _axle(p, w_fl, w_fr, fxf_n, fyf_n, fzf_n, mu, p[SP_CX_F], p[SP_HALF_TF], r, True, vy_mps, delta_rad,
+                   v_ref)
+    vr, sr = _axle(p, w_rl, w_rr, fxr_n, fyr_n, fzr_n, mu, p[SP_CX_R], p[SP_HALF_TR], r, False, vy_mps, delta_rad,
+                   v_ref)
+    # an axle whose wheels accelerate unlike the car is spinning up or locking
+    vy0 = vy_mps if vy_mps == vy_mps else 0.0
+    a_car = ax_mps2 - s[SP_BIAS] + r * vy0
+    hold_f = _slip_hold(p, s[SP_HOLD_FRONT], wf_dot, a_car, dt)
+    hold_r = _slip_hold(p, s[SP_HOLD_REAR], wr_dot, a_car, dt)
+    s[SP_HOLD_FRONT] = hold_f
+    s[SP_HOLD_REAR] = hold_r
+    if hold_f > 0.0:
+        sf += p[SP_SAT_SIGMA_REL] * max(abs(vf), v_ref)
+    if hold_r > 0.0:
+        sr += p[SP_SAT_SIGMA_REL] * max(abs(vr), v_ref)
+    s[SP_VX_FRONT], s[SP_VX_REAR] = vf, vr
+    s[SP_SIGMA_FRONT], s[SP_SIGMA_REAR] = sf, sr
+    ground_ok = ground_speed_mps == ground_speed_mps
+    if not init or dt > 0.5 or not math.isfinite(vx0):
+        if ground_ok:
+            s[SP_VX] = ground_speed_mps
+        else:
+            wf, wr = 1.0 / (sf * sf), 1.0 / (sr * sr)
+            s[SP_VX] = (wf * vf + wr * vr) / (wf + wr)
+        s[SP_BIAS] = 0.0
+        s[SP_P11], s[SP_P12], s[SP_P22] = min(sf, sr) ** 2, 0.0, 0.3**2
+        s[SP_INIT] = 1.0
+    elif dt > 0.0:
+        vy = vy_mps if vy_mps == vy_mps else 0.0
+        s[SP_VX] = vx0 + dt * (ax_mps2 - s[SP_BIAS] + r * vy)
+        p11, p12, p22 = s[SP_P11], s[SP_P12], s[SP_P22]
+        s[SP_P11] = p11 - 2.0 * dt * p12 + dt * dt * p22 + p[SP_SIGMA_AX] ** 2 * dt
+        s[SP_P12] = p12 - dt * p22
+        s[SP_P22] = p22 + p[SP_SIGMA_BIAS_RW] ** 2 * dt
+        s[SP_USED_FRONT] = 1.0 if _measure(s, p, vf, sf) else 0.0
+        s[SP_USED_REAR] = 1.0 if _measure(s, p, vr, sr) else 0.0
+        if ground_ok:
+            _measure(s, p, ground_speed_mps, p[SP_SIGMA_GROUND])
+    vx = s[SP_VX]
+    s[SP_VALID] = 1.0 if math.isfinite(vx) else 0.0
+    return vx
+
+
+class VehicleSpeedEstimator:
+    """Fused longitudinal speed vx [m/s] and accelerometer bias [m/s^2] (module doc).
+
+    ``params``/``state``: float64 vectors of SP_NP/SP_NS to keep them in
+    (views into the estimator bank's arrays), else the estimator owns its own."""
+
+    __slots__ = ("_p", "_s")
+
+    re = slot(SP_RE, params=True)
+    lf = slot(SP_LF, params=True)
+    half_tf = slot(SP_HALF_TF, params=True)
+    half_tr = slot(SP_HALF_TR, params=True)
+    cx_f = slot(SP_CX_F, params=True)
+    cx_r = slot(SP_CX_R, params=True)
+    sigma_ax = slot(SP_SIGMA_AX, "accelerometer noise density [m/s^2 / sqrt(Hz)-ish]", params=True)
+    sigma_bias_rw = slot(SP_SIGMA_BIAS_RW, "bias random walk [m/s^2 per sqrt(s)]", params=True)
+    sigma_wheel = slot(SP_SIGMA_WHEEL, "wheel-speed noise floor [m/s]", params=True)
+    sigma_wheel_rel = slot(SP_SIGMA_WHEEL_REL, "rolling-radius uncertainty [-]", params=True)
+    slip_uncertainty = slot(SP_SLIP_UNC, "relative error of the linear slip correction [-]", params=True)
+    utilization_linear = slot(SP_U_LIN, "|Fx|/(mu Fz) up to which the slip is linear", params=True)
+    saturation_sigma_rel = slot(SP_SAT_SIGMA_REL, "extra relative noise at full utilization", params=True)
+    sigma_ground = slot(SP_SIGMA_GROUND, "ground-speed noise [m/s]", params=True)
+    max_expected_slip = slot(SP_MAX_SLIP, params=True)
+    gate_sigmas = slot(SP_GATE, "innovation gate [standard deviations]", params=True)
+    accel_mismatch_mps2 = slot(SP_ACCEL_MISMATCH, "|w' Re - vx'| that marks a slipping axle", params=True)
+    slip_hold_s = slot(SP_SLIP_HOLD_S, "how long a slipping axle stays distrusted", params=True)
+    vx_mps = slot(SP_VX)
+    ax_bias_mps2 = slot(SP_BIAS)
+    p11 = slot(SP_P11)
+    p12 = slot(SP_P12)
+    p22 = slot(SP_P22)
+    vx_front_mps = slot(SP_VX_FRONT)
+    vx_rear_mps = slot(SP_VX_REAR)
+    sigma_front_mps = slot(SP_SIGMA_FRONT)
+    sigma_rear_mps = slot(SP_SIGMA_REAR)
+    used_front = flag(SP_USED_FRONT)
+    used_rear = flag(SP_USED_REAR)
+    hold_front_s = slot(SP_HOLD_FRONT)
+    hold_rear_s = slot(SP_HOLD_REAR)
+    valid = flag(SP_VALID)
+    _init = flag(SP_INIT)
 
     def __init__(
         self,
@@ -80,34 +257,35 @@ class VehicleSpeedEstimator:
         gate_sigmas: float = 5.0,
         accel_mismatch_mps2: float = 2.0,
         slip_hold_s: float = 0.5,
+        *,
+        params: np.ndarray | None = None,
+        state: np.ndarray | None = None,
     ):
-        self.re = vehicle.wheel_radius_m
-        self.lf = vehicle.lf_m
-        self.half_tf = 0.5 * vehicle.track_front_m
-        self.half_tr = 0.5 * vehicle.track_rear_m
-        self.cx_f = vehicle.slip_stiffness_front_n
-        self.cx_r = vehicle.slip_stiffness_rear_n
-        self.sigma_ax = sigma_ax  #: accelerometer noise density [m/s^2 / sqrt(Hz)-ish]
-        self.sigma_bias_rw = sigma_bias_rw  #: bias random walk [m/s^2 per sqrt(s)]
-        self.sigma_wheel = sigma_wheel  #: wheel-speed noise floor [m/s]
-        self.sigma_wheel_rel = sigma_wheel_rel  #: rolling-radius uncertainty [-]
-        self.slip_uncertainty = slip_uncertainty  #: relative error of the linear slip correction [-]
-        self.utilization_linear = utilization_linear  #: |Fx|/(mu Fz) up to which the slip is linear
-        self.saturation_sigma_rel = saturation_sigma_rel  #: extra relative noise at full utilization
-        self.sigma_ground = sigma_ground  #: ground-speed noise [m/s]
-        self.max_expected_slip = max_expected_slip
-        self.gate_sigmas = gate_sigmas  #: innovation gate [standard deviations]
-        self.used_front = self.used_rear = False
-        self.accel_mismatch_mps2 = accel_mismatch_mps2  #: |w' Re - vx'| that marks a slipping axle
-        self.slip_hold_s = slip_hold_s  #: how long a slipping axle stays distrusted
-        self.hold_front_s = self.hold_rear_s = 0.0
-        self.vx_mps = _NAN
-        self.ax_bias_mps2 = 0.0
-        self.p11, self.p12, self.p22 = 1.0, 0.0, 0.3**2
-        self.vx_front_mps = self.vx_rear_mps = _NAN
-        self.sigma_front_mps = self.sigma_rear_mps = _NAN
-        self.valid = False
-        self._init = False
+        p = self._p = bind(params, SP_NP, "VehicleSpeedEstimator parameters")
+        p[SP_RE] = vehicle.wheel_radius_m
+        p[SP_LF] = vehicle.lf_m
+        p[SP_HALF_TF] = 0.5 * vehicle.track_front_m
+        p[SP_HALF_TR] = 0.5 * vehicle.track_rear_m
+        p[SP_CX_F] = vehicle.slip_stiffness_front_n
+        p[SP_CX_R] = vehicle.slip_stiffness_rear_n
+        p[SP_SIGMA_AX] = sigma_ax
+        p[SP_SIGMA_BIAS_RW] = sigma_bias_rw
+        p[SP_SIGMA_WHEEL] = sigma_wheel
+        p[SP_SIGMA_WHEEL_REL] = sigma_wheel_rel
+        p[SP_SLIP_UNC] = slip_uncertainty
+        p[SP_U_LIN] = utilization_linear
+        p[SP_SAT_SIGMA_REL] = saturation_sigma_rel
+        p[SP_SIGMA_GROUND] = sigma_ground
+        p[SP_MAX_SLIP] = max_expected_slip
+        p[SP_GATE] = gate_sigmas
+        p[SP_ACCEL_MISMATCH] = accel_mismatch_mps2
+        p[SP_SLIP_HOLD_S] = slip_hold_s
+        s = self._s = bind(state, SP_NS, "VehicleSpeedEstimator state")
+        s[:] = 0.0
+        s[SP_VX] = _NAN
+        s[SP_P11], s[SP_P12], s[SP_P22] = 1.0, 0.0, 0.3**2
+        s[SP_VX_FRONT] = s[SP_VX_REAR] = _NAN
+        s[SP_SIGMA_FRONT] = s[SP_SIGMA_REAR] = _NAN
 
     @property
     def sigma_vx_mps(self) -> float:
@@ -118,67 +296,6 @@ class VehicleSpeedEstimator:
         self._init = False
         self.valid = False
         self.vx_mps = _NAN
-
-    def _axle(self, w_l, w_r, fx, fy, fz, mu, cx, half_t, r, front, vy, delta, v_ref) -> tuple[float, float]:
-        """CoG speed [m/s] seen by one axle's least-slipping wheel, and its noise [m/s]."""
-        if fx == fx and cx > 0.0:
-            s = max(-self.max_expected_slip, min(self.max_expected_slip, fx / cx))
-            known = True
-        else:
-            s, known = 0.0, False
-        re = self.re
-        v_l = wheel_centre_speed(w_l * re, s)
-        v_r = wheel_centre_speed(w_r * re, s)
-        if front:
-            sd, cd = math.sin(delta), math.cos(delta)
-            lat = (vy + self.lf * r) * sd if vy == vy else self.lf * r * sd
-            v_l = (v_l - lat) / cd
-            v_r = (v_r - lat) / cd
-        v_l += r * half_t
-        v_r -= r * half_t
-        if not known or abs(s) < 1e-3:
-            v = 0.5 * (v_l + v_r)
-        elif s > 0.0:
-            v = min(v_l, v_r)
-        else:
-            v = max(v_l, v_r)
-        va = max(abs(v), v_ref)  # a locked wheel's ~0 speed must not look precise
-        sigma = self.sigma_wheel + self.sigma_wheel_rel * va
-        if known:
-            cap = mu * fz
-            u = abs(fx) / cap if cap > 0.0 else 1.0
-            u_tot = math.hypot(fx, fy) / cap if (cap > 0.0 and fy == fy) else u
-            amp = 1.0 / (1.0 - min(u_tot, 0.95)) ** 2  # combined slip: lateral load raises the slip
-            sigma += self.slip_uncertainty * abs(s) * amp * va
-            sat = (u - self.utilization_linear) / (1.0 - self.utilization_linear)
-            if sat > 0.0:
-                sigma += self.saturation_sigma_rel * min(sat, 1.0) ** 2 * va
-        else:
-            sigma += 0.05 * va  # torque unknown: slip unknown
-        return v, sigma
-
-    def _slip_hold(self, hold: float, w_dot: float, a_car: float, dt: float) -> float:
-        if w_dot == w_dot and abs(w_dot * self.re - a_car) > self.accel_mismatch_mps2:
-            return self.slip_hold_s
-        return hold - max(dt, 0.0) if hold > 0.0 else 0.0
-
-    def _measure(self, z: float, sigma: float) -> bool:
-        """Scalar Kalman update with measurement z of vx; rejected (False)
-        when the innovation exceeds ``gate_sigmas`` standard deviations (a
-        locking or spinning wheel the slip model did not foresee)."""
-        s = self.p11 + sigma * sigma
-        y = z - self.vx_mps
-        if y * y > self.gate_sigmas * self.gate_sigmas * s:
-            return False
-        k1 = self.p11 / s
-        k2 = self.p12 / s
-        self.vx_mps += k1 * y
-        self.ax_bias_mps2 += k2 * y
-        p12 = self.p12
-        self.p22 -= k2 * p12
-        self.p11 *= 1.0 - k1
-        self.p12 = p12 * (1.0 - k1)
-        return True
 
     def update(
         self,
@@ -196,46 +313,7 @@ class VehicleSpeedEstimator:
     ) -> float:
         """One cycle; wheel speeds [rad/s], axle wheel accelerations wf_dot,
         wr_dot [rad/s^2] (filtered), returns vx [m/s] (NaN when invalid)."""
-        r = yaw_rate_radps
-        wheels_ok = w_fl == w_fl and w_fr == w_fr and w_rl == w_rl and w_rr == w_rr
-        if not (wheels_ok and r == r and delta_rad == delta_rad and ax_mps2 == ax_mps2):
-            self.valid = False
-            self.vx_front_mps = self.vx_rear_mps = _NAN
-            return _NAN
-        v_ref = abs(self.vx_mps) if self._init and self.vx_mps == self.vx_mps else 0.0
-        vf, sf = self._axle(w_fl, w_fr, fxf_n, fyf_n, fzf_n, mu, self.cx_f, self.half_tf, r, True, vy_mps, delta_rad, v_ref)
-        vr, sr = self._axle(w_rl, w_rr, fxr_n, fyr_n, fzr_n, mu, self.cx_r, self.half_tr, r, False, vy_mps, delta_rad, v_ref)
-        # an axle whose wheels accelerate unlike the car is spinning up or locking
-        vy0 = vy_mps if vy_mps == vy_mps else 0.0
-        a_car = ax_mps2 - self.ax_bias_mps2 + r * vy0
-        self.hold_front_s = self._slip_hold(self.hold_front_s, wf_dot, a_car, dt)
-        self.hold_rear_s = self._slip_hold(self.hold_rear_s, wr_dot, a_car, dt)
-        if self.hold_front_s > 0.0:
-            sf += self.saturation_sigma_rel * max(abs(vf), v_ref)
-        if self.hold_rear_s > 0.0:
-            sr += self.saturation_sigma_rel * max(abs(vr), v_ref)
-        self.vx_front_mps, self.vx_rear_mps = vf, vr
-        self.sigma_front_mps, self.sigma_rear_mps = sf, sr
-        ground_ok = ground_speed_mps == ground_speed_mps
-        if not self._init or dt > 0.5 or not math.isfinite(self.vx_mps):
-            if ground_ok:
-                self.vx_mps = ground_speed_mps
-            else:
-                wf, wr = 1.0 / (sf * sf), 1.0 / (sr * sr)
-                self.vx_mps = (wf * vf + wr * vr) / (wf + wr)
-            self.ax_bias_mps2 = 0.0
-            self.p11, self.p12, self.p22 = min(sf, sr) ** 2, 0.0, 0.3**2
-            self._init = True
-        elif dt > 0.0:
-            vy = vy_mps if vy_mps == vy_mps else 0.0
-            self.vx_mps += dt * (ax_mps2 - self.ax_bias_mps2 + r * vy)
-            p11, p12, p22 = self.p11, self.p12, self.p22
-            self.p11 = p11 - 2.0 * dt * p12 + dt * dt * p22 + self.sigma_ax**2 * dt
-            self.p12 = p12 - dt * p22
-            self.p22 = p22 + self.sigma_bias_rw**2 * dt
-            self.used_front = self._measure(vf, sf)
-            self.used_rear = self._measure(vr, sr)
-            if ground_ok:
-                self._measure(ground_speed_mps, self.sigma_ground)
-        self.valid = math.isfinite(self.vx_mps)
-        return self.vx_mps
+        f = float
+        return speed_update(self._s, self._p, f(dt), f(w_fl), f(w_fr), f(w_rl), f(w_rr), f(ax_mps2),
+                            f(yaw_rate_radps), f(vy_mps), f(delta_rad), f(fxf_n), f(fxr_n), f(fzf_n), f(fzr_n),
+                            f(mu), f(ground_speed_mps), f(fyf_n), f(fyr_n), f(wf_dot), f(wr_dot))

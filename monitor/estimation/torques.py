@@ -3,18 +3,193 @@
 
 Inputs are SI floats, NaN where the signal is not usable this cycle. Each
 estimator keeps a ``valid`` flag; its outputs are NaN while it is False.
+
+The equations are numba functions over the estimator's float64 parameter
+and state vectors (monitor.estimation._state), called by the classes and,
+all in one compiled call, by the estimator bank.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+from numba import njit
+
+from monitor.estimation._state import bind, code, flag, slot
 from monitor.vehicle.params import BrakeParams, DrivelineParams
 
 _NAN = math.nan
 
 #: 1 bar in Pa: brake gains are Nm/bar, pressures inside are Pa
 PA_PER_BAR = 1e5
+
+#: most forward gears a driveline may have (the parameter vector's ratio slots)
+MAX_GEARS = 16
+
+# ---- propulsion: parameter vector ---------------------------------------------
+(PT_SOURCE, PT_GEAR_TOL, PT_MIN_WHEEL, PT_MOTOR_J, PT_HOLD_S, PT_ENGINE_J, PT_EFF, PT_N_GEARS,
+ PT_LOG_TOL) = range(9)
+PT_RATIOS = 9  #: MAX_GEARS total ratios (gear x final drive), then their logs
+PT_LOG_RATIOS = PT_RATIOS + MAX_GEARS
+PT_NP = PT_LOG_RATIOS + MAX_GEARS
+#: PT_SOURCE values
+SOURCE_ENGINE, SOURCE_AXLE = 0.0, 1.0
+# ---- propulsion: state vector
+PT_TORQUE, PT_GROSS, PT_REFL_J, PT_GEAR, PT_INFERRED, PT_VALID, PT_LAST_GEAR, PT_MISMATCH_S = range(8)
+PT_NS = 8
+
+# ---- brakes: parameters (gains Nm/Pa) and state
+BT_KF, BT_KR = range(2)
+BT_NP = 2
+(BT_FL, BT_FR, BT_RL, BT_RR, BT_FRONT, BT_REAR, BT_SRC_FRONT, BT_SRC_REAR, BT_VALID_FRONT, BT_VALID_REAR,
+ BT_VALID) = range(11)
+BT_NS = 11
+#: pressure sources by their code in BT_SRC_*
+BRAKE_SOURCES = ("", "wheel", "axle", "master")
+
+
+@njit(cache=True, nogil=True)
+def infer_gear_nb(p, engine_speed_radps, front_wheel_speed_radps):  # pragma: no cover - compiled
+    """Gear 1..n from engine speed / front wheel speed [rad/s], or -1 (see
+    PropulsionTorqueEstimator.infer_gear); p: the estimator's parameters."""
+    if not (front_wheel_speed_radps > p[PT_MIN_WHEEL] and engine_speed_radps > 0.0):
+        return -1
+    lr = math.log(engine_speed_radps / front_wheel_speed_radps)
+    best = -1
+    err = math.inf
+    for i in range(int(p[PT_N_GEARS])):
+        e = abs(lr - p[PT_LOG_RATIOS + i])
+        if e < err:
+            best, err = i + 1, e
+    return best if err <= p[PT_LOG_TOL] else -1
+
+
+@njit(cache=True, nogil=True)
+def _propulsion_invalidate(s):  # pragma: no cover - compiled
+    s[PT_TORQUE] = math.nan
+    s[PT_GROSS] = math.nan
+    s[PT_REFL_J] = math.nan
+    s[PT_VALID] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def propulsion_update(s, p, engine_torque_nm, engine_speed_radps, gear_signal, axle_torque_nm,
+                      front_wheel_speed_radps, front_wheel_accel_radps2, dt):  # pragma: no cover - compiled
+    """One cycle of PropulsionTorqueEstimator on state s, parameters p;
+    returns the net hub torque [Nm] (NaN when invalid)."""
+    wdot = front_wheel_accel_radps2
+    if p[PT_SOURCE] == SOURCE_AXLE:
+        s[PT_GEAR] = -1.0
+        s[PT_INFERRED] = 0.0
+        s[PT_REFL_J] = p[PT_MOTOR_J]
+        s[PT_GROSS] = axle_torque_nm
+    else:
+        gear = -1
+        inferred = False
+        if gear_signal == gear_signal:  # usable gear signal
+            if not math.isfinite(gear_signal):
+                raise OverflowError("gear signal is infinite")
+            g = int(round(gear_signal))
+            if 0 <= g <= int(p[PT_N_GEARS]):
+                gear = g
+        if gear < 0:
+            gear = infer_gear_nb(p, engine_speed_radps, front_wheel_speed_radps)
+            inferred = True
+            if gear > 0:
+                s[PT_LAST_GEAR] = gear
+                s[PT_MISMATCH_S] = 0.0
+            elif not front_wheel_speed_radps > p[PT_MIN_WHEEL]:
+                gear = int(s[PT_LAST_GEAR])  # too slow to tell: hold
+            elif engine_speed_radps == engine_speed_radps:
+                s[PT_MISMATCH_S] += max(dt, 0.0)
+                if s[PT_MISMATCH_S] <= p[PT_HOLD_S]:
+                    gear = int(s[PT_LAST_GEAR])  # shifting: hold for a while
+        elif gear > 0:
+            s[PT_LAST_GEAR] = gear
+            s[PT_MISMATCH_S] = 0.0
+        s[PT_GEAR] = gear
+        s[PT_INFERRED] = 1.0 if inferred else 0.0
+        if gear < 0 or engine_torque_nm != engine_torque_nm:
+            _propulsion_invalidate(s)
+            return math.nan
+        if gear == 0:
+            s[PT_REFL_J] = 0.0
+            s[PT_GROSS] = 0.0
+        else:
+            ratio = p[PT_RATIOS + gear - 1]
+            s[PT_REFL_J] = ratio * ratio * p[PT_ENGINE_J]
+            s[PT_GROSS] = engine_torque_nm * ratio * p[PT_EFF]
+    t = s[PT_GROSS] - s[PT_REFL_J] * wdot
+    if not math.isfinite(t):
+        _propulsion_invalidate(s)
+        return math.nan
+    s[PT_TORQUE] = t
+    s[PT_VALID] = 1.0
+    return t
+
+
+@njit(cache=True, nogil=True)
+def _brake_axle(pl, pr, pa, pm):  # pragma: no cover - compiled
+    """(left, right pressure [Pa], source code) of one axle."""
+    if pl == pl and pr == pr:
+        return max(pl, 0.0), max(pr, 0.0), 1.0
+    if pa == pa:
+        q = max(pa, 0.0)
+        return q, q, 2.0
+    if pm == pm:
+        q = max(pm, 0.0)
+        return q, q, 3.0
+    return math.nan, math.nan, 0.0
+
+
+@njit(cache=True, nogil=True)
+def brake_update(s, p, p_fl, p_fr, p_rl, p_rr, p_front, p_rear, p_master):  # pragma: no cover - compiled
+    """One cycle of BrakeTorqueEstimator on state s, parameters p
+    (pressures [Pa], NaN when not usable)."""
+    fl, fr, sf = _brake_axle(p_fl, p_fr, p_front, p_master)
+    rl, rr, sr = _brake_axle(p_rl, p_rr, p_rear, p_master)
+    kf, kr = p[BT_KF], p[BT_KR]
+    s[BT_SRC_FRONT] = sf
+    s[BT_SRC_REAR] = sr
+    s[BT_FL] = kf * fl
+    s[BT_FR] = kf * fr
+    s[BT_RL] = kr * rl
+    s[BT_RR] = kr * rr
+    front = kf * (fl + fr)
+    rear = kr * (rl + rr)
+    s[BT_FRONT] = front
+    s[BT_REAR] = rear
+    vf = math.isfinite(front)
+    vr = math.isfinite(rear)
+    s[BT_VALID_FRONT] = 1.0 if vf else 0.0
+    s[BT_VALID_REAR] = 1.0 if vr else 0.0
+    s[BT_VALID] = 1.0 if (vf and vr) else 0.0
+
+
+def propulsion_params(driveline: DrivelineParams, source: str, gear_tolerance: float, min_wheel_speed_radps: float,
+                      motor_inertia_kgm2: float, gear_hold_s: float, out: np.ndarray | None = None) -> np.ndarray:
+    """The parameter vector of a PropulsionTorqueEstimator (into ``out`` when given)."""
+    if source not in ("engine", "front_axle_torque"):
+        raise ValueError(f"unknown propulsion source {source!r}")
+    ratios = tuple(g * driveline.final_drive_ratio for g in driveline.gear_ratios)
+    if len(ratios) > MAX_GEARS:
+        raise ValueError(f"driveline.gear_ratios: {len(ratios)} gears, at most {MAX_GEARS} are supported")
+    p = bind(out, PT_NP, "PropulsionTorqueEstimator parameters")
+    p[:] = 0.0
+    p[PT_SOURCE] = SOURCE_ENGINE if source == "engine" else SOURCE_AXLE
+    p[PT_GEAR_TOL] = gear_tolerance
+    p[PT_MIN_WHEEL] = min_wheel_speed_radps
+    p[PT_MOTOR_J] = motor_inertia_kgm2
+    p[PT_HOLD_S] = gear_hold_s
+    p[PT_ENGINE_J] = driveline.engine_inertia_kgm2
+    p[PT_EFF] = driveline.efficiency
+    p[PT_N_GEARS] = len(ratios)
+    p[PT_LOG_TOL] = math.log1p(gear_tolerance)
+    for i, r in enumerate(ratios):
+        p[PT_RATIOS + i] = r
+        p[PT_LOG_RATIOS + i] = math.log(r)
+    return p
 
 
 class PropulsionTorqueEstimator:
@@ -34,13 +209,22 @@ class PropulsionTorqueEstimator:
     ``source == "front_axle_torque"``: an e-axle (or wheel-torque) signal is
     the torque at the hubs; ``motor_inertia_kgm2`` (reflected to the wheels)
     times w_f' is subtracted.
+
+    ``params``/``state``: float64 vectors of PT_NP/PT_NS to keep them in
+    (views into the estimator bank's arrays), else the estimator owns its own.
     """
 
-    __slots__ = (
-        "driveline", "source", "gear_tolerance", "min_wheel_speed_radps", "motor_inertia_kgm2",
-        "_ratios", "_log_ratios", "torque_nm", "gross_torque_nm", "reflected_inertia_kgm2",
-        "gear", "gear_inferred", "valid", "gear_hold_s", "_last_gear", "_mismatch_s",
-    )
+    __slots__ = ("driveline", "source", "_p", "_s")
+
+    torque_nm = slot(PT_TORQUE, "net hub torque [Nm]")
+    gross_torque_nm = slot(PT_GROSS, "hub torque before the reflected inertia [Nm]")
+    reflected_inertia_kgm2 = slot(PT_REFL_J, "inertia reflected to the wheels [kg m^2]")
+    gear_inferred = flag(PT_INFERRED)
+    valid = flag(PT_VALID)
+    gear_tolerance = slot(PT_GEAR_TOL, params=True)
+    min_wheel_speed_radps = slot(PT_MIN_WHEEL, params=True)
+    motor_inertia_kgm2 = slot(PT_MOTOR_J, params=True)
+    gear_hold_s = slot(PT_HOLD_S, params=True)
 
     def __init__(
         self,
@@ -50,38 +234,35 @@ class PropulsionTorqueEstimator:
         min_wheel_speed_radps: float = 2.0,
         motor_inertia_kgm2: float = 0.0,
         gear_hold_s: float = 1.0,
+        *,
+        params: np.ndarray | None = None,
+        state: np.ndarray | None = None,
     ):
-        if source not in ("engine", "front_axle_torque"):
-            raise ValueError(f"unknown propulsion source {source!r}")
         self.driveline = driveline
         self.source = source
-        self.gear_tolerance = gear_tolerance
-        self.min_wheel_speed_radps = min_wheel_speed_radps
-        self.motor_inertia_kgm2 = motor_inertia_kgm2
-        self.gear_hold_s = gear_hold_s
-        self._last_gear = 1
-        self._mismatch_s = 0.0
-        self._ratios = tuple(g * driveline.final_drive_ratio for g in driveline.gear_ratios)
-        self._log_ratios = tuple(math.log(r) for r in self._ratios)
-        self.torque_nm = _NAN
-        self.gross_torque_nm = _NAN
-        self.reflected_inertia_kgm2 = _NAN
-        self.gear = -1
-        self.gear_inferred = False
-        self.valid = False
+        self._p = propulsion_params(driveline, source, gear_tolerance, min_wheel_speed_radps, motor_inertia_kgm2,
+                                    gear_hold_s, params)
+        s = self._s = bind(state, PT_NS, "PropulsionTorqueEstimator state")
+        s[:] = _NAN
+        s[PT_GEAR] = -1.0
+        s[PT_INFERRED] = s[PT_VALID] = 0.0
+        s[PT_LAST_GEAR] = 1.0
+        s[PT_MISMATCH_S] = 0.0
+
+    @property
+    def gear(self) -> int:
+        """Gear of the estimate (-1 unknown, 0 neutral)."""
+        return int(self._s[PT_GEAR])
+
+    @property
+    def _ratios(self) -> tuple[float, ...]:
+        """Total ratio (gear x final drive) per gear."""
+        return tuple(self._p[PT_RATIOS:PT_RATIOS + int(self._p[PT_N_GEARS])].tolist())
 
     def infer_gear(self, engine_speed_radps: float, front_wheel_speed_radps: float) -> int:
         """Gear 1..n from engine speed / front wheel speed [rad/s], or -1 when
         no gear ratio matches within the tolerance."""
-        if not (front_wheel_speed_radps > self.min_wheel_speed_radps and engine_speed_radps > 0.0):
-            return -1
-        lr = math.log(engine_speed_radps / front_wheel_speed_radps)
-        best, err = -1, math.inf
-        for i, lg in enumerate(self._log_ratios):
-            e = abs(lr - lg)
-            if e < err:
-                best, err = i + 1, e
-        return best if err <= math.log1p(self.gear_tolerance) else -1
+        return int(infer_gear_nb(self._p, float(engine_speed_radps), float(front_wheel_speed_radps)))
 
     def update(
         self,
@@ -95,55 +276,9 @@ class PropulsionTorqueEstimator:
     ) -> float:
         """One cycle (dt [s] since the last); returns the net hub torque [Nm]
         (NaN when invalid)."""
-        wdot = front_wheel_accel_radps2
-        if self.source == "front_axle_torque":
-            self.gear, self.gear_inferred = -1, False
-            self.reflected_inertia_kgm2 = self.motor_inertia_kgm2
-            self.gross_torque_nm = axle_torque_nm
-        else:
-            gear = -1
-            inferred = False
-            if gear_signal == gear_signal:  # usable gear signal
-                g = int(round(gear_signal))
-                if 0 <= g <= len(self._ratios):
-                    gear = g
-            if gear < 0:
-                gear = self.infer_gear(engine_speed_radps, front_wheel_speed_radps)
-                inferred = True
-                if gear > 0:
-                    self._last_gear, self._mismatch_s = gear, 0.0
-                elif not front_wheel_speed_radps > self.min_wheel_speed_radps:
-                    gear = self._last_gear  # too slow to tell: hold
-                elif engine_speed_radps == engine_speed_radps:
-                    self._mismatch_s += max(dt, 0.0)
-                    if self._mismatch_s <= self.gear_hold_s:
-                        gear = self._last_gear  # shifting: hold for a while
-            elif gear > 0:
-                self._last_gear, self._mismatch_s = gear, 0.0
-            self.gear, self.gear_inferred = gear, inferred
-            if gear < 0 or engine_torque_nm != engine_torque_nm:
-                self._invalidate()
-                return _NAN
-            if gear == 0:
-                self.reflected_inertia_kgm2 = 0.0
-                self.gross_torque_nm = 0.0
-            else:
-                ratio = self._ratios[gear - 1]
-                self.reflected_inertia_kgm2 = ratio * ratio * self.driveline.engine_inertia_kgm2
-                self.gross_torque_nm = engine_torque_nm * ratio * self.driveline.efficiency
-        t = self.gross_torque_nm - self.reflected_inertia_kgm2 * wdot
-        if not math.isfinite(t):
-            self._invalidate()
-            return _NAN
-        self.torque_nm = t
-        self.valid = True
-        return t
-
-    def _invalidate(self) -> None:
-        self.torque_nm = _NAN
-        self.gross_torque_nm = _NAN
-        self.reflected_inertia_kgm2 = _NAN
-        self.valid = False
+        return propulsion_update(self._s, self._p, float(engine_torque_nm), float(engine_speed_radps),
+                                 float(gear_signal), float(axle_torque_nm), float(front_wheel_speed_radps),
+                                 float(front_wheel_accel_radps2), float(dt))
 
 
 class BrakeTorqueEstimator:
@@ -158,32 +293,31 @@ class BrakeTorqueEstimator:
     say which was used ("wheel", "axle", "master", "" when none).
     """
 
-    __slots__ = (
-        "k_front", "k_rear", "wheel_nm", "front_nm", "rear_nm",
-        "source_front", "source_rear", "valid_front", "valid_rear", "valid",
-    )
+    __slots__ = ("_p", "_s")
 
-    def __init__(self, brakes: BrakeParams):
-        self.k_front = brakes.gain_front_nm_per_bar / PA_PER_BAR  # Nm/Pa
-        self.k_rear = brakes.gain_rear_nm_per_bar / PA_PER_BAR
-        self.wheel_nm = (_NAN, _NAN, _NAN, _NAN)  #: fl, fr, rl, rr
-        self.front_nm = _NAN
-        self.rear_nm = _NAN
-        self.source_front = ""
-        self.source_rear = ""
-        self.valid_front = self.valid_rear = self.valid = False
+    k_front = slot(BT_KF, "front gain [Nm/Pa]", params=True)
+    k_rear = slot(BT_KR, "rear gain [Nm/Pa]", params=True)
+    front_nm = slot(BT_FRONT, "front axle brake torque [Nm]")
+    rear_nm = slot(BT_REAR, "rear axle brake torque [Nm]")
+    source_front = code(BT_SRC_FRONT, BRAKE_SOURCES)
+    source_rear = code(BT_SRC_REAR, BRAKE_SOURCES)
+    valid_front = flag(BT_VALID_FRONT)
+    valid_rear = flag(BT_VALID_REAR)
+    valid = flag(BT_VALID)
 
-    @staticmethod
-    def _axle(pl: float, pr: float, pa: float, pm: float) -> tuple[float, float, str]:
-        if pl == pl and pr == pr:
-            return max(pl, 0.0), max(pr, 0.0), "wheel"
-        if pa == pa:
-            p = max(pa, 0.0)
-            return p, p, "axle"
-        if pm == pm:
-            p = max(pm, 0.0)
-            return p, p, "master"
-        return _NAN, _NAN, ""
+    def __init__(self, brakes: BrakeParams, *, params: np.ndarray | None = None, state: np.ndarray | None = None):
+        p = self._p = bind(params, BT_NP, "BrakeTorqueEstimator parameters")
+        p[BT_KF] = brakes.gain_front_nm_per_bar / PA_PER_BAR  # Nm/Pa
+        p[BT_KR] = brakes.gain_rear_nm_per_bar / PA_PER_BAR
+        s = self._s = bind(state, BT_NS, "BrakeTorqueEstimator state")
+        s[:] = _NAN
+        s[BT_SRC_FRONT] = s[BT_SRC_REAR] = 0.0
+        s[BT_VALID_FRONT] = s[BT_VALID_REAR] = s[BT_VALID] = 0.0
+
+    @property
+    def wheel_nm(self) -> tuple[float, float, float, float]:
+        """Brake torque per wheel fl, fr, rl, rr [Nm]."""
+        return tuple(self._s[BT_FL:BT_RR + 1].tolist())
 
     def update(
         self,
@@ -191,12 +325,5 @@ class BrakeTorqueEstimator:
         p_front: float, p_rear: float, p_master: float,
     ) -> None:
         """One cycle from the pressures [Pa] (NaN when not usable)."""
-        fl, fr, self.source_front = self._axle(p_fl, p_fr, p_front, p_master)
-        rl, rr, self.source_rear = self._axle(p_rl, p_rr, p_rear, p_master)
-        kf, kr = self.k_front, self.k_rear
-        self.wheel_nm = (kf * fl, kf * fr, kr * rl, kr * rr)
-        self.front_nm = kf * (fl + fr)
-        self.rear_nm = kr * (rl + rr)
-        self.valid_front = math.isfinite(self.front_nm)
-        self.valid_rear = math.isfinite(self.rear_nm)
-        self.valid = self.valid_front and self.valid_rear
+        brake_update(self._s, self._p, float(p_fl), float(p_fr), float(p_rl), float(p_rr), float(p_front),
+                     float(p_rear), float(p_master))
