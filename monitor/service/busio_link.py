@@ -28,7 +28,7 @@ from monitor.service.config import ReconnectConfig
 
 log = logging.getLogger("stabmon.bus")
 
-__all__ = ["BusSettings", "resolve_bus_settings", "BusLink", "DEMO_CHANNEL", "vcan0_present"]
+__all__ = ["BusSettings", "resolve_bus_settings", "BusLink", "DEMO_CHANNEL", "vcan0_present", "virtual_sender"]
 
 #: virtual-bus channel of the built-in demo (daemon + simulated car)
 DEMO_CHANNEL = "stabmon-demo"
@@ -112,6 +112,41 @@ def resolve_bus_settings(
     return BusSettings("virtual", DEMO_CHANNEL, {}, "demo: no bus configured and no vcan0", demo=True)
 
 
+def virtual_sender(bus: can.BusABC) -> Callable[[can.Message], None] | None:
+    """For python-can's ``virtual`` bus: a ``send`` that delivers a frame to
+    every other participant as ``VirtualBus.send`` does (arrival stamp,
+    channel, ``is_rx``, a message of its own per receiver), building each
+    receiver's message directly instead of deep-copying the sent one (9 of
+    the 10 us a send costs per receiver). None for other buses, or a
+    python-can whose virtual bus lacks these attributes."""
+    import can.interfaces.virtual as virtual
+
+    own = getattr(bus, "queue", None)
+    peers = getattr(bus, "channel", None)
+    if not isinstance(bus, virtual.VirtualBus) or own is None or not isinstance(peers, list) \
+            or not hasattr(bus, "_open") or not hasattr(bus, "channel_id"):
+        return None
+    channel_id = bus.channel_id
+    preserve = bool(getattr(bus, "preserve_timestamps", False))
+    own_too = bool(getattr(bus, "receive_own_messages", False))
+    Message = can.Message
+    now = time.time
+
+    def send(msg: can.Message) -> None:
+        if not bus._open:
+            raise can.CanOperationError("Cannot operate on a closed bus")
+        t = msg.timestamp if preserve else now()
+        data = bytes(msg.data)
+        for q in peers:
+            rx = q is not own
+            if rx or own_too:
+                q.put(Message(timestamp=t, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
+                              is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, is_fd=msg.is_fd,
+                              bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator,
+                              data=data, dlc=msg.dlc, channel=channel_id, is_rx=rx))
+    return send
+
+
 def _default_channel(interface: str) -> Any:
     return {"socketcan": "vcan0", "virtual": DEMO_CHANNEL}.get(interface)
 
@@ -143,6 +178,7 @@ class BusLink:
         self._clock = clock
         self._sleep = sleep
         self.bus: can.BusABC | None = None
+        self._fast_send: Callable[[can.Message], None] | None = None
         self.retry_at = 0.0
         self._delay = reconnect.initial_s
         self._down_since: float | None = None
@@ -162,8 +198,10 @@ class BusLink:
             self.bus = self._factory(interface=self.settings.interface, channel=self.settings.channel, **self.settings.options)
         except BUS_ERRORS as exc:
             self.bus = None
+            self._fast_send = None
             self._failed(f"cannot open {self.settings.interface} {self.settings.channel}: {exc}")
             return False
+        self._fast_send = virtual_sender(self.bus)
         return True
 
     def _working(self) -> None:
@@ -208,6 +246,7 @@ class BusLink:
 
     def _drop(self, what: str) -> None:
         bus, self.bus = self.bus, None
+        self._fast_send = None
         if bus is not None:
             try:
                 bus.shutdown()
@@ -244,7 +283,11 @@ class BusLink:
         if bus is None:
             return False
         try:
-            bus.send(msg)
+            fast = self._fast_send
+            if fast is not None:
+                fast(msg)
+            else:
+                bus.send(msg)
         except BUS_ERRORS as exc:
             self._drop(f"send on {self.settings.interface} {self.settings.channel} failed: {exc}")
             return False
@@ -254,6 +297,7 @@ class BusLink:
 
     def close(self) -> None:
         bus, self.bus = self.bus, None
+        self._fast_send = None
         if bus is not None:
             try:
                 bus.shutdown()

@@ -18,7 +18,9 @@ Scenarios (each over --cycles cycles of the simulated car's real traffic,
    threads per participant in the daemon's process), so the measured
    latency is the daemon's, not the generator's;
 3. --notifier: the thread variants with a 0.2 ms switch interval and with
-   frames handed over by a can.Notifier thread through a queue;
+   frames handed over by a can.Notifier thread through a queue (the
+   process-wide switch interval as given; scenarios 1 and 2 run with the
+   daemon's own, monitor.service.daemon.SWITCH_INTERVAL_S, or --switch-ms);
 4. capacity: the same loop in virtual time (scripted bus, no waiting), frames
    per second of CPU with the default traffic plus the 20,000 frames/s flood.
 
@@ -49,7 +51,7 @@ import numpy as np  # noqa: E402
 
 from monitor.config.loader import default_config_path, load_config_and_mapping  # noqa: E402
 from monitor.service.busio_link import BusLink, BusSettings  # noqa: E402
-from monitor.service.daemon import Daemon  # noqa: E402
+from monitor.service.daemon import SWITCH_INTERVAL_S, Daemon  # noqa: E402
 from monitor.service.sdnotify import SdNotifier  # noqa: E402
 
 FLOOD_ID = 0x555  # not in dbc/stabmon.dbc
@@ -184,7 +186,7 @@ def flood_participant(bus, stop, rate: float) -> None:
 
 
 def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink, switch: float | None = None,
-             processes: bool = False) -> dict:
+             processes: bool = False, daemon_switch: float | None = SWITCH_INTERVAL_S) -> dict:
     old_switch = sys.getswitchinterval()
     if switch is not None:
         sys.setswitchinterval(switch)
@@ -196,12 +198,14 @@ def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink,
         waiting (queue, wake-up, GIL, OS scheduling) and processing."""
 
         last_rx = 0.0
+        key_ts = 0.0
         key_pending = False
 
         def recv(self, timeout):
             m = super().recv(timeout)
             if m is not None and m.arbitration_id == WHEEL_SPEEDS_ID:
                 self.last_rx = time.time()
+                self.key_ts = m.timestamp
                 self.key_pending = True
             return m
 
@@ -210,14 +214,17 @@ def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink,
     proc: list[float] = []
 
     def on_cycle(out, latency):
-        if link.key_pending:  # a key-frame cycle (timer cycles have no completing frame)
+        if link.key_pending and out.t >= link.key_ts:
+            # a key-frame cycle (timer cycles have no completing frame); its
+            # command went out at key_ts + latency (the diagnostics after it)
             link.key_pending = False
             lat_key.append(latency)
-            proc.append(time.time() - link.last_rx)
+            proc.append(link.key_ts + latency - link.last_rx)
 
     daemon = Daemon(core, link, period_s=cfg.bus.command_period_s,
                     fallback_delay_s=cfg.service.fallback_delay_periods * cfg.bus.command_period_s,
-                    health_interval_s=1e9, notifier=SdNotifier({}), on_cycle=on_cycle)
+                    health_interval_s=1e9, notifier=SdNotifier({}), on_cycle=on_cycle,
+                    switch_interval_s=daemon_switch)
     link.open()
     stop = threading.Event()
     stats: dict = {}
@@ -286,7 +293,7 @@ def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink,
           f"missed {missed})  latency p50 {res['p50_ms']:.3f} ms  p99 {res['p99_ms']:.3f} ms  p99.9 {res['p999_ms']:.3f} ms  "
           f"max {res['max_ms']:.2f} ms (of it processing p50 {res['proc_p50_ms']:.3f} p99 {res['proc_p99_ms']:.3f} ms)"
           + (f"  flood {res['flood_rate']:.0f} frames/s" if flood else "")
-          + f"  [load {load0:.1f}]", flush=True)
+          + f"  [load {load0:.1f}, switch interval {sys.getswitchinterval() * 1e3 if daemon_switch is None else daemon_switch * 1e3:.1f} ms]", flush=True)
     return res
 
 
@@ -342,6 +349,9 @@ def main() -> int:
     ap.add_argument("--notifier", action="store_true", help="also the thread variants with a 0.2 ms switch interval "
                     "and with a can.Notifier")
     ap.add_argument("--no-capacity", action="store_true", help="skip the virtual-time capacity measurement")
+    ap.add_argument("--switch-ms", type=float, default=None, help="the daemon's GIL switch interval [ms] (default: "
+                    f"the daemon's own, {SWITCH_INTERVAL_S * 1e3:.1f} ms; 5 = Python's default)")
+    ap.add_argument("--only", default="", help="comma-separated scenario numbers to run (1-4), e.g. 1,3")
     args = ap.parse_args()
     n = 1000 if args.quick else args.cycles
     cfg, mapping = load_config_and_mapping(default_config_path())
@@ -351,25 +361,30 @@ def main() -> int:
     noise = scheduling_noise()
     print(f"scheduling noise of this machine: 0.2 ms of pure-Python work takes p50 {noise[0]:.3f} ms, "
           f"p99 {noise[1]:.3f} ms, max {noise[2]:.2f} ms (a p99 well above 0.2 ms means other load preempts this process)")
-    results = [
-        scenario("threads: recv, alone", cfg, mapping, frames, flood=0),
-        scenario("threads: recv, flood", cfg, mapping, frames, flood=args.flood),
-        # the daemon's process holds only the bridge threads then: the same
-        # 0.5 ms switch interval as `stabmon run` sets in demo mode
-        scenario("processes: recv, alone", cfg, mapping, frames, flood=0, processes=True, switch=0.0005),
-        scenario("processes: recv, flood", cfg, mapping, frames, flood=args.flood, processes=True, switch=0.0005),
+    ds = SWITCH_INTERVAL_S if args.switch_ms is None else args.switch_ms * 1e-3
+    plan = [
+        ("threads: recv, alone", dict(flood=0, daemon_switch=ds)),
+        ("threads: recv, flood", dict(flood=args.flood, daemon_switch=ds)),
+        # the daemon's process holds only the bridge threads then
+        ("processes: recv, alone", dict(flood=0, processes=True, daemon_switch=ds)),
+        ("processes: recv, flood", dict(flood=args.flood, processes=True, daemon_switch=ds)),
     ]
-    if args.notifier:
-        results += [
-            scenario("threads: recv, flood, switch 0.2 ms", cfg, mapping, frames, flood=args.flood, switch=0.0002),
-            scenario("threads: notifier, alone", cfg, mapping, frames, flood=0, link_cls=NotifierLink),
-            scenario("threads: notifier, flood, switch 0.2 ms", cfg, mapping, frames, flood=args.flood,
-                     link_cls=NotifierLink, switch=0.0002),
+    if args.notifier:  # the process-wide switch interval as given, not the daemon's
+        plan += [
+            ("threads: recv, flood, switch 0.2 ms", dict(flood=args.flood, switch=0.0002, daemon_switch=None)),
+            ("threads: notifier, alone", dict(flood=0, link_cls=NotifierLink, daemon_switch=None)),
+            ("threads: notifier, flood, switch 0.2 ms", dict(flood=args.flood, link_cls=NotifierLink, switch=0.0002,
+                                                             daemon_switch=None)),
         ]
+    only = {int(x) for x in args.only.split(",") if x.strip()}
+    results = [scenario(label, cfg, mapping, frames, **kw) for i, (label, kw) in enumerate(plan, 1)
+               if not only or i in only]
     if not args.no_capacity:
         capacity(cfg, mapping, frames[: min(len(frames), 56000)], args.flood)
+    if not results:
+        return 0
     base = results[0]
-    print(f"baseline threads: recv alone p99 {base['p99_ms']:.3f} ms; ratios of p99 to it: "
+    print(f"baseline {base['name']} p99 {base['p99_ms']:.3f} ms; ratios of p99 to it: "
           + ", ".join(f"{r['name']}: {r['p99_ms'] / base['p99_ms']:.2f}" for r in results[1:]))
     ok = [r for r in results if r["p99_ms"] < 1.0 and r["missed_deadlines"] == 0 and r["key_cycles"] == r["key_frames_sent"]]
     print("goal (p99 < 1 ms, no missed cycle, one cycle per key frame) met by: " + (", ".join(r["name"] for r in ok) or "none"))
