@@ -165,6 +165,38 @@ def test_cycle_exception_sends_fail_safe_frame(make_core, car_frames, cmd_decode
     assert sum("estimator blew up" in r.getMessage() for r in caplog.records) == 1  # logged once, not per cycle
 
 
+def test_decoder_exceptions_still_send_a_command_every_cycle(make_core, car_frames, cmd_decoder, caplog):
+    """A decoder that raises (in snapshot or on a frame) must not end the
+    loop: each cycle still sends its command, fail-safe (never ACTIVATE)."""
+    core = make_core()
+    dec = core.decoder
+    calls = {"snap": 0, "feed": 0}
+    orig_snapshot, orig_feed = dec.snapshot, dec.feed
+
+    def snapshot(t):
+        calls["snap"] += 1
+        if calls["snap"] % 3 == 0:
+            raise RuntimeError("snapshot blew up")
+        return orig_snapshot(t)
+
+    def feed(msg):
+        calls["feed"] += 1
+        if calls["feed"] % 7 == 0:
+            raise ValueError("frame blew up")
+        return orig_feed(msg)
+
+    dec.snapshot, dec.feed = snapshot, feed
+    caplog.set_level(logging.ERROR)
+    daemon, script = _run_scripted(core, car_frames[:600], until=T0 + 1.0)
+    cmds = cmd_decoder.commands(script.sent)
+    assert len(cmds) >= daemon.metrics.total_cycles + daemon.metrics.cycles  # one per cycle, plus the final INHIBIT
+    assert all(d["Command"] != "ACTIVATE" for _, d in cmds)
+    assert any(d["AbortReason"] == "INTERNAL_ERROR" and d["MonitorState"] == "FAULT" for _, d in cmds)
+    assert cmds[-1][1]["Command"] == "INHIBIT"
+    assert core.feed_failures == calls["feed"] // 7 and core.rejected()["decoder_error"] == core.feed_failures
+    assert sum("frame blew up" in r.getMessage() for r in caplog.records) == 1  # the first only, not per frame
+
+
 def test_json_log_has_state_changes_and_health(make_core, car_frames):
     buf = io.StringIO()
     handler = configure_logging("json", logging.INFO, stream=buf)

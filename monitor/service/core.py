@@ -9,9 +9,11 @@ pipeline:
 * while the bus is down (``inputs_down``) every mapped input is handed to
   the pipeline as TIMEOUT, whatever was received before the outage, so the
   state machine cannot ACTIVATE until fresh frames arrive (04 section 4.5);
-* a cycle that raises is answered fail-safe: ABORT if the last command was
-  ACTIVATE (or ABORT), else INHIBIT, state FAULT, reason internal_error; the
-  error is logged once per run of failures.
+* a cycle that raises (decoder snapshot or pipeline) is answered fail-safe:
+  ABORT if the last command was ACTIVATE (or ABORT), else INHIBIT, state
+  FAULT, reason internal_error; the error is logged once per run of failures.
+  A frame the decoder raises on is counted and dropped (the first and every
+  1000th logged), so the loop and its command frames go on.
 """
 
 from __future__ import annotations
@@ -119,23 +121,36 @@ class MonitorCore:
         self.last_decision: Any = None
         self.failures = 0
         self._failing = False
+        self.feed_failures = 0  #: frames the decoder raised on (dropped)
         self.latency_s = _NAN  #: the previous cycle's decision latency [s], sent in the diagnostics
         self._last_diag_t = -math.inf
 
     # -- per frame ------------------------------------------------------------
     def feed(self, msg: can.Message) -> None:
-        self.decoder.feed(msg)
+        try:
+            self.decoder.feed(msg)
+        except Exception as exc:  # noqa: BLE001 - one bad frame must not end the loop; its signal goes stale
+            self.feed_failures += 1
+            n = self.feed_failures
+            if n == 1 or n % 1000 == 0:  # the first, then every 1000th: no log flood at the frame rate
+                log.error("decoding frame 0x%X failed (%s: %s); frame dropped (%d so far)", msg.arbitration_id,
+                          type(exc).__name__, exc, n, exc_info=exc if n == 1 else None,
+                          extra={"fields": {"event": "feed_error", "id": msg.arbitration_id, "count": n,
+                                            "error": f"{type(exc).__name__}: {exc}"}})
 
     # -- per cycle ------------------------------------------------------------
     def decide(self, t: float, inputs_down: bool = False) -> tuple[SignalSnapshot, Any]:
         """Snapshot at ``t`` [s] and the pipeline's decision (fail-safe on error)."""
-        snap = self.decoder.snapshot(t)
-        if inputs_down:
-            snap = stale_snapshot(snap)
+        snap = None
         try:
+            snap = self.decoder.snapshot(t)
+            if inputs_down:
+                snap = stale_snapshot(snap)
             decision = self.pipeline.step(snap)
         except Exception as exc:  # noqa: BLE001 - any failure inside a cycle must still yield a safe frame
             decision = self._fail_safe(t, exc)
+            if snap is None:
+                snap = SignalSnapshot(t, {})  # nothing known: unknown means unsafe
         else:
             self._failing = False
         self.last_decision = decision
@@ -208,6 +223,8 @@ class MonitorCore:
         c = self.decoder.counters()
         out = dict(c.rejected)
         out["unknown_id"] = c.unknown
+        if self.feed_failures:
+            out["decoder_error"] = self.feed_failures
         return out
 
     @property
