@@ -216,6 +216,11 @@ class Pipeline:
             (("brake_pressure_rl", "brake_pressure_rr"), ("brake_pressure_rear",), ("brake_pressure_master",)),
         )
         self._measured_sideslip = estimators.sideslip_source == "measured"
+        groups = self._propulsion_groups + self._brake_groups
+        if self._measured_sideslip:
+            groups += ((("sideslip_angle",), ("lateral_velocity",)),)
+        #: signal_health's fast path: required signals and each group's first alternative
+        self._health_first = tuple(dict.fromkeys(REQUIRED_SIGNALS + sum((alts[0] for alts in groups), ())))
         self._hard_brake_pa = activation.hard_brake_pressure_bar * _PA_PER_BAR
         self.record_fields: tuple[str, ...] = self._record_template()
         self.last_error: str = ""
@@ -254,6 +259,26 @@ class Pipeline:
     # ------------------------------------------------------------- health
     def signal_health(self, snap: SignalSnapshot) -> Reason:
         """NONE when every required signal is usable, else the reason (module doc, step 1)."""
+        if type(snap) is SignalSnapshot:
+            # the usual case first: every required signal, the first alternative of
+            # each group and every mapped safety flag usable means NONE
+            get = snap._values.get
+            unmapped = _UNMAPPED
+            isfinite = math.isfinite
+            for sv in [get(n, unmapped) for n in self._health_first]:
+                if sv.status is not _OK or not isfinite(sv.value):
+                    break
+            else:
+                for sv in [get(n, unmapped) for n in _SAFETY_FLAGS]:
+                    st = sv.status
+                    if st is not _NOT_MAPPED and (st is not _OK or not isfinite(sv.value)):
+                        break
+                else:
+                    return Reason.NONE
+        return self._signal_health_all(snap)
+
+    def _signal_health_all(self, snap: SignalSnapshot) -> Reason:
+        """signal_health, every group and alternative examined."""
         values = snap._values if type(snap) is SignalSnapshot else snap
         unmapped = _UNMAPPED
         isfinite = math.isfinite

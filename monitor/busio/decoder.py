@@ -33,6 +33,7 @@ _NAN = float("nan")
 _OK = SignalStatus.OK
 _RANGE = SignalStatus.RANGE
 _INVALID = SignalStatus.INVALID
+_FRAME_OK = FrameStatus.OK
 
 
 @dataclass
@@ -65,7 +66,8 @@ class DecoderCounters:
 
 
 class _Field:
-    __slots__ = ("name", "layout", "a", "b", "lo", "hi", "qual", "qual_ok", "value", "status", "time", "plan")
+    __slots__ = ("name", "layout", "a", "b", "lo", "hi", "qual", "qual_ok", "value", "status", "time", "plan",
+                 "be", "shift", "mask", "sign_bit", "scale", "offset", "lo_", "hi_", "sv")
 
     def __init__(self, name, layout, a, b, lo, hi, qual, qual_ok, plan):
         self.name = name
@@ -80,6 +82,19 @@ class _Field:
         self.status = _OK
         self.time = _NAN
         self.plan = plan
+        self.sv: SignalValue | None = None  #: the last snapshot's SignalValue (reused while unchanged)
+        self.finish()
+
+    def finish(self) -> None:
+        """Copy the layout's numbers and the range onto the field (the per-frame loop reads them directly)."""
+        lay = self.layout
+        if isinstance(lay, FieldLayout):
+            self.be, self.shift, self.mask = lay.big_endian, lay.shift, lay.mask
+            self.sign_bit, self.scale, self.offset = lay.sign_bit, lay.scale, lay.offset
+        else:
+            self.be, self.shift, self.mask, self.sign_bit, self.scale, self.offset = False, 0, 0, 0, 1.0, 0.0
+        self.lo_ = self.lo if self.lo is not None else -math.inf
+        self.hi_ = self.hi if self.hi is not None else math.inf
 
 
 class _Plan:
@@ -123,6 +138,7 @@ class _Plan:
             f.lo -= 1e-9 * max(1.0, abs(f.lo))
         if f.hi is not None:
             f.hi += 1e-9 * max(1.0, abs(f.hi))
+        f.finish()
         self.fields.append(f)
         return f
 
@@ -143,7 +159,13 @@ class SignalDecoder:
             self._fields[name] = self._by_name[sspec.message].add_field(name, sspec)
         # canonical outputs (aux_* are inputs of derived signals only)
         self._public = [(n, f) for n, f in self._fields.items() if not n.startswith("aux_")]
-        self._last_values: dict[str, SignalValue] = {}
+        # the supervisors the snapshot asks for a status (once each per snapshot), and per
+        # public signal its supervisor's index among them
+        sups: dict = {}
+        for _, f in self._public:
+            sups.setdefault(f.plan.sup, len(sups))
+        self._public_sup = [(n, f, sups[f.plan.sup]) for n, f in self._public]
+        self._snapshot_sups = tuple(sups)
         self._derived = [(d.name, FUNCTIONS[d.function], tuple(self._fields[i] for i in d.inputs))
                          for d in mapping.derived.values()]
         self.unknown = 0
@@ -175,7 +197,8 @@ class SignalDecoder:
             data = data[: plan.length]
         t = msg.timestamp
         sup = plan.sup
-        sup.check_gap(t)
+        if sup.received and t - sup.last_good_t > sup.timeout_s:
+            sup.check_gap(t)
         cb = plan.crc_byte
         if cb is not None:
             table = CRC8_TABLE
@@ -190,26 +213,30 @@ class SignalDecoder:
             return self._feed_slow(plan, data, t)
         le = int.from_bytes(data, "little")
         be = int.from_bytes(data, "big") if plan.need_be else 0
-        status = FrameStatus.OK
+        status = _FRAME_OK
         counter = plan.counter
         if counter is not None:
             c = (le >> counter.shift) & counter.mask if not counter.big_endian else (be >> counter.shift) & counter.mask
-            status = classify_counter(sup.last_counter, c, plan.modulus, plan.max_delta)
-            if status is FrameStatus.OK_SOME_LOST:
-                plan.lost += (c - sup.last_counter) % plan.modulus - 1
-            elif status is not FrameStatus.OK:
-                if status is FrameStatus.WRONG_SEQUENCE and c < plan.modulus:
-                    sup.last_counter = c  # resynchronise
-                return self._failed(plan, status)
+            last = sup.last_counter
+            modulus = plan.modulus
+            # the usual case inline: the next counter value (classify_counter's OK)
+            if not (last is not None and c < modulus and (c - last) % modulus == 1):
+                status = classify_counter(last, c, modulus, plan.max_delta)
+                if status is FrameStatus.OK_SOME_LOST:
+                    plan.lost += (c - last) % modulus - 1
+                elif status is not _FRAME_OK:
+                    if status is FrameStatus.WRONG_SEQUENCE and c < modulus:
+                        sup.last_counter = c  # resynchronise
+                    return self._failed(plan, status)
             sup.last_counter = c
         for f in plan.fields:
-            lay = f.layout
-            v = ((be if lay.big_endian else le) >> lay.shift) & lay.mask
-            if lay.sign_bit and v & lay.sign_bit:
-                v -= lay.sign_bit << 1
-            phys = v * lay.scale + lay.offset
+            v = ((be if f.be else le) >> f.shift) & f.mask
+            sign_bit = f.sign_bit
+            if sign_bit and v & sign_bit:
+                v -= sign_bit << 1
+            phys = v * f.scale + f.offset
             st = _OK
-            if (f.lo is not None and phys < f.lo) or (f.hi is not None and phys > f.hi):
+            if phys < f.lo_ or phys > f.hi_:
                 st = _RANGE
                 plan.range_violations += 1
             q = f.qual
@@ -219,7 +246,12 @@ class SignalDecoder:
             f.value = phys * f.a + f.b
             f.status = st
             f.time = t
-        sup.accepted(t)
+        if sup.valid:  # MessageSupervisor.accepted, inline for a valid message
+            sup.history = (sup.history << 1) & sup.window_mask
+            sup.last_good_t = t
+            sup.received = True
+        else:
+            sup.accepted(t)
         plan.accepted += 1
         plan.counts[status] += 1
         return status
@@ -282,19 +314,19 @@ class SignalDecoder:
     def snapshot(self, t: float) -> SignalSnapshot:
         """Every mapped (and derived) canonical signal at cycle time ``t`` [s]."""
         values: dict[str, SignalValue] = {}
-        msg_status: dict = {}  # supervisor -> its status at t (pure in t; once per message, not per signal)
-        last = self._last_values  # the previous snapshot's SignalValue per signal, reused when unchanged
-        for name, f in self._public:
-            sup = f.plan.sup
-            st = msg_status.get(sup)
-            if st is None:
-                st = msg_status[sup] = sup.status(t)
+        # each supervisor's status at t (pure in t; once per message, not per signal)
+        sts = [sup.status(t) for sup in self._snapshot_sups]
+        for name, f, k in self._public_sup:
+            st = sts[k]
             if st is _OK:
                 st = f.status
-            sv = last.get(name)
+            sv = f.sv  # the previous snapshot's SignalValue, reused when unchanged
             if sv is None or sv.value is not f.value or sv.timestamp is not f.time or sv.status is not st:
-                sv = last[name] = SignalValue(f.value, f.time, st)
+                sv = f.sv = SignalValue(f.value, f.time, st)
             values[name] = sv
+        if not self._derived:
+            return SignalSnapshot._own(t, values)
+        msg_status = dict(zip(self._snapshot_sups, sts))
         for name, fn, inputs in self._derived:
             st = _OK
             ts = math.inf
@@ -317,7 +349,7 @@ class SignalDecoder:
             if st is _OK and not math.isfinite(value):
                 st = _INVALID
             values[name] = SignalValue(value, ts if ts != math.inf else _NAN, st)
-        return SignalSnapshot(t, values)
+        return SignalSnapshot._own(t, values)
 
     def message_status(self, name: str, t: float) -> SignalStatus:
         """Message-level validity of mapped message ``name`` at ``t``."""

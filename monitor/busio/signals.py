@@ -27,6 +27,10 @@ class SignalStatus(enum.Enum):
     RANGE = "range"  #: decoded value outside the signal's range
     INVALID = "invalid"  #: marked invalid by the sender (quality/invalid value)
 
+    #: members are singletons compared by identity: hash them by identity too
+    #: (Enum's own hash is a Python-level hash of the name, slow in per-frame dicts and sets)
+    __hash__ = object.__hash__
+
     @property
     def usable(self) -> bool:
         return self is SignalStatus.OK
@@ -102,6 +106,14 @@ class SignalSnapshot(Mapping[str, SignalValue]):
     def __init__(self, time: float, values: Mapping[str, SignalValue]):
         self.time = float(time)
         self._values = dict(values)
+
+    @classmethod
+    def _own(cls, time: float, values: dict[str, SignalValue]) -> "SignalSnapshot":
+        """A snapshot that takes ``values`` (a dict no one else changes) without copying it."""
+        snap = cls.__new__(cls)
+        snap.time = float(time)
+        snap._values = values
+        return snap
 
     def __getitem__(self, name: str) -> SignalValue:
         return self._values.get(name, _UNMAPPED)

@@ -28,6 +28,10 @@ class FrameStatus(enum.Enum):
     LENGTH_ERROR = "length_error"  #: DLC differs from the database
     DECODE_ERROR = "decode_error"  #: the database could not decode the payload
 
+    #: members are singletons compared by identity: hash them by identity too
+    #: (Enum's own hash is a Python-level hash of the name, slow in the per-frame counters)
+    __hash__ = object.__hash__
+
     @property
     def good(self) -> bool:
         return self is FrameStatus.OK or self is FrameStatus.OK_SOME_LOST
