@@ -132,16 +132,18 @@ class LogSource:
     # -- candump -L (.log) ----------------------------------------------------
     def _candump(self) -> Iterator[can.Message]:
         Message = can.Message
+        fromhex = bytearray.fromhex
         lineno = 0
         f = self._open_text()
         try:
+            lines = iter(f)
             while True:
                 try:
-                    line = f.readline()
+                    line = next(lines)
+                except StopIteration:
+                    return
                 except (EOFError, OSError, zlib.error) as exc:  # truncated / corrupt gzip stream
                     self._problem(f"line {lineno + 1}", f"compressed data ends or is corrupt ({exc})", fatal=True)
-                    return
-                if not line:
                     return
                 lineno += 1
                 parts = line.split()
@@ -155,26 +157,26 @@ class LogSource:
                     ident, data = frame.split("#", 1)
                     can_id = int(ident, 16)
                     extended = len(ident) > 3
-                    if data[:1] == "#":  # CAN FD: ##<flags><data>
+                    head = data[:1]
+                    if head == "#":  # CAN FD: ##<flags><data>
                         flags = int(data[1], 16)
-                        payload = bytes.fromhex(data[2:])
+                        payload = fromhex(data[2:])
                         msg = Message(
                             timestamp=t, arbitration_id=can_id & 0x1FFFFFFF, is_extended_id=extended, data=payload,
                             is_fd=True, bitrate_switch=bool(flags & 1), error_state_indicator=bool(flags & 2),
                             channel=channel, check=False,
                         )
-                    elif data[:1] in ("R", "r"):
+                    elif head == "R" or head == "r":
                         dlc = int(data[1:]) if len(data) > 1 else 0
                         msg = Message(timestamp=t, arbitration_id=can_id & 0x1FFFFFFF, is_extended_id=extended,
                                       is_remote_frame=True, dlc=dlc, channel=channel, check=False)
                     elif can_id & _CAN_ERR_FLAG and can_id & _CAN_ERR_BUSERROR:
                         msg = Message(timestamp=t, is_error_frame=True, channel=channel, check=False)
                     else:
-                        payload = bytes.fromhex(data)
+                        payload = fromhex(data)
                         if len(payload) > 8:
                             raise ValueError(f"{len(payload)} data bytes in a classic CAN frame")
-                        msg = Message(timestamp=t, arbitration_id=can_id & 0x1FFFFFFF, is_extended_id=extended,
-                                      data=payload, channel=channel, check=False)
+                        msg = Message(t, can_id & 0x1FFFFFFF, extended, False, False, channel, None, payload)
                 except (ValueError, IndexError) as exc:
                     shown = line.strip()
                     shown = shown if len(shown) <= 60 else shown[:57] + "..."
