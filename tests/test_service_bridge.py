@@ -86,3 +86,37 @@ def test_stopped_participant_closes_the_bridge(method):
     part.stop()
     assert part.bridge.closed.wait(2.0)
     assert part.process.exitcode == 0
+
+
+def test_bridge_delivers_to_a_filtered_link_only_the_ids_it_wants():
+    """A BusLink with receive_ids gets only those IDs from the bridge (the
+    rest is counted in link.filtered); an unfiltered bus on the same channel
+    still gets every frame."""
+    from monitor.service.busio_link import DELIVERY_FILTERS, BusLink, BusSettings
+
+    channel = f"bridge-test-{uuid.uuid4().hex}"
+    link = BusLink(BusSettings("virtual", channel, {}, "test"))
+    link.set_receive_ids(frozenset({0x11, 0x13}))
+    assert link.open()
+    everyone = can.Bus(interface="virtual", channel=channel)
+    part = ParticipantProcess(echo_participant, (5,), channel=channel, name="echo", logger="stabmon.test_echo")
+    part.start()
+    try:
+        got, all_ids = [], []
+        deadline = time.monotonic() + 30.0
+        while len(all_ids) < 5 and time.monotonic() < deadline:
+            m = everyone.recv(0.1)
+            if m is not None:
+                all_ids.append(m.arbitration_id)
+        while (m := link.recv(0.2)) is not None:
+            got.append(m.arbitration_id)
+        assert all_ids == [0x10, 0x11, 0x12, 0x13, 0x14]
+        assert got == [0x11, 0x13] and link.filtered == 3
+        # the link's own sends go to the unfiltered receiver as before
+        assert link.send(can.Message(arbitration_id=0x99, data=b"\x01", is_extended_id=False))
+        assert everyone.recv(1.0).arbitration_id == 0x99
+    finally:
+        part.stop()
+        link.close()
+        everyone.shutdown()
+    assert link.filtered >= 3 and not any(f is link._filter for f in DELIVERY_FILTERS.values())  # + echoes of 0x99

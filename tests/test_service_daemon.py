@@ -197,6 +197,21 @@ def test_decoder_exceptions_still_send_a_command_every_cycle(make_core, car_fram
     assert sum("frame blew up" in r.getMessage() for r in caplog.records) == 1  # the first only, not per frame
 
 
+def test_unknown_ids_dropped_on_arrival_and_counted(make_core, car_frames, cmd_decoder):
+    """A flood of an ID the core does not use: every cycle still runs on its
+    key frame, the flood never reaches the decoder, the health line counts it."""
+    flood = [can.Message(timestamp=car_frames[0].timestamp + i * 4e-5, arbitration_id=0x555, data=bytes(8),
+                         is_extended_id=False) for i in range(20000)]
+    core = make_core()
+    assert 0x555 not in core.receive_ids and core.key_ids <= core.receive_ids
+    daemon, script = _run_scripted(core, car_frames + flood, until=T0 + 1.0, health_s=0.5)
+    assert core.decoder.counters().unknown == 0
+    assert daemon.dropped_unknown == 20000
+    assert daemon.last_health.rejected.get("unknown_id", 0) > 0
+    keys = sum(1 for m in car_frames if m.arbitration_id in core.key_ids and m.timestamp <= T0 + 1.0)
+    assert daemon.metrics.total_cycles + daemon.metrics.cycles >= keys
+
+
 def test_json_log_has_state_changes_and_health(make_core, car_frames):
     buf = io.StringIO()
     handler = configure_logging("json", logging.INFO, stream=buf)

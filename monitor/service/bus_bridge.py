@@ -144,13 +144,18 @@ class BusBridge:
         its fields into every other participant's receive queue, stamped
         with the arrival time as ``VirtualBus.send`` does, but building the
         message once per receiver instead of building and deep-copying it
-        (a third of the cost per frame at 20,000 frames/s); None for other
-        interfaces or python-can versions without these attributes."""
+        (a third of the cost per frame at 20,000 frames/s), and only to
+        receivers whose :class:`~monitor.service.busio_link.DeliveryFilter`
+        wants the ID (the daemon's: the IDs it decodes; the others are
+        counted there, not built and queued); None for other interfaces or
+        python-can versions without these attributes."""
         bus = self.bus
         own, peers, channel_id = getattr(bus, "queue", None), getattr(bus, "channel", None), getattr(bus, "channel_id", None)
         if not isinstance(bus, can.interfaces.virtual.VirtualBus) or own is None or not isinstance(peers, list) \
                 or getattr(bus, "preserve_timestamps", False):
             return None
+        from monitor.service.busio_link import DELIVERY_FILTERS as filters
+
         now = time.time
         Message = can.Message
 
@@ -158,6 +163,10 @@ class BusBridge:
             t = now()
             for q in peers:
                 if q is not own:
+                    flt = filters.get(q)
+                    if flt is not None and f[1] not in flt.ids:
+                        flt.dropped += 1  # the receiver's filter: not delivered (a kernel filter's job on socketcan)
+                        continue
                     q.put(Message(timestamp=t, arbitration_id=f[1], is_extended_id=f[2], is_remote_frame=f[3],
                                   is_fd=f[4], bitrate_switch=f[5], data=f[6], dlc=0 if f[3] else len(f[6]),
                                   channel=channel_id, is_rx=True))

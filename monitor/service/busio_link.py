@@ -28,7 +28,8 @@ from monitor.service.config import ReconnectConfig
 
 log = logging.getLogger("stabmon.bus")
 
-__all__ = ["BusSettings", "resolve_bus_settings", "BusLink", "DEMO_CHANNEL", "vcan0_present", "virtual_sender"]
+__all__ = ["BusSettings", "resolve_bus_settings", "BusLink", "DEMO_CHANNEL", "vcan0_present", "virtual_sender",
+           "DeliveryFilter", "DELIVERY_FILTERS"]
 
 #: virtual-bus channel of the built-in demo (daemon + simulated car)
 DEMO_CHANNEL = "stabmon-demo"
@@ -112,6 +113,24 @@ def resolve_bus_settings(
     return BusSettings("virtual", DEMO_CHANNEL, {}, "demo: no bus configured and no vcan0", demo=True)
 
 
+class DeliveryFilter:
+    """The arbitration IDs a receiver on python-can's virtual bus wants; the
+    senders of this package (BusLink, the bus bridge) do not put other frames
+    into its queue, they count them (``dropped``), as a kernel's receive
+    filter would drop them before the socket (python-can's own
+    ``VirtualBus.send`` ignores this and delivers everything)."""
+
+    __slots__ = ("ids", "dropped")
+
+    def __init__(self, ids: frozenset[int]):
+        self.ids = ids
+        self.dropped = 0
+
+
+#: receive queue of a virtual bus -> its DeliveryFilter (see BusLink.receive_ids)
+DELIVERY_FILTERS: dict[Any, DeliveryFilter] = {}
+
+
 def virtual_sender(bus: can.BusABC) -> Callable[[can.Message], None] | None:
     """For python-can's ``virtual`` bus: a ``send`` that delivers a frame to
     every other participant as ``VirtualBus.send`` does (arrival stamp,
@@ -132,6 +151,8 @@ def virtual_sender(bus: can.BusABC) -> Callable[[can.Message], None] | None:
     Message = can.Message
     now = time.time
 
+    filters = DELIVERY_FILTERS
+
     def send(msg: can.Message) -> None:
         if not bus._open:
             raise can.CanOperationError("Cannot operate on a closed bus")
@@ -140,6 +161,10 @@ def virtual_sender(bus: can.BusABC) -> Callable[[can.Message], None] | None:
         for q in peers:
             rx = q is not own
             if rx or own_too:
+                f = filters.get(q)
+                if f is not None and msg.arbitration_id not in f.ids:
+                    f.dropped += 1
+                    continue
                 q.put(Message(timestamp=t, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
                               is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, is_fd=msg.is_fd,
                               bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator,
@@ -162,7 +187,13 @@ class BusLink:
     running) and ``send`` returns False.
 
     ``factory`` builds the bus from the settings (``can.Bus`` by default;
-    tests pass fault injectors)."""
+    tests pass fault injectors).
+
+    :attr:`receive_ids` (None: all): on python-can's virtual bus, frames of
+    other IDs are not delivered to this link's queue by the package's own
+    senders (:class:`DeliveryFilter`; counted in :attr:`filtered`). Other
+    interfaces deliver everything (no kernel filter: the daemon counts the
+    unknown IDs it drops)."""
 
     def __init__(
         self,
@@ -185,6 +216,34 @@ class BusLink:
         self._last_error = ""
         self.errors = 0  #: bus failures (open, recv or send) since start
         self.outages = 0  #: times the link went down
+        self.receive_ids: frozenset[int] | None = None
+        self._filter: DeliveryFilter | None = None
+        self._filtered_before = 0  #: frames filtered on buses closed since
+
+    def set_receive_ids(self, ids: "frozenset[int] | None") -> None:
+        """The IDs this link receives (None: all); applies now and at every reopen."""
+        self.receive_ids = None if ids is None else frozenset(ids)
+        self._unregister()
+        self._register()
+
+    @property
+    def filtered(self) -> int:
+        """Frames not delivered to this link by its delivery filter, since start."""
+        return self._filtered_before + (self._filter.dropped if self._filter is not None else 0)
+
+    def _register(self) -> None:
+        q = getattr(self.bus, "queue", None)
+        if self.receive_ids is None or q is None or virtual_sender(self.bus) is None:
+            return
+        self._filter = DELIVERY_FILTERS[q] = DeliveryFilter(self.receive_ids)
+
+    def _unregister(self) -> None:
+        f, self._filter = self._filter, None
+        if f is not None:
+            self._filtered_before += f.dropped
+            for q, g in list(DELIVERY_FILTERS.items()):
+                if g is f:
+                    del DELIVERY_FILTERS[q]
 
     @property
     def up(self) -> bool:
@@ -202,6 +261,7 @@ class BusLink:
             self._failed(f"cannot open {self.settings.interface} {self.settings.channel}: {exc}")
             return False
         self._fast_send = virtual_sender(self.bus)
+        self._register()
         return True
 
     def _working(self) -> None:
@@ -245,6 +305,7 @@ class BusLink:
         )
 
     def _drop(self, what: str) -> None:
+        self._unregister()
         bus, self.bus = self.bus, None
         self._fast_send = None
         if bus is not None:
@@ -296,6 +357,7 @@ class BusLink:
         return True
 
     def close(self) -> None:
+        self._unregister()
         bus, self.bus = self.bus, None
         self._fast_send = None
         if bus is not None:

@@ -125,6 +125,15 @@ class MonitorCore:
         self.latency_s = _NAN  #: the previous cycle's decision latency [s], sent in the diagnostics
         self._last_diag_t = -math.inf
 
+    @property
+    def receive_ids(self) -> frozenset[int] | None:
+        """Arbitration IDs the core uses (the decoder's mapped messages and the
+        key messages); None when the decoder does not tell (use all)."""
+        messages = getattr(getattr(self.decoder, "mapping", None), "messages", None)
+        if messages is None:
+            return None
+        return frozenset(spec.frame_id for spec in messages.values()) | self.key_ids
+
     # -- per frame ------------------------------------------------------------
     def feed(self, msg: can.Message) -> None:
         try:

@@ -10,6 +10,8 @@ frame and its decision:
   INHIBIT/ABORT on time;
 * each cycle sends the MonitorCommand first, then the diagnostics when due
   (their values and encoding never delay the command);
+* frames of IDs the core does not use are dropped on arrival (counted as
+  unknown IDs; on the virtual bus the bridge does not even queue them);
 * before a timer cycle the frames already waiting are read: a key frame
   that came by the deadline, and was only read late, makes its cycle instead;
 * the GIL switch interval is short while the loop runs, so another thread
@@ -90,7 +92,12 @@ class Daemon:
     ``on_cycle(output, latency_s)`` is called after each cycle (tests,
     benchmarks). ``switch_interval_s``: the interpreter's GIL switch
     interval while :meth:`run` runs (restored after; None leaves it): how
-    long the woken loop may wait for another thread of this process."""
+    long the woken loop may wait for another thread of this process.
+    ``receive_filter``: frames of IDs the core does not use
+    (``core.receive_ids``) are dropped as they arrive, counted as unknown
+    IDs in the health line, and on python-can's virtual bus not even
+    delivered to the daemon's queue by the bus bridge (see
+    monitor.service.busio_link.DeliveryFilter)."""
 
     def __init__(
         self,
@@ -104,6 +111,7 @@ class Daemon:
         clock: Callable[[], float] = time.time,
         on_cycle: Callable[[Any, float], None] | None = None,
         switch_interval_s: float | None = SWITCH_INTERVAL_S,
+        receive_filter: bool = True,
     ):
         self.core = core
         self.link = link
@@ -115,6 +123,9 @@ class Daemon:
         self.on_cycle = on_cycle
         self.switch_interval_s = switch_interval_s
         self._held: can.Message | None = None  #: a frame read ahead by _catch_up, handled next
+        #: IDs handed to the core (None: all); others are counted as unknown and dropped at once
+        self.receive_ids: frozenset[int] | None = getattr(core, "receive_ids", None) if receive_filter else None
+        self.dropped_unknown = 0  #: frames of other IDs dropped by the loop
         self.metrics = HealthMetrics(period_s=self.period_s)
         self._stop = threading.Event()
         self._running = threading.Event()
@@ -144,6 +155,8 @@ class Daemon:
         link = self.link
         sched = self.scheduler
         metrics = self.metrics
+        if hasattr(link, "set_receive_ids"):
+            link.set_receive_ids(self.receive_ids)
         if not link.up:
             link.open()
         # everything built so far (decoder plans, region table, pipeline) lives
@@ -166,6 +179,7 @@ class Daemon:
         self.notifier.ready(f"monitoring {link.settings.interface} {link.settings.channel}")
         self._running.set()
         handle = self._handle
+        admit = self._admit
         try:
             while not self._stop.is_set():
                 now = clock()
@@ -196,7 +210,7 @@ class Daemon:
                     msg = link.recv(sched.timeout(now, _MAX_WAIT_S))
                     if msg is None:
                         continue
-                    if not self._stamp(msg):
+                    if not admit(msg):
                         continue
                 handle(msg)
         finally:
@@ -207,11 +221,17 @@ class Daemon:
         self.exit_code = 0
         return 0
 
-    def _stamp(self, msg: can.Message) -> bool:
-        """Count error frames (False: not for the core); restamp frames whose
-        clock has another epoch."""
+    def _admit(self, msg: can.Message) -> bool:
+        """False for frames not for the core: error frames (counted as bus
+        errors), IDs the core does not use (counted as unknown); restamps
+        frames whose clock has another epoch."""
         if msg.is_error_frame:
             self.metrics.bus_errors += 1
+            return False
+        ids = self.receive_ids
+        if ids is not None and msg.arbitration_id not in ids:
+            self.dropped_unknown += 1
+            self.metrics.frames += 1
             return False
         now = self.clock()
         if abs(msg.timestamp - now) > _CLOCK_MISMATCH_S:
@@ -241,7 +261,7 @@ class Daemon:
             msg = link.recv(0.0)
             if msg is None:
                 return False
-            if not self._stamp(msg):
+            if not self._admit(msg):
                 continue
             if msg.timestamp > deadline:
                 self._held = msg
@@ -305,7 +325,11 @@ class Daemon:
         state = self._last_state[0] if self._last_state else ""
         self.metrics.bus_errors += self.link.errors - self._link_errors_seen  # failures of open/recv/send
         self._link_errors_seen = self.link.errors
-        rep = self.metrics.report(now, self.core.rejected(), bus_up=self.link.up and not self.link.in_outage, state=state)
+        rejected = self.core.rejected()
+        unknown = self.dropped_unknown + getattr(self.link, "filtered", 0)
+        if unknown:
+            rejected["unknown_id"] = rejected.get("unknown_id", 0) + unknown
+        rep = self.metrics.report(now, rejected, bus_up=self.link.up and not self.link.in_outage, state=state)
         self.last_health = rep
         log.info(rep.text(), extra={"fields": rep.as_fields()})
         self.notifier.status(f"{state or 'starting'}; {rep.frames_per_s:.0f} frames/s; p99 {rep.cycle_time_p99_s * 1e3:.2f} ms")

@@ -213,8 +213,12 @@ def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink,
     lat_key: list[float] = []
     proc: list[float] = []
 
+    first: dict = {}
+
     def on_cycle(out, latency):
         if link.key_pending and out.t >= link.key_ts:
+            if not first:  # the timer cycles before the car's first frame are not counted
+                first.update(timer=daemon.metrics.timer_cycles, missed=daemon.metrics.missed_deadlines)
             # a key-frame cycle (timer cycles have no completing frame); its
             # command went out at key_ts + latency (the diagnostics after it)
             link.key_pending = False
@@ -245,7 +249,8 @@ def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink,
         car_p.join(len(frames) / 400 + 60)  # the car's traffic ends by itself
         time.sleep(0.05)
         m = daemon.metrics
-        key_cycles, timer_cycles, missed = m.key_cycles, m.timer_cycles, m.missed_deadlines
+        key_cycles, timer_cycles, missed = m.key_cycles, m.timer_cycles - first.get("timer", 0), \
+            m.missed_deadlines - first.get("missed", 0)
         if flood_p is not None:
             flood_p.stop()
             stats.update(flood_rate=flood_p.bridge.last_fields.get("flood_done", {}).get("rate", 0.0))
@@ -269,7 +274,8 @@ def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink,
         if th_f is not None:
             th_f.join()
         m = daemon.metrics
-        key_cycles, timer_cycles, missed = m.key_cycles, m.timer_cycles, m.missed_deadlines
+        key_cycles, timer_cycles, missed = m.key_cycles, m.timer_cycles - first.get("timer", 0), \
+            m.missed_deadlines - first.get("missed", 0)
         daemon.stop()
         th_d.join(5)
         # drain the car bus's queue (the daemon's commands)
@@ -290,7 +296,7 @@ def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink,
         "load": load0, "proc_p50_ms": float(np.percentile(pr, 50)), "proc_p99_ms": float(np.percentile(pr, 99)),
     }
     print(f"{name:<34s} cycles {res['cycles']:6d} (key frames {keys_sent}, key cycles {key_cycles}, timer {timer_cycles}, "
-          f"missed {missed})  latency p50 {res['p50_ms']:.3f} ms  p99 {res['p99_ms']:.3f} ms  p99.9 {res['p999_ms']:.3f} ms  "
+          f"missed {missed}; after the first key frame)  latency p50 {res['p50_ms']:.3f} ms  p99 {res['p99_ms']:.3f} ms  p99.9 {res['p999_ms']:.3f} ms  "
           f"max {res['max_ms']:.2f} ms (of it processing p50 {res['proc_p50_ms']:.3f} p99 {res['proc_p99_ms']:.3f} ms)"
           + (f"  flood {res['flood_rate']:.0f} frames/s" if flood else "")
           + f"  [load {load0:.1f}, switch interval {sys.getswitchinterval() * 1e3 if daemon_switch is None else daemon_switch * 1e3:.1f} ms]", flush=True)
