@@ -120,3 +120,38 @@ def test_bridge_delivers_to_a_filtered_link_only_the_ids_it_wants():
         link.close()
         everyone.shutdown()
     assert link.filtered >= 3 and not any(f is link._filter for f in DELIVERY_FILTERS.values())  # + echoes of 0x99
+
+
+def test_forward_ids_keep_other_frames_out_of_the_bridge_queue():
+    """Frames sent by a BusLink (the daemon's sends) that the participant
+    does not take are not queued for the bridge (python-can's own
+    VirtualBus.send would still queue them; the outbound thread drops them)."""
+    from monitor.service.busio_link import DELIVERY_FILTERS, BusLink, BusSettings
+
+    channel = f"bridge-test-{uuid.uuid4().hex}"
+    link = BusLink(BusSettings("virtual", channel, {}, "test"))
+    assert link.open()
+    bus = link.bus
+    part = ParticipantProcess(echo_participant, (1,), channel=channel, forward_ids=(0x201,), name="echo",
+                              logger="stabmon.test_echo")
+    part.start()
+    try:
+        assert bus.recv(30.0).arbitration_id == 0x10  # the participant is up
+        for i in (0x202, 0x201, 0x203):
+            assert link.send(can.Message(arbitration_id=i, data=b"\x05", is_extended_id=False))
+        echoes = []
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and not echoes:
+            m = bus.recv(0.1)
+            if m is not None:
+                echoes.append(m.arbitration_id)
+        time.sleep(0.3)
+        while (m := bus.recv(0.05)) is not None:
+            echoes.append(m.arbitration_id)
+        assert echoes == [0x201 + ECHO_OFFSET]
+        assert part.bridge._filter is not None and part.bridge._filter.dropped == 2
+        assert part.bridge.frames_out == 1
+    finally:
+        part.stop()
+        link.close()
+    assert all(f is not part.bridge._filter for f in DELIVERY_FILTERS.values())

@@ -127,8 +127,16 @@ class BusBridge:
         self.records: dict[str, int] = {}  #: the participant's log records by their "event" field
         self.last_error: str | None = None  #: the last ERROR-level record's text
         self.last_fields: dict[str, dict] = {}  #: the fields of the participant's last record per "event"
+        self._filter = None  #: the DeliveryFilter of ``bus`` (forward_ids on a virtual bus)
 
     def start(self) -> None:
+        # on a virtual bus, frames the participant does not want are not even
+        # queued for the outbound thread (a DeliveryFilter, as the daemon's)
+        from monitor.service.busio_link import DELIVERY_FILTERS, DeliveryFilter, virtual_sender
+
+        q = getattr(self.bus, "queue", None)
+        if self.forward_ids is not None and q is not None and virtual_sender(self.bus) is not None:
+            self._filter = DELIVERY_FILTERS[q] = DeliveryFilter(self.forward_ids)
         for target, what in ((self._inbound, "in"), (self._outbound, "out")):
             th = threading.Thread(target=target, name=f"{self.name}-{what}", daemon=True)
             th.start()
@@ -138,6 +146,11 @@ class BusBridge:
         self._stop.set()
         for th in self._threads:
             th.join(timeout)
+        from monitor.service.busio_link import DELIVERY_FILTERS
+
+        q = getattr(self.bus, "queue", None)
+        if self._filter is not None and DELIVERY_FILTERS.get(q) is self._filter:
+            del DELIVERY_FILTERS[q]
 
     def _put_on_virtual(self):
         """For python-can's virtual bus: a function that puts one frame from
