@@ -28,11 +28,12 @@ import gc
 import json
 import logging
 import math
+import operator
 import pathlib
 import re
 import time
-from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -49,102 +50,28 @@ __all__ = ["ReplayResult", "CycleTable", "replay_log", "replay_logs", "output_fo
 _NAN = float("nan")
 
 
+@dataclass
 class CycleTable:
-    """Per-cycle rows of one replay: ``columns`` names, ``rows`` tuples.
+    """Per-cycle rows of one replay: ``columns`` names, ``rows`` tuples."""
 
-    The rows are kept in blocks of a 2-D object array, not as one tuple per
-    row: a long replay's hundreds of thousands of values would otherwise be
-    visited by every cyclic-GC pass over the young rows (a third of a second
-    per 10-minute log). ``rows`` builds the tuples on request."""
-
-    _BLOCK = 4096
-
-    def __init__(self, columns: tuple[str, ...], rows: Iterable[Sequence] = ()):
-        self.columns = tuple(columns)
-        self._blocks: list[np.ndarray] = []
-        self._n = 0
-        self._array_cache: np.ndarray | None = None
-        for r in rows:
-            self.append(r)
+    columns: tuple[str, ...]
+    rows: list[tuple] = field(default_factory=list)
 
     def __len__(self) -> int:
-        return self._n
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, CycleTable):
-            return NotImplemented
-        return self.columns == other.columns and self.rows == other.rows
-
-    def __repr__(self) -> str:
-        return f"CycleTable(columns={self.columns!r}, {self._n} rows)"
-
-    def _slot(self) -> tuple[np.ndarray, int]:
-        i = self._n % self._BLOCK
-        if i == 0:
-            self._blocks.append(np.empty((self._BLOCK, len(self.columns)), dtype=object))
-        self._n += 1
-        self._array_cache = None
-        return self._blocks[-1], i
-
-    def add(self, t: float, trigger: str, values: Sequence) -> None:
-        """Append the row (t, trigger, *values); ``values`` holds len(columns) - 2 scalars."""
-        if len(values) != len(self.columns) - 2:
-            raise ValueError(f"a row of {len(values) + 2} values for {len(self.columns)} columns")
-        block, i = self._slot()
-        row = block[i]
-        row[0] = t
-        row[1] = trigger
-        try:
-            row[2:] = values
-        except (ValueError, TypeError):  # a value numpy would read as a sequence: one by one
-            for j, v in enumerate(values, 2):
-                row[j] = v
-
-    def append(self, row: Sequence) -> None:
-        """Append one row of len(columns) values."""
-        if len(row) != len(self.columns):
-            raise ValueError(f"a row of {len(row)} values for {len(self.columns)} columns")
-        if len(row) >= 2:
-            self.add(row[0], row[1], row[2:])
-        else:
-            block, i = self._slot()
-            for j, v in enumerate(row):
-                block[i, j] = v
-
-    def _array(self) -> np.ndarray:
-        """All rows as one (rows, columns) object array."""
-        if self._array_cache is None:
-            if not self._blocks:
-                arr = np.empty((0, len(self.columns)), dtype=object)
-            else:
-                arr = np.concatenate(self._blocks)[: self._n] if len(self._blocks) > 1 else self._blocks[0][: self._n]
-            self._array_cache = arr
-        return self._array_cache
-
-    def _row_lists(self) -> Iterator[list]:
-        """The rows as lists, block by block."""
-        left = self._n
-        for block in self._blocks:
-            part = block[: min(left, self._BLOCK)].tolist()
-            left -= len(part)
-            yield from part
-
-    @property
-    def rows(self) -> list[tuple]:
-        return [tuple(r) for r in self._row_lists()]
+        return len(self.rows)
 
     def column(self, name: str) -> list:
-        return self._array()[:, self.columns.index(name)].tolist()
+        return list(map(operator.itemgetter(self.columns.index(name)), self.rows))
 
     def numeric(self, name: str) -> np.ndarray:
         """A column as float64 (NaN where not a number)."""
         if name not in self.columns:
-            return np.full(self._n, np.nan)
-        col = self._array()[:, self.columns.index(name)]
+            return np.full(len(self.rows), np.nan)
+        col = self.column(name)
         try:
-            return col.astype(float)
+            return np.asarray(col, dtype=float)
         except (TypeError, ValueError):
-            return np.array([v if isinstance(v, (int, float)) else np.nan for v in col.tolist()], dtype=float)
+            return np.array([v if isinstance(v, (int, float)) else np.nan for v in col], dtype=float)
 
     def strings(self, name: str) -> np.ndarray:
         return np.asarray(self.column(name), dtype=object)
@@ -162,11 +89,12 @@ class CycleTable:
         with open(path, "w", encoding="utf-8", newline="") as f:
             f.write(",".join(self.columns) + "\n")
             chunk: list[str] = []
-            for row in self._row_lists():
+            for row in self.rows:
                 if quote:
+                    row = list(row)
                     for j, table in quote:
                         row[j] = table.get(row[j], row[j])
-                row = tuple(row)
+                    row = tuple(row)
                 try:
                     chunk.append(fmt % row)
                 except (TypeError, ValueError):  # a cell of another type than its column's first value
@@ -181,9 +109,8 @@ class CycleTable:
         """(column, {value: quoted value}) for the text columns holding a
         comma, quote or line break in any value."""
         out = []
-        arr = self._array()
         for j in text_columns:
-            values = set(arr[:, j].tolist())
+            values = set(map(operator.itemgetter(j), self.rows))
             special = {v: '"' + str(v).replace('"', '""') + '"' for v in values
                        if isinstance(v, str) and any(c in v for c in ',"\n\r')}
             if special:
@@ -191,11 +118,10 @@ class CycleTable:
         return out
 
     def _kinds(self) -> list[str]:
-        if not self._n:
+        if not self.rows:
             return ["s"] * len(self.columns)
-        arr = self._array()
         kinds = []
-        for v in arr[0].tolist():
+        for v in self.rows[0]:
             if isinstance(v, bool) or isinstance(v, (int, np.integer)):
                 kinds.append("i")
             elif isinstance(v, (float, np.floating)):
@@ -203,9 +129,8 @@ class CycleTable:
             else:
                 kinds.append("s")
         # a column whose first value is an int may hold floats (NaN) later: use %s-safe float format
-        sample = arr[:: max(1, self._n // 200)]
         for j, k in enumerate(kinds):
-            if k == "i" and any(not isinstance(v, (int, np.integer)) for v in sample[:, j].tolist()):
+            if k == "i" and any(not isinstance(r[j], (int, np.integer)) for r in self.rows[:: max(1, len(self.rows) // 200)]):
                 kinds[j] = "f"
         return kinds
 
@@ -279,7 +204,8 @@ def replay_log(
     pipeline = core.pipeline
     fields = tuple(dict.fromkeys(getattr(pipeline, "record_fields", ())))  # a record holds each key once
     table = CycleTable(("t", "trigger") + fields)
-    add_row = table.add
+    rows = table.rows
+    nan_row = (_NAN,) * len(fields)
     decide = core.decide
     feed = core.feed
     first_t: float | None = None
@@ -305,23 +231,25 @@ def replay_log(
         vals = getattr(d, "values", None)  # the pipeline's record values, in record_fields order
         rec = getattr(d, "record", None) if vals is None else None
         if vals is not None and len(vals) == len(fields) and getattr(d, "fields", None) == fields:
-            add_row(t - first_t, trigger, vals)
+            rows.append((t - first_t, trigger, *vals))
         elif rec is not None and len(rec) == len(fields):
-            add_row(t - first_t, trigger, list(rec.values()))
+            rows.append((t - first_t, trigger, *rec.values()))
         else:
             rec = getattr(d, "record", None)
             vals = dict.fromkeys(fields, _NAN)
             if rec:
                 vals.update({k: v for k, v in rec.items() if k in vals})
             vals.update(command=d.command.name, state=d.state.name, reason=d.reason.name)
-            add_row(t - first_t, trigger, [vals[k] for k in fields] if fields else [])
+            rows.append((t - first_t, trigger, *(vals[k] for k in fields)) if fields else (t - first_t, trigger))
         if on_cycle is not None:
             on_cycle(t, d)
 
-    # a cycle allocates and frees many small containers; fewer cyclic-GC passes
-    # over the survivors make a long replay faster (nothing here creates cycles)
-    gc_threshold = gc.get_threshold()
-    gc.set_threshold(max(gc_threshold[0], 50_000), *gc_threshold[1:])
+    # The rows pile up as tuples of floats and strings, and nothing in a cycle makes
+    # reference cycles: a running cyclic GC would visit every value of every row
+    # (about 0.3 s per 10-minute log) for nothing. It is off while the rows are
+    # made and written, and on again (as it was) before the plots.
+    gc_enabled = gc.isenabled()
+    gc.disable()
     try:
         for msg in source:
             t = msg.timestamp
@@ -344,25 +272,29 @@ def replay_log(
             if msg.arbitration_id in key_ids and not msg.is_error_frame and not msg.is_remote_frame:
                 sched.key_cycle(t)
                 cycle(t, "key")
+        wall = time.perf_counter() - wall0
+
+        duration = (last_t - first_t) if first_t is not None else 0.0
+        summary = build_summary(path, table, frames, duration, core, source.problems, timer_cycles, wall)
+        if expected is not None:
+            summary["expected"] = {k: expected.get(k) for k in ("stable", "loss_of_control_t",
+                                                                 "loss_of_control_criterion", "manoeuvre", "speed_kmh",
+                                                                 "mu", "friction_estimate")}
+            summary["verdict"] = judge(summary, expected)
+        result = ReplayResult(str(path), out_dir, frames, len(rows), duration, wall, summary, list(source.problems),
+                              table)
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            table.write_csv(out_dir / "cycles.csv")
+            (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n",
+                                                  encoding="utf-8")
     finally:
-        gc.set_threshold(*gc_threshold)
-    wall = time.perf_counter() - wall0
+        if gc_enabled:
+            gc.enable()
+    if out_dir is not None and plots and len(rows):
+        from monitor.service import replay_plots
 
-    duration = (last_t - first_t) if first_t is not None else 0.0
-    summary = build_summary(path, table, frames, duration, core, source.problems, timer_cycles, wall)
-    if expected is not None:
-        summary["expected"] = {k: expected.get(k) for k in ("stable", "loss_of_control_t", "loss_of_control_criterion",
-                                                             "manoeuvre", "speed_kmh", "mu", "friction_estimate")}
-        summary["verdict"] = judge(summary, expected)
-    result = ReplayResult(str(path), out_dir, frames, len(table), duration, wall, summary, list(source.problems), table)
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        table.write_csv(out_dir / "cycles.csv")
-        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-        if plots and len(table):
-            from monitor.service import replay_plots
-
-            replay_plots.plot_replay(table, summary, out_dir, **(plot_context or {}))
+        replay_plots.plot_replay(table, summary, out_dir, **(plot_context or {}))
     return result
 
 
