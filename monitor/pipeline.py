@@ -46,7 +46,15 @@ from dataclasses import fields
 from monitor.activation.codes import Command, Reason, State
 from monitor.activation.config import ActivationConfig
 from monitor.activation.state_machine import ActivationStateMachine, CycleConditions
-from monitor.busio.signals import CANONICAL_SIGNALS, REQUIRED_SIGNALS, SignalSnapshot, SignalStatus, SignalValue
+from monitor.busio.signals import (
+    CANONICAL_INDEX,
+    CANONICAL_NAMES,
+    CANONICAL_SIGNALS,
+    REQUIRED_SIGNALS,
+    SignalSnapshot,
+    SignalStatus,
+    SignalValue,
+)
 from monitor.estimation.bank import EstimatorBank, Estimates
 from monitor.estimation.config import EstimatorConfig
 from monitor.monitors.config import MonitorsConfig
@@ -77,6 +85,34 @@ _EST_FIELDS = tuple(f.name for f in fields(Estimates))
 _EST_GETTER = operator.attrgetter(*_EST_FIELDS)
 _EST_NANS = (_NAN,) * len(_EST_FIELDS)
 _EST_BOOL_INDEX = tuple(i for i, f in enumerate(fields(Estimates)) if f.type in (bool, "bool"))
+assert _SIGNAL_NAMES == CANONICAL_NAMES  # the record's signal part reads SignalSnapshot.canonical()
+
+
+def _picker(names: tuple[str, ...]):
+    """A function giving the SignalValues of ``names`` (a tuple) from SignalSnapshot.canonical()."""
+    idx = [CANONICAL_INDEX[n] for n in names]
+    if len(idx) == 1:
+        return lambda svs: (svs[idx[0]],)
+    return operator.itemgetter(*idx)
+
+
+_PICK_SAFETY_FLAGS = _picker(_SAFETY_FLAGS)
+
+_REQUEST_VALUES = ("requested_torque", "requested_bias", "requested_front_torque", "requested_rear_torque")
+_INTERVENTION_FLAGS = ("esc_active", "abs_active", "tcs_active")
+_BRAKING_VALUES = ("brake_pressure_master", "brake_pressure_fl", "brake_pressure_fr", "brake_pressure_front",
+                   "brake_pedal")
+_PICK_REQUEST = operator.itemgetter(*(CANONICAL_INDEX[n] for n in _REQUEST_VALUES))
+_PICK_INTERVENTION = operator.itemgetter(*(CANONICAL_INDEX[n] for n in _INTERVENTION_FLAGS))
+_PICK_BRAKING = operator.itemgetter(*(CANONICAL_INDEX[n] for n in _BRAKING_VALUES))
+
+
+def _usable(snap: SignalSnapshot, names: tuple[str, ...], pick) -> tuple[float, ...]:
+    """``snap.value(n)`` (NaN when not usable) of each of ``names``; ``pick``
+    takes them from SignalSnapshot.usable_values()."""
+    if type(snap) is SignalSnapshot:
+        return pick(snap.usable_values())
+    return tuple(snap.value(n) for n in names)
 
 
 def signal_reason(sv: SignalValue) -> Reason:
@@ -221,6 +257,7 @@ class Pipeline:
             groups += ((("sideslip_angle",), ("lateral_velocity",)),)
         #: signal_health's fast path: required signals and each group's first alternative
         self._health_first = tuple(dict.fromkeys(REQUIRED_SIGNALS + sum((alts[0] for alts in groups), ())))
+        self._pick_health_first = _picker(self._health_first)
         self._hard_brake_pa = activation.hard_brake_pressure_bar * _PA_PER_BAR
         self.record_fields: tuple[str, ...] = self._record_template()
         self.last_error: str = ""
@@ -262,14 +299,13 @@ class Pipeline:
         if type(snap) is SignalSnapshot:
             # the usual case first: every required signal, the first alternative of
             # each group and every mapped safety flag usable means NONE
-            get = snap._values.get
-            unmapped = _UNMAPPED
+            svs = snap.canonical()
             isfinite = math.isfinite
-            for sv in [get(n, unmapped) for n in self._health_first]:
+            for sv in self._pick_health_first(svs):
                 if sv.status is not _OK or not isfinite(sv.value):
                     break
             else:
-                for sv in [get(n, unmapped) for n in _SAFETY_FLAGS]:
+                for sv in _PICK_SAFETY_FLAGS(svs):
                     st = sv.status
                     if st is not _NOT_MAPPED and (st is not _OK or not isfinite(sv.value)):
                         break
@@ -325,19 +361,18 @@ class Pipeline:
     def _driver_braking(self, snap: SignalSnapshot) -> bool:
         """Hard braking: master-cylinder pressure (else the front brake
         pressure) above the threshold; with no pressure to judge, the brake pedal."""
-        pm = snap.value("brake_pressure_master")
+        pm, pl, pr, p_front, pedal = _usable(snap, _BRAKING_VALUES, _PICK_BRAKING)
         if pm == pm:
             return pm > self._hard_brake_pa
-        pl, pr = snap.value("brake_pressure_fl"), snap.value("brake_pressure_fr")
-        pf = 0.5 * (pl + pr) if (pl == pl and pr == pr) else snap.value("brake_pressure_front")
+        pf = 0.5 * (pl + pr) if (pl == pl and pr == pr) else p_front
         if pf == pf:
             return pf > self._hard_brake_pa
-        return snap.value("brake_pedal", 0.0) >= 0.5
+        return pedal >= 0.5  # an unusable pedal (NaN) is not pressed
 
     @staticmethod
     def _intervention(snap: SignalSnapshot) -> bool:
-        v = snap.value
-        return v("esc_active", 0.0) >= 0.5 or v("abs_active", 0.0) >= 0.5 or v("tcs_active", 0.0) >= 0.5
+        esc, abs_, tcs = _usable(snap, _INTERVENTION_FLAGS, _PICK_INTERVENTION)
+        return esc >= 0.5 or abs_ >= 0.5 or tcs >= 0.5  # an unusable flag (NaN) is not set
 
     def force_fault(self, t: float, reason: Reason = Reason.INTERNAL_ERROR):
         """For a caller whose cycle failed outside :meth:`step` (e.g. the
@@ -370,8 +405,7 @@ class Pipeline:
         started = prev_state is State.ACTIVE and (
             (act.value >= 0.5) if act.status is _OK else act.status is _NOT_MAPPED
         )
-        T_req, bf_req = excitation_from_request(snap.value("requested_torque"), snap.value("requested_bias"),
-                                                snap.value("requested_front_torque"), snap.value("requested_rear_torque"))
+        T_req, bf_req = excitation_from_request(*_usable(snap, _REQUEST_VALUES, _PICK_REQUEST))
         T, bf = excitation_from_axle_torques(e.front_net_torque_nm, e.brake_torque_rear_nm)
         torque_source = "estimated"
         if T_req == T_req and (not started or not T >= T_req):
@@ -487,12 +521,10 @@ class Pipeline:
         (booleans as 0/1, all NaN when ``e`` is None)."""
         vals: list = [snap.time]
         append = vals.append
-        if type(snap) is SignalSnapshot:
-            get = snap._values.get
-            unmapped = _UNMAPPED
-            svs = [get(n, unmapped) for n in _SIGNAL_NAMES]
+        if type(snap) is SignalSnapshot:  # _SIGNAL_NAMES is the canonical order
+            svs = snap.canonical()
             pairs = [None] * (2 * len(svs))  # value, status value, per signal
-            pairs[0::2] = [sv.value if sv.status is _OK else _NAN for sv in svs]
+            pairs[0::2] = snap.usable_values()
             pairs[1::2] = [sv.status._value_ for sv in svs]
             vals += pairs
         else:

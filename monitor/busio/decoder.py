@@ -21,7 +21,7 @@ from monitor.busio.bitcodec import FieldLayout
 from monitor.busio.crc import CRC8_TABLE, e2e_p01_start
 from monitor.busio.derived import FUNCTIONS
 from monitor.busio.mapping import MessageSpec, ResolvedMapping, resolve_mapping
-from monitor.busio.signals import SignalSnapshot, SignalStatus, SignalValue
+from monitor.busio.signals import CANONICAL_INDEX, CANONICAL_NAMES, SignalSnapshot, SignalStatus, SignalValue
 from monitor.busio.supervision import FrameStatus, MessageSupervisor, classify_counter
 
 if TYPE_CHECKING:
@@ -34,6 +34,7 @@ _OK = SignalStatus.OK
 _RANGE = SignalStatus.RANGE
 _INVALID = SignalStatus.INVALID
 _FRAME_OK = FrameStatus.OK
+_ALL_UNMAPPED = (SignalSnapshot._UNMAPPED,) * len(CANONICAL_NAMES)
 
 
 @dataclass
@@ -164,10 +165,14 @@ class SignalDecoder:
         sups: dict = {}
         for _, f in self._public:
             sups.setdefault(f.plan.sup, len(sups))
-        self._public_sup = [(n, f, sups[f.plan.sup]) for n, f in self._public]
         self._snapshot_sups = tuple(sups)
         self._derived = [(d.name, FUNCTIONS[d.function], tuple(self._fields[i] for i in d.inputs))
                          for d in mapping.derived.values()]
+        # the snapshot also lists its SignalValues in canonical order (when every output is canonical)
+        names = [n for n, _ in self._public] + [n for n, _, _ in self._derived]
+        self._canonical = all(n in CANONICAL_INDEX for n in names) and len(set(names)) == len(names)
+        self._public_sup = [(n, f, sups[f.plan.sup], CANONICAL_INDEX.get(n, -1)) for n, f in self._public]
+        self._derived_index = [CANONICAL_INDEX.get(n, -1) for n, _, _ in self._derived]
         self.unknown = 0
         self.ignored = 0
 
@@ -314,9 +319,10 @@ class SignalDecoder:
     def snapshot(self, t: float) -> SignalSnapshot:
         """Every mapped (and derived) canonical signal at cycle time ``t`` [s]."""
         values: dict[str, SignalValue] = {}
+        canonical = list(_ALL_UNMAPPED) if self._canonical else None
         # each supervisor's status at t (pure in t; once per message, not per signal)
         sts = [sup.status(t) for sup in self._snapshot_sups]
-        for name, f, k in self._public_sup:
+        for name, f, k, ci in self._public_sup:
             st = sts[k]
             if st is _OK:
                 st = f.status
@@ -324,10 +330,12 @@ class SignalDecoder:
             if sv is None or sv.value is not f.value or sv.timestamp is not f.time or sv.status is not st:
                 sv = f.sv = SignalValue(f.value, f.time, st)
             values[name] = sv
+            if canonical is not None:
+                canonical[ci] = sv
         if not self._derived:
-            return SignalSnapshot._own(t, values)
+            return SignalSnapshot._own(t, values, canonical)
         msg_status = dict(zip(self._snapshot_sups, sts))
-        for name, fn, inputs in self._derived:
+        for (name, fn, inputs), ci in zip(self._derived, self._derived_index):
             st = _OK
             ts = math.inf
             args = []
@@ -348,8 +356,10 @@ class SignalDecoder:
                 value = _NAN
             if st is _OK and not math.isfinite(value):
                 st = _INVALID
-            values[name] = SignalValue(value, ts if ts != math.inf else _NAN, st)
-        return SignalSnapshot._own(t, values)
+            sv = values[name] = SignalValue(value, ts if ts != math.inf else _NAN, st)
+            if canonical is not None:
+                canonical[ci] = sv
+        return SignalSnapshot._own(t, values, canonical)
 
     def message_status(self, name: str, t: float) -> SignalStatus:
         """Message-level validity of mapped message ``name`` at ``t``."""

@@ -80,6 +80,10 @@ CANONICAL_SIGNALS: dict[str, tuple[str, bool, str]] = {
 _OK = SignalStatus.OK
 
 REQUIRED_SIGNALS: tuple[str, ...] = tuple(n for n, (_, req, _) in CANONICAL_SIGNALS.items() if req)
+#: the canonical names in order, and each one's index in it
+CANONICAL_NAMES: tuple[str, ...] = tuple(CANONICAL_SIGNALS)
+CANONICAL_INDEX: dict[str, int] = {n: i for i, n in enumerate(CANONICAL_NAMES)}
+_NAN = float("nan")
 
 
 @dataclass(slots=True)
@@ -99,21 +103,45 @@ class SignalSnapshot(Mapping[str, SignalValue]):
     """Every canonical signal at cycle time ``time`` [s]. Unknown or unmapped
     names read as NOT_MAPPED with a NaN value, never a KeyError."""
 
-    __slots__ = ("time", "_values")
+    __slots__ = ("time", "_values", "_canonical", "_usable")
 
     _UNMAPPED = SignalValue(float("nan"), float("nan"), SignalStatus.NOT_MAPPED)
 
     def __init__(self, time: float, values: Mapping[str, SignalValue]):
         self.time = float(time)
         self._values = dict(values)
+        self._canonical: list[SignalValue] | None = None
+        self._usable: list[float] | None = None
 
     @classmethod
-    def _own(cls, time: float, values: dict[str, SignalValue]) -> "SignalSnapshot":
-        """A snapshot that takes ``values`` (a dict no one else changes) without copying it."""
+    def _own(cls, time: float, values: dict[str, SignalValue],
+             canonical: list[SignalValue] | None = None) -> "SignalSnapshot":
+        """A snapshot that takes ``values`` (a dict no one else changes) without
+        copying it; ``canonical``, when given, is :meth:`canonical` of it."""
         snap = cls.__new__(cls)
         snap.time = float(time)
         snap._values = values
+        snap._canonical = canonical
+        snap._usable = None
         return snap
+
+    def canonical(self) -> list[SignalValue]:
+        """The SignalValue of every canonical signal in CANONICAL_SIGNALS order
+        (NOT_MAPPED for those the snapshot does not carry). Do not modify."""
+        c = self._canonical
+        if c is None:
+            get = self._values.get
+            c = self._canonical = [get(n, _UNMAPPED) for n in CANONICAL_NAMES]
+        return c
+
+    def usable_values(self) -> list[float]:
+        """Per canonical signal in CANONICAL_SIGNALS order: its SI value when
+        OK, else NaN (:meth:`value` of each). Do not modify."""
+        u = self._usable
+        if u is None:
+            nan = _NAN
+            u = self._usable = [sv.value if sv.status is _OK else nan for sv in self.canonical()]
+        return u
 
     def __getitem__(self, name: str) -> SignalValue:
         return self._values.get(name, _UNMAPPED)

@@ -30,6 +30,7 @@ estimators used on their own.
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -46,7 +47,7 @@ import monitor.tires.dugoff as _dugoff
 import monitor.tires.linear as _linear
 import monitor.tires.magic_formula_kernel as _mfk
 import monitor.tires.slip as _slip
-from monitor.busio.signals import SignalSnapshot, SignalStatus
+from monitor.busio.signals import CANONICAL_INDEX, SignalSnapshot, SignalStatus
 from monitor.estimation.config import EstimatorConfig
 from monitor.numba_cache import drop_stale_cache
 from monitor.tires.base import TireModel
@@ -88,6 +89,10 @@ _INPUTS = (
 (IN_W_FL, IN_W_FR, IN_W_RL, IN_W_RR, IN_R, IN_AX, IN_AY, IN_SW, IN_SW_RATE, IN_ENG_T, IN_ENG_W, IN_GEAR, IN_AXLE_T,
  IN_P_FL, IN_P_FR, IN_P_RL, IN_P_RR, IN_P_FRONT, IN_P_REAR, IN_P_MASTER, IN_V_GROUND, IN_MU_BUS, IN_MU_QUALITY,
  IN_BETA, IN_VY) = range(len(_INPUTS))
+
+
+#: _INPUTS picked from SignalSnapshot.usable_values()
+_PICK_INPUTS = operator.itemgetter(*(CANONICAL_INDEX[n] for n in _INPUTS))
 
 
 def _usable_values(snap: SignalSnapshot, names: tuple[str, ...]) -> list[float]:
@@ -459,7 +464,10 @@ class EstimatorBank:
     def update(self, snap: SignalSnapshot) -> Estimates:
         """Run every estimator once on this cycle's snapshot."""
         inp = self._inp
-        inp[:] = _usable_values(snap, _INPUTS)
+        if type(snap) is SignalSnapshot:
+            inp[:] = _PICK_INPUTS(snap.usable_values())
+        else:
+            inp[:] = _usable_values(snap, _INPUTS)
         q_mapped = self._quality_checked and snap["friction_quality"].status is not _NOT_MAPPED
         out = self._out
         bank_step(self._st, self._pp, self._pf, self._pr, inp, float(snap.time), q_mapped, out)
