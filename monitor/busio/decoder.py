@@ -68,7 +68,8 @@ class DecoderCounters:
 
 class _Field:
     __slots__ = ("name", "layout", "a", "b", "lo", "hi", "qual", "qual_ok", "value", "status", "time", "plan",
-                 "be", "shift", "mask", "sign_bit", "scale", "offset", "lo_", "hi_", "sv")
+                 "be", "shift", "mask", "sign_bit", "scale", "offset", "lo_", "hi_", "sv",
+                 "q_be", "q_shift", "q_mask", "q_sign_bit")
 
     def __init__(self, name, layout, a, b, lo, hi, qual, qual_ok, plan):
         self.name = name
@@ -96,6 +97,11 @@ class _Field:
             self.be, self.shift, self.mask, self.sign_bit, self.scale, self.offset = False, 0, 0, 0, 1.0, 0.0
         self.lo_ = self.lo if self.lo is not None else -math.inf
         self.hi_ = self.hi if self.hi is not None else math.inf
+        q = self.qual
+        if isinstance(q, FieldLayout):
+            self.q_be, self.q_shift, self.q_mask, self.q_sign_bit = q.big_endian, q.shift, q.mask, q.sign_bit
+        else:
+            self.q_be, self.q_shift, self.q_mask, self.q_sign_bit = False, 0, 0, 0
 
 
 class _Plan:
@@ -208,8 +214,9 @@ class SignalDecoder:
         if cb is not None:
             table = CRC8_TABLE
             crc = plan.crc_start
-            for byte in data[:cb]:
-                crc = table[crc ^ byte]
+            if cb:
+                for byte in data[:cb]:
+                    crc = table[crc ^ byte]
             for byte in data[cb + 1:]:
                 crc = table[crc ^ byte]
             if crc != data[cb]:
@@ -244,10 +251,14 @@ class SignalDecoder:
             if phys < f.lo_ or phys > f.hi_:
                 st = _RANGE
                 plan.range_violations += 1
-            q = f.qual
-            if q is not None and q.raw(le, be) not in f.qual_ok:
-                st = _INVALID
-                plan.qualifier_invalid += 1
+            if f.qual is not None:  # FieldLayout.raw of the qualifier, inline
+                qv = ((be if f.q_be else le) >> f.q_shift) & f.q_mask
+                sign_bit = f.q_sign_bit
+                if sign_bit and qv & sign_bit:
+                    qv -= sign_bit << 1
+                if qv not in f.qual_ok:
+                    st = _INVALID
+                    plan.qualifier_invalid += 1
             f.value = phys * f.a + f.b
             f.status = st
             f.time = t

@@ -216,6 +216,17 @@ def replay_log(
     wall0 = time.perf_counter()
     pace_t0 = None
 
+    n_fields = len(fields)
+    checked_fields: list = [fields]  # field tuples found equal to ``fields`` (compared once each)
+
+    def same_fields(f) -> bool:
+        if f is checked_fields[-1]:
+            return True
+        if f == fields:
+            checked_fields.append(f)
+            return True
+        return False
+
     def cycle(t: float, trigger: str) -> None:
         nonlocal last_cycle_t
         if t <= last_cycle_t:
@@ -230,7 +241,7 @@ def replay_log(
             d = decide(t)[1]
         vals = getattr(d, "values", None)  # the pipeline's record values, in record_fields order
         rec = getattr(d, "record", None) if vals is None else None
-        if vals is not None and len(vals) == len(fields) and getattr(d, "fields", None) == fields:
+        if vals is not None and len(vals) == n_fields and same_fields(getattr(d, "fields", None)):
             rows.append((t - first_t, trigger, *vals))
         elif rec is not None and len(rec) == len(fields):
             rows.append((t - first_t, trigger, *rec.values()))
