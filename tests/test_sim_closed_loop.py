@@ -171,3 +171,82 @@ def test_bus_runner_counts_missed_replies_when_no_monitor_answers(bus_pair):
 def test_bus_runner_rejects_unknown_pace(bus_pair):
     with pytest.raises(ValueError):
         BusCarRunner(SimulatedCar(straight_ahead(), QUIET), bus_pair[0], pace="fast")
+
+
+class _BatchRecorder:
+    """Wraps a bus: records each send/send_batch call (wall time, IDs)."""
+
+    def __init__(self, bus):
+        import time as _time
+
+        self._bus = bus
+        self._time = _time
+        self.calls: list[tuple[float, list[int]]] = []
+
+    def send(self, msg, timeout=None):
+        self.calls.append((self._time.monotonic(), [msg.arbitration_id]))
+        self._bus.send(msg)
+
+    def send_batch(self, msgs):
+        self.calls.append((self._time.monotonic(), [m.arbitration_id for m in msgs]))
+        for m in msgs:
+            self._bus.send(m)
+
+    def recv(self, timeout=None):
+        return self._bus.recv(timeout)
+
+
+def test_bus_runner_realtime_batches_a_period_and_listens_while_waiting(bus_pair):
+    """batch_s = one period: one write per period, in real time; listen: the
+    monitor's commands reach the car during the waits (ACTIVATE applied, the
+    ABORT at 0.45 s ends the excitation about then), no collect() needed."""
+    import threading
+    import time
+
+    car_bus, monitor_bus = bus_pair
+    man = straight_ahead(40.0, 1.0, ExcitationSchedule(torque_nm=400.0, bias=0.5, start_s=0.2, ramp_s=0.1, hold_s=0.2),
+                         duration_s=0.8)
+    car = SimulatedCar(man, QUIET, gated=True)
+    bus = _BatchRecorder(car_bus)
+    runner = BusCarRunner(car, bus, pace="realtime", batch_s=car.dt, listen=True)
+    t_start = time.monotonic()
+    monitor = ScriptedMonitor(abort_at=0.45, clock=lambda: time.monotonic() - t_start)
+    stop = threading.Event()
+
+    def answer():
+        while not stop.is_set():
+            msg = monitor_bus.recv(0.01)
+            if msg is not None and msg.arbitration_id == 0xB0:  # one command per period, on the key frame
+                monitor_bus.send(monitor([msg])[0])
+            elif msg is not None:
+                monitor([msg])
+
+    th = threading.Thread(target=answer, daemon=True)
+    th.start()
+    try:
+        while not car.finished:
+            runner.send_period()
+    finally:
+        stop.set()
+        th.join(2.0)
+    wall = time.monotonic() - t_start
+    assert runner.stats.periods == 80 and wall >= 0.75  # paced, not as fast as possible
+    assert len(bus.calls) == 80 and all(len(ids) > 1 for _, ids in bus.calls)  # one burst per period
+    assert sum(len(ids) for _, ids in bus.calls) == runner.stats.frames_sent
+    gaps = np.diff([t for t, _ in bus.calls])
+    assert np.median(gaps) == pytest.approx(car.dt, abs=0.003)
+    assert runner.stats.commands_received >= 60  # received while waiting, not by collect()
+    out = car.outcome()
+    assert out["excitation"]["t_apply"] is not None and out["excitation"]["t_abort"] is not None
+
+
+def test_bus_runner_realtime_default_sends_frame_by_frame(bus_pair):
+    car_bus, _ = bus_pair
+    car = SimulatedCar(straight_ahead(40.0, 1.0, None, duration_s=0.1), QUIET)
+    bus = _BatchRecorder(car_bus)
+    runner = BusCarRunner(car, bus, pace="realtime")
+    while not car.finished:
+        runner.send_period()
+    assert all(len(ids) == 1 for _, ids in bus.calls) and len(bus.calls) == runner.stats.frames_sent
+    with pytest.raises(ValueError):
+        BusCarRunner(car, bus, batch_s=-1.0)

@@ -138,7 +138,12 @@ def drive_programme(bus, stop, programme: tuple[DemoRun, ...], pause_s: float, s
                 {"event": "demo_run", "manoeuvre": run.kind, "speed_kmh": run.speed_kmh,
                  "mu": run.mu, "torque_nm": run.torque_nm, "bias": run.bias},
             )
-            runner = BusCarRunner(car, bus, pace="realtime")
+            # a period's frames in one burst, the waits spent receiving the
+            # monitor's commands: two or three wake-ups per 10 ms instead of
+            # one per frame (nine), each a chance to be scheduled late on a
+            # busy host and, through the bridge, a wake-up of the daemon's
+            # process too
+            runner = BusCarRunner(car, bus, pace="realtime", batch_s=car.dt, listen=True)
             while not stop.is_set() and not car.finished:
                 runner.send_period()
                 runner.collect(0.0)
@@ -148,15 +153,15 @@ def drive_programme(bus, stop, programme: tuple[DemoRun, ...], pause_s: float, s
             exc_out = out.get("excitation") or {}
             bus.send_log(
                 logging.INFO,
-                "demo car: run finished, %s; excitation %s; %d periods, %d late" % (
+                "demo car: run finished, %s; excitation %s; %d periods, %d late (most %.1f ms behind)" % (
                     "stable" if out["stable"] else f"LOST CONTROL at {out['loss_of_control_t']:.2f} s",
                     "never applied (monitor did not ACTIVATE)" if exc_out and exc_out.get("t_apply") is None
                     else (f"aborted by the monitor at {exc_out['t_abort']:.2f} s" if exc_out.get("t_abort") is not None
                           else "completed" if exc_out else "none"),
-                    runner.stats.periods, runner.stats.late_periods),
+                    runner.stats.periods, runner.stats.late_periods, runner.stats.max_late_s * 1e3),
                 {"event": "demo_outcome", "stable": out["stable"], "loss_of_control_t": out["loss_of_control_t"],
                  "t_abort": exc_out.get("t_abort"), "t_apply": exc_out.get("t_apply"),
-                 "late_periods": runner.stats.late_periods},
+                 "late_periods": runner.stats.late_periods, "max_late_ms": round(runner.stats.max_late_s * 1e3, 3)},
             )
             i += 1
             if pause_s > 0:

@@ -7,7 +7,8 @@ with ``gated=True``) against a stability monitor.
   period. This is what tests use alongside the monitor pipeline.
 - :class:`BusCarRunner`: the car on a python-can bus against a monitor
   running elsewhere (the daemon): ``pace="realtime"`` sends every frame at
-  its wall-clock time; ``pace="lockstep"`` sends a period's frames as fast as
+  its wall-clock time (or, with ``batch_s``, the frames due close together
+  as one burst; with ``listen``, receiving while it waits); ``pace="lockstep"`` sends a period's frames as fast as
   possible and waits (up to ``reply_timeout_s``) for the monitor's command
   before the next period, so a run takes as long as the daemon needs.
 """
@@ -69,7 +70,8 @@ class RunnerStats:
     frames_sent: int = 0
     commands_received: int = 0
     missed_replies: int = 0  #: lockstep periods without a command within the timeout
-    late_periods: int = 0  #: realtime periods that started behind the wall clock
+    late_periods: int = 0  #: realtime periods with a frame (group) sent more than a period behind the wall clock
+    max_late_s: float = 0.0  #: the most a frame (group) went out behind its wall-clock time [s]
     send_errors: int = 0
     wall_s: float = 0.0
     log: list[can.Message] = field(default_factory=list)
@@ -79,16 +81,22 @@ class BusCarRunner:
     """The simulated car on a python-can bus (see module doc)."""
 
     def __init__(self, car: SimulatedCar, bus: can.BusABC, *, pace: Literal["realtime", "lockstep"] = "realtime",
-                 reply_timeout_s: float = 0.05, record: bool = False):
+                 reply_timeout_s: float = 0.05, record: bool = False, batch_s: float = 0.0, listen: bool = False):
         if pace not in ("realtime", "lockstep"):
             raise ValueError(f"pace must be 'realtime' or 'lockstep', got {pace!r}")
+        if not batch_s >= 0:
+            raise ValueError(f"batch_s must be >= 0 s, got {batch_s!r}")
         self.car = car
         self.bus = bus
         self.pace = pace
         self.reply_timeout_s = reply_timeout_s
         self.record = record
+        self.batch_s = float(batch_s)
+        self.listen = listen
         self.stats = RunnerStats()
         self._wall0: float | None = None
+        send_batch = getattr(bus, "send_batch", None)
+        self._send_batch = send_batch if callable(send_batch) else None
 
     def _send(self, msg: can.Message) -> None:
         try:
@@ -101,27 +109,81 @@ class BusCarRunner:
             self.stats.log.append(msg)
 
     def send_period(self) -> list[can.Message]:
-        """Step the car one period and send its frames (in real time: each at
-        its wall-clock time); returns them."""
+        """Step the car one period and send its frames; returns them.
+
+        In real time each frame goes out at its wall-clock time, or with
+        ``batch_s`` > 0 the frames due within ``batch_s`` of the first of a
+        group go out together at its time (one wake-up, and on a bus with
+        ``send_batch`` one write, per group instead of per frame: fewer
+        chances to be scheduled late on a loaded host). With ``listen`` the
+        waits are spent receiving (the monitor's commands reach the car as
+        they arrive) instead of sleeping."""
         frames = self.car.step()
         if self.pace == "realtime":
+            origin = self.car.setup.time_origin
             if self._wall0 is None:
-                self._wall0 = time.monotonic() - (frames[0].timestamp - self.car.setup.time_origin if frames else 0.0)
+                self._wall0 = time.monotonic() - (frames[0].timestamp - origin if frames else 0.0)
             behind = False
-            for msg in frames:
-                due = self._wall0 + (msg.timestamp - self.car.setup.time_origin)
+            i, n = 0, len(frames)
+            while i < n:
+                j = i + 1
+                if self.batch_s > 0:
+                    while j < n and frames[j].timestamp - frames[i].timestamp < self.batch_s:
+                        j += 1
+                due = self._wall0 + (frames[i].timestamp - origin)
                 wait = due - time.monotonic()
                 if wait > 0:
-                    time.sleep(wait)
-                elif wait < -self.car.dt:
-                    behind = True
-                self._send(msg)
+                    self._wait(due, wait)
+                else:
+                    if wait < -self.car.dt:
+                        behind = True
+                    if -wait > self.stats.max_late_s:
+                        self.stats.max_late_s = -wait
+                if j - i > 1 and self._send_batch is not None:
+                    self._send_many(frames[i:j])
+                else:
+                    for msg in frames[i:j]:
+                        self._send(msg)
+                i = j
             self.stats.late_periods += behind
         else:
             for msg in frames:
                 self._send(msg)
         self.stats.periods += 1
         return frames
+
+    def _wait(self, due: float, wait: float) -> None:
+        """Until monotonic time ``due`` (``wait`` s from now): asleep, or with
+        ``listen`` receiving frames for the car."""
+        if not self.listen:
+            time.sleep(wait)
+            return
+        while wait > 0:
+            msg = self.bus.recv(timeout=wait)
+            if msg is not None:
+                self._deliver(msg)
+            wait = due - time.monotonic()
+
+    def _send_many(self, msgs: list[can.Message]) -> None:
+        try:
+            self._send_batch(msgs)
+            self.stats.frames_sent += len(msgs)
+        except can.CanError as exc:
+            self.stats.send_errors += len(msgs)
+            log.warning("send failed for %d frames from 0x%X: %s", len(msgs), msgs[0].arbitration_id, exc)
+        if self.record:
+            self.stats.log.extend(msgs)
+
+    def _deliver(self, msg: can.Message) -> bool:
+        """Hand a received frame to the car; True when it was a command."""
+        before = self.car.verdicts_received
+        self.car.on_frame(msg)
+        if self.car.verdicts_received > before:
+            self.stats.commands_received += 1
+            if self.record:
+                self.stats.log.append(msg)
+            return True
+        return False
 
     def collect(self, timeout_s: float = 0.0) -> int:
         """Hand every frame waiting on the bus to the car (a MonitorCommand
@@ -134,13 +196,7 @@ class BusCarRunner:
             msg = self.bus.recv(timeout=max(remaining, 0.0) if got == 0 and timeout_s > 0 else 0.0)
             if msg is None:
                 break
-            before = self.car.verdicts_received
-            self.car.on_frame(msg)
-            if self.car.verdicts_received > before:
-                got += 1
-                self.stats.commands_received += 1
-                if self.record:
-                    self.stats.log.append(msg)
+            got += self._deliver(msg)
         return got
 
     def run(self, duration_s: float | None = None) -> RunnerStats:
