@@ -1,0 +1,166 @@
+"""Lean send and receive on python-can's SocketCAN bus, for the daemon's cycle.
+
+python-can's ``SocketcanBus.send`` polls the socket with ``select`` before
+every write and builds two log records; its ``recv`` calls ``select`` before
+every read. On the daemon's path (a few frames per 10 ms cycle, and every
+frame of a flood) that is one system call and a few Python calls per frame
+more than needed, which matters on a slow target (under QEMU software
+emulation a ``select`` costs about a millisecond).
+
+:func:`socketcan_sender` and :func:`socketcan_receiver` give the same
+semantics with one system call in the common case:
+
+* send: ``send(frame, MSG_DONTWAIT)``; a full transmit queue raises
+  ``can.CanOperationError("Transmit buffer full")`` as python-can does with
+  its default timeout 0; any OSError (link down, ENETDOWN, ENXIO) raises
+  ``can.CanOperationError`` with its errno;
+* receive: a non-blocking ``recvmsg`` first, ``select`` only when nothing is
+  queued; the frame, its kernel receive time (``SO_TIMESTAMPNS``, which
+  python-can enables on its socket) and its flags become a ``can.Message``
+  with the fields python-can's own ``capture_message`` gives.
+
+Both return None for any other bus (the caller keeps python-can's methods).
+The socket stays python-can's: filters, ``receive_own_messages`` and FD mode
+are what the bus was opened with (kernel filters apply before the socket,
+so no software filtering is skipped).
+"""
+
+from __future__ import annotations
+
+import errno
+import select
+import socket
+import struct
+from collections.abc import Callable
+
+import can
+
+__all__ = ["socketcan_sender", "socketcan_receiver"]
+
+CAN_EFF_FLAG = 0x80000000
+CAN_RTR_FLAG = 0x40000000
+CAN_ERR_FLAG = 0x20000000
+CAN_MTU = 16  #: sizeof(struct can_frame)
+CANFD_MTU = 72  #: sizeof(struct canfd_frame)
+CANFD_BRS = 0x01
+CANFD_ESI = 0x02
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
+
+#: struct can_frame / canfd_frame head: can_id, len, flags (FD), res0, len8_dlc
+_HEAD = struct.Struct("=IBBBB")
+_TIMESPEC = struct.Struct("@ll")
+_ANC_SIZE = socket.CMSG_SPACE(_TIMESPEC.size)
+_FULL = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ENOBUFS)
+
+
+def _socket_of(bus: can.BusABC) -> socket.socket | None:
+    try:
+        from can.interfaces.socketcan import SocketcanBus
+    except ImportError:  # pragma: no cover - python-can always ships it on Linux
+        return None
+    if not isinstance(bus, SocketcanBus) or getattr(bus, "channel", "") == "":
+        return None  # channel "" (any interface) needs per-frame addressing: python-can's path
+    sock = getattr(bus, "socket", None)
+    return sock if isinstance(sock, socket.socket) else None
+
+
+def socketcan_sender(bus: can.BusABC) -> Callable[[can.Message], None] | None:
+    """A ``send(msg)`` for a python-can SocketCAN bus (module docstring), or None."""
+    sock = _socket_of(bus)
+    if sock is None:
+        return None
+    head = _HEAD.pack
+    dontwait = socket.MSG_DONTWAIT
+    send_raw = sock.send
+    fallback = bus.send
+
+    def send(msg: can.Message) -> None:
+        if msg.is_fd or msg.is_error_frame:
+            fallback(msg)  # FD layout and error frames: python-can's own builder
+            return
+        can_id = msg.arbitration_id
+        if msg.is_extended_id:
+            can_id |= CAN_EFF_FLAG
+        if msg.is_remote_frame:
+            can_id |= CAN_RTR_FLAG
+        data = bytes(msg.data)
+        length = msg.dlc if msg.is_remote_frame else len(data)
+        # len, flags 0 (classic), res0, len8_dlc = the DLC (as python-can writes it)
+        frame = head(can_id, length, 0, 0, msg.dlc) + data + bytes(8 - len(data))
+        try:
+            sent = send_raw(frame, dontwait)
+        except OSError as exc:
+            if exc.errno in _FULL:
+                raise can.CanOperationError("Transmit buffer full", exc.errno) from exc
+            raise can.CanOperationError(f"Failed to transmit: {exc.strerror}", exc.errno) from exc
+        if sent != CAN_MTU:
+            raise can.CanOperationError(f"Failed to transmit: {sent} of {CAN_MTU} bytes written")
+
+    return send
+
+
+def socketcan_receiver(bus: can.BusABC) -> Callable[[float | None], can.Message | None] | None:
+    """A ``recv(timeout)`` for a python-can SocketCAN bus (module docstring), or None."""
+    sock = _socket_of(bus)
+    if sock is None:
+        return None
+    recvmsg = sock.recvmsg
+    dontwait = socket.MSG_DONTWAIT
+    dontroute = socket.MSG_DONTROUTE
+    sol_socket = socket.SOL_SOCKET
+    unpack_head = _HEAD.unpack_from
+    unpack_ts = _TIMESPEC.unpack_from
+    Message = can.Message
+    channel = bus.channel
+    wait = select.select
+    readers = [sock]
+
+    def receive(flags: int):
+        try:
+            return recvmsg(CANFD_MTU, _ANC_SIZE, flags)
+        except BlockingIOError:
+            return None
+        except OSError as exc:
+            raise can.CanOperationError(f"Error receiving: {exc.strerror}", exc.errno) from exc
+
+    def recv(timeout: float | None) -> can.Message | None:
+        got = receive(dontwait)
+        if got is None:
+            try:
+                ready = wait(readers, [], [], timeout)[0]
+            except OSError as exc:
+                raise can.CanOperationError(f"Failed to receive: {exc.strerror}", exc.errno) from exc
+            if not ready:
+                return None
+            got = receive(dontwait)
+            if got is None:
+                return None
+        cf, ancillary, msg_flags, _addr = got
+        can_id, length, fd_flags, _res0, len8_dlc = unpack_head(cf)
+        timestamp = 0.0
+        for level, kind, payload in ancillary:
+            if level == sol_socket and kind == SO_TIMESTAMPNS:
+                sec, nsec = unpack_ts(payload)
+                timestamp = sec + nsec * 1e-9
+        extended = bool(can_id & CAN_EFF_FLAG)
+        is_fd = len(cf) == CANFD_MTU
+        dlc = length
+        if not is_fd and length == 8 and 8 < len8_dlc <= 15:
+            dlc = len8_dlc  # raw DLC 9..15 of an 8-byte classic frame
+        return Message(
+            timestamp=timestamp,
+            channel=channel,
+            arbitration_id=can_id & (0x1FFFFFFF if extended else 0x7FF),
+            is_extended_id=extended,
+            is_remote_frame=bool(can_id & CAN_RTR_FLAG),
+            is_error_frame=bool(can_id & CAN_ERR_FLAG),
+            is_fd=is_fd,
+            is_rx=not (msg_flags & dontroute),
+            bitrate_switch=bool(fd_flags & CANFD_BRS) if is_fd else False,
+            error_state_indicator=bool(fd_flags & CANFD_ESI) if is_fd else False,
+            dlc=dlc,
+            data=cf[8 : 8 + length],
+            check=False,
+        )
+
+    return recv

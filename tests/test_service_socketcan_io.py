@@ -1,0 +1,126 @@
+"""The daemon's lean SocketCAN send/receive (monitor.service.socketcan_io)
+against python-can's own frame builder and parser, on a socket pair that
+carries struct can_frame datagrams with kernel receive timestamps (no CAN
+support needed; the real vcan0 path runs in the vcan tests)."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import can
+import pytest
+from can.interfaces.socketcan import SocketcanBus
+from can.interfaces.socketcan.socketcan import build_can_frame, capture_message
+
+from monitor.service.socketcan_io import SO_TIMESTAMPNS, socketcan_receiver, socketcan_sender
+
+
+class _FakeSocketcanBus(SocketcanBus):
+    """A SocketcanBus whose socket is one end of a datagram socket pair."""
+
+    def __init__(self, sock: socket.socket, channel: str = "vcan0"):  # noqa: D107 - no super(): no CAN here
+        self.socket = sock
+        self.channel = channel
+        self.sent_by_python_can: list[can.Message] = []
+
+    def send(self, msg, timeout=None):
+        self.sent_by_python_can.append(msg)
+
+
+@pytest.fixture
+def pair():
+    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    for s in (a, b):
+        s.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    yield a, b
+    a.close()
+    b.close()
+
+
+FRAMES = [
+    can.Message(arbitration_id=0x0B0, data=bytes([9, 0xE0, 0x81, 0x40, 0x50, 0x08, 0x02, 0x41]), is_extended_id=False),
+    can.Message(arbitration_id=0x080, data=b"\x01\x02\x03", is_extended_id=False),
+    can.Message(arbitration_id=0x18DAF110, data=b"\xAA" * 8, is_extended_id=True),
+    can.Message(arbitration_id=0x123, is_remote_frame=True, dlc=4, is_extended_id=False),
+    can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False),
+]
+
+
+@pytest.mark.parametrize("msg", FRAMES, ids=lambda m: f"{m.arbitration_id:X}")
+def test_sent_bytes_equal_python_can_s_frame(pair, msg):
+    a, b = pair
+    send = socketcan_sender(_FakeSocketcanBus(a))
+    send(msg)
+    assert b.recv(100) == build_can_frame(msg)
+
+
+@pytest.mark.parametrize("msg", FRAMES, ids=lambda m: f"{m.arbitration_id:X}")
+def test_received_message_equals_python_can_s_capture(pair, msg):
+    a, b = pair
+    recv = socketcan_receiver(_FakeSocketcanBus(b))
+    a.send(build_can_frame(msg))
+    a.send(build_can_frame(msg))
+    ours = recv(1.0)
+    theirs = capture_message(b)
+    theirs.channel = "vcan0"  # python-can's bus fills in its channel
+    for field in ("arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "is_fd", "is_rx",
+                  "bitrate_switch", "error_state_indicator", "dlc", "channel"):
+        assert getattr(ours, field) == getattr(theirs, field), field
+    assert bytes(ours.data) == bytes(theirs.data)
+    assert abs(ours.timestamp - time.time()) < 5.0 and abs(ours.timestamp - theirs.timestamp) < 1.0
+
+
+def test_receive_waits_for_the_timeout_and_then_returns_none(pair):
+    _, b = pair
+    recv = socketcan_receiver(_FakeSocketcanBus(b))
+    t0 = time.monotonic()
+    assert recv(0.05) is None
+    assert time.monotonic() - t0 >= 0.04
+    assert recv(0) is None
+
+
+def test_a_frame_sent_while_waiting_is_received(pair):
+    import threading
+
+    a, b = pair
+    recv = socketcan_receiver(_FakeSocketcanBus(b))
+    threading.Timer(0.05, lambda: a.send(build_can_frame(FRAMES[0]))).start()
+    msg = recv(2.0)
+    assert msg is not None and msg.arbitration_id == 0x0B0
+
+
+def test_errors_become_can_operation_errors(pair):
+    a, b = pair
+    send = socketcan_sender(_FakeSocketcanBus(a))
+    recv = socketcan_receiver(_FakeSocketcanBus(b))
+    b.close()
+    with pytest.raises(can.CanOperationError):
+        send(FRAMES[0])
+    a.close()
+    with pytest.raises(can.CanOperationError):
+        recv(0.01)
+
+
+def test_a_full_transmit_queue_is_reported_like_python_can(pair):
+    a, _ = pair
+    a.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1)
+    send = socketcan_sender(_FakeSocketcanBus(a))
+    with pytest.raises(can.CanOperationError, match="Transmit buffer full"):
+        for _ in range(100000):
+            send(FRAMES[0])
+
+
+def test_fd_frames_go_through_python_can_and_other_buses_get_none(pair):
+    a, _ = pair
+    bus = _FakeSocketcanBus(a)
+    send = socketcan_sender(bus)
+    fd = can.Message(arbitration_id=0x100, data=bytes(12), is_fd=True, is_extended_id=False)
+    send(fd)
+    assert bus.sent_by_python_can == [fd]
+    virtual = can.Bus(interface="virtual", channel="socketcan-io-test")
+    try:
+        assert socketcan_sender(virtual) is None and socketcan_receiver(virtual) is None
+    finally:
+        virtual.shutdown()
+    assert socketcan_sender(_FakeSocketcanBus(a, channel="")) is None  # any-interface socket: python-can's path
