@@ -25,6 +25,7 @@ from typing import Any, Callable
 import can
 
 from monitor.service.config import ReconnectConfig
+from monitor.service.socketcan_io import socketcan_receiver, socketcan_sender
 
 log = logging.getLogger("stabmon.bus")
 
@@ -187,7 +188,9 @@ class BusLink:
     running) and ``send`` returns False.
 
     ``factory`` builds the bus from the settings (``can.Bus`` by default;
-    tests pass fault injectors).
+    tests pass fault injectors). On python-can's socketcan bus, frames are
+    sent and received through :mod:`monitor.service.socketcan_io` (the same
+    frames and messages, fewer system calls per frame).
 
     :attr:`receive_ids` (None: all): on python-can's virtual bus, frames of
     other IDs are not delivered to this link's queue by the package's own
@@ -210,6 +213,8 @@ class BusLink:
         self._sleep = sleep
         self.bus: can.BusABC | None = None
         self._fast_send: Callable[[can.Message], None] | None = None
+        #: socketcan: monitor.service.socketcan_io's receive (one recvmsg per frame), else None
+        self._fast_recv: Callable[[float | None], can.Message | None] | None = None
         self.retry_at = 0.0
         self._delay = reconnect.initial_s
         self._down_since: float | None = None
@@ -257,10 +262,11 @@ class BusLink:
             self.bus = self._factory(interface=self.settings.interface, channel=self.settings.channel, **self.settings.options)
         except BUS_ERRORS as exc:
             self.bus = None
-            self._fast_send = None
+            self._fast_send = self._fast_recv = None
             self._failed(f"cannot open {self.settings.interface} {self.settings.channel}: {exc}")
             return False
-        self._fast_send = virtual_sender(self.bus)
+        self._fast_send = virtual_sender(self.bus) or socketcan_sender(self.bus)
+        self._fast_recv = socketcan_receiver(self.bus)
         self._register()
         return True
 
@@ -307,7 +313,7 @@ class BusLink:
     def _drop(self, what: str) -> None:
         self._unregister()
         bus, self.bus = self.bus, None
-        self._fast_send = None
+        self._fast_send = self._fast_recv = None
         if bus is not None:
             try:
                 bus.shutdown()
@@ -330,7 +336,8 @@ class BusLink:
             self.poll()
             return None
         try:
-            msg = bus.recv(timeout)
+            fast = self._fast_recv
+            msg = fast(timeout) if fast is not None else bus.recv(timeout)
         except BUS_ERRORS as exc:
             self._drop(f"receive on {self.settings.interface} {self.settings.channel} failed: {exc}")
             return None
@@ -359,7 +366,7 @@ class BusLink:
     def close(self) -> None:
         self._unregister()
         bus, self.bus = self.bus, None
-        self._fast_send = None
+        self._fast_send = self._fast_recv = None
         if bus is not None:
             try:
                 bus.shutdown()
