@@ -155,3 +155,34 @@ def test_forward_ids_keep_other_frames_out_of_the_bridge_queue():
         part.stop()
         link.close()
     assert all(f is not part.bridge._filter for f in DELIVERY_FILTERS.values())
+
+
+@pytest.mark.parametrize("sender_stamps", [True, False])
+def test_sender_stamps_keep_the_send_time_however_late_the_bridge_puts_the_frame(sender_stamps):
+    import multiprocessing
+
+    from monitor.service.bus_bridge import BusBridge, PipeBus
+
+    channel = f"bridge-test-{uuid.uuid4().hex}"
+    up_rx, up_tx = multiprocessing.Pipe(duplex=False)
+    down_rx, down_tx = multiprocessing.Pipe(duplex=False)
+    participant = PipeBus(up_tx, down_rx, stamp_sends=sender_stamps)
+    bus = can.Bus(interface="virtual", channel=channel)
+    receiver = can.Bus(interface="virtual", channel=channel)
+    t_sent = time.time()
+    participant.send_batch([can.Message(arbitration_id=0x42, data=b"\x01", is_extended_id=False, timestamp=3.0)])
+    time.sleep(0.2)  # the bridge (the daemon's process) is late
+    bridge = BusBridge(bus, up_rx, down_tx, sender_stamps=sender_stamps)
+    bridge.start()
+    try:
+        got = receiver.recv(2.0)
+        assert got is not None and got.arbitration_id == 0x42
+        if sender_stamps:
+            assert t_sent <= got.timestamp < t_sent + 0.1
+        else:
+            assert got.timestamp >= t_sent + 0.2
+    finally:
+        bridge.stop()
+        participant.shutdown()
+        for b in (bus, receiver):
+            b.shutdown()

@@ -57,25 +57,32 @@ class PipeBus(can.BusABC):
     whose ``recv`` reads from ``rx`` (pipes of a :class:`BusBridge`).
     :meth:`send_batch` sends several frames as one pipe message."""
 
-    def __init__(self, tx: mpc.Connection, rx: mpc.Connection, channel: str = "bridge", **kwargs):
+    def __init__(self, tx: mpc.Connection, rx: mpc.Connection, channel: str = "bridge", *, stamp_sends: bool = False,
+                 **kwargs):
         self._tx = tx
         self._rx = rx
+        self._stamp = stamp_sends
         self._pending: list[can.Message] = []
         self.channel_info = f"pipe bridge {channel}"
         super().__init__(channel=channel, **kwargs)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         try:
-            self._tx.send([message_fields(msg)])
+            self._tx.send([self._fields(msg, time.time())])
         except (OSError, EOFError) as exc:
             raise can.CanOperationError(f"bridge closed: {exc}") from exc
 
     def send_batch(self, msgs: Sequence[can.Message]) -> None:
         if msgs:
+            t = time.time()
             try:
-                self._tx.send([message_fields(m) for m in msgs])
+                self._tx.send([self._fields(m, t) for m in msgs])
             except (OSError, EOFError) as exc:
                 raise can.CanOperationError(f"bridge closed: {exc}") from exc
+
+    def _fields(self, msg: can.Message, t: float) -> Fields:
+        f = message_fields(msg)
+        return (t,) + f[1:] if self._stamp else f
 
     def send_log(self, level: int, text: str, fields: dict | None = None) -> None:
         """A log line for the bridge's process to emit."""
@@ -112,12 +119,14 @@ class BusBridge:
     participant. Call :meth:`start`; :meth:`stop` ends both threads."""
 
     def __init__(self, bus: can.BusABC, from_participant: mpc.Connection, to_participant: mpc.Connection,
-                 forward_ids: Iterable[int] | None = None, name: str = "bridge", logger: str = "stabmon.bridge"):
+                 forward_ids: Iterable[int] | None = None, name: str = "bridge", logger: str = "stabmon.bridge",
+                 sender_stamps: bool = False):
         self.bus = bus
         self.log = logging.getLogger(logger)
         self._rx = from_participant
         self._tx = to_participant
         self.forward_ids = None if forward_ids is None else frozenset(forward_ids)
+        self.sender_stamps = sender_stamps
         self.name = name
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -172,8 +181,10 @@ class BusBridge:
         now = time.time
         Message = can.Message
 
+        keep = self.sender_stamps
+
         def put(f: Fields) -> None:
-            t = now()
+            t = f[0] if keep else now()
             for q in peers:
                 if q is not own:
                     flt = filters.get(q)
@@ -239,17 +250,23 @@ class ParticipantProcess:
     with everything already imported; start it before other threads of this
     process hold locks, e.g. before the daemon's loop), else "spawn" (the
     child imports the package again: seconds on a loaded host); ``target``
-    must be a module-level function either way."""
+    must be a module-level function either way. ``sender_stamps``: frames
+    keep the wall-clock time the participant sent them at (as a kernel
+    stamps a frame on arrival, however late the receiving process reads
+    it), instead of the time the bridge thread of this process put them on
+    the bus, which a stall of this process (the daemon's) would delay and
+    turn into a false gap between frames; virtual bus only."""
 
     def __init__(self, target: Callable[..., Any], args: tuple = (), *, channel: str, interface: str = "virtual",
                  forward_ids: Iterable[int] | None = None, name: str = "participant", logger: str = "stabmon.bridge",
-                 start_method: str | None = None):
+                 start_method: str | None = None, sender_stamps: bool = False):
         self.target = target
         self.logger = logger
         self.args = args
         self.channel = channel
         self.interface = interface
         self.forward_ids = forward_ids
+        self.sender_stamps = sender_stamps
         self.name = name
         if start_method is None:
             start_method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
@@ -264,11 +281,13 @@ class ParticipantProcess:
         down_rx, down_tx = self._ctx.Pipe(duplex=False)  # bridge -> participant
         self._bus = can.Bus(interface=self.interface, channel=self.channel)
         self.process = self._ctx.Process(target=_participant_main, name=self.name, daemon=True,
-                                         args=(self.target, up_tx, down_rx, self.stop_event, self.args))
+                                         args=(self.target, up_tx, down_rx, self.stop_event, self.args,
+                                               self.sender_stamps))
         self.process.start()
         up_tx.close()  # the child holds its ends; EOF reaches us when it exits
         down_rx.close()
-        self.bridge = BusBridge(self._bus, up_rx, down_tx, self.forward_ids, name=self.name, logger=self.logger)
+        self.bridge = BusBridge(self._bus, up_rx, down_tx, self.forward_ids, name=self.name, logger=self.logger,
+                                sender_stamps=self.sender_stamps)
         self.bridge.start()
 
     def stop(self, timeout: float = 3.0) -> int | None:
@@ -294,13 +313,13 @@ class ParticipantProcess:
             self.process.join(timeout)
 
 
-def _participant_main(target, tx, rx, stop_event, args) -> None:
+def _participant_main(target, tx, rx, stop_event, args, stamp_sends: bool = False) -> None:
     import signal
 
     # Ctrl-C goes to the whole process group: the daemon's process decides
     # when the participant ends (stop_event), not the terminal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    bus = PipeBus(tx, rx)
+    bus = PipeBus(tx, rx, stamp_sends=stamp_sends)
     try:
         target(bus, stop_event, *args)
     finally:

@@ -67,8 +67,11 @@ class DemoCar:
         self.programme = programme
         self.pause_s = pause_s
         self.seed = seed
+        # frames stamped when the car sends them: a stall of the daemon's
+        # process (whose bridge thread puts them on the bus) is then the
+        # daemon's late cycle, as on a real bus, not a false signal timeout
         self._participant = ParticipantProcess(drive_programme, (programme, pause_s, seed), channel=channel,
-                                               name="stabmon-demo-car", logger="stabmon.demo")
+                                               name="stabmon-demo-car", logger="stabmon.demo", sender_stamps=True)
 
     @property
     def runs_done(self) -> int:
