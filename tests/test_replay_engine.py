@@ -256,3 +256,31 @@ def test_realtime_replay_paces_the_log_onto_a_bus(make_core, excited_run, tmp_pa
     gaps = np.diff([m.timestamp for m in played])
     rec_gaps = np.diff([m.timestamp for m in part])
     assert np.median(np.abs(gaps - rec_gaps)) < 2e-3  # the recorded spacing, give or take the scheduler
+
+
+def test_cycles_csv_written_by_two_processes_is_the_same_bytes(tmp_path):
+    """write_csv's forked second half gives exactly the bytes of one process:
+    NaN blanking, quoting of text cells with commas/quotes/line breaks, an int
+    column holding a float later, a cell of another type (the per-cell path)."""
+    from monitor.service.replay import CycleTable
+
+    nan = float("nan")
+    cols = ("t", "trigger", "time", "x", "n", "cell", "state")
+    rows = []
+    for k in range(9001):
+        cell = "" if k % 3 else f"((1, {k % 7}), (2, 3))"
+        state = 'say "hi"\nnow' if k == 7000 else ("IDLE" if k % 5 else "ACTIVE")
+        x = nan if k % 11 == 0 else 0.1 * k - 3.0
+        n = k % 4 if k != 8000 else 2.5
+        if k == 4500:
+            x = "text in a float column"
+        rows.append((0.01 * k, "key" if k % 2 else "timer", 1.7e9 + 0.01 * k, x, n, cell, state))
+    table = CycleTable(cols, rows)
+    one, two = tmp_path / "one.csv", tmp_path / "two.csv"
+    table.write_csv(one, parallel=False)
+    table.write_csv(two, parallel=True)
+    assert two.read_bytes() == one.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["one.csv", "two.csv"]  # no part file left behind
+    back = list(csv.reader(one.open(newline="")))
+    assert back[0] == list(cols) and len(back) == len(rows) + 1
+    assert back[1 + 7000][6] == 'say "hi"\nnow' and back[1][5] == "((1, 0), (2, 3))" and back[1][3] == ""

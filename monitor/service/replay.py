@@ -29,8 +29,11 @@ import json
 import logging
 import math
 import operator
+import os
 import pathlib
 import re
+import shutil
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Sequence
@@ -76,41 +79,89 @@ class CycleTable:
     def strings(self, name: str) -> np.ndarray:
         return np.asarray(self.column(name), dtype=object)
 
-    def write_csv(self, path: pathlib.Path) -> None:
+    #: tables with at least this many rows are written by two processes where the
+    #: platform forks (POSIX) and the caller runs no other thread
+    PARALLEL_CSV_ROWS = 20_000
+
+    def write_csv(self, path: pathlib.Path, *, parallel: bool | None = None) -> None:
         """Write as CSV (RFC 4180): floats with 9 significant digits (the
         absolute ``time`` with microseconds), NaN as an empty cell, text
-        cells with commas or quotes quoted."""
+        cells with commas or quotes quoted.
+
+        A large table (``parallel`` None: PARALLEL_CSV_ROWS rows or more) is
+        formatted by two processes: a forked child formats the second half of
+        the rows into a temporary file beside ``path`` while this process
+        formats the first; the bytes are the same as from one process (every
+        rule here is per row). Without fork, with other threads running, or
+        when the child fails, this process formats everything."""
         kinds = self._kinds()
         fmt = ",".join(
             "%s" if k == "s" else ("%d" if k == "i" else ("%.6f" if c == "time" else "%.9g"))
             for k, c in zip(kinds, self.columns)
         ) + "\n"
-        quote = self._quoting([j for j, k in enumerate(kinds) if k == "s"])
+        text_columns = [j for j, k in enumerate(kinds) if k == "s"]
+        rows = self.rows
+        if parallel is None:
+            parallel = len(rows) >= self.PARALLEL_CSV_ROWS
+        child = None
+        half = len(rows)
+        part = pathlib.Path(f"{path}.part{os.getpid()}")
+        if parallel and len(rows) >= 2 and hasattr(os, "fork") and threading.active_count() == 1:
+            half = len(rows) // 2
+            try:
+                child = os.fork()
+            except OSError:
+                child, half = None, len(rows)
+            if child == 0:  # the child: the second half, then leave without running the parent's cleanup
+                code = 1
+                try:
+                    with open(part, "w", encoding="utf-8", newline="") as f:
+                        self._write_rows(f, rows, half, len(rows), fmt, text_columns)
+                    code = 0
+                finally:
+                    os._exit(code)
         with open(path, "w", encoding="utf-8", newline="") as f:
             f.write(",".join(self.columns) + "\n")
-            chunk: list[str] = []
-            for row in self.rows:
-                if quote:
-                    row = list(row)
-                    for j, table in quote:
-                        row[j] = table.get(row[j], row[j])
-                    row = tuple(row)
-                try:
-                    chunk.append(fmt % row)
-                except (TypeError, ValueError):  # a cell of another type than its column's first value
-                    chunk.append(",".join(_cell(v) for v in row) + "\n")
-                if len(chunk) >= 4096:
-                    f.write(_blank_nan("".join(chunk)))
-                    chunk.clear()
-            if chunk:
-                f.write(_blank_nan("".join(chunk)))
+            self._write_rows(f, rows, 0, half, fmt, text_columns)
+            if child is not None:
+                _, status = os.waitpid(child, 0)
+                if status == 0:
+                    with open(part, "r", encoding="utf-8", newline="") as g:
+                        shutil.copyfileobj(g, f, 1 << 22)
+                else:
+                    self._write_rows(f, rows, half, len(rows), fmt, text_columns)
+        if child is not None:
+            part.unlink(missing_ok=True)
 
-    def _quoting(self, text_columns: list[int]) -> list[tuple[int, dict]]:
+    def _write_rows(self, f, rows: list[tuple], start: int, stop: int, fmt: str, text_columns: list[int]) -> None:
+        """Rows start..stop as CSV lines (write_csv); text cells with a comma,
+        quote or line break quoted."""
+        part = rows[start:stop]
+        quote = self._quoting(text_columns, part)
+        chunk: list[str] = []
+        for row in part:
+            if quote:
+                row = list(row)
+                for j, table in quote:
+                    row[j] = table.get(row[j], row[j])
+                row = tuple(row)
+            try:
+                chunk.append(fmt % row)
+            except (TypeError, ValueError):  # a cell of another type than its column's first value
+                chunk.append(",".join(_cell(v) for v in row) + "\n")
+            if len(chunk) >= 4096:
+                f.write(_blank_nan("".join(chunk)))
+                chunk.clear()
+        if chunk:
+            f.write(_blank_nan("".join(chunk)))
+
+    def _quoting(self, text_columns: list[int], rows: list[tuple] | None = None) -> list[tuple[int, dict]]:
         """(column, {value: quoted value}) for the text columns holding a
-        comma, quote or line break in any value."""
+        comma, quote or line break in any value (of ``rows``, default all)."""
         out = []
+        rows = self.rows if rows is None else rows
         for j in text_columns:
-            values = set(map(operator.itemgetter(j), self.rows))
+            values = set(map(operator.itemgetter(j), rows))
             special = {v: '"' + str(v).replace('"', '""') + '"' for v in values
                        if isinstance(v, str) and any(c in v for c in ',"\n\r')}
             if special:
