@@ -27,6 +27,9 @@ class _FakeSocketcanBus(SocketcanBus):
     def send(self, msg, timeout=None):
         self.sent_by_python_can.append(msg)
 
+    def shutdown(self):
+        self.socket.close()
+
 
 @pytest.fixture
 def pair():
@@ -124,3 +127,68 @@ def test_fd_frames_go_through_python_can_and_other_buses_get_none(pair):
     finally:
         virtual.shutdown()
     assert socketcan_sender(_FakeSocketcanBus(a, channel="")) is None  # any-interface socket: python-can's path
+
+
+# --- the kernel receive filter and its count of frames not delivered ----------
+
+
+class _FilterBus(_FakeSocketcanBus):
+    def __init__(self, sock, channel="vcan0"):
+        super().__init__(sock, channel)
+        self.applied = None
+
+    def set_filters(self, filters=None):
+        self.applied = filters
+
+
+def _sysfs(tmp_path, rx: int, device: bool):
+    net = tmp_path / "net"
+    (net / "vcan0" / "statistics").mkdir(parents=True, exist_ok=True)
+    (net / "vcan0" / "statistics" / "rx_packets").write_text(f"{rx}\n")
+    if device:
+        (net / "vcan0" / "device").mkdir(exist_ok=True)
+    return net
+
+
+def test_kernel_filter_passes_exactly_the_wanted_ids(pair, tmp_path):
+    from monitor.service.socketcan_io import KernelFilter
+
+    bus = _FilterBus(pair[0])
+    KernelFilter(bus, frozenset({0x0B0, 0x080, 0x18DAF110}), lambda: (0, 0), sysfs_net=str(_sysfs(tmp_path, 0, False)))
+    assert bus.applied == [
+        {"can_id": 0x080, "can_mask": 0x7FF, "extended": False},
+        {"can_id": 0x0B0, "can_mask": 0x7FF, "extended": False},
+        {"can_id": 0x18DAF110, "can_mask": 0x1FFFFFFF, "extended": True},
+    ]
+
+
+@pytest.mark.parametrize("device", [False, True], ids=["vcan", "hardware"])
+def test_kernel_filter_counts_the_frames_it_kept_away(pair, tmp_path, device):
+    """rx_packets grows by everything on the link; minus what the link received
+    and (vcan, which counts every local send as received) what it sent."""
+    from monitor.service.socketcan_io import KernelFilter
+
+    counts = {"rx": 0, "sent": 0}
+    net = _sysfs(tmp_path, 1000, device)
+    flt = KernelFilter(_FilterBus(pair[0]), frozenset({0x0B0}), lambda: (counts["rx"], counts["sent"]), sysfs_net=str(net))
+    assert flt.dropped == 0
+    # 500 car frames received, 100 command frames sent, 20,000 flood frames filtered
+    counts.update(rx=500, sent=100)
+    (net / "vcan0" / "statistics" / "rx_packets").write_text(f"{1000 + 500 + 20000 + (100 if not device else 0)}\n")
+    assert flt.dropped == 20000
+    (net / "vcan0" / "statistics" / "rx_packets").unlink()  # interface gone: the last figure stays
+    assert flt.dropped == 20000
+
+
+def test_a_link_on_socketcan_sets_the_kernel_filter_and_reports_it(pair, monkeypatch):
+    from monitor.service import busio_link
+    from monitor.service.config import ReconnectConfig
+
+    bus = _FilterBus(pair[0])
+    link = busio_link.BusLink(busio_link.BusSettings("socketcan", "vcan0", {}, "test"), ReconnectConfig(),
+                              factory=lambda **kw: bus)
+    assert link.open()
+    link.set_receive_ids(frozenset({0x0B0}))
+    assert bus.applied == [{"can_id": 0x0B0, "can_mask": 0x7FF, "extended": False}]
+    assert link.filtered >= 0
+    link.close()

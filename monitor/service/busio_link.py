@@ -25,7 +25,7 @@ from typing import Any, Callable
 import can
 
 from monitor.service.config import ReconnectConfig
-from monitor.service.socketcan_io import socketcan_receiver, socketcan_sender
+from monitor.service.socketcan_io import KernelFilter, is_socketcan, socketcan_receiver, socketcan_sender
 
 log = logging.getLogger("stabmon.bus")
 
@@ -224,6 +224,8 @@ class BusLink:
         self.receive_ids: frozenset[int] | None = None
         self._filter: DeliveryFilter | None = None
         self._filtered_before = 0  #: frames filtered on buses closed since
+        self.received = 0  #: frames received since start
+        self.sent = 0  #: frames sent since start
 
     def set_receive_ids(self, ids: "frozenset[int] | None") -> None:
         """The IDs this link receives (None: all); applies now and at every reopen."""
@@ -233,12 +235,22 @@ class BusLink:
 
     @property
     def filtered(self) -> int:
-        """Frames not delivered to this link by its delivery filter, since start."""
+        """Frames not delivered to this link by its delivery filter (virtual bus) or
+        the kernel's receive filter (socketcan), since start."""
         return self._filtered_before + (self._filter.dropped if self._filter is not None else 0)
 
     def _register(self) -> None:
+        if self.receive_ids is None or self.bus is None:
+            return
+        if is_socketcan(self.bus):
+            try:
+                self._filter = KernelFilter(self.bus, self.receive_ids, lambda: (self.received, self.sent))
+            except BUS_ERRORS as exc:  # no filter: the daemon drops and counts unknown IDs itself
+                log.warning("bus %s: kernel receive filter not set (%s); unknown IDs are dropped in the daemon",
+                            self.settings.channel, exc)
+            return
         q = getattr(self.bus, "queue", None)
-        if self.receive_ids is None or q is None or virtual_sender(self.bus) is None:
+        if q is None or virtual_sender(self.bus) is None:
             return
         self._filter = DELIVERY_FILTERS[q] = DeliveryFilter(self.receive_ids)
 
@@ -341,8 +353,10 @@ class BusLink:
         except BUS_ERRORS as exc:
             self._drop(f"receive on {self.settings.interface} {self.settings.channel} failed: {exc}")
             return None
-        if msg is not None and self._down_since is not None:
-            self._working()
+        if msg is not None:
+            self.received += 1
+            if self._down_since is not None:
+                self._working()
         return msg
 
     def send(self, msg: can.Message) -> bool:
@@ -359,6 +373,7 @@ class BusLink:
         except BUS_ERRORS as exc:
             self._drop(f"send on {self.settings.interface} {self.settings.channel} failed: {exc}")
             return False
+        self.sent += 1
         if self._down_since is not None:
             self._working()
         return True

@@ -28,6 +28,7 @@ so no software filtering is skipped).
 from __future__ import annotations
 
 import errno
+import os
 import select
 import socket
 import struct
@@ -35,7 +36,7 @@ from collections.abc import Callable
 
 import can
 
-__all__ = ["socketcan_sender", "socketcan_receiver"]
+__all__ = ["socketcan_sender", "socketcan_receiver", "KernelFilter", "is_socketcan"]
 
 CAN_EFF_FLAG = 0x80000000
 CAN_RTR_FLAG = 0x40000000
@@ -164,3 +165,54 @@ def socketcan_receiver(bus: can.BusABC) -> Callable[[float | None], can.Message 
         )
 
     return recv
+
+
+class KernelFilter:
+    """The kernel's receive filter (``CAN_RAW_FILTER``) on a python-can SocketCAN
+    bus: only frames of ``ids`` reach the socket, so unrelated traffic (a
+    flood) costs this process nothing and cannot push the wanted frames out
+    of the socket's receive queue.
+
+    :attr:`dropped` is how many frames on the link were not delivered since
+    the filter was set, from the interface's statistics
+    (``/sys/class/net/<channel>/statistics/rx_packets``) less the frames this
+    link received, and, on a virtual link (vcan, vxcan: no device behind it,
+    where every local send is counted as received), less the frames it sent.
+    ``received_sent`` gives the link's (received, sent) counts. 0 when the
+    statistics cannot be read."""
+
+    def __init__(self, bus: can.BusABC, ids: frozenset[int], received_sent: Callable[[], tuple[int, int]],
+                 sysfs_net: str = "/sys/class/net"):
+        self.channel = str(bus.channel)
+        filters = [{"can_id": i, "can_mask": 0x1FFFFFFF if i > 0x7FF else 0x7FF, "extended": i > 0x7FF}
+                   for i in sorted(ids)]
+        bus.set_filters(filters)
+        self._counts = received_sent
+        stats = f"{sysfs_net}/{self.channel}"
+        self._rx_path = f"{stats}/statistics/rx_packets"
+        self._virtual = not os.path.exists(f"{stats}/device")
+        self._base = self._snapshot()
+        self._last = 0
+
+    def _snapshot(self) -> tuple[int, int, int] | None:
+        try:
+            with open(self._rx_path) as f:
+                rx = int(f.read())
+        except (OSError, ValueError):
+            return None
+        received, sent = self._counts()
+        return rx, received, sent
+
+    @property
+    def dropped(self) -> int:
+        now = self._snapshot()
+        if now is None or self._base is None:
+            return self._last
+        rx, received, sent = (a - b for a, b in zip(now, self._base))
+        self._last = max(self._last, rx - received - (sent if self._virtual else 0), 0)
+        return self._last
+
+
+def is_socketcan(bus: can.BusABC) -> bool:
+    """True for python-can's SocketCAN bus bound to one interface."""
+    return _socket_of(bus) is not None
