@@ -70,7 +70,7 @@ from monitor.estimation.speed import (  # noqa: E402
     SP_BIAS, SP_NP, SP_NS, SP_P11, SP_VX_FRONT, SP_VX_REAR, VehicleSpeedEstimator, speed_update,
 )
 from monitor.estimation.torques import (  # noqa: E402
-    BT_FL, BT_FR, BT_FRONT, BT_NP, BT_NS, BT_REAR, BT_RL, BT_RR, PT_GEAR, PT_INFERRED, PT_NP, PT_NS, PT_TORQUE,
+    BT_FL, BT_FR, BT_FRONT, BT_NP, BT_NS, BT_REAR, BT_RL, BT_RR, PT_GEAR, PT_INFERRED, PT_NP, PT_NS,
     BrakeTorqueEstimator, PropulsionTorqueEstimator, brake_update, propulsion_update,
 )
 
@@ -291,7 +291,7 @@ def bank_step(st, pp, pf, pr, inp, t, quality_mapped, out):  # pragma: no cover 
     # 2. torques
     sp = st[S_PROP:S_PROP + PT_NS]
     tp = propulsion_update(sp, pp[P_PROP:P_PROP + PT_NP], inp[IN_ENG_T], inp[IN_ENG_W], inp[IN_GEAR],
-                           inp[IN_AXLE_T], wf, wf_dot, dt)  # = sp[PT_TORQUE]
+                           inp[IN_AXLE_T], wf, wf_dot, dt)  # = the state's torque
     out[E_GEAR], out[E_GEAR_INFERRED] = sp[PT_GEAR], sp[PT_INFERRED]
     out[E_PROP] = tp
     sb = st[S_BRAKE:S_BRAKE + BT_NS]
