@@ -13,12 +13,17 @@ cached in .cache/bench/. Figures per stage, each measured in this run:
 * full replay: + cycles.csv and summary.json;
 * full replay with plots.
 
-Run: .venv/bin/python tests/bench/bench_replay.py [--minutes M] [--no-plots]
+The CPU column counts this process and its children (a large cycles.csv is
+written by two processes). On a loaded machine use --repeat N (each stage's
+fastest of N runs).
+
+Run: .venv/bin/python tests/bench/bench_replay.py [--minutes M] [--no-plots] [--repeat N]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import pathlib
 import shutil
@@ -55,20 +60,35 @@ def make_log(minutes: float) -> pathlib.Path:
     return path
 
 
+REPEAT = 1
+
+
 def timed(label: str, fn, duration_s: float, baseline: float | None = None) -> float:
-    t = time.perf_counter()
-    fn()
-    wall = time.perf_counter() - t
-    ratio = f", {wall / baseline:5.2f} x baseline" if baseline else ""
-    print(f"{label:<44s} {wall:7.2f} s  {duration_s / wall:7.1f} x real time{ratio}")
-    return wall
+    """Run ``fn`` REPEAT times; print and return the shortest wall time, with
+    the CPU time (this process and its children, e.g. the CSV writer) of that run."""
+    best = cpu = math.inf
+    for _ in range(REPEAT):
+        t0, t = os.times(), time.perf_counter()
+        fn()
+        wall = time.perf_counter() - t
+        t1 = os.times()
+        if wall < best:
+            best = wall
+            cpu = (t1.user - t0.user) + (t1.system - t0.system) + (t1.children_user - t0.children_user) \
+                + (t1.children_system - t0.children_system)
+    ratio = f", {best / baseline:5.2f} x baseline" if baseline else ""
+    print(f"{label:<44s} {best:7.2f} s  {duration_s / best:7.1f} x real time{ratio}  (cpu {cpu:.2f} s)")
+    return best
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--repeat", type=int, default=1, help="run each stage N times, report the fastest (loaded machines)")
     args = ap.parse_args()
+    global REPEAT
+    REPEAT = max(1, args.repeat)
 
     path = make_log(args.minutes)
     cfg, mapping = load_config_and_mapping(default_config_path())
