@@ -49,7 +49,7 @@ pytest_plugins = ["tests.vcan.pytest_plugin"]
 pytestmark = [pytest.mark.vcan, pytest.mark.vcan_daemon]
 
 CHANNEL = "vcan0"
-RUN_OPTIONS = ("--interface", "--channel", "--log-format")
+RUN_OPTIONS = ("--interface", "--channel", "--log-format", "--rt-priority")
 SIMULATE_OPTIONS = ("--closed-loop", "--interface", "--channel")
 #: abort reasons that mean the daemon did not get the inputs right, not that the car was unstable
 INPUT_REASONS = {"NONE", "SIGNAL_TIMEOUT", "SIGNAL_INVALID", "INTERNAL_ERROR", ""}

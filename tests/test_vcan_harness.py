@@ -179,3 +179,15 @@ def test_qemu_cpu_model_is_selectable(tmp_path):
     argv = guest.qemu_argv(_fake_image(tmp_path), tmp_path / "run", smp=2, memory_mb=1024, cpu="Westmere")
     assert argv[argv.index("-cpu") + 1] == "Westmere"
     assert guest.qemu_argv(_fake_image(tmp_path), tmp_path / "run", smp=2, memory_mb=1024)[argv.index("-cpu") + 1] == "max"
+
+
+def test_vcan_daemon_runs_with_the_systemd_unit_s_scheduling():
+    import re
+
+    from tests.vcan import daemon
+
+    unit = (daemon.REPO / "config" / "systemd" / "stabmon.service").read_text()
+    assert re.search(r"^CPUSchedulingPolicy=fifo$", unit, re.M)
+    assert int(re.search(r"^CPUSchedulingPriority=(\d+)$", unit, re.M).group(1)) == daemon.RT_PRIORITY
+    argv = daemon.DaemonProcess.__init__.__code__.co_consts
+    assert "--rt-priority" in argv

@@ -33,6 +33,8 @@ COMMANDS = ("INHIBIT", "ACTIVATE", "ABORT")
 #: seconds the daemon may take to start under emulation before its first command frame
 #: (about 3 min under TCG: the region lookup computes its signed distances at start)
 START_TIMEOUT_S = 600.0
+#: the daemon's SCHED_FIFO priority in the tests, that of config/systemd/stabmon.service
+RT_PRIORITY = 50
 
 
 def stabmon_argv(*args: str) -> list[str]:
@@ -192,7 +194,10 @@ class DaemonProcess(Process):
     """``stabmon run --interface socketcan --channel CH --log-format json`` as a child process."""
 
     def __init__(self, output: Path, channel: str = "vcan0", extra: Sequence[str] = ()) -> None:
-        argv = stabmon_argv("run", "--interface", "socketcan", "--channel", channel, "--log-format", "json", *extra)
+        # scheduled as config/systemd/stabmon.service runs it: SCHED_FIFO 50 (the command line's
+        # --rt-priority); where that is not permitted the daemon warns and runs as usual
+        argv = stabmon_argv("run", "--interface", "socketcan", "--channel", channel, "--log-format", "json",
+                            "--rt-priority", str(RT_PRIORITY), *extra)
         super().__init__(argv, output, stop_signal=signal.SIGTERM, grace_s=60.0, cwd=REPO)
 
     def events(self, name: str | None = None) -> list[dict]:
