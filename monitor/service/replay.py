@@ -33,6 +33,7 @@ import os
 import pathlib
 import re
 import shutil
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -48,7 +49,7 @@ from monitor.service.verdict import describe, judge, load_expected
 
 log = logging.getLogger("stabmon.replay")
 
-__all__ = ["ReplayResult", "CycleTable", "replay_log", "replay_logs", "output_folder"]
+__all__ = ["ReplayResult", "CycleTable", "CsvAhead", "replay_log", "replay_logs", "output_folder"]
 
 _NAN = float("nan")
 
@@ -94,12 +95,7 @@ class CycleTable:
         formats the first; the bytes are the same as from one process (every
         rule here is per row). Without fork, with other threads running, or
         when the child fails, this process formats everything."""
-        kinds = self._kinds()
-        fmt = ",".join(
-            "%s" if k == "s" else ("%d" if k == "i" else ("%.6f" if c == "time" else "%.9g"))
-            for k, c in zip(kinds, self.columns)
-        ) + "\n"
-        text_columns = [j for j, k in enumerate(kinds) if k == "s"]
+        fmt, text_columns = self._format()
         rows = self.rows
         if parallel is None:
             parallel = len(rows) >= self.PARALLEL_CSV_ROWS
@@ -168,11 +164,21 @@ class CycleTable:
                 out.append((j, special))
         return out
 
-    def _kinds(self) -> list[str]:
-        if not self.rows:
+    def _format(self, rows: list[tuple] | None = None) -> tuple[str, list[int]]:
+        """(the CSV line format, the text columns) for ``rows`` (default all)."""
+        kinds = self._kinds(rows)
+        fmt = ",".join(
+            "%s" if k == "s" else ("%d" if k == "i" else ("%.6f" if c == "time" else "%.9g"))
+            for k, c in zip(kinds, self.columns)
+        ) + "\n"
+        return fmt, [j for j, k in enumerate(kinds) if k == "s"]
+
+    def _kinds(self, rows: list[tuple] | None = None) -> list[str]:
+        rows = self.rows if rows is None else rows
+        if not rows:
             return ["s"] * len(self.columns)
         kinds = []
-        for v in self.rows[0]:
+        for v in rows[0]:
             if isinstance(v, bool) or isinstance(v, (int, np.integer)):
                 kinds.append("i")
             elif isinstance(v, (float, np.floating)):
@@ -181,9 +187,96 @@ class CycleTable:
                 kinds.append("s")
         # a column whose first value is an int may hold floats (NaN) later: use %s-safe float format
         for j, k in enumerate(kinds):
-            if k == "i" and any(not isinstance(r[j], (int, np.integer)) for r in self.rows[:: max(1, len(self.rows) // 200)]):
+            if k == "i" and any(not isinstance(r[j], (int, np.integer)) for r in rows[:: max(1, len(rows) // 200)]):
                 kinds[j] = "f"
         return kinds
+
+
+class CsvAhead:
+    """Formats a replay's cycles.csv while the replay runs: every ``block``
+    new rows, a forked child formats the rows since the last part into a
+    part file (one child at a time) with the line format of the rows so far.
+    :meth:`finish` uses the parts when every child succeeded and the final
+    table has the same format (column kinds) as each part assumed, and
+    formats the rest; otherwise it writes the table from scratch
+    (CycleTable.write_csv). Every CSV rule is per row, so the bytes are the
+    same either way. Only where the platform forks and no other thread runs."""
+
+    def __init__(self, table: CycleTable, block: int = 16384):
+        self.table = table
+        self.block = block
+        self.next_at = block  #: poll() when the table has this many rows
+        self.done = 0  #: rows handed to children
+        self._dir = pathlib.Path(tempfile.mkdtemp(prefix="stabmon-csv-"))
+        self._parts: list[list] = []  # [start, stop, part file, pid, fmt, text columns, exit status or None]
+
+    @staticmethod
+    def usable() -> bool:
+        return hasattr(os, "fork") and threading.active_count() == 1
+
+    @staticmethod
+    def _reap(part: list, block: bool) -> bool:
+        """True when the part's child has ended (its exit status in part[6])."""
+        if part[6] is None:
+            try:
+                pid, status = os.waitpid(part[3], 0 if block else os.WNOHANG)
+            except ChildProcessError:  # reaped elsewhere: its part cannot be trusted
+                pid, status = part[3], -1
+            if pid == 0:
+                return False
+            part[6] = status
+        return True
+
+    def poll(self) -> None:
+        """Hand the rows since the last part to a child (if the previous one is done)."""
+        rows = self.table.rows
+        n = len(rows)
+        self.next_at = n + self.block
+        if self._parts and not self._reap(self._parts[-1], block=False):
+            return
+        fmt, text_columns = self.table._format()
+        part_file = self._dir / f"part{len(self._parts)}.csv"
+        try:
+            pid = os.fork()
+        except OSError:
+            self.next_at = math.inf  # no more children; finish() formats the rest
+            return
+        if pid == 0:  # the child: format, then leave without running the parent's cleanup
+            code = 1
+            try:
+                with open(part_file, "w", encoding="utf-8", newline="") as f:
+                    self.table._write_rows(f, rows, self.done, n, fmt, text_columns)
+                code = 0
+            finally:
+                os._exit(code)
+        self._parts.append([self.done, n, part_file, pid, fmt, text_columns, None])
+        self.done = n
+
+    def finish(self, path: pathlib.Path) -> None:
+        """Write the table's CSV to ``path`` (class doc)."""
+        try:
+            for part in self._parts:
+                self._reap(part, block=True)
+            fmt, text_columns = self.table._format()
+            if all(p[6] == 0 and p[4] == fmt and p[5] == text_columns for p in self._parts):
+                rows = self.table.rows
+                with open(path, "w", encoding="utf-8", newline="") as f:
+                    f.write(",".join(self.table.columns) + "\n")
+                    for part in self._parts:
+                        with open(part[2], "r", encoding="utf-8", newline="") as g:
+                            shutil.copyfileobj(g, f, 1 << 22)
+                    self.table._write_rows(f, rows, self.done, len(rows), fmt, text_columns)
+            else:
+                self.table.write_csv(path)
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Reap the children and remove the part files."""
+        for part in self._parts:
+            self._reap(part, block=True)
+        self._parts = []
+        shutil.rmtree(self._dir, ignore_errors=True)
 
 
 def _cell(v: Any) -> str:
@@ -259,6 +352,9 @@ def replay_log(
     nan_row = (_NAN,) * len(fields)
     decide = core.decide
     feed = core.feed
+    # cycles.csv formatted by children while the replay runs (CsvAhead)
+    ahead = CsvAhead(table) if out_dir is not None and pace is None and CsvAhead.usable() else None
+    ahead_at = ahead.next_at if ahead is not None else math.inf
     first_t: float | None = None
     last_cycle_t = -math.inf
     last_t = 0.0
@@ -279,7 +375,7 @@ def replay_log(
         return False
 
     def cycle(t: float, trigger: str) -> None:
-        nonlocal last_cycle_t
+        nonlocal last_cycle_t, ahead_at
         if t <= last_cycle_t:
             t = last_cycle_t + 1e-6  # out-of-order timestamps: never step back in time
         last_cycle_t = t
@@ -303,6 +399,9 @@ def replay_log(
                 vals.update({k: v for k, v in rec.items() if k in vals})
             vals.update(command=d.command.name, state=d.state.name, reason=d.reason.name)
             rows.append((t - first_t, trigger, *(vals[k] for k in fields)) if fields else (t - first_t, trigger))
+        if len(rows) >= ahead_at:
+            ahead.poll()
+            ahead_at = ahead.next_at
         if on_cycle is not None:
             on_cycle(t, d)
 
@@ -347,10 +446,15 @@ def replay_log(
                               table)
         if out_dir is not None:
             out_dir.mkdir(parents=True, exist_ok=True)
-            table.write_csv(out_dir / "cycles.csv")
+            if ahead is not None:
+                ahead.finish(out_dir / "cycles.csv")
+            else:
+                table.write_csv(out_dir / "cycles.csv")
             (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n",
                                                   encoding="utf-8")
     finally:
+        if ahead is not None:
+            ahead.close()
         if gc_enabled:
             gc.enable()
     if out_dir is not None and plots and len(rows):
