@@ -8,7 +8,7 @@ Per cycle:
    always-required ones of 05 section 5.1, the propulsion group of the
    configured source (engine torque with gear or engine speed, or the e-axle
    torque), one brake-pressure form per axle, any mapped ESC/ABS/TCS/brake
-   pedal flag, and the side-slip measurement when ``sideslip_source`` is
+   pedal flag (one the snapshot carries, whatever status it reports), and the side-slip measurement when ``sideslip_source`` is
    ``measured``. An OK signal whose value is not finite is invalid. The
    request signals are checked separately: they gate ACTIVATE and abort an
    excitation, but do not put the monitor into FAULT;
@@ -96,7 +96,6 @@ def _picker(names: tuple[str, ...]):
     return operator.itemgetter(*idx)
 
 
-_PICK_SAFETY_FLAGS = _picker(_SAFETY_FLAGS)
 
 _REQUEST_VALUES = ("requested_torque", "requested_bias", "requested_front_torque", "requested_rear_torque")
 _INTERVENTION_FLAGS = ("esc_active", "abs_active", "tcs_active")
@@ -305,9 +304,10 @@ class Pipeline:
                 if sv.status is not _OK or not isfinite(sv.value):
                     break
             else:
-                for sv in _PICK_SAFETY_FLAGS(svs):
-                    st = sv.status
-                    if st is not _NOT_MAPPED and (st is not _OK or not isfinite(sv.value)):
+                values = snap._values
+                for name in _SAFETY_FLAGS:
+                    sv = values.get(name)
+                    if sv is not None and (sv.status is not _OK or not isfinite(sv.value)):
                         break
                 else:
                     return Reason.NONE
@@ -329,9 +329,10 @@ class Pipeline:
         for alts in self._brake_groups:
             worst = _worst(worst, _any_of(snap, alts))
         for name in _SAFETY_FLAGS:
-            sv = snap[name]
-            if sv.status is not _NOT_MAPPED:
-                worst = _worst(worst, signal_reason(sv))
+            # a flag the snapshot carries is mapped: it must be usable, whatever its status says
+            # (a carried flag reporting NOT_MAPPED is unknown, hence unsafe); absent flags are not configured
+            if name in snap:
+                worst = _worst(worst, signal_reason(snap[name]))
         if self._measured_sideslip:
             worst = _worst(worst, _any_of(snap, (("sideslip_angle",), ("lateral_velocity",))))
         return worst
