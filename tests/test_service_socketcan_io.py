@@ -154,7 +154,7 @@ def test_kernel_filter_passes_exactly_the_wanted_ids(pair, tmp_path):
     from monitor.service.socketcan_io import KernelFilter
 
     bus = _FilterBus(pair[0])
-    KernelFilter(bus, frozenset({0x0B0, 0x080, 0x18DAF110}), lambda: (0, 0), sysfs_net=str(_sysfs(tmp_path, 0, False)))
+    KernelFilter(bus, frozenset({0x0B0, 0x080, 0x18DAF110}), lambda: (0, 0, 0), sysfs_net=str(_sysfs(tmp_path, 0, False)))
     assert bus.applied == [
         {"can_id": 0x080, "can_mask": 0x7FF, "extended": False},
         {"can_id": 0x0B0, "can_mask": 0x7FF, "extended": False},
@@ -168,13 +168,14 @@ def test_kernel_filter_counts_the_frames_it_kept_away(pair, tmp_path, device):
     and (vcan, which counts every local send as received) what it sent."""
     from monitor.service.socketcan_io import KernelFilter
 
-    counts = {"rx": 0, "sent": 0}
+    counts = {"rx": 0, "sent": 0, "ovfl": 0}
     net = _sysfs(tmp_path, 1000, device)
-    flt = KernelFilter(_FilterBus(pair[0]), frozenset({0x0B0}), lambda: (counts["rx"], counts["sent"]), sysfs_net=str(net))
+    flt = KernelFilter(_FilterBus(pair[0]), frozenset({0x0B0}), lambda: (counts["rx"], counts["sent"], counts["ovfl"]),
+                       sysfs_net=str(net))
     assert flt.dropped == 0
-    # 500 car frames received, 100 command frames sent, 20,000 flood frames filtered
-    counts.update(rx=500, sent=100)
-    (net / "vcan0" / "statistics" / "rx_packets").write_text(f"{1000 + 500 + 20000 + (100 if not device else 0)}\n")
+    # 500 car frames received, 7 lost to a full queue, 100 command frames sent, 20,000 flood frames filtered
+    counts.update(rx=500, sent=100, ovfl=7)
+    (net / "vcan0" / "statistics" / "rx_packets").write_text(f"{1000 + 507 + 20000 + (100 if not device else 0)}\n")
     assert flt.dropped == 20000
     (net / "vcan0" / "statistics" / "rx_packets").unlink()  # interface gone: the last figure stays
     assert flt.dropped == 20000
@@ -192,3 +193,34 @@ def test_a_link_on_socketcan_sets_the_kernel_filter_and_reports_it(pair, monkeyp
     assert bus.applied == [{"can_id": 0x0B0, "can_mask": 0x7FF, "extended": False}]
     assert link.filtered >= 0
     link.close()
+
+
+class _OverflowSocket(socket.socket):
+    """A datagram socket whose recvmsg adds a SO_RXQ_OVFL drop counter, as the
+    kernel does on a CAN socket with the option set (AF_UNIX reports none)."""
+
+    drops = 0
+
+    def recvmsg(self, bufsize, ancbufsize=0, flags=0):
+        from monitor.service.socketcan_io import SO_RXQ_OVFL
+
+        data, anc, msg_flags, addr = super().recvmsg(bufsize, ancbufsize, flags)
+        return data, [*anc, (socket.SOL_SOCKET, SO_RXQ_OVFL, type(self).drops.to_bytes(4, "little"))], msg_flags, addr
+
+
+def test_receive_queue_overflows_are_counted_from_the_first_frame_on():
+    a, b0 = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    b = _OverflowSocket(fileno=b0.detach())
+    b.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    try:
+        recv = socketcan_receiver(_FakeSocketcanBus(b))
+        assert recv.overflows == 0
+        _OverflowSocket.drops = 40  # drops before this receiver existed are not its own
+        a.send(build_can_frame(FRAMES[0]))
+        assert recv(1.0) is not None and recv.overflows == 0
+        _OverflowSocket.drops = 52
+        a.send(build_can_frame(FRAMES[0]))
+        assert recv(1.0) is not None and recv.overflows == 12
+    finally:
+        a.close()
+        b.close()

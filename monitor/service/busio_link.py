@@ -224,6 +224,7 @@ class BusLink:
         self.receive_ids: frozenset[int] | None = None
         self._filter: DeliveryFilter | None = None
         self._filtered_before = 0  #: frames filtered on buses closed since
+        self._overflows_before = 0  #: receive-queue overflows on buses closed since
         self.received = 0  #: frames received since start
         self.sent = 0  #: frames sent since start
 
@@ -232,6 +233,13 @@ class BusLink:
         self.receive_ids = None if ids is None else frozenset(ids)
         self._unregister()
         self._register()
+
+    @property
+    def overflows(self) -> int:
+        """Frames the kernel dropped because the receive queue was full, since
+        start (socketcan; 0 elsewhere)."""
+        fast = self._fast_recv
+        return self._overflows_before + (getattr(fast, "overflows", 0) if fast is not None else 0)
 
     @property
     def filtered(self) -> int:
@@ -244,7 +252,7 @@ class BusLink:
             return
         if is_socketcan(self.bus):
             try:
-                self._filter = KernelFilter(self.bus, self.receive_ids, lambda: (self.received, self.sent))
+                self._filter = KernelFilter(self.bus, self.receive_ids, lambda: (self.received, self.sent, self.overflows))
             except BUS_ERRORS as exc:  # no filter: the daemon drops and counts unknown IDs itself
                 log.warning("bus %s: kernel receive filter not set (%s); unknown IDs are dropped in the daemon",
                             self.settings.channel, exc)
@@ -325,6 +333,7 @@ class BusLink:
     def _drop(self, what: str) -> None:
         self._unregister()
         bus, self.bus = self.bus, None
+        self._overflows_before = self.overflows
         self._fast_send = self._fast_recv = None
         if bus is not None:
             try:
@@ -381,6 +390,7 @@ class BusLink:
     def close(self) -> None:
         self._unregister()
         bus, self.bus = self.bus, None
+        self._overflows_before = self.overflows
         self._fast_send = self._fast_recv = None
         if bus is not None:
             try:

@@ -329,6 +329,9 @@ class Daemon:
         unknown = self.dropped_unknown + getattr(self.link, "filtered", 0)
         if unknown:
             rejected["unknown_id"] = rejected.get("unknown_id", 0) + unknown
+        overflows = getattr(self.link, "overflows", 0)
+        if overflows:  # frames lost before the daemon read them: its receive queue was full
+            rejected["rx_overflow"] = overflows
         rep = self.metrics.report(now, rejected, bus_up=self.link.up and not self.link.in_outage, state=state)
         self.last_health = rep
         log.info(rep.text(), extra={"fields": rep.as_fields()})

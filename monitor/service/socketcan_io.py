@@ -50,7 +50,10 @@ SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
 #: struct can_frame / canfd_frame head: can_id, len, flags (FD), res0, len8_dlc
 _HEAD = struct.Struct("=IBBBB")
 _TIMESPEC = struct.Struct("@ll")
-_ANC_SIZE = socket.CMSG_SPACE(_TIMESPEC.size)
+SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)
+_OVFL = struct.Struct("=I")
+#: ancillary data: the receive time and the socket's drop counter
+_ANC_SIZE = socket.CMSG_SPACE(_TIMESPEC.size) + socket.CMSG_SPACE(_OVFL.size)
 _FULL = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ENOBUFS)
 
 
@@ -100,11 +103,31 @@ def socketcan_sender(bus: can.BusABC) -> Callable[[can.Message], None] | None:
     return send
 
 
-def socketcan_receiver(bus: can.BusABC) -> Callable[[float | None], can.Message | None] | None:
-    """A ``recv(timeout)`` for a python-can SocketCAN bus (module docstring), or None."""
+class _Receiver:
+    """``recv(timeout)`` with :attr:`overflows`: frames the kernel dropped
+    because this socket's receive queue was full (``SO_RXQ_OVFL``; 0 where
+    the kernel does not report it), since the receiver was made."""
+
+    __slots__ = ("recv", "overflows", "__weakref__")
+
+    def __call__(self, timeout: float | None) -> can.Message | None:
+        return self.recv(timeout)
+
+
+def socketcan_receiver(bus: can.BusABC) -> _Receiver | None:
+    """A ``recv(timeout)`` for a python-can SocketCAN bus (module docstring), or
+    None; its ``overflows`` counts the frames lost to a full receive queue."""
     sock = _socket_of(bus)
     if sock is None:
         return None
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+    except OSError:
+        pass  # no drop counter: overflows stay 0
+    receiver = _Receiver()
+    receiver.overflows = 0
+    base: list[int | None] = [None]
+    unpack_ovfl = _OVFL.unpack_from
     recvmsg = sock.recvmsg
     dontwait = socket.MSG_DONTWAIT
     dontroute = socket.MSG_DONTROUTE
@@ -140,9 +163,15 @@ def socketcan_receiver(bus: can.BusABC) -> Callable[[float | None], can.Message 
         can_id, length, fd_flags, _res0, len8_dlc = unpack_head(cf)
         timestamp = 0.0
         for level, kind, payload in ancillary:
-            if level == sol_socket and kind == SO_TIMESTAMPNS:
-                sec, nsec = unpack_ts(payload)
-                timestamp = sec + nsec * 1e-9
+            if level == sol_socket:
+                if kind == SO_TIMESTAMPNS:
+                    sec, nsec = unpack_ts(payload)
+                    timestamp = sec + nsec * 1e-9
+                elif kind == SO_RXQ_OVFL:  # the socket's cumulative drop count
+                    (dropped,) = unpack_ovfl(payload)
+                    if base[0] is None:
+                        base[0] = dropped
+                    receiver.overflows = (dropped - base[0]) & 0xFFFFFFFF
         extended = bool(can_id & CAN_EFF_FLAG)
         is_fd = len(cf) == CANFD_MTU
         dlc = length
@@ -164,7 +193,8 @@ def socketcan_receiver(bus: can.BusABC) -> Callable[[float | None], can.Message 
             check=False,
         )
 
-    return recv
+    receiver.recv = recv
+    return receiver
 
 
 class KernelFilter:
@@ -178,10 +208,13 @@ class KernelFilter:
     (``/sys/class/net/<channel>/statistics/rx_packets``) less the frames this
     link received, and, on a virtual link (vcan, vxcan: no device behind it,
     where every local send is counted as received), less the frames it sent.
-    ``received_sent`` gives the link's (received, sent) counts. 0 when the
-    statistics cannot be read."""
+    less the frames lost to a full receive queue (counted apart, see
+    :attr:`_Receiver.overflows`). ``received_sent`` gives the link's
+    (received, sent, overflows) counts. Frames still queued when the
+    statistics are read count until they are received. The last figure
+    stays when the statistics cannot be read (0 before any)."""
 
-    def __init__(self, bus: can.BusABC, ids: frozenset[int], received_sent: Callable[[], tuple[int, int]],
+    def __init__(self, bus: can.BusABC, ids: frozenset[int], received_sent: Callable[[], tuple[int, int, int]],
                  sysfs_net: str = "/sys/class/net"):
         self.channel = str(bus.channel)
         filters = [{"can_id": i, "can_mask": 0x1FFFFFFF if i > 0x7FF else 0x7FF, "extended": i > 0x7FF}
@@ -200,16 +233,16 @@ class KernelFilter:
                 rx = int(f.read())
         except (OSError, ValueError):
             return None
-        received, sent = self._counts()
-        return rx, received, sent
+        received, sent, overflows = self._counts()
+        return rx, received, sent, overflows
 
     @property
     def dropped(self) -> int:
         now = self._snapshot()
         if now is None or self._base is None:
             return self._last
-        rx, received, sent = (a - b for a, b in zip(now, self._base))
-        self._last = max(self._last, rx - received - (sent if self._virtual else 0), 0)
+        rx, received, sent, overflows = (a - b for a, b in zip(now, self._base))
+        self._last = max(rx - received - overflows - (sent if self._virtual else 0), 0)
         return self._last
 
 
