@@ -172,12 +172,16 @@ def test_kernel_filter_counts_the_frames_it_kept_away(pair, tmp_path, device):
     net = _sysfs(tmp_path, 1000, device)
     flt = KernelFilter(_FilterBus(pair[0]), frozenset({0x0B0}), lambda: (counts["rx"], counts["sent"], counts["ovfl"]),
                        sysfs_net=str(net))
+    flt.sample()
     assert flt.dropped == 0
     # 500 car frames received, 7 lost to a full queue, 100 command frames sent, 20,000 flood frames filtered
     counts.update(rx=500, sent=100, ovfl=7)
     (net / "vcan0" / "statistics" / "rx_packets").write_text(f"{1000 + 507 + 20000 + (100 if not device else 0)}\n")
+    assert flt.dropped == 0, "counted only when sampled (with the receive queue empty)"
+    flt.sample()
     assert flt.dropped == 20000
     (net / "vcan0" / "statistics" / "rx_packets").unlink()  # interface gone: the last figure stays
+    flt.sample()
     assert flt.dropped == 20000
 
 

@@ -225,6 +225,7 @@ class BusLink:
         self._filter: DeliveryFilter | None = None
         self._filtered_before = 0  #: frames filtered on buses closed since
         self._overflows_before = 0  #: receive-queue overflows on buses closed since
+        self._next_filter_sample = 0.0  #: clock time of the next KernelFilter.sample
         self.received = 0  #: frames received since start
         self.sent = 0  #: frames sent since start
 
@@ -366,6 +367,11 @@ class BusLink:
             self.received += 1
             if self._down_since is not None:
                 self._working()
+        elif self._filter is not None and self._fast_recv is not None:
+            now = self._clock()
+            if now >= self._next_filter_sample:  # the queue is empty now: the kernel filter's count is exact
+                self._next_filter_sample = now + 1.0
+                self._filter.sample()
         return msg
 
     def send(self, msg: can.Message) -> bool:

@@ -209,10 +209,10 @@ class KernelFilter:
     link received, and, on a virtual link (vcan, vxcan: no device behind it,
     where every local send is counted as received), less the frames it sent.
     less the frames lost to a full receive queue (counted apart, see
-    :attr:`_Receiver.overflows`). ``received_sent`` gives the link's
-    (received, sent, overflows) counts. Frames still queued when the
-    statistics are read count until they are received. The last figure
-    stays when the statistics cannot be read (0 before any)."""
+    :attr:`_Receiver.overflows`), as of the last :meth:`sample` (taken when
+    the receive queue is empty). ``received_sent`` gives the link's
+    (received, sent, overflows) counts. 0 while the statistics cannot be
+    read."""
 
     def __init__(self, bus: can.BusABC, ids: frozenset[int], received_sent: Callable[[], tuple[int, int, int]],
                  sysfs_net: str = "/sys/class/net"):
@@ -236,13 +236,19 @@ class KernelFilter:
         received, sent, overflows = self._counts()
         return rx, received, sent, overflows
 
-    @property
-    def dropped(self) -> int:
+    def sample(self) -> None:
+        """Update :attr:`dropped` from the statistics. Call it when the
+        socket's receive queue was just found empty (a receive timed out):
+        frames still queued would otherwise count as kept away."""
         now = self._snapshot()
         if now is None or self._base is None:
-            return self._last
+            return
         rx, received, sent, overflows = (a - b for a, b in zip(now, self._base))
-        self._last = max(rx - received - overflows - (sent if self._virtual else 0), 0)
+        self._last = max(self._last, rx - received - overflows - (sent if self._virtual else 0))
+
+    @property
+    def dropped(self) -> int:
+        """Frames kept away since the filter was set, as of the last :meth:`sample`."""
         return self._last
 
 
