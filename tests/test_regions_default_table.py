@@ -73,7 +73,9 @@ def test_rebuilding_a_slice_gives_identical_regions(table, cfg):
     sl = np.ix_(*(idx[n] for n in INPUT_AXES))
     assert np.array_equal(rebuilt.masks, table.masks[sl])
     assert np.array_equal(rebuilt.status, table.status[sl])
-    np.testing.assert_array_equal(rebuilt.equilibrium, table.equilibrium[sl])
+    # the equilibria are Newton solutions: another CPU or library build changes their last bits
+    # (1e-14 relative seen), never the regions above
+    np.testing.assert_allclose(rebuilt.equilibrium, table.equilibrium[sl], rtol=1e-9, atol=1e-12)
     assert rebuilt.params_hash == table.params_hash
 
 
