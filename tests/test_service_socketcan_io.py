@@ -228,3 +228,154 @@ def test_receive_queue_overflows_are_counted_from_the_first_frame_on():
     finally:
         a.close()
         b.close()
+
+
+# --- the wake socket: a blocking receive wakes for the key messages only ------
+
+
+def _socket_pair():
+    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    b.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    return a, b
+
+
+@pytest.fixture
+def split():
+    """(send to the bus socket, send to the wake socket, receiver, wake socket)."""
+    bus_in, bus_sock = _socket_pair()
+    wake_in, wake_sock = _socket_pair()
+    recv = socketcan_receiver(_FakeSocketcanBus(bus_sock), wake=wake_sock)
+    yield (lambda m: bus_in.send(build_can_frame(m))), (lambda m: wake_in.send(build_can_frame(m))), recv, wake_sock
+    recv.close()
+    for s in (bus_in, bus_sock, wake_in):
+        s.close()
+
+
+def _frame(can_id: int, n: int) -> can.Message:
+    return can.Message(arbitration_id=can_id, data=bytes([n]) * 8, is_extended_id=False)
+
+
+def test_frames_of_both_sockets_come_in_the_order_they_arrived(split):
+    to_bus, to_wake, recv, _ = split
+    order = [(to_bus, 0x100, 1), (to_bus, 0x110, 2), (to_wake, 0x0B0, 3), (to_bus, 0x100, 4), (to_wake, 0x0B0, 5),
+             (to_wake, 0x0B0, 6), (to_bus, 0x200, 7)]
+    for send, can_id, n in order:
+        send(_frame(can_id, n))
+        time.sleep(0.002)  # distinct kernel receive times
+    got = [recv(1.0) for _ in order]
+    assert [(m.arbitration_id, m.data[0]) for m in got] == [(i, n) for _, i, n in order]
+    assert all(a.timestamp <= b.timestamp for a, b in zip(got, got[1:]))
+    assert recv(0) is None
+
+
+def test_a_blocking_receive_wakes_for_a_key_frame_not_for_the_others(split):
+    import threading
+
+    to_bus, to_wake, recv, _ = split
+    threading.Timer(0.05, lambda: to_bus(_frame(0x100, 1))).start()
+    t0 = time.monotonic()
+    msg = recv(0.4)
+    waited = time.monotonic() - t0
+    assert msg is not None and msg.arbitration_id == 0x100, "a frame of another ID is read when the wait ends"
+    assert waited >= 0.35, f"woke after {waited:.3f} s for a frame that is not a key frame"
+    threading.Timer(0.05, lambda: to_wake(_frame(0x0B0, 2))).start()
+    t0 = time.monotonic()
+    msg = recv(30.0)
+    assert msg is not None and msg.arbitration_id == 0x0B0
+    assert time.monotonic() - t0 < 20.0, "a key frame ends the wait"
+
+
+def test_a_key_frame_is_held_until_the_frames_before_it_are_read(split):
+    to_bus, to_wake, recv, _ = split
+    to_bus(_frame(0x100, 1))
+    time.sleep(0.002)
+    to_wake(_frame(0x0B0, 2))
+    first = recv(0)
+    time.sleep(0.002)
+    to_bus(_frame(0x110, 3))  # after the key frame: comes after it
+    assert [first.data[0], recv(0).data[0], recv(0).data[0]] == [1, 2, 3]
+
+
+def test_closing_the_receiver_closes_the_wake_socket(split):
+    _, _, recv, wake_sock = split
+    recv.close()
+    assert wake_sock.fileno() == -1
+
+
+def test_raw_filter_equals_python_can_s_packing():
+    from can.interfaces.socketcan.utils import pack_filters
+
+    from monitor.service.socketcan_io import raw_filter
+
+    ids = frozenset({0x0B0, 0x080, 0x18DAF110})
+    filters = [{"can_id": i, "can_mask": 0x1FFFFFFF if i > 0x7FF else 0x7FF, "extended": i > 0x7FF} for i in sorted(ids)]
+    assert raw_filter(ids) == pack_filters(filters)
+
+
+def test_a_link_with_wake_ids_filters_the_bus_socket_to_the_others(pair, monkeypatch):
+    from monitor.service import busio_link
+    from monitor.service.config import ReconnectConfig
+
+    wake_in, wake_sock = _socket_pair()
+    opened = []
+
+    def fake_wake(bus, ids):
+        opened.append(frozenset(ids))
+        return wake_sock
+
+    monkeypatch.setattr(busio_link, "open_wake_socket", fake_wake)
+    bus = _FilterBus(pair[1])
+    link = busio_link.BusLink(busio_link.BusSettings("socketcan", "vcan0", {}, "test"), ReconnectConfig(),
+                              factory=lambda **kw: bus)
+    assert link.open()
+    link.set_receive_ids(frozenset({0x0B0, 0x100}), wake_ids=frozenset({0x0B0}))
+    assert opened == [frozenset({0x0B0})] and link.split_receive
+    assert bus.applied == [{"can_id": 0x100, "can_mask": 0x7FF, "extended": False}], "key frames only on the wake socket"
+    pair[0].send(build_can_frame(_frame(0x100, 1)))
+    time.sleep(0.002)
+    wake_in.send(build_can_frame(_frame(0x0B0, 2)))
+    assert [link.recv(1.0).arbitration_id, link.recv(1.0).arbitration_id] == [0x100, 0x0B0]
+    assert link.received == 2
+    link.set_receive_ids(frozenset({0x0B0, 0x100}))  # no wake IDs: one socket for all again
+    assert not link.split_receive and wake_sock.fileno() == -1
+    assert bus.applied == [{"can_id": 0x0B0, "can_mask": 0x7FF, "extended": False},
+                           {"can_id": 0x100, "can_mask": 0x7FF, "extended": False}]
+    link.close()
+    wake_in.close()
+
+
+def test_a_link_whose_wake_socket_fails_receives_everything_on_one_socket(pair, monkeypatch):
+    from monitor.service import busio_link
+    from monitor.service.config import ReconnectConfig
+
+    def no_wake(bus, ids):
+        raise OSError(93, "Protocol not supported")
+
+    monkeypatch.setattr(busio_link, "open_wake_socket", no_wake)
+    bus = _FilterBus(pair[1])
+    link = busio_link.BusLink(busio_link.BusSettings("socketcan", "vcan0", {}, "test"), ReconnectConfig(),
+                              factory=lambda **kw: bus)
+    assert link.open()
+    link.set_receive_ids(frozenset({0x0B0, 0x100}), wake_ids=frozenset({0x0B0}))
+    assert not link.split_receive
+    assert {f["can_id"] for f in bus.applied} == {0x0B0, 0x100}, "the key message must still reach the bus socket"
+    pair[0].send(build_can_frame(_frame(0x0B0, 1)))
+    assert link.recv(1.0).arbitration_id == 0x0B0
+    link.close()
+
+
+def test_a_link_dropped_on_a_receive_error_closes_its_wake_socket(pair, monkeypatch):
+    from monitor.service import busio_link
+    from monitor.service.config import ReconnectConfig
+
+    wake_in, wake_sock = _socket_pair()
+    monkeypatch.setattr(busio_link, "open_wake_socket", lambda bus, ids: wake_sock)
+    bus = _FilterBus(pair[1])
+    link = busio_link.BusLink(busio_link.BusSettings("socketcan", "vcan0", {}, "test"), ReconnectConfig(),
+                              factory=lambda **kw: bus)
+    assert link.open()
+    link.set_receive_ids(frozenset({0x0B0, 0x100}), wake_ids=frozenset({0x0B0}))
+    wake_in.close()
+    pair[1].close()  # the bus socket fails (as on ENETDOWN)
+    assert link.recv(0.05) is None and not link.up and link.outages == 1
+    assert wake_sock.fileno() == -1 and not link.split_receive
