@@ -105,6 +105,52 @@ def test_one_command_per_key_frame_then_timer_on_silence(make_core, car_frames, 
     assert 0.8 * 3.5 / 0.05 < len(diag) < 1.2 * 3.5 / 0.05
 
 
+def test_a_late_loop_judges_a_missing_key_frame_at_its_deadline_not_at_its_own_delay(make_core, car_frames):
+    """The loop falls 40 ms behind per cycle for a while (slow cycles: frames
+    queue up) and one key frame is missing meanwhile: the timer cycle for it is
+    the deadline's, on the frames up to the deadline, so the inputs are fresh
+    (no SIGNAL_TIMEOUT of the loop's own making); the lag shows as latency."""
+    keys = [m.timestamp for m in car_frames if m.arbitration_id == WHEEL_SPEEDS_ID]
+    lost = min(keys, key=lambda t: abs(t - (T0 + 1.0)))
+    frames = [m for m in car_frames if not (m.arbitration_id == WHEEL_SPEEDS_ID and m.timestamp == lost)]
+    clock = FakeClock(T0)
+    script = BusScript(sorted(frames, key=lambda m: m.timestamp))
+    link = BusLink(BusSettings("scripted", "x", {}, "test"), ReconnectConfig(),
+                   factory=lambda **kw: ScriptedBus(script, clock), clock=clock, sleep=clock.sleep)
+    core = make_core()
+    orig = core.cycle
+    cycles = []
+
+    def slow(t, inputs_down=False, **kw):
+        out = orig(t, inputs_down, **kw)
+        cycles.append((t, clock.now, out.snapshot["wheel_speed_rr"].status.value, out.decision.reason.name))
+        if T0 + 0.9 <= t <= T0 + 1.1:
+            clock.now += 0.04  # a slow cycle: the loop falls behind the bus
+        return out
+
+    core.cycle = slow
+
+    def on_cycle(out, lat):
+        if clock.now >= T0 + 2.5:
+            daemon.stop()
+
+    daemon = Daemon(core, link, period_s=0.01, fallback_delay_s=0.015, health_interval_s=100.0,
+                    notifier=SdNotifier({}), clock=clock, on_cycle=on_cycle)
+    assert daemon.run() == 0
+    prev = max(t for t in keys if t < lost)
+    timer = [c for c in cycles if prev < c[0] < lost + 0.01 and c[0] not in keys]
+    assert len(timer) == 1, f"one timer cycle for the missing key frame, got {timer}"
+    t, now, status, reason = timer[0]
+    assert t == pytest.approx(prev + 0.015, abs=1e-9), "the timer cycle is the deadline's"
+    assert now - t > 0.05, "the loop really was behind when it made it"
+    assert status == "ok" and reason != "SIGNAL_TIMEOUT"
+    talking = [c for c in cycles if T0 + 0.5 < c[0] <= keys[-1]]
+    assert all(c[2] == "ok" for c in talking), [c for c in talking if c[2] != "ok"][:3]
+    # the loop caught up: every key frame made its cycle, in bus-time order
+    ts = [c[0] for c in cycles]
+    assert ts == sorted(ts) and {k for k in keys if k <= ts[-1] and k != lost} <= set(ts)
+
+
 def test_silent_bus_yields_inhibit_every_period(make_core, cmd_decoder):
     daemon, script = _run_scripted(make_core(), [], until=T0 + 1.0)
     cmds = cmd_decoder.commands(script.sent)

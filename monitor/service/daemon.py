@@ -3,7 +3,10 @@
 One thread does everything, so no lock or thread hand-over sits between a
 frame and its decision:
 
-* ``bus.recv`` with a timeout that ends at the next timer deadline;
+* ``bus.recv`` with a timeout that ends at the next timer deadline; on
+  socketcan only a key frame (or the timeout) ends the wait, the other frames
+  are read, in the order they arrived, when it wakes (one wake-up per cycle,
+  not per frame: monitor.service.socketcan_io);
 * every frame is decoded as it arrives (``core.feed``);
 * a key frame makes a cycle at once; without key frames the timer makes the
   cycles (monitor.service.scheduler), so a silent or dead bus still yields
@@ -14,6 +17,10 @@ frame and its decision:
   unknown IDs; on the virtual bus the bridge does not even queue them);
 * before a timer cycle the frames already waiting are read: a key frame
   that came by the deadline, and was only read late, makes its cycle instead;
+  when frames stamped after the deadline are waiting (the loop is behind the
+  bus), the timer cycle is the deadline's, judged on the frames up to it, so a
+  late loop sends late decisions (reported as such) but never mistakes its
+  own delay for stale inputs; only with nothing waiting is the cycle "now";
 * the GIL switch interval is short while the loop runs, so another thread
   of the process (a bus bridge, a notifier) holds the woken loop up for at
   most ``switch_interval_s``;
@@ -59,6 +66,8 @@ _MAX_WAIT_S = 0.05
 _MAX_CATCH_UP = 256
 #: GIL switch interval while the loop runs [s] (Python's default is 5 ms)
 SWITCH_INTERVAL_S = 0.0002
+#: what :meth:`Daemon._catch_up` found
+_KEY, _HELD, _LIMIT, _EMPTY = "key", "held", "limit", "empty"
 
 
 class CoreProtocol(Protocol):
@@ -156,7 +165,8 @@ class Daemon:
         sched = self.scheduler
         metrics = self.metrics
         if hasattr(link, "set_receive_ids"):
-            link.set_receive_ids(self.receive_ids)
+            # the key messages wake the loop; the other frames wait in the kernel's queue until it wakes
+            link.set_receive_ids(self.receive_ids, wake_ids=self.scheduler.key_ids if self.receive_ids else None)
         if not link.up:
             link.open()
         # everything built so far (decoder plans, region table, pipeline) lives
@@ -184,19 +194,32 @@ class Daemon:
             while not self._stop.is_set():
                 now = clock()
                 if sched.timer_due(now):
-                    # frames already waiting were stamped before the loop got
-                    # to them: a key frame among them that came by the deadline
-                    # makes its cycle; only a key frame that really did not
-                    # come makes the timer cycle
-                    if self._held is None and self._catch_up(sched.next_deadline):
+                    held = self._held
+                    if held is None or held.timestamp > sched.next_deadline:
+                        # frames already waiting were stamped before the loop got
+                        # to them: a key frame among them that came by the deadline
+                        # makes its cycle; only a key frame that really did not
+                        # come makes the timer cycle
+                        caught = _HELD if held is not None else self._catch_up(sched.next_deadline)
+                        if caught is _KEY:
+                            continue
+                        if caught is _EMPTY:
+                            # nothing waiting: the bus was silent up to now; a loop
+                            # blocked past several deadlines makes one cycle, now
+                            now = clock()
+                            dropped = sched.skip_to(now)
+                            if dropped:
+                                metrics.skipped_deadlines(dropped)
+                            deadline = sched.pop_deadline()
+                            self._cycle(now, deadline, by_timer=True)
+                        else:
+                            # frames stamped after the deadline wait: the bus was read
+                            # up to the deadline, so this is the deadline's cycle (a
+                            # late loop is late, its inputs are not stale)
+                            deadline = sched.pop_deadline()
+                            self._cycle(deadline, deadline, by_timer=True)
                         continue
-                    now = clock()
-                    dropped = sched.skip_to(now)
-                    if dropped:
-                        metrics.skipped_deadlines(dropped)
-                    deadline = sched.pop_deadline()
-                    self._cycle(now, deadline, by_timer=True)
-                    continue
+                    # the frame held back came by this deadline: it goes first
                 if now >= next_health:
                     self._health(now)
                     next_health = now + self.health_interval_s
@@ -251,24 +274,26 @@ class Daemon:
             return True
         return False
 
-    def _catch_up(self, deadline: float) -> bool:
+    def _catch_up(self, deadline: float) -> str:
         """Before a timer cycle: handle the frames already waiting that were
-        stamped by ``deadline`` (without blocking); True when a key frame
-        among them made the cycle. The first frame stamped after the deadline
-        is held back until the timer cycle ran."""
+        stamped by ``deadline`` (without blocking). Returns ``_KEY`` when a key
+        frame among them made the cycle, ``_HELD`` when the first frame stamped
+        after the deadline was held back (handled after the timer cycle),
+        ``_LIMIT`` when more than ``_MAX_CATCH_UP`` frames were waiting, and
+        ``_EMPTY`` when the queue ran dry."""
         link = self.link
         for _ in range(_MAX_CATCH_UP):
             msg = link.recv(0.0)
             if msg is None:
-                return False
+                return _EMPTY
             if not self._admit(msg):
                 continue
             if msg.timestamp > deadline:
                 self._held = msg
-                return False
+                return _HELD
             if self._handle(msg):
-                return True
-        return False
+                return _KEY
+        return _LIMIT
 
     def _cycle(self, t: float, due: float, by_timer: bool) -> None:
         """One decision at time ``t`` [s] for a cycle that became due at ``due``:
