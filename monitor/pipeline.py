@@ -80,6 +80,9 @@ _MARGIN_CLAMP = 3.0
 _PA_PER_BAR = 1e5
 
 _SAFETY_FLAGS = ("esc_active", "abs_active", "tcs_active", "brake_pedal")
+_STATUS_OF = operator.attrgetter("status")
+_VALUE_OF = operator.attrgetter("value")
+_HEALTH_MEMO_SIZE = 256  #: combinations of signal statuses whose health is kept
 _SIGNAL_NAMES = tuple(CANONICAL_SIGNALS)
 _EST_FIELDS = tuple(f.name for f in fields(Estimates))
 _EST_GETTER = operator.attrgetter(*_EST_FIELDS)
@@ -257,6 +260,12 @@ class Pipeline:
         #: signal_health's fast path: required signals and each group's first alternative
         self._health_first = tuple(dict.fromkeys(REQUIRED_SIGNALS + sum((alts[0] for alts in groups), ())))
         self._pick_health_first = _picker(self._health_first)
+        #: signal_health's slow path depends only on the status and finiteness of these
+        #: signals (and which safety flags the snapshot carries): its results are kept by them
+        self._health_all = tuple(dict.fromkeys(REQUIRED_SIGNALS + sum((sum(alts, ()) for alts in groups), ())
+                                               + _SAFETY_FLAGS))
+        self._pick_health_all = _picker(self._health_all)
+        self._health_memo: dict[tuple, Reason] = {}
         self._hard_brake_pa = activation.hard_brake_pressure_bar * _PA_PER_BAR
         self.record_fields: tuple[str, ...] = self._record_template()
         self.last_error: str = ""
@@ -311,6 +320,22 @@ class Pipeline:
                         break
                 else:
                     return Reason.NONE
+            # some signal is not usable (timed out, say, for every cycle of an
+            # outage): the full examination, once per combination of statuses
+            picked = self._pick_health_all(svs)
+            try:
+                key = (tuple(map(_STATUS_OF, picked)), tuple(map(isfinite, map(_VALUE_OF, picked))),
+                       tuple(n in snap._values for n in _SAFETY_FLAGS))
+            except TypeError:  # a value that is not a number: no key, examined every time
+                return self._signal_health_all(snap)
+            memo = self._health_memo
+            reason = memo.get(key)
+            if reason is None:
+                reason = self._signal_health_all(snap)
+                if len(memo) >= _HEALTH_MEMO_SIZE:
+                    memo.clear()
+                memo[key] = reason
+            return reason
         return self._signal_health_all(snap)
 
     def _signal_health_all(self, snap: SignalSnapshot) -> Reason:

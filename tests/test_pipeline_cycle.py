@@ -238,3 +238,37 @@ def test_from_config():
     p = Pipeline.from_config(StabmonConfig(), HandRegionLookup())
     d = p.step(SignalSnapshot(0.0, {}))
     assert d.command is Command.INHIBIT
+
+
+def test_signal_health_kept_per_status_combination_equals_the_full_examination(straight):
+    """signal_health keeps its slow-path results by the statuses and finiteness
+    of the signals it examines: over random breakages of random signals, in any
+    order and repeated, it always equals the full examination."""
+    import random
+
+    from monitor.busio.signals import CANONICAL_SIGNALS
+
+    _, snaps = straight
+    p = pipeline()
+    base = snaps[150]
+    names = [n for n in CANONICAL_SIGNALS if n in base]
+    breakage = [(SignalStatus.TIMEOUT, 1.0), (SignalStatus.MISSING, math.nan), (SignalStatus.CRC, 1.0),
+                (SignalStatus.OK, math.nan), (SignalStatus.OK, math.inf), (SignalStatus.RANGE, 2.0),
+                (SignalStatus.NOT_MAPPED, math.nan)]
+    rng = random.Random(7)
+    seen = set()
+    for _ in range(400):
+        values = {n: base[n] for n in names}
+        for n in rng.sample(names, rng.randint(1, 4)):
+            status, value = rng.choice(breakage)
+            values[n] = SignalValue(value, base[n].timestamp, status)
+        if rng.random() < 0.3:
+            for n in rng.sample(["esc_active", "abs_active", "tcs_active", "brake_pedal"], 2):
+                values.pop(n, None)  # a flag the snapshot does not carry
+        snap = SignalSnapshot(base.time, values)
+        full = p._signal_health_all(snap)
+        assert p.signal_health(snap) is full
+        assert p.signal_health(SignalSnapshot(base.time, values)) is full, "the kept result differs"
+        seen.add(full)
+    assert seen == {Reason.NONE, Reason.SIGNAL_TIMEOUT, Reason.SIGNAL_INVALID}
+    assert 0 < len(p._health_memo) <= 256
