@@ -61,42 +61,6 @@ def test_python_can_socketcan_sends_and_receives_on_vcan0():
     assert filtered[0] is not None and filtered[0].arbitration_id == 0x080
 
 
-def test_daemon_link_wakes_for_key_frames_and_keeps_the_order_on_vcan0():
-    """The daemon's BusLink with a wake socket for the key message on the real
-    kernel: frames of both sockets in the order sent, unrelated IDs kept away by
-    the kernel filter, a non-key frame does not end a blocking receive."""
-    import threading
-
-    from monitor.service.busio_link import BusLink, BusSettings
-
-    key, other, ext, unrelated = 0x0B0, 0x110, 0x18DAF110, 0x555
-    link = BusLink(BusSettings("socketcan", CHANNEL, {}, "test"))
-    assert link.open()
-    try:
-        link.set_receive_ids(frozenset({key, other, ext}), wake_ids=frozenset({key}))
-        assert link.split_receive, "no wake socket on vcan0"
-        ids = [other, key, unrelated, ext, other, key, key, other]
-        with _bus() as tx:
-            for n, can_id in enumerate(ids):
-                tx.send(can.Message(arbitration_id=can_id, data=bytes([n]) * 8, is_extended_id=can_id > 0x7FF))
-            got = []
-            while len(got) < len(ids) - 1:
-                msg = link.recv(5.0)
-                assert msg is not None, f"frames lost; got {got}"
-                got.append((msg.arbitration_id, msg.data[0], msg.timestamp))
-            assert link.recv(0.2) is None, "the unrelated ID reached the link"
-            want = [(i, n) for n, i in enumerate(ids) if i != unrelated]
-            assert [(i, n) for i, n, _ in got] == want
-            assert [t for *_, t in got] == sorted(t for *_, t in got)
-            threading.Timer(0.05, lambda: tx.send(can.Message(arbitration_id=other, data=bytes(8), is_extended_id=False))).start()
-            t0 = time.monotonic()
-            msg = link.recv(0.5)
-            assert msg is not None and msg.arbitration_id == other
-            assert time.monotonic() - t0 >= 0.45, "a non-key frame ended the wait"
-    finally:
-        link.close()
-
-
 def test_candump_log_records_what_cansend_sends(tmp_path):
     """``candump -L`` writes every ``cansend`` frame (standard, extended, empty, RTR) in order."""
     _needs("candump", "cansend")

@@ -25,7 +25,7 @@ from typing import Any, Callable
 import can
 
 from monitor.service.config import ReconnectConfig
-from monitor.service.socketcan_io import KernelFilter, is_socketcan, open_wake_socket, socketcan_receiver, socketcan_sender
+from monitor.service.socketcan_io import KernelFilter, is_socketcan, socketcan_receiver, socketcan_sender
 
 log = logging.getLogger("stabmon.bus")
 
@@ -194,12 +194,9 @@ class BusLink:
 
     :attr:`receive_ids` (None: all): on python-can's virtual bus, frames of
     other IDs are not delivered to this link's queue by the package's own
-    senders (:class:`DeliveryFilter`); on socketcan the kernel's receive
-    filter keeps them away (:class:`KernelFilter`); both counted in
-    :attr:`filtered`. :attr:`wake_ids` (socketcan): the key messages, on a
-    wake socket of their own (see :meth:`set_receive_ids`). Other
-    interfaces deliver everything (the daemon counts the unknown IDs it
-    drops)."""
+    senders (:class:`DeliveryFilter`; counted in :attr:`filtered`). Other
+    interfaces deliver everything (no kernel filter: the daemon counts the
+    unknown IDs it drops)."""
 
     def __init__(
         self,
@@ -225,8 +222,6 @@ class BusLink:
         self.errors = 0  #: bus failures (open, recv or send) since start
         self.outages = 0  #: times the link went down
         self.receive_ids: frozenset[int] | None = None
-        self.wake_ids: frozenset[int] = frozenset()
-        self.split_receive = False  #: socketcan: the key messages come on a wake socket of their own
         self._filter: DeliveryFilter | None = None
         self._filtered_before = 0  #: frames filtered on buses closed since
         self._overflows_before = 0  #: receive-queue overflows on buses closed since
@@ -234,17 +229,9 @@ class BusLink:
         self.received = 0  #: frames received since start
         self.sent = 0  #: frames sent since start
 
-    def set_receive_ids(self, ids: "frozenset[int] | None", wake_ids: "frozenset[int] | None" = None) -> None:
-        """The IDs this link receives (None: all); applies now and at every reopen.
-
-        ``wake_ids`` (among ``ids``): the frames a blocking :meth:`recv` must
-        return at once (the cycle's key messages). On socketcan they get a
-        socket of their own and a receive wakes only for them or at its
-        timeout; the other frames are read, in the order they arrived, when
-        it wakes (monitor.service.socketcan_io.socketcan_receiver). Elsewhere
-        every frame wakes it."""
+    def set_receive_ids(self, ids: "frozenset[int] | None") -> None:
+        """The IDs this link receives (None: all); applies now and at every reopen."""
         self.receive_ids = None if ids is None else frozenset(ids)
-        self.wake_ids = frozenset(wake_ids or ())
         self._unregister()
         self._register()
 
@@ -265,53 +252,18 @@ class BusLink:
         if self.receive_ids is None or self.bus is None:
             return
         if is_socketcan(self.bus):
-            self._register_kernel_filter()
+            try:
+                self._filter = KernelFilter(self.bus, self.receive_ids, lambda: (self.received, self.sent, self.overflows))
+            except BUS_ERRORS as exc:  # no filter: the daemon drops and counts unknown IDs itself
+                log.warning("bus %s: kernel receive filter not set (%s); unknown IDs are dropped in the daemon",
+                            self.settings.channel, exc)
             return
         q = getattr(self.bus, "queue", None)
         if q is None or virtual_sender(self.bus) is None:
             return
         self._filter = DELIVERY_FILTERS[q] = DeliveryFilter(self.receive_ids)
 
-    def _register_kernel_filter(self) -> None:
-        """socketcan: the kernel filter for the receive IDs and, with wake IDs
-        among them, the wake socket for those (the bus socket then passes
-        only the others)."""
-        ids = self.receive_ids
-        wake = self.wake_ids & ids
-        others = ids - wake
-        counts = lambda: (self.received, self.sent, self.overflows)  # noqa: E731
-        try:
-            self._filter = KernelFilter(self.bus, others if wake and others else ids, counts)
-        except BUS_ERRORS as exc:  # no filter: the daemon drops and counts unknown IDs itself
-            log.warning("bus %s: kernel receive filter not set (%s); unknown IDs are dropped in the daemon",
-                        self.settings.channel, exc)
-            return
-        if not (wake and others):
-            return
-        try:
-            receiver = socketcan_receiver(self.bus, wake=open_wake_socket(self.bus, wake))
-        except (OSError, ValueError) as exc:  # one socket for all: every frame wakes the receive
-            log.warning("bus %s: no wake socket for the key messages (%s); every frame wakes the daemon",
-                        self.settings.channel, exc)
-            try:
-                self._filter = KernelFilter(self.bus, ids, counts)
-            except BUS_ERRORS:
-                self._filter = None
-            return
-        self._set_receiver(receiver)
-        self.split_receive = True
-
-    def _set_receiver(self, receiver) -> None:
-        """Replace the fast receiver (its overflow count carried over, its wake socket closed)."""
-        old, self._fast_recv = self._fast_recv, receiver
-        if old is not None:
-            self._overflows_before += getattr(old, "overflows", 0)
-            getattr(old, "close", lambda: None)()
-
     def _unregister(self) -> None:
-        if self.split_receive:
-            self.split_receive = False
-            self._set_receiver(socketcan_receiver(self.bus) if self.bus is not None else None)
         f, self._filter = self._filter, None
         if f is not None:
             self._filtered_before += f.dropped
@@ -380,11 +332,10 @@ class BusLink:
         )
 
     def _drop(self, what: str) -> None:
-        self.split_receive = False  # the receiver goes with the bus (its wake socket closed below)
         self._unregister()
         bus, self.bus = self.bus, None
-        self._set_receiver(None)
-        self._fast_send = None
+        self._overflows_before = self.overflows
+        self._fast_send = self._fast_recv = None
         if bus is not None:
             try:
                 bus.shutdown()
@@ -443,11 +394,10 @@ class BusLink:
         return True
 
     def close(self) -> None:
-        self.split_receive = False  # the receiver goes with the bus (its wake socket closed below)
         self._unregister()
         bus, self.bus = self.bus, None
-        self._set_receiver(None)
-        self._fast_send = None
+        self._overflows_before = self.overflows
+        self._fast_send = self._fast_recv = None
         if bus is not None:
             try:
                 bus.shutdown()

@@ -19,11 +19,6 @@ semantics with one system call in the common case:
   python-can enables on its socket) and its flags become a ``can.Message``
   with the fields python-can's own ``capture_message`` gives.
 
-With a wake socket (:func:`open_wake_socket`: a second socket that alone
-receives the cycle's key messages) a blocking receive wakes once per key
-frame instead of once per frame (under emulation each wake-up costs about
-half a millisecond of CPU); see :func:`socketcan_receiver`.
-
 Both return None for any other bus (the caller keeps python-can's methods).
 The socket stays python-can's: filters, ``receive_own_messages`` and FD mode
 are what the bus was opened with (kernel filters apply before the socket,
@@ -41,7 +36,7 @@ from collections.abc import Callable
 
 import can
 
-__all__ = ["socketcan_sender", "socketcan_receiver", "open_wake_socket", "raw_filter", "KernelFilter", "is_socketcan"]
+__all__ = ["socketcan_sender", "socketcan_receiver", "KernelFilter", "is_socketcan"]
 
 CAN_EFF_FLAG = 0x80000000
 CAN_RTR_FLAG = 0x40000000
@@ -110,25 +105,27 @@ def socketcan_sender(bus: can.BusABC) -> Callable[[can.Message], None] | None:
 
 class _Receiver:
     """``recv(timeout)`` with :attr:`overflows`: frames the kernel dropped
-    because a receive queue of this receiver was full (``SO_RXQ_OVFL``; 0
-    where the kernel does not report it), since the receiver was made.
-    :meth:`close` closes the wake socket (if any; the bus's socket stays the bus's)."""
+    because this socket's receive queue was full (``SO_RXQ_OVFL``; 0 where
+    the kernel does not report it), since the receiver was made."""
 
-    __slots__ = ("recv", "overflows", "close", "__weakref__")
+    __slots__ = ("recv", "overflows", "__weakref__")
 
     def __call__(self, timeout: float | None) -> can.Message | None:
         return self.recv(timeout)
 
 
-def _frame_reader(sock: socket.socket, channel, receiver: _Receiver, slot: int, drops: list):
-    """``read()``: the next frame queued on ``sock`` as a can.Message (None
-    when none is queued), without blocking; the socket's cumulative drop count
-    goes to ``drops[slot]`` and their sum since the first frame to
-    ``receiver.overflows``."""
+def socketcan_receiver(bus: can.BusABC) -> _Receiver | None:
+    """A ``recv(timeout)`` for a python-can SocketCAN bus (module docstring), or
+    None; its ``overflows`` counts the frames lost to a full receive queue."""
+    sock = _socket_of(bus)
+    if sock is None:
+        return None
     try:
         sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
     except OSError:
-        pass  # no drop counter: its overflows stay 0
+        pass  # no drop counter: overflows stay 0
+    receiver = _Receiver()
+    receiver.overflows = 0
     base: list[int | None] = [None]
     unpack_ovfl = _OVFL.unpack_from
     recvmsg = sock.recvmsg
@@ -138,16 +135,31 @@ def _frame_reader(sock: socket.socket, channel, receiver: _Receiver, slot: int, 
     unpack_head = _HEAD.unpack_from
     unpack_ts = _TIMESPEC.unpack_from
     Message = can.Message
+    channel = bus.channel
+    wait = select.select
+    readers = [sock]
 
-    def read() -> can.Message | None:
+    def receive(flags: int):
         try:
-            cf, ancillary, msg_flags, _addr = recvmsg(CANFD_MTU, _ANC_SIZE, dontwait)
+            return recvmsg(CANFD_MTU, _ANC_SIZE, flags)
         except BlockingIOError:
             return None
         except OSError as exc:
             raise can.CanOperationError(f"Error receiving: {exc.strerror}", exc.errno) from exc
-        if len(cf) != CAN_MTU and len(cf) != CANFD_MTU:  # nothing a CAN raw socket delivers (EOF of a closed peer)
-            raise can.CanOperationError(f"Error receiving: a {len(cf)}-byte datagram, expected {CAN_MTU} or {CANFD_MTU}")
+
+    def recv(timeout: float | None) -> can.Message | None:
+        got = receive(dontwait)
+        if got is None:
+            try:
+                ready = wait(readers, [], [], timeout)[0]
+            except OSError as exc:
+                raise can.CanOperationError(f"Failed to receive: {exc.strerror}", exc.errno) from exc
+            if not ready:
+                return None
+            got = receive(dontwait)
+            if got is None:
+                return None
+        cf, ancillary, msg_flags, _addr = got
         can_id, length, fd_flags, _res0, len8_dlc = unpack_head(cf)
         timestamp = 0.0
         for level, kind, payload in ancillary:
@@ -159,8 +171,7 @@ def _frame_reader(sock: socket.socket, channel, receiver: _Receiver, slot: int, 
                     (dropped,) = unpack_ovfl(payload)
                     if base[0] is None:
                         base[0] = dropped
-                    drops[slot] = (dropped - base[0]) & 0xFFFFFFFF
-                    receiver.overflows = sum(drops)
+                    receiver.overflows = (dropped - base[0]) & 0xFFFFFFFF
         extended = bool(can_id & CAN_EFF_FLAG)
         is_fd = len(cf) == CANFD_MTU
         dlc = length
@@ -182,129 +193,8 @@ def _frame_reader(sock: socket.socket, channel, receiver: _Receiver, slot: int, 
             check=False,
         )
 
-    return read
-
-
-def _wait_readable(readers: list, timeout: float | None) -> bool:
-    try:
-        return bool(select.select(readers, [], [], timeout)[0])
-    except OSError as exc:
-        raise can.CanOperationError(f"Failed to receive: {exc.strerror}", exc.errno) from exc
-
-
-def socketcan_receiver(bus: can.BusABC, wake: socket.socket | None = None) -> _Receiver | None:
-    """A ``recv(timeout)`` for a python-can SocketCAN bus (module docstring), or
-    None; its ``overflows`` counts the frames lost to a full receive queue.
-
-    ``wake``: a second socket on the same interface that alone receives the
-    cycle's key messages (:func:`open_wake_socket`; the bus's own socket must
-    then be filtered to the other IDs). A blocking receive then wakes only for
-    a key frame or at its timeout, not for every frame: the frames of the
-    other IDs wait in the bus socket's queue, stamped by the kernel on
-    arrival, and are read when the receive wakes. Frames come out of both
-    queues in the order of their receive times (a key frame after every
-    frame received before it), so a cycle sees what it saw with one socket,
-    with one wake-up per key frame instead of one per frame. The receiver
-    owns ``wake`` (closed by :meth:`_Receiver.close`)."""
-    sock = _socket_of(bus)
-    if sock is None:
-        return None
-    receiver = _Receiver()
-    receiver.overflows = 0
-    drops = [0, 0]
-    channel = bus.channel
-    read_bus = _frame_reader(sock, channel, receiver, 0, drops)
-    if wake is None:
-        readers = [sock]
-
-        def recv(timeout: float | None) -> can.Message | None:
-            msg = read_bus()
-            if msg is None and _wait_readable(readers, timeout):
-                msg = read_bus()
-            return msg
-
-        receiver.recv = recv
-        receiver.close = lambda: None
-        return receiver
-
-    read_wake = _frame_reader(wake, channel, receiver, 1, drops)
-    wake_readers = [wake]
-    held_key: list[can.Message | None] = [None]  # a key frame read, not yet returned
-    held_bus: list[can.Message | None] = [None]  # a frame of another ID read, not yet returned
-
-    def recv_split(timeout: float | None) -> can.Message | None:
-        key = held_key[0]
-        if key is None:
-            key = read_wake()  # the key queue first: whatever came before it is in the bus queue by now
-        other = held_bus[0]
-        if other is None:
-            other = read_bus()
-        if key is None and other is None:
-            if _wait_readable(wake_readers, timeout):
-                key = read_wake()
-            other = read_bus()  # what came meanwhile (also after a timeout: never left behind)
-            if key is None and other is None:
-                return None
-        if other is None or (key is not None and key.timestamp < other.timestamp):
-            held_key[0], held_bus[0] = None, other
-            return key
-        held_key[0], held_bus[0] = key, None
-        return other
-
-    def close() -> None:
-        held_key[0] = held_bus[0] = None
-        wake.close()
-
-    receiver.recv = recv_split
-    receiver.close = close
+    receiver.recv = recv
     return receiver
-
-
-SOL_CAN_RAW = 101
-CAN_RAW_FILTER = 1
-CAN_RAW_FD_FRAMES = 5
-_FILTER = struct.Struct("=II")
-
-
-def raw_filter(ids) -> bytes:
-    """``CAN_RAW_FILTER`` option value passing exactly the frames of ``ids``
-    (IDs above 0x7FF are extended, the others standard: the frame format is
-    part of the match, as python-can's ``extended`` filter key makes it)."""
-    out = b""
-    for i in sorted(ids):
-        ext = i > 0x7FF
-        can_id = (i | CAN_EFF_FLAG) if ext else i
-        mask = (0x1FFFFFFF if ext else 0x7FF) | CAN_EFF_FLAG
-        out += _FILTER.pack(can_id, mask)
-    return out
-
-
-def open_wake_socket(bus: can.BusABC, ids) -> socket.socket:
-    """A second raw CAN socket on ``bus``'s interface that receives only
-    ``ids`` (with kernel receive times, and FD frames when the bus takes
-    them), for :func:`socketcan_receiver`'s ``wake``. Raises OSError (or
-    ValueError for a bus that is not python-can's SocketCAN bus on one
-    interface)."""
-    bus_sock = _socket_of(bus)
-    if bus_sock is None:
-        raise ValueError("not a SocketCAN bus on one interface")
-    if not ids:
-        raise ValueError("no IDs to wake for")
-    sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
-    try:
-        sock.setsockopt(SOL_CAN_RAW, CAN_RAW_FILTER, raw_filter(ids))
-        try:
-            fd = bus_sock.getsockopt(SOL_CAN_RAW, CAN_RAW_FD_FRAMES)
-        except OSError:
-            fd = 0
-        if fd:
-            sock.setsockopt(SOL_CAN_RAW, CAN_RAW_FD_FRAMES, 1)
-        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
-        sock.bind((str(bus.channel),))
-    except BaseException:
-        sock.close()
-        raise
-    return sock
 
 
 class KernelFilter:
@@ -330,8 +220,6 @@ class KernelFilter:
         filters = [{"can_id": i, "can_mask": 0x1FFFFFFF if i > 0x7FF else 0x7FF, "extended": i > 0x7FF}
                    for i in sorted(ids)]
         bus.set_filters(filters)
-        if getattr(bus, "_is_filtered", True) is False:  # python-can logs the failure and filters in software
-            raise OSError(f"{self.channel}: the kernel refused the receive filter (CAN_RAW_FILTER)")
         self._counts = received_sent
         stats = f"{sysfs_net}/{self.channel}"
         self._rx_path = f"{stats}/statistics/rx_packets"
