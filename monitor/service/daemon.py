@@ -3,10 +3,7 @@
 One thread does everything, so no lock or thread hand-over sits between a
 frame and its decision:
 
-* ``bus.recv`` with a timeout that ends at the next timer deadline; on
-  socketcan only a key frame (or the timeout) ends the wait, the other frames
-  are read, in the order they arrived, when it wakes (one wake-up per cycle,
-  not per frame: monitor.service.socketcan_io);
+* ``bus.recv`` with a timeout that ends at the next timer deadline;
 * every frame is decoded as it arrives (``core.feed``);
 * a key frame makes a cycle at once; without key frames the timer makes the
   cycles (monitor.service.scheduler), so a silent or dead bus still yields
@@ -165,8 +162,7 @@ class Daemon:
         sched = self.scheduler
         metrics = self.metrics
         if hasattr(link, "set_receive_ids"):
-            # the key messages wake the loop; the other frames wait in the kernel's queue until it wakes
-            link.set_receive_ids(self.receive_ids, wake_ids=self.scheduler.key_ids if self.receive_ids else None)
+            link.set_receive_ids(self.receive_ids)
         if not link.up:
             link.open()
         # everything built so far (decoder plans, region table, pipeline) lives
