@@ -151,6 +151,48 @@ def test_a_late_loop_judges_a_missing_key_frame_at_its_deadline_not_at_its_own_d
     assert ts == sorted(ts) and {k for k in keys if k <= ts[-1] and k != lost} <= set(ts)
 
 
+def test_a_loop_too_far_behind_the_bus_answers_fail_safe_until_it_keeps_up(make_core, car_frames, caplog):
+    """max_lag_s: a cycle that starts more than the lag limit after it became
+    due is FAULT / internal_error whatever the pipeline says (logged once per
+    run of late cycles); cycles on time are the pipeline's."""
+    caplog.set_level(logging.INFO)
+    clock = FakeClock(T0)
+    script = BusScript(sorted(car_frames, key=lambda m: m.timestamp))
+    link = BusLink(BusSettings("scripted", "x", {}, "test"), ReconnectConfig(),
+                   factory=lambda **kw: ScriptedBus(script, clock), clock=clock, sleep=clock.sleep)
+    core = make_core()
+    orig = core.cycle
+    cycles = []
+
+    def slow(t, inputs_down=False, **kw):
+        lag = clock.now - t
+        out = orig(t, inputs_down, **kw)
+        cycles.append((t, lag, out.decision.state.name, out.decision.reason.name))
+        if T0 + 0.9 <= t <= T0 + 1.0:
+            clock.now += 0.03  # slow cycles: the loop falls behind by 20 ms per cycle
+        return out
+
+    core.cycle = slow
+
+    def on_cycle(out, lat):
+        if clock.now >= T0 + 2.8:
+            daemon.stop()
+
+    daemon = Daemon(core, link, period_s=0.01, fallback_delay_s=0.015, health_interval_s=100.0,
+                    notifier=SdNotifier({}), clock=clock, on_cycle=on_cycle, max_lag_s=0.05)
+    assert daemon.run() == 0
+    late = [c for c in cycles if c[1] > 0.05 + 1e-9]
+    on_time = [c for c in cycles if c[1] <= 0.05 + 1e-9 and c[0] > T0 + 0.5]
+    assert len(late) >= 3, "the slow cycles put the loop more than the limit behind"
+    assert all(state == "FAULT" and reason == "INTERNAL_ERROR" for _, _, state, reason in late)
+    assert core.late_cycles == len(late)
+    before = [c for c in on_time if c[0] < T0 + 0.9]
+    assert before and not any(reason == "INTERNAL_ERROR" for *_, reason in before)
+    assert cycles[-1][1] < 0.01, "the loop caught up"
+    warnings = [r for r in caplog.records if getattr(r, "fields", {}).get("event") == "late_cycle"]
+    assert len(warnings) == 1, "one warning per run of late cycles"
+
+
 def test_silent_bus_yields_inhibit_every_period(make_core, cmd_decoder):
     daemon, script = _run_scripted(make_core(), [], until=T0 + 1.0)
     cmds = cmd_decoder.commands(script.sent)

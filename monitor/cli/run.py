@@ -128,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
         period_s=period,
         fallback_delay_s=cfg.service.fallback_delay_periods * period,
         health_interval_s=health,
+        max_lag_s=cfg.service.max_lag_periods * period,
     )
     keys = ", ".join(f"0x{k:03X}" for k in sorted(core.key_ids))
     log.info(

@@ -35,4 +35,10 @@ class ServiceConfig:
     fallback_delay_periods: float = field(
         default=1.5, metadata={"min": 1.0, "max": 10.0, "unit": "periods", "doc": "silence after a cycle before the timer makes the cycles"}
     )
+    max_lag_periods: float = field(
+        default=3.0,
+        metadata={"min": 1.0, "max": 100.0, "unit": "periods",
+                  "doc": "a cycle decided later than this after it became due is answered fail-safe (never ACTIVATE): "
+                         "a monitor that fell behind the bus judges the past"},
+    )
     reconnect: ReconnectConfig = field(default_factory=ReconnectConfig)

@@ -123,6 +123,8 @@ class MonitorCore:
         self._failing = False
         self.feed_failures = 0  #: frames the decoder raised on (dropped)
         self.latency_s = _NAN  #: the previous cycle's decision latency [s], sent in the diagnostics
+        self.late_cycles = 0  #: cycles answered fail-safe because they were decided too late
+        self._late = False
         self._last_diag_t = -math.inf
 
     @property
@@ -165,14 +167,21 @@ class MonitorCore:
         self.last_decision = decision
         return snap, decision
 
-    def cycle(self, t: float, inputs_down: bool = False, diagnostics: bool = True) -> CycleOutput:
+    def cycle(self, t: float, inputs_down: bool = False, diagnostics: bool = True, late_s: float = 0.0) -> CycleOutput:
         """One cycle: decision and its frames (command, then diagnostics when due).
 
         ``diagnostics=False``: only the command frame; the daemon sends it
         first and asks for the diagnostics afterwards
         (:meth:`diagnostics_frames`), so their values and encoding do not
-        delay the command."""
+        delay the command. ``late_s`` > 0: the caller decides this cycle that
+        much later than its lag limit allows; the pipeline still steps (its
+        estimators stay current) but the answer is the fail-safe one (ABORT
+        when active, else INHIBIT; FAULT, internal_error)."""
         snap, d = self.decide(t, inputs_down)
+        if late_s > 0.0:
+            d = self.late_decision(t, late_s)
+        elif self._late:
+            self._late = False
         cmd = self.sender.command.encode(d.command, d.state, d.reason, getattr(d, "margin", _NAN),
                                          getattr(d, "active_time_s", 0.0), timestamp=t)
         out = CycleOutput(t, snap, d, [cmd])
@@ -197,9 +206,25 @@ class MonitorCore:
         except Exception:  # noqa: BLE001 - diagnostics are informative; never block the command
             return []
 
-    def _fail_safe(self, t: float, exc: BaseException) -> FailSafeDecision:
-        self.failures += 1
-        if not self._failing:
+    def late_decision(self, t: float, late_s: float) -> FailSafeDecision:
+        """The fail-safe answer to a cycle decided ``late_s`` [s] too late
+        (logged once per run of late cycles)."""
+        self.late_cycles += 1
+        if not self._late:
+            self._late = True
+            log.warning("cycle at t=%.3f decided %.1f ms after its lag limit; sending the fail-safe command until "
+                        "the loop keeps up again", t, late_s * 1e3,
+                        extra={"fields": {"event": "late_cycle", "late_ms": round(late_s * 1e3, 3)}})
+        d = self._fail_safe(t, None)
+        self.last_decision = d
+        return d
+
+    def _fail_safe(self, t: float, exc: BaseException | None) -> FailSafeDecision:
+        """FAULT, internal_error: after an exception ``exc`` (counted, logged
+        once per run of failures), or for a late cycle (``exc`` None)."""
+        if exc is not None:
+            self.failures += 1
+        if exc is not None and not self._failing:
             log.error(
                 "cycle at t=%.3f failed (%s: %s); sending the fail-safe command",
                 t,
@@ -213,13 +238,13 @@ class MonitorCore:
         if callable(force):
             try:
                 res = force(t, Reason.INTERNAL_ERROR)
-                return FailSafeDecision(res.command, res.state, res.reason, error=str(exc))
+                return FailSafeDecision(res.command, res.state, res.reason, error=str(exc) if exc else "late")
             except Exception:  # noqa: BLE001 - fall through to the static rule
                 pass
         last = self.last_decision
         was_active = last is not None and int(last.command) in (int(Command.ACTIVATE), int(Command.ABORT))
         cmd = Command.ABORT if was_active else Command.INHIBIT
-        return FailSafeDecision(cmd, State.FAULT, Reason.INTERNAL_ERROR, error=str(exc))
+        return FailSafeDecision(cmd, State.FAULT, Reason.INTERNAL_ERROR, error=str(exc) if exc else "late")
 
     def final_frames(self, t: float) -> list[can.Message]:
         """The command frame sent when the daemon stops: INHIBIT, state INIT

@@ -12,6 +12,8 @@ frame and its decision:
   (their values and encoding never delay the command);
 * frames of IDs the core does not use are dropped on arrival (counted as
   unknown IDs; on the virtual bus the bridge does not even queue them);
+* a cycle that starts more than ``max_lag_s`` after it became due (the
+  service's ``max_lag_periods``) is answered fail-safe, never ACTIVATE;
 * before a timer cycle the frames already waiting are read: a key frame
   that came by the deadline, and was only read late, makes its cycle instead;
   when frames stamped after the deadline are waiting (the loop is behind the
@@ -74,7 +76,7 @@ class CoreProtocol(Protocol):
 
     def feed(self, msg: can.Message) -> None: ...
 
-    def cycle(self, t: float, inputs_down: bool = False, diagnostics: bool = True) -> Any: ...
+    def cycle(self, t: float, inputs_down: bool = False, diagnostics: bool = True, late_s: float = 0.0) -> Any: ...
 
     def diagnostics_frames(self, out: Any) -> list[can.Message]: ...
 
@@ -96,7 +98,11 @@ class Daemon:
     of the health line [s]; ``clock``: wall-clock time in the epoch of the
     frames' timestamps (``time.time`` for socketcan and virtual buses).
     ``on_cycle(output, latency_s)`` is called after each cycle (tests,
-    benchmarks). ``switch_interval_s``: the interpreter's GIL switch
+    benchmarks). ``max_lag_s``: a cycle that starts more than this after it
+    became due is answered fail-safe (ABORT when active, else INHIBIT;
+    FAULT, internal_error), whatever the pipeline decided: a loop that fell
+    behind the bus would otherwise permit an excitation on what the car did
+    a while ago. ``switch_interval_s``: the interpreter's GIL switch
     interval while :meth:`run` runs (restored after; None leaves it): how
     long the woken loop may wait for another thread of this process.
     ``receive_filter``: frames of IDs the core does not use
@@ -118,6 +124,7 @@ class Daemon:
         on_cycle: Callable[[Any, float], None] | None = None,
         switch_interval_s: float | None = SWITCH_INTERVAL_S,
         receive_filter: bool = True,
+        max_lag_s: float = math.inf,
     ):
         self.core = core
         self.link = link
@@ -128,6 +135,7 @@ class Daemon:
         self.clock = clock
         self.on_cycle = on_cycle
         self.switch_interval_s = switch_interval_s
+        self.max_lag_s = float(max_lag_s)
         self._held: can.Message | None = None  #: a frame read ahead by _catch_up, handled next
         #: IDs handed to the core (None: all); others are counted as unknown and dropped at once
         self.receive_ids: frozenset[int] | None = getattr(core, "receive_ids", None) if receive_filter else None
@@ -296,7 +304,9 @@ class Daemon:
         the command frame first, the diagnostics (when due) after it."""
         core = self.core
         link = self.link
-        out = core.cycle(t, inputs_down=link.in_outage or not link.up, diagnostics=False)
+        late = self.clock() - due - self.max_lag_s  # > 0: the loop is too far behind the bus to judge the present
+        out = core.cycle(t, inputs_down=link.in_outage or not link.up, diagnostics=False,
+                         late_s=late if late > 0.0 else 0.0)
         frames = out.frames
         if not link.send(frames[0]):
             self.metrics.send_errors += 1
