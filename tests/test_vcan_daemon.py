@@ -42,10 +42,11 @@ from tests.vcan.daemon import (
 from tests.vcan.flood import Flood
 
 pytest_plugins = ["tests.vcan.pytest_plugin"]
-#: opt-in (``-m vcan_daemon``): under QEMU software emulation (TCG, no KVM here)
-#: the guest runs Python 10-30x slower than the host, so the daemon cannot hold
-#: its 10 ms cycle and these tests fail on timing, not on logic; on a host with
-#: vcan0 or a KVM guest they are meant to run. See README "Tests on a real kernel's vcan0".
+#: opt-in (``-m vcan_daemon``): under QEMU software emulation (TCG; KVM hangs here)
+#: the guest runs Python about 18x slower than the host, so the daemon and the
+#: simulator hold their 10 ms cycle only on a quiet host and these tests then fail
+#: on timing, not on logic; on a host with vcan0 or a KVM guest they are meant to
+#: run. See README "Tests on a real kernel's vcan0".
 pytestmark = [pytest.mark.vcan, pytest.mark.vcan_daemon]
 
 CHANNEL = "vcan0"
