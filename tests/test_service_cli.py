@@ -157,3 +157,33 @@ def test_rt_priority_out_of_range_is_a_config_error_naming_the_flag():
 
     with pytest.raises(ConfigError, match="--rt-priority"):
         request_realtime_priority(150)
+
+
+@pytest.mark.parametrize("interface, guarded", [("socketcan", True), ("virtual", True), ("pcan", False)])
+def test_the_lag_guard_is_on_only_where_frames_carry_local_clock_stamps(monkeypatch, interface, guarded):
+    """service.max_lag_periods reaches the daemon for socketcan and the virtual
+    bus; an interface stamping with its own (hardware) clock gets no guard."""
+    import math
+
+    from monitor import cli
+    from monitor.service import daemon as daemon_module
+
+    made = {}
+
+    class FakeDaemon:
+        def __init__(self, core, link, **kwargs):
+            made.update(kwargs)
+
+        def run(self):
+            return 0
+
+        def stop(self):
+            pass
+
+    monkeypatch.setattr(daemon_module, "Daemon", FakeDaemon)
+    assert cli.main(["run", "--interface", interface, "--channel", "test-lag-guard"]) == 0
+    period = 0.01
+    if guarded:
+        assert made["max_lag_s"] == pytest.approx(3.0 * period)
+    else:
+        assert math.isinf(made["max_lag_s"])

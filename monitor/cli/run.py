@@ -11,10 +11,14 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import threading
 
 log = logging.getLogger("stabmon.run")
+
+#: python-can interfaces whose frames carry receive stamps of the local clock (time.time)
+LOCAL_CLOCK_INTERFACES = frozenset({"socketcan", "virtual"})
 
 
 def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -122,13 +126,20 @@ def run(args: argparse.Namespace) -> int:
         request_realtime_priority(args.rt_priority)
     link = BusLink(settings, cfg.service.reconnect)
     period = cfg.bus.command_period_s
+    # the lag guard compares a cycle's due time (its key frame's receive stamp) with the local
+    # clock: only where the bus stamps frames with that clock (the kernel, python-can's virtual bus);
+    # an interface's own hardware clock may be off by more than the limit and would fault every cycle
+    lag_guard = settings.interface in LOCAL_CLOCK_INTERFACES
+    if not lag_guard:
+        log.info("lag guard off: %s stamps frames with its own clock", settings.interface,
+                 extra={"fields": {"event": "lag_guard_off", "interface": settings.interface}})
     daemon = Daemon(
         core,
         link,
         period_s=period,
         fallback_delay_s=cfg.service.fallback_delay_periods * period,
         health_interval_s=health,
-        max_lag_s=cfg.service.max_lag_periods * period,
+        max_lag_s=cfg.service.max_lag_periods * period if lag_guard else math.inf,
     )
     keys = ", ".join(f"0x{k:03X}" for k in sorted(core.key_ids))
     log.info(

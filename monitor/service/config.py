@@ -39,6 +39,7 @@ class ServiceConfig:
         default=3.0,
         metadata={"min": 1.0, "max": 100.0, "unit": "periods",
                   "doc": "a cycle decided later than this after it became due is answered fail-safe (never ACTIVATE): "
-                         "a monitor that fell behind the bus judges the past"},
+                         "a monitor that fell behind the bus judges the past; applied on buses that stamp frames "
+                         "with the local clock (socketcan, virtual)"},
     )
     reconnect: ReconnectConfig = field(default_factory=ReconnectConfig)
