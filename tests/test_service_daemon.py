@@ -77,6 +77,37 @@ def _run_scripted(core, frames, until, *, faults=(), health_s=10.0, reconnect=Re
     return daemon, script
 
 
+def _run_slow(core, frames, until, slow_window, extra_s, **daemon_kw):
+    """The daemon in virtual time with cycles whose time lies in ``slow_window``
+    (a pair of times) taking ``extra_s`` [s] each, so the loop falls behind the
+    bus; returns (t, lag at the cycle's start, output) of every cycle."""
+    clock = FakeClock(T0)
+    script = BusScript(sorted(frames, key=lambda m: m.timestamp))
+    link = BusLink(BusSettings("scripted", "x", {}, "test"), ReconnectConfig(),
+                   factory=lambda **kw: ScriptedBus(script, clock), clock=clock, sleep=clock.sleep)
+    orig = core.cycle
+    cycles = []
+
+    def slow(t, inputs_down=False, **kw):
+        lag = clock.now - t
+        out = orig(t, inputs_down, **kw)
+        cycles.append((t, lag, out))
+        if slow_window[0] <= t <= slow_window[1]:
+            clock.now += extra_s
+        return out
+
+    core.cycle = slow
+
+    def on_cycle(out, lat):
+        if clock.now >= until:
+            daemon.stop()
+
+    daemon = Daemon(core, link, period_s=0.01, fallback_delay_s=0.015, health_interval_s=100.0,
+                    notifier=SdNotifier({}), clock=clock, on_cycle=on_cycle, **daemon_kw)
+    assert daemon.run() == 0
+    return cycles
+
+
 def test_one_command_per_key_frame_then_timer_on_silence(make_core, car_frames, cmd_decoder):
     core = make_core()
     daemon, script = _run_scripted(core, car_frames, until=T0 + 3.5)
@@ -113,30 +144,9 @@ def test_a_late_loop_judges_a_missing_key_frame_at_its_deadline_not_at_its_own_d
     keys = [m.timestamp for m in car_frames if m.arbitration_id == WHEEL_SPEEDS_ID]
     lost = min(keys, key=lambda t: abs(t - (T0 + 1.0)))
     frames = [m for m in car_frames if not (m.arbitration_id == WHEEL_SPEEDS_ID and m.timestamp == lost)]
-    clock = FakeClock(T0)
-    script = BusScript(sorted(frames, key=lambda m: m.timestamp))
-    link = BusLink(BusSettings("scripted", "x", {}, "test"), ReconnectConfig(),
-                   factory=lambda **kw: ScriptedBus(script, clock), clock=clock, sleep=clock.sleep)
-    core = make_core()
-    orig = core.cycle
-    cycles = []
-
-    def slow(t, inputs_down=False, **kw):
-        out = orig(t, inputs_down, **kw)
-        cycles.append((t, clock.now, out.snapshot["wheel_speed_rr"].status.value, out.decision.reason.name))
-        if T0 + 0.9 <= t <= T0 + 1.1:
-            clock.now += 0.04  # a slow cycle: the loop falls behind the bus
-        return out
-
-    core.cycle = slow
-
-    def on_cycle(out, lat):
-        if clock.now >= T0 + 2.5:
-            daemon.stop()
-
-    daemon = Daemon(core, link, period_s=0.01, fallback_delay_s=0.015, health_interval_s=100.0,
-                    notifier=SdNotifier({}), clock=clock, on_cycle=on_cycle)
-    assert daemon.run() == 0
+    # slow cycles: 40 ms each, the loop falls behind the bus
+    cycles = [(t, t + lag, out.snapshot["wheel_speed_rr"].status.value, out.decision.reason.name)
+              for t, lag, out in _run_slow(make_core(), frames, T0 + 2.5, (T0 + 0.9, T0 + 1.1), 0.04)]
     prev = max(t for t in keys if t < lost)
     timer = [c for c in cycles if prev < c[0] < lost + 0.01 and c[0] not in keys]
     assert len(timer) == 1, f"one timer cycle for the missing key frame, got {timer}"
@@ -156,31 +166,10 @@ def test_a_loop_too_far_behind_the_bus_answers_fail_safe_until_it_keeps_up(make_
     due is FAULT / internal_error whatever the pipeline says (logged once per
     run of late cycles); cycles on time are the pipeline's."""
     caplog.set_level(logging.INFO)
-    clock = FakeClock(T0)
-    script = BusScript(sorted(car_frames, key=lambda m: m.timestamp))
-    link = BusLink(BusSettings("scripted", "x", {}, "test"), ReconnectConfig(),
-                   factory=lambda **kw: ScriptedBus(script, clock), clock=clock, sleep=clock.sleep)
     core = make_core()
-    orig = core.cycle
-    cycles = []
-
-    def slow(t, inputs_down=False, **kw):
-        lag = clock.now - t
-        out = orig(t, inputs_down, **kw)
-        cycles.append((t, lag, out.decision.state.name, out.decision.reason.name))
-        if T0 + 0.9 <= t <= T0 + 1.0:
-            clock.now += 0.03  # slow cycles: the loop falls behind by 20 ms per cycle
-        return out
-
-    core.cycle = slow
-
-    def on_cycle(out, lat):
-        if clock.now >= T0 + 2.8:
-            daemon.stop()
-
-    daemon = Daemon(core, link, period_s=0.01, fallback_delay_s=0.015, health_interval_s=100.0,
-                    notifier=SdNotifier({}), clock=clock, on_cycle=on_cycle, max_lag_s=0.05)
-    assert daemon.run() == 0
+    # slow cycles: 30 ms each, the loop falls behind by 20 ms per cycle
+    cycles = [(t, lag, out.decision.state.name, out.decision.reason.name)
+              for t, lag, out in _run_slow(core, car_frames, T0 + 2.8, (T0 + 0.9, T0 + 1.0), 0.03, max_lag_s=0.05)]
     late = [c for c in cycles if c[1] > 0.05 + 1e-9]
     on_time = [c for c in cycles if c[1] <= 0.05 + 1e-9 and c[0] > T0 + 0.5]
     assert len(late) >= 3, "the slow cycles put the loop more than the limit behind"
