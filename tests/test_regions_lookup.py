@@ -156,3 +156,81 @@ def test_intersected_region_matches_queries(lookup, table):
 
 def test_reasons(lookup):
     assert lookup.query(1.0, 10.0, 0.0, 0.0, 0.3, 0.0, 0.0).reason in (REASON_INSIDE, REASON_OUTSIDE)
+
+
+def _reference_query(table, mu, vx, steer, torque, bias, beta, r):
+    """(inside, margin, cell) of a query by plain numpy slicing of the table:
+    the oracle for the compiled kernel (the module's bracketing rules)."""
+    from monitor.regions.region import SD_SCALE
+
+    if steer < 0:
+        steer, beta, r = -steer, -beta, -r
+    axes = [table.axes[n] for n in INPUT_AXES]
+    mu = min(mu, axes[0][-1])
+    if torque == 0.0 and axes[3][0] == 0.0:
+        bias = min(max(bias, axes[4][0]), axes[4][-1])
+    cell = []
+    for ax, x in zip(axes, (mu, vx, steer, torque, bias)):
+        tol = 1e-9 * (ax[-1] - ax[0])
+        on = np.flatnonzero(np.abs(ax - x) <= tol)
+        if on.size:
+            cell.append((int(on[0]), int(on[0])))
+            continue
+        if not ax[0] < x < ax[-1]:
+            return False, None, None
+        hi = int(np.searchsorted(ax, x))
+        cell.append((hi - 1, hi))
+    sl = tuple(slice(lo, hi + 1) for lo, hi in cell)
+    if np.any(table.status[sl] == 1):
+        return False, None, tuple(cell)
+    beta_ax, r_ax = table.grid.beta_rad, table.grid.r_radps
+    state = []
+    for ax, x in ((beta_ax, beta), (r_ax, r)):
+        u = (x - ax[0]) / (ax[1] - ax[0])
+        if abs(u - round(u)) < 1e-7 and 0 <= round(u) < ax.size:
+            state.append(slice(int(round(u)), int(round(u)) + 1))
+        elif 0 <= u <= ax.size - 1:
+            state.append(slice(int(np.floor(u)), int(np.floor(u)) + 2))
+        else:
+            return False, None, tuple(cell)
+    q = int(table.node_distance_fixed()[sl + tuple(state)].min())
+    return q >= 0, q / SD_SCALE, tuple(cell)
+
+
+def test_compiled_query_agrees_with_numpy_slicing(lookup, table):
+    """Random inputs, a third of them on (or within 1e-12 of) grid values, some
+    outside the grid, negative steering, T = 0 with the bias off the grid:
+    the kernel's answer (and its kept answers, asked again) equal the
+    oracle's. Fails when a bracket, the reflection or the memo key is wrong."""
+    rng = np.random.default_rng(11)
+    axes = [table.axes[n] for n in INPUT_AXES]
+    kinds = {"inside": 0, "outside": 0, "no_region": 0}
+    queries = []
+    for _ in range(1500):
+        x = []
+        for ax in axes:
+            u = rng.random()
+            if u < 0.3:
+                v = float(rng.choice(ax)) * (1 + rng.choice([0.0, 1e-12, -1e-12]))
+            elif u < 0.35:
+                v = float(ax[0] - 0.05 * (ax[-1] - ax[0] + 1)) if rng.random() < 0.5 else float(ax[-1] * 1.05 + 0.01)
+            else:
+                v = float(rng.uniform(ax[0], ax[-1]))
+            x.append(v)
+        if rng.random() < 0.5:
+            x[2] = -x[2]
+        if rng.random() < 0.05:
+            x[3], x[4] = 0.0, float(rng.uniform(-0.5, 1.5))
+        b, r = rng.uniform(-0.4, 0.4), rng.uniform(-1.2, 1.2)
+        queries.append((*x, b, r))
+    for qargs in queries + queries[::7]:  # asked twice: kept answers must still be right
+        res = lookup.query(*qargs)
+        inside, margin, cell = _reference_query(table, *qargs)
+        assert res.cell == cell, qargs
+        assert res.inside == inside, qargs
+        if margin is not None:
+            assert res.margin == margin, qargs
+            kinds["inside" if inside else "outside"] += 1
+        elif cell is None:
+            kinds["no_region"] += 1
+    assert min(kinds.values()) > 20, kinds  # every kind of answer was exercised

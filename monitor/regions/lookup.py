@@ -37,7 +37,6 @@ check the monotonicity each clamp relies on):
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass
 
@@ -77,20 +76,117 @@ class LookupResult:
     clamped: tuple[str, ...] = ()
 
 
+#: what :func:`_query_kernel` found (its first result)
+_Q_REGION, _Q_INVALID, _Q_NO_REGION, _Q_STATE_INVALID, _Q_OUTSIDE_STATE, _Q_EMPTY = range(6)
+#: its flags: reflected, mu clamped, bias clamped; for _Q_NO_REGION the axis
+#: index (bits 4-6) and whether the input was above the grid (bit 7)
+_F_MIRRORED, _F_MU_CLAMPED, _F_BIAS_CLAMPED, _F_ABOVE = 1, 2, 4, 128
+_AXIS_SHIFT = 4
+_REASON_TEXT = {_Q_INVALID: REASON_INVALID, _Q_STATE_INVALID: REASON_INVALID,
+                _Q_OUTSIDE_STATE: REASON_OUTSIDE_STATE_GRID, _Q_EMPTY: REASON_EMPTY}
+_MEMO_SIZE = 4096  #: query answers kept (they repeat from cycle to cycle)
+
+
 @numba.njit(cache=True, nogil=True)
-def _cell_query(node_distance, empty, a0, a1, b0, b1, c0, c1, d0, d1, e0, e1, i0, i1, j0, j1):
-    """(any node of the 5-D input cell [a0..a1] x ... x [e0..e1] empty, the
-    minimum of ``node_distance`` over that cell and the state nodes
-    [i0..i1] x [j0..j1]); the minimum is not computed (0) when empty. The
-    per-cycle core of :meth:`RegionLookup.query`, without numpy's per-call
-    slicing overhead; integer results, identical to the sliced any()/min()."""
+def _bracket(axis, n, x, cell, k):  # pragma: no cover - compiled
+    """Write (lo, hi), the indices of axis[:n]'s values around x, to
+    cell[2k], cell[2k+1] (lo == hi on a grid value, within a relative 1e-9
+    of the axis span); False when x is outside the axis."""
+    tol = _REL_SNAP * (axis[n - 1] - axis[0])
+    xt = x - tol
+    lo, hi = 0, n  # bisect_left: first index whose value is >= x - tol
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if axis[mid] < xt:
+            lo = mid + 1
+        else:
+            hi = mid
+    i = lo
+    if i < n and abs(axis[i] - x) <= tol:
+        cell[2 * k] = i
+        cell[2 * k + 1] = i
+        return True
+    if i == 0 or i == n:
+        return False
+    cell[2 * k] = i - 1
+    cell[2 * k + 1] = i
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _state_bounds(x, x0, h, n, cell, k):  # pragma: no cover - compiled
+    """Node indices (lo, hi) of the state-grid cell around x into cell[2k],
+    cell[2k+1] (lo == hi within 1e-7 of a node); False outside the grid."""
+    u = (x - x0) / h
+    j = np.floor(u + 0.5)
+    if abs(u - j) < 1e-7:
+        if 0 <= j <= n:
+            cell[2 * k] = int(j)
+            cell[2 * k + 1] = int(j)
+            return True
+        return False
+    if u < 0 or u > n:
+        return False
+    lo = int(np.floor(u))
+    cell[2 * k] = lo
+    cell[2 * k + 1] = lo + 1
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _query_kernel(axes, lengths, node_distance, empty, sgrid, mu, vx, steer, torque, bias, beta, r,
+                  cell):  # pragma: no cover - compiled
+    """One query (:meth:`RegionLookup.query`): (what, q, flags, key) with
+    ``what`` one of _Q_*, q the minimum node distance over the cell (int16
+    units, valid for _Q_REGION), flags _F_* and key a number that identifies
+    the input cell (written to cell[0:10] as (lo, hi) per input axis, and the
+    state cell to cell[10:14])."""
+    if not (np.isfinite(mu) and np.isfinite(vx) and np.isfinite(steer) and np.isfinite(torque)
+            and np.isfinite(bias)):
+        return _Q_INVALID, 0, 0, 0
+    flags = 0
+    mirrored = steer < 0
+    if mirrored:
+        flags |= _F_MIRRORED
+        steer = -steer
+    if torque < 0:
+        return _Q_INVALID, 0, flags, 0
+    n_mu = lengths[0]
+    if mu > axes[0, n_mu - 1]:
+        mu = axes[0, n_mu - 1]
+        flags |= _F_MU_CLAMPED
+    n_b = lengths[4]
+    if torque == 0.0 and axes[3, 0] == 0.0 and not (axes[4, 0] <= bias <= axes[4, n_b - 1]):
+        bias = min(max(bias, axes[4, 0]), axes[4, n_b - 1])
+        flags |= _F_BIAS_CLAMPED
+    xs = (mu, vx, steer, torque, bias)
+    key = 0
+    for k in range(5):
+        x = xs[k]
+        n = lengths[k]
+        if not _bracket(axes[k], n, x, cell, k):
+            flags |= k << _AXIS_SHIFT
+            if not x < axes[k, 0]:
+                flags |= _F_ABOVE
+            return _Q_NO_REGION, 0, flags, 0
+        key = (key * n + cell[2 * k]) * 2 + (cell[2 * k + 1] - cell[2 * k])
+    if not (np.isfinite(beta) and np.isfinite(r)):
+        return _Q_STATE_INVALID, 0, flags, key
+    if mirrored:
+        beta, r = -beta, -r
+    if not (_state_bounds(beta, sgrid[0], sgrid[1], sgrid[2], cell, 5)
+            and _state_bounds(r, sgrid[3], sgrid[4], sgrid[5], cell, 6)):
+        return _Q_OUTSIDE_STATE, 0, flags, key
+    a0, a1, b0, b1, c0, c1, d0, d1, e0, e1 = (cell[0], cell[1], cell[2], cell[3], cell[4], cell[5], cell[6],
+                                              cell[7], cell[8], cell[9])
+    i0, i1, j0, j1 = cell[10], cell[11], cell[12], cell[13]
     for a in range(a0, a1 + 1):
         for b in range(b0, b1 + 1):
             for c in range(c0, c1 + 1):
                 for d in range(d0, d1 + 1):
                     for e in range(e0, e1 + 1):
                         if empty[a, b, c, d, e]:
-                            return True, 0
+                            return _Q_EMPTY, 0, flags, key
     q = np.int64(node_distance[a0, b0, c0, d0, e0, i0, j0])
     for a in range(a0, a1 + 1):
         for b in range(b0, b1 + 1):
@@ -102,19 +198,7 @@ def _cell_query(node_distance, empty, a0, a1, b0, b1, c0, c1, d0, d1, e0, e1, i0
                                 v = np.int64(node_distance[a, b, c, d, e, i, j])
                                 if v < q:
                                     q = v
-    return False, q
-
-
-def _bracket(axis: list[float], x: float) -> tuple[int, int] | None:
-    """(lo, hi) indices of the grid values around x (lo == hi on a grid
-    value, within a relative 1e-9 of the axis span); None outside."""
-    tol = _REL_SNAP * (axis[-1] - axis[0])
-    i = bisect.bisect_left(axis, x - tol)
-    if i < len(axis) and abs(axis[i] - x) <= tol:
-        return i, i
-    if i == 0 or i == len(axis):
-        return None
-    return i - 1, i
+    return _Q_REGION, q, flags, key
 
 
 class RegionLookup:
@@ -123,16 +207,23 @@ class RegionLookup:
     def __init__(self, table: RegionTable):
         self.table = table
         self.grid = table.grid
-        self._axes = [table.axes[n].tolist() for n in INPUT_AXES]
         self._node_distance = table.node_distance_fixed()
         self._empty = table.status == STATUS_NO_STABLE_EQUILIBRIUM
-        beta = table.grid.beta_rad
-        r = table.grid.r_radps
-        self._b0, self._hb, self._nb = float(beta[0]), float(beta[1] - beta[0]), beta.size - 1
-        self._r0, self._hr, self._nr = float(r[0]), float(r[1] - r[0]), r.size - 1
         if self._node_distance.ndim != 7 or self._empty.ndim != 5:
             raise ValueError("region table: expected 5 input axes and a 2-D state grid")
-        _cell_query(self._node_distance, self._empty, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)  # compile now
+        axes = [np.asarray(table.axes[n], dtype=np.float64) for n in INPUT_AXES]
+        self._lengths = np.array([a.size for a in axes], dtype=np.int64)
+        self._axes = np.zeros((len(axes), int(self._lengths.max())), dtype=np.float64)
+        for k, a in enumerate(axes):
+            self._axes[k, :a.size] = a
+        beta = table.grid.beta_rad
+        r = table.grid.r_radps
+        self._sgrid = np.array([beta[0], beta[1] - beta[0], beta.size - 1, r[0], r[1] - r[0], r.size - 1],
+                               dtype=np.float64)
+        self._cell = np.zeros(14, dtype=np.int64)
+        self._memo: dict[tuple, LookupResult] = {}
+        self.query(float(axes[0][0]), float(axes[1][0]), 0.0, float(axes[3][0]), float(axes[4][0]), 0.0,
+                   0.0)  # compile (or load) the kernel now, not in the first cycle
 
     # ---------------------------------------------------------------- inputs
     def bracket_inputs(
@@ -140,29 +231,8 @@ class RegionLookup:
     ) -> tuple[tuple[tuple[int, int], ...] | None, str, bool, tuple[str, ...]]:
         """(cell, reason, mirrored, clamped) for a set of inputs; cell is None
         when there is no region (reason says why)."""
-        isf = math.isfinite
-        if not (isf(mu) and isf(vx_mps) and isf(steer_wheel_rad) and isf(torque_nm) and isf(bias_front)):
-            return None, REASON_INVALID, False, ()
-        mirrored = steer_wheel_rad < 0
-        steer = -steer_wheel_rad if mirrored else steer_wheel_rad
-        a_mu, a_v, a_s, a_t, a_b = self._axes
-        clamped: list[str] = []
-        if torque_nm < 0:
-            return None, REASON_INVALID, mirrored, ()
-        if mu > a_mu[-1]:
-            mu = a_mu[-1]
-            clamped.append("mu")
-        if torque_nm == 0.0 and a_t[0] == 0.0 and not a_b[0] <= bias_front <= a_b[-1]:
-            bias_front = min(max(bias_front, a_b[0]), a_b[-1])
-            clamped.append("bias_front")
-        cell = []
-        for name, axis, x in zip(INPUT_AXES, (a_mu, a_v, a_s, a_t, a_b), (mu, vx_mps, steer, torque_nm, bias_front)):
-            b = _bracket(axis, x)
-            if b is None:
-                side = "below" if x < axis[0] else "above"
-                return None, f"{REASON_NO_REGION}: {name} {side} the grid", mirrored, tuple(clamped)
-            cell.append(b)
-        return tuple(cell), "", mirrored, tuple(clamped)
+        res = self.query(mu, vx_mps, steer_wheel_rad, torque_nm, bias_front, math.nan, math.nan)
+        return res.cell, ("" if res.cell is not None else res.reason), res.mirrored, res.clamped
 
     # ----------------------------------------------------------------- query
     def query(
@@ -177,37 +247,43 @@ class RegionLookup:
     ) -> LookupResult:
         """Is the state (beta [rad], r [rad/s]) inside the conservative region
         for road friction mu [-], speed vx [m/s], steering-wheel angle [rad],
-        excitation torque T [Nm] and front bias b_f [-]? (module docstring)"""
-        cell, reason, mirrored, clamped = self.bracket_inputs(mu, vx_mps, steer_wheel_rad, torque_nm, bias_front)
-        if cell is None:
-            return LookupResult(False, -FAR_OUTSIDE, None, reason, mirrored, clamped)
-        if not (math.isfinite(beta_rad) and math.isfinite(r_radps)):
-            return LookupResult(False, -FAR_OUTSIDE, cell, REASON_INVALID, mirrored, clamped)
-        if mirrored:
-            beta_rad, r_radps = -beta_rad, -r_radps
-        ib = self._state_bounds(beta_rad, self._b0, self._hb, self._nb)
-        ir = self._state_bounds(r_radps, self._r0, self._hr, self._nr)
-        if ib is None or ir is None:
-            return LookupResult(False, -FAR_OUTSIDE, cell, REASON_OUTSIDE_STATE_GRID, mirrored, clamped)
-        (a0, a1), (b0, b1), (c0, c1), (d0, d1), (e0, e1) = cell
-        empty, q = _cell_query(self._node_distance, self._empty, a0, a1, b0, b1, c0, c1, d0, d1, e0, e1,
-                               ib[0], ib[1], ir[0], ir[1])
-        if empty:
-            return LookupResult(False, -FAR_OUTSIDE, cell, REASON_EMPTY, mirrored, clamped)
-        margin = q / SD_SCALE
-        inside = q >= 0
-        return LookupResult(inside, margin, cell, REASON_INSIDE if inside else REASON_OUTSIDE, mirrored, clamped)
+        excitation torque T [Nm] and front bias b_f [-]? (module docstring)
+
+        One compiled kernel brackets the inputs and takes the minimum; the
+        answers, immutable, are kept by (what the kernel found, the cell)."""
+        cell = self._cell
+        what, q, flags, key = _query_kernel(self._axes, self._lengths, self._node_distance, self._empty,
+                                            self._sgrid, float(mu), float(vx_mps), float(steer_wheel_rad),
+                                            float(torque_nm), float(bias_front), float(beta_rad), float(r_radps),
+                                            cell)
+        memo_key = (what, q, flags, key)
+        res = self._memo.get(memo_key)
+        if res is None:
+            res = self._result(what, q, flags, cell)
+            if len(self._memo) >= _MEMO_SIZE:
+                self._memo.clear()
+            self._memo[memo_key] = res
+        return res
 
     @staticmethod
-    def _state_bounds(x: float, x0: float, h: float, n: int) -> tuple[int, int] | None:
-        u = (x - x0) / h
-        k = round(u)
-        if abs(u - k) < 1e-7:
-            return (k, k) if 0 <= k <= n else None
-        if u < 0 or u > n:
-            return None
-        lo = math.floor(u)
-        return lo, lo + 1
+    def _result(what: int, q: int, flags: int, cell: np.ndarray) -> LookupResult:
+        """The LookupResult of a kernel answer (_query_kernel)."""
+        mirrored = bool(flags & _F_MIRRORED)
+        clamped = tuple(n for n, f in (("mu", _F_MU_CLAMPED), ("bias_front", _F_BIAS_CLAMPED)) if flags & f)
+        if what == _Q_INVALID:
+            return LookupResult(False, -FAR_OUTSIDE, None, REASON_INVALID, mirrored, ())
+        if what == _Q_NO_REGION:
+            name = INPUT_AXES[(flags >> _AXIS_SHIFT) & 7]
+            side = "above" if flags & _F_ABOVE else "below"
+            return LookupResult(False, -FAR_OUTSIDE, None, f"{REASON_NO_REGION}: {name} {side} the grid", mirrored,
+                                clamped)
+        c = cell[:10].tolist()
+        in_cell = tuple(zip(c[0::2], c[1::2]))
+        if what != _Q_REGION:
+            return LookupResult(False, -FAR_OUTSIDE, in_cell, _REASON_TEXT[what], mirrored, clamped)
+        inside = q >= 0
+        return LookupResult(inside, q / SD_SCALE, in_cell, REASON_INSIDE if inside else REASON_OUTSIDE, mirrored,
+                            clamped)
 
     # ------------------------------------------------------------ for plots
     def intersected_region(
