@@ -186,3 +186,92 @@ def test_sender_stamps_keep_the_send_time_however_late_the_bridge_puts_the_frame
         participant.shutdown()
         for b in (bus, receiver):
             b.shutdown()
+
+
+def test_frames_no_receiver_wants_stay_in_the_participant_and_are_counted_as_filtered():
+    """A receiver with a DeliveryFilter for 0x10: once the bridge has told the
+    participant, the participant sends only 0x10 across the pipe; the 0x99
+    flood is counted in the receiver's filter (as a kernel filter would drop
+    it), and every 0x10 frame still arrives. A receiver without a filter
+    joining the bus makes the participant send everything again."""
+    import multiprocessing
+
+    from monitor.service.bus_bridge import BusBridge, PipeBus
+    from monitor.service.busio_link import DELIVERY_FILTERS, DeliveryFilter
+
+    channel = f"bridge-test-{uuid.uuid4().hex}"
+    up_rx, up_tx = multiprocessing.Pipe(duplex=False)
+    down_rx, down_tx = multiprocessing.Pipe(duplex=False)
+    participant = PipeBus(up_tx, down_rx)
+    bus = can.Bus(interface="virtual", channel=channel)
+    receiver = can.Bus(interface="virtual", channel=channel)
+    flt = DELIVERY_FILTERS[receiver.queue] = DeliveryFilter(frozenset({0x10}))
+    bridge = BusBridge(bus, up_rx, down_tx, forward_ids=())
+    bridge.start()
+    late = None
+
+    def burst(k: int) -> None:
+        participant.send_batch([can.Message(arbitration_id=0x10, data=bytes([k]), is_extended_id=False)]
+                               + [can.Message(arbitration_id=0x99, data=b"\x00", is_extended_id=False)] * 9)
+
+    try:
+        deadline = time.monotonic() + 5.0
+        while participant.wanted is None and time.monotonic() < deadline:
+            burst(0)
+            time.sleep(0.01)
+        assert participant.wanted == frozenset({0x10})
+        in_before, dropped_before = bridge.frames_in, flt.dropped
+        for k in range(1, 51):
+            burst(k)
+        participant.shutdown()  # reports what is left to report
+        deadline = time.monotonic() + 5.0
+        while flt.dropped < dropped_before + 450 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert bridge.frames_in - in_before == 50  # only the wanted frames crossed the pipe
+        assert flt.dropped - dropped_before == 450
+        assert participant.dropped >= 450 and bridge.dropped_at_source == participant.dropped
+        got = []
+        while (m := receiver.recv(0.2)) is not None:
+            got.append(m)
+        assert [m.data[0] for m in got if m.arbitration_id == 0x10][-50:] == list(range(1, 51))
+        assert all(m.arbitration_id == 0x10 for m in got)
+    finally:
+        bridge.stop()
+        DELIVERY_FILTERS.pop(receiver.queue, None)
+        for b in (bus, receiver):
+            b.shutdown()
+
+    # a receiver that takes everything: the participant is told to send everything
+    up_rx, up_tx = multiprocessing.Pipe(duplex=False)
+    down_rx, down_tx = multiprocessing.Pipe(duplex=False)
+    participant = PipeBus(up_tx, down_rx)
+    bus = can.Bus(interface="virtual", channel=channel)
+    receiver = can.Bus(interface="virtual", channel=channel)
+    flt = DELIVERY_FILTERS[receiver.queue] = DeliveryFilter(frozenset({0x10}))
+    bridge = BusBridge(bus, up_rx, down_tx, forward_ids=())
+    bridge.start()
+    try:
+        deadline = time.monotonic() + 5.0
+        while participant.wanted is None and time.monotonic() < deadline:
+            burst(0)
+            time.sleep(0.01)
+        assert participant.wanted == frozenset({0x10})
+        late = can.Bus(interface="virtual", channel=channel)
+        deadline = time.monotonic() + 5.0
+        while participant.wanted is not None and time.monotonic() < deadline:
+            burst(0)
+            time.sleep(0.01)
+        assert participant.wanted is None
+        while late.recv(0.05) is not None:
+            pass
+        burst(7)
+        got = []
+        while (m := late.recv(0.3)) is not None:
+            got.append(m.arbitration_id)
+        assert got == [0x10] + [0x99] * 9
+    finally:
+        bridge.stop()
+        participant.shutdown()
+        DELIVERY_FILTERS.pop(receiver.queue, None)
+        for b in (bus, receiver) + ((late,) if late is not None else ()):
+            b.shutdown()

@@ -17,6 +17,17 @@ pipe, as tuples, in batches (one pipe message per burst).
 The bridge also forwards ``logging`` records of the participant (a tuple
 ``("log", level, text, fields)``), so its log lines appear in the daemon's
 log.
+
+Receive filters at the source: on python-can's virtual bus the bridge tells
+the participant which IDs the bus's other receivers want (``("wanted", ids)``,
+the union of their :class:`~monitor.service.busio_link.DeliveryFilter`, or
+None when one of them takes everything), checked every 50 ms. The
+participant does not send the frames no receiver wants across the pipe; it
+reports how many it dropped (``("dropped", n)``) and the bridge counts them
+in each receiver's filter, as if each had dropped them. This is what a
+kernel's receive filters do on socketcan: a flood of foreign IDs costs the
+daemon's process nothing. A receiver that joins the bus without a filter
+gets every frame again within that check period.
 """
 
 from __future__ import annotations
@@ -34,6 +45,12 @@ import can.interfaces.virtual
 log = logging.getLogger("stabmon.bridge")
 
 __all__ = ["PipeBus", "BusBridge", "ParticipantProcess", "message_fields", "message_from_fields"]
+
+#: how often the participant reads the bridge's "wanted" updates, and the
+#: bridge looks for a change of the receivers' filters [s]
+_WANTED_CHECK_S = 0.05
+#: how often the participant reports the frames it dropped [s]
+_DROP_REPORT_S = 0.1
 
 #: (timestamp [s], arbitration_id, is_extended_id, is_remote_frame, is_fd, bitrate_switch, data)
 Fields = tuple
@@ -63,22 +80,61 @@ class PipeBus(can.BusABC):
         self._rx = rx
         self._stamp = stamp_sends
         self._pending: list[can.Message] = []
+        self.wanted: frozenset[int] | None = None  #: IDs some receiver wants (None: all), from the bridge
+        self.dropped = 0  #: frames not sent because no receiver wanted them
+        self._unreported = 0
+        self._next_check = 0.0
+        self._next_report = 0.0
         self.channel_info = f"pipe bridge {channel}"
         super().__init__(channel=channel, **kwargs)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.send_batch((msg,))
+
+    def send_batch(self, msgs: Sequence[can.Message]) -> None:
+        """Send ``msgs`` as one pipe message, less those no receiver wants."""
+        if not msgs:
+            return
+        t = time.time()
+        if t >= self._next_check:
+            self._read_control(t)
+        wanted = self.wanted
         try:
-            self._tx.send([self._fields(msg, time.time())])
+            if wanted is None:
+                self._tx.send([self._fields(m, t) for m in msgs])
+            else:
+                batch = [self._fields(m, t) for m in msgs if m.arbitration_id in wanted]
+                n = len(msgs) - len(batch)
+                if n:
+                    self.dropped += n
+                    self._unreported += n
+                if batch:
+                    self._tx.send(batch)
+            if self._unreported and t >= self._next_report:
+                self._tx.send(("dropped", self._unreported))
+                self._unreported = 0
+                self._next_report = t + _DROP_REPORT_S
         except (OSError, EOFError) as exc:
             raise can.CanOperationError(f"bridge closed: {exc}") from exc
 
-    def send_batch(self, msgs: Sequence[can.Message]) -> None:
-        if msgs:
-            t = time.time()
-            try:
-                self._tx.send([self._fields(m, t) for m in msgs])
-            except (OSError, EOFError) as exc:
-                raise can.CanOperationError(f"bridge closed: {exc}") from exc
+    def _read_control(self, now: float) -> None:
+        """Take what the bridge sent so far without blocking: "wanted"
+        updates are applied, frames kept for :meth:`recv`."""
+        self._next_check = now + _WANTED_CHECK_S
+        try:
+            while self._rx.poll(0):
+                self._take(self._rx.recv())
+        except (OSError, EOFError):
+            pass  # a closed bridge: the next send or recv says so
+
+    def _take(self, item) -> None:
+        if isinstance(item, tuple):  # ("wanted", frozenset | None)
+            if len(item) == 2 and item[0] == "wanted":
+                self.wanted = item[1]
+            return
+        frames = [message_from_fields(f, self.channel_info) for f in item]
+        frames.reverse()
+        self._pending[:0] = frames  # older frames (the end of the list) go first
 
     def _fields(self, msg: can.Message, t: float) -> Fields:
         f = message_fields(msg)
@@ -96,14 +152,20 @@ class PipeBus(can.BusABC):
             try:
                 if not self._rx.poll(timeout):
                     return None, False
-                batch = self._rx.recv()
+                self._take(self._rx.recv())
             except (OSError, EOFError) as exc:
                 raise can.CanOperationError(f"bridge closed: {exc}") from exc
-            self._pending = [message_from_fields(f, self.channel_info) for f in batch]
-            self._pending.reverse()
+            if not self._pending:  # a control message: BusABC.recv waits on for the rest of the timeout
+                return None, False
         return self._pending.pop(), False
 
     def shutdown(self) -> None:
+        if self._unreported:
+            try:
+                self._tx.send(("dropped", self._unreported))
+                self._unreported = 0
+            except (OSError, EOFError):
+                pass
         for c in (self._tx, self._rx):
             try:
                 c.close()
@@ -137,6 +199,9 @@ class BusBridge:
         self.last_error: str | None = None  #: the last ERROR-level record's text
         self.last_fields: dict[str, dict] = {}  #: the fields of the participant's last record per "event"
         self._filter = None  #: the DeliveryFilter of ``bus`` (forward_ids on a virtual bus)
+        self._tx_lock = threading.Lock()  #: both threads write to the participant's pipe
+        self._wanted_key: tuple | None = None  #: the receivers' filters last told to the participant
+        self.dropped_at_source = 0  #: frames the participant did not send (no receiver wanted them)
 
     def start(self) -> None:
         # on a virtual bus, frames the participant does not want are not even
@@ -204,11 +269,19 @@ class BusBridge:
 
             def put(f: Fields) -> None:
                 send(make(f))
+        wanted = self._wanted_check()
+        next_check = time.monotonic()
         try:
             while not self._stop.is_set():
-                if not rx.poll(0.05):
+                if wanted is not None and time.monotonic() >= next_check:
+                    wanted()
+                    next_check = time.monotonic() + _WANTED_CHECK_S
+                if not rx.poll(_WANTED_CHECK_S):
                     continue
                 item = rx.recv()
+                if isinstance(item, tuple) and item and item[0] == "dropped":
+                    self._count_dropped(int(item[1]))
+                    continue
                 if isinstance(item, tuple):  # ("log", level, text, fields)
                     _, level, text, fields = item
                     ev = fields.get("event", "")
@@ -235,10 +308,56 @@ class BusBridge:
                 msg = recv(0.05)
                 if msg is None or (ids is not None and msg.arbitration_id not in ids):
                     continue
-                tx.send([message_fields(msg)])
+                with self._tx_lock:
+                    tx.send([message_fields(msg)])
                 self.frames_out += 1
         except (EOFError, OSError, can.CanError):
             pass
+
+    def _receivers(self) -> list | None:
+        """The receive queues of the bus's other participants (virtual bus), else None."""
+        bus = self.bus
+        own, peers = getattr(bus, "queue", None), getattr(bus, "channel", None)
+        if not isinstance(bus, can.interfaces.virtual.VirtualBus) or own is None or not isinstance(peers, list):
+            return None
+        return [q for q in peers if q is not own]
+
+    def _wanted_check(self) -> Callable[[], None] | None:
+        """For a virtual bus: a function that tells the participant the IDs
+        the other receivers want when their filters changed (module doc)."""
+        if self._receivers() is None:
+            return None
+        from monitor.service.busio_link import DELIVERY_FILTERS as filters
+
+        def check() -> None:
+            queues = self._receivers() or []
+            flts = [filters.get(q) for q in queues]
+            key = tuple((id(q), id(f), f.ids if f is not None else None) for q, f in zip(queues, flts))
+            if key == self._wanted_key:
+                return
+            self._wanted_key = key
+            ids: frozenset[int] | None = frozenset()
+            for f in flts:
+                if f is None:
+                    ids = None
+                    break
+                ids |= f.ids
+            try:
+                with self._tx_lock:
+                    self._tx.send(("wanted", ids))
+            except (OSError, EOFError):
+                pass
+        return check
+
+    def _count_dropped(self, n: int) -> None:
+        """Frames the participant dropped at the source: each receiver's filter would have dropped them."""
+        from monitor.service.busio_link import DELIVERY_FILTERS as filters
+
+        self.dropped_at_source += n
+        for q in self._receivers() or []:
+            f = filters.get(q)
+            if f is not None:
+                f.dropped += n
 
 
 class ParticipantProcess:
