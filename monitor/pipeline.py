@@ -269,6 +269,8 @@ class Pipeline:
         self._hard_brake_pa = activation.hard_brake_pressure_bar * _PA_PER_BAR
         self.record_fields: tuple[str, ...] = self._record_template()
         self.last_error: str = ""
+        self._cell_seen: tuple | None = None  #: the last lookup cell and its text in the record
+        self._cell_text = ""
 
     def reset(self) -> None:
         """Forget all state (estimators, monitors, state machine: back to
@@ -474,8 +476,10 @@ class Pipeline:
         res = sm.step(c)
         margin = self._margin()
         lk_cell = lk.cell
+        if lk_cell is not self._cell_seen:  # the lookup hands out the same cell object while it repeats
+            self._cell_seen, self._cell_text = lk_cell, (str(lk_cell) if lk_cell is not None else "")
         tail = (  # copied now: the monitors change in the next cycle (snapshot and estimates do not)
-            int(lk.stable), int(lk.in_table), lk.margin, str(lk_cell) if lk_cell is not None else "", lk.reason,
+            int(lk.stable), int(lk.in_table), lk.margin, self._cell_text, lk.reason,
             T, bf, torque_source,
             rs.alpha_r_rad, rs.limit_rad, rs.peak_rad, rs.utilization_x, rs.margin, int(rs.tripped),
             env.alpha_r_rad, env.alpha_lim_rad, env.r_max_radps, int(env.slip_ok), int(env.yaw_ok), env.margin,
