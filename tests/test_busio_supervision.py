@@ -224,3 +224,65 @@ def test_10000_random_frames_raise_nothing(decoder, default_mapping, car_encoder
     assert c.rejected.get("wrong_sequence", 0) > 100
     assert c.accepted > 2000 and c.range_violations > 100
     assert {FrameStatus.CRC_ERROR, FrameStatus.OK, FrameStatus.WRONG_SEQUENCE, None} <= statuses
+
+
+def test_snapshots_taken_every_cycle_equal_a_fresh_decoders_under_faults(default_mapping):
+    """The decoder keeps each signal's SignalValue from its last frame and
+    reuses the one it made under a message-level status (timeout, counter,
+    CRC) while nothing changes. A decoder that took a snapshot every 10 ms
+    through gaps, corrupted, repeated and dropped frames must answer as a
+    fresh decoder fed the same frames: a kept value that went stale (or one
+    made under an old status) fails this."""
+    import math
+    import pathlib
+
+    from monitor.busio.decoder import SignalDecoder
+    from monitor.service.logread import LogSource
+
+    log = pathlib.Path(__file__).resolve().parents[1] / "replay" / "constant_radius_55kmh_mu1.0_excitation.log.gz"
+    rng = random.Random(5)
+    frames = []
+    for msg in LogSource(log):
+        if len(frames) >= 2500:
+            break
+        u = rng.random()
+        if 300 < len(frames) < 420 or 1500 < len(frames) < 1530:
+            continue  # two gaps: every message times out, then recovers
+        if u < 0.02:
+            data = bytearray(msg.data)
+            data[-1] ^= 0x5A  # a corrupted payload: CRC error where protected, a range/value change elsewhere
+            msg = can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id, data=bytes(data),
+                              is_extended_id=msg.is_extended_id)
+        elif u < 0.04:
+            frames.append(msg)  # sent twice: a repeated counter
+        elif u < 0.06:
+            continue  # lost
+        frames.append(msg)
+    t0 = frames[0].timestamp
+    checks = sorted(rng.sample(range(1, int((frames[-1].timestamp - t0) / 0.01)), 12))
+    every = SignalDecoder(default_mapping)
+    i = 0
+    compared = statuses = 0
+    seen: set = set()
+    for k in range(1, checks[-1] + 1):
+        t = t0 + 0.01 * k
+        while i < len(frames) and frames[i].timestamp <= t:
+            every.feed(frames[i])
+            i += 1
+        snap = every.snapshot(t)
+        if k not in checks:
+            continue
+        fresh = SignalDecoder(default_mapping)
+        for m in frames[:i]:
+            fresh.feed(m)
+        ref = fresh.snapshot(t)
+        assert set(snap) == set(ref)
+        for name in ref:
+            a, b = snap[name], ref[name]
+            assert a.status is b.status, (k, name)
+            assert (a.value == b.value) or (math.isnan(a.value) and math.isnan(b.value)), (k, name)
+            assert (a.timestamp == b.timestamp) or (math.isnan(a.timestamp) and math.isnan(b.timestamp)), (k, name)
+            compared += 1
+            statuses += a.status is not SignalStatus.OK
+            seen.add(a.status)
+    assert compared > 200 and statuses > 20 and len(seen) >= 2  # faults were visible in the compared snapshots

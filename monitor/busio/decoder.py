@@ -4,8 +4,10 @@ units with receive timestamps and per-signal validity (design 05 5.1-5.2).
 :class:`SignalDecoder` keeps one precomputed plan per arbitration ID (only the
 mapped signals, plus counter, CRC and qualifiers, compiled to shift/mask
 extraction, monitor.busio.bitcodec) and a :class:`MessageSupervisor` per
-message. ``feed(msg)`` runs per frame and never raises for any frame content;
-``snapshot(t)`` gives the pipeline the :class:`SignalSnapshot` at cycle time t.
+message. ``feed(msg)`` runs per frame and never raises for any frame content; it also
+makes each decoded signal's :class:`SignalValue`, so ``snapshot(t)``, which
+gives the pipeline the :class:`SignalSnapshot` at cycle time t, only applies
+each message's status at t (less work between a key frame and its decision).
 Multiplexed messages and IEEE-float signals take cantools' decoder instead.
 """
 
@@ -68,7 +70,7 @@ class DecoderCounters:
 
 class _Field:
     __slots__ = ("name", "layout", "a", "b", "lo", "hi", "qual", "qual_ok", "value", "status", "time", "plan",
-                 "be", "shift", "mask", "sign_bit", "scale", "offset", "lo_", "hi_", "sv",
+                 "be", "shift", "mask", "sign_bit", "scale", "offset", "lo_", "hi_", "sv", "sv_msg",
                  "q_be", "q_shift", "q_mask", "q_sign_bit")
 
     def __init__(self, name, layout, a, b, lo, hi, qual, qual_ok, plan):
@@ -84,7 +86,10 @@ class _Field:
         self.status = _OK
         self.time = _NAN
         self.plan = plan
-        self.sv: SignalValue | None = None  #: the last snapshot's SignalValue (reused while unchanged)
+        #: the SignalValue of the last decoded frame (its value, time and field status), made by feed
+        self.sv: SignalValue | None = None
+        #: the last snapshot's SignalValue under a message-level status (timeout, invalid), reused while unchanged
+        self.sv_msg: SignalValue | None = None
         self.finish()
 
     def finish(self) -> None:
@@ -259,9 +264,10 @@ class SignalDecoder:
                 if qv not in f.qual_ok:
                     st = _INVALID
                     plan.qualifier_invalid += 1
-            f.value = phys * f.a + f.b
+            v = f.value = phys * f.a + f.b
             f.status = st
             f.time = t
+            f.sv = SignalValue(v, t, st)  # made here, not in the cycle's snapshot (off the decision's path)
         if sup.valid:  # MessageSupervisor.accepted, inline for a valid message
             sup.history = (sup.history << 1) & sup.window_mask
             sup.last_good_t = t
@@ -311,6 +317,7 @@ class SignalDecoder:
             f.value = phys * f.a + f.b
             f.status = st if math.isfinite(f.value) else _INVALID
             f.time = t
+            f.sv = SignalValue(f.value, t, f.status)
         sup.accepted(t)
         plan.accepted += 1
         plan.counts[status] += 1
@@ -335,11 +342,14 @@ class SignalDecoder:
         sts = [sup.status(t) for sup in self._snapshot_sups]
         for name, f, k, ci in self._public_sup:
             st = sts[k]
-            if st is _OK:
-                st = f.status
-            sv = f.sv  # the previous snapshot's SignalValue, reused when unchanged
-            if sv is None or sv.value is not f.value or sv.timestamp is not f.time or sv.status is not st:
-                sv = f.sv = SignalValue(f.value, f.time, st)
+            if st is _OK:  # the message is valid and fresh: the last frame's value with its field status
+                sv = f.sv
+                if sv is None:  # a field this message's frames never carried (multiplexed)
+                    sv = f.sv = SignalValue(f.value, f.time, f.status)
+            else:  # the message's status (timeout, missing, counter, ...) overrides
+                sv = f.sv_msg
+                if sv is None or sv.status is not st or sv.timestamp is not f.time or sv.value is not f.value:
+                    sv = f.sv_msg = SignalValue(f.value, f.time, st)
             values[name] = sv
             if canonical is not None:
                 canonical[ci] = sv
