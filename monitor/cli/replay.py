@@ -46,6 +46,9 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--config", metavar="FILE", help="config YAML (default: config/default.yaml)")
     parser.add_argument("--out", metavar="DIR", default="out/replay", help="output folder (default out/replay)")
     parser.add_argument("--no-plots", action="store_true", help="write cycles.csv and summary.json only")
+    parser.add_argument("--jobs", "-j", type=int, metavar="N", default=None,
+                        help="replay up to N logs at once, one process each (default: the CPUs this process may "
+                             "use; 1: one after the other; --realtime always plays one at a time)")
     rt = parser.add_argument_group("real time onto a bus")
     rt.add_argument("--realtime", action="store_true", help="play each log onto a bus at its recorded pace")
     rt.add_argument("--interface", help="python-can interface for --realtime (default: config / python-can config)")
@@ -90,6 +93,9 @@ def run(args: argparse.Namespace) -> int:
             raise StabmonError(f"--realtime: cannot open the bus {settings.describe()}")
         log.info("playing onto %s in real time", settings.describe())
     period = cfg.bus.command_period_s
+    jobs = args.jobs if args.jobs is not None else _usable_cpus()
+    if jobs < 1:
+        raise ConfigError(f"--jobs: expected a number of processes >= 1, got {jobs}")
     try:
         results = replay_logs(
             logs,
@@ -101,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
             pace=pace,
             send_commands=args.send_commands,
             plot_context={"lookup": lookup},
+            jobs=jobs,
         )
     finally:
         if pace is not None:
@@ -117,3 +124,12 @@ def run(args: argparse.Namespace) -> int:
     if judged:
         log.info("%d of %d logs with an expected outcome replayed as expected", len(judged) - len(wrong), len(judged))
     return 1 if wrong else 0
+
+
+def _usable_cpus() -> int:
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1

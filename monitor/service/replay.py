@@ -303,7 +303,7 @@ class ReplayResult:
     wall_s: float
     summary: dict
     problems: list[LogProblem]
-    table: CycleTable
+    table: CycleTable | None  #: None for a log replayed in a worker process (replay_logs with jobs > 1)
 
     @property
     def speed_x_realtime(self) -> float:
@@ -527,33 +527,79 @@ def replay_logs(
     pace: Any = None,
     send_commands: bool = False,
     plot_context: dict | None = None,
+    jobs: int = 1,
 ) -> list[ReplayResult]:
-    """Replay each log with a fresh core; logs a one-line result per log."""
-    results = []
+    """Replay each log with a fresh core; logs a one-line result per log, in
+    the order of ``paths``.
+
+    ``jobs`` > 1: up to that many logs at once, each in a forked worker
+    process (POSIX, not with ``pace``, and only where no other thread of
+    this process runs, since a fork copies no thread); each worker writes its
+    log's outputs and sends back the result without its per-cycle table
+    (``table`` None). Otherwise one after the other in this process."""
+    jobs_list = []
     taken: set[str] = set()
     for p in paths:
         p = pathlib.Path(p)
         out_dir = output_folder(out_root, p, taken) if out_root is not None else None
         expected_file = expected_path_for(p)
         expected = load_expected(expected_file) if expected_file is not None else None
-        res = replay_log(
-            p, make_core(), period_s=period_s, fallback_delay_s=fallback_delay_s, out_dir=out_dir, plots=plots,
-            pace=pace, send_commands=send_commands, plot_context=plot_context, expected=expected,
-        )
-        s = res.summary
-        aborts = [e for e in s["transitions"] if e["command"] == "ABORT"]
-        log.info(
-            "%s: %d frames, %d cycles, %.1f s of log in %.2f s (%.0fx real time), %d excitation(s), %d abort(s)%s",
-            p, res.frames, res.cycles, res.duration_s, res.wall_s, res.speed_x_realtime, len(s["excitations"]),
-            len(aborts), f" -> {out_dir}" if out_dir is not None else "",
-            extra={"fields": {"event": "replayed", "log": str(p), "frames": res.frames, "cycles": res.cycles,
-                              "excitations": len(s["excitations"]), "aborts": len(aborts)}},
-        )
-        if "verdict" in s:
-            v = s["verdict"]
-            log.log(logging.INFO if v["ok"] else logging.WARNING, "%s: %s", p.name, describe(v),
-                    extra={"fields": {"event": "verdict", "log": str(p), **v}})
-        for prob in res.problems:
-            log.error("%s", prob, extra={"fields": {"event": "log_error", "log": str(p), "where": prob.where}})
+        jobs_list.append((p, out_dir, expected))
+    kwargs = dict(period_s=period_s, fallback_delay_s=fallback_delay_s, plots=plots, pace=pace,
+                  send_commands=send_commands, plot_context=plot_context)
+    n_workers = min(int(jobs), len(jobs_list))
+    if n_workers > 1 and (pace is not None or not hasattr(os, "fork") or threading.active_count() != 1):
+        n_workers = 1
+    if n_workers > 1:
+        import multiprocessing
+
+        global _WORKER_JOB
+        _WORKER_JOB = (make_core, kwargs)  # inherited by the forked workers
+        try:
+            with multiprocessing.get_context("fork").Pool(n_workers) as pool:
+                outcomes = pool.imap(_replay_in_worker, jobs_list)
+                results = []
+                for (p, out_dir, _), res in zip(jobs_list, outcomes):
+                    _log_result(p, out_dir, res)
+                    results.append(res)
+        finally:
+            _WORKER_JOB = None
+        return results
+    results = []
+    for p, out_dir, expected in jobs_list:
+        res = replay_log(p, make_core(), out_dir=out_dir, expected=expected, **kwargs)
+        _log_result(p, out_dir, res)
         results.append(res)
     return results
+
+
+#: (make_core, replay_log keyword arguments) of the replay_logs call that forks workers
+_WORKER_JOB: tuple | None = None
+
+
+def _replay_in_worker(job: tuple) -> ReplayResult:
+    """One log in a worker process of :func:`replay_logs`; the result without its table."""
+    make_core, kwargs = _WORKER_JOB
+    p, out_dir, expected = job
+    res = replay_log(p, make_core(), out_dir=out_dir, expected=expected, **kwargs)
+    res.table = None
+    return res
+
+
+def _log_result(p: pathlib.Path, out_dir: pathlib.Path | None, res: ReplayResult) -> None:
+    """The one-line result of a replayed log, its verdict and its problems."""
+    s = res.summary
+    aborts = [e for e in s["transitions"] if e["command"] == "ABORT"]
+    log.info(
+        "%s: %d frames, %d cycles, %.1f s of log in %.2f s (%.0fx real time), %d excitation(s), %d abort(s)%s",
+        p, res.frames, res.cycles, res.duration_s, res.wall_s, res.speed_x_realtime, len(s["excitations"]),
+        len(aborts), f" -> {out_dir}" if out_dir is not None else "",
+        extra={"fields": {"event": "replayed", "log": str(p), "frames": res.frames, "cycles": res.cycles,
+                          "excitations": len(s["excitations"]), "aborts": len(aborts)}},
+    )
+    if "verdict" in s:
+        v = s["verdict"]
+        log.log(logging.INFO if v["ok"] else logging.WARNING, "%s: %s", p.name, describe(v),
+                extra={"fields": {"event": "verdict", "log": str(p), **v}})
+    for prob in res.problems:
+        log.error("%s", prob, extra={"fields": {"event": "log_error", "log": str(p), "where": prob.where}})
