@@ -4,9 +4,9 @@ units with receive timestamps and per-signal validity (design 05 5.1-5.2).
 :class:`SignalDecoder` keeps one precomputed plan per arbitration ID (only the
 mapped signals, plus counter, CRC and qualifiers, compiled to shift/mask
 extraction, monitor.busio.bitcodec) and a :class:`MessageSupervisor` per
-message. ``feed(msg)`` runs per frame and never raises for any frame content; it also
-makes each decoded signal's :class:`SignalValue`, so ``snapshot(t)``, which
-gives the pipeline the :class:`SignalSnapshot` at cycle time t, only applies
+message. ``feed(msg)`` runs per frame, never raises for any frame content
+and makes each decoded signal's :class:`SignalValue`; ``snapshot(t)`` gives
+the pipeline the :class:`SignalSnapshot` at cycle time t and only applies
 each message's status at t (less work between a key frame and its decision).
 Multiplexed messages and IEEE-float signals take cantools' decoder instead.
 """

@@ -26,8 +26,9 @@ participant does not send the frames no receiver wants across the pipe; it
 reports how many it dropped (``("dropped", n)``) and the bridge counts them
 in each receiver's filter, as if each had dropped them. This is what a
 kernel's receive filters do on socketcan: a flood of foreign IDs costs the
-daemon's process nothing. A receiver that joins the bus without a filter
-gets every frame again within that check period.
+daemon's process nothing. A receiver that joins the bus without a filter,
+or with other IDs, gets them within about two check periods (the bridge's
+check, then the participant's next read of it).
 """
 
 from __future__ import annotations
