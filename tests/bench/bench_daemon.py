@@ -16,7 +16,10 @@ Scenarios (each over --cycles cycles of the simulated car's real traffic,
 2. processes: the same traffic from spawned processes, bridged onto the
    daemon's virtual bus by monitor.service.bus_bridge (two mostly-blocked
    threads per participant in the daemon's process), so the measured
-   latency is the daemon's, not the generator's;
+   latency is the daemon's, not the generator's; the flood's ID, which no
+   receiver on the bus wants, stays in the flood's process (the bridge's
+   receive filter at the source, as a kernel filter on socketcan) and is
+   counted in the daemon's rejects;
 3. --notifier: the thread variants with a 0.2 ms switch interval and with
    frames handed over by a can.Notifier thread through a queue (the
    process-wide switch interval as given; scenarios 1 and 2 run with the
