@@ -58,6 +58,11 @@ def test_replay_of_a_missing_log_exits_2():
     _one_clear_error(stabmon("replay", "/nonexistent/drive.log", "--no-plots"), "/nonexistent/drive.log")
 
 
+def test_replay_with_no_worker_processes_exits_2_naming_the_option():
+    log = str(ROOT / "replay" / "straight_30kmh_mu1.0_control.log.gz")
+    _one_clear_error(stabmon("replay", log, "--no-plots", "--jobs", "0"), "--jobs", ">= 1")
+
+
 def test_help_texts_name_the_options():
     run = stabmon("run", "--help")
     assert run.returncode == 0

@@ -80,6 +80,9 @@ def run(args: argparse.Namespace) -> int:
         log.info("skipped %d .json file(s) named among the logs (expected outcomes, not CAN logs)", len(skipped))
     if args.send_commands and not args.realtime:
         raise ConfigError("--send-commands: only with --realtime (a bus to send to)")
+    jobs = args.jobs if args.jobs is not None else _usable_cpus()
+    if jobs < 1:
+        raise ConfigError(f"--jobs: expected a number of processes >= 1, got {jobs}")
     lookup = load_region_lookup(cfg)
     pace = None
     if args.realtime:
@@ -93,9 +96,6 @@ def run(args: argparse.Namespace) -> int:
             raise StabmonError(f"--realtime: cannot open the bus {settings.describe()}")
         log.info("playing onto %s in real time", settings.describe())
     period = cfg.bus.command_period_s
-    jobs = args.jobs if args.jobs is not None else _usable_cpus()
-    if jobs < 1:
-        raise ConfigError(f"--jobs: expected a number of processes >= 1, got {jobs}")
     try:
         results = replay_logs(
             logs,

@@ -220,7 +220,6 @@ class RegionLookup:
         r = table.grid.r_radps
         self._sgrid = np.array([beta[0], beta[1] - beta[0], beta.size - 1, r[0], r[1] - r[0], r.size - 1],
                                dtype=np.float64)
-        self._cell = np.zeros(14, dtype=np.int64)
         self._memo: dict[tuple, LookupResult] = {}
         self.query(float(axes[0][0]), float(axes[1][0]), 0.0, float(axes[3][0]), float(axes[4][0]), 0.0,
                    0.0)  # compile (or load) the kernel now, not in the first cycle
@@ -251,7 +250,7 @@ class RegionLookup:
 
         One compiled kernel brackets the inputs and takes the minimum; the
         answers, immutable, are kept by (what the kernel found, the cell)."""
-        cell = self._cell
+        cell = np.empty(14, dtype=np.int64)  # per call: queries from two threads never share it
         what, q, flags, key = _query_kernel(self._axes, self._lengths, self._node_distance, self._empty,
                                             self._sgrid, float(mu), float(vx_mps), float(steer_wheel_rad),
                                             float(torque_nm), float(bias_front), float(beta_rad), float(r_radps),
