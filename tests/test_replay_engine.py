@@ -331,16 +331,17 @@ def test_csv_formatted_ahead_by_children_is_the_same_bytes(tmp_path, kinds_chang
     assert proc.stdout.startswith("parts ")
 
 
-def test_logs_replayed_in_worker_processes_give_the_same_outputs_in_order(make_core, excited_run, tmp_path):
-    """replay_logs(jobs=2) forks workers: the same summaries (but the replay's
-    own timing) and byte-identical cycles.csv as one after the other, results
-    in the order of the logs, tables not sent back; a truncated log's problem
-    comes back from its worker too."""
-    import threading
+def test_logs_replayed_in_worker_processes_give_the_same_outputs_in_order(excited_run, tmp_path):
+    """`stabmon replay --jobs 2` forks workers (in a fresh process: the test
+    session runs other threads, and replay_logs forks only without them): the
+    same summaries (but the replay's own timing) and byte-identical
+    cycles.csv as `--jobs 1`, the logs reported in their order; a truncated
+    log's problem comes back from its worker too (exit 2 either way)."""
+    import os
+    import subprocess
+    import sys
 
-    from monitor.service.replay import replay_logs
-
-    if not hasattr(__import__("os"), "fork"):
+    if not hasattr(os, "fork"):
         pytest.skip("no os.fork on this platform: replay_logs runs the logs one after the other")
     frames, _ = excited_run
     logs = []
@@ -350,19 +351,23 @@ def test_logs_replayed_in_worker_processes_give_the_same_outputs_in_order(make_c
         logs.append(p)
     text = logs[2].read_text().splitlines()
     logs[2].write_text("\n".join(text[:-1]) + "\n" + text[-1][: len(text[-1]) // 2])  # a truncated last line
-    kw = dict(period_s=0.01, fallback_delay_s=0.015, plots=False)
-    one = replay_logs(logs, make_core, out_root=tmp_path / "one", jobs=1, **kw)
-    assert threading.active_count() == 1  # else the workers are not used (and this test would prove nothing)
-    two = replay_logs(logs, make_core, out_root=tmp_path / "two", jobs=2, **kw)
-    assert [r.log for r in two] == [str(p) for p in logs]
-    assert all(r.table is not None for r in one) and all(r.table is None for r in two)
-    for a, b in zip(one, two):
-        sa, sb = dict(a.summary), dict(b.summary)
-        for k in ("replay_wall_s", "replay_speed_x_realtime"):
-            sa.pop(k, None), sb.pop(k, None)
+    runs = {}
+    for jobs in ("1", "2"):
+        proc = subprocess.run([sys.executable, "-m", "monitor", "replay", *map(str, logs), "--no-plots",
+                               "--out", str(tmp_path / f"jobs{jobs}"), "--jobs", jobs],
+                              capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 2, proc.stderr  # the truncated log
+        assert "drive2.log: line" in proc.stderr and "Traceback" not in proc.stderr + proc.stdout
+        runs[jobs] = proc.stderr + proc.stdout
+    assert "in 2 worker processes" in runs["2"] and "worker processes" not in runs["1"]
+    for out in (runs["1"], runs["2"]):  # one result line per log, in the order named
+        order = [out.find(f"drive{k}.log: ") for k in range(3)]
+        assert -1 not in order and order == sorted(order), out
+    for k in range(3):
+        a, b = tmp_path / "jobs1" / f"drive{k}", tmp_path / "jobs2" / f"drive{k}"
+        assert (a / "cycles.csv").read_bytes() == (b / "cycles.csv").read_bytes()
+        sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+        for key in ("replay_wall_s", "replay_speed_x_realtime"):
+            sa.pop(key, None), sb.pop(key, None)
         assert sa == sb
-        assert (a.frames, a.cycles) == (b.frames, b.cycles)
-        assert [str(p) for p in a.problems] == [str(p) for p in b.problems]
-        assert (a.out_dir / "cycles.csv").read_bytes() == (b.out_dir / "cycles.csv").read_bytes()
-    assert one[2].problems and not one[0].problems
-    assert one[0].cycles > one[1].cycles > one[2].cycles > 0
+        assert sa["cycles"] > 0

@@ -555,6 +555,8 @@ def replay_logs(
 
         global _WORKER_JOB
         _WORKER_JOB = (make_core, kwargs)  # inherited by the forked workers
+        log.info("replaying %d logs in %d worker processes", len(jobs_list), n_workers,
+                 extra={"fields": {"event": "replay_workers", "logs": len(jobs_list), "workers": n_workers}})
         try:
             with multiprocessing.get_context("fork").Pool(n_workers) as pool:
                 outcomes = pool.imap(_replay_in_worker, jobs_list)
