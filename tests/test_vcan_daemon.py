@@ -188,6 +188,8 @@ def test_replayed_logs_abort_the_unstable_run_and_not_the_stable_one(tmp_path, m
                 f"ABORT in the stable run {case.log.name}: first after log time "
                 f"{_log_time_at(aborts[0][0], replayed, played[name])} s, reason {aborts[0][2]}\n{daemon.summary()}"
             )
+            # "no ABORT" proves something only if the excitation was permitted
+            assert activates, f"no ACTIVATE in the stable run {case.log.name}\n{daemon.summary()}"
             continue
         assert aborts, f"no ABORT while replaying the unstable run {case.log.name}\n{daemon.summary()}"
         t_abort, _, reason = aborts[0]
