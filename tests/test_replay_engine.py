@@ -371,3 +371,38 @@ def test_logs_replayed_in_worker_processes_give_the_same_outputs_in_order(excite
             sa.pop(key, None), sb.pop(key, None)
         assert sa == sb
         assert sa["cycles"] > 0
+
+
+def test_a_replay_worker_that_dies_is_a_clear_error_not_a_hang(tmp_path):
+    """A worker killed mid-replay (out of memory, say): replay_logs raises a
+    StabmonError naming the logs, instead of waiting for it forever (in a
+    fresh process, where replay_logs forks)."""
+    import os
+    import subprocess
+    import sys
+
+    if not hasattr(os, "fork"):
+        pytest.skip("no os.fork on this platform")
+    root = pathlib.Path(__file__).resolve().parents[1]
+    logs = [str(root / "replay" / "straight_30kmh_mu1.0_control.log.gz"),
+            str(root / "replay" / "straight_30kmh_mu0.3_control.log.gz")]
+    script = f"""
+import os, signal, sys
+from monitor.errors import StabmonError
+from monitor.service.replay import replay_logs
+parent = os.getpid()
+def make_core():
+    if os.getpid() != parent:
+        os.kill(os.getpid(), signal.SIGKILL)
+    raise AssertionError("make_core ran in the parent: no workers")
+try:
+    replay_logs({logs!r}, make_core, period_s=0.01, fallback_delay_s=0.015, out_root=None, plots=False, jobs=2)
+except StabmonError as exc:
+    print("error:", exc)
+    sys.exit(0)
+sys.exit(1)
+"""
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, cwd=root)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "worker process ended abruptly" in proc.stdout and "straight_30kmh_mu1.0_control" in proc.stdout
+    assert "--jobs 1" in proc.stdout

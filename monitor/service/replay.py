@@ -41,6 +41,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from monitor.errors import StabmonError
 from monitor.service import summary as summ
 from monitor.service.logread import LogProblem, LogSource
 from monitor.service.replay_set import expected_path_for
@@ -557,13 +558,20 @@ def replay_logs(
         _WORKER_JOB = (make_core, kwargs)  # inherited by the forked workers
         log.info("replaying %d logs in %d worker processes", len(jobs_list), n_workers,
                  extra={"fields": {"event": "replay_workers", "logs": len(jobs_list), "workers": n_workers}})
-        try:
-            with multiprocessing.get_context("fork").Pool(n_workers) as pool:
-                outcomes = pool.imap(_replay_in_worker, jobs_list)
-                results = []
-                for (p, out_dir, _), res in zip(jobs_list, outcomes):
+        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures.process import BrokenProcessPool
+
+        results = []
+        try:  # the executor forks all its workers before it starts its own thread
+            with ProcessPoolExecutor(n_workers, mp_context=multiprocessing.get_context("fork")) as pool:
+                for (p, out_dir, _), res in zip(jobs_list, pool.map(_replay_in_worker, jobs_list)):
                     _log_result(p, out_dir, res)
                     results.append(res)
+        except BrokenProcessPool as exc:
+            done = ", ".join(r.log for r in results) or "none"
+            raise StabmonError(f"a replay worker process ended abruptly (killed, or out of memory?) while replaying "
+                               f"{jobs_list[len(results)][0]} or a later log ({exc}); logs finished: {done}; "
+                               f"--jobs 1 replays one log after the other in this process") from None
         finally:
             _WORKER_JOB = None
         return results
