@@ -406,3 +406,16 @@ sys.exit(1)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "worker process ended abruptly" in proc.stdout and "straight_30kmh_mu1.0_control" in proc.stdout
     assert "--jobs 1" in proc.stdout
+
+
+def test_numeric_columns_are_kept_until_rows_are_added():
+    from monitor.service.replay import CycleTable
+
+    table = CycleTable(("t", "x", "state"), [(0.0, 1, "INIT"), (0.01, float("nan"), "ARMED")])
+    x = table.numeric("x")
+    assert np.array_equal(x, [1.0, np.nan], equal_nan=True) and table.numeric("x") is x
+    with pytest.raises(ValueError):
+        x[0] = 5.0  # shared by every caller: read-only
+    assert np.isnan(table.numeric("state")).all() and np.isnan(table.numeric("absent")).all()
+    table.rows.append((0.02, 3, "ACTIVE"))
+    assert table.numeric("x").tolist()[2] == 3.0 and len(table.numeric("absent")) == 3

@@ -69,14 +69,24 @@ class CycleTable:
         return list(map(operator.itemgetter(self.columns.index(name)), self.rows))
 
     def numeric(self, name: str) -> np.ndarray:
-        """A column as float64 (NaN where not a number)."""
+        """A column as float64 (NaN where not a number); kept until rows are
+        added, since the summary and each figure ask for the same columns
+        (about 25 ms each for a 10-minute log). Do not modify the array."""
+        cache = self.__dict__.setdefault("_numeric", {})
+        hit = cache.get(name)
+        if hit is not None and hit[0] == len(self.rows):
+            return hit[1]
         if name not in self.columns:
-            return np.full(len(self.rows), np.nan)
-        col = self.column(name)
-        try:
-            return np.asarray(col, dtype=float)
-        except (TypeError, ValueError):
-            return np.array([v if isinstance(v, (int, float)) else np.nan for v in col], dtype=float)
+            arr = np.full(len(self.rows), np.nan)
+        else:
+            col = self.column(name)
+            try:
+                arr = np.asarray(col, dtype=float)
+            except (TypeError, ValueError):
+                arr = np.array([v if isinstance(v, (int, float)) else np.nan for v in col], dtype=float)
+        arr.flags.writeable = False
+        cache[name] = (len(self.rows), arr)
+        return arr
 
     def strings(self, name: str) -> np.ndarray:
         return np.asarray(self.column(name), dtype=object)
