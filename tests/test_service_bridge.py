@@ -188,6 +188,19 @@ def test_sender_stamps_keep_the_send_time_however_late_the_bridge_puts_the_frame
             b.shutdown()
 
 
+def _quiet(bridge, still_s: float = 0.2, timeout_s: float = 5.0) -> None:
+    """Wait until the bridge's counts stop changing for ``still_s``."""
+    deadline = time.monotonic() + timeout_s
+    last, since = None, time.monotonic()
+    while time.monotonic() < deadline:
+        now = (bridge.frames_in, bridge.dropped_at_source)
+        if now != last:
+            last, since = now, time.monotonic()
+        elif time.monotonic() - since >= still_s:
+            return
+        time.sleep(0.01)
+
+
 def test_frames_no_receiver_wants_stay_in_the_participant_and_are_counted_as_filtered():
     """A receiver with a DeliveryFilter for 0x10: once the bridge has told the
     participant, the participant sends only 0x10 across the pipe; the 0x99
@@ -220,16 +233,19 @@ def test_frames_no_receiver_wants_stay_in_the_participant_and_are_counted_as_fil
             burst(0)
             time.sleep(0.01)
         assert participant.wanted == frozenset({0x10})
-        in_before, dropped_before = bridge.frames_in, flt.dropped
+        _quiet(bridge)  # what was sent so far has been handled
+        in_before, flt_before, src_before = bridge.frames_in, flt.dropped, participant.dropped
+        reported_before = bridge.dropped_at_source  # (drops of the last burst may not be reported yet)
         for k in range(1, 51):
             burst(k)
         participant.shutdown()  # reports what is left to report
         deadline = time.monotonic() + 5.0
-        while flt.dropped < dropped_before + 450 and time.monotonic() < deadline:
+        while bridge.dropped_at_source < participant.dropped and time.monotonic() < deadline:
             time.sleep(0.01)
+        assert participant.dropped - src_before == 450
+        assert bridge.dropped_at_source == participant.dropped  # every drop reported
         assert bridge.frames_in - in_before == 50  # only the wanted frames crossed the pipe
-        assert flt.dropped - dropped_before == 450
-        assert participant.dropped >= 450 and bridge.dropped_at_source == participant.dropped
+        assert flt.dropped - flt_before == participant.dropped - reported_before  # counted in the filter
         got = []
         while (m := receiver.recv(0.2)) is not None:
             got.append(m)
@@ -262,13 +278,12 @@ def test_frames_no_receiver_wants_stay_in_the_participant_and_are_counted_as_fil
             burst(0)
             time.sleep(0.01)
         assert participant.wanted is None
-        while late.recv(0.05) is not None:
-            pass
         burst(7)
         got = []
-        while (m := late.recv(0.3)) is not None:
-            got.append(m.arbitration_id)
-        assert got == [0x10] + [0x99] * 9
+        while (m := late.recv(0.5)) is not None:
+            got.append((m.arbitration_id, bytes(m.data)))
+        assert (0x10, b"\x07") in got, got
+        assert got[got.index((0x10, b"\x07")):] == [(0x10, b"\x07")] + [(0x99, b"\x00")] * 9
     finally:
         bridge.stop()
         participant.shutdown()
