@@ -229,3 +229,15 @@ def test_bus_link_backs_off_exponentially_and_recovers(caplog):
     finally:
         link.close()
         peer.shutdown()
+
+
+def test_demo_runs_follow_each_other_without_a_speed_drop_that_reads_as_wheel_lock(default_config):
+    """The demo car jumps from one manoeuvre's speed to the next without a
+    pause: a drop beyond the rear-lock slip would make the monitor hold the
+    next run's excitation off for wheel lock (it did, 65 -> 50 km/h)."""
+    from monitor.service.demo import DEMO_PROGRAMME
+
+    lock = default_config.activation.rear_lock_slip  # negative, e.g. -0.15
+    speeds = [run.speed_kmh for run in DEMO_PROGRAMME]
+    for before, after in zip(speeds, speeds[1:] + speeds[:1]):  # the programme loops
+        assert (after - before) / before > lock, (before, after)

@@ -38,11 +38,16 @@ class DemoRun:
     note: str
 
 
-#: what the demo car drives, in a loop
+#: what the demo car drives, in a loop. One run follows the next without a
+#: pause, so the wheel speeds jump to the next run's speed: a drop of more
+#: than 15 % (the rear-lock slip of the default config) reads as locked rear
+#: wheels, and the monitor would rightly hold the next excitation off. The
+#: speeds therefore differ by less than that from one run to the next
+#: (55 -> 55 -> 60 -> 55 km/h).
 DEMO_PROGRAMME: tuple[DemoRun, ...] = (
-    DemoRun("straight", 50.0, 1.0, 600.0, 0.5, 3.0, 8.0, "straight ahead, moderate excitation on a dry road"),
+    DemoRun("straight", 55.0, 1.0, 600.0, 0.5, 3.0, 8.0, "straight ahead, moderate excitation on a dry road"),
     DemoRun("constant-radius", 55.0, 0.3, 1200.0, 0.3, 4.0, 10.0, "cornering on a slippery road, strong rear braking"),
-    DemoRun("step-steer", 65.0, 1.0, 1000.0, 0.3, 3.5, 9.0, "step steer with a strong excitation"),
+    DemoRun("step-steer", 60.0, 1.0, 1000.0, 0.3, 3.5, 9.0, "step steer with a strong excitation"),
 )
 
 
