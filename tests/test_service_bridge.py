@@ -3,6 +3,7 @@ spawned process talking on this process's python-can virtual bus."""
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 import uuid
@@ -201,12 +202,11 @@ def _quiet(bridge, still_s: float = 0.2, timeout_s: float = 5.0) -> None:
         time.sleep(0.01)
 
 
-def test_frames_no_receiver_wants_stay_in_the_participant_and_are_counted_as_filtered():
-    """A receiver with a DeliveryFilter for 0x10: once the bridge has told the
-    participant, the participant sends only 0x10 across the pipe; the 0x99
-    flood is counted in the receiver's filter (as a kernel filter would drop
-    it), and every 0x10 frame still arrives. A receiver without a filter
-    joining the bus makes the participant send everything again."""
+@contextlib.contextmanager
+def _filtered_bridge():
+    """A PipeBus participant bridged onto a virtual bus whose one other
+    receiver has a DeliveryFilter for 0x10; yields (participant, bridge,
+    receiver, its filter, the channel) and takes it all down after."""
     import multiprocessing
 
     from monitor.service.bus_bridge import BusBridge, PipeBus
@@ -221,23 +221,43 @@ def test_frames_no_receiver_wants_stay_in_the_participant_and_are_counted_as_fil
     flt = DELIVERY_FILTERS[receiver.queue] = DeliveryFilter(frozenset({0x10}))
     bridge = BusBridge(bus, up_rx, down_tx, forward_ids=())
     bridge.start()
-    late = None
-
-    def burst(k: int) -> None:
-        participant.send_batch([can.Message(arbitration_id=0x10, data=bytes([k]), is_extended_id=False)]
-                               + [can.Message(arbitration_id=0x99, data=b"\x00", is_extended_id=False)] * 9)
-
     try:
-        deadline = time.monotonic() + 5.0
-        while participant.wanted is None and time.monotonic() < deadline:
-            burst(0)
-            time.sleep(0.01)
-        assert participant.wanted == frozenset({0x10})
+        yield participant, bridge, receiver, flt, channel
+    finally:
+        bridge.stop()
+        participant.shutdown()
+        DELIVERY_FILTERS.pop(receiver.queue, None)
+        for b in (bus, receiver):
+            b.shutdown()
+
+
+def _burst(participant, k: int) -> None:
+    """One wanted frame (0x10, data k) and nine foreign ones (0x99)."""
+    participant.send_batch([can.Message(arbitration_id=0x10, data=bytes([k]), is_extended_id=False)]
+                           + [can.Message(arbitration_id=0x99, data=b"\x00", is_extended_id=False)] * 9)
+
+
+def _burst_until_wanted(participant, wanted) -> None:
+    """Send bursts until the participant has been told ``wanted`` (5 s at most)."""
+    deadline = time.monotonic() + 5.0
+    while participant.wanted != wanted and time.monotonic() < deadline:
+        _burst(participant, 0)
+        time.sleep(0.01)
+    assert participant.wanted == wanted
+
+
+def test_frames_no_receiver_wants_stay_in_the_participant_and_are_counted_as_filtered():
+    """A receiver with a DeliveryFilter for 0x10: once the bridge has told the
+    participant, the participant sends only 0x10 across the pipe; the 0x99
+    flood is counted in the receiver's filter (as a kernel filter would drop
+    it), and every 0x10 frame still arrives."""
+    with _filtered_bridge() as (participant, bridge, receiver, flt, _):
+        _burst_until_wanted(participant, frozenset({0x10}))
         _quiet(bridge)  # what was sent so far has been handled
         in_before, flt_before, src_before = bridge.frames_in, flt.dropped, participant.dropped
         reported_before = bridge.dropped_at_source  # (drops of the last burst may not be reported yet)
         for k in range(1, 51):
-            burst(k)
+            _burst(participant, k)
         participant.shutdown()  # reports what is left to report
         deadline = time.monotonic() + 5.0
         while bridge.dropped_at_source < participant.dropped and time.monotonic() < deadline:
@@ -251,42 +271,19 @@ def test_frames_no_receiver_wants_stay_in_the_participant_and_are_counted_as_fil
             got.append(m)
         assert [m.data[0] for m in got if m.arbitration_id == 0x10][-50:] == list(range(1, 51))
         assert all(m.arbitration_id == 0x10 for m in got)
-    finally:
-        bridge.stop()
-        DELIVERY_FILTERS.pop(receiver.queue, None)
-        for b in (bus, receiver):
-            b.shutdown()
 
-    # a receiver that takes everything: the participant is told to send everything
-    up_rx, up_tx = multiprocessing.Pipe(duplex=False)
-    down_rx, down_tx = multiprocessing.Pipe(duplex=False)
-    participant = PipeBus(up_tx, down_rx)
-    bus = can.Bus(interface="virtual", channel=channel)
-    receiver = can.Bus(interface="virtual", channel=channel)
-    flt = DELIVERY_FILTERS[receiver.queue] = DeliveryFilter(frozenset({0x10}))
-    bridge = BusBridge(bus, up_rx, down_tx, forward_ids=())
-    bridge.start()
-    try:
-        deadline = time.monotonic() + 5.0
-        while participant.wanted is None and time.monotonic() < deadline:
-            burst(0)
-            time.sleep(0.01)
-        assert participant.wanted == frozenset({0x10})
+
+def test_a_receiver_without_a_filter_joining_gets_every_frame_again():
+    with _filtered_bridge() as (participant, _, _, _, channel):
+        _burst_until_wanted(participant, frozenset({0x10}))
         late = can.Bus(interface="virtual", channel=channel)
-        deadline = time.monotonic() + 5.0
-        while participant.wanted is not None and time.monotonic() < deadline:
-            burst(0)
-            time.sleep(0.01)
-        assert participant.wanted is None
-        burst(7)
-        got = []
-        while (m := late.recv(0.5)) is not None:
-            got.append((m.arbitration_id, bytes(m.data)))
-        assert (0x10, b"\x07") in got, got
-        assert got[got.index((0x10, b"\x07")):] == [(0x10, b"\x07")] + [(0x99, b"\x00")] * 9
-    finally:
-        bridge.stop()
-        participant.shutdown()
-        DELIVERY_FILTERS.pop(receiver.queue, None)
-        for b in (bus, receiver) + ((late,) if late is not None else ()):
-            b.shutdown()
+        try:
+            _burst_until_wanted(participant, None)
+            _burst(participant, 7)
+            got = []
+            while (m := late.recv(0.5)) is not None:
+                got.append((m.arbitration_id, bytes(m.data)))
+            assert (0x10, b"\x07") in got, got
+            assert got[got.index((0x10, b"\x07")):] == [(0x10, b"\x07")] + [(0x99, b"\x00")] * 9
+        finally:
+            late.shutdown()
