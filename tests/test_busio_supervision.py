@@ -242,11 +242,11 @@ def test_snapshots_taken_every_cycle_equal_a_fresh_decoders_under_faults(default
     log = pathlib.Path(__file__).resolve().parents[1] / "replay" / "constant_radius_55kmh_mu1.0_excitation.log.gz"
     rng = random.Random(5)
     frames = []
-    for msg in LogSource(log):
+    for k, msg in enumerate(LogSource(log)):
         if len(frames) >= 2500:
             break
         u = rng.random()
-        if 300 < len(frames) < 420 or 1500 < len(frames) < 1530:
+        if 300 < k < 420 or 1500 < k < 1530:
             continue  # two gaps: every message times out, then recovers
         if u < 0.02:
             data = bytearray(msg.data)

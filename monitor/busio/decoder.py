@@ -29,7 +29,7 @@ from monitor.busio.supervision import FrameStatus, MessageSupervisor, classify_c
 if TYPE_CHECKING:
     from monitor.config.model import StabmonConfig
 
-__all__ = ["SignalDecoder", "DecoderCounters", "MessageCounters"]
+__all__ = ["SignalDecoder", "DecoderCounters", "MessageCounters", "derived_value"]
 
 _NAN = float("nan")
 _OK = SignalStatus.OK
@@ -66,6 +66,27 @@ class DecoderCounters:
     range_violations: int = 0
     qualifier_invalid: int = 0
     messages: dict[str, MessageCounters] = field(default_factory=dict)
+
+
+def derived_value(fn, inputs) -> SignalValue:
+    """A derived signal from its inputs' (value, receive time [s], status at
+    the cycle): the first input status that is not OK (INVALID for a
+    non-finite result), the oldest input time (NaN if one is NaN)."""
+    st = _OK
+    ts = math.inf
+    args = []
+    for value, time, s in inputs:
+        if s is not _OK and st is _OK:
+            st = s
+        args.append(value)
+        ts = min(ts, time) if time == time else _NAN
+    try:
+        value = float(fn(args))
+    except (ArithmeticError, ValueError):
+        value = _NAN
+    if st is _OK and not math.isfinite(value):
+        st = _INVALID
+    return SignalValue(value, ts if ts != math.inf else _NAN, st)
 
 
 class _Field:
@@ -357,27 +378,14 @@ class SignalDecoder:
             return SignalSnapshot._own(t, values, canonical)
         msg_status = dict(zip(self._snapshot_sups, sts))
         for (name, fn, inputs), ci in zip(self._derived, self._derived_index):
-            st = _OK
-            ts = math.inf
-            args = []
+            triples = []
             for f in inputs:
                 sup = f.plan.sup
                 s = msg_status.get(sup)
                 if s is None:
                     s = msg_status[sup] = sup.status(t)
-                if s is _OK:
-                    s = f.status
-                if s is not _OK and st is _OK:
-                    st = s
-                args.append(f.value)
-                ts = min(ts, f.time) if f.time == f.time else _NAN
-            try:
-                value = float(fn(args))
-            except (ArithmeticError, ValueError):
-                value = _NAN
-            if st is _OK and not math.isfinite(value):
-                st = _INVALID
-            sv = values[name] = SignalValue(value, ts if ts != math.inf else _NAN, st)
+                triples.append((f.value, f.time, f.status if s is _OK else s))
+            sv = values[name] = derived_value(fn, triples)
             if canonical is not None:
                 canonical[ci] = sv
         return SignalSnapshot._own(t, values, canonical)

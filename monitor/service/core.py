@@ -150,11 +150,14 @@ class MonitorCore:
                                             "error": f"{type(exc).__name__}: {exc}"}})
 
     # -- per cycle ------------------------------------------------------------
-    def decide(self, t: float, inputs_down: bool = False) -> tuple[SignalSnapshot, Any]:
-        """Snapshot at ``t`` [s] and the pipeline's decision (fail-safe on error)."""
+    def decide(self, t: float, inputs_down: bool = False,
+               snapshot: Callable[[], SignalSnapshot] | None = None) -> tuple[SignalSnapshot, Any]:
+        """Snapshot at ``t`` [s] and the pipeline's decision (fail-safe on error).
+        ``snapshot``: makes the cycle's snapshot instead of the decoder (the
+        replay's compiled frame path)."""
         snap = None
         try:
-            snap = self.decoder.snapshot(t)
+            snap = self.decoder.snapshot(t) if snapshot is None else snapshot()
             if inputs_down:
                 snap = stale_snapshot(snap)
             decision = self.pipeline.step(snap)

@@ -23,23 +23,91 @@ from __future__ import annotations
 import gzip
 import io
 import pathlib
+import re
 import zlib
 from dataclasses import dataclass
 from typing import Iterator
 
 import can
+import numpy as np
 from can.io.generic import BinaryIOMessageReader, TextIOMessageReader
 from can.io.player import MESSAGE_READERS
 
+from monitor.busio.frame_block import FrameBlock
 from monitor.errors import LogError
+from monitor.service.candump_scan import LINE_BLANK, LINE_OTHER, scan_lines
 
-__all__ = ["LogSource", "LogProblem", "log_format"]
+__all__ = ["LogSource", "LogProblem", "log_format", "candump_message"]
 
 _CAN_ERR_FLAG = 0x20000000
 _CAN_ERR_BUSERROR = 0x00000080
 
 #: stop collecting individual problems after this many (they are still counted)
 _MAX_PROBLEMS = 20
+
+
+_LONE_CR = re.compile(rb"\r(?!\n)")
+
+
+def candump_message(line: str) -> can.Message | None:
+    """One candump ``-L`` line as a message; None for a blank line.
+    ValueError / IndexError for a line that is not a record."""
+    parts = line.split()
+    if not parts:
+        return None
+    stamp, channel, frame = parts[0], parts[1], parts[2]
+    if stamp[0] != "(" or stamp[-1] != ")":
+        raise ValueError("timestamp not in parentheses")
+    t = float(stamp[1:-1])
+    ident, data = frame.split("#", 1)
+    can_id = int(ident, 16)
+    extended = len(ident) > 3
+    head = data[:1]
+    if head == "#":  # CAN FD: ##<flags><data>
+        flags = int(data[1], 16)
+        payload = bytearray.fromhex(data[2:])
+        return can.Message(
+            timestamp=t, arbitration_id=can_id & 0x1FFFFFFF, is_extended_id=extended, data=payload,
+            is_fd=True, bitrate_switch=bool(flags & 1), error_state_indicator=bool(flags & 2),
+            channel=channel, check=False,
+        )
+    if head == "R" or head == "r":
+        dlc = int(data[1:]) if len(data) > 1 else 0
+        return can.Message(timestamp=t, arbitration_id=can_id & 0x1FFFFFFF, is_extended_id=extended,
+                           is_remote_frame=True, dlc=dlc, channel=channel, check=False)
+    if can_id & _CAN_ERR_FLAG and can_id & _CAN_ERR_BUSERROR:
+        return can.Message(timestamp=t, is_error_frame=True, channel=channel, check=False)
+    payload = bytearray.fromhex(data)
+    if len(payload) > 8:
+        raise ValueError(f"{len(payload)} data bytes in a classic CAN frame")
+    return can.Message(t, can_id & 0x1FFFFFFF, extended, False, False, channel, None, payload)
+
+
+def _with_messages(block: FrameBlock, rows: int, extra: dict[int, can.Message]) -> FrameBlock:
+    """``block`` with rows ``extra`` (row -> message) filled in (wider when one is CAN FD)."""
+    if any(len(m.data) > 8 for m in extra.values()):
+        wide = np.zeros((block.data.shape[0], 64), np.uint8)
+        wide[:, :block.data.shape[1]] = block.data
+        block = FrameBlock(block.t, block.can_id, block.extended, block.kind, block.length, wide)
+    if extra:
+        packed = FrameBlock.from_messages(extra.values())
+        idx = np.fromiter(extra.keys(), np.int64, len(extra))
+        for name in ("t", "can_id", "extended", "kind", "length"):
+            getattr(block, name)[idx] = getattr(packed, name)
+        block.data[idx, :] = 0
+        block.data[idx, :packed.data.shape[1]] = packed.data
+    return block
+
+
+def _rows(block: FrameBlock, rows: int, keep: np.ndarray) -> FrameBlock:
+    """The first ``rows`` rows of ``block`` where ``keep``."""
+    if keep.all():
+        sel = slice(0, rows)
+        return FrameBlock(block.t[sel], block.can_id[sel], block.extended[sel], block.kind[sel], block.length[sel],
+                          block.data[sel])
+    idx = np.flatnonzero(keep)
+    return FrameBlock(block.t[idx], block.can_id[idx], block.extended[idx], block.kind[idx], block.length[idx],
+                      block.data[idx])
 
 
 @dataclass(frozen=True)
@@ -131,8 +199,6 @@ class LogSource:
 
     # -- candump -L (.log) ----------------------------------------------------
     def _candump(self) -> Iterator[can.Message]:
-        Message = can.Message
-        fromhex = bytearray.fromhex
         lineno = 0
         f = self._open_text()
         try:
@@ -143,49 +209,125 @@ class LogSource:
                 except StopIteration:
                     return
                 except (EOFError, OSError, zlib.error) as exc:  # truncated / corrupt gzip stream
-                    self._problem(f"line {lineno + 1}", f"compressed data ends or is corrupt ({exc})", fatal=True)
+                    self._truncated(lineno, exc)
                     return
                 lineno += 1
-                parts = line.split()
-                if not parts:
-                    continue
                 try:
-                    stamp, channel, frame = parts[0], parts[1], parts[2]
-                    if stamp[0] != "(" or stamp[-1] != ")":
-                        raise ValueError("timestamp not in parentheses")
-                    t = float(stamp[1:-1])
-                    ident, data = frame.split("#", 1)
-                    can_id = int(ident, 16)
-                    extended = len(ident) > 3
-                    head = data[:1]
-                    if head == "#":  # CAN FD: ##<flags><data>
-                        flags = int(data[1], 16)
-                        payload = fromhex(data[2:])
-                        msg = Message(
-                            timestamp=t, arbitration_id=can_id & 0x1FFFFFFF, is_extended_id=extended, data=payload,
-                            is_fd=True, bitrate_switch=bool(flags & 1), error_state_indicator=bool(flags & 2),
-                            channel=channel, check=False,
-                        )
-                    elif head == "R" or head == "r":
-                        dlc = int(data[1:]) if len(data) > 1 else 0
-                        msg = Message(timestamp=t, arbitration_id=can_id & 0x1FFFFFFF, is_extended_id=extended,
-                                      is_remote_frame=True, dlc=dlc, channel=channel, check=False)
-                    elif can_id & _CAN_ERR_FLAG and can_id & _CAN_ERR_BUSERROR:
-                        msg = Message(timestamp=t, is_error_frame=True, channel=channel, check=False)
-                    else:
-                        payload = fromhex(data)
-                        if len(payload) > 8:
-                            raise ValueError(f"{len(payload)} data bytes in a classic CAN frame")
-                        msg = Message(t, can_id & 0x1FFFFFFF, extended, False, False, channel, None, payload)
+                    msg = candump_message(line)
                 except (ValueError, IndexError) as exc:
-                    shown = line.strip()
-                    shown = shown if len(shown) <= 60 else shown[:57] + "..."
-                    self._problem(f"line {lineno}", f"not a candump -L record ({exc}): {shown!r}", fatal=False)
+                    self._bad_line(lineno, line, exc)
                     continue
-                self.frames += 1
-                yield msg
+                if msg is not None:
+                    self.frames += 1
+                    yield msg
         finally:
             f.close()
+
+    def _truncated(self, lines_read: int, exc: BaseException) -> None:
+        self._problem(f"line {lines_read + 1}", f"compressed data ends or is corrupt ({exc})", fatal=True)
+
+    def _bad_line(self, lineno: int, line: str, exc: BaseException) -> None:
+        shown = line.strip()
+        shown = shown if len(shown) <= 60 else shown[:57] + "..."
+        self._problem(f"line {lineno}", f"not a candump -L record ({exc}): {shown!r}", fatal=False)
+
+    # -- as FrameBlocks (the replay's compiled frame path) -------------------------
+    def blocks(self, max_frames: int = 65536) -> Iterator[FrameBlock]:
+        """The log's frames as FrameBlocks of at most about
+        ``max_frames`` rows, the same frames (and problems) as iterating
+        the source. candump files go through the compiled scanner
+        (monitor.service.candump_scan); other formats are read as messages
+        and packed."""
+        if self.suffix == ".log":
+            yield from self._candump_blocks(max_frames)
+            return
+        batch: list[can.Message] = []
+        for msg in self:
+            batch.append(msg)
+            if len(batch) >= max_frames:
+                yield FrameBlock.from_messages(batch)
+                batch = []
+        if batch:
+            yield FrameBlock.from_messages(batch)
+
+    def _candump_blocks(self, max_frames: int) -> Iterator[FrameBlock]:
+        chunk_bytes = max(4096, max_frames * 48)  # a classic-frame line is about 40-50 bytes
+        lineno = 0
+        rest = b""
+        f = gzip.open(self.path, "rb") if self.compressed else open(self.path, "rb")
+        try:
+            while True:
+                error = None
+                try:
+                    raw = f.read1(chunk_bytes) if self.compressed else f.read(chunk_bytes)
+                except (EOFError, OSError, zlib.error) as exc:  # truncated / corrupt gzip stream
+                    raw, error = b"", exc
+                at_end = not raw
+                buf = rest + raw
+                if not at_end:
+                    cut = buf.rfind(b"\n") + 1
+                    buf, rest = buf[:cut], buf[cut:]
+                elif error is not None:
+                    buf, rest = b"", b""  # a last line without its end is lost with the stream, as in the text reader
+                if buf:
+                    block, lines = self._scan(buf, lineno)
+                    lineno += lines
+                    if block is not None and len(block):
+                        self.frames += len(block)
+                        yield block
+                if error is not None:
+                    self._truncated(lineno, error)
+                    return
+                if at_end:
+                    return
+        finally:
+            f.close()
+
+    def _scan(self, buf: bytes, lineno: int) -> tuple[FrameBlock | None, int]:
+        """(frames of the complete lines in ``buf``, number of lines)."""
+        if _LONE_CR.search(buf):  # a bare CR ends a line in the text reader: read these lines as text
+            return self._scan_text(buf, lineno)
+        arr = np.frombuffer(buf, np.uint8)
+        nmax = buf.count(b"\n") + 1
+        block = FrameBlock.empty(nmax)
+        kinds = np.zeros(nmax, np.uint8)
+        starts = np.zeros(nmax, np.int64)
+        stops = np.zeros(nmax, np.int64)
+        nlines, rows = scan_lines(arr, block.t, block.can_id, block.extended, block.length, block.data,
+                                  kinds, starts, stops)
+        keep = np.ones(rows, np.bool_)
+        other = np.flatnonzero(kinds[:nlines] == LINE_OTHER)
+        if len(other):
+            row_of_line = np.cumsum(kinds[:nlines] != LINE_BLANK) - 1
+            extra: dict[int, can.Message] = {}
+            for k in other.tolist():
+                line = buf[starts[k]:stops[k]].decode("utf-8", errors="replace")
+                row = int(row_of_line[k])
+                try:
+                    msg = candump_message(line)
+                except (ValueError, IndexError) as exc:
+                    self._bad_line(lineno + k + 1, line, exc)
+                    keep[row] = False
+                    continue
+                if msg is None:  # blank to the text reader (other whitespace)
+                    keep[row] = False
+                    continue
+                extra[row] = msg
+            block = _with_messages(block, rows, extra)
+        return _rows(block, rows, keep), nlines
+
+    def _scan_text(self, buf: bytes, lineno: int) -> tuple[FrameBlock | None, int]:
+        msgs = []
+        n = 0
+        for n, line in enumerate(io.StringIO(buf.decode("utf-8", errors="replace"), newline=None), 1):
+            try:
+                msg = candump_message(line)
+            except (ValueError, IndexError) as exc:
+                self._bad_line(lineno + n, line, exc)
+                continue
+            if msg is not None:
+                msgs.append(msg)
+        return FrameBlock.from_messages(msgs), n
 
     # -- every other format, through python-can ----------------------------------
     def _python_can(self) -> Iterator[can.Message]:

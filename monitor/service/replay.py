@@ -37,10 +37,12 @@ import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from monitor.busio.block_decoder import TRIGGER_TIMER, BlockDecoder, unsupported_reason
 from monitor.errors import StabmonError
 from monitor.service import summary as summ
 from monitor.service.logread import LogProblem, LogSource
@@ -346,12 +348,17 @@ def replay_log(
     plot_context: dict | None = None,
     on_cycle: Callable[[float, Any], None] | None = None,
     expected: dict | None = None,
+    compiled: bool = True,
 ) -> ReplayResult:
     """Replay one log through ``core`` (a fresh monitor.service.core.MonitorCore).
 
     ``pace``: a BusLink to play the log onto in real time (None: as fast as
     possible); with ``send_commands`` the replay's own command frames go to
-    that bus too. ``out_dir`` None writes nothing (tests, benchmarks)."""
+    that bus too. ``out_dir`` None writes nothing (tests, benchmarks).
+    ``compiled``: as fast as possible, the frames are decoded and the cycles
+    found in compiled code (monitor.busio.block_decoder) where the decoder
+    allows; False takes the frame-by-frame path (the reference, the same
+    results)."""
     path = pathlib.Path(path)
     source = LogSource(path)
     sched = CycleScheduler(period_s, core.key_ids, fallback_delay_s)
@@ -385,18 +392,21 @@ def replay_log(
             return True
         return False
 
-    def cycle(t: float, trigger: str) -> None:
+    def cycle(t: float, trigger: str, snapshot: Callable[[], Any] | None = None) -> None:
+        """One cycle at t; ``snapshot`` (compiled path): its snapshot, with t
+        already moved past the previous cycle."""
         nonlocal last_cycle_t, ahead_at
-        if t <= last_cycle_t:
-            t = last_cycle_t + 1e-6  # out-of-order timestamps: never step back in time
-        last_cycle_t = t
+        if snapshot is None:
+            if t <= last_cycle_t:
+                t = last_cycle_t + 1e-6  # out-of-order timestamps: never step back in time
+            last_cycle_t = t
         if send_commands and pace is not None:
             out = core.cycle(t)
             for f in out.frames:
                 pace.send(f)
             d = out.decision
         else:
-            d = decide(t)[1]
+            d = decide(t, False, snapshot)[1]
         vals = getattr(d, "values", None)  # the pipeline's record values, in record_fields order
         rec = getattr(d, "record", None) if vals is None else None
         if vals is not None and len(vals) == n_fields and same_fields(getattr(d, "fields", None)):
@@ -422,8 +432,34 @@ def replay_log(
     # made and written, and on again (as it was) before the plots.
     gc_enabled = gc.isenabled()
     gc.disable()
+    block_decoder = None
+    if compiled and pace is None and not send_commands and unsupported_reason(core.decoder) is None:
+        block_decoder = BlockDecoder(core.decoder, key_ids)
     try:
-        for msg in source:
+        if block_decoder is not None:
+            sched_state = None
+            for block in source.blocks():
+                if first_t is None:
+                    first_t = float(block.t[0])
+                    sched.start(first_t)
+                    sched_state = np.array([sched.next_deadline, sched.last_cycle_t, sched.period_s,
+                                            sched.fallback_delay_s, -math.inf])
+                plans = block_decoder.frame_plans(block)
+                start = 0
+                while start < len(block):
+                    n, start = block_decoder.cycles(block, start, plans, sched_state)
+                    times = block_decoder.cycle_t[:n].tolist()
+                    triggers = block_decoder.cycle_trigger[:n].tolist()
+                    for j in range(n):
+                        timer = triggers[j] == TRIGGER_TIMER
+                        cycle(times[j], "timer" if timer else "key", partial(block_decoder.snapshot, j))
+                        timer_cycles += timer
+                frames += len(block)
+                last_t = float(block.t[-1])
+            block_decoder.store()
+            if sched_state is not None:
+                sched.next_deadline, sched.last_cycle_t = float(sched_state[0]), float(sched_state[1])
+        for msg in source if block_decoder is None else ():
             t = msg.timestamp
             if first_t is None:
                 first_t = t

@@ -7,9 +7,12 @@ at 55 km/h for 10 minutes with the default DBC's frames (about 560 frames/s),
 cached in .cache/bench/. Figures per stage, each measured in this run:
 
 * baseline: python-can's LogReader alone over the same file;
-* parse: this project's log reader alone;
-* parse + decode (SignalDecoder.feed for every frame);
-* parse + decode + pipeline (the replay without outputs);
+* parse: this project's log reader alone, frame by frame (python-can
+  messages) and as FrameBlocks (the compiled scanner);
+* parse + decode: SignalDecoder.feed for every frame, and the compiled
+  BlockDecoder with the snapshot of every cycle made;
+* parse + decode + pipeline (the replay without outputs), frame by frame
+  (replay_log(compiled=False), the reference) and compiled (the default);
 * full replay: + cycles.csv and summary.json;
 * full replay with plots.
 
@@ -121,10 +124,38 @@ def main() -> int:
             dec.feed(m)
 
     timed("parse + decode", parse_decode, duration, base)
+    timed("parse as FrameBlocks (compiled)", lambda: sum(len(b) for b in LogSource(path).blocks()), duration, base)
+
+    def parse_decode_compiled():
+        import math
+
+        import numpy as np
+
+        from monitor.busio.block_decoder import BlockDecoder
+        from monitor.service.core import key_message_ids
+
+        keys = key_message_ids(mapping, cfg.service.key_messages)
+        bd = BlockDecoder(SignalDecoder(mapping), keys)
+        state = None
+        for block in LogSource(path).blocks():
+            if state is None:
+                t0 = float(block.t[0])
+                state = np.array([t0 + 1.5 * cfg.bus.command_period_s, t0, cfg.bus.command_period_s,
+                                  1.5 * cfg.bus.command_period_s, -math.inf])
+            plans = bd.frame_plans(block)
+            start = 0
+            while start < len(block):
+                n, start = bd.cycles(block, start, plans, state)
+                for j in range(n):
+                    bd.snapshot(j)
+
+    timed("parse + decode + snapshots (compiled)", parse_decode_compiled, duration, base)
 
     def core():
         return build_core(cfg, mapping, lookup=lookup) if lookup is not None else _core_without_table(cfg, mapping)
 
+    timed("parse + decode + pipeline, frame by frame",
+          lambda: replay_log(path, core(), period_s=cfg.bus.command_period_s, compiled=False), duration, base)
     timed("parse + decode + pipeline (no outputs)",
           lambda: replay_log(path, core(), period_s=cfg.bus.command_period_s), duration, base)
     out = pathlib.Path(tempfile.mkdtemp(prefix="stabmon-bench-"))

@@ -1,0 +1,484 @@
+"""The replay's compiled frame path: a :class:`SignalDecoder`'s decoding and
+supervision, and the cycle rule, run over a :class:`FrameBlock` in one
+compiled call per block (design 05 5.1-5.2, 06 6.2 replay).
+
+A replay as fast as possible feeds every frame of a log and takes a
+snapshot at every cycle; in Python that was about 40 µs of each cycle's
+cost. :class:`BlockDecoder` copies the decoder's plans and state into
+arrays, and ``cycles`` then, per frame, does what ``SignalDecoder.feed``
+does (length, timeout gap, E2E CRC, alive counter, field extraction, range
+and qualifier checks, debouncing), applies the cycle rule of
+monitor.service.scheduler.CycleScheduler (a cycle after each key frame, a
+timer cycle at each deadline the next frame passes), and records at each
+cycle every field's value, receive time and status as ``snapshot(t)``
+would. :meth:`BlockDecoder.snapshot` makes the cycle's
+:class:`SignalSnapshot` from those rows, and :meth:`BlockDecoder.store`
+writes the state back into the decoder (its counters, its next ``feed``).
+
+The Python decoder stays the reference: the daemon feeds frame by frame,
+and the tests require identical snapshots, counters and replay output from
+both on the replay logs and on logs with injected faults. Decoders the
+compiled path does not cover (multiplexed or IEEE-float messages, fields
+over 63 bits) are reported by :func:`unsupported_reason`; the replay then
+takes the frame-by-frame path.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from monitor.busio import frame_block, signals, supervision
+from monitor.busio.crc import CRC8_TABLE
+from monitor.busio.decoder import SignalDecoder, derived_value
+from monitor.busio.frame_block import KIND_DATA, FrameBlock
+from monitor.busio.signals import CANONICAL_NAMES, SignalSnapshot, SignalStatus, SignalValue
+from monitor.busio.supervision import FAILURE_REASON, FrameStatus
+from monitor.numba_cache import drop_stale_cache
+
+# the kernels compile in the status codes and the frame kinds of these modules as constants
+drop_stale_cache(__file__, [signals, supervision, frame_block])
+
+__all__ = ["BlockDecoder", "unsupported_reason", "TRIGGER_KEY", "TRIGGER_TIMER"]
+
+TRIGGER_KEY, TRIGGER_TIMER = 0, 1
+_ALL_UNMAPPED = (SignalSnapshot._UNMAPPED,) * len(CANONICAL_NAMES)
+
+_SIGNAL_STATUSES = tuple(SignalStatus)
+_FRAME_STATUSES = tuple(FrameStatus)
+_SS = {s: i for i, s in enumerate(_SIGNAL_STATUSES)}
+_FS = {s: i for i, s in enumerate(_FRAME_STATUSES)}
+_S_OK, _S_MISSING, _S_TIMEOUT, _S_RANGE, _S_INVALID = (_SS[SignalStatus.OK], _SS[SignalStatus.MISSING],
+                                                        _SS[SignalStatus.TIMEOUT], _SS[SignalStatus.RANGE],
+                                                        _SS[SignalStatus.INVALID])
+_F_OK, _F_SOME_LOST, _F_REPEATED, _F_WRONG, _F_CRC, _F_LENGTH = (
+    _FS[FrameStatus.OK], _FS[FrameStatus.OK_SOME_LOST], _FS[FrameStatus.REPEATED], _FS[FrameStatus.WRONG_SEQUENCE],
+    _FS[FrameStatus.CRC_ERROR], _FS[FrameStatus.LENGTH_ERROR])
+#: per FrameStatus code, the SignalStatus code a failure of that kind invalidates with (-1: not a failure)
+_FAIL_REASON = np.array([_SS[FAILURE_REASON[s]] if s in FAILURE_REASON else -1 for s in _FRAME_STATUSES], np.int64)
+_CRC_TABLE = np.array(CRC8_TABLE, np.int64)
+
+# plan integer columns
+(P_LENGTH, P_CHECK_LENGTH, P_CRC_BYTE, P_CRC_START, P_HAS_COUNTER, P_CTR_BE, P_CTR_SHIFT, P_CTR_BITS, P_MODULUS,
+ P_MAX_DELTA, P_FAIL_TO_INVALID, P_GOOD_TO_RECOVER, P_VALID, P_REASON, P_GOOD_RUN, P_LAST_COUNTER, P_RECEIVED,
+ P_TIMEOUTS, P_N_RECEIVED, P_ACCEPTED, P_LOST, P_RANGE, P_QUAL, P_FIELD_START, P_FIELD_STOP) = range(25)
+_P_INT_COLS = 25
+# plan uint64 columns, float columns
+PH_HISTORY, PH_WINDOW_MASK = 0, 1
+PF_TIMEOUT, PF_LAST_GOOD_T = 0, 1
+# field integer columns
+(F_PLAN, F_BE, F_SHIFT, F_BITS, F_SIGNED, F_HAS_QUAL, F_Q_BE, F_Q_SHIFT, F_Q_BITS, F_Q_SIGNED, F_N_QOK,
+ F_STATUS) = range(12)
+_F_INT_COLS = 12
+# field float columns
+FF_SCALE, FF_OFFSET, FF_LO, FF_HI, FF_A, FF_B, FF_VALUE, FF_TIME = range(8)
+_F_FLOAT_COLS = 8
+# scheduler state
+S_NEXT_DEADLINE, S_LAST_CYCLE_T, S_PERIOD, S_FALLBACK, S_REPLAY_LAST_T = range(5)
+# global counters
+G_UNKNOWN, G_IGNORED = 0, 1
+
+
+def unsupported_reason(decoder: object) -> str | None:
+    """Why ``decoder`` cannot run compiled (None when it can)."""
+    if type(decoder) is not SignalDecoder:
+        return f"the decoder is a {type(decoder).__name__}, not a SignalDecoder"
+    for plan in decoder._plans.values():
+        if plan.slow:
+            return f"message {plan.name} is multiplexed or has IEEE-float signals"
+        for f in plan.fields:
+            for lay in (f.layout, f.qual):
+                if lay is not None and lay.mask.bit_length() > 63:
+                    return f"signal {f.name} of message {plan.name} is wider than 63 bits"
+        if plan.counter is not None and plan.counter.mask.bit_length() > 63:
+            return f"the counter of message {plan.name} is wider than 63 bits"
+    return None
+
+
+@numba.njit(cache=True, nogil=True)
+def _bits(data, row, n, big, shift, nbits):  # pragma: no cover - compiled
+    """Bits [shift, shift + nbits) of the payload's little-endian integer (or
+    big-endian one when ``big``) over its first ``n`` bytes, unsigned."""
+    v = np.uint64(0)
+    for k in range(nbits):
+        pos = shift + k
+        byte = (n - 1 - pos // 8) if big else pos // 8
+        if (data[row, byte] >> (pos % 8)) & 1:
+            v |= np.uint64(1) << np.uint64(k)
+    return v
+
+
+@numba.njit(cache=True, nogil=True)
+def _signed(v, nbits):  # pragma: no cover - compiled
+    """Two's complement value of the nbits-wide unsigned v."""
+    if (v >> np.uint64(nbits - 1)) & np.uint64(1):
+        return np.int64(v) - (np.int64(1) << np.int64(nbits))
+    return np.int64(v)
+
+
+@numba.njit(cache=True, nogil=True)
+def _popcount(x):  # pragma: no cover - compiled
+    n = 0
+    while x:
+        x &= x - np.uint64(1)
+        n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _failed(p, status, pi, ph, counts, fail_reason):  # pragma: no cover - compiled
+    """SignalDecoder._failed / MessageSupervisor.failed."""
+    counts[p, status] += 1
+    ph[p, PH_HISTORY] = ((ph[p, PH_HISTORY] << np.uint64(1)) | np.uint64(1)) & ph[p, PH_WINDOW_MASK]
+    pi[p, P_GOOD_RUN] = 0
+    if pi[p, P_VALID] and _popcount(ph[p, PH_HISTORY]) >= pi[p, P_FAIL_TO_INVALID]:
+        pi[p, P_VALID] = 0
+        pi[p, P_REASON] = fail_reason[status]
+        pi[p, P_GOOD_RUN] = 0
+    elif not pi[p, P_VALID] and pi[p, P_REASON] == _S_TIMEOUT:
+        pi[p, P_REASON] = fail_reason[status]
+
+
+@numba.njit(cache=True, nogil=True)
+def _feed(i, t, pidx, kind, length, data, pi, ph, pf, fi, ff, qok, counts, g, crc_table,
+          fail_reason):  # pragma: no cover - compiled
+    """SignalDecoder.feed of frame i."""
+    p = pidx[i]
+    if p < 0:
+        g[G_UNKNOWN] += 1
+        return
+    if kind[i] != KIND_DATA:
+        g[G_IGNORED] += 1
+        return
+    pi[p, P_N_RECEIVED] += 1
+    n = length[i]
+    L = pi[p, P_LENGTH]
+    if n != L and (pi[p, P_CHECK_LENGTH] or n < L):
+        _failed(p, _F_LENGTH, pi, ph, counts, fail_reason)
+        return
+    ti = t[i]
+    if pi[p, P_RECEIVED] and ti - pf[p, PF_LAST_GOOD_T] > pf[p, PF_TIMEOUT]:  # MessageSupervisor.check_gap
+        pi[p, P_VALID] = 0
+        pi[p, P_REASON] = _S_TIMEOUT
+        pi[p, P_GOOD_RUN] = 0
+        pi[p, P_TIMEOUTS] += 1
+        pi[p, P_LAST_COUNTER] = -1
+    cb = pi[p, P_CRC_BYTE]
+    if cb >= 0:
+        crc = pi[p, P_CRC_START]
+        for j in range(L):
+            if j != cb:
+                crc = crc_table[crc ^ data[i, j]]
+        if crc != data[i, cb]:
+            _failed(p, _F_CRC, pi, ph, counts, fail_reason)
+            return
+    status = _F_OK
+    if pi[p, P_HAS_COUNTER]:
+        c = np.int64(_bits(data, i, L, pi[p, P_CTR_BE], pi[p, P_CTR_SHIFT], pi[p, P_CTR_BITS]))
+        last = pi[p, P_LAST_COUNTER]
+        m = pi[p, P_MODULUS]
+        if not (last >= 0 and c < m and (c - last) % m == 1):  # classify_counter
+            if c >= m or c < 0:
+                status = _F_WRONG
+            elif last < 0:
+                status = _F_OK
+            else:
+                delta = (c - last) % m
+                if delta == 1:
+                    status = _F_OK
+                elif delta == 0:
+                    status = _F_REPEATED
+                elif delta <= pi[p, P_MAX_DELTA]:
+                    status = _F_SOME_LOST
+                else:
+                    status = _F_WRONG
+            if status == _F_SOME_LOST:
+                pi[p, P_LOST] += (c - last) % m - 1
+            elif status != _F_OK:
+                if status == _F_WRONG and c < m:
+                    pi[p, P_LAST_COUNTER] = c  # resynchronise
+                _failed(p, status, pi, ph, counts, fail_reason)
+                return
+        pi[p, P_LAST_COUNTER] = c
+    for f in range(pi[p, P_FIELD_START], pi[p, P_FIELD_STOP]):
+        raw = _bits(data, i, L, fi[f, F_BE], fi[f, F_SHIFT], fi[f, F_BITS])
+        if fi[f, F_SIGNED]:
+            phys = np.float64(_signed(raw, fi[f, F_BITS])) * ff[f, FF_SCALE] + ff[f, FF_OFFSET]
+        else:
+            phys = np.float64(raw) * ff[f, FF_SCALE] + ff[f, FF_OFFSET]
+        st = _S_OK
+        if phys < ff[f, FF_LO] or phys > ff[f, FF_HI]:
+            st = _S_RANGE
+            pi[p, P_RANGE] += 1
+        if fi[f, F_HAS_QUAL]:
+            qraw = _bits(data, i, L, fi[f, F_Q_BE], fi[f, F_Q_SHIFT], fi[f, F_Q_BITS])
+            qv = _signed(qraw, fi[f, F_Q_BITS]) if fi[f, F_Q_SIGNED] else np.int64(qraw)
+            ok = False
+            for k in range(fi[f, F_N_QOK]):
+                if qok[f, k] == qv:
+                    ok = True
+            if not ok:
+                st = _S_INVALID
+                pi[p, P_QUAL] += 1
+        ff[f, FF_VALUE] = phys * ff[f, FF_A] + ff[f, FF_B]
+        fi[f, F_STATUS] = st
+        ff[f, FF_TIME] = ti
+    # MessageSupervisor.accepted
+    ph[p, PH_HISTORY] = (ph[p, PH_HISTORY] << np.uint64(1)) & ph[p, PH_WINDOW_MASK]
+    pf[p, PF_LAST_GOOD_T] = ti
+    pi[p, P_RECEIVED] = 1
+    if not pi[p, P_VALID]:
+        pi[p, P_GOOD_RUN] += 1
+        if pi[p, P_GOOD_RUN] >= pi[p, P_GOOD_TO_RECOVER]:
+            pi[p, P_VALID] = 1
+            pi[p, P_REASON] = _S_OK
+            pi[p, P_GOOD_RUN] = 0
+    pi[p, P_ACCEPTED] += 1
+    counts[p, status] += 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _emit(n, tc, trigger, sc, pi, pf, fi, ff, cyc_t, cyc_trigger, out_value, out_time,
+          out_status):  # pragma: no cover - compiled
+    """Record cycle n at tc: every field's value, time and status as
+    SignalDecoder.snapshot sees them (the message's status overrides the
+    field's unless OK: MessageSupervisor.status)."""
+    if tc <= sc[S_REPLAY_LAST_T]:
+        tc = sc[S_REPLAY_LAST_T] + 1e-6  # out-of-order timestamps: never step back in time (replay rule)
+    sc[S_REPLAY_LAST_T] = tc
+    cyc_t[n] = tc
+    cyc_trigger[n] = trigger
+    for p in range(pi.shape[0]):
+        if not pi[p, P_RECEIVED]:
+            ms = _S_MISSING if pi[p, P_VALID] else pi[p, P_REASON]
+        elif not pi[p, P_VALID]:
+            ms = pi[p, P_REASON]
+        elif tc - pf[p, PF_LAST_GOOD_T] > pf[p, PF_TIMEOUT]:
+            ms = _S_TIMEOUT
+        else:
+            ms = _S_OK
+        for f in range(pi[p, P_FIELD_START], pi[p, P_FIELD_STOP]):
+            out_value[n, f] = ff[f, FF_VALUE]
+            out_time[n, f] = ff[f, FF_TIME]
+            out_status[n, f] = fi[f, F_STATUS] if ms == _S_OK else ms
+
+
+@numba.njit(cache=True, nogil=True)
+def _cycles_kernel(start, t, pidx, kind, length, data, is_key, pi, ph, pf, fi, ff, qok, counts, g, sc,
+                   crc_table, fail_reason, cyc_t, cyc_trigger, out_value, out_time,
+                   out_status):  # pragma: no cover - compiled
+    """Frames from ``start`` on, with the cycles they make, until the block
+    ends or the cycle arrays are full: (cycles recorded, next frame)."""
+    cap = cyc_t.shape[0]
+    n = 0
+    for i in range(start, t.shape[0]):
+        ti = t[i]
+        while ti >= sc[S_NEXT_DEADLINE]:  # CycleScheduler.pop_deadline
+            if n == cap:
+                return n, i
+            d = sc[S_NEXT_DEADLINE]
+            sc[S_LAST_CYCLE_T] = d
+            sc[S_NEXT_DEADLINE] = d + sc[S_PERIOD]
+            _emit(n, d, TRIGGER_TIMER, sc, pi, pf, fi, ff, cyc_t, cyc_trigger, out_value, out_time, out_status)
+            n += 1
+        if is_key[i] and n == cap:
+            return n, i
+        _feed(i, t, pidx, kind, length, data, pi, ph, pf, fi, ff, qok, counts, g, crc_table, fail_reason)
+        if is_key[i]:  # CycleScheduler.key_cycle
+            sc[S_LAST_CYCLE_T] = ti
+            sc[S_NEXT_DEADLINE] = ti + sc[S_FALLBACK]
+            _emit(n, ti, TRIGGER_KEY, sc, pi, pf, fi, ff, cyc_t, cyc_trigger, out_value, out_time, out_status)
+            n += 1
+    return n, t.shape[0]
+
+
+class BlockDecoder:
+    """A SignalDecoder's state in arrays, run over FrameBlocks (module doc).
+
+    ``decoder``: a SignalDecoder (:func:`unsupported_reason` must be None);
+    ``key_ids``: arbitration IDs of the key messages; ``capacity``: cycles
+    recorded per :meth:`cycles` call."""
+
+    def __init__(self, decoder: SignalDecoder, key_ids, capacity: int = 4096):
+        why = unsupported_reason(decoder)
+        if why is not None:
+            raise ValueError(f"the compiled frame path cannot run this decoder: {why}")
+        self.decoder = decoder
+        self.key_ids = np.array(sorted(int(k) for k in key_ids), np.int64)
+        plans = list(decoder._plans.values())
+        self._plans = plans
+        fields = [f for p in plans for f in p.fields]
+        self._fields = fields
+        self._field_index = {id(f): k for k, f in enumerate(fields)}
+        nq = max([len(f.qual_ok) for f in fields if f.qual is not None] + [1])
+        self.pi = np.zeros((len(plans), _P_INT_COLS), np.int64)
+        self.ph = np.zeros((len(plans), 2), np.uint64)
+        self.pf = np.zeros((len(plans), 2))
+        self.counts = np.zeros((len(plans), len(_FRAME_STATUSES)), np.int64)
+        self.fi = np.zeros((len(fields), _F_INT_COLS), np.int64)
+        self.ff = np.zeros((len(fields), _F_FLOAT_COLS))
+        self.qok = np.zeros((len(fields), nq), np.int64)
+        self.g = np.zeros(2, np.int64)
+        ids = np.array([p.spec.frame_id for p in plans], np.int64)
+        order = np.argsort(ids, kind="stable")
+        self._sorted_ids = ids[order]
+        self._sorted_plans = order
+        self._plan_extended = np.array([p.extended for p in plans], np.bool_)
+        self.load()
+        # the snapshot's public fields and derived signals
+        self._public = [(name, self._field_index[id(f)], ci) for name, f, _, ci in decoder._public_sup]
+        self._pub_cols = np.array([k for _, k, _ in self._public], np.int64)
+        self._pub_names = [n for n, _, _ in self._public]
+        self._pub_ci = [ci for _, _, ci in self._public]
+        self._derived = [(name, fn, [self._field_index[id(f)] for f in inputs], ci)
+                         for (name, fn, inputs), ci in zip(decoder._derived, decoder._derived_index)]
+        self._canonical = decoder._canonical
+        self.capacity = int(capacity)
+        nf = len(fields)
+        self.cycle_t = np.zeros(self.capacity)
+        self.cycle_trigger = np.zeros(self.capacity, np.uint8)
+        self._value = np.zeros((self.capacity, nf))
+        self._time = np.zeros((self.capacity, nf))
+        self._status = np.zeros((self.capacity, nf), np.int64)
+        self._rows: tuple | None = None
+
+    # -- state in and out -------------------------------------------------------
+    def load(self) -> None:
+        """Copy the decoder's plans and current state into the arrays."""
+        k = 0
+        for p, plan in enumerate(self._plans):
+            sup = plan.sup
+            row = self.pi[p]
+            row[P_LENGTH] = plan.length
+            row[P_CHECK_LENGTH] = int(bool(plan.check_length))
+            row[P_CRC_BYTE] = plan.crc_byte if plan.crc_byte is not None else -1
+            row[P_CRC_START] = plan.crc_start
+            ctr = plan.counter
+            row[P_HAS_COUNTER] = int(ctr is not None)
+            if ctr is not None:
+                row[P_CTR_BE], row[P_CTR_SHIFT], row[P_CTR_BITS] = int(ctr.big_endian), ctr.shift, ctr.mask.bit_length()
+            row[P_MODULUS] = plan.modulus if plan.modulus is not None else 1
+            row[P_MAX_DELTA] = plan.max_delta if plan.max_delta is not None else 0
+            row[P_FAIL_TO_INVALID] = sup.failures_to_invalid
+            row[P_GOOD_TO_RECOVER] = sup.good_frames_to_recover
+            row[P_VALID] = int(sup.valid)
+            row[P_REASON] = _SS[sup.reason]
+            row[P_GOOD_RUN] = sup.good_run
+            row[P_LAST_COUNTER] = sup.last_counter if sup.last_counter is not None else -1
+            row[P_RECEIVED] = int(sup.received)
+            row[P_TIMEOUTS] = sup.timeouts
+            row[P_N_RECEIVED] = plan.received
+            row[P_ACCEPTED] = plan.accepted
+            row[P_LOST] = plan.lost
+            row[P_RANGE] = plan.range_violations
+            row[P_QUAL] = plan.qualifier_invalid
+            row[P_FIELD_START] = k
+            k += len(plan.fields)
+            row[P_FIELD_STOP] = k
+            self.ph[p, PH_HISTORY] = sup.history
+            self.ph[p, PH_WINDOW_MASK] = sup.window_mask
+            self.pf[p, PF_TIMEOUT] = sup.timeout_s
+            self.pf[p, PF_LAST_GOOD_T] = sup.last_good_t
+            for s, c in plan.counts.items():
+                self.counts[p, _FS[s]] = c
+        for j, f in enumerate(self._fields):
+            row = self.fi[j]
+            row[F_PLAN] = self._plans.index(f.plan)
+            lay = f.layout
+            row[F_BE], row[F_SHIFT], row[F_BITS] = int(lay.big_endian), lay.shift, lay.mask.bit_length()
+            row[F_SIGNED] = int(bool(lay.sign_bit))
+            if f.qual is not None:
+                q = f.qual
+                row[F_HAS_QUAL] = 1
+                row[F_Q_BE], row[F_Q_SHIFT], row[F_Q_BITS] = int(q.big_endian), q.shift, q.mask.bit_length()
+                row[F_Q_SIGNED] = int(bool(q.sign_bit))
+                row[F_N_QOK] = len(f.qual_ok)
+                self.qok[j, :len(f.qual_ok)] = sorted(f.qual_ok)
+            row[F_STATUS] = _SS[f.status]
+            self.ff[j] = (f.scale, f.offset, f.lo_, f.hi_, f.a, f.b, f.value, f.time)
+        self.g[:] = (self.decoder.unknown, self.decoder.ignored)
+
+    def store(self) -> None:
+        """Write the arrays' state back into the decoder (counters, supervision,
+        each field's last value), as if it had fed the frames itself."""
+        dec = self.decoder
+        for p, plan in enumerate(self._plans):
+            sup = plan.sup
+            row = self.pi[p]
+            sup.valid = bool(row[P_VALID])
+            sup.reason = _SIGNAL_STATUSES[row[P_REASON]]
+            sup.good_run = int(row[P_GOOD_RUN])
+            sup.last_counter = int(row[P_LAST_COUNTER]) if row[P_LAST_COUNTER] >= 0 else None
+            sup.received = bool(row[P_RECEIVED])
+            sup.timeouts = int(row[P_TIMEOUTS])
+            sup.history = int(self.ph[p, PH_HISTORY])
+            sup.last_good_t = float(self.pf[p, PF_LAST_GOOD_T])
+            plan.received = int(row[P_N_RECEIVED])
+            plan.accepted = int(row[P_ACCEPTED])
+            plan.lost = int(row[P_LOST])
+            plan.range_violations = int(row[P_RANGE])
+            plan.qualifier_invalid = int(row[P_QUAL])
+            for s in plan.counts:
+                plan.counts[s] = int(self.counts[p, _FS[s]])
+        for j, f in enumerate(self._fields):
+            value, time = float(self.ff[j, FF_VALUE]), float(self.ff[j, FF_TIME])
+            status = _SIGNAL_STATUSES[self.fi[j, F_STATUS]]
+            if (value, time, status) != (f.value, f.time, f.status) or f.sv is None:
+                if time == time:  # decoded at least once
+                    f.value, f.time, f.status = value, time, status
+                    f.sv = SignalValue(value, time, status)
+                    f.sv_msg = None
+        dec.unknown, dec.ignored = int(self.g[G_UNKNOWN]), int(self.g[G_IGNORED])
+
+    # -- per block ----------------------------------------------------------------
+    def frame_plans(self, block: FrameBlock) -> tuple[np.ndarray, np.ndarray]:
+        """(plan index per frame, -1 for IDs not mapped or of the other ID
+        kind; key frame per frame)."""
+        ids = block.can_id.astype(np.int64)
+        pos = np.searchsorted(self._sorted_ids, ids)
+        pos = np.minimum(pos, len(self._sorted_ids) - 1) if len(self._sorted_ids) else pos
+        if len(self._sorted_ids):
+            plan = self._sorted_plans[pos]
+            ok = (self._sorted_ids[pos] == ids) & (self._plan_extended[plan] == block.extended)
+            pidx = np.where(ok, plan, -1).astype(np.int64)
+        else:
+            pidx = np.full(len(block), -1, np.int64)
+        is_key = np.isin(ids, self.key_ids) & (block.kind == KIND_DATA)
+        return pidx, is_key
+
+    def cycles(self, block: FrameBlock, start: int, frame_plans: tuple[np.ndarray, np.ndarray],
+               scheduler: np.ndarray) -> tuple[int, int]:
+        """Feed ``block``'s frames from ``start`` on and record their cycles
+        until the block ends or ``capacity`` cycles are recorded. Returns
+        (cycles recorded, next frame to feed). ``scheduler``: float64
+        [next deadline, last cycle t, period, fallback delay, replay's last
+        cycle t] (s), updated in place. The cycles are :attr:`cycle_t`,
+        :attr:`cycle_trigger` (TRIGGER_KEY / TRIGGER_TIMER) and
+        :meth:`snapshot`."""
+        pidx, is_key = frame_plans
+        n, nxt = _cycles_kernel(start, block.t, pidx, block.kind, block.length, block.data, is_key, self.pi, self.ph,
+                                self.pf, self.fi, self.ff, self.qok, self.counts, self.g, scheduler, _CRC_TABLE,
+                                _FAIL_REASON, self.cycle_t, self.cycle_trigger, self._value, self._time, self._status)
+        cols = self._pub_cols
+        self._rows = (self._value[:n, cols].tolist(), self._time[:n, cols].tolist(), self._status[:n, cols].tolist(),
+                      self._value[:n], self._time[:n], self._status[:n])
+        return int(n), int(nxt)
+
+    def snapshot(self, j: int) -> SignalSnapshot:
+        """The SignalSnapshot of recorded cycle ``j`` (0 <= j < cycles recorded)."""
+        values, times, codes, all_v, all_t, all_s = self._rows
+        statuses = _SIGNAL_STATUSES
+        svs = [SignalValue(v, tm, statuses[c]) for v, tm, c in zip(values[j], times[j], codes[j])]
+        out = dict(zip(self._pub_names, svs))
+        canonical = None
+        if self._canonical:
+            canonical = list(_ALL_UNMAPPED)
+            for ci, sv in zip(self._pub_ci, svs):
+                canonical[ci] = sv
+        for name, fn, cols, ci in self._derived:
+            sv = out[name] = derived_value(fn, [(float(all_v[j, k]), float(all_t[j, k]), statuses[all_s[j, k]])
+                                                for k in cols])
+            if canonical is not None:
+                canonical[ci] = sv
+        return SignalSnapshot._own(float(self.cycle_t[j]), out, canonical)
+

@@ -1,0 +1,74 @@
+"""A run of CAN frames as arrays (struct of arrays), the unit the compiled
+log replay works on (monitor.busio.block_decoder, monitor.service.logread).
+
+One row per frame, in log order: receive time [s], arbitration ID, extended
+ID flag, kind (data, remote or error frame), payload length [bytes] and the
+payload itself, zero-padded to the block's width (8 bytes, or 64 when a CAN
+FD frame is in the block).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable
+
+import can
+import numpy as np
+
+__all__ = ["FrameBlock", "KIND_DATA", "KIND_REMOTE", "KIND_ERROR"]
+
+KIND_DATA, KIND_REMOTE, KIND_ERROR = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class FrameBlock:
+    """Frames as arrays (module doc). All arrays have one row per frame."""
+
+    t: np.ndarray  #: float64, receive timestamp [s]
+    can_id: np.ndarray  #: uint32, arbitration ID (29 or 11 bits)
+    extended: np.ndarray  #: bool, extended (29-bit) ID
+    kind: np.ndarray  #: uint8, KIND_DATA / KIND_REMOTE / KIND_ERROR
+    length: np.ndarray  #: int16, payload length [bytes] (DLC of a remote frame)
+    data: np.ndarray  #: uint8 [n, 8 or 64], payload, zero-padded
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @classmethod
+    def empty(cls, n: int, width: int = 8) -> "FrameBlock":
+        """A block of ``n`` zeroed rows to fill in."""
+        return cls(np.zeros(n), np.zeros(n, np.uint32), np.zeros(n, np.bool_), np.zeros(n, np.uint8),
+                   np.zeros(n, np.int16), np.zeros((n, width), np.uint8))
+
+    @classmethod
+    def from_messages(cls, messages: Iterable[can.Message]) -> "FrameBlock":
+        """The block of python-can messages (any number, in order)."""
+        msgs = list(messages)
+        width = 64 if any(len(m.data) > 8 for m in msgs) else 8
+        block = cls.empty(len(msgs), width)
+        for i, m in enumerate(msgs):
+            block.t[i] = m.timestamp
+            block.can_id[i] = m.arbitration_id
+            block.extended[i] = m.is_extended_id
+            if m.is_error_frame:
+                block.kind[i] = KIND_ERROR
+            elif m.is_remote_frame:
+                block.kind[i] = KIND_REMOTE
+                block.length[i] = m.dlc
+            else:
+                n = len(m.data)
+                block.length[i] = n
+                block.data[i, :n] = np.frombuffer(bytes(m.data), np.uint8)
+        return block
+
+    def message(self, i: int) -> can.Message:
+        """Row ``i`` as a python-can message (for tests and the slow path)."""
+        kind = int(self.kind[i])
+        n = int(self.length[i])
+        common = dict(timestamp=float(self.t[i]), arbitration_id=int(self.can_id[i]),
+                      is_extended_id=bool(self.extended[i]), check=False)
+        if kind == KIND_ERROR:
+            return can.Message(is_error_frame=True, **common)
+        if kind == KIND_REMOTE:
+            return can.Message(is_remote_frame=True, dlc=n, **common)
+        return can.Message(data=bytes(self.data[i, :n]), is_fd=n > 8, **common)
