@@ -249,6 +249,45 @@ def test_compiled_decoding_gives_every_cycle_the_reference_snapshot_under_faults
         assert {"requested_torque", "requested_bias"} <= set(got[-1][2])
 
 
+def test_snapshots_asked_out_of_order_or_skipped_are_the_reference_ones(default_config, default_mapping):
+    """The compiled snapshot is made from the previous cycle's and the
+    fields that changed; asked in another order, or with cycles skipped
+    (in a block and across calls), each is still the reference one."""
+    keys = key_message_ids(default_mapping, default_config.service.key_messages)
+    frames = _faulty_frames(3000, seed=13)
+    ref = _reference_cycles(SignalDecoder(default_mapping), frames, keys, 0.01)
+    sched = CycleScheduler(0.01, keys)
+    sched.start(frames[0].timestamp)
+    state = np.array([sched.next_deadline, sched.last_cycle_t, 0.01, sched.fallback_delay_s, -math.inf])
+    bd = BlockDecoder(SignalDecoder(default_mapping), keys, capacity=50)
+    block = FrameBlock.from_messages(frames)
+    plans = bd.frame_plans(block)
+    rng = random.Random(2)
+    got, want = [], []
+    start = done = 0
+    while start < len(block):
+        n, start = bd.cycles(block, start, plans, state)
+        order = list(range(n))
+        how = rng.choice(["in order", "reversed", "shuffled", "first half", "none"])
+        if how == "reversed":
+            order.reverse()
+        elif how == "shuffled":
+            rng.shuffle(order)
+        elif how == "first half":
+            order = order[: n // 2]
+        elif how == "none":
+            order = []
+        for j in order:
+            got.append((float(bd.cycle_t[j]), "timer" if bd.cycle_trigger[j] == TRIGGER_TIMER else "key",
+                        bd.snapshot(j)))
+            want.append(ref[done + j])
+        done += n
+    assert done == len(ref) and len(got) > 300
+    _assert_same_snapshots(want, got)
+    with pytest.raises(IndexError):
+        bd.snapshot(n)
+
+
 def test_decoding_can_go_on_frame_by_frame_after_a_compiled_part(default_config, default_mapping):
     """store() leaves the decoder as if it had fed the frames itself: frames
     fed after it, and a second compiled part, answer as the reference."""

@@ -238,16 +238,20 @@ def _feed(i, t, pidx, kind, length, data, pi, ph, pf, fi, ff, qok, counts, g, cr
 
 
 @numba.njit(cache=True, nogil=True)
-def _emit(n, tc, trigger, sc, pi, pf, fi, ff, cyc_t, cyc_trigger, out_value, out_time,
-          out_status):  # pragma: no cover - compiled
+def _emit(n, tc, trigger, sc, pi, pf, fi, ff, out):  # pragma: no cover - compiled
     """Record cycle n at tc: every field's value, time and status as
     SignalDecoder.snapshot sees them (the message's status overrides the
-    field's unless OK: MessageSupervisor.status)."""
+    field's unless OK: MessageSupervisor.status), and, as a list, the
+    public fields whose value, time or status (bit for bit) differ from the
+    previous cycle's."""
+    (cyc_t, cyc_trigger, out_value, out_time, out_status, value_bits, time_bits, last, pub_pos, chg_pos, chg_v,
+     chg_t, chg_s, chg_off) = out
     if tc <= sc[S_REPLAY_LAST_T]:
         tc = sc[S_REPLAY_LAST_T] + 1e-6  # out-of-order timestamps: never step back in time (replay rule)
     sc[S_REPLAY_LAST_T] = tc
     cyc_t[n] = tc
     cyc_trigger[n] = trigger
+    m = chg_off[n]
     for p in range(pi.shape[0]):
         if not pi[p, P_RECEIVED]:
             ms = _S_MISSING if pi[p, P_VALID] else pi[p, P_REASON]
@@ -258,18 +262,32 @@ def _emit(n, tc, trigger, sc, pi, pf, fi, ff, cyc_t, cyc_trigger, out_value, out
         else:
             ms = _S_OK
         for f in range(pi[p, P_FIELD_START], pi[p, P_FIELD_STOP]):
-            out_value[n, f] = ff[f, FF_VALUE]
-            out_time[n, f] = ff[f, FF_TIME]
-            out_status[n, f] = fi[f, F_STATUS] if ms == _S_OK else ms
+            v = ff[f, FF_VALUE]
+            tm = ff[f, FF_TIME]
+            st = fi[f, F_STATUS] if ms == _S_OK else ms
+            out_value[n, f] = v
+            out_time[n, f] = tm
+            out_status[n, f] = st
+            k = pub_pos[f]
+            if k >= 0 and (st != last[f, 2] or value_bits[n, f] != last[f, 0] or time_bits[n, f] != last[f, 1]):
+                last[f, 0] = value_bits[n, f]
+                last[f, 1] = time_bits[n, f]
+                last[f, 2] = st
+                chg_pos[m] = k
+                chg_v[m] = v
+                chg_t[m] = tm
+                chg_s[m] = st
+                m += 1
+    chg_off[n + 1] = m
 
 
 @numba.njit(cache=True, nogil=True)
 def _cycles_kernel(start, t, pidx, kind, length, data, is_key, pi, ph, pf, fi, ff, qok, counts, g, sc,
-                   crc_table, fail_reason, cyc_t, cyc_trigger, out_value, out_time,
-                   out_status):  # pragma: no cover - compiled
+                   crc_table, fail_reason, out):  # pragma: no cover - compiled
     """Frames from ``start`` on, with the cycles they make, until the block
     ends or the cycle arrays are full: (cycles recorded, next frame)."""
-    cap = cyc_t.shape[0]
+    cap = out[0].shape[0]
+    out[-1][0] = 0
     n = 0
     for i in range(start, t.shape[0]):
         ti = t[i]
@@ -279,7 +297,7 @@ def _cycles_kernel(start, t, pidx, kind, length, data, is_key, pi, ph, pf, fi, f
             d = sc[S_NEXT_DEADLINE]
             sc[S_LAST_CYCLE_T] = d
             sc[S_NEXT_DEADLINE] = d + sc[S_PERIOD]
-            _emit(n, d, TRIGGER_TIMER, sc, pi, pf, fi, ff, cyc_t, cyc_trigger, out_value, out_time, out_status)
+            _emit(n, d, TRIGGER_TIMER, sc, pi, pf, fi, ff, out)
             n += 1
         if is_key[i] and n == cap:
             return n, i
@@ -287,7 +305,7 @@ def _cycles_kernel(start, t, pidx, kind, length, data, is_key, pi, ph, pf, fi, f
         if is_key[i]:  # CycleScheduler.key_cycle
             sc[S_LAST_CYCLE_T] = ti
             sc[S_NEXT_DEADLINE] = ti + sc[S_FALLBACK]
-            _emit(n, ti, TRIGGER_KEY, sc, pi, pf, fi, ff, cyc_t, cyc_trigger, out_value, out_time, out_status)
+            _emit(n, ti, TRIGGER_KEY, sc, pi, pf, fi, ff, out)
             n += 1
     return n, t.shape[0]
 
@@ -335,12 +353,28 @@ class BlockDecoder:
         self._canonical = decoder._canonical
         self.capacity = int(capacity)
         nf = len(fields)
-        self.cycle_t = np.zeros(self.capacity)
-        self.cycle_trigger = np.zeros(self.capacity, np.uint8)
-        self._value = np.zeros((self.capacity, nf))
-        self._time = np.zeros((self.capacity, nf))
-        self._status = np.zeros((self.capacity, nf), np.int64)
-        self._rows: tuple | None = None
+        cap = self.capacity
+        self.cycle_t = np.zeros(cap)
+        self.cycle_trigger = np.zeros(cap, np.uint8)
+        self._value = np.zeros((cap, nf))
+        self._time = np.zeros((cap, nf))
+        self._status = np.zeros((cap, nf), np.int64)
+        pub_pos = np.full(nf, -1, np.int64)
+        for pos, (_, k, _) in enumerate(self._public):
+            pub_pos[k] = pos
+        npub = max(1, len(self._public))
+        # per field the bits of the value, time and status last listed as changed (status -1: none yet)
+        self._last = np.zeros((nf, 3), np.int64)
+        self._last[:, 2] = -1
+        self._out = (self.cycle_t, self.cycle_trigger, self._value, self._time, self._status,
+                     self._value.view(np.int64), self._time.view(np.int64), self._last, pub_pos,
+                     np.zeros(cap * npub, np.int64), np.zeros(cap * npub), np.zeros(cap * npub),
+                     np.zeros(cap * npub, np.int64), np.zeros(cap + 1, np.int64))
+        self._changes: tuple | None = None
+        self._n = 0
+        self._next = 0  #: the cycle whose snapshot the incremental one is ready for
+        self._svs = dict.fromkeys(self._pub_names)  # the last snapshot's SignalValues, public order
+        self._canonical_svs = list(_ALL_UNMAPPED)
 
     # -- state in and out -------------------------------------------------------
     def load(self) -> None:
@@ -456,29 +490,61 @@ class BlockDecoder:
         :attr:`cycle_trigger` (TRIGGER_KEY / TRIGGER_TIMER) and
         :meth:`snapshot`."""
         pidx, is_key = frame_plans
+        if self._next != self._n:  # the last call's snapshots were not all taken in order: list every field anew
+            self._last[:, 2] = -1
         n, nxt = _cycles_kernel(start, block.t, pidx, block.kind, block.length, block.data, is_key, self.pi, self.ph,
                                 self.pf, self.fi, self.ff, self.qok, self.counts, self.g, scheduler, _CRC_TABLE,
-                                _FAIL_REASON, self.cycle_t, self.cycle_trigger, self._value, self._time, self._status)
-        cols = self._pub_cols
-        self._rows = (self._value[:n, cols].tolist(), self._time[:n, cols].tolist(), self._status[:n, cols].tolist(),
-                      self._value[:n], self._time[:n], self._status[:n])
+                                _FAIL_REASON, self._out)
+        chg_pos, chg_v, chg_t, chg_s, chg_off = self._out[9:]
+        m = int(chg_off[n])
+        self._changes = (chg_pos[:m].tolist(), chg_v[:m].tolist(), chg_t[:m].tolist(), chg_s[:m].tolist(),
+                         chg_off[:n + 1].tolist())
+        self._n = int(n)
+        self._next = 0
         return int(n), int(nxt)
 
     def snapshot(self, j: int) -> SignalSnapshot:
-        """The SignalSnapshot of recorded cycle ``j`` (0 <= j < cycles recorded)."""
-        values, times, codes, all_v, all_t, all_s = self._rows
+        """The SignalSnapshot of recorded cycle ``j`` (0 <= j < cycles
+        recorded). Made from the previous cycle's SignalValues and the
+        fields that changed when asked in order (as the replay does), else
+        from the cycle's whole row."""
+        if not 0 <= j < self._n:
+            raise IndexError(f"cycle {j} is not among the {self._n} recorded")
         statuses = _SIGNAL_STATUSES
-        svs = [SignalValue(v, tm, statuses[c]) for v, tm, c in zip(values[j], times[j], codes[j])]
-        out = dict(zip(self._pub_names, svs))
-        canonical = None
-        if self._canonical:
+        names = self._pub_names
+        if j == self._next:
+            pos, vals, times, codes, off = self._changes
+            svs = self._svs
+            canonical = self._canonical_svs
+            values = dict(svs)
+            canonical = list(canonical)
+            ci = self._pub_ci
+            for k in range(off[j], off[j + 1]):
+                p = pos[k]
+                sv = SignalValue(vals[k], times[k], statuses[codes[k]])
+                values[names[p]] = sv
+                canonical[ci[p]] = sv
+            self._svs, self._canonical_svs = values, canonical
+            self._next = j + 1
+        else:  # out of order: the whole row, and the listed changes are no longer a base
+            cols = self._pub_cols
+            row = zip(self._value[j, cols].tolist(), self._time[j, cols].tolist(), self._status[j, cols].tolist())
+            values = {n: SignalValue(v, tm, statuses[c]) for n, (v, tm, c) in zip(names, row)}
             canonical = list(_ALL_UNMAPPED)
-            for ci, sv in zip(self._pub_ci, svs):
-                canonical[ci] = sv
-        for name, fn, cols, ci in self._derived:
-            sv = out[name] = derived_value(fn, [(float(all_v[j, k]), float(all_t[j, k]), statuses[all_s[j, k]])
-                                                for k in cols])
-            if canonical is not None:
-                canonical[ci] = sv
-        return SignalSnapshot._own(float(self.cycle_t[j]), out, canonical)
+            for n, ci in zip(names, self._pub_ci):
+                canonical[ci] = values[n]
+            self._next = -1
+            self._last[:, 2] = -1  # the next cycles list every field again
+        if not self._canonical:
+            canonical = None
+        if self._derived:
+            values = dict(values)
+            all_v, all_t, all_s = self._value, self._time, self._status
+            for name, fn, cols, ci in self._derived:
+                sv = values[name] = derived_value(fn, [(float(all_v[j, k]), float(all_t[j, k]), statuses[all_s[j, k]])
+                                                       for k in cols])
+                if canonical is not None:
+                    canonical = list(canonical) if canonical is self._canonical_svs else canonical
+                    canonical[ci] = sv
+        return SignalSnapshot._own(float(self.cycle_t[j]), values, canonical)
 
