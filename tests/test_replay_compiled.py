@@ -373,3 +373,42 @@ def test_compiled_and_frame_by_frame_replays_write_the_same_files(default_config
         assert r0.problems and s0["rejected_frames"].get("crc_error", 0) > 10
     else:
         assert any(tr["command"] == "ACTIVATE" for tr in s0["transitions"])
+
+
+def test_the_cli_replays_frame_by_frame_on_request_with_the_same_outputs(tmp_path):
+    """`stabmon replay --frame-by-frame` (the reference path, to cross-check a
+    result) writes what the default compiled path writes."""
+    import subprocess
+    import sys
+
+    log = REPLAY / "step_steer_65kmh_mu0.3_excitation.log.gz"
+    outs = {}
+    for flag in ([], ["--frame-by-frame"]):
+        out = tmp_path / ("ref" if flag else "compiled")
+        proc = subprocess.run([sys.executable, "-m", "monitor", "replay", str(log), "--no-plots", "--jobs", "1",
+                               "--out", str(out), *flag], capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        outs[bool(flag)] = out / "step_steer_65kmh_mu0.3_excitation"
+    assert (outs[True] / "cycles.csv").read_bytes() == (outs[False] / "cycles.csv").read_bytes()
+    a, b = (json.loads((d / "summary.json").read_text()) for d in outs.values())
+    for s in (a, b):
+        s.pop("replay_wall_s"), s.pop("replay_speed_x_realtime")
+    assert a == b and a["verdict"]["ok"] is True
+
+
+def test_a_decoder_the_compiled_path_does_not_cover_is_replayed_frame_by_frame(default_config, default_mapping,
+                                                                               monkeypatch, caplog):
+    import logging
+
+    import monitor.service.replay as replay_mod
+    from monitor.service.core import load_region_lookup
+
+    lookup = load_region_lookup(default_config)
+    log = REPLAY / "straight_30kmh_mu1.0_excitation.log.gz"
+    ref = replay_log(log, build_core(default_config, default_mapping, lookup=lookup), period_s=0.01, compiled=False)
+    monkeypatch.setattr(replay_mod, "unsupported_reason", lambda decoder: "message X is multiplexed")
+    monkeypatch.setattr(replay_mod, "BlockDecoder", None)  # must not be used
+    with caplog.at_level(logging.INFO, logger="stabmon.replay"):
+        got = replay_log(log, build_core(default_config, default_mapping, lookup=lookup), period_s=0.01)
+    assert "decoded frame by frame (message X is multiplexed)" in caplog.text
+    assert repr(got.table.rows) == repr(ref.table.rows) and got.cycles == ref.cycles >= 1000

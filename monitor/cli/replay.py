@@ -49,6 +49,9 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--jobs", "-j", type=int, metavar="N", default=None,
                         help="replay up to N logs at once, one process each (default: the CPUs this process may "
                              "use; 1: one after the other; --realtime always plays one at a time)")
+    parser.add_argument("--frame-by-frame", action="store_true",
+                        help="decode frame by frame in Python (the reference) instead of the compiled frame path; "
+                             "the same outputs, slower (to cross-check a result)")
     rt = parser.add_argument_group("real time onto a bus")
     rt.add_argument("--realtime", action="store_true", help="play each log onto a bus at its recorded pace")
     rt.add_argument("--interface", help="python-can interface for --realtime (default: config / python-can config)")
@@ -104,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
             fallback_delay_s=cfg.service.fallback_delay_periods * period,
             out_root=pathlib.Path(args.out),
             plots=not args.no_plots,
+            compiled=not args.frame_by_frame,
             pace=pace,
             send_commands=args.send_commands,
             plot_context={"lookup": lookup},

@@ -433,8 +433,13 @@ def replay_log(
     gc_enabled = gc.isenabled()
     gc.disable()
     block_decoder = None
-    if compiled and pace is None and not send_commands and unsupported_reason(core.decoder) is None:
-        block_decoder = BlockDecoder(core.decoder, key_ids)
+    if compiled and pace is None and not send_commands:
+        why = unsupported_reason(core.decoder)
+        if why is None:
+            block_decoder = BlockDecoder(core.decoder, key_ids)
+        else:
+            log.info("%s: decoded frame by frame (%s)", path, why,
+                     extra={"fields": {"event": "replay_frame_by_frame", "log": str(path), "why": why}})
     try:
         if block_decoder is not None:
             sched_state = None
@@ -575,6 +580,7 @@ def replay_logs(
     send_commands: bool = False,
     plot_context: dict | None = None,
     jobs: int = 1,
+    compiled: bool = True,
 ) -> list[ReplayResult]:
     """Replay each log with a fresh core; logs a one-line result per log, in
     the order of ``paths``.
@@ -593,7 +599,7 @@ def replay_logs(
         expected = load_expected(expected_file) if expected_file is not None else None
         jobs_list.append((p, out_dir, expected))
     kwargs = dict(period_s=period_s, fallback_delay_s=fallback_delay_s, plots=plots, pace=pace,
-                  send_commands=send_commands, plot_context=plot_context)
+                  send_commands=send_commands, plot_context=plot_context, compiled=compiled)
     n_workers = min(int(jobs), len(jobs_list))
     if n_workers > 1 and (pace is not None or not hasattr(os, "fork") or threading.active_count() != 1):
         n_workers = 1
