@@ -176,7 +176,7 @@ def _reference_cycles(decoder, frames, keys, period_s):
 def _compiled_cycles(decoder, frames, keys, period_s, capacity):
     sched = CycleScheduler(period_s, keys)
     sched.start(frames[0].timestamp)
-    state = np.array([sched.next_deadline, sched.last_cycle_t, sched.period_s, sched.fallback_delay_s, -math.inf])
+    state = BlockDecoder.scheduler_state(sched)
     bd = BlockDecoder(decoder, keys, capacity=capacity)
     out = []
     for lo in range(0, len(frames), 777):  # several blocks, cycles cut by the capacity inside them
@@ -258,7 +258,7 @@ def test_snapshots_asked_out_of_order_or_skipped_are_the_reference_ones(default_
     ref = _reference_cycles(SignalDecoder(default_mapping), frames, keys, 0.01)
     sched = CycleScheduler(0.01, keys)
     sched.start(frames[0].timestamp)
-    state = np.array([sched.next_deadline, sched.last_cycle_t, 0.01, sched.fallback_delay_s, -math.inf])
+    state = BlockDecoder.scheduler_state(sched)
     bd = BlockDecoder(SignalDecoder(default_mapping), keys, capacity=50)
     block = FrameBlock.from_messages(frames)
     plans = bd.frame_plans(block)

@@ -25,6 +25,8 @@ takes the frame-by-frame path.
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -463,6 +465,13 @@ class BlockDecoder:
                     f.sv = SignalValue(value, time, status)
                     f.sv_msg = None
         dec.unknown, dec.ignored = int(self.g[G_UNKNOWN]), int(self.g[G_IGNORED])
+
+    @staticmethod
+    def scheduler_state(scheduler) -> np.ndarray:
+        """The ``scheduler`` argument of :meth:`cycles` from a started
+        monitor.service.scheduler.CycleScheduler (no replay cycle yet)."""
+        return np.array([scheduler.next_deadline, scheduler.last_cycle_t, scheduler.period_s,
+                         scheduler.fallback_delay_s, -math.inf])
 
     # -- per block ----------------------------------------------------------------
     def frame_plans(self, block: FrameBlock) -> tuple[np.ndarray, np.ndarray]:

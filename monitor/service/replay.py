@@ -367,7 +367,6 @@ def replay_log(
     fields = tuple(dict.fromkeys(getattr(pipeline, "record_fields", ())))  # a record holds each key once
     table = CycleTable(("t", "trigger") + fields)
     rows = table.rows
-    nan_row = (_NAN,) * len(fields)
     decide = core.decide
     feed = core.feed
     # cycles.csv formatted by children while the replay runs (CsvAhead)
@@ -447,8 +446,7 @@ def replay_log(
                 if first_t is None:
                     first_t = float(block.t[0])
                     sched.start(first_t)
-                    sched_state = np.array([sched.next_deadline, sched.last_cycle_t, sched.period_s,
-                                            sched.fallback_delay_s, -math.inf])
+                    sched_state = block_decoder.scheduler_state(sched)
                 plans = block_decoder.frame_plans(block)
                 start = 0
                 while start < len(block):

@@ -127,21 +127,19 @@ def main() -> int:
     timed("parse as FrameBlocks (compiled)", lambda: sum(len(b) for b in LogSource(path).blocks()), duration, base)
 
     def parse_decode_compiled():
-        import math
-
-        import numpy as np
-
         from monitor.busio.block_decoder import BlockDecoder
         from monitor.service.core import key_message_ids
+        from monitor.service.scheduler import CycleScheduler
 
         keys = key_message_ids(mapping, cfg.service.key_messages)
         bd = BlockDecoder(SignalDecoder(mapping), keys)
         state = None
         for block in LogSource(path).blocks():
             if state is None:
-                t0 = float(block.t[0])
-                state = np.array([t0 + 1.5 * cfg.bus.command_period_s, t0, cfg.bus.command_period_s,
-                                  1.5 * cfg.bus.command_period_s, -math.inf])
+                sched = CycleScheduler(cfg.bus.command_period_s, keys,
+                                       cfg.service.fallback_delay_periods * cfg.bus.command_period_s)
+                sched.start(float(block.t[0]))
+                state = bd.scheduler_state(sched)
             plans = bd.frame_plans(block)
             start = 0
             while start < len(block):
@@ -165,16 +163,19 @@ def main() -> int:
                      duration, base)
         size = (out / "a" / "cycles.csv").stat().st_size / 1e6
         print(f"  cycles.csv {size:.0f} MB")
+        with_plots = None
         if not args.no_plots:
-            wall = timed("full replay with plots",
+            with_plots = timed("full replay with plots",
                          lambda: replay_log(path, core(), period_s=cfg.bus.command_period_s, out_dir=out / "b",
                                             plots=True, plot_context={"lookup": lookup}),
                          duration, base)
     finally:
         shutil.rmtree(out, ignore_errors=True)
     goal = 100.0
-    print(f"result: {duration / wall:.1f} x real time for the full replay (goal {goal:.0f} x; "
-          f"{'met' if duration / wall >= goal else 'NOT met'}); load average after: {os.getloadavg()[0]:.2f}")
+    plots_note = f"; with the figures {duration / with_plots:.1f} x" if with_plots else ""
+    print(f"result: {duration / wall:.1f} x real time for the full replay, cycles.csv and summary.json (goal "
+          f"{goal:.0f} x; {'met' if duration / wall >= goal else 'NOT met'}){plots_note}; "
+          f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 
 
