@@ -8,14 +8,19 @@ installed), also gzip-compressed (``.log.gz``, ...).
 * candump ``.log`` files (plain or gzip) go through this module's own line
   parser: about 2.5 times faster than python-can's reader, and a corrupt
   line is skipped and reported while the rest of the file still replays.
+  :meth:`LogSource.blocks` reads them as FrameBlocks for the replay's
+  compiled path: the common line is scanned in compiled code
+  (monitor.service.candump_scan, another 10 times faster), every other
+  line goes through the same line parser, so the frames and problems are
+  the same.
 * Other text formats are read by python-can's reader class over a line
   counting wrapper, so an error names the line reached; binary formats name
   the record (frame) index. Such a reader cannot resume after an error: the
   part before it is replayed.
 
-:class:`LogSource` yields :class:`can.Message` objects and collects the
-problems in :attr:`LogSource.problems`; the replay reports them after the
-readable part ran.
+:class:`LogSource` yields :class:`can.Message` objects (or FrameBlocks)
+and collects the problems in :attr:`LogSource.problems`; the replay reports
+them after the readable part ran.
 """
 
 from __future__ import annotations
@@ -83,7 +88,7 @@ def candump_message(line: str) -> can.Message | None:
     return can.Message(t, can_id & 0x1FFFFFFF, extended, False, False, channel, None, payload)
 
 
-def _with_messages(block: FrameBlock, rows: int, extra: dict[int, can.Message]) -> FrameBlock:
+def _with_messages(block: FrameBlock, extra: dict[int, can.Message]) -> FrameBlock:
     """``block`` with rows ``extra`` (row -> message) filled in (wider when one is CAN FD)."""
     if any(len(m.data) > 8 for m in extra.values()):
         wide = np.zeros((block.data.shape[0], 64), np.uint8)
@@ -313,7 +318,7 @@ class LogSource:
                     keep[row] = False
                     continue
                 extra[row] = msg
-            block = _with_messages(block, rows, extra)
+            block = _with_messages(block, extra)
         return _rows(block, rows, keep), nlines
 
     def _scan_text(self, buf: bytes, lineno: int) -> tuple[FrameBlock | None, int]:
