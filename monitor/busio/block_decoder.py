@@ -4,7 +4,8 @@ compiled call per block (design 05 5.1-5.2, 06 6.2 replay).
 
 A replay as fast as possible feeds every frame of a log and takes a
 snapshot at every cycle; in Python that was about 40 µs of each cycle's
-cost. :class:`BlockDecoder` copies the decoder's plans and state into
+cost, compiled it is about 10 µs (with the log's scanning, 0.7 s instead of
+3 s for a 10-minute log). :class:`BlockDecoder` copies the decoder's plans and state into
 arrays, and ``cycles`` then, per frame, does what ``SignalDecoder.feed``
 does (length, timeout gap, E2E CRC, alive counter, field extraction, range
 and qualifier checks, debouncing), applies the cycle rule of
