@@ -412,3 +412,26 @@ def test_a_decoder_the_compiled_path_does_not_cover_is_replayed_frame_by_frame(d
         got = replay_log(log, build_core(default_config, default_mapping, lookup=lookup), period_s=0.01)
     assert "decoded frame by frame (message X is multiplexed)" in caplog.text
     assert repr(got.table.rows) == repr(ref.table.rows) and got.cycles == ref.cycles >= 1000
+
+
+@pytest.mark.parametrize("name", ["drive.asc", "drive.blf", "drive.trc"])
+def test_other_formats_take_the_compiled_path_with_the_same_result(default_config, default_mapping, tmp_path, name):
+    """Formats other than candump are read as python-can messages and packed
+    into FrameBlocks: the same frames, and the same replay, as frame by frame."""
+    from monitor.service.core import load_region_lookup
+
+    frames = [m for _, m in zip(range(4000), LogSource(STEP_STEER))]
+    path = tmp_path / name
+    with can.Logger(str(path)) as writer:
+        for m in frames:
+            writer.on_message_received(m)
+    blocks = list(LogSource(path).blocks(max_frames=1500))
+    assert [len(b) for b in blocks] == [1500, 1500, 1000]
+    ref = FrameBlock.from_messages(list(LogSource(path)))
+    np.testing.assert_array_equal(np.concatenate([b.t for b in blocks]), ref.t)
+    np.testing.assert_array_equal(np.concatenate([b.data for b in blocks]), ref.data)
+    lookup = load_region_lookup(default_config)
+    runs = [replay_log(path, build_core(default_config, default_mapping, lookup=lookup), period_s=0.01,
+                       compiled=compiled) for compiled in (False, True)]
+    assert runs[0].cycles > 500 and repr(runs[1].table.rows) == repr(runs[0].table.rows)
+    assert runs[1].summary["rejected_frames"] == runs[0].summary["rejected_frames"]
