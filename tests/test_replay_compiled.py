@@ -108,11 +108,37 @@ def test_scanned_timestamps_are_the_decimals_correctly_rounded(tmp_path):
     assert block.t.tolist() == [float(s) for s in stamps]
 
 
+def _field_writer(canonical: str, qualifier: bool, raw: int):
+    """(frame ID, function writing ``raw`` into the canonical signal's field,
+    or its qualifier's, of a frame, with its E2E CRC made right again):
+    frames that pass every check but carry an out-of-range value or a
+    sender's invalid mark."""
+    from monitor.busio.bitcodec import FieldLayout
+    from monitor.busio.crc import e2e_p01_crc
+    from monitor.config.loader import default_config_path, load_config_and_mapping
+
+    mapping = load_config_and_mapping(default_config_path())[1]
+    sspec = mapping.signals[canonical]
+    spec = mapping.messages[sspec.message]
+    prot = spec.protection
+    lay = FieldLayout.from_signal(sspec.qualifier if qualifier else sspec.signal, spec.message.length)
+
+    def write(data: bytearray) -> bytearray:
+        le, be = lay.insert(int.from_bytes(data, "little"), int.from_bytes(data, "big"), raw)
+        out = bytearray(be.to_bytes(len(data), "big") if lay.big_endian else le.to_bytes(len(data), "little"))
+        out[prot.crc_byte] = e2e_p01_crc(prot.data_id, out, prot.crc_byte)
+        return out
+
+    return spec.frame_id, write
+
+
 def _faulty_frames(n: int = 4000, seed: int = 5) -> list[can.Message]:
     """A real log's frames with gaps, corrupted, repeated, dropped, shortened
     and out-of-order frames, foreign IDs, the wrong ID kind, error and remote
-    frames."""
+    frames, and valid frames with a qualifier set or a value out of range."""
     rng = random.Random(seed)
+    qualified_id, set_qualifier = _field_writer("yaw_rate", True, 1)
+    wheel_id, wheel_at_max = _field_writer("wheel_speed_fl", False, (1 << 13) - 1)  # 256 km/h > the 250 maximum
     out: list[can.Message] = []
     for k, msg in enumerate(LogSource(STEP_STEER)):
         if len(out) >= n:
@@ -121,7 +147,11 @@ def _faulty_frames(n: int = 4000, seed: int = 5) -> list[can.Message]:
             continue  # two gaps: every message times out, then recovers
         u = rng.random()
         t, ident, data = msg.timestamp, msg.arbitration_id, bytearray(msg.data)
-        if u < 0.02:
+        if ident == qualified_id and 2000 < k < 2200:
+            data = set_qualifier(data)  # the sender marks yaw rate and accelerations invalid
+        elif ident == wheel_id and 2600 < k < 2700:
+            data = wheel_at_max(data)  # out of range
+        elif u < 0.02:
             data[rng.randrange(len(data))] ^= 1 << rng.randrange(8)  # CRC error, or a changed value
         elif u < 0.03:
             data[-1] ^= 0x5A
@@ -243,7 +273,7 @@ def test_compiled_decoding_gives_every_cycle_the_reference_snapshot_under_faults
     c = ref_dec.counters()
     # the faults were there: every kind of rejection, timeouts, and signals not OK in many cycles
     assert {"crc_error", "length_error", "repeated"} <= set(c.rejected) and c.timeouts > 5 and c.lost > 10
-    assert c.unknown > 10 and c.ignored > 10 and not_ok > 500
+    assert c.unknown > 10 and c.ignored > 10 and not_ok > 500 and c.qualifier_invalid > 20 and c.range_violations > 5
     assert sum(trig == "timer" for _, trig, _ in ref) > 20
     if derived:
         assert {"requested_torque", "requested_bias"} <= set(got[-1][2])
