@@ -163,6 +163,8 @@ def _faulty_frames(n: int = 4000, seed: int = 5) -> list[can.Message]:
             data = data[:-1]  # too short
         elif u < 0.085:
             data = data + b"\x00"  # too long
+        elif u < 0.087:
+            data = data + bytes(62)  # longer than any CAN frame (a corrupt record)
         elif u < 0.09:
             t -= 0.03  # out of order
         elif u < 0.095:

@@ -44,22 +44,18 @@ class FrameBlock:
     def from_messages(cls, messages: Iterable[can.Message]) -> "FrameBlock":
         """The block of python-can messages (any number, in order)."""
         msgs = list(messages)
-        width = 64 if any(len(m.data) > 8 for m in msgs) else 8
-        block = cls.empty(len(msgs), width)
-        for i, m in enumerate(msgs):
-            block.t[i] = m.timestamp
-            block.can_id[i] = m.arbitration_id
-            block.extended[i] = m.is_extended_id
-            if m.is_error_frame:
-                block.kind[i] = KIND_ERROR
-            elif m.is_remote_frame:
-                block.kind[i] = KIND_REMOTE
-                block.length[i] = m.dlc
-            else:
-                n = len(m.data)
-                block.length[i] = n
-                block.data[i, :n] = np.frombuffer(bytes(m.data), np.uint8)
-        return block
+        n = len(msgs)
+        kind = [KIND_ERROR if m.is_error_frame else (KIND_REMOTE if m.is_remote_frame else KIND_DATA) for m in msgs]
+        payloads = [b"" if k != KIND_DATA else bytes(m.data) for m, k in zip(msgs, kind)]
+        length = [m.dlc if k == KIND_REMOTE else len(p) for m, k, p in zip(msgs, kind, payloads)]
+        width = 64 if any(x > 8 for x in length) else 8
+        # a payload longer than CAN FD's 64 bytes (a corrupt record) keeps its length; its bytes stop at 64
+        data = np.frombuffer(b"".join(p[:width].ljust(width, b"\0") for p in payloads), np.uint8)
+        data = data.reshape(n, width).copy()
+        return cls(np.array([m.timestamp for m in msgs], np.float64).reshape(n),
+                   np.array([m.arbitration_id for m in msgs], np.uint32).reshape(n),
+                   np.array([m.is_extended_id for m in msgs], np.bool_).reshape(n),
+                   np.array(kind, np.uint8).reshape(n), np.array(length, np.int16).reshape(n), data)
 
     def message(self, i: int) -> can.Message:
         """Row ``i`` as a python-can message (for tests and the slow path)."""
