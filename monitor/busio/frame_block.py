@@ -28,7 +28,7 @@ class FrameBlock:
     can_id: np.ndarray  #: uint32, arbitration ID (29 or 11 bits)
     extended: np.ndarray  #: bool, extended (29-bit) ID
     kind: np.ndarray  #: uint8, KIND_DATA / KIND_REMOTE / KIND_ERROR
-    length: np.ndarray  #: int16, payload length [bytes] (DLC of a remote frame)
+    length: np.ndarray  #: int32, payload length [bytes] (DLC of a remote frame)
     data: np.ndarray  #: uint8 [n, 8 or 64], payload, zero-padded
 
     def __len__(self) -> int:
@@ -38,7 +38,7 @@ class FrameBlock:
     def empty(cls, n: int, width: int = 8) -> "FrameBlock":
         """A block of ``n`` zeroed rows to fill in."""
         return cls(np.zeros(n), np.zeros(n, np.uint32), np.zeros(n, np.bool_), np.zeros(n, np.uint8),
-                   np.zeros(n, np.int16), np.zeros((n, width), np.uint8))
+                   np.zeros(n, np.int32), np.zeros((n, width), np.uint8))
 
     @classmethod
     def from_messages(cls, messages: Iterable[can.Message]) -> "FrameBlock":
@@ -55,16 +55,4 @@ class FrameBlock:
         return cls(np.array([m.timestamp for m in msgs], np.float64).reshape(n),
                    np.array([m.arbitration_id for m in msgs], np.uint32).reshape(n),
                    np.array([m.is_extended_id for m in msgs], np.bool_).reshape(n),
-                   np.array(kind, np.uint8).reshape(n), np.array(length, np.int16).reshape(n), data)
-
-    def message(self, i: int) -> can.Message:
-        """Row ``i`` as a python-can message (for tests and the slow path)."""
-        kind = int(self.kind[i])
-        n = int(self.length[i])
-        common = dict(timestamp=float(self.t[i]), arbitration_id=int(self.can_id[i]),
-                      is_extended_id=bool(self.extended[i]), check=False)
-        if kind == KIND_ERROR:
-            return can.Message(is_error_frame=True, **common)
-        if kind == KIND_REMOTE:
-            return can.Message(is_remote_frame=True, dlc=n, **common)
-        return can.Message(data=bytes(self.data[i, :n]), is_fd=n > 8, **common)
+                   np.array(kind, np.uint8).reshape(n), np.array(length, np.int32).reshape(n), data)
