@@ -587,7 +587,8 @@ def replay_logs(
     process (POSIX, not with ``pace``, and only where no other thread of
     this process runs, since a fork copies no thread); each worker writes its
     log's outputs and sends back the result without its per-cycle table
-    (``table`` None). Otherwise one after the other in this process."""
+    (``table`` None). Otherwise one after the other in this process.
+    ``compiled``: as in :func:`replay_log`."""
     jobs_list = []
     taken: set[str] = set()
     for p in paths:
