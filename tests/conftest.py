@@ -31,6 +31,27 @@ def default_mapping(default_config_and_mapping):
     return default_config_and_mapping[1]
 
 
+@pytest.fixture(scope="session")
+def derived_request_mapping(default_config):
+    """The default mapping with the requested T and b_f derived from the
+    front and rear torque requests (monitor.busio.derived) instead of mapped."""
+    import dataclasses
+
+    from monitor.busio.config import DerivedSignalConfig
+    from monitor.busio.mapping import resolve_mapping
+
+    mapping_cfg = default_config.mapping
+    signals = {k: v for k, v in mapping_cfg.signals.items() if k not in ("requested_torque", "requested_bias")}
+    axle_requests = ("requested_front_torque", "requested_rear_torque")
+    derived = {
+        "requested_torque": DerivedSignalConfig("excitation_torque", axle_requests),
+        "requested_bias": DerivedSignalConfig("excitation_front_bias", axle_requests),
+    }
+    cfg = dataclasses.replace(default_config, mapping=dataclasses.replace(mapping_cfg, signals=signals, derived=derived))
+    object.__setattr__(cfg, "source", default_config.source)
+    return resolve_mapping(cfg)
+
+
 @pytest.fixture
 def car_encoder(default_config, default_mapping) -> FrameEncoder:
     """Encoder of the car's input frames (counter + CRC), fresh counters."""

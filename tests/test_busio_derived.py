@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import dataclasses
 
 import pytest
 
-from monitor.busio.config import DerivedSignalConfig
 from monitor.busio.decoder import SignalDecoder
 from monitor.busio.derived import excitation_front_bias, excitation_torque
-from monitor.busio.mapping import resolve_mapping
 from monitor.busio.signals import SignalStatus
 
 
@@ -24,16 +21,8 @@ def test_zero_torque_bias_is_force_neutral():
     assert excitation_front_bias(0.0, 0.0) == 0.5
 
 
-def test_decoder_derives_t_and_bias(default_config, car_encoder):
-    mapping_cfg = default_config.mapping
-    signals = {k: v for k, v in mapping_cfg.signals.items() if k not in ("requested_torque", "requested_bias")}
-    derived = {
-        "requested_torque": DerivedSignalConfig("excitation_torque", ("requested_front_torque", "requested_rear_torque")),
-        "requested_bias": DerivedSignalConfig("excitation_front_bias", ("requested_front_torque", "requested_rear_torque")),
-    }
-    cfg = dataclasses.replace(default_config, mapping=dataclasses.replace(mapping_cfg, signals=signals, derived=derived))
-    object.__setattr__(cfg, "source", default_config.source)
-    dec = SignalDecoder(resolve_mapping(cfg))
+def test_decoder_derives_t_and_bias(derived_request_mapping, car_encoder):
+    dec = SignalDecoder(derived_request_mapping)
     dec.feed(car_encoder.encode("ExcitationRequest", {"RequestedFrontTorque": 240, "RequestedRearTorque": -560}, timestamp=1.0))
     snap = dec.snapshot(1.0)
     assert snap["requested_torque"].value == pytest.approx(800.0)

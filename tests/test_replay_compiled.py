@@ -5,7 +5,6 @@ same counters, and the same replay files."""
 
 from __future__ import annotations
 
-import dataclasses
 import filecmp
 import gzip
 import json
@@ -18,10 +17,8 @@ import numpy as np
 import pytest
 
 from monitor.busio.block_decoder import TRIGGER_TIMER, BlockDecoder, unsupported_reason
-from monitor.busio.config import DerivedSignalConfig
 from monitor.busio.decoder import SignalDecoder
 from monitor.busio.frame_block import FrameBlock
-from monitor.busio.mapping import resolve_mapping
 from monitor.service.core import build_core, key_message_ids
 from monitor.service.logread import LogSource
 from monitor.service.replay import replay_log
@@ -245,26 +242,14 @@ def _assert_same_snapshots(ref, got):
     return not_ok
 
 
-def _derived_mapping(default_config):
-    mapping_cfg = default_config.mapping
-    signals = {k: v for k, v in mapping_cfg.signals.items() if k not in ("requested_torque", "requested_bias")}
-    derived = {
-        "requested_torque": DerivedSignalConfig("excitation_torque", ("requested_front_torque", "requested_rear_torque")),
-        "requested_bias": DerivedSignalConfig("excitation_front_bias", ("requested_front_torque", "requested_rear_torque")),
-    }
-    cfg = dataclasses.replace(default_config, mapping=dataclasses.replace(mapping_cfg, signals=signals, derived=derived))
-    object.__setattr__(cfg, "source", default_config.source)
-    return resolve_mapping(cfg)
-
-
 @pytest.mark.parametrize("derived", [False, True])
 def test_compiled_decoding_gives_every_cycle_the_reference_snapshot_under_faults(default_config, default_mapping,
-                                                                               derived):
+                                                                               derived_request_mapping, derived):
     """Frame by frame (SignalDecoder.feed, CycleScheduler) and compiled
     (BlockDecoder, cycles cut by a capacity of 7 and blocks of 777 frames)
     give the same cycles, every snapshot the same values, times and
     statuses, and the decoders the same counters."""
-    mapping = _derived_mapping(default_config) if derived else default_mapping
+    mapping = derived_request_mapping if derived else default_mapping
     keys = key_message_ids(mapping, default_config.service.key_messages)
     frames = _faulty_frames()
     ref_dec, dec = SignalDecoder(mapping), SignalDecoder(mapping)
