@@ -460,8 +460,6 @@ def replay_log(
                 frames += len(block)
                 last_t = float(block.t[-1])
             block_decoder.store()
-            if sched_state is not None:
-                sched.next_deadline, sched.last_cycle_t = float(sched_state[0]), float(sched_state[1])
         for msg in source if block_decoder is None else ():
             t = msg.timestamp
             if first_t is None:
