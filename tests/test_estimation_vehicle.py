@@ -110,6 +110,29 @@ def test_steady_cornering_beta_error_below_half_a_degree_rms(corner, friction, a
     assert np.sqrt(np.mean(err**2)) < 0.5
 
 
+@pytest.mark.parametrize("vx,deg,mu", [(7.4, 3.2, 0.3), (6.0, 4.5, 0.25), (12.0, 1.5, 0.3)],
+                         ids=["7mps-mu0.3", "6mps-mu0.25", "12mps-mu0.3"])
+@pytest.mark.parametrize("side", [1.0, -1.0], ids=["left", "right"])
+def test_beta_when_the_log_starts_in_a_low_friction_corner(vx, deg, mu, side):
+    """A log that starts in steady cornering at low speed on low friction: at
+    vy = 0 the rear slip angle lr r / vx lies past the peak of the force-slip
+    curve (the linear range is a few tenths of a degree of slip wide per 0.1
+    of mu), where a Kalman step jumps to the false root on the far side of
+    the peak. The observer starts from the linear steady state and stays on
+    the rising branch: beta within 0.5 deg from the first second on, and
+    mirrored turns give mirrored estimates."""
+    settle = simulate(vx, 6.0, delta=const(side * math.radians(deg)), propulsion=const(60.0), mu=mu)
+    vx0, vy0, r0 = settle.x[-1, 0], settle.x[-1, 1], settle.x[-1, 2]
+    tr = simulate(vx0, 4.0, delta=const(side * math.radians(deg)), propulsion=const(60.0), mu=mu,
+                  beta0=math.atan2(vy0, vx0), r0=r0)
+    assert abs(tr.ay[-1]) > 0.25 * mu * 9.81  # a real corner, in the linear range of the tires
+    e = run_bank(tr)
+    w = tr.window(1.0, 4.0)
+    err = np.rad2deg(e["beta_rad"][w] - tr.beta[w])
+    assert np.max(np.abs(err)) < 0.5
+    assert np.all(np.abs(e["ay_bias_mps2"][w]) < 0.1)  # the bias did not absorb a wrong branch
+
+
 def test_lateral_accelerometer_bias_is_learnt_while_the_tires_are_linear():
     tr = simulate(20.0, 8.0, delta=const(math.radians(0.5)), propulsion=const(100.0), mu=1.0)
     e = run_bank(tr, ay_bias=0.12)

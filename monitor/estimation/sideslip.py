@@ -89,6 +89,37 @@ def model_ay_nb(s, p, pf, pr, vy, vx, r, delta, fxf, fzf, fzr, mu):  # pragma: n
 
 
 @njit(cache=True, nogil=True)
+def rear_stiffness_nb(p, pr, fzr, mu):  # pragma: no cover - compiled
+    """The rear tire's cornering stiffness dFy/dalpha at zero slip [N/rad],
+    signed as the tire model's convention (a secant over 1e-4 rad)."""
+    eps = 1e-4
+    return tire_forces(int(p[SO_KIND_R]), int(p[SO_SLOT_R]), 0.0, eps, fzr, mu, pr)[1] / eps
+
+
+@njit(cache=True, nogil=True)
+def steady_vy_nb(p, pr, vx, r, ay, fzr, mu):  # pragma: no cover - compiled
+    """Lateral velocity [m/s] of the linear bicycle model's steady state at
+    the measured yaw rate and (bias-corrected) lateral acceleration: the rear
+    axle carries Fy_r = m ay lf / L (moment balance about the front axle), at
+    the slip angle alpha_r = Fy_r / C_r of the rear tire's cornering
+    stiffness C_r = dFy/dalpha at zero slip, and vy = vx tan(alpha_r) + lr r
+    (alpha_r as in the module doc). The observer starts here rather than at vy = 0: at low
+    friction and speed, vy = 0 in a turn puts the rear slip angle lr r / vx
+    past the peak of the force-slip curve, where the model's slope has the
+    wrong sign. The demand is capped at 0.8 mu Fz_r (the linear estimate of
+    the slip stays on the rising branch); 0 when it cannot be formed."""
+    if not (fzr > 0.0 and mu > 0.0 and vx > 0.0 and ay == ay and r == r):
+        return 0.0
+    lf, lr = p[SO_LF], p[SO_LR]
+    c_r = rear_stiffness_nb(p, pr, fzr, mu)
+    if not (c_r == c_r) or c_r == 0.0:
+        return 0.0
+    cap = 0.8 * mu * fzr
+    fyr = min(cap, max(-cap, p[SO_M] * ay * lf / (lf + lr)))
+    return vx * math.tan(fyr / c_r) + lr * r
+
+
+@njit(cache=True, nogil=True)
 def observer_update(s, p, pf, pr, dt, vx_mps, yaw_rate_radps, ay_mps2, ax_mps2, delta_rad, fxf_n, fxr_n, fzf_n,
                     fzr_n, mu, eta_front, eta_rear):  # pragma: no cover - compiled
     """SideslipObserver.update on state s, parameters p, front and rear tire
@@ -104,14 +135,14 @@ def observer_update(s, p, pf, pr, dt, vx_mps, yaw_rate_radps, ay_mps2, ax_mps2, 
         s[SO_BETA] = 0.0
         s[SO_BETA_DOT] = 0.0
         s[SO_WEIGHT] = math.nan
-        s[SO_INIT] = 1.0
+        s[SO_INIT] = 0.0  # above the speed floor again: start from the steady state
         s[SO_VALID] = 1.0
         return 0.0
+    b = s[SO_BIAS]
     if s[SO_INIT] == 0.0 or dt > 0.5:
-        s[SO_VY] = 0.0
+        s[SO_VY] = steady_vy_nb(p, pr, vx, r, ay - b, fzr_n, mu)
         s[SO_P11], s[SO_P12] = 1.0, 0.0
         s[SO_INIT] = 1.0
-    b = s[SO_BIAS]
     vy_dot_kin = ay - b - vx * r
     if dt > 0.0:
         # predict: vy += dt (ay - b - vx r); F = [[1, -dt], [0, 1]]
@@ -147,6 +178,22 @@ def observer_update(s, p, pf, pr, dt, vx_mps, yaw_rate_radps, ay_mps2, ax_mps2, 
         h1 = (tire_forces(kf, sl_f, s_f, af1, fzf_n, mu_m, pf)[1] * cd + fx_sd
               + tire_forces(kr, sl_r, s_r, ar1, fzr_n, mu_m, pr)[1]) / m
         g = (h1 - h0) / dv
+        # Trust region of the correction. Near the peak of the force-slip
+        # curve the slope g is small and a Kalman step innov / g lands far on
+        # the other side of the peak, where the model fits the measurement
+        # again (a false root the kinematics cannot leave in steady
+        # cornering). So a correction is made only while g has the sign of
+        # the linear range (the rear cornering stiffness's), and one cycle
+        # moves vy by at most half the rear axle's linear range of slip,
+        # vx * 0.5 mu Fz_r / |C_r| (the slip angle at which the linear force
+        # would reach the friction limit).
+        # The bias is learnt only where the model is linear at the estimate
+        # too (g at least half the linear-range slope (C_f cos delta + C_r) /
+        # (m vx)): an innovation near the peak says vy is off, not the bias.
+        c_r = rear_stiffness_nb(p, pr, fzr_n, mu_m)
+        c_f = tire_forces(kf, sl_f, 0.0, 1e-4, fzf_n, mu_m, pf)[1] / 1e-4
+        g_lin = (c_f * cd + c_r) / (m * vx)
+        step_max = 0.5 * vx * mu_m * fzr_n / abs(c_r) if c_r != 0.0 and c_r == c_r else 0.0
         if eta_max == eta_max:
             w = linearity_weight_nb(p, eta_front / max(1.0, 1.05 * eta_max), eta_rear / max(1.0, 1.05 * eta_max))
         else:
@@ -158,12 +205,13 @@ def observer_update(s, p, pf, pr, dt, vx_mps, yaw_rate_radps, ay_mps2, ax_mps2, 
         a2 = g * p12 + p22
         sv = g * a1 + a2 + rn
         innov = ay - (h0 + b)
-        k1 = a1 / sv
-        if w >= 1.0:
+        rising = g * c_r > 0.0
+        k1 = a1 / sv if rising else 0.0
+        if w >= 1.0 and rising and g / g_lin >= 0.5:
             k2 = a2 / sv
             s[SO_BIAS] = b + k2 * innov
             s[SO_P22] = p22 - k2 * a2
-        s[SO_VY] = vy + k1 * innov
+        s[SO_VY] = vy + min(step_max, max(-step_max, k1 * innov))
         s[SO_P11] = p11 - k1 * a1
         s[SO_P12] = p12 - k1 * a2
     else:
