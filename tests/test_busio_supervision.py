@@ -237,7 +237,7 @@ def test_snapshots_taken_every_cycle_equal_a_fresh_decoders_under_faults(default
     import pathlib
 
     from monitor.busio.decoder import SignalDecoder
-    from monitor.service.logread import LogSource
+    from monitor.replay.logread import LogSource
 
     log = pathlib.Path(__file__).resolve().parents[1] / "replay" / "constant_radius_55kmh_mu1.0_excitation.log.gz"
     rng = random.Random(5)

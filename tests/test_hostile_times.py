@@ -12,7 +12,7 @@ import pytest
 
 from monitor.busio.signals import SignalStatus
 from monitor.busio.supervision import FrameStatus
-from monitor.service.core import build_core
+from monitor.runtime.core import build_core
 from tests.hostile import (
     ACTIVE_FROM,
     PERIOD,
@@ -30,7 +30,7 @@ WHEEL_ID = 0xB0
 
 @pytest.fixture(scope="module")
 def lookup(default_config):
-    from monitor.service.core import load_region_lookup
+    from monitor.runtime.core import load_region_lookup
 
     return load_region_lookup(default_config)
 
@@ -88,7 +88,7 @@ def test_daemon_drops_a_nan_stamped_frame_and_the_timeout_still_counts(default_c
     from monitor.busio.decoder import SignalDecoder
     from monitor.busio.outputs import OutputSender
     from monitor.pipeline import Pipeline
-    from monitor.service.core import MonitorCore, diagnostics_from_decision, key_message_ids
+    from monitor.runtime.core import MonitorCore, diagnostics_from_decision, key_message_ids
     from tests.service_harness import CommandDecoder
     from tests.test_service_daemon import T0
 
@@ -184,7 +184,7 @@ def test_a_first_frame_with_an_absurd_time_does_not_become_the_log_clock(tmp_pat
 
 
 def test_json_safe_turns_every_non_finite_float_into_null():
-    from monitor.service.replay import json_safe
+    from monitor.replay.engine import json_safe
 
     out = json.dumps(json_safe({"a": math.nan, "b": [1.0, math.inf, {"c": -math.inf}], "d": "x"}), allow_nan=False)
     assert _strict_json(out) == {"a": None, "b": [1.0, None, {"c": None}], "d": "x"}
@@ -233,7 +233,7 @@ def test_one_frame_jumping_ahead_is_rejected_but_a_silence_of_the_log_is_kept(tm
     """A lone frame 40 s ahead (then the log goes on) is rejected; a real
     silence of 5 s (every frame after it at the new time) passes; the same
     whichever way the log is read, a held frame crossing a block's end too."""
-    from monitor.service.logread import LogSource
+    from monitor.replay.logread import LogSource
 
     t0 = frames[0].timestamp
     short = [m for m in frames if m.timestamp - t0 < 1.0]

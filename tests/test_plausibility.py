@@ -13,7 +13,7 @@ import pytest
 from monitor.busio.encoder import FrameEncoder
 from monitor.busio.signals import SignalSnapshot, SignalStatus, SignalValue
 from monitor.monitors.plausibility import PlausibilityConfig, PlausibilityMonitor
-from monitor.service.core import build_core, load_region_lookup
+from monitor.runtime.core import build_core, load_region_lookup
 from tests.hostile import ACTIVE_FROM, PERIOD, active_frames, candump_line, commands, first_abort_after, replay, write_lines
 
 CUT = ACTIVE_FROM + 0.5

@@ -1,5 +1,5 @@
 """The replay's compiled frame path (monitor.busio.block_decoder,
-monitor.service.candump_scan) against the frame-by-frame reference: the
+monitor.replay.candump_scan) against the frame-by-frame reference: the
 same frames and problems from a log, the same snapshot at every cycle, the
 same counters, and the same replay files."""
 
@@ -19,10 +19,10 @@ import pytest
 from monitor.busio.block_decoder import TRIGGER_TIMER, BlockDecoder, unsupported_reason
 from monitor.busio.decoder import SignalDecoder
 from monitor.busio.frame_block import FrameBlock
-from monitor.service.core import build_core, key_message_ids
-from monitor.service.logread import LogSource
-from monitor.service.replay import replay_log
-from monitor.service.scheduler import CycleScheduler
+from monitor.runtime.core import build_core, key_message_ids
+from monitor.replay.logread import LogSource
+from monitor.replay.engine import replay_log
+from monitor.runtime.scheduler import CycleScheduler
 
 REPLAY = pathlib.Path(__file__).resolve().parents[1] / "replay"
 STEP_STEER = REPLAY / "step_steer_65kmh_mu1.0_excitation.log.gz"
@@ -366,7 +366,7 @@ def _write_faulty_log(path: pathlib.Path) -> None:
 @pytest.mark.parametrize("log", ["step_steer_65kmh_mu1.0_excitation.log.gz", "constant_radius_30kmh_mu1.0_excitation.log.gz",
                                  "faulty"])
 def test_compiled_and_frame_by_frame_replays_write_the_same_files(default_config, default_mapping, tmp_path, log):
-    from monitor.service.core import load_region_lookup
+    from monitor.runtime.core import load_region_lookup
 
     lookup = load_region_lookup(default_config)
     if log == "faulty":
@@ -419,8 +419,8 @@ def test_a_decoder_the_compiled_path_does_not_cover_is_replayed_frame_by_frame(d
                                                                                monkeypatch, caplog):
     import logging
 
-    import monitor.service.replay as replay_mod
-    from monitor.service.core import load_region_lookup
+    import monitor.replay.engine as replay_mod
+    from monitor.runtime.core import load_region_lookup
 
     lookup = load_region_lookup(default_config)
     log = REPLAY / "straight_30kmh_mu1.0_excitation.log.gz"
@@ -437,7 +437,7 @@ def test_a_decoder_the_compiled_path_does_not_cover_is_replayed_frame_by_frame(d
 def test_other_formats_take_the_compiled_path_with_the_same_result(default_config, default_mapping, tmp_path, name):
     """Formats other than candump are read as python-can messages and packed
     into FrameBlocks: the same frames, and the same replay, as frame by frame."""
-    from monitor.service.core import load_region_lookup
+    from monitor.runtime.core import load_region_lookup
 
     frames = [m for _, m in zip(range(4000), LogSource(STEP_STEER))]
     path = tmp_path / name

@@ -1,4 +1,4 @@
-"""Replay (monitor.service.replay): virtual-time cycles, cycles.csv and
+"""Replay (monitor.replay.engine): virtual-time cycles, cycles.csv and
 summary.json contents, formats, corrupt logs, and agreement with the daemon."""
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ import can
 import numpy as np
 import pytest
 
-from monitor.service import summary as summ
-from monitor.service.core import MonitorCore, diagnostics_from_decision, key_message_ids
-from monitor.service.replay import replay_log
+from monitor.replay import summary as summ
+from monitor.runtime.core import MonitorCore, diagnostics_from_decision, key_message_ids
+from monitor.replay.engine import replay_log
 from monitor.sim.can_output import write_candump
 from monitor.sim.car import CarSetup, SimulatedCar
 from monitor.sim.manoeuvres import ExcitationSchedule, build_manoeuvre
@@ -167,9 +167,9 @@ def test_corrupt_line_is_reported_and_the_rest_replayed(make_core, excited_run, 
 def test_replay_and_daemon_decide_the_same(make_core, excited_run, tmp_path):
     """The daemon (virtual time, scripted bus) and the replay of the same
     frames produce the same command/state/reason sequence."""
-    from monitor.service.busio_link import BusLink, BusSettings
-    from monitor.service.daemon import Daemon
-    from monitor.service.sdnotify import SdNotifier
+    from monitor.runtime.busio_link import BusLink, BusSettings
+    from monitor.runtime.daemon import Daemon
+    from monitor.runtime.sdnotify import SdNotifier
     from tests.service_harness import BusScript, FakeClock, ScriptedBus
 
     frames, _ = excited_run
@@ -233,7 +233,7 @@ def test_realtime_replay_paces_the_log_onto_a_bus(make_core, excited_run, tmp_pa
     import time
     import uuid
 
-    from monitor.service.busio_link import BusLink, BusSettings
+    from monitor.runtime.busio_link import BusLink, BusSettings
 
     frames, _ = excited_run
     part = [m for m in frames if m.timestamp - frames[0].timestamp < 1.0]
@@ -268,7 +268,7 @@ def test_cycles_csv_written_by_two_processes_is_the_same_bytes(tmp_path):
     """write_csv's forked second half gives exactly the bytes of one process:
     NaN blanking, quoting of text cells with commas/quotes/line breaks, an int
     column holding a float later, a cell of another type (the per-cell path)."""
-    from monitor.service.replay import CycleTable
+    from monitor.replay.engine import CycleTable
 
     nan = float("nan")
     cols = ("t", "trigger", "time", "x", "n", "cell", "state")
@@ -350,7 +350,7 @@ def test_a_replay_worker_that_dies_is_a_clear_error_not_a_hang(tmp_path):
     script = f"""
 import os, signal, sys
 from monitor.errors import StabmonError
-from monitor.service.replay import replay_logs
+from monitor.replay.engine import replay_logs
 parent = os.getpid()
 def make_core():
     if os.getpid() != parent:
@@ -370,7 +370,7 @@ sys.exit(1)
 
 
 def test_numeric_columns_are_kept_until_rows_are_added():
-    from monitor.service.replay import CycleTable
+    from monitor.replay.engine import CycleTable
 
     table = CycleTable(("t", "x", "state"), [(0.0, 1, "INIT"), (0.01, float("nan"), "ARMED")])
     x = table.numeric("x")

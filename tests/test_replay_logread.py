@@ -9,7 +9,7 @@ import can
 import pytest
 
 from monitor.errors import LogError
-from monitor.service.logread import LogSource, log_format
+from monitor.replay.logread import LogSource, log_format
 
 
 def _frames(n=50):

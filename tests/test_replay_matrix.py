@@ -12,7 +12,8 @@ import sys
 
 import pytest
 
-from monitor.service.replay_set import MATRIX, expected_path_for, generate_case
+from monitor.replay.verdict import expected_path_for
+from monitor.sim.replay_set import MATRIX, generate_case
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 REPLAY = ROOT / "replay"

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from monitor.service.replay_plots import _changes, _envelope
+from monitor.replay.plots import _changes, _envelope
 
 
 def test_envelope_keeps_spikes_and_the_order_of_time():

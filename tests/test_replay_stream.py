@@ -1,4 +1,4 @@
-"""Replay rows streamed to the outputs (monitor.service.cycle_output): the
+"""Replay rows streamed to the outputs (monitor.replay.cycle_output): the
 streamed cycles.csv is byte for byte the CSV of the whole table, whatever the
 block size and whether forked children format the blocks; the kept columns
 read back as the table's; cycles.parquet holds the same rows; a replay with
@@ -17,8 +17,8 @@ import sys
 import numpy as np
 import pytest
 
-from monitor.service.cycle_output import PLOT_COLUMNS, SUMMARY_COLUMNS, CycleStream
-from monitor.service.replay import CycleTable
+from monitor.replay.cycle_output import PLOT_COLUMNS, SUMMARY_COLUMNS, CycleStream
+from monitor.replay.engine import CycleTable
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 REPLAY = ROOT / "replay"
@@ -68,7 +68,7 @@ _FORKED = """
 import pathlib, sys
 sys.path.insert(0, sys.argv[2])
 from tests.test_replay_stream import tricky_rows, stream
-from monitor.service.replay import CycleTable
+from monitor.replay.engine import CycleTable
 tmp = pathlib.Path(sys.argv[1])
 cols, rows = tricky_rows()
 CycleTable(cols, rows).write_csv(tmp / "whole.csv", parallel=False)
@@ -133,8 +133,8 @@ def test_replay_streams_the_same_outputs_as_the_whole_table(tmp_path):
     pytest.importorskip("pyarrow")
     from monitor.cli import main
     from monitor.config.loader import default_config_path, load_config_and_mapping
-    from monitor.service.core import build_core, load_region_lookup
-    from monitor.service.replay import build_summary, replay_log
+    from monitor.runtime.core import build_core, load_region_lookup
+    from monitor.replay.engine import build_summary, replay_log
 
     log = REPLAY / "step_steer_65kmh_mu0.3_excitation.log.gz"
     assert main(["replay", str(log), "--out", str(tmp_path), "--no-plots", "--parquet", "--jobs", "1"]) == 0
@@ -156,9 +156,9 @@ def test_kept_columns_cover_what_the_summary_and_figures_read():
     read but not kept would be a KeyError at the end of a replay)."""
     import re
 
-    src = (ROOT / "monitor" / "service" / "replay_plots.py").read_text()
-    src += (ROOT / "monitor" / "service" / "replay.py").read_text().split("def build_summary")[1].split("\ndef ")[0]
-    src += (ROOT / "monitor" / "service" / "replay.py").read_text().split("def _excitation_flags")[1].split("\ndef ")[0]
+    src = (ROOT / "monitor" / "replay" / "plots.py").read_text()
+    src += (ROOT / "monitor" / "replay" / "engine.py").read_text().split("def build_summary")[1].split("\ndef ")[0]
+    src += (ROOT / "monitor" / "replay" / "engine.py").read_text().split("def _excitation_flags")[1].split("\ndef ")[0]
     asked = set(re.findall(r'(?:num|numeric|strings|column)\("([a-z0-9_]+)"\)', src))
     asked |= {f"wheel_speed_{w}" for w in ("fl", "fr", "rl", "rr")}
     asked |= {f"{n}_status" for n in ("excitation_active", "excitation_request")}

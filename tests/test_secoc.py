@@ -19,7 +19,7 @@ from monitor.busio.mapping import resolve_mapping
 from monitor.busio.secoc import Authenticator, SecuredLayout, load_key, secured_layout
 from monitor.busio.supervision import FrameStatus
 from monitor.errors import ConfigError
-from monitor.service.core import build_core, load_region_lookup
+from monitor.runtime.core import build_core, load_region_lookup
 from tests.hostile import ACTIVE_FROM, active_frames, candump_line, commands, replay, write_lines
 
 KEY_HEX = "000102030405060708090a0b0c0d0e0f"

@@ -1,4 +1,4 @@
-"""The process bridge (monitor.service.bus_bridge): a CAN participant in a
+"""The process bridge (monitor.sim.bus_bridge): a CAN participant in a
 spawned process talking on this process's python-can virtual bus."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import uuid
 import can
 import pytest
 
-from monitor.service.bus_bridge import ParticipantProcess, message_fields, message_from_fields
+from monitor.sim.bus_bridge import ParticipantProcess, message_fields, message_from_fields
 
 ECHO_OFFSET = 0x100
 
@@ -93,7 +93,7 @@ def test_bridge_delivers_to_a_filtered_link_only_the_ids_it_wants():
     """A BusLink with receive_ids gets only those IDs from the bridge (the
     rest is counted in link.filtered); an unfiltered bus on the same channel
     still gets every frame."""
-    from monitor.service.busio_link import DELIVERY_FILTERS, BusLink, BusSettings
+    from monitor.runtime.busio_link import DELIVERY_FILTERS, BusLink, BusSettings
 
     channel = f"bridge-test-{uuid.uuid4().hex}"
     link = BusLink(BusSettings("virtual", channel, {}, "test"))
@@ -127,7 +127,7 @@ def test_forward_ids_keep_other_frames_out_of_the_bridge_queue():
     """Frames sent by a BusLink (the daemon's sends) that the participant
     does not take are not queued for the bridge (python-can's own
     VirtualBus.send would still queue them; the outbound thread drops them)."""
-    from monitor.service.busio_link import DELIVERY_FILTERS, BusLink, BusSettings
+    from monitor.runtime.busio_link import DELIVERY_FILTERS, BusLink, BusSettings
 
     channel = f"bridge-test-{uuid.uuid4().hex}"
     link = BusLink(BusSettings("virtual", channel, {}, "test"))
@@ -162,7 +162,7 @@ def test_forward_ids_keep_other_frames_out_of_the_bridge_queue():
 def test_sender_stamps_keep_the_send_time_however_late_the_bridge_puts_the_frame(sender_stamps):
     import multiprocessing
 
-    from monitor.service.bus_bridge import BusBridge, PipeBus
+    from monitor.sim.bus_bridge import BusBridge, PipeBus
 
     channel = f"bridge-test-{uuid.uuid4().hex}"
     up_rx, up_tx = multiprocessing.Pipe(duplex=False)
@@ -209,8 +209,8 @@ def _filtered_bridge():
     receiver, its filter, the channel) and takes it all down after."""
     import multiprocessing
 
-    from monitor.service.bus_bridge import BusBridge, PipeBus
-    from monitor.service.busio_link import DELIVERY_FILTERS, DeliveryFilter
+    from monitor.sim.bus_bridge import BusBridge, PipeBus
+    from monitor.runtime.busio_link import DELIVERY_FILTERS, DeliveryFilter
 
     channel = f"bridge-test-{uuid.uuid4().hex}"
     up_rx, up_tx = multiprocessing.Pipe(duplex=False)

@@ -172,7 +172,7 @@ def test_the_lag_guard_is_on_only_where_frames_carry_local_clock_stamps(monkeypa
     import math
 
     from monitor import cli
-    from monitor.service import daemon as daemon_module
+    from monitor.runtime import daemon as daemon_module
 
     made = {}
 

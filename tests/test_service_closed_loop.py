@@ -16,11 +16,11 @@ import uuid
 import can
 import pytest
 
-from monitor.service.busio_link import BusLink, BusSettings
-from monitor.service.core import build_core, load_region_lookup
-from monitor.service.daemon import Daemon
-from monitor.service.replay_set import MATRIX
-from monitor.service.sdnotify import SdNotifier
+from monitor.runtime.busio_link import BusLink, BusSettings
+from monitor.runtime.core import build_core, load_region_lookup
+from monitor.runtime.daemon import Daemon
+from monitor.sim.replay_set import MATRIX
+from monitor.runtime.sdnotify import SdNotifier
 from monitor.sim.car import CarSetup, SimulatedCar
 from monitor.sim.manoeuvres import ExcitationSchedule, build_manoeuvre
 from tests.service_harness import CommandDecoder, FakeClock

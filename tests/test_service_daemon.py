@@ -1,4 +1,4 @@
-"""The daemon loop (monitor.service.daemon) with the real decoder, pipeline
+"""The daemon loop (monitor.runtime.daemon) with the real decoder, pipeline
 and encoder: in virtual time over a scripted bus (deterministic), and in a
 thread on python-can's virtual bus against the simulated car."""
 
@@ -14,12 +14,12 @@ import can
 import pytest
 
 from monitor.activation.codes import Command
-from monitor.service.busio_link import BusLink, BusSettings
-from monitor.service.config import ReconnectConfig
-from monitor.service.core import MonitorCore
-from monitor.service.daemon import Daemon
-from monitor.service.logsetup import configure_logging
-from monitor.service.sdnotify import SdNotifier
+from monitor.runtime.busio_link import BusLink, BusSettings
+from monitor.config.service import ReconnectConfig
+from monitor.runtime.core import MonitorCore
+from monitor.runtime.daemon import Daemon
+from monitor.runtime.logsetup import configure_logging
+from monitor.runtime.sdnotify import SdNotifier
 from monitor.sim.car import CarSetup, SimulatedCar
 from monitor.sim.manoeuvres import build_manoeuvre
 from tests.service_harness import BusScript, CommandDecoder, FakeClock, ScriptedBus
@@ -59,7 +59,7 @@ def make_core(default_config, default_mapping):
     from monitor.busio.decoder import SignalDecoder
     from monitor.busio.outputs import OutputSender
     from monitor.pipeline import Pipeline
-    from monitor.service.core import diagnostics_from_decision, key_message_ids
+    from monitor.runtime.core import diagnostics_from_decision, key_message_ids
 
     def make() -> MonitorCore:
         keys = key_message_ids(default_mapping, default_config.service.key_messages)

@@ -13,12 +13,12 @@ import socket
 import can
 import pytest
 
-from monitor.service.busio_link import BusLink, BusSettings, resolve_bus_settings
-from monitor.service.config import ReconnectConfig
-from monitor.service.logsetup import configure_logging
-from monitor.service.metrics import HealthMetrics
-from monitor.service.scheduler import CycleScheduler
-from monitor.service.sdnotify import SdNotifier
+from monitor.runtime.busio_link import BusLink, BusSettings, resolve_bus_settings
+from monitor.config.service import ReconnectConfig
+from monitor.runtime.logsetup import configure_logging
+from monitor.runtime.metrics import HealthMetrics
+from monitor.runtime.scheduler import CycleScheduler
+from monitor.runtime.sdnotify import SdNotifier
 
 
 # -- sd_notify ----------------------------------------------------------------------
@@ -235,7 +235,7 @@ def test_demo_runs_follow_each_other_without_a_speed_drop_that_reads_as_wheel_lo
     """The demo car jumps from one manoeuvre's speed to the next without a
     pause: a drop beyond the rear-lock slip would make the monitor hold the
     next run's excitation off for wheel lock (it did, 65 -> 50 km/h)."""
-    from monitor.service.demo import DEMO_PROGRAMME
+    from monitor.sim.demo import DEMO_PROGRAMME
 
     lock = default_config.activation.rear_lock_slip  # negative, e.g. -0.15
     speeds = [run.speed_kmh for run in DEMO_PROGRAMME]

@@ -1,4 +1,4 @@
-"""The daemon's lean SocketCAN send/receive (monitor.service.socketcan_io)
+"""The daemon's lean SocketCAN send/receive (monitor.runtime.socketcan_io)
 against python-can's own frame builder and parser, on a socket pair that
 carries struct can_frame datagrams with kernel receive timestamps (no CAN
 support needed; the real vcan0 path runs in the vcan tests)."""
@@ -13,7 +13,7 @@ import pytest
 from can.interfaces.socketcan import SocketcanBus
 from can.interfaces.socketcan.socketcan import build_can_frame, capture_message
 
-from monitor.service.socketcan_io import SO_TIMESTAMPNS, socketcan_receiver, socketcan_sender
+from monitor.runtime.socketcan_io import SO_TIMESTAMPNS, socketcan_receiver, socketcan_sender
 
 
 class _FakeSocketcanBus(SocketcanBus):
@@ -151,7 +151,7 @@ def _sysfs(tmp_path, rx: int, device: bool):
 
 
 def test_kernel_filter_passes_exactly_the_wanted_ids(pair, tmp_path):
-    from monitor.service.socketcan_io import KernelFilter
+    from monitor.runtime.socketcan_io import KernelFilter
 
     bus = _FilterBus(pair[0])
     KernelFilter(bus, frozenset({0x0B0, 0x080, 0x18DAF110}), lambda: (0, 0, 0), sysfs_net=str(_sysfs(tmp_path, 0, False)))
@@ -166,7 +166,7 @@ def test_kernel_filter_passes_exactly_the_wanted_ids(pair, tmp_path):
 def test_kernel_filter_counts_the_frames_it_kept_away(pair, tmp_path, device):
     """rx_packets grows by everything on the link; minus what the link received
     and (vcan, which counts every local send as received) what it sent."""
-    from monitor.service.socketcan_io import KernelFilter
+    from monitor.runtime.socketcan_io import KernelFilter
 
     counts = {"rx": 0, "sent": 0, "ovfl": 0}
     net = _sysfs(tmp_path, 1000, device)
@@ -186,8 +186,8 @@ def test_kernel_filter_counts_the_frames_it_kept_away(pair, tmp_path, device):
 
 
 def test_a_link_on_socketcan_sets_the_kernel_filter_and_reports_it(pair, monkeypatch):
-    from monitor.service import busio_link
-    from monitor.service.config import ReconnectConfig
+    from monitor.runtime import busio_link
+    from monitor.config.service import ReconnectConfig
 
     bus = _FilterBus(pair[0])
     link = busio_link.BusLink(busio_link.BusSettings("socketcan", "vcan0", {}, "test"), ReconnectConfig(),
@@ -206,7 +206,7 @@ class _OverflowSocket(socket.socket):
     drops = 0
 
     def recvmsg(self, bufsize, ancbufsize=0, flags=0):
-        from monitor.service.socketcan_io import SO_RXQ_OVFL
+        from monitor.runtime.socketcan_io import SO_RXQ_OVFL
 
         data, anc, msg_flags, addr = super().recvmsg(bufsize, ancbufsize, flags)
         return data, [*anc, (socket.SOL_SOCKET, SO_RXQ_OVFL, type(self).drops.to_bytes(4, "little"))], msg_flags, addr

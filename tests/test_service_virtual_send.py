@@ -8,7 +8,7 @@ import uuid
 import can
 import pytest
 
-from monitor.service.busio_link import BusLink, BusSettings, virtual_sender
+from monitor.runtime.busio_link import BusLink, BusSettings, virtual_sender
 
 FIELDS = ("arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "is_fd", "bitrate_switch",
           "error_state_indicator", "dlc", "channel", "is_rx")

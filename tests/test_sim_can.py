@@ -16,7 +16,7 @@ from e2e import p01 as e2e_p01
 
 from monitor.busio.encoder import FrameEncoder
 from monitor.busio.outputs import Command, MonitorCommandEncoder
-from monitor.service.logread import LogSource
+from monitor.replay.logread import LogSource
 from monitor.sim import plant_kernel as K
 from monitor.sim.can_output import MonitorCommandReader, write_candump
 from monitor.sim.car import DEFAULT_DBC, CarSetup, SimulatedCar

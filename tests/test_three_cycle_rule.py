@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 
 from monitor.busio.mapping import ACTIVE_ABORT_CYCLES
-from monitor.service.core import build_core, load_region_lookup
+from monitor.runtime.core import build_core, load_region_lookup
 from tests.hostile import ACTIVE_FROM, PERIOD, active_frames, candump_line, commands, first_abort_after, replay, write_lines
 
 CUT = ACTIVE_FROM + 0.5  #: s after the log's first frame: the message stops here

@@ -1,4 +1,4 @@
-"""`stabmon validate` (monitor.service.validation_set, monitor.service.validation):
+"""`stabmon validate` (monitor.sim.validation_set, monitor.sim.validation):
 the seeded generator, the rear-lock label, the per-run scoring and the
 aggregate on known times, and a small seeded subset simulated, replayed and
 scored against the plant's truth. The full 200-case set is
@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from monitor.cli import main
-from monitor.service.replay import CycleTable
-from monitor.service.validation import aggregate, criteria, score_run
-from monitor.service.validation_set import (LOCK_SLIP, MAX_TORQUE_NM, PLANT_SPREAD, make_case, make_cases,
+from monitor.replay.engine import CycleTable
+from monitor.sim.validation import aggregate, criteria, score_run
+from monitor.sim.validation_set import (LOCK_SLIP, MAX_TORQUE_NM, PLANT_SPREAD, make_case, make_cases,
                                             rear_lock_onset)
 from monitor.sim.car import DEFAULT_DBC
 from monitor.vehicle.params import G, VehicleParams
@@ -302,9 +302,9 @@ def test_subset_closed_loop_against_the_truth(subset):
 def test_closed_loop_log_holds_the_commands_the_replay_makes(subset, default_config, default_mapping):
     """The commands the car obeyed in the loop (in the log) are the replay's
     commands of the same log, cycle for cycle."""
-    from monitor.service.core import build_core, load_region_lookup
-    from monitor.service.logread import LogSource
-    from monitor.service.replay import replay_log
+    from monitor.runtime.core import build_core, load_region_lookup
+    from monitor.replay.logread import LogSource
+    from monitor.replay.engine import replay_log
 
     _, out, rep = subset
     db = cantools.database.load_file(str(DEFAULT_DBC))
@@ -348,9 +348,9 @@ def test_a_permitted_excitation_that_would_spin_is_aborted_in_closed_loop(defaul
     ABORT ramps the excitation off and the car stays stable."""
     from dataclasses import replace
 
-    from monitor.service.core import build_core, load_region_lookup
-    from monitor.service.validation import validate_cases
-    from monitor.service.validation_set import PlantPerturbation
+    from monitor.runtime.core import build_core, load_region_lookup
+    from monitor.sim.validation import validate_cases
+    from monitor.sim.validation_set import PlantPerturbation
 
     base = make_case(0, 4)
     case = replace(base, name="corner_mu0.3_estimate1.0", manoeuvre="constant-radius", direction=1, speed_kmh=55.0,

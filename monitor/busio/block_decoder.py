@@ -9,7 +9,7 @@ cost, compiled it is about 10 µs (with the log's scanning, 0.7 s instead of
 arrays, and ``cycles`` then, per frame, does what ``SignalDecoder.feed``
 does (length, timeout gap, E2E CRC, alive counter, field extraction, range
 and qualifier checks, debouncing), applies the cycle rule of
-monitor.service.scheduler.CycleScheduler (a cycle after each key frame, a
+monitor.runtime.scheduler.CycleScheduler (a cycle after each key frame, a
 timer cycle at each deadline the next frame passes), and records at each
 cycle every field's value, receive time and status as ``snapshot(t)``
 would. :meth:`BlockDecoder.snapshot` makes the cycle's
@@ -496,7 +496,7 @@ class BlockDecoder:
     @staticmethod
     def scheduler_state(scheduler) -> np.ndarray:
         """The ``scheduler`` argument of :meth:`cycles` from a started
-        monitor.service.scheduler.CycleScheduler (no replay cycle yet)."""
+        monitor.runtime.scheduler.CycleScheduler (no replay cycle yet)."""
         return np.array([scheduler.next_deadline, scheduler.last_cycle_t, scheduler.period_s,
                          scheduler.fallback_delay_s, -math.inf, float(scheduler.pending_key),
                          float(scheduler.deferred_keys), float(scheduler.key_bursts), scheduler.last_key_t])

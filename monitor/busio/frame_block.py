@@ -1,5 +1,5 @@
 """A run of CAN frames as arrays (struct of arrays), the unit the compiled
-log replay works on (monitor.busio.block_decoder, monitor.service.logread).
+log replay works on (monitor.busio.block_decoder, monitor.replay.logread).
 
 One row per frame, in log order: receive time [s], arbitration ID, extended
 ID flag, kind (data, remote or error frame), payload length [bytes] and the

@@ -50,7 +50,7 @@ def check(file: str | os.PathLike) -> tuple[list[str], str]:
     table = _check_table(cfg, src, problems, tires_ok)
     if table is not None and not problems:
         from monitor.regions.lookup import RegionLookup
-        from monitor.service.core import build_core
+        from monitor.runtime.core import build_core
 
         try:  # decoder, pipeline (estimators, monitors, rear-slip limit), output sender, key messages
             with warnings.catch_warnings():

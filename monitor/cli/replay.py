@@ -80,10 +80,10 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from monitor.config.loader import default_config_path, load_config_and_mapping
     from monitor.errors import ConfigError
-    from monitor.service.core import build_core, load_region_lookup
-    from monitor.service.logread import LogSource
-    from monitor.service.logsetup import configure_logging
-    from monitor.service.replay import replay_logs
+    from monitor.runtime.core import build_core, load_region_lookup
+    from monitor.replay.logread import LogSource
+    from monitor.runtime.logsetup import configure_logging
+    from monitor.replay.engine import replay_logs
 
     configure_logging("text", logging.DEBUG if getattr(args, "verbose", 0) else logging.INFO)
     cfg, mapping = load_config_and_mapping(args.config or default_config_path())
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     if skipped:
         log.info("skipped %d .json file(s) named among the logs (expected outcomes, not CAN logs)", len(skipped))
     if args.parquet:
-        from monitor.service.cycle_output import parquet_available
+        from monitor.replay.cycle_output import parquet_available
 
         if not parquet_available():
             raise ConfigError("--parquet: pyarrow is not installed (pip install 'stabmon[parquet]' or pip install pyarrow)")
@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler:
         if args.realtime:
             raise ConfigError("--scheduler: not with --realtime (a cluster cannot pace logs onto this bus)")
-        from monitor.service.replay_dask import replay_logs_on_cluster
+        from monitor.replay.cluster import replay_logs_on_cluster
 
         load_region_lookup(cfg)  # a table problem is reported here, before any task is sent
         results = replay_logs_on_cluster(logs, args.scheduler, config=cfg.source, out_root=pathlib.Path(args.out),
@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     lookup = load_region_lookup(cfg)
     pace = None
     if args.realtime:
-        from monitor.service.busio_link import BusLink, resolve_bus_settings
+        from monitor.runtime.busio_link import BusLink, resolve_bus_settings
 
         settings = resolve_bus_settings(args.interface, args.channel, None, cfg.bus)
         pace = BusLink(settings, cfg.service.reconnect)

@@ -94,10 +94,10 @@ def request_realtime_priority(priority: int) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     from monitor.config.loader import default_config_path, load_config_and_mapping
-    from monitor.service.busio_link import BusLink, resolve_bus_settings
-    from monitor.service.core import build_core
-    from monitor.service.daemon import Daemon
-    from monitor.service.logsetup import configure_logging
+    from monitor.runtime.busio_link import BusLink, resolve_bus_settings
+    from monitor.runtime.core import build_core
+    from monitor.runtime.daemon import Daemon
+    from monitor.runtime.logsetup import configure_logging
 
     cfg, mapping = load_config_and_mapping(args.config or default_config_path())
     fmt = args.log_format or ("json" if cfg.logging.json else "text")
@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
             from monitor.errors import ConfigError
 
             raise ConfigError("--demo: runs on its own virtual bus; leave out --interface/--channel")
-        from monitor.service.busio_link import DEMO_CHANNEL, BusSettings
+        from monitor.runtime.busio_link import DEMO_CHANNEL, BusSettings
 
         settings = BusSettings("virtual", DEMO_CHANNEL, {}, "--demo", demo=True)
     else:
@@ -153,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
 
     demo = None
     if settings.demo and not args.no_demo_car:
-        from monitor.service.demo import DemoCar
+        from monitor.sim.demo import DemoCar
 
         log.info("no bus configured and no vcan0: demo mode, the simulated car drives on the virtual bus %r",
                  settings.channel, extra={"fields": {"event": "demo"}})

@@ -1,5 +1,5 @@
 """`stabmon validate`: the decision layer on a seeded validation set of
-randomized excitations, open and closed loop (monitor.service.validation).
+randomized excitations, open and closed loop (monitor.sim.validation).
 """
 
 from __future__ import annotations
@@ -80,11 +80,11 @@ def _sha256(path: str) -> str | None:
 def run(args: argparse.Namespace) -> int:
     from monitor.config.loader import default_config_path, load_config_and_mapping
     from monitor.errors import ConfigError
-    from monitor.service.core import build_core, load_region_lookup
-    from monitor.service.logsetup import configure_logging
-    from monitor.service.validation import format_report, progress_logger, validate_cases, validate_folder, \
+    from monitor.runtime.core import build_core, load_region_lookup
+    from monitor.runtime.logsetup import configure_logging
+    from monitor.sim.validation import format_report, progress_logger, validate_cases, validate_folder, \
         write_report
-    from monitor.service.validation_set import make_case, make_cases
+    from monitor.sim.validation_set import make_case, make_cases
 
     configure_logging("text", logging.DEBUG if getattr(args, "verbose", 0) else logging.INFO)
     if args.count < 1:

@@ -16,7 +16,7 @@ monitors       monitor.monitors.config.MonitorsConfig
 activation     monitor.activation.config.ActivationConfig
 table          monitor.regions.config.TableConfig
 logging        LoggingConfig (below)
-service        monitor.service.config.ServiceConfig
+service        monitor.config.service.ServiceConfig
 security       monitor.busio.config.SecurityConfig
 =============  ==============================================
 
@@ -35,7 +35,7 @@ from monitor.config.schema import field
 from monitor.estimation.config import EstimatorConfig
 from monitor.monitors.config import MonitorsConfig
 from monitor.regions.config import TableConfig
-from monitor.service.config import ServiceConfig
+from monitor.config.service import ServiceConfig
 from monitor.tires.config import TireConfig
 from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
 

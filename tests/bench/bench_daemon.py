@@ -14,7 +14,7 @@ Scenarios (each over --cycles cycles of the simulated car's real traffic,
    database does not know) sent by threads of the daemon's process, so they
    share its GIL (the demo's layout before it moved the car out);
 2. processes: the same traffic from spawned processes, bridged onto the
-   daemon's virtual bus by monitor.service.bus_bridge (two mostly-blocked
+   daemon's virtual bus by monitor.sim.bus_bridge (two mostly-blocked
    threads per participant in the daemon's process), so the measured
    latency is the daemon's, not the generator's; the flood's ID, which no
    receiver on the bus wants, stays in the flood's process (the bridge's
@@ -23,7 +23,7 @@ Scenarios (each over --cycles cycles of the simulated car's real traffic,
 3. --notifier: the thread variants with a 0.2 ms switch interval and with
    frames handed over by a can.Notifier thread through a queue (the
    process-wide switch interval as given; scenarios 1 and 2 run with the
-   daemon's own, monitor.service.daemon.SWITCH_INTERVAL_S, or --switch-ms);
+   daemon's own, monitor.runtime.daemon.SWITCH_INTERVAL_S, or --switch-ms);
 4. capacity: the same loop in virtual time (scripted bus, no waiting), frames
    per second of CPU with the default traffic plus the 20,000 frames/s flood.
 
@@ -53,9 +53,9 @@ import can  # noqa: E402
 import numpy as np  # noqa: E402
 
 from monitor.config.loader import default_config_path, load_config_and_mapping  # noqa: E402
-from monitor.service.busio_link import BusLink, BusSettings  # noqa: E402
-from monitor.service.daemon import SWITCH_INTERVAL_S, Daemon  # noqa: E402
-from monitor.service.sdnotify import SdNotifier  # noqa: E402
+from monitor.runtime.busio_link import BusLink, BusSettings  # noqa: E402
+from monitor.runtime.daemon import SWITCH_INTERVAL_S, Daemon  # noqa: E402
+from monitor.runtime.sdnotify import SdNotifier  # noqa: E402
 
 FLOOD_ID = 0x555  # not in dbc/stabmon.dbc
 WHEEL_SPEEDS_ID = 0xB0
@@ -70,7 +70,7 @@ def car_frames(seconds: float) -> list[can.Message]:
 
 
 def make_core(cfg, mapping):
-    from monitor.service.core import build_core, load_region_lookup
+    from monitor.runtime.core import build_core, load_region_lookup
 
     try:
         lookup = load_region_lookup(cfg)
@@ -81,7 +81,7 @@ def make_core(cfg, mapping):
     from monitor.busio.decoder import SignalDecoder
     from monitor.busio.outputs import OutputSender
     from monitor.pipeline import Pipeline
-    from monitor.service.core import MonitorCore, diagnostics_from_decision, key_message_ids
+    from monitor.runtime.core import MonitorCore, diagnostics_from_decision, key_message_ids
 
     core = MonitorCore(SignalDecoder(mapping), Pipeline.from_config(cfg, None), OutputSender.from_config(cfg, None, mapping),
                        key_message_ids(mapping, cfg.service.key_messages), diagnostics_from_decision)
@@ -148,7 +148,7 @@ def car_participant(bus, stop, fields: list, lead_s: float) -> None:
     their wall-clock times, the frames due together in one batch."""
     import logging
 
-    from monitor.service.bus_bridge import message_from_fields
+    from monitor.sim.bus_bridge import message_from_fields
 
     frames = [message_from_fields(f) for f in fields]
     t0 = time.perf_counter() - frames[0].timestamp + lead_s
@@ -237,7 +237,7 @@ def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink,
     stats: dict = {}
     th_d = threading.Thread(target=daemon.run, daemon=True)
     if processes:
-        from monitor.service.bus_bridge import ParticipantProcess, message_fields
+        from monitor.sim.bus_bridge import ParticipantProcess, message_fields
 
         car_p = ParticipantProcess(car_participant, ([message_fields(f) for f in frames], 1.5), channel=channel,
                                    forward_ids=(0x80,), name="bench-car")

@@ -40,7 +40,8 @@ import tempfile
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from monitor.service.replay_set import MATRIX, MatrixCase, expected_path_for, generate_case  # noqa: E402
+from monitor.replay.verdict import expected_path_for  # noqa: E402
+from monitor.sim.replay_set import MATRIX, MatrixCase, generate_case  # noqa: E402
 
 MATRIX_NAMES = {c.name for c in MATRIX}
 

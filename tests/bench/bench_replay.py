@@ -40,7 +40,7 @@ sys.path.insert(0, str(ROOT))
 import can  # noqa: E402
 
 from monitor.config.loader import default_config_path, load_config_and_mapping  # noqa: E402
-from monitor.service.logread import LogSource  # noqa: E402
+from monitor.replay.logread import LogSource  # noqa: E402
 
 
 def make_log(minutes: float) -> pathlib.Path:
@@ -96,8 +96,8 @@ def main() -> int:
     path = make_log(args.minutes)
     cfg, mapping = load_config_and_mapping(default_config_path())
     from monitor.busio.decoder import SignalDecoder
-    from monitor.service.core import build_core, load_region_lookup
-    from monitor.service.replay import replay_log
+    from monitor.runtime.core import build_core, load_region_lookup
+    from monitor.replay.engine import replay_log
 
     try:
         lookup = load_region_lookup(cfg)
@@ -116,7 +116,7 @@ def main() -> int:
     print(f"load average before: {os.getloadavg()[0]:.2f} (2 shared cores)")
 
     base = timed("baseline: python-can LogReader", lambda: sum(1 for _ in can.LogReader(str(path))), duration)
-    timed("parse (monitor.service.logread)", lambda: sum(1 for _ in LogSource(path)), duration, base)
+    timed("parse (monitor.replay.logread)", lambda: sum(1 for _ in LogSource(path)), duration, base)
 
     def parse_decode():
         dec = SignalDecoder(mapping)
@@ -128,8 +128,8 @@ def main() -> int:
 
     def parse_decode_compiled():
         from monitor.busio.block_decoder import BlockDecoder
-        from monitor.service.core import key_message_ids
-        from monitor.service.scheduler import CycleScheduler
+        from monitor.runtime.core import key_message_ids
+        from monitor.runtime.scheduler import CycleScheduler
 
         keys = key_message_ids(mapping, cfg.service.key_messages)
         bd = BlockDecoder(SignalDecoder(mapping), keys)
@@ -183,7 +183,7 @@ def _core_without_table(cfg, mapping):
     from monitor.busio.decoder import SignalDecoder
     from monitor.busio.outputs import OutputSender
     from monitor.pipeline import Pipeline
-    from monitor.service.core import MonitorCore, diagnostics_from_decision, key_message_ids
+    from monitor.runtime.core import MonitorCore, diagnostics_from_decision, key_message_ids
 
     return MonitorCore(SignalDecoder(mapping), Pipeline.from_config(cfg, None), OutputSender.from_config(cfg, None, mapping),
                        key_message_ids(mapping, cfg.service.key_messages), diagnostics_from_decision)

@@ -1,5 +1,5 @@
 """Validation-set benchmark: the decision layer on the whole seeded set
-(``stabmon validate``, monitor.service.validation), with its wall time.
+(``stabmon validate``, monitor.sim.validation), with its wall time.
 
 Prints the figures per monitor and for the fused decision and the issue's
 criteria, and the cost per case against a baseline measured in the same
@@ -19,10 +19,10 @@ import sys
 import time
 
 from monitor.config.loader import default_config_path, load_config_and_mapping
-from monitor.service.core import build_core, load_region_lookup
-from monitor.service.replay_set import TIME_ORIGIN
-from monitor.service.validation import format_report, validate_cases, write_report
-from monitor.service.validation_set import make_cases
+from monitor.runtime.core import build_core, load_region_lookup
+from monitor.sim.replay_set import TIME_ORIGIN
+from monitor.sim.validation import format_report, validate_cases, write_report
+from monitor.sim.validation_set import make_cases
 from monitor.sim.car import CarSetup, SimulatedCar
 
 

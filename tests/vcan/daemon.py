@@ -332,7 +332,7 @@ def pick_case(stable: bool, excited: bool = True) -> ReplayCase | str:
 def read_log_frames(path: Path) -> list[Frame]:
     """Every data frame of a replay log (the project's own reader, any python-can format, gzip),
     times in s since its first frame."""
-    from monitor.service.logread import LogSource
+    from monitor.replay.logread import LogSource
 
     source = LogSource(path)
     frames = [

@@ -9,7 +9,7 @@ frame and its decision:
   less than a period after the last cycle has its cycle one period after
   that one; a burst's extra key frames are counted as ``key_burst`` in the
   health line); without key frames the timer makes the cycles
-  (monitor.service.scheduler), so a silent or dead bus still yields
+  (monitor.runtime.scheduler), so a silent or dead bus still yields
   INHIBIT/ABORT on time;
 * each cycle sends the MonitorCommand first, then the diagnostics when due
   (their values and encoding never delay the command);
@@ -38,7 +38,7 @@ frame and its decision:
 * :meth:`Daemon.stop` (from a signal handler or another thread) ends the loop;
   the last frame sent is an INHIBIT command.
 
-The core (:class:`monitor.service.core.MonitorCore`) holds the decoder, the
+The core (:class:`monitor.runtime.core.MonitorCore`) holds the decoder, the
 pipeline and the frame encoder; the daemon adds only timing and I/O.
 """
 
@@ -54,10 +54,10 @@ from typing import Any, Callable, Protocol
 
 import can
 
-from monitor.service.busio_link import BusLink
-from monitor.service.metrics import HealthMetrics
-from monitor.service.scheduler import CycleScheduler
-from monitor.service.sdnotify import SdNotifier
+from monitor.runtime.busio_link import BusLink
+from monitor.runtime.metrics import HealthMetrics
+from monitor.runtime.scheduler import CycleScheduler
+from monitor.runtime.sdnotify import SdNotifier
 
 log = logging.getLogger("stabmon.daemon")
 
@@ -116,7 +116,7 @@ class Daemon:
     (``core.receive_ids``) are dropped as they arrive, counted as unknown
     IDs in the health line, and on python-can's virtual bus not even
     delivered to the daemon's queue by the bus bridge (see
-    monitor.service.busio_link.DeliveryFilter)."""
+    monitor.runtime.busio_link.DeliveryFilter)."""
 
     def __init__(
         self,

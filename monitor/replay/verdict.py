@@ -1,5 +1,5 @@
 """A replay's decisions against the expected outcome recorded beside a log
-(``<name>.expected.json``, monitor.service.replay_set): the rule of issue 7.
+(``<name>.expected.json``, monitor.sim.replay_set): the rule of issue 7.
 
 * expected stable: no ABORT anywhere in the log;
 * expected unstable: an ABORT at or before the loss of control (the plant's
@@ -15,7 +15,18 @@ from __future__ import annotations
 import json
 import pathlib
 
-__all__ = ["load_expected", "judge", "describe"]
+__all__ = ["expected_path_for", "load_expected", "judge", "describe"]
+
+
+def expected_path_for(log: pathlib.Path) -> pathlib.Path | None:
+    """The expected-outcome file beside a log (``<name>.expected.json``)."""
+    name = log.name
+    for suffix in (".log.gz", ".log", ".asc.gz", ".asc", ".blf", ".trc", ".csv"):
+        if name.endswith(suffix):
+            name = name[: -len(suffix)]
+            break
+    p = log.with_name(f"{name}.expected.json")
+    return p if p.exists() else None
 
 
 def load_expected(path: pathlib.Path) -> dict | None:

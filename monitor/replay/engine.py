@@ -1,7 +1,7 @@
 """Log replay: the daemon's decoder and pipeline over recorded CAN logs
 (design 06-service.md 6.2, issue 7).
 
-Cycles follow the daemon's rule (monitor.service.scheduler) on the log's own
+Cycles follow the daemon's rule (monitor.runtime.scheduler) on the log's own
 timestamps: a key frame makes a cycle at its time, silence lets the timer
 make cycles every period. As fast as the machine goes, or paced in real time
 onto a bus (``pace=BusLink``), frame by frame at the recorded intervals.
@@ -16,10 +16,10 @@ Per log, in ``<out>/<log name>/``:
   its status, every estimate, the four monitors' values and flags, command,
   state, reason, margin), in the order of ``Pipeline.record_fields``;
 * ``summary.json``: log, frames, cycles, duration_s, rejected_frames by
-  reason, transitions, excitations (monitor.service.summary) and the
+  reason, transitions, excitations (monitor.replay.summary) and the
   problems met reading the log; with ``<name>.expected.json`` beside the
-  log also the expectation and the verdict (monitor.service.verdict);
-* plots (monitor.service.replay_plots) unless ``plots=False``.
+  log also the expectation and the verdict (monitor.replay.verdict);
+* plots (monitor.replay.plots) unless ``plots=False``.
 """
 
 from __future__ import annotations
@@ -43,11 +43,10 @@ import numpy as np
 
 from monitor.busio.block_decoder import S_BURSTS, TRIGGER_TIMER, BlockDecoder, unsupported_reason
 from monitor.errors import StabmonError
-from monitor.service import summary as summ
-from monitor.service.logread import LogProblem, LogSource
-from monitor.service.replay_set import expected_path_for
-from monitor.service.scheduler import CycleScheduler
-from monitor.service.verdict import describe, judge, load_expected
+from monitor.replay import summary as summ
+from monitor.replay.logread import LogProblem, LogSource
+from monitor.replay.verdict import describe, expected_path_for, judge, load_expected
+from monitor.runtime.scheduler import CycleScheduler
 
 log = logging.getLogger("stabmon.replay")
 
@@ -265,7 +264,7 @@ def replay_log(
     parquet: bool = False,
     keep_columns: bool = True,
 ) -> ReplayResult:
-    """Replay one log through ``core`` (a fresh monitor.service.core.MonitorCore).
+    """Replay one log through ``core`` (a fresh monitor.runtime.core.MonitorCore).
 
     ``pace``: a BusLink to play the log onto in real time (None: as fast as
     possible); with ``send_commands`` the replay's own command frames go to
@@ -274,7 +273,7 @@ def replay_log(
     found in compiled code (monitor.busio.block_decoder) where the decoder
     allows; False takes the frame-by-frame path (the reference, the same
     results). With ``out_dir`` the rows stream to the outputs as they are
-    made (monitor.service.cycle_output; ``parquet`` adds cycles.parquet) and
+    made (monitor.replay.cycle_output; ``parquet`` adds cycles.parquet) and
     the result's table holds the kept columns (cycle_output.SUMMARY_COLUMNS
     and PLOT_COLUMNS, in memory; None with ``keep_columns`` False); without,
     the result's table holds every row."""
@@ -287,7 +286,7 @@ def replay_log(
     columns = ("t", "trigger") + fields
     stream = None
     if out_dir is not None:
-        from monitor.service.cycle_output import CycleStream
+        from monitor.replay.cycle_output import CycleStream
 
         stream = CycleStream(columns, out_dir, parquet=parquet)
         table = None
@@ -437,7 +436,7 @@ def replay_log(
         if gc_enabled:
             gc.enable()
         if out_dir is not None and plots and len(table):
-            from monitor.service import replay_plots
+            from monitor.replay import plots as replay_plots
 
             replay_plots.plot_replay(table, summary, out_dir, **(plot_context or {}))
     finally:

@@ -24,8 +24,8 @@ from typing import Any, Callable
 
 import can
 
-from monitor.service.config import ReconnectConfig
-from monitor.service.socketcan_io import KernelFilter, is_socketcan, socketcan_receiver, socketcan_sender
+from monitor.config.service import ReconnectConfig
+from monitor.runtime.socketcan_io import KernelFilter, is_socketcan, socketcan_receiver, socketcan_sender
 
 log = logging.getLogger("stabmon.bus")
 
@@ -189,7 +189,7 @@ class BusLink:
 
     ``factory`` builds the bus from the settings (``can.Bus`` by default;
     tests pass fault injectors). On python-can's socketcan bus, frames are
-    sent and received through :mod:`monitor.service.socketcan_io` (the same
+    sent and received through :mod:`monitor.runtime.socketcan_io` (the same
     frames and messages, fewer system calls per frame).
 
     :attr:`receive_ids` (None: all): on python-can's virtual bus, frames of
@@ -213,7 +213,7 @@ class BusLink:
         self._sleep = sleep
         self.bus: can.BusABC | None = None
         self._fast_send: Callable[[can.Message], None] | None = None
-        #: socketcan: monitor.service.socketcan_io's receive (one recvmsg per frame), else None
+        #: socketcan: monitor.runtime.socketcan_io's receive (one recvmsg per frame), else None
         self._fast_recv: Callable[[float | None], can.Message | None] | None = None
         self.retry_at = 0.0
         self._delay = reconnect.initial_s

@@ -1,6 +1,6 @@
 """The validation set of the decision layer: randomized excitations on the
 simulator's two-track plant, each run open loop and closed loop, labelled by
-the plant's own truth (``stabmon validate``, monitor.service.validation).
+the plant's own truth (``stabmon validate``, monitor.sim.validation).
 
 A case is drawn from a seeded generator (:func:`make_case`: case ``i`` of
 seed ``s`` is the same whatever the count, so a short set is the start of a
@@ -35,7 +35,7 @@ Each case runs twice on the same plant, road and sensor-noise seed:
   monitor's commands.
 
 Beside each log, ``<name>.<loop>.expected.json`` (the format of the replay
-matrix, monitor.service.replay_set) holds the plant's truth: ``stable`` /
+matrix, monitor.sim.replay_set) holds the plant's truth: ``stable`` /
 ``loss_of_control_t`` (monitor.sim.loss_of_control), ``rear_lock`` /
 ``rear_lock_t`` (a rear wheel's true slip ratio at or below
 :data:`LOCK_SLIP` for :data:`LOCK_HOLD_S`), the excitation's actual request,
@@ -52,7 +52,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from monitor.service.replay_set import TIME_ORIGIN
+from monitor.sim.replay_set import TIME_ORIGIN
 from monitor.vehicle.params import G
 
 __all__ = [
@@ -240,13 +240,13 @@ def log_name(case_name: str, loop: str) -> str:
 class CoreInTheLoop:
     """A monitor core as :class:`~monitor.sim.closed_loop.LockstepLoop`'s
     monitor: the cycle rule of the daemon and the replay
-    (monitor.service.scheduler.CycleScheduler, driven as the replay's frame
+    (monitor.runtime.scheduler.CycleScheduler, driven as the replay's frame
     path drives it) on the frames' timestamps; each cycle's frames
     (MonitorCommand first) go back to the car. The tests check that a
     replay of the recorded loop makes the same commands."""
 
     def __init__(self, core, period_s: float, fallback_delay_s: float | None):
-        from monitor.service.scheduler import CycleScheduler
+        from monitor.runtime.scheduler import CycleScheduler
 
         self.core = core
         self.sched = CycleScheduler(period_s, core.key_ids, fallback_delay_s)

@@ -2,7 +2,7 @@
 that memory does not grow with the log's length (issue 18):
 
 * ``cycles.csv``: every ``block`` rows (4096: about 15 MB of row tuples) are formatted (the CSV rules of
-  :class:`monitor.service.replay.CycleTable`, per row, so the bytes do not
+  :class:`monitor.replay.engine.CycleTable`, per row, so the bytes do not
   depend on the block size) and appended; where the platform forks, no
   other thread runs and no Parquet file is written (pyarrow's thread pool
   and allocator are not safe to fork), a forked child formats each block
@@ -46,7 +46,7 @@ __all__ = ["SUMMARY_COLUMNS", "PLOT_COLUMNS", "CycleStream", "ColumnStore", "par
 #: columns build_summary reads
 SUMMARY_COLUMNS = ("t", "command", "state", "reason", "excitation_active", "excitation_active_status",
                    "excitation_request", "excitation_request_status", "lookup_stable", "rear_slip_tripped")
-#: columns the replay figures read (monitor.service.replay_plots); a figure asking for
+#: columns the replay figures read (monitor.replay.plots); a figure asking for
 #: another recorded column gets a KeyError naming this tuple
 PLOT_COLUMNS = ("vx_mps", "steering_wheel_angle", "steering_wheel_angle_rad", "lookup_torque_nm",
                 "requested_torque", "front_net_torque_nm", "brake_torque_rear_nm", "beta_rad", "sideslip_angle",
@@ -91,7 +91,7 @@ class ColumnStore:
     def _read(self, name: str) -> np.ndarray:
         if name not in self._kinds:
             raise KeyError(f"column {name!r} is not kept for the summary and the figures; "
-                           f"add it to monitor.service.cycle_output.PLOT_COLUMNS")
+                           f"add it to monitor.replay.cycle_output.PLOT_COLUMNS")
         if self._held is not None:
             return self._held[name]
         kind = self._kinds[name]
@@ -140,7 +140,7 @@ class CycleStream:
     def __init__(self, columns: Sequence[str], out_dir: pathlib.Path, *, parquet: bool = False,
                  block: int = 4096, keep: Sequence[str] = SUMMARY_COLUMNS + PLOT_COLUMNS,
                  fork: bool | None = None):
-        from monitor.service.replay import CycleTable
+        from monitor.replay.engine import CycleTable
 
         self.columns = tuple(columns)
         self.block = int(block)

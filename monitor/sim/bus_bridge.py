@@ -20,7 +20,7 @@ log.
 
 Receive filters at the source: on python-can's virtual bus the bridge tells
 the participant which IDs the bus's other receivers want (``("wanted", ids)``,
-the union of their :class:`~monitor.service.busio_link.DeliveryFilter`, or
+the union of their :class:`~monitor.runtime.busio_link.DeliveryFilter`, or
 None when one of them takes everything), checked every 50 ms. The
 participant does not send the frames no receiver wants across the pipe; it
 reports how many it dropped (``("dropped", n)``) and the bridge counts them
@@ -207,7 +207,7 @@ class BusBridge:
     def start(self) -> None:
         # on a virtual bus, frames the participant does not want are not even
         # queued for the outbound thread (a DeliveryFilter, as the daemon's)
-        from monitor.service.busio_link import DELIVERY_FILTERS, DeliveryFilter, virtual_sender
+        from monitor.runtime.busio_link import DELIVERY_FILTERS, DeliveryFilter, virtual_sender
 
         q = getattr(self.bus, "queue", None)
         if self.forward_ids is not None and q is not None and virtual_sender(self.bus) is not None:
@@ -221,7 +221,7 @@ class BusBridge:
         self._stop.set()
         for th in self._threads:
             th.join(timeout)
-        from monitor.service.busio_link import DELIVERY_FILTERS
+        from monitor.runtime.busio_link import DELIVERY_FILTERS
 
         q = getattr(self.bus, "queue", None)
         if self._filter is not None and DELIVERY_FILTERS.get(q) is self._filter:
@@ -233,7 +233,7 @@ class BusBridge:
         with the arrival time as ``VirtualBus.send`` does, but building the
         message once per receiver instead of building and deep-copying it
         (a third of the cost per frame at 20,000 frames/s), and only to
-        receivers whose :class:`~monitor.service.busio_link.DeliveryFilter`
+        receivers whose :class:`~monitor.runtime.busio_link.DeliveryFilter`
         wants the ID (the daemon's: the IDs it decodes; the others are
         counted there, not built and queued); None for other interfaces or
         python-can versions without these attributes."""
@@ -242,7 +242,7 @@ class BusBridge:
         if not isinstance(bus, can.interfaces.virtual.VirtualBus) or own is None or not isinstance(peers, list) \
                 or getattr(bus, "preserve_timestamps", False):
             return None
-        from monitor.service.busio_link import DELIVERY_FILTERS as filters
+        from monitor.runtime.busio_link import DELIVERY_FILTERS as filters
 
         now = time.time
         Message = can.Message
@@ -328,7 +328,7 @@ class BusBridge:
         the other receivers want when their filters changed (module doc)."""
         if self._receivers() is None:
             return None
-        from monitor.service.busio_link import DELIVERY_FILTERS as filters
+        from monitor.runtime.busio_link import DELIVERY_FILTERS as filters
 
         def check() -> None:
             queues = self._receivers() or []
@@ -352,7 +352,7 @@ class BusBridge:
 
     def _count_dropped(self, n: int) -> None:
         """Frames the participant dropped at the source: each receiver's filter would have dropped them."""
-        from monitor.service.busio_link import DELIVERY_FILTERS as filters
+        from monitor.runtime.busio_link import DELIVERY_FILTERS as filters
 
         self.dropped_at_source += n
         for q in self._receivers() or []:

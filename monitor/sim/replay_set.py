@@ -25,7 +25,7 @@ Beside each ``<name>.log.gz`` (candump -L, gzip) is ``<name>.expected.json``:
 the plant's true outcome, ``stable`` or unstable with ``loss_of_control_t``,
 all times in seconds since the log's first frame.
 
-Run: ``python -m monitor.service.replay_set [--out replay] [--only NAME...]``.
+Run: ``python -m monitor.sim.replay_set [--out replay] [--only NAME...]``.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ import pathlib
 import sys
 from dataclasses import asdict, dataclass
 
-__all__ = ["MatrixCase", "MATRIX", "generate_case", "generate", "expected_path_for"]
+__all__ = ["MatrixCase", "MATRIX", "generate_case", "generate"]
 
 #: the candump logs' time of simulation time 0 (an arbitrary real-looking epoch)
 TIME_ORIGIN = 1_700_000_000.0
@@ -118,17 +118,6 @@ def _matrix() -> tuple[MatrixCase, ...]:
 MATRIX: tuple[MatrixCase, ...] = _matrix()
 
 
-def expected_path_for(log: pathlib.Path) -> pathlib.Path | None:
-    """The expected-outcome file beside a log (``<name>.expected.json``)."""
-    name = log.name
-    for suffix in (".log.gz", ".log", ".asc.gz", ".asc", ".blf", ".trc", ".csv"):
-        if name.endswith(suffix):
-            name = name[: -len(suffix)]
-            break
-    p = log.with_name(f"{name}.expected.json")
-    return p if p.exists() else None
-
-
 def _shift(value, offset: float):
     return None if value is None else round(float(value) - offset, 6)
 
@@ -183,7 +172,7 @@ def generate_case(case: MatrixCase, out_dir: pathlib.Path) -> tuple[pathlib.Path
         "seed": case.seed,
         "simulate_args": case.simulate_args(),
         "plant": {k: v for k, v in outcome.items() if k.startswith(("max_", "peak_"))},
-        "generator": "python -m monitor.service.replay_set",
+        "generator": "python -m monitor.sim.replay_set",
         "case": asdict(case),
     }
     expected = json.loads(json.dumps(expected, allow_nan=False, default=_jsonable))
@@ -205,7 +194,7 @@ def generate(out_dir: pathlib.Path, cases=MATRIX) -> list[tuple[pathlib.Path, di
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m monitor.service.replay_set", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m monitor.sim.replay_set", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default=str(pathlib.Path(__file__).resolve().parents[2] / "replay"), help="folder (default replay/)")
     ap.add_argument("--only", nargs="*", metavar="NAME", help="generate only these cases")

@@ -1,7 +1,7 @@
 """``stabmon validate``: the decision layer judged on the validation set
-(monitor.service.validation_set), per monitor and for the fused decision.
+(monitor.sim.validation_set), per monitor and for the fused decision.
 
-Every log goes through the replay (monitor.service.replay.replay_log: the
+Every log goes through the replay (monitor.replay.engine.replay_log: the
 daemon's decoder, pipeline and cycle rule); the figures come from its
 per-cycle table and the plant's truth beside the log. Definitions (times in
 seconds since the log's first frame):
@@ -403,7 +403,7 @@ _JOB: tuple | None = None
 
 
 def _replay_and_score(log_path: pathlib.Path, expected: dict, make_core, replay_kwargs: dict) -> dict:
-    from monitor.service.replay import replay_log
+    from monitor.replay.engine import replay_log
 
     res = replay_log(log_path, make_core(), out_dir=None, plots=False, expected=expected, **replay_kwargs)
     if res.problems:
@@ -413,7 +413,7 @@ def _replay_and_score(log_path: pathlib.Path, expected: dict, make_core, replay_
 
 def _case_job(case) -> list[dict]:
     """Worker: simulate one case both ways, replay and score both logs."""
-    from monitor.service.validation_set import run_case
+    from monitor.sim.validation_set import run_case
 
     make_core, kw, folder, keep = _JOB
     made = run_case(case, folder, make_core, period_s=kw["period_s"], fallback_delay_s=kw["fallback_delay_s"])
@@ -475,7 +475,7 @@ def _report(records: list[dict], settings: dict) -> dict:
 def validate_cases(cases: list, make_core: Callable[[], Any], *, period_s: float, fallback_delay_s: float | None,
                    jobs: int = 1, logs_dir: pathlib.Path | None = None, settings: dict | None = None,
                    progress: Callable[[int, int], None] | None = None) -> dict:
-    """Simulate, replay and score ``cases`` (monitor.service.validation_set);
+    """Simulate, replay and score ``cases`` (monitor.sim.validation_set);
     the logs go to ``logs_dir`` (kept) or a temporary folder (removed).
     Returns the report (aggregate, criteria, ``ok``, per-run records)."""
     global _JOB
@@ -497,8 +497,8 @@ def validate_folder(folder: pathlib.Path, make_core: Callable[[], Any], *, perio
     """Replay and score a stored set: every ``*.open.log.gz`` /
     ``*.closed.log.gz`` in ``folder`` with its ``.expected.json``."""
     global _JOB
-    from monitor.service.replay_set import expected_path_for
-    from monitor.service.verdict import load_expected
+    from monitor.replay.verdict import expected_path_for
+    from monitor.replay.verdict import load_expected
 
     folder = pathlib.Path(folder)
     if not folder.is_dir():

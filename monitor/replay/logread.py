@@ -10,7 +10,7 @@ installed), also gzip-compressed (``.log.gz``, ...).
   line is skipped and reported while the rest of the file still replays.
   :meth:`LogSource.blocks` reads them as FrameBlocks for the replay's
   compiled path: the common line is scanned in compiled code
-  (monitor.service.candump_scan, another 10 times faster), every other
+  (monitor.replay.candump_scan, another 10 times faster), every other
   line goes through the same line parser, so the frames and problems are
   the same.
 * Other text formats are read by python-can's reader class over a line
@@ -50,7 +50,7 @@ from can.io.player import MESSAGE_READERS
 
 from monitor.busio.frame_block import FrameBlock
 from monitor.errors import LogError
-from monitor.service.candump_scan import LINE_BLANK, LINE_OTHER, scan_lines
+from monitor.replay.candump_scan import LINE_BLANK, LINE_OTHER, scan_lines
 
 __all__ = ["LogSource", "LogProblem", "log_format", "candump_message"]
 
@@ -384,7 +384,7 @@ class LogSource:
         """The log's frames as FrameBlocks of at most about
         ``max_frames`` rows, the same frames (and problems) as iterating
         the source. candump files go through the compiled scanner
-        (monitor.service.candump_scan); other formats are read as messages
+        (monitor.replay.candump_scan); other formats are read as messages
         and packed."""
         if self.suffix == ".log":
             yield from self._candump_blocks(max_frames)

@@ -1,11 +1,11 @@
 """candump ``-L`` text to :class:`FrameBlock` rows in compiled code, for the
-replay's compiled frame path (monitor.service.logread.LogSource.blocks).
+replay's compiled frame path (monitor.replay.logread.LogSource.blocks).
 
 The scanner takes the common line, ``(<seconds>.<fraction>) <channel>
 <hex id>#<hex data>`` (a classic data frame), in one pass over the bytes.
 Every other non-blank line (remote, error and CAN FD frames, other number
 spellings, non-ASCII text, corrupt lines) is marked for the line parser of
-monitor.service.logread, which reads it as the frame-by-frame replay does
+monitor.replay.logread, which reads it as the frame-by-frame replay does
 and reports what it cannot read. A timestamp is the decimal it spells,
 correctly rounded (its digits as an integer below 2**53, divided by the
 power of ten), so it equals Python's ``float()`` of the same text.

@@ -54,7 +54,7 @@ DEMO_PROGRAMME: tuple[DemoRun, ...] = (
 class DemoCar:
     """The simulated car in a process of its own (spawned), bridged onto
     ``channel`` of python-can's virtual interface in this process by
-    :class:`monitor.service.bus_bridge.ParticipantProcess`; :meth:`stop`
+    :class:`monitor.sim.bus_bridge.ParticipantProcess`; :meth:`stop`
     ends it after the current control period.
 
     The car's plant (numba) and frame encoding are CPU work of several
@@ -66,7 +66,7 @@ class DemoCar:
 
     def __init__(self, channel: str, programme: tuple[DemoRun, ...] = DEMO_PROGRAMME, pause_s: float = 0.0,
                  seed: int = 0):
-        from monitor.service.bus_bridge import ParticipantProcess
+        from monitor.sim.bus_bridge import ParticipantProcess
 
         self.channel = channel
         self.programme = programme
@@ -102,7 +102,7 @@ class DemoCar:
 
 def drive_programme(bus, stop, programme: tuple[DemoRun, ...], pause_s: float, seed: int) -> None:
     """The car process: drive ``programme`` in a loop on ``bus`` (a
-    :class:`~monitor.service.bus_bridge.PipeBus`) in real time until
+    :class:`~monitor.sim.bus_bridge.PipeBus`) in real time until
     ``stop`` is set; log lines go to the daemon through the bridge."""
     from monitor.sim.car import CarSetup, SimulatedCar
     from monitor.sim.closed_loop import BusCarRunner

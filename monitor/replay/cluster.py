@@ -4,7 +4,7 @@
 Each task gets the log's path, its output folder and expected outcome, and
 the config file's path; the worker loads the config, the databases and the
 region table itself (once per worker process, kept for the next tasks) and
-runs :func:`monitor.service.replay.replay_log` exactly as a local replay does,
+runs :func:`monitor.replay.engine.replay_log` exactly as a local replay does,
 writing the log's outputs into its folder. So the logs, the config with
 everything it references, and the output folder must be reachable under the
 same paths on every worker (a shared file system; a LocalCluster on one
@@ -37,7 +37,7 @@ def _loaded(config: str):
     """(cfg, mapping, lookup) of the config file, loaded once per process and
     again when the file changes."""
     from monitor.config.loader import load_config_and_mapping
-    from monitor.service.core import load_region_lookup
+    from monitor.runtime.core import load_region_lookup
 
     mtime = os.stat(config).st_mtime_ns
     with _LOADED_LOCK:
@@ -51,8 +51,8 @@ def _loaded(config: str):
 
 def replay_task(path: str, out_dir: str | None, expected: dict | None, config: str, options: dict):
     """One log on a worker (module doc); the ReplayResult without its table."""
-    from monitor.service.core import build_core
-    from monitor.service.replay import replay_log
+    from monitor.runtime.core import build_core
+    from monitor.replay.engine import replay_log
 
     cfg, mapping, lookup = _loaded(config)
     period = cfg.bus.command_period_s
@@ -71,9 +71,9 @@ def replay_logs_on_cluster(paths: Iterable[str | pathlib.Path], scheduler, *, co
     (an address, or a distributed.Client); the ReplayResults in the order of
     ``paths``. ``config``: the config file every worker loads."""
     from monitor.dask_client import dask_client
-    from monitor.service.replay import _log_result, output_folder
-    from monitor.service.replay_set import expected_path_for
-    from monitor.service.verdict import load_expected
+    from monitor.replay.engine import _log_result, output_folder
+    from monitor.replay.verdict import expected_path_for
+    from monitor.replay.verdict import load_expected
 
     config = str(pathlib.Path(config).resolve())
     jobs = []
