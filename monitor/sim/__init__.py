@@ -19,4 +19,11 @@ Layers, bottom up:
 - :mod:`~monitor.sim.car`: :class:`SimulatedCar`, one control period per
   ``step()``; :mod:`~monitor.sim.closed_loop`: lock step with a monitor in
   one process, or on a python-can bus.
+
+Tools on top of the simulator, the runtime and the replay:
+:mod:`~monitor.sim.demo` (the simulated car on the daemon's bus for
+``stabmon run`` without a car), :mod:`~monitor.sim.bus_bridge` (a bus
+participant in its own process), :mod:`~monitor.sim.replay_set` (the recorded
+test matrix in ``replay/``), :mod:`~monitor.sim.validation_set` and
+:mod:`~monitor.sim.validation` (``stabmon validate``).
 """
