@@ -36,9 +36,9 @@ import functools
 import hashlib
 import os
 import re
+from collections.abc import Iterable
 from pathlib import Path
 from types import ModuleType
-from typing import Iterable
 
 __all__ = ["drop_stale_cache", "install_cache_lock", "GUARDED"]
 
@@ -50,7 +50,11 @@ _GUARD_VERSION = b"drop_stale_cache 3: module and library (guf-) caches, before 
 
 
 def _source(dep: ModuleType | str | Path) -> Path:
-    return Path(dep.__file__ if isinstance(dep, ModuleType) else dep).resolve()
+    if isinstance(dep, ModuleType):
+        if dep.__file__ is None:
+            raise ValueError(f"module {dep.__name__} has no source file")
+        dep = dep.__file__
+    return Path(dep).resolve()
 
 
 def dependency_digest(dependencies: Iterable[ModuleType | str | Path]) -> str:
@@ -81,8 +85,9 @@ def cache_dir_of(module_file: str | Path) -> Path:
     from numba.core.caching import _CacheLocator
 
     module_file = str(Path(module_file).resolve())
-    if config.CACHE_DIR:
-        return Path(config.CACHE_DIR) / _CacheLocator.get_suitable_cache_subpath(module_file)
+    cache_dir = getattr(config, "CACHE_DIR", "")  # numba sets its config attributes at import time
+    if cache_dir:
+        return Path(cache_dir) / _CacheLocator.get_suitable_cache_subpath(module_file)
     return Path(module_file).parent / "__pycache__"
 
 
@@ -135,7 +140,7 @@ def _under_flock(method, exclusive: bool):
         finally:
             os.close(fd)  # releases the lock
 
-    locked.stabmon_cache_lock = True
+    locked.stabmon_cache_lock = True  # type: ignore[attr-defined]  # the marker _install checks
     return locked
 
 

@@ -61,7 +61,7 @@ from monitor.busio.signals import (
     SignalStatus,
     SignalValue,
 )
-from monitor.estimation.bank import EstimatorBank, Estimates
+from monitor.estimation.bank import Estimates, EstimatorBank
 from monitor.estimation.config import EstimatorConfig
 from monitor.estimation.friction import FrictionBelief, TireFrictionEstimator
 from monitor.monitors.config import MonitorsConfig
@@ -312,7 +312,7 @@ class Pipeline:
         self._front_baseline_nm = 0.0
 
     @classmethod
-    def from_config(cls, cfg, region_lookup: RegionLookupLike | None, *, config_dir: str | None = None) -> "Pipeline":
+    def from_config(cls, cfg, region_lookup: RegionLookupLike | None, *, config_dir: str | None = None) -> Pipeline:
         """Build from the root config (monitor.config.model.StabmonConfig):
         its vehicle, driveline, brakes, tires, estimators, monitors and
         activation sections; tire files resolve against ``config_dir``

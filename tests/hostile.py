@@ -11,8 +11,8 @@ import pathlib
 
 import can
 
-from monitor.replay.logread import LogSource
 from monitor.replay.engine import replay_log
+from monitor.replay.logread import LogSource
 
 REPLAY = pathlib.Path(__file__).resolve().parents[1] / "replay"
 ACTIVE_LOG = REPLAY / "straight_30kmh_mu1.0_excitation.log.gz"

@@ -9,15 +9,15 @@ resolutions, optional sensor noise and bias).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
 from monitor.busio.signals import SignalSnapshot, SignalStatus, SignalValue
 from monitor.tires.config import TireConfig
 from monitor.tires.factory import axle_tire_models
-from monitor.vehicle.fivedof import R, VX, VY, WF, WR, FiveDofInputs, FiveDofModel
+from monitor.vehicle.fivedof import VX, VY, WF, WR, FiveDofInputs, FiveDofModel, R
 from monitor.vehicle.integrate import StopRule, simulate_batch
 from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
 

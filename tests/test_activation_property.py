@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import math
 
+from hand_region import HandRegionLookup
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from pipeline_scenarios import BRAKES, DRIVELINE, VEHICLE, tires
 
-from hand_region import HandRegionLookup
 from monitor.activation.codes import Command, Reason, State
 from monitor.activation.config import ActivationConfig
 from monitor.activation.state_machine import ActivationStateMachine, CycleConditions
@@ -18,7 +19,6 @@ from monitor.busio.signals import REQUIRED_SIGNALS, SignalSnapshot, SignalStatus
 from monitor.estimation.config import EstimatorConfig
 from monitor.monitors.config import MonitorsConfig
 from monitor.pipeline import Pipeline
-from pipeline_scenarios import BRAKES, DRIVELINE, VEHICLE, tires
 
 FAULTS = st.sampled_from([Reason.NONE] * 6 + [Reason.SIGNAL_TIMEOUT, Reason.SIGNAL_INVALID, Reason.INTERNAL_ERROR])
 REQ_FAULTS = st.sampled_from([Reason.NONE] * 6 + [Reason.SIGNAL_TIMEOUT, Reason.SIGNAL_INVALID])

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from vehicle_cases import KMH, model, tires, vehicle  # noqa: F401 (fixtures)
 
 from monitor.analysis.handling import axle_characteristics, handling_curve, handling_points_5dof
 from monitor.analysis.understeer import understeer_gradient
 from monitor.vehicle.axle_lateral import LinearAxle, TireAxle
 from monitor.vehicle.excitation import excitation_axle_forces, excitation_axle_torques
 from monitor.vehicle.params import G
-from vehicle_cases import KMH, model, tires, vehicle  # noqa: F401 (fixtures)
 
 
 def test_linear_axles_give_the_understeer_gradient(vehicle):

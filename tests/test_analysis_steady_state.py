@@ -8,14 +8,14 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from vehicle_cases import KMH, model, road_wheel, tires, vehicle  # noqa: F401 (fixtures)
 
 from monitor.analysis.steady_state import steady_state_2dof, steady_state_5dof
 from monitor.vehicle.axle_lateral import TireAxle
 from monitor.vehicle.excitation import excitation_axle_torques
-from monitor.vehicle.fivedof import VX, VY, WF, WR, R, FiveDofInputs
+from monitor.vehicle.fivedof import VX, VY, WF, WR, FiveDofInputs, R
 from monitor.vehicle.integrate import StopRule, simulate_batch
 from monitor.vehicle.twodof import TwoDofInputs, TwoDofModel
-from vehicle_cases import KMH, model, road_wheel, tires, vehicle  # noqa: F401 (fixtures)
 
 
 @pytest.fixture(scope="module")

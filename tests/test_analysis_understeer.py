@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 from scipy.optimize import brentq
+from vehicle_cases import KMH, tires, vehicle  # noqa: F401 (fixtures)
 
 from monitor.analysis.linearize import eigenvalues
 from monitor.analysis.understeer import (
@@ -25,7 +26,6 @@ from monitor.analysis.understeer import (
 from monitor.tires.config import TireConfig
 from monitor.tires.factory import axle_tire_models
 from monitor.vehicle.twodof import TwoDofInputs, TwoDofModel
-from vehicle_cases import KMH, tires, vehicle  # noqa: F401 (fixtures)
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import math
 import pytest
 
 from monitor.busio.crc import e2e_p01_crc
-from monitor.busio.outputs import (AbortReason, Command, DiagnosticsValues, MonitorState, OutputSender)
+from monitor.busio.outputs import AbortReason, Command, DiagnosticsValues, MonitorState, OutputSender
 
 
 @pytest.fixture

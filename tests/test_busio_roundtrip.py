@@ -4,7 +4,6 @@ over a virtual bus into the right SI values."""
 
 from __future__ import annotations
 
-import glob
 import math
 import os
 import random

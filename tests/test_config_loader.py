@@ -108,13 +108,17 @@ def test_missing_signal_and_message_are_all_named(tmp_path):
         load_config(p)
     msg = str(e.value)
     assert "2 problems" in msg and "\n" not in msg
-    assert f"mapping.signals.yaw_rate.signal (line {line_of(p, 'YawRte')}): signal 'YawRte' not in message YawRateAccel (did you mean 'YawRate'?)" in msg
+    assert (
+        f"mapping.signals.yaw_rate.signal (line {line_of(p, 'YawRte')}): "
+        "signal 'YawRte' not in message YawRateAccel (did you mean 'YawRate'?)"
+        in msg
+    )
     assert "message 'FrictionEstim'" in msg and "did you mean 'FrictionEstimate'?" in msg
 
 
 def test_required_signal_unmapped(tmp_path):
     text = DEFAULT.read_text()
-    line = next(l for l in text.splitlines() if l.strip().startswith("accel_y:"))
+    line = next(ln for ln in text.splitlines() if ln.strip().startswith("accel_y:"))
     p = variant(tmp_path, line + "\n", "")
     with pytest.raises(ConfigError, match=r"mapping.signals.accel_y \(line \d+\): required canonical signal is not mapped"):
         load_config(p)
@@ -162,7 +166,9 @@ def test_check_config_subprocess_no_traceback(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "monitor", "check-config", str(p)], capture_output=True, text=True, env=env, timeout=120)
     assert bad.returncode == 2
     assert "Traceback" not in bad.stderr and "YawRte" in bad.stderr
-    good = subprocess.run([sys.executable, "-m", "monitor", "check-config", str(DEFAULT)], capture_output=True, text=True, env=env, timeout=120)
+    good = subprocess.run(
+        [sys.executable, "-m", "monitor", "check-config", str(DEFAULT)], capture_output=True, text=True, env=env, timeout=120
+    )
     assert good.returncode == 0, good.stderr
 
 

@@ -14,10 +14,10 @@ import math
 
 import numpy as np
 import pytest
+from pipeline_scenarios import BRAKES, DRIVELINE, VEHICLE, const, ramp, signals, simulate, snapshots, tires
 
 from monitor.estimation.bank import EstimatorBank
 from monitor.estimation.config import EstimatorConfig
-from pipeline_scenarios import BRAKES, DRIVELINE, VEHICLE, const, ramp, signals, simulate, snapshots, tires
 
 
 def run_bank(truth, cfg: EstimatorConfig | None = None, extra_values=None, **sig_kw):

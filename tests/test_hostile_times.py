@@ -84,13 +84,12 @@ def test_a_frame_stamped_far_ahead_keeps_nothing_fresh(decoder, car_encoder):
 
 # -- the daemon ----------------------------------------------------------------------
 def test_daemon_drops_a_nan_stamped_frame_and_the_timeout_still_counts(default_config, default_mapping, frames):
-    from tests.test_service_daemon import _run_scripted
     from monitor.busio.decoder import SignalDecoder
     from monitor.busio.outputs import OutputSender
     from monitor.pipeline import Pipeline
     from monitor.runtime.core import MonitorCore, diagnostics_from_decision, key_message_ids
     from tests.service_harness import CommandDecoder
-    from tests.test_service_daemon import T0
+    from tests.test_service_daemon import T0, _run_scripted
 
     t_first = frames[0].timestamp
     shifted = [can.Message(timestamp=T0 + m.timestamp - t_first, arbitration_id=m.arbitration_id, data=m.data,

@@ -7,8 +7,8 @@ from __future__ import annotations
 import math
 
 import pytest
-
 from hand_region import HandRegionLookup, semi_axes
+
 from monitor.monitors.lookup import LookupMonitor, excitation_from_axle_torques, excitation_from_request
 
 MU, VX, STEER, T, BF = 0.5, 60 / 3.6, 0.0, 600.0, 0.5  # exactly a grid node
@@ -96,8 +96,9 @@ def test_excitation_from_axle_torques_and_request():
 
 
 def test_with_the_project_region_table_lookup():
-    from monitor.regions.lookup import RegionLookup
     from regions_synthetic import small_table
+
+    from monitor.regions.lookup import RegionLookup
 
     lk = RegionLookup(small_table())
     m = LookupMonitor(lk)

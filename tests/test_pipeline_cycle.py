@@ -8,17 +8,27 @@ from __future__ import annotations
 import math
 
 import pytest
-
 from hand_region import HandRegionLookup
+from pipeline_scenarios import (
+    BRAKES,
+    DRIVELINE,
+    VEHICLE,
+    const,
+    ramp,
+    request_values,
+    signals,
+    simulate,
+    snapshots,
+    tires,
+    with_status,
+)
+
 from monitor.activation.codes import Command, Reason, State
 from monitor.activation.config import ActivationConfig
 from monitor.busio.signals import SignalSnapshot, SignalStatus, SignalValue
 from monitor.estimation.config import EstimatorConfig
 from monitor.monitors.config import MonitorsConfig
 from monitor.pipeline import Pipeline
-from pipeline_scenarios import (
-    BRAKES, DRIVELINE, VEHICLE, const, ramp, request_values, signals, simulate, snapshots, tires, with_status,
-)
 
 _PIPE: dict = {}
 

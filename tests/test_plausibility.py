@@ -6,8 +6,6 @@ recordings of the replay matrix never trip a check."""
 
 from __future__ import annotations
 
-import math
-
 import pytest
 
 from monitor.busio.encoder import FrameEncoder

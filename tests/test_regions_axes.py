@@ -27,7 +27,7 @@ from monitor.regions.lookup import RegionLookup
 from monitor.regions.portrait import ConditionSolver
 from monitor.regions.table import load_table, save_table
 from monitor.tires.config import TireConfig
-from monitor.vehicle.params import G, DrivelineParams, VehicleParams
+from monitor.vehicle.params import DrivelineParams, G, VehicleParams
 
 VEH = VehicleParams()
 NORM = normalization_for(VEH)

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from monitor.config.loader import default_config_path, load_config
+from monitor.regions.axes import normalization_for, physical_rows
 from monitor.regions.builder import BuildContext, build_table
 from monitor.regions.config import RegionGrid
 from monitor.regions.lookup import RegionLookup
 from monitor.regions.params import model_params_hash
-from monitor.regions.axes import normalization_for, physical_rows
 from monitor.regions.table import STATUS_NO_STABLE_EQUILIBRIUM, STATUS_SIMULATED, load_table
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,6 +7,7 @@ import itertools
 
 import numpy as np
 import pytest
+from regions_synthetic import small_table
 
 from monitor.regions.lookup import (
     REASON_EMPTY,
@@ -17,7 +18,6 @@ from monitor.regions.lookup import (
     RegionLookup,
 )
 from monitor.regions.table import INPUT_AXES
-from regions_synthetic import small_table
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import pytest
 from scipy import ndimage
 
 from monitor.regions.distance import edt
-from monitor.regions.region import FAR_OUTSIDE, Region, StateGrid, node_signed_distance, node_signed_distance_fixed, SD_SCALE
+from monitor.regions.region import FAR_OUTSIDE, SD_SCALE, Region, StateGrid, node_signed_distance, node_signed_distance_fixed
 
 
 @pytest.fixture
@@ -98,11 +98,11 @@ def test_node_distance_definition_by_brute_force(grid):
     mask = _random_mask(rng, grid, 0.85)
     sd = node_signed_distance(mask, grid)
     hb, hr = grid.spacing_normalized
-    I, J = np.meshgrid(np.arange(-1, 42), np.arange(-1, 42), indexing="ij")
+    ib, jr = np.meshgrid(np.arange(-1, 42), np.arange(-1, 42), indexing="ij")
     padded = np.zeros((43, 43), bool)
     padded[1:-1, 1:-1] = mask
-    pts_out = np.stack([I[~padded] * hb, J[~padded] * hr], 1)
-    pts_in = np.stack([I[padded] * hb, J[padded] * hr], 1)
+    pts_out = np.stack([ib[~padded] * hb, jr[~padded] * hr], 1)
+    pts_in = np.stack([ib[padded] * hb, jr[padded] * hr], 1)
     for i, j in rng.integers(0, 41, size=(200, 2)):
         p = np.array([i * hb, j * hr])
         if mask[i, j]:

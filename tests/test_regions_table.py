@@ -9,19 +9,16 @@ import zipfile
 
 import numpy as np
 import pytest
+from regions_synthetic import small_table
 
 from monitor.errors import ConfigError, TableError
-from monitor.regions.params import hash_params_document, model_params_document, model_params_hash
-from monitor.regions.region import StateGrid
+from monitor.regions.params import model_params_document, model_params_hash
 from monitor.regions.table import (
     INPUT_AXES,
-    STATUS_NO_STABLE_EQUILIBRIUM,
-    RegionTable,
     load_table,
     save_table,
 )
 from monitor.tires.config import TireConfig
-from regions_synthetic import small_table
 from monitor.vehicle.params import DrivelineParams, VehicleParams
 
 

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from monitor.replay import summary as summ
-from monitor.runtime.core import MonitorCore, diagnostics_from_decision, key_message_ids
 from monitor.replay.engine import replay_log
+from monitor.runtime.core import MonitorCore, diagnostics_from_decision, key_message_ids
 from monitor.sim.can_output import write_candump
 from monitor.sim.car import CarSetup, SimulatedCar
 from monitor.sim.manoeuvres import ExcitationSchedule, build_manoeuvre
@@ -80,7 +80,9 @@ def test_replay_writes_cycles_csv_and_summary_with_the_issue_fields(tmp_path, ma
     assert isinstance(summary["rejected_frames"], dict) and summary["rejected_frames"]["unknown_id"] == 0
     # the first transition is the first cycle; every entry has the four fields
     tr = summary["transitions"]
-    assert tr[0]["t"] == pytest.approx(next(m.timestamp for m in frames if m.arbitration_id == WHEEL_SPEEDS_ID) - frames[0].timestamp, abs=2e-6)
+    assert tr[0]["t"] == pytest.approx(
+        next(m.timestamp for m in frames if m.arbitration_id == WHEEL_SPEEDS_ID) - frames[0].timestamp, abs=2e-6
+    )
     assert all(set(e) == {"t", "command", "state", "reason"} for e in tr)
     # one excitation, from the controller's "applying" flag; times since the log's first frame
     (exc,) = summary["excitations"]

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 import pathlib
 import subprocess
@@ -133,8 +132,8 @@ def test_replay_streams_the_same_outputs_as_the_whole_table(tmp_path):
     pytest.importorskip("pyarrow")
     from monitor.cli import main
     from monitor.config.loader import default_config_path, load_config_and_mapping
+    from monitor.replay.engine import replay_log
     from monitor.runtime.core import build_core, load_region_lookup
-    from monitor.replay.engine import build_summary, replay_log
 
     log = REPLAY / "step_steer_65kmh_mu0.3_excitation.log.gz"
     assert main(["replay", str(log), "--out", str(tmp_path), "--no-plots", "--parquet", "--jobs", "1"]) == 0

@@ -209,8 +209,8 @@ def _filtered_bridge():
     receiver, its filter, the channel) and takes it all down after."""
     import multiprocessing
 
-    from monitor.sim.bus_bridge import BusBridge, PipeBus
     from monitor.runtime.busio_link import DELIVERY_FILTERS, DeliveryFilter
+    from monitor.sim.bus_bridge import BusBridge, PipeBus
 
     channel = f"bridge-test-{uuid.uuid4().hex}"
     up_rx, up_tx = multiprocessing.Pipe(duplex=False)

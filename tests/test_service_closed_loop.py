@@ -19,10 +19,10 @@ import pytest
 from monitor.runtime.busio_link import BusLink, BusSettings
 from monitor.runtime.core import build_core, load_region_lookup
 from monitor.runtime.daemon import Daemon
-from monitor.sim.replay_set import MATRIX
 from monitor.runtime.sdnotify import SdNotifier
 from monitor.sim.car import CarSetup, SimulatedCar
 from monitor.sim.manoeuvres import ExcitationSchedule, build_manoeuvre
+from monitor.sim.replay_set import MATRIX
 from tests.service_harness import CommandDecoder, FakeClock
 
 T0 = 5000.0

@@ -14,8 +14,8 @@ import can
 import pytest
 
 from monitor.activation.codes import Command
-from monitor.runtime.busio_link import BusLink, BusSettings
 from monitor.config.service import ReconnectConfig
+from monitor.runtime.busio_link import BusLink, BusSettings
 from monitor.runtime.core import MonitorCore
 from monitor.runtime.daemon import Daemon
 from monitor.runtime.logsetup import configure_logging

@@ -186,8 +186,8 @@ def test_kernel_filter_counts_the_frames_it_kept_away(pair, tmp_path, device):
 
 
 def test_a_link_on_socketcan_sets_the_kernel_filter_and_reports_it(pair, monkeypatch):
-    from monitor.runtime import busio_link
     from monitor.config.service import ReconnectConfig
+    from monitor.runtime import busio_link
 
     bus = _FilterBus(pair[0])
     link = busio_link.BusLink(busio_link.BusSettings("socketcan", "vcan0", {}, "test"), ReconnectConfig(),

@@ -178,7 +178,7 @@ def test_the_monitors_decoder_accepts_every_frame(run_with_records, decoder):
     """Through the project's own decoder and supervision (default config):
     no frame rejected, every required signal OK, values in SI match the truth."""
     car, periods = run_with_records
-    for frames, rec, t0, exc in periods:
+    for frames, _rec, _t0, _exc in periods:
         for msg in frames:
             decoder.feed(msg)
     counters = decoder.counters()

@@ -13,8 +13,8 @@ from monitor.sim import plant_kernel as K
 from monitor.sim.plant_params import G, PlantParams
 from monitor.sim.plant_tires import plant_tire_models
 from monitor.sim.plant_twotrack import PlantInputs, TwoTrackPlant
-from monitor.tires.factory import wheel_tire_models
 from monitor.tires.config import TireConfig
+from monitor.tires.factory import wheel_tire_models
 
 
 def _ideal_params(**vehicle_changes) -> PlantParams:

@@ -16,10 +16,9 @@ import pytest
 
 from monitor.cli import main
 from monitor.replay.engine import CycleTable
-from monitor.sim.validation import aggregate, criteria, score_run
-from monitor.sim.validation_set import (LOCK_SLIP, MAX_TORQUE_NM, PLANT_SPREAD, make_case, make_cases,
-                                            rear_lock_onset)
 from monitor.sim.car import DEFAULT_DBC
+from monitor.sim.validation import aggregate, criteria, score_run
+from monitor.sim.validation_set import LOCK_SLIP, MAX_TORQUE_NM, PLANT_SPREAD, make_case, make_cases, rear_lock_onset
 from monitor.vehicle.params import G, VehicleParams
 
 # ------------------------------------------------------------------ generator
@@ -302,9 +301,9 @@ def test_subset_closed_loop_against_the_truth(subset):
 def test_closed_loop_log_holds_the_commands_the_replay_makes(subset, default_config, default_mapping):
     """The commands the car obeyed in the loop (in the log) are the replay's
     commands of the same log, cycle for cycle."""
-    from monitor.runtime.core import build_core, load_region_lookup
-    from monitor.replay.logread import LogSource
     from monitor.replay.engine import replay_log
+    from monitor.replay.logread import LogSource
+    from monitor.runtime.core import build_core, load_region_lookup
 
     _, out, rep = subset
     db = cantools.database.load_file(str(DEFAULT_DBC))

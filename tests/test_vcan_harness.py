@@ -158,11 +158,11 @@ def test_crashing_boots_give_up_after_the_allowed_attempts(monkeypatch):
 
 
 def test_guest_and_warm_up_compile_numba_for_the_same_portable_cpu(tmp_path):
-    from tests.vcan import warm
-
     import os
     import subprocess
     import sys
+
+    from tests.vcan import warm
 
     env = warm.numba_env(tmp_path)
     assert env["NUMBA_CACHE_DIR"] == str(tmp_path)

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-
-import numpy as np
 import pytest
+from vehicle_cases import KMH
 
 from monitor.config.schema import build
 from monitor.errors import ConfigError
@@ -20,7 +19,6 @@ from monitor.vehicle.driveline import (
 from monitor.vehicle.fivedof import VX, FiveDofInputs, FiveDofModel
 from monitor.vehicle.integrate import StopRule, simulate_batch
 from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
-from vehicle_cases import KMH
 
 
 def test_propulsion_torque_and_reflected_inertia():

@@ -9,15 +9,15 @@ import math
 
 import numpy as np
 import pytest
+from vehicle_cases import KMH, model, road_wheel, tires, vehicle  # noqa: F401 (fixtures)
 
 from monitor.tires.config import TireConfig
 from monitor.tires.factory import axle_tire_models
 from monitor.tires.linear import LinearTire
 from monitor.vehicle.excitation import excitation_axle_forces, excitation_axle_torques
-from monitor.vehicle.fivedof import VX, VY, WF, WR, R, FiveDofInputs, FiveDofModel
+from monitor.vehicle.fivedof import VX, VY, WF, WR, FiveDofInputs, FiveDofModel, R
 from monitor.vehicle.integrate import Status, StopRule, simulate_batch
 from monitor.vehicle.params import G
-from vehicle_cases import KMH, model, road_wheel, tires, vehicle  # noqa: F401 (fixtures)
 
 
 def slips(model, x, inputs):

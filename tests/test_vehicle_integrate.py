@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 import pytest
+from vehicle_cases import KMH, model, road_wheel, tires, vehicle  # noqa: F401 (fixtures)
 
 from monitor.vehicle.excitation import excitation_axle_torques
-from monitor.vehicle.fivedof import VX, VY, WR, R, FiveDofInputs, FiveDofModel
+from monitor.vehicle.fivedof import VX, VY, WR, FiveDofInputs, FiveDofModel, R
 from monitor.vehicle.integrate import Status, StopRule, simulate_batch, simulate_reference
-from vehicle_cases import KMH, model, road_wheel, tires, vehicle  # noqa: F401 (fixtures)
 
 
 def inputs(vehicle, steer_deg, torque, bias, mu):

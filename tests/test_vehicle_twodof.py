@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 from scipy.optimize import brentq
+from vehicle_cases import KMH, vehicle  # noqa: F401 (fixtures)
 
 from monitor.analysis.linearize import eigenvalues
 from monitor.analysis.steady_state import steady_state_2dof
@@ -23,7 +24,6 @@ from monitor.tires.factory import axle_tire_models
 from monitor.vehicle.axle_lateral import FrictionCircleAxle, LinearAxle, TireAxle
 from monitor.vehicle.params import G, VehicleParams
 from monitor.vehicle.twodof import TwoDofInputs, TwoDofModel
-from vehicle_cases import KMH, vehicle  # noqa: F401 (fixtures)
 
 
 @pytest.fixture(scope="module")

@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from monitor.analysis.understeer import loads_under_fx
 from monitor.vehicle.axle_lateral import AxleLateral
 from monitor.vehicle.params import G, VehicleParams
-from monitor.analysis.understeer import loads_under_fx
 
 
 @dataclass(frozen=True)

@@ -5,8 +5,8 @@ halving until the scaled residual norm decreases."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -46,11 +46,11 @@ def newton_batch(residual: RowResidual, x0: ArrayLike, *, scale: ArrayLike = 1.0
     res = norm(r)
     give_up = ~np.isfinite(res)
     it = 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 - the iteration count is returned
         active = np.flatnonzero((res >= tol) & ~give_up)
         if active.size == 0:
             break
-        jac = jacobian_fd(lambda z: residual(z, active), x[active], step)
+        jac = jacobian_fd(lambda z: residual(z, active), x[active], step)  # noqa: B023 - called at once
         ok_jac = np.all(np.isfinite(jac), axis=(1, 2)) & (np.abs(np.linalg.det(jac)) > 0)
         dx = np.zeros((active.size, x.shape[1]))
         if np.any(ok_jac):

@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike
 
 from monitor.analysis.linearize import eigenvalues, is_stable, jacobian_fd
 from monitor.analysis.newton import newton_batch
-from monitor.vehicle.fivedof import VX, VY, WF, WR, R, FiveDofEvaluation, FiveDofInputs, FiveDofModel
+from monitor.vehicle.fivedof import VX, VY, WF, WR, FiveDofEvaluation, FiveDofInputs, FiveDofModel, R
 from monitor.vehicle.twodof import TwoDofInputs, TwoDofModel
 
 CONTINUATION_STEPS = 8
@@ -191,7 +191,9 @@ def steady_state_5dof(model: FiveDofModel, vx: ArrayLike, inputs: FiveDofInputs,
     z, ok = solve(z0, rows, 1.0, 1.0)
     bad = np.flatnonzero(~ok)
     if bad.size:
-        zb = _guess_5dof(model, vx[bad], FiveDofInputs(0.0 * d_all[bad], 0.0 * tf_all[bad], 0.0 * tr_all[bad], mu_all[bad], jf_all[bad]), bad.size)
+        zb = _guess_5dof(
+            model, vx[bad], FiveDofInputs(0.0 * d_all[bad], 0.0 * tf_all[bad], 0.0 * tr_all[bad], mu_all[bad], jf_all[bad]), bad.size
+        )
         okb = np.zeros(bad.size, dtype=bool)
         for k in range(1, CONTINUATION_STEPS + 1):
             zb, okb = solve(zb, bad, k / CONTINUATION_STEPS, k / CONTINUATION_STEPS)

@@ -48,7 +48,7 @@ def understeer_gradient(vehicle: VehicleParams, cf: ArrayLike | None = None, cr:
     cf = vehicle.cornering_stiffness_front_npr if cf is None else np.asarray(cf, dtype=float)
     cr = vehicle.cornering_stiffness_rear_npr if cr is None else np.asarray(cr, dtype=float)
     with np.errstate(divide="ignore"):
-        return vehicle.mass_kg / vehicle.wheelbase_m * (vehicle.lr_m / cf - vehicle.lf_m / cr)
+        return np.asarray(vehicle.mass_kg / vehicle.wheelbase_m * (vehicle.lr_m / cf - vehicle.lf_m / cr))
 
 
 def characteristic_speed(k_us: ArrayLike, wheelbase_m: float) -> np.ndarray:
@@ -113,8 +113,8 @@ def brush_slip_for_fx(fx: ArrayLike, fz: ArrayLike, mu: ArrayLike, slip_stiffnes
 
 def brush_wheel_slip(s: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(sigma_x, q) for slip ratio s: q = w Re / v, sigma_x = (q - 1) / q."""
-    s = np.clip(np.asarray(s, dtype=float), -1.0, 1.0 - 1e-12)
-    q = np.where(s >= 0, 1.0 / (1.0 - s), 1.0 + s)
+    sc = np.clip(np.asarray(s, dtype=float), -1.0, 1.0 - 1e-12)
+    q = np.where(sc >= 0, 1.0 / (1.0 - sc), 1.0 + sc)
     with np.errstate(divide="ignore", invalid="ignore"):
         sigma = np.where(q > 0, (q - 1.0) / q, -np.inf)
     return sigma, q
@@ -220,7 +220,7 @@ def sweep_understeer_rear_fx(vehicle: VehicleParams, mu: float, test_speed_mps: 
     limit = mu * fzr0
     if front == "zero":
         for _ in range(60):  # fixed point: |Fx| = mu Fzr(Fx)
-            limit = mu * loads_under_fx(vehicle, 0.0, -limit)[1]
+            limit = float(mu * loads_under_fx(vehicle, 0.0, -limit)[1])
     fx = -np.linspace(0.0, fx_min_fraction * float(limit), n)
     k = kus(fx)
 

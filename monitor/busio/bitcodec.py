@@ -32,7 +32,7 @@ class FieldLayout:
     offset: float
 
     @classmethod
-    def from_signal(cls, signal: Signal, payload_length: int) -> "FieldLayout":
+    def from_signal(cls, signal: Signal, payload_length: int) -> FieldLayout:
         if getattr(signal.conversion, "is_float", False):
             raise ValueError(f"signal {signal.name} is an IEEE float; not supported by shift/mask extraction")
         length = signal.length

@@ -33,7 +33,7 @@ def _load_cached(path: str, mtime_ns: int, strict: bool) -> Database:
     return db
 
 
-def load_database(path: str | os.PathLike, *, strict: bool = True) -> Database:
+def load_database(path: str | os.PathLike[str], *, strict: bool = True) -> Database:
     """Load one database file; loads are cached per (path, mtime, strict)."""
     p = Path(path)
     try:
@@ -45,14 +45,14 @@ def load_database(path: str | os.PathLike, *, strict: bool = True) -> Database:
     return _load_cached(str(p.resolve()), mtime, strict)
 
 
-def message_attribute(message: Message, name: str):
+def message_attribute(message: Message, name: str) -> int | float | str | None:
     """Value of a DBC message attribute (enum attributes as their choice
     string), or None when the message has none (or is not from a DBC)."""
     dbc = getattr(message, "dbc", None)
     if dbc is None or not dbc.attributes or name not in dbc.attributes:
         return None
     attr = dbc.attributes[name]
-    value = attr.value
+    value: int | float | str | None = attr.value
     definition = getattr(attr, "definition", None)
     if definition is not None and getattr(definition, "type_name", None) == "ENUM" and isinstance(value, int):
         choices = definition.choices or []
@@ -74,8 +74,8 @@ def e2e_attributes(message: Message) -> tuple[str | None, int | None]:
         ids = getattr(e2e, "data_ids", None)
         if ids and data_id is None:
             data_id = int(ids[0])
-    if isinstance(data_id, int) and data_id == 0 and profile != "P01":
-        data_id = None
+    if not isinstance(data_id, int) or (data_id == 0 and profile != "P01"):
+        data_id = None  # a data ID is an integer; 0 without profile 1 means none
     return (str(profile) if profile is not None else None), data_id
 
 
@@ -102,7 +102,7 @@ class CanDatabase:
                 self._by_name[msg.name] = LocatedMessage(msg, file)
 
     @classmethod
-    def load(cls, paths: list[str] | tuple[str, ...], *, strict: bool = True) -> "CanDatabase":
+    def load(cls, paths: list[str] | tuple[str, ...], *, strict: bool = True) -> CanDatabase:
         return cls([(str(p), load_database(p, strict=strict)) for p in paths])
 
     def message(self, name: str) -> Message | None:

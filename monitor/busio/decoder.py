@@ -14,8 +14,9 @@ Multiplexed messages and IEEE-float signals take cantools' decoder instead.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Iterable
+from typing import TYPE_CHECKING
 
 import can
 
@@ -215,7 +216,7 @@ class SignalDecoder:
         self.ignored = 0
 
     @classmethod
-    def from_config(cls, cfg: "StabmonConfig", mapping: ResolvedMapping | None = None) -> "SignalDecoder":
+    def from_config(cls, cfg: StabmonConfig, mapping: ResolvedMapping | None = None) -> SignalDecoder:
         """Decoder for ``cfg`` (loads its databases and checks the mapping)."""
         return cls(mapping if mapping is not None else resolve_mapping(cfg))
 

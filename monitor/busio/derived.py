@@ -10,7 +10,7 @@ axle gets +b_f T and the rear axle -(1 - b_f) T, so
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 #: |T| below this has no meaningful bias [Nm]
 BIAS_MIN_TORQUE_NM = 1.0

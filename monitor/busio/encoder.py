@@ -12,10 +12,11 @@ Profile 1 CRC. The simulator uses it for the car's input frames, the daemon
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, Mapping
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import can
-from cantools.database.can import Database, Message
+from cantools.database.can import Database, Message, Signal
 
 from monitor.busio.bitcodec import FieldLayout
 from monitor.busio.config import SupervisionDefaults
@@ -45,8 +46,8 @@ class _Entry:
         self.frame_id = message.frame_id if frame_id is None else frame_id
         self.extended = bool(message.is_extended_frame)
         if protection.crc_byte is not None and protection.data_id is not None:
-            self.crc_start = e2e_p01_start(protection.data_id)
-            self.crc_byte = protection.crc_byte
+            self.crc_start: int | None = e2e_p01_start(protection.data_id)
+            self.crc_byte: int | None = protection.crc_byte
         else:
             self.crc_start = None
             self.crc_byte = None
@@ -54,7 +55,7 @@ class _Entry:
         self.mixed = self.plan is not None and any(f[2] for f in self.plan)
 
 
-def _fast_plan(message: Message) -> tuple | None:
+def _fast_plan(message: Message) -> tuple[tuple[Any, ...], ...] | None:
     """Per signal (name, conversion, big_endian, shift, mask, lo, hi, raw_lo,
     raw_hi, default) for packing without cantools; None where cantools must
     encode (multiplexed messages, IEEE float signals)."""
@@ -79,7 +80,7 @@ def _fast_plan(message: Message) -> tuple | None:
     return tuple(plan)
 
 
-def _default_value(signal) -> float:
+def _default_value(signal: Signal) -> float:
     lo = signal.minimum if signal.minimum is not None else float("-inf")
     hi = signal.maximum if signal.maximum is not None else float("inf")
     return min(max(0.0, lo), hi)
@@ -101,7 +102,7 @@ class FrameEncoder:
         self._entries: dict[str, _Entry] = {}
 
     @classmethod
-    def from_config(cls, cfg: "StabmonConfig", mapping: ResolvedMapping | None = None, *, outputs: bool = False) -> "FrameEncoder":
+    def from_config(cls, cfg: StabmonConfig, mapping: ResolvedMapping | None = None, *, outputs: bool = False) -> FrameEncoder:
         """Encoder for the config's input databases (the simulator's side), or
         with ``outputs=True`` for its output database (the monitor's side), with
         the protection the config's mapping sets."""
@@ -118,7 +119,7 @@ class FrameEncoder:
                 raise DatabaseError(f"{', '.join(self.database.files)}: no message {name!r} to encode")
             prot = self._protection.get(name)
             if prot is None:
-                problems: list = []
+                problems: list[tuple[str, str]] = []
                 prot = protection_for(message, None, SupervisionDefaults(), name, problems)
             entry = _Entry(message, prot, self._frame_ids.get(name))
             self._entries[name] = entry
@@ -141,9 +142,9 @@ class FrameEncoder:
         if entry is None:
             entry = self._entry(name)
         if entry.plan is not None and strict:
-            data = self._pack(entry, values, counter, corrupt_crc)
-            if data is not None:
-                return can.Message(arbitration_id=entry.frame_id, is_extended_id=entry.extended, data=data,
+            packed = self._pack(entry, values, counter, corrupt_crc)
+            if packed is not None:
+                return can.Message(arbitration_id=entry.frame_id, is_extended_id=entry.extended, data=packed,
                                    dlc=entry.length, timestamp=timestamp, is_fd=entry.length > 8)
         message = entry.message
         prot = entry.protection
@@ -183,6 +184,7 @@ class FrameEncoder:
             values = {}
         elif not entry.names.issuperset(values):
             return None  # cantools' path names the unknown signal
+        assert entry.plan is not None  # the caller's condition
         le = be = 0
         get = values.get
         for name, to_raw, big, shift, mask, lo, hi, raw_lo, raw_hi, default in entry.plan:
@@ -208,10 +210,10 @@ class FrameEncoder:
             data = bytearray((int.from_bytes(le.to_bytes(n, "little"), "big") | be).to_bytes(n, "big"))
         else:
             data = bytearray(le.to_bytes(n, "little"))
-        if entry.crc_start is not None:
+        k = entry.crc_byte
+        if entry.crc_start is not None and k is not None:
             table = CRC8_TABLE
             crc = entry.crc_start
-            k = entry.crc_byte
             for i in range(n):
                 if i != k:
                     crc = table[crc ^ data[i]]
@@ -219,7 +221,7 @@ class FrameEncoder:
         return bytes(data)
 
     @staticmethod
-    def _multiplexed_selection(message: Message, values: dict) -> dict:
+    def _multiplexed_selection(message: Message, values: dict[str, Any]) -> dict[str, Any]:
         """Only the signals of the multiplexed variant the values select."""
         out = {}
         for sig in message.signals:
@@ -227,9 +229,11 @@ class FrameEncoder:
             if ids is None:
                 out[sig.name] = values[sig.name]
                 continue
-            selector = values.get(sig.multiplexer_signal)
+            mux = sig.multiplexer_signal
+            assert mux is not None  # a multiplexed signal names its multiplexer
+            selector = values.get(mux)
             if isinstance(selector, str):
-                selector = message.get_signal_by_name(sig.multiplexer_signal).choice_to_number(selector)
+                selector = message.get_signal_by_name(mux).choice_to_number(selector)
             if selector is not None and int(selector) in ids:
                 out[sig.name] = values[sig.name]
         return out

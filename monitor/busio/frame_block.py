@@ -9,8 +9,8 @@ FD frame is in the block).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 import can
 import numpy as np
@@ -35,13 +35,13 @@ class FrameBlock:
         return int(self.t.shape[0])
 
     @classmethod
-    def empty(cls, n: int, width: int = 8) -> "FrameBlock":
+    def empty(cls, n: int, width: int = 8) -> FrameBlock:
         """A block of ``n`` zeroed rows to fill in."""
         return cls(np.zeros(n), np.zeros(n, np.uint32), np.zeros(n, np.bool_), np.zeros(n, np.uint8),
                    np.zeros(n, np.int32), np.zeros((n, width), np.uint8))
 
     @classmethod
-    def from_messages(cls, messages: Iterable[can.Message]) -> "FrameBlock":
+    def from_messages(cls, messages: Iterable[can.Message]) -> FrameBlock:
         """The block of python-can messages (any number, in order)."""
         msgs = list(messages)
         n = len(msgs)

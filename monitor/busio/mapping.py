@@ -11,20 +11,24 @@ path and what was expected.
 from __future__ import annotations
 
 import difflib
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Mapping
+from typing import TYPE_CHECKING, Literal, TypeVar
 
 from cantools.database.can import Message, Signal
 
 from monitor.busio import units
 from monitor.busio.bitcodec import byte_aligned_index
-from monitor.busio.config import AUX_PREFIX, MessageConfig, SupervisionDefaults
+from monitor.busio.config import AUX_PREFIX, MessageConfig, SecurityConfig, SupervisionDefaults
 from monitor.busio.database import CanDatabase, e2e_attributes
 from monitor.busio.signals import CANONICAL_SIGNALS, REQUIRED_SIGNALS
 from monitor.errors import ConfigError
 
 if TYPE_CHECKING:
+    from monitor.busio.secoc import SecuredLayout
     from monitor.config.model import StabmonConfig
+
+T = TypeVar("T")
 
 __all__ = ["ProtectionSpec", "MessageSpec", "SignalSpec", "DerivedSpec", "ResolvedMapping", "MappingError",
            "resolve_mapping", "protection_for", "E2E_P01_COUNTER_MODULUS"]
@@ -44,7 +48,7 @@ class MappingError(ConfigError):
         self.problems = problems
         super().__init__(self.format())
 
-    def format(self, line_of=None) -> str:
+    def format(self, line_of: Callable[[str], int | None] | None = None) -> str:
         """One paragraph; ``line_of(key_path)`` may add config-file lines."""
         parts = []
         for path, text in self.problems:
@@ -86,7 +90,7 @@ class MessageSpec:
 
     name: str
     message: Message
-    file: str
+    file: str | None
     frame_id: int  #: the database's ID unless the config overrides it
     period_s: float | None
     timeout_s: float | None
@@ -100,7 +104,7 @@ class MessageSpec:
     active_timeout_s: float | None = None
     long_timeout_reason: str | None = None  #: why a longer timeout while ACTIVE is safe (config)
     #: authenticated frames (monitor.busio.secoc): (key, data ID, layout, window), None when not secured
-    auth: tuple | None = None
+    auth: tuple[bytes, int, SecuredLayout, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -139,12 +143,12 @@ class ResolvedMapping:
     diagnostics_messages: tuple[str, ...]
 
 
-def _suggest(name: str, options) -> str:
+def _suggest(name: str, options: Iterable[str]) -> str:
     close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
-def _pick(value, default):
+def _pick(value: T | None, default: T) -> T:
     return default if value is None else value
 
 
@@ -157,31 +161,52 @@ def protection_for(message: Message, entry: MessageConfig | None, defaults: Supe
     if entry is None or entry.protection is None:
         if db_profile not in ("P01", "COUNTER"):
             return NO_PROTECTION
-        counter = next((n for n in names if n.lower().endswith("counter")), None)
-        crc = next((n for n in names if n.lower().endswith("crc")), None)
-        kind = "e2e_p01" if db_profile == "P01" else "counter"
-        entry = MessageConfig(protection=kind, counter_signal=counter, crc_signal=crc if kind == "e2e_p01" else None,
+        counter_name = next((n for n in names if n.lower().endswith("counter")), None)
+        crc_name = next((n for n in names if n.lower().endswith("crc")), None)
+        kind: Literal["e2e_p01", "counter"] = "e2e_p01" if db_profile == "P01" else "counter"
+        entry = MessageConfig(protection=kind, counter_signal=counter_name, crc_signal=crc_name if kind == "e2e_p01" else None,
                               data_id=db_data_id if kind == "e2e_p01" else None,
                               counter_modulus=entry.counter_modulus if entry else None,
                               max_counter_delta=entry.max_counter_delta if entry else None)
-        if counter is None or (kind == "e2e_p01" and crc is None):
-            problems.append((path, f"database says {db_profile} protection but has no *_Counter/*_CRC signal; configure mapping.messages.{message.name}"))
+        if counter_name is None or (kind == "e2e_p01" and crc_name is None):
+            problems.append(
+                (
+                    path,
+                    f"database says {db_profile} protection but has no *_Counter/*_CRC signal; configure mapping.messages.{message.name}",
+                )
+            )
             return NO_PROTECTION
-    if entry.protection == "none":
+    protection = entry.protection
+    if protection is None or protection == "none":
         return NO_PROTECTION
-    counter = crc = None
+    crc: Signal | None = None
     crc_byte = None
     counter = message.get_signal_by_name(entry.counter_signal) if entry.counter_signal in names else None
     if counter is None:
-        problems.append((f"{path}.counter_signal", f"signal {entry.counter_signal!r} not in message {message.name}{_suggest(entry.counter_signal, names)}"))
+        problems.append(
+            (
+                f"{path}.counter_signal",
+                f"signal {entry.counter_signal!r} not in message {message.name}{_suggest(entry.counter_signal or '', names)}",
+            )
+        )
     if entry.protection == "e2e_p01":
         crc = message.get_signal_by_name(entry.crc_signal) if entry.crc_signal in names else None
         if crc is None:
-            problems.append((f"{path}.crc_signal", f"signal {entry.crc_signal!r} not in message {message.name}{_suggest(entry.crc_signal, names)}"))
+            problems.append(
+                (
+                    f"{path}.crc_signal",
+                    f"signal {entry.crc_signal!r} not in message {message.name}{_suggest(entry.crc_signal or '', names)}",
+                )
+            )
         else:
             crc_byte = byte_aligned_index(crc)
             if crc_byte is None:
-                problems.append((f"{path}.crc_signal", f"CRC signal {crc.name} must be 8 bits on a byte boundary (start {crc.start}, length {crc.length})"))
+                problems.append(
+                    (
+                        f"{path}.crc_signal",
+                        f"CRC signal {crc.name} must be 8 bits on a byte boundary (start {crc.start}, length {crc.length})",
+                    )
+                )
     default_modulus = E2E_P01_COUNTER_MODULUS if entry.protection == "e2e_p01" else (1 << counter.length if counter else 16)
     modulus = _pick(entry.counter_modulus, default_modulus)
     if counter is not None and modulus > (1 << counter.length):
@@ -198,7 +223,7 @@ def protection_for(message: Message, entry: MessageConfig | None, defaults: Supe
             problems.append((f"{path}.data_id", f"0x{entry.data_id:04X} differs from the database's E2EDataID 0x{db_data_id:04X}"))
     if counter is None or (entry.protection == "e2e_p01" and (crc is None or crc_byte is None)):
         return NO_PROTECTION
-    return ProtectionSpec(entry.protection, counter, crc, crc_byte, data_id, modulus, max_delta)
+    return ProtectionSpec(protection, counter, crc, crc_byte, data_id, modulus, max_delta)
 
 
 #: while ACTIVE a message may be missed for at most this many monitor cycles
@@ -221,8 +246,8 @@ def active_timeout(timeout_s: float | None, period_s: float | None, cycle_s: flo
     return bound if timeout_s is None else min(timeout_s, bound)
 
 
-def _message_spec(name: str, message: Message, file: str, entry: MessageConfig | None,
-                  defaults: SupervisionDefaults, path: str, problems: list, *, need_period: bool,
+def _message_spec(name: str, message: Message, file: str | None, entry: MessageConfig | None,
+                  defaults: SupervisionDefaults, path: str, problems: list[tuple[str, str]], *, need_period: bool,
                   cycle_s: float = 0.01) -> MessageSpec:
     protection = protection_for(message, entry, defaults, path, problems)
     period = entry.period_s if entry and entry.period_s is not None else (
@@ -233,7 +258,9 @@ def _message_spec(name: str, message: Message, file: str, entry: MessageConfig |
     elif period is not None:
         timeout = _pick(entry.timeout_periods if entry else None, defaults.timeout_periods) * period
     if need_period and timeout is None:
-        problems.append((path, f"message {name} has no cycle time (GenMsgCycleTime) in {file}; expected mapping.messages.{name}.period_s or timeout_s"))
+        problems.append(
+            (path, f"message {name} has no cycle time (GenMsgCycleTime) in {file}; expected mapping.messages.{name}.period_s or timeout_s")
+        )
     window = _pick(entry.failure_window if entry else None, defaults.failure_window)
     to_invalid = _pick(entry.failures_to_invalid if entry else None, defaults.failures_to_invalid)
     if to_invalid > window:
@@ -252,13 +279,15 @@ def _message_spec(name: str, message: Message, file: str, entry: MessageConfig |
     )
 
 
-def _secure(sec, messages: dict, outputs: dict, command: str, problems: list) -> None:
+def _secure(sec: SecurityConfig, messages: dict[str, MessageSpec], outputs: dict[str, MessageSpec], command: str,
+            problems: list[tuple[str, str]]) -> None:
     """Attach the authenticator settings of ``security`` to the verified
     input messages and the command message (monitor.busio.secoc)."""
     import dataclasses
 
     from monitor.busio.secoc import load_key, secured_layout
 
+    assert sec.key_file is not None  # the caller's condition
     key = load_key(sec.key_file)
     targets = [(name, messages, f"security.authenticated_messages[{i}]")
                for i, name in enumerate(sec.authenticated_messages)]
@@ -287,7 +316,7 @@ def _si_unit_for(name: str, bus_unit: str) -> str:
     return units.dimension_of(bus_unit)
 
 
-def resolve_mapping(cfg: "StabmonConfig", database: CanDatabase | None = None,
+def resolve_mapping(cfg: StabmonConfig, database: CanDatabase | None = None,
                     output_database: CanDatabase | None = None) -> ResolvedMapping:
     """Check ``cfg.mapping`` against the databases and build the plan.
     Raises DatabaseError when a database cannot be loaded, MappingError for
@@ -329,26 +358,34 @@ def resolve_mapping(cfg: "StabmonConfig", database: CanDatabase | None = None,
                                         cycle_s=cfg.bus.command_period_s)
     by_id: dict[tuple[int, bool], str] = {}
     for mname, spec in messages.items():
-        key = (spec.frame_id, bool(spec.message.is_extended_frame))
-        if key in by_id:
-            problems.append((f"mapping.messages.{mname}", f"frame ID 0x{key[0]:X} is also used by mapped message {by_id[key]}; expected distinct IDs"))
-        by_id[key] = mname
+        id_key = (spec.frame_id, bool(spec.message.is_extended_frame))
+        if id_key in by_id:
+            problems.append(
+                (
+                    f"mapping.messages.{mname}",
+                    f"frame ID 0x{id_key[0]:X} is also used by mapped message {by_id[id_key]}; expected distinct IDs",
+                )
+            )
+        by_id[id_key] = mname
     db_ids: dict[tuple[int, bool], str] = {}
     for m in database.messages:
         db_ids.setdefault((m.frame_id, bool(m.is_extended_frame)), m.name)
     for mname, spec in messages.items():
-        key = (spec.frame_id, bool(spec.message.is_extended_frame))
-        other = db_ids.get(key)
+        id_key = (spec.frame_id, bool(spec.message.is_extended_frame))
+        other = db_ids.get(id_key)
         if spec.frame_id != spec.message.frame_id and other is not None and other != mname:
-            problems.append((f"mapping.messages.{mname}.frame_id", f"0x{key[0]:X} is used by {other} in the database; expected a free ID"))
+            problems.append(
+                (f"mapping.messages.{mname}.frame_id", f"0x{id_key[0]:X} is used by {other} in the database; expected a free ID")
+            )
 
     signals: dict[str, SignalSpec] = {}
     radius = cfg.vehicle.wheel_radius_m
     for key, sm in mapping.signals.items():
         path = f"mapping.signals.{key}"
-        spec = messages.get(sm.message)
-        if spec is None:
+        found = messages.get(sm.message)
+        if found is None:
             continue
+        spec = found
         msg = spec.message
         names = [s.name for s in msg.signals]
         if sm.signal not in names:
@@ -371,7 +408,12 @@ def resolve_mapping(cfg: "StabmonConfig", database: CanDatabase | None = None,
         ok_values: frozenset[int] = frozenset()
         if sm.qualifier is not None:
             if sm.qualifier.signal not in names:
-                problems.append((f"{path}.qualifier.signal", f"signal {sm.qualifier.signal!r} not in message {sm.message}{_suggest(sm.qualifier.signal, names)}"))
+                problems.append(
+                    (
+                        f"{path}.qualifier.signal",
+                        f"signal {sm.qualifier.signal!r} not in message {sm.message}{_suggest(sm.qualifier.signal, names)}",
+                    )
+                )
             else:
                 qualifier = msg.get_signal_by_name(sm.qualifier.signal)
                 ok_values = frozenset(sm.qualifier.ok_values)
@@ -388,7 +430,12 @@ def resolve_mapping(cfg: "StabmonConfig", database: CanDatabase | None = None,
         if name not in available:
             problems.append((f"mapping.signals.{name}", "required canonical signal is not mapped (nor derived)"))
     if not any(n.startswith("brake_pressure") for n in available):
-        problems.append(("mapping.signals", "no brake pressure is mapped; expected brake_pressure_fl/_fr/_rl/_rr, brake_pressure_front/_rear or brake_pressure_master"))
+        problems.append(
+            (
+                "mapping.signals",
+                "no brake pressure is mapped; expected brake_pressure_fl/_fr/_rl/_rr, brake_pressure_front/_rear or brake_pressure_master",
+            )
+        )
     source = cfg.estimators.propulsion_source
     need = ("engine_torque", "gear") if source == "engine" else ("front_axle_torque",)
     for name in need:
@@ -396,7 +443,9 @@ def resolve_mapping(cfg: "StabmonConfig", database: CanDatabase | None = None,
             problems.append((f"mapping.signals.{name}", f"not mapped, but estimators.propulsion_source is {source!r}"))
     for name in ("excitation_request", "requested_torque", "requested_bias"):
         if name not in available:
-            problems.append((f"mapping.signals.{name}", "not mapped (nor derived); the monitor can never ACTIVATE without the excitation request"))
+            problems.append(
+                (f"mapping.signals.{name}", "not mapped (nor derived); the monitor can never ACTIVATE without the excitation request")
+            )
 
     outputs: dict[str, MessageSpec] = {}
     out_names = output_database.message_names()
@@ -413,10 +462,16 @@ def resolve_mapping(cfg: "StabmonConfig", database: CanDatabase | None = None,
         ospec = _message_spec(oname, msg, output_database.file_of(oname), mapping.messages.get(oname),
                               mapping.defaults, f"mapping.messages.{oname}", problems, need_period=False)
         outputs[oname] = ospec
-        key = (ospec.frame_id, bool(msg.is_extended_frame))
-        clash = by_id.get(key) or (db_ids.get(key) if db_ids.get(key) != oname else None)
+        id_key = (ospec.frame_id, bool(msg.is_extended_frame))
+        clash = by_id.get(id_key) or (db_ids.get(id_key) if db_ids.get(id_key) != oname else None)
         if clash:
-            problems.append((f"mapping.messages.{oname}", f"output frame ID 0x{key[0]:X} is also used by {clash} on the input bus; expected a free ID (set mapping.messages.{oname}.frame_id)"))
+            problems.append(
+                (
+                    f"mapping.messages.{oname}",
+                    f"output frame ID 0x{id_key[0]:X} is also used by {clash} on the input bus; "
+                    f"expected a free ID (set mapping.messages.{oname}.frame_id)",
+                )
+            )
     sec = getattr(cfg, "security", None)
     if sec is not None and sec.key_file is not None:
         _secure(sec, messages, outputs, dbc.command_message, problems)

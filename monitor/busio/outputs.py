@@ -22,6 +22,9 @@ from monitor.busio.encoder import FrameEncoder
 from monitor.busio.mapping import ResolvedMapping, resolve_mapping
 
 if TYPE_CHECKING:
+    from cantools.database.can import Signal
+
+    from monitor.busio.secoc import Authenticator
     from monitor.config.model import StabmonConfig
 
 __all__ = ["Command", "MonitorState", "AbortReason", "DiagnosticsValues", "MonitorCommandEncoder",
@@ -48,7 +51,7 @@ def _as_enum(enum_cls: type[enum.IntEnum], value: Any) -> enum.IntEnum:
     return enum_cls(int(value))
 
 
-def _clamp(value: float, signal, nan_value: float | None = None) -> float:
+def _clamp(value: float, signal: Signal, nan_value: float | None = None) -> float:
     """Saturate to the signal's range; NaN becomes ``nan_value`` or the maximum."""
     lo = signal.minimum if signal.minimum is not None else -math.inf
     hi = signal.maximum if signal.maximum is not None else math.inf
@@ -61,7 +64,7 @@ class MonitorCommandEncoder:
     """MonitorCommand frames: command, state, abort reason, stability margin
     [-], time in ACTIVE [s]; counter and CRC filled in by the FrameEncoder."""
 
-    def __init__(self, encoder: FrameEncoder, message: str = "MonitorCommand", authenticator=None):
+    def __init__(self, encoder: FrameEncoder, message: str = "MonitorCommand", authenticator: Authenticator | None = None):
         self.encoder = encoder
         self.message_name = message
         #: writes freshness value and MAC into every frame (monitor.busio.secoc), None: unauthenticated
@@ -194,8 +197,8 @@ class OutputSender:
         self.send_errors = 0
 
     @classmethod
-    def from_config(cls, cfg: "StabmonConfig", bus: can.BusABC | None,
-                    mapping: ResolvedMapping | None = None) -> "OutputSender":
+    def from_config(cls, cfg: StabmonConfig, bus: can.BusABC | None,
+                    mapping: ResolvedMapping | None = None) -> OutputSender:
         m = mapping if mapping is not None else resolve_mapping(cfg)
         enc = FrameEncoder.from_config(cfg, m, outputs=True)
         diag = None

@@ -24,6 +24,7 @@ from __future__ import annotations
 import hmac
 import pathlib
 
+from cantools.database.can import Message
 from cryptography.hazmat.primitives.ciphers import algorithms
 from cryptography.hazmat.primitives.cmac import CMAC
 
@@ -65,7 +66,7 @@ class SecuredLayout:
         self.length = length
 
 
-def secured_layout(message) -> tuple[SecuredLayout | None, str]:
+def secured_layout(message: Message) -> tuple[SecuredLayout | None, str]:
     """(layout, "") of a cantools message with the two secured signals, else
     (None, what is wrong)."""
     names = {s.name: s for s in message.signals}
@@ -99,7 +100,7 @@ class Authenticator:
         self.verified = self.auth_failed = self.replayed = 0
         self._prefix = self.data_id.to_bytes(2, "big")
 
-    def mac(self, payload: bytes) -> bytes:
+    def mac(self, payload: bytes | bytearray) -> bytes:
         """The truncated MAC of ``payload`` (its bytes before the MAC field)."""
         c = CMAC(algorithms.AES(self.key))
         c.update(self._prefix)

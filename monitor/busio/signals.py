@@ -10,8 +10,8 @@ timestamp and a status that says whether it is usable now and why not.
 from __future__ import annotations
 
 import enum
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import Iterator, Mapping
 
 
 class SignalStatus(enum.Enum):
@@ -115,7 +115,7 @@ class SignalSnapshot(Mapping[str, SignalValue]):
 
     @classmethod
     def _own(cls, time: float, values: dict[str, SignalValue],
-             canonical: list[SignalValue] | None = None) -> "SignalSnapshot":
+             canonical: list[SignalValue] | None = None) -> SignalSnapshot:
         """A snapshot that takes ``values`` (a dict no one else changes) without
         copying it; ``canonical``, when given, is :meth:`canonical` of it."""
         snap = cls.__new__(cls)

@@ -20,8 +20,13 @@ after it starts a recovery run (04-monitor.md 4.5).
 from __future__ import annotations
 
 import enum
+from typing import TYPE_CHECKING
 
 from monitor.busio.signals import SignalStatus
+
+if TYPE_CHECKING:
+    from monitor.busio.mapping import ResolvedMapping
+    from monitor.busio.signals import SignalSnapshot
 
 
 class FrameStatus(enum.Enum):
@@ -168,7 +173,7 @@ class ActiveFreshness:
         self.limits = tuple(limits.items())
 
     @classmethod
-    def from_mapping(cls, mapping) -> "ActiveFreshness":
+    def from_mapping(cls, mapping: ResolvedMapping) -> ActiveFreshness:
         """The signals of ``mapping`` (a ResolvedMapping) whose message's
         timeout while ACTIVE is shorter than its timeout; a derived signal
         takes the shortest of its inputs'."""
@@ -183,13 +188,12 @@ class ActiveFreshness:
             if a is not None and not name.startswith("aux_"):
                 limits[name] = a
         for name, d in mapping.derived.items():
-            ins = [shortened(mapping.signals[i].message) for i in d.inputs]
-            ins = [a for a in ins if a is not None]
-            if ins:
-                limits[name] = min(ins)
+            known = [a for a in (shortened(mapping.signals[i].message) for i in d.inputs) if a is not None]
+            if known:
+                limits[name] = min(known)
         return cls(limits)
 
-    def apply(self, snap):
+    def apply(self, snap: SignalSnapshot) -> SignalSnapshot:
         """``snap`` with each limited signal whose last frame is older than its
         limit at ``snap.time`` marked TIMEOUT (the same object when none is)."""
         t = snap.time

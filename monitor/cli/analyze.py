@@ -44,7 +44,7 @@ def steady_state_report(cfg, config_dir, speed_kmh: float, steer_deg: float, tor
                         gear: int | None = None) -> dict:
     """The analysis as a plain dict (SI plus the display units named in the keys)."""
     from monitor.analysis.steady_state import steady_state_2dof, steady_state_5dof
-    from monitor.analysis.understeer import critical_speed, characteristic_speed, understeer_under_fx
+    from monitor.analysis.understeer import characteristic_speed, critical_speed, understeer_under_fx
     from monitor.tires.factory import axle_tire_models
     from monitor.vehicle.axle_lateral import TireAxle
     from monitor.vehicle.driveline import front_axle_inertia_for_speed, front_axle_inertia_kgm2

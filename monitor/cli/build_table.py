@@ -34,15 +34,31 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "  stabmon build-table --upgrade old.npz                # rewrite an older table file in the current format"
         ),
     )
-    parser.add_argument("--config", metavar="FILE", help="stabmon config with the vehicle, tires and table sections (default config/default.yaml)")
-    parser.add_argument("--grid", metavar="FILE", help="YAML mapping of table.grid keys (mu, speed_kmh, steer_deg, torque_nm, bias_front, beta0_deg, r0_degps, ...) replacing the config's grid")
+    parser.add_argument(
+        "--config", metavar="FILE", help="stabmon config with the vehicle, tires and table sections (default config/default.yaml)"
+    )
+    parser.add_argument(
+        "--grid",
+        metavar="FILE",
+        help="YAML mapping of table.grid keys (mu, speed_kmh, steer_deg, torque_nm, bias_front, beta0_deg, r0_degps, ...) "
+        "replacing the config's grid",
+    )
     parser.add_argument("--out", metavar="FILE", help="table file to write (default: the config's table.path)")
     parser.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: all cores; 1 = in this process)")
-    parser.add_argument("--scheduler", metavar="ADDRESS", help="run the work units on this Dask distributed scheduler instead of local processes")
-    parser.add_argument("--resume", action="store_true", help="continue from the partial-results file of an interrupted build of the same table")
+    parser.add_argument(
+        "--scheduler", metavar="ADDRESS", help="run the work units on this Dask distributed scheduler instead of local processes"
+    )
+    parser.add_argument(
+        "--resume", action="store_true", help="continue from the partial-results file of an interrupted build of the same table"
+    )
     parser.add_argument("--partial", metavar="FILE", help="partial-results file (default: OUT + .partial.jsonl)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    parser.add_argument("--upgrade", metavar="FILE", help="build nothing: read the table FILE (any readable format version) and write it in the current format to --out (default: FILE itself)")
+    parser.add_argument(
+        "--upgrade",
+        metavar="FILE",
+        help="build nothing: read the table FILE (any readable format version) and write it in the current format "
+        "to --out (default: FILE itself)",
+    )
     parser.set_defaults(func=run)
     return parser
 

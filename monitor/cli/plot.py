@@ -27,7 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
         description="Analysis figures as PNG (and CSV with --csv where offered).",
     )
     targets = parser.add_subparsers(dest="target", metavar="TARGET", required=True)
-    for name, module_name in PLOT_TARGETS.items():
+    for module_name in PLOT_TARGETS.values():
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:

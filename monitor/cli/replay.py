@@ -26,7 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "the commands written are those the monitor would have sent.\n\n"
             "Per log, OUT/<log name>/ gets cycles.csv (every cycle's inputs, estimates, monitor values, "
             "command, state, reason; written as the replay goes, so memory does not grow with the log), "
-            "with --parquet also cycles.parquet (the same rows, columnar), summary.json (frames, cycles, rejects, transitions, per excitation "
+            "with --parquet also cycles.parquet (the same rows, columnar), "
+            "summary.json (frames, cycles, rejects, transitions, per excitation "
             "the first ABORT and each monitor's first flag; times in s since the log's first frame) and "
             "the plots monitors.png, beta_r_plane.png, monitor_comparison.png.\n\n"
             "With <name>.expected.json beside a log (the replay/ matrix) the result is judged against it: "
@@ -80,10 +81,10 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from monitor.config.loader import default_config_path, load_config_and_mapping
     from monitor.errors import ConfigError
-    from monitor.runtime.core import build_core, load_region_lookup
-    from monitor.replay.logread import LogSource
-    from monitor.runtime.logsetup import configure_logging
     from monitor.replay.engine import replay_logs
+    from monitor.replay.logread import LogSource
+    from monitor.runtime.core import build_core, load_region_lookup
+    from monitor.runtime.logsetup import configure_logging
 
     configure_logging("text", logging.DEBUG if getattr(args, "verbose", 0) else logging.INFO)
     cfg, mapping = load_config_and_mapping(args.config or default_config_path())

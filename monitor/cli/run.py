@@ -14,6 +14,7 @@ import logging
 import math
 import signal
 import threading
+from typing import Literal
 
 log = logging.getLogger("stabmon.run")
 
@@ -49,7 +50,9 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--channel", help="python-can channel, e.g. vcan0, can0")
     parser.add_argument("--bitrate", type=int, metavar="BIT/S", help="bus bitrate (default: config bus.bitrate)")
     parser.add_argument("--log-format", choices=("text", "json"), help="log lines as text or JSON (default: config logging.json)")
-    parser.add_argument("--health-interval", type=float, metavar="S", help="seconds between health lines (default: config logging.health_period_s)")
+    parser.add_argument(
+        "--health-interval", type=float, metavar="S", help="seconds between health lines (default: config logging.health_period_s)"
+    )
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (as if SIGTERM came)")
     parser.add_argument("--demo", action="store_true",
                         help="run on a python-can virtual bus with the simulated car, whatever else is configured")
@@ -100,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     from monitor.runtime.logsetup import configure_logging
 
     cfg, mapping = load_config_and_mapping(args.config or default_config_path())
-    fmt = args.log_format or ("json" if cfg.logging.json else "text")
+    fmt: Literal["text", "json"] = args.log_format or ("json" if cfg.logging.json else "text")
     stream = None
     if cfg.logging.file:
         stream = open(cfg.logging.file, "a", encoding="utf-8", buffering=1)  # noqa: SIM115 - lives as long as the process

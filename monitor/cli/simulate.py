@@ -56,7 +56,9 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     exc = parser.add_argument_group("excitation")
     exc.add_argument("--torque", type=float, default=0.0, metavar="NM", help="excitation torque T in Nm (default 0: none)")
     exc.add_argument("--bias", type=float, default=0.5, metavar="B", help="front bias b_f (default 0.5, force neutral)")
-    exc.add_argument("--start", type=float, metavar="S", help="planned start in s (default 4, step steer step time + 1.5); requested 0.1 s earlier")
+    exc.add_argument(
+        "--start", type=float, metavar="S", help="planned start in s (default 4, step steer step time + 1.5); requested 0.1 s earlier"
+    )
     exc.add_argument("--ramp", type=float, default=0.5, metavar="S", help="ramp time in s (default 0.5)")
     exc.add_argument("--hold", type=float, default=2.0, metavar="S", help="hold time in s (default 2)")
     exc.add_argument("--abort-ramp", type=float, default=0.1, metavar="S", help="ramp-off time after ABORT (default 0.1)")
@@ -111,7 +113,7 @@ def _plant_params(path: str | None):
     params = build(PlantParams, data, file=path)
     tir = params.tires.tir_file
     if tir is not None and not Path(tir).is_absolute():  # relative to the plant file, as in every config
-        params = replace(params, tires=replace(params.tires, tir_file=str((Path(path).resolve().parent / tir))))
+        params = replace(params, tires=replace(params.tires, tir_file=str(Path(path).resolve().parent / tir)))
     return params
 
 
@@ -205,11 +207,15 @@ def run(args: argparse.Namespace) -> int:
     steer = f", steer {outcome['steer_deg']:.1f} deg" if outcome["steer_deg"] is not None else ""
     exc_txt = "no excitation"
     if man.excitation is not None:
-        e = outcome["excitation"]
-        exc_txt = f"excitation T = {e['torque_nm']:.0f} Nm, b_f = {e['bias']:.2f}"
-        exc_txt += f", applied {e['t_apply']:.2f}..{e['t_end'] if e['t_end'] is not None else man.duration_s:.2f} s" if e["t_apply"] is not None else ", never applied"
-        if e["t_abort"] is not None:
-            exc_txt += f", ramped off at {e['t_abort']:.2f} s ({e['abort_cause']})"
+        ex = outcome["excitation"]
+        exc_txt = f"excitation T = {ex['torque_nm']:.0f} Nm, b_f = {ex['bias']:.2f}"
+        exc_txt += (
+            f", applied {ex['t_apply']:.2f}..{ex['t_end'] if ex['t_end'] is not None else man.duration_s:.2f} s"
+            if ex["t_apply"] is not None
+            else ", never applied"
+        )
+        if ex["t_abort"] is not None:
+            exc_txt += f", ramped off at {ex['t_abort']:.2f} s ({ex['abort_cause']})"
     print(f"{man.name} {outcome['speed_kmh']:.0f} km/h, mu {man.mu}{radius}{steer}, {man.duration_s:.1f} s, {exc_txt}: {verdict}; "
           f"max |beta| {outcome['max_abs_beta_deg']:.1f} deg; "
           f"{len(frames) if not args.closed_loop else car.frames_sent} frames in {wall:.2f} s wall")
@@ -234,7 +240,9 @@ def _closed_loop(car, args):
     try:
         bus = can.Bus(**kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
-        raise StabmonError(f"cannot open the CAN bus ({', '.join(f'{k}={v}' for k, v in kwargs.items()) or 'python-can defaults'}): {exc}") from None
+        raise StabmonError(
+            f"cannot open the CAN bus ({', '.join(f'{k}={v}' for k, v in kwargs.items()) or 'python-can defaults'}): {exc}"
+        ) from None
     runner = BusCarRunner(car, bus, pace=args.pace, reply_timeout_s=args.reply_timeout, record=bool(args.log))
     try:
         stats = runner.run()

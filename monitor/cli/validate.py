@@ -82,8 +82,7 @@ def run(args: argparse.Namespace) -> int:
     from monitor.errors import ConfigError
     from monitor.runtime.core import build_core, load_region_lookup
     from monitor.runtime.logsetup import configure_logging
-    from monitor.sim.validation import format_report, progress_logger, validate_cases, validate_folder, \
-        write_report
+    from monitor.sim.validation import format_report, progress_logger, validate_cases, validate_folder, write_report
     from monitor.sim.validation_set import make_case, make_cases
 
     configure_logging("text", logging.DEBUG if getattr(args, "verbose", 0) else logging.INFO)

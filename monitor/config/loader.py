@@ -50,6 +50,8 @@ class _LineLoader(yaml.SafeLoader):
     """SafeLoader that records the line of every mapping key and rejects
     duplicate keys."""
 
+    key_lines: dict[int, dict]  #: id(mapping) -> key -> 0-based line
+
 
 def _construct_mapping(loader: _LineLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
     loader.flatten_mapping(node)
@@ -196,7 +198,9 @@ def _package_path(path: str) -> str:
     except (ImportError, ValueError):
         spec = None
     if spec is None or not spec.submodule_search_locations:
-        raise ConfigError(f"{path}: Python package {package!r} is not installed; expected pkg:<installed package>/<file> (pip install {package})")
+        raise ConfigError(
+            f"{path}: Python package {package!r} is not installed; expected pkg:<installed package>/<file> (pip install {package})"
+        )
     return str(Path(list(spec.submodule_search_locations)[0]) / rest)
 
 
@@ -237,7 +241,10 @@ def _load(path: str | os.PathLike, check_database: bool):
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{file}:1: <top level>: expected a mapping of config sections (bus, database, mapping, vehicle, ...), got {type(data).__name__}")
+        raise ConfigError(
+            f"{file}:1: <top level>: expected a mapping of config sections (bus, database, mapping, vehicle, ...), "
+            f"got {type(data).__name__}"
+        )
     try:
         cfg = build(StabmonConfig, data, file=file)
     except ConfigError as exc:

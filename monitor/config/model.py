@@ -32,10 +32,10 @@ from typing import Literal
 from monitor.activation.config import ActivationConfig
 from monitor.busio.config import BusConfig, DatabaseConfig, MappingConfig, SecurityConfig
 from monitor.config.schema import field
+from monitor.config.service import ServiceConfig
 from monitor.estimation.config import EstimatorConfig
 from monitor.monitors.config import MonitorsConfig
 from monitor.regions.config import TableConfig
-from monitor.config.service import ServiceConfig
 from monitor.tires.config import TireConfig
 from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
 

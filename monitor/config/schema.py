@@ -65,7 +65,7 @@ def _type_name(tp: Any) -> str:
         return "one of " + ", ".join(repr(a) for a in get_args(tp))
     if isinstance(tp, type) and issubclass(tp, enum.Enum):
         return "one of " + ", ".join(repr(m.value) for m in tp)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return f"a mapping ({tp.__name__})"
     if origin in (tuple,):
         return "a list"
@@ -126,7 +126,7 @@ def _convert(tp: Any, value: Any, file: str | None, path: str, meta: dict) -> An
             if value == member.value or (isinstance(value, str) and value == member.name):
                 return member
         _fail(file, path, _type_name(tp), value)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return build(tp, value, file=file, path=path)
     if origin is tuple:
         args = get_args(tp)
@@ -229,6 +229,6 @@ def describe(cls: type, indent: str = "") -> str:
         default = f.default if f.default is not _MISSING else ("..." if f.default_factory is not _MISSING else "required")
         extra = f" [{unit}]" if unit else ""
         lines.append(f"{indent}{f.name}: {_type_name(tp)}{extra} (default {default!r}) {doc}".rstrip())
-        if dataclasses.is_dataclass(tp):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
             lines.append(describe(tp, indent + "  "))
     return "\n".join(lines)

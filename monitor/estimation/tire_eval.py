@@ -115,7 +115,7 @@ class ScalarTire:
     def __init__(self, model: TireModel):
         self.model = model
         self.kind = tire_kind(model)
-        if self.kind != KIND_PYTHON:
+        if isinstance(model, KernelTireModel) and self.kind != KIND_PYTHON:
             self._params = np.ascontiguousarray(model.kernel_params(), dtype=np.float64)
             self.slot = -1
         else:

@@ -24,10 +24,21 @@ _NAN = math.nan
 class LookupResultLike(Protocol):
     """What a region query answers (monitor.regions.LookupResult)."""
 
-    inside: bool  #: (beta, r) inside the conservative region
-    margin: float  #: signed normalized distance to the boundary, > 0 inside
-    cell: tuple | None  #: grid cell used; None when the inputs are outside the table
-    reason: str  #: explanation, e.g. why no region was found
+    @property
+    def inside(self) -> bool:
+        """(beta, r) inside the conservative region."""
+
+    @property
+    def margin(self) -> float:
+        """Signed normalized distance to the boundary, > 0 inside."""
+
+    @property
+    def cell(self) -> tuple[tuple[int, int], ...] | None:
+        """Grid cell used; None when the inputs are outside the table."""
+
+    @property
+    def reason(self) -> str:
+        """Explanation, e.g. why no region was found."""
 
 
 class RegionLookupLike(Protocol):
@@ -83,7 +94,7 @@ class LookupMonitor:
         self.lookup = lookup
         self.stable = False
         self.margin = _NAN
-        self.cell: tuple | None = None
+        self.cell: tuple[tuple[int, int], ...] | None = None
         self.in_table = False
         self.reason = "no_lookup"
         self.torque_nm = _NAN

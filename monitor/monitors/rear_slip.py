@@ -116,10 +116,10 @@ class RearPeakSlipTable:
         t = self._table
         a = t[i][j] + fy * (t[i][j + 1] - t[i][j])
         b = t[i + 1][j] + fy * (t[i + 1][j + 1] - t[i + 1][j])
-        return a + fx * (b - a)
+        return float(a + fx * (b - a))
 
 
-_TABLE_CACHE: "OrderedDict[tuple, tuple[TireModel, RearPeakSlipTable]]" = OrderedDict()
+_TABLE_CACHE: OrderedDict[tuple[object, ...], tuple[TireModel, RearPeakSlipTable]] = OrderedDict()
 
 
 def peak_slip_table(tire: TireModel, fz_n: float) -> RearPeakSlipTable:

@@ -233,10 +233,10 @@ def run(args: argparse.Namespace) -> int:
         plot_kus(vehicle, sweeps, name, Path(args.readme_figure), figsize=(6.4, 4.2), dpi=90, compact=True)
         print(args.readme_figure)
     if args.csv:
-        for name_, fn, obj in (("understeer_kus.csv", write_kus_csv, sweeps),
-                               ("understeer_kus_marks.csv", write_marks_csv, sweeps),
-                               ("understeer_cornering_stiffness.csv", write_stiffness_csv, curves)):
-            fn(obj, out / name_)
+        for name_, write in (("understeer_kus.csv", lambda p: write_kus_csv(sweeps, p)),
+                             ("understeer_kus_marks.csv", lambda p: write_marks_csv(sweeps, p)),
+                             ("understeer_cornering_stiffness.csv", lambda p: write_stiffness_csv(curves, p))):
+            write(out / name_)
             print(out / name_)
     return 0
 

@@ -26,21 +26,25 @@ import json
 import multiprocessing
 import os
 import zlib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from monitor.config.schema import to_dict
 from monitor.errors import TableError
 from monitor.regions import BUILDER_VERSION
+from monitor.regions.axes import AXES_BY_KIND, normalization_for, physical_rows
 from monitor.regions.config import TableConfig
 from monitor.regions.params import hash_params_document, model_params_document
 from monitor.regions.progress import ProgressBar
 from monitor.regions.region import StateGrid
-from monitor.regions.axes import AXES_BY_KIND, normalization_for, physical_rows
 from monitor.regions.table import RegionTable
+
+if TYPE_CHECKING:
+    from monitor.regions.portrait import ConditionSolver
 
 
 @dataclass(frozen=True)
@@ -110,7 +114,7 @@ class UnitResult:
         return json.dumps({"crc": zlib.crc32(text.encode()), "body": body}, sort_keys=True, separators=(",", ":"))
 
     @classmethod
-    def from_json(cls, line: str, state_shape: tuple[int, int]) -> "UnitResult":
+    def from_json(cls, line: str, state_shape: tuple[int, int]) -> UnitResult:
         rec = json.loads(line)
         body = rec["body"]
         text = json.dumps(body, sort_keys=True, separators=(",", ":"))
@@ -152,7 +156,7 @@ def make_units(table_cfg: TableConfig, vehicle=None) -> list[WorkUnit]:
 
 
 # ----------------------------------------------------------------- workers
-_SOLVER_CACHE: dict[str, object] = {}
+_SOLVER_CACHE: dict[str, ConditionSolver] = {}
 
 
 def solve_unit(ctx: BuildContext, unit: WorkUnit) -> UnitResult:

@@ -327,7 +327,7 @@ class RegionLookup:
         sl = tuple(slice(lo, hi + 1) for lo, hi in res.cell)
         nb, nr = self.grid.shape
         masks = self.table.masks[sl].reshape(-1, nb, nr)
-        mask = masks.all(axis=0)
+        mask = np.asarray(masks.all(axis=0))
         sd = self._node_distance[sl].reshape(-1, nb, nr).min(axis=0).astype(np.float32) / SD_SCALE
         if res.mirrored:
             mask = mask[::-1, ::-1]

@@ -135,7 +135,7 @@ class ConditionSolver:
         )
 
     @classmethod
-    def from_context(cls, ctx) -> "ConditionSolver":
+    def from_context(cls, ctx) -> ConditionSolver:
         """Model from a BuildContext: axle tire models of the configured type."""
         from monitor.tires.factory import axle_tire_models
 

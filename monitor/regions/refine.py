@@ -95,8 +95,8 @@ class RegionRefinement:
         P[1:, 1:] = stab.cumsum(0).cumsum(1)
         b0, b1, r0, r1 = self.leaves.T
 
-        def rect(I):
-            return I[b1 + 1, r1 + 1] - I[b0, r1 + 1] - I[b1 + 1, r0] + I[b0, r0]
+        def rect(s):
+            return s[b1 + 1, r1 + 1] - s[b0, r1 + 1] - s[b1 + 1, r0] + s[b0, r0]
 
         n_sim = rect(S)
         n_stab = rect(P)
@@ -108,7 +108,7 @@ class RegionRefinement:
         keep = self.leaves[~mixed]
         split = self.leaves[mixed]
         children = []
-        new_nodes = []
+        new_nodes: list[tuple[int, int]] = []
         for cb0, cb1, cr0, cr1 in split:
             bs = [cb0, (cb0 + cb1) // 2, cb1] if cb1 - cb0 > 1 else [cb0, cb1]
             rs = [cr0, (cr0 + cr1) // 2, cr1] if cr1 - cr0 > 1 else [cr0, cr1]

@@ -166,14 +166,14 @@ class Region:
 
     # -- construction -------------------------------------------------------------
     @classmethod
-    def empty(cls, grid: StateGrid) -> "Region":
+    def empty(cls, grid: StateGrid) -> Region:
         return cls(grid, np.zeros(grid.shape, bool))
 
-    def reflected(self) -> "Region":
+    def reflected(self) -> Region:
         """Point reflection (beta, r) -> (-beta, -r): the region for -delta_sw."""
         return Region(self.grid, self.mask[::-1, ::-1])
 
-    def intersect(self, *others: "Region") -> "Region":
+    def intersect(self, *others: Region) -> Region:
         m = self.mask.copy()
         for o in others:
             if o.grid is not self.grid and not _same_grid(o.grid, self.grid):

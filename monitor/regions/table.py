@@ -120,6 +120,7 @@ class RegionTable:
             from monitor.regions.region import node_signed_distance_fixed
 
             object.__setattr__(self, "node_distance", node_signed_distance_fixed(self.masks, self.grid))
+        assert self.node_distance is not None
         return self.node_distance
 
     @property
@@ -234,14 +235,14 @@ def save_table(table: RegionTable, path: str | os.PathLike) -> None:
     digest = _content_hash(arrays, FORMAT_NAME, FORMAT_VERSION, meta_json)
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(
-        tmp,
-        format=np.array(FORMAT_NAME),
-        format_version=np.array(FORMAT_VERSION, np.int64),
-        meta_json=np.array(meta_json),
-        content_sha256=np.array(digest),
+    payload: dict[str, np.ndarray] = {
+        "format": np.array(FORMAT_NAME),
+        "format_version": np.array(FORMAT_VERSION, np.int64),
+        "meta_json": np.array(meta_json),
+        "content_sha256": np.array(digest),
         **arrays,
-    )
+    }
+    np.savez_compressed(tmp, **payload)  # type: ignore[arg-type]  # numpy's stub types **kwds as its keyword flags
     os.replace(tmp, path)
 
 

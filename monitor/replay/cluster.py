@@ -20,7 +20,7 @@ import logging
 import os
 import pathlib
 import threading
-from typing import Iterable
+from collections.abc import Iterable
 
 from monitor.errors import StabmonError
 
@@ -51,8 +51,8 @@ def _loaded(config: str):
 
 def replay_task(path: str, out_dir: str | None, expected: dict | None, config: str, options: dict):
     """One log on a worker (module doc); the ReplayResult without its table."""
-    from monitor.runtime.core import build_core
     from monitor.replay.engine import replay_log
+    from monitor.runtime.core import build_core
 
     cfg, mapping, lookup = _loaded(config)
     period = cfg.bus.command_period_s
@@ -72,8 +72,7 @@ def replay_logs_on_cluster(paths: Iterable[str | pathlib.Path], scheduler, *, co
     ``paths``. ``config``: the config file every worker loads."""
     from monitor.dask_client import dask_client
     from monitor.replay.engine import _log_result, output_folder
-    from monitor.replay.verdict import expected_path_for
-    from monitor.replay.verdict import load_expected
+    from monitor.replay.verdict import expected_path_for, load_expected
 
     config = str(pathlib.Path(config).resolve())
     jobs = []

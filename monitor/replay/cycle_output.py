@@ -37,7 +37,8 @@ import pathlib
 import shutil
 import tempfile
 import threading
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -101,7 +102,7 @@ class ColumnStore:
             raise RuntimeError(f"kept column {name} holds {arr.size} values for {self._n} cycles")
         return arr
 
-    def hold(self) -> "ColumnStore":
+    def hold(self) -> ColumnStore:
         """Read every kept column into memory (so the store outlives its files)."""
         if self._held is None:
             self._held = {name: self._read(name) for name in self._kinds}
@@ -243,7 +244,7 @@ class CycleStream:
         except ChildProcessError:
             status = -1
         if status == 0:
-            with open(part, "r", encoding="utf-8", newline="") as g:
+            with open(part, encoding="utf-8", newline="") as g:
                 shutil.copyfileobj(g, self._csv, 1 << 22)
         else:
             fmt, text_columns = self._fmt_table._format(rows)

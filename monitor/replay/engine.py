@@ -35,9 +35,10 @@ import re
 import shutil
 import threading
 import time
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -133,7 +134,7 @@ class CycleTable:
             if child is not None:
                 _, status = os.waitpid(child, 0)
                 if status == 0:
-                    with open(part, "r", encoding="utf-8", newline="") as g:
+                    with open(part, encoding="utf-8", newline="") as g:
                         shutil.copyfileobj(g, f, 1 << 22)
                 else:
                     self._write_rows(f, rows, half, len(rows), fmt, text_columns)

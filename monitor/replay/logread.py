@@ -40,8 +40,9 @@ import math
 import pathlib
 import re
 import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
+from typing import Any
 
 import can
 import numpy as np
@@ -293,7 +294,9 @@ class LogSource:
             skip = 1
             block = _concat(carry[0], block)
             lines = np.concatenate([carry[1], lines])
-            self._candidate = (self._candidate[0], self._candidate[1], 0)
+            cand = self._candidate
+            assert cand is not None  # the carried frame is the held candidate
+            self._candidate = (cand[0], cand[1], 0)
         t = block.t
         if not len(t):
             return block
@@ -340,7 +343,7 @@ class LogSource:
     def _open_text(self) -> io.TextIOBase:
         if self.compressed:
             return gzip.open(self.path, "rt", encoding="utf-8", errors="replace", newline=None)
-        return open(self.path, "r", encoding="utf-8", errors="replace", newline=None)
+        return open(self.path, encoding="utf-8", errors="replace", newline=None)
 
     def __iter__(self) -> Iterator[can.Message]:
         yield from self._admit(self._candump() if self.suffix == ".log" else self._python_can())
@@ -447,7 +450,7 @@ class LogSource:
 
     def _flush_problems(self) -> None:
         """The block's problems in line order, as reading line by line meets them."""
-        deferred, self._deferred = self._deferred, None
+        deferred, self._deferred = self._deferred or [], None
         deferred.sort(key=lambda p: int(p[0].split()[-1]))
         for where, what, fatal in deferred:
             self.bad_records -= 1  # counted when deferred
@@ -506,6 +509,7 @@ class LogSource:
     def _python_can(self) -> Iterator[tuple[float, str, can.Message]]:
         reader_cls = MESSAGE_READERS[self.suffix]
         counter: _CountingLines | None = None
+        handle: Any  # what the reader class takes: a text stream, a binary file or the path
         if issubclass(reader_cls, TextIOMessageReader):
             counter = _CountingLines(self._open_text())
             handle = counter

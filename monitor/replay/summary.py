@@ -12,7 +12,7 @@ the monitor would have sent.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -33,7 +33,7 @@ def transitions(t: np.ndarray, command: Sequence[str], state: Sequence[str], rea
     st = np.asarray(state, dtype=object)
     change = np.ones(n, dtype=bool)
     change[1:] = (cmd[1:] != cmd[:-1]) | (st[1:] != st[:-1])
-    return [{"t": _r(t[i]), "command": cmd[i], "state": st[i], "reason": reason[i]} for i in np.flatnonzero(change)]
+    return [{"t": _r(t[i]), "command": cmd[i], "state": st[i], "reason": reason[i]} for i in np.flatnonzero(change).tolist()]
 
 
 def first_time(t: np.ndarray, flag: np.ndarray, lo: float, hi: float) -> float | None:

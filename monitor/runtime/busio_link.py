@@ -19,8 +19,9 @@ from __future__ import annotations
 import logging
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import can
 
@@ -229,7 +230,7 @@ class BusLink:
         self.received = 0  #: frames received since start
         self.sent = 0  #: frames sent since start
 
-    def set_receive_ids(self, ids: "frozenset[int] | None") -> None:
+    def set_receive_ids(self, ids: frozenset[int] | None) -> None:
         """The IDs this link receives (None: all); applies now and at every reopen."""
         self.receive_ids = None if ids is None else frozenset(ids)
         self._unregister()

@@ -24,8 +24,9 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Protocol
 
 import can
 
@@ -33,11 +34,54 @@ from monitor.activation.codes import Command, Reason, State
 from monitor.busio.signals import SignalSnapshot, SignalStatus, SignalValue
 from monitor.errors import ConfigError
 
+if TYPE_CHECKING:
+    from monitor.busio.decoder import DecoderCounters
+    from monitor.busio.mapping import ResolvedMapping
+    from monitor.busio.outputs import DiagnosticsValues, OutputSender
+    from monitor.config.model import StabmonConfig
+    from monitor.regions.lookup import RegionLookup
+
 log = logging.getLogger("stabmon.core")
 
-__all__ = ["MonitorCore", "CycleOutput", "FailSafeDecision", "key_message_ids", "stale_snapshot"]
+__all__ = ["MonitorCore", "CycleOutput", "FailSafeDecision", "Decision", "DecisionPipeline", "FrameDecoder",
+           "key_message_ids", "stale_snapshot"]
 
 _NAN = float("nan")
+
+
+class Decision(Protocol):
+    """One cycle's decision (monitor.pipeline.Decision, FailSafeDecision)."""
+
+    command: Command
+    state: State
+    reason: Reason
+    margin: float  #: smallest gating margin [-]
+    active_time_s: float  #: time since ACTIVATE began [s]
+
+    @property
+    def record(self) -> dict[str, Any] | None:
+        """Every input, estimate and monitor value of the cycle (None: not known)."""
+
+
+class FrameDecoder(Protocol):
+    """The bus decoder (monitor.busio.decoder.SignalDecoder): frames in, the
+    signals' snapshot at a cycle time out."""
+
+    mapping: ResolvedMapping
+
+    def feed(self, msg: can.Message) -> object: ...
+
+    def snapshot(self, t: float) -> SignalSnapshot: ...
+
+    def counters(self) -> DecoderCounters: ...
+
+
+class DecisionPipeline(Protocol):
+    """The decision layer (monitor.pipeline.Pipeline)."""
+
+    def step(self, snap: SignalSnapshot) -> Decision: ...
+
+    def force_fault(self, t: float, reason: Reason = ...) -> Decision: ...
 
 
 @dataclass(slots=True)
@@ -49,7 +93,7 @@ class FailSafeDecision:
     reason: Reason
     margin: float = _NAN
     active_time_s: float = 0.0
-    record: dict | None = None
+    record: dict[str, Any] | None = None
     error: str = ""
 
 
@@ -60,8 +104,8 @@ class CycleOutput:
 
     t: float
     snapshot: SignalSnapshot
-    decision: Any
-    frames: list
+    decision: Decision
+    frames: list[can.Message]
 
 
 def stale_snapshot(snap: SignalSnapshot) -> SignalSnapshot:
@@ -76,7 +120,7 @@ def stale_snapshot(snap: SignalSnapshot) -> SignalSnapshot:
     return SignalSnapshot(snap.time, values)
 
 
-def key_message_ids(mapping: Any, names: tuple[str, ...], file: str | None = None) -> frozenset[int]:
+def key_message_ids(mapping: ResolvedMapping, names: tuple[str, ...], file: str | None = None) -> frozenset[int]:
     """Arbitration IDs of the cycle's key messages. ``names`` empty: the
     message carrying ``wheel_speed_rr`` (the wheel-speed message)."""
     if not names:
@@ -102,27 +146,25 @@ def key_message_ids(mapping: Any, names: tuple[str, ...], file: str | None = Non
 class MonitorCore:
     """Decoder + pipeline + output encoder (see the module doc).
 
-    ``decoder``: has ``feed(msg)``, ``snapshot(t)`` and ``counters()``;
-    ``pipeline``: ``step(snapshot) -> decision`` with ``command``, ``state``,
-    ``reason`` and ``margin``; ``sender``: an OutputSender (its ``command``
-    and ``diagnostics`` encoders build the cycle's frames, at its
-    ``diagnostics_period_s``); ``diagnostics``: maps a decision and the
-    decision latency to the diagnostics values (or None)."""
+    ``sender``: its ``command`` and ``diagnostics`` encoders build the
+    cycle's frames, the diagnostics every ``diagnostics_period_s``;
+    ``diagnostics``: maps a decision and the decision latency [s] to the
+    diagnostics values (None: no diagnostics frames)."""
 
     def __init__(
         self,
-        decoder: Any,
-        pipeline: Any,
-        sender: Any,
+        decoder: FrameDecoder,
+        pipeline: DecisionPipeline,
+        sender: OutputSender,
         key_ids: frozenset[int],
-        diagnostics: Callable[[Any], Any] | None = None,
+        diagnostics: Callable[[Any, float], DiagnosticsValues] | None = None,
     ):
         self.decoder = decoder
         self.pipeline = pipeline
         self.sender = sender
         self.key_ids = frozenset(key_ids)
         self._diagnostics = diagnostics
-        self.last_decision: Any = None
+        self.last_decision: Decision | None = None
         self.failures = 0
         self._failing = False
         self.feed_failures = 0  #: frames the decoder raised on (dropped)
@@ -131,22 +173,15 @@ class MonitorCore:
         self._late = False
         self._last_diag_t = -math.inf
         #: the three-cycle rule while ACTIVE for inputs slower than the cycle (supervision.ActiveFreshness)
-        self.active_freshness = None
-        mapping = getattr(decoder, "mapping", None)
-        if getattr(mapping, "messages", None) is not None and getattr(mapping, "signals", None) is not None:
-            from monitor.busio.supervision import ActiveFreshness
+        from monitor.busio.supervision import ActiveFreshness
 
-            rule = ActiveFreshness.from_mapping(mapping)
-            self.active_freshness = rule if rule.limits else None
+        rule = ActiveFreshness.from_mapping(decoder.mapping)
+        self.active_freshness = rule if rule.limits else None
 
     @property
-    def receive_ids(self) -> frozenset[int] | None:
-        """Arbitration IDs the core uses (the decoder's mapped messages and the
-        key messages); None when the decoder does not tell (use all)."""
-        messages = getattr(getattr(self.decoder, "mapping", None), "messages", None)
-        if messages is None:
-            return None
-        return frozenset(spec.frame_id for spec in messages.values()) | self.key_ids
+    def receive_ids(self) -> frozenset[int]:
+        """Arbitration IDs the core uses: the decoder's mapped messages and the key messages."""
+        return frozenset(spec.frame_id for spec in self.decoder.mapping.messages.values()) | self.key_ids
 
     # -- per frame ------------------------------------------------------------
     def feed(self, msg: can.Message) -> None:
@@ -163,7 +198,7 @@ class MonitorCore:
 
     # -- per cycle ------------------------------------------------------------
     def decide(self, t: float, inputs_down: bool = False,
-               snapshot: Callable[[], SignalSnapshot] | None = None) -> tuple[SignalSnapshot, Any]:
+               snapshot: Callable[[], SignalSnapshot] | None = None) -> tuple[SignalSnapshot, Decision]:
         """Snapshot at ``t`` [s] and the pipeline's decision (fail-safe on error).
         ``snapshot``: makes the cycle's snapshot instead of the decoder (the
         replay's compiled frame path)."""
@@ -200,8 +235,7 @@ class MonitorCore:
             d = self.late_decision(t, late_s)
         elif self._late:
             self._late = False
-        cmd = self.sender.command.encode(d.command, d.state, d.reason, getattr(d, "margin", _NAN),
-                                         getattr(d, "active_time_s", 0.0), timestamp=t)
+        cmd = self.sender.command.encode(d.command, d.state, d.reason, d.margin, d.active_time_s, timestamp=t)
         out = CycleOutput(t, snap, d, [cmd])
         if diagnostics:
             out.frames.extend(self.diagnostics_frames(out))
@@ -213,14 +247,15 @@ class MonitorCore:
         are informative, the command frame is what counts)."""
         t = out.t
         sender = self.sender
-        diag_enc = getattr(sender, "diagnostics", None)
-        period = getattr(sender, "diagnostics_period_s", 0.0)
+        diag_enc = sender.diagnostics
+        period = sender.diagnostics_period_s
         if self._diagnostics is None or diag_enc is None or t - self._last_diag_t < period - 1e-6:
             return []
         self._last_diag_t = t
         try:
             values = self._diagnostics(out.decision, self.latency_s)
-            return diag_enc.encode(values, timestamp=t)
+            frames: list[can.Message] = diag_enc.encode(values, timestamp=t)
+            return frames
         except Exception:  # noqa: BLE001 - diagnostics are informative; never block the command
             return []
 
@@ -252,13 +287,11 @@ class MonitorCore:
                 extra={"fields": {"event": "cycle_error", "error": f"{type(exc).__name__}: {exc}"}},
             )
             self._failing = True
-        force = getattr(self.pipeline, "force_fault", None)
-        if callable(force):
-            try:
-                res = force(t, Reason.INTERNAL_ERROR)
-                return FailSafeDecision(res.command, res.state, res.reason, error=str(exc) if exc else "late")
-            except Exception:  # noqa: BLE001 - fall through to the static rule
-                pass
+        try:
+            res = self.pipeline.force_fault(t, Reason.INTERNAL_ERROR)
+            return FailSafeDecision(res.command, res.state, res.reason, error=str(exc) if exc else "late")
+        except Exception:  # noqa: BLE001 - fall through to the static rule
+            pass
         last = self.last_decision
         was_active = last is not None and int(last.command) in (int(Command.ACTIVATE), int(Command.ABORT))
         cmd = Command.ABORT if was_active else Command.INHIBIT
@@ -279,27 +312,14 @@ class MonitorCore:
             out["decoder_error"] = self.feed_failures
         return out
 
-    @property
-    def command_name(self) -> str:
-        d = self.last_decision
-        return d.command.name if d is not None else ""
-
-    @staticmethod
-    def margin_of(decision: Any) -> float:
-        m = getattr(decision, "margin", _NAN)
-        try:
-            return float(m)
-        except (TypeError, ValueError):
-            return math.nan
-
 
 # -- building the core from a config ------------------------------------------------
-def diagnostics_from_decision(decision: Any, latency_s: float = _NAN):
+def diagnostics_from_decision(decision: Decision, latency_s: float = _NAN) -> DiagnosticsValues:
     """The diagnostics frames' values (monitor.busio.outputs.DiagnosticsValues)
     from a pipeline decision's record; NaN where the record has no value."""
     from monitor.busio.outputs import DiagnosticsValues
 
-    r = getattr(decision, "record", None) or {}
+    r = decision.record or {}
     g = r.get
 
     def f(key: str) -> float:
@@ -340,7 +360,7 @@ def diagnostics_from_decision(decision: Any, latency_s: float = _NAN):
     )
 
 
-def load_region_lookup(cfg: Any):
+def load_region_lookup(cfg: StabmonConfig) -> RegionLookup:
     """The region lookup of the config's ``table`` section; the table must
     have been built for the configured vehicle, driveline and tires
     (TableError otherwise, naming the file)."""
@@ -350,13 +370,14 @@ def load_region_lookup(cfg: Any):
     from monitor.regions.params import model_params_hash
     from monitor.regions.table import load_table
 
-    base = os.path.dirname(os.path.abspath(cfg.source)) if getattr(cfg, "source", None) else None
+    base = os.path.dirname(os.path.abspath(cfg.source)) if cfg.source else None
     expected = model_params_hash(cfg.vehicle, cfg.driveline, cfg.tires, base_dir=base)
     table = load_table(cfg.table.path, expected_params_hash=expected, allow_hash_mismatch=cfg.table.allow_hash_mismatch)
     return RegionLookup(table)
 
 
-def build_core(cfg: Any, mapping: Any = None, *, lookup: Any = None) -> MonitorCore:
+def build_core(cfg: StabmonConfig, mapping: ResolvedMapping | None = None, *,
+               lookup: RegionLookup | None = None) -> MonitorCore:
     """Decoder, pipeline (with the region table of ``cfg.table``) and output
     encoder for a loaded config (monitor.config.loader.load_config)."""
     from monitor.busio.decoder import SignalDecoder

@@ -50,14 +50,18 @@ import math
 import sys
 import threading
 import time
-from typing import Any, Callable, Protocol
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Protocol
 
 import can
 
 from monitor.runtime.busio_link import BusLink
-from monitor.runtime.metrics import HealthMetrics
+from monitor.runtime.metrics import HealthMetrics, HealthReport
 from monitor.runtime.scheduler import CycleScheduler
 from monitor.runtime.sdnotify import SdNotifier
+
+if TYPE_CHECKING:
+    from monitor.runtime.core import CycleOutput
 
 log = logging.getLogger("stabmon.daemon")
 
@@ -80,12 +84,17 @@ class CoreProtocol(Protocol):
     """What the daemon needs from the monitor core."""
 
     key_ids: frozenset[int]
+    latency_s: float  #: the previous cycle's decision latency [s], sent in the diagnostics
+
+    @property
+    def receive_ids(self) -> frozenset[int]:
+        """The arbitration IDs the core uses."""
 
     def feed(self, msg: can.Message) -> None: ...
 
-    def cycle(self, t: float, inputs_down: bool = False, diagnostics: bool = True, late_s: float = 0.0) -> Any: ...
+    def cycle(self, t: float, inputs_down: bool = False, diagnostics: bool = True, late_s: float = 0.0) -> CycleOutput: ...
 
-    def diagnostics_frames(self, out: Any) -> list[can.Message]: ...
+    def diagnostics_frames(self, out: CycleOutput) -> list[can.Message]: ...
 
     def final_frames(self, t: float) -> list[can.Message]: ...
 
@@ -145,7 +154,7 @@ class Daemon:
         self.max_lag_s = float(max_lag_s)
         self._held: can.Message | None = None  #: a frame read ahead by _catch_up, handled next
         #: IDs handed to the core (None: all); others are counted as unknown and dropped at once
-        self.receive_ids: frozenset[int] | None = getattr(core, "receive_ids", None) if receive_filter else None
+        self.receive_ids: frozenset[int] | None = core.receive_ids if receive_filter else None
         self.dropped_unknown = 0  #: frames of other IDs dropped by the loop
         self.bad_time = 0  #: frames dropped because their timestamp is not finite
         self.metrics = HealthMetrics(period_s=self.period_s)
@@ -153,7 +162,7 @@ class Daemon:
         self._running = threading.Event()
         self._last_state: tuple[str, str] | None = None
         self.last_output: Any = None
-        self.last_health = None
+        self.last_health: HealthReport | None = None
         self._link_errors_seen = 0
         self.exit_code: int | None = None
 
@@ -237,7 +246,7 @@ class Daemon:
                     next_health = now + self.health_interval_s
                 if now >= next_watchdog:
                     self.notifier.watchdog()
-                    next_watchdog = now + wd_period
+                    next_watchdog = now + (wd_period or math.inf)
                 msg = self._held
                 if msg is not None:
                     self._held = None
@@ -361,7 +370,7 @@ class Daemon:
                     "command": key[1],
                     "reason": reason,
                     "previous_state": before[0] if before else None,
-                    "margin": getattr(d, "margin", None),
+                    "margin": d.margin,
                 }
             },
         )

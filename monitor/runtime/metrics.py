@@ -10,8 +10,8 @@ deadline that passed without a cycle (the loop was blocked).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 import numpy as np
 
@@ -40,7 +40,7 @@ class HealthReport:
     total_frames: int
     state: str = ""
 
-    def as_fields(self) -> dict:
+    def as_fields(self) -> dict[str, object]:
         """Flat, JSON-ready view for structured logs."""
         out = {
             "event": "health",
@@ -97,7 +97,7 @@ class HealthMetrics:
     _lat: np.ndarray = field(init=False, repr=False)
     _n: int = field(default=0, init=False, repr=False)
     _t0: float | None = field(default=None, init=False, repr=False)
-    _rejected_base: dict = field(default_factory=dict, init=False, repr=False)
+    _rejected_base: dict[str, int] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._lat = np.empty(self.capacity)

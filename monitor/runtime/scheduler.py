@@ -24,7 +24,7 @@ cheap: one comparison per frame.
 from __future__ import annotations
 
 import math
-from typing import Iterable
+from collections.abc import Iterable
 
 __all__ = ["CycleScheduler"]
 

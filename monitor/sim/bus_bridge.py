@@ -38,7 +38,8 @@ import multiprocessing
 import multiprocessing.connection as mpc
 import threading
 import time
-from typing import Any, Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import can
 import can.interfaces.virtual

@@ -9,8 +9,8 @@ monitor's MonitorCommand back (CRC checked) and writing candump logs.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import can
 
@@ -125,7 +125,11 @@ class MonitorCommandReader:
         if msg.arbitration_id != self.frame_id or msg.is_error_frame or len(msg.data) != self.message.length:
             return None
         data = bytes(msg.data)
-        if self.crc_index is not None and self.data_id is not None and data[self.crc_index] != e2e_p01_crc(self.data_id, data, self.crc_index):
+        if (
+            self.crc_index is not None
+            and self.data_id is not None
+            and data[self.crc_index] != e2e_p01_crc(self.data_id, data, self.crc_index)
+        ):
             return None
         if self.authenticator is not None and not self.authenticator.verify(data).good:
             return None  # forged, replayed or stale

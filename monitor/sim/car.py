@@ -19,11 +19,11 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from monitor.busio.outputs import Command
+from monitor.resources import data_path
 from monitor.sim import plant_kernel as K
 from monitor.sim.can_output import CarFrameSource, MonitorCommandReader
 from monitor.sim.driver import Driver, DriverParams
-from monitor.busio.outputs import Command
-from monitor.resources import data_path
 from monitor.sim.excitation import ExcitationController, ExcitationOutput
 from monitor.sim.loss_of_control import LossOfControl, LossOfControlCriteria, LossOfControlDetector
 from monitor.sim.manoeuvres import CirclePath, Manoeuvre
@@ -113,7 +113,12 @@ class SimulatedCar:
         r0 = speed * kappa
         ay0 = speed * speed * kappa
         beta0 = self.driver.steady_sideslip(speed, kappa)
-        sw0 = self.driver.feedforward_steering(speed, kappa) if man.path is not None else man.steer.angle(0.0)
+        if man.path is not None:
+            sw0 = self.driver.feedforward_steering(speed, kappa)
+        elif man.steer is not None:
+            sw0 = man.steer.angle(0.0)
+        else:
+            raise ValueError(f"manoeuvre {man.name!r} has neither a path nor a steering input")
         resist = 0.5 * v.air_density_kgpm3 * v.drag_coefficient_area_m2 * speed * speed + v.rolling_resistance * v.mass_kg * G
         self.powertrain.gearbox.reset(speed / v.wheel_radius_m)
         ratio = self.powertrain.gearbox.total_ratio()

@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Literal
+from typing import Literal
 
 import can
 
@@ -165,8 +166,10 @@ class BusCarRunner:
             wait = due - time.monotonic()
 
     def _send_many(self, msgs: list[can.Message]) -> None:
+        send_batch = self._send_batch
+        assert send_batch is not None  # the caller's condition
         try:
-            self._send_batch(msgs)
+            send_batch(msgs)
             self.stats.frames_sent += len(msgs)
         except can.CanError as exc:
             self.stats.send_errors += len(msgs)

@@ -85,7 +85,7 @@ class Driver:
         """Start settled at the given steering [rad] and force demand [N]."""
         self.steering = self._lagged = steering_wheel_angle
         self._delay.clear()
-        for _ in range(self._delay.maxlen):
+        for _ in range(self._delay.maxlen or 0):
             self._delay.append(steering_wheel_angle)
         self.integral = force_demand / (self.mass * self.p.speed_ki) if self.p.speed_ki > 0 else 0.0
 
@@ -101,7 +101,9 @@ class Driver:
         return curvature * (self.lr - self.mass * lf * speed * speed / (self.c_rear * self.wheelbase))
 
     def _path_steering(self, x: float, y: float, psi: float, speed: float) -> float:
-        e_y, e_psi, kappa = self.manoeuvre.path.errors(x, y, psi)
+        path = self.manoeuvre.path
+        assert path is not None  # called for path-following manoeuvres only
+        e_y, e_psi, kappa = path.errors(x, y, psi)
         x_la = max(self.p.preview_min_m, self.p.preview_time_s * abs(speed))
         # heading error plus the expected steady side slip (Kapania & Gerdes): no offset in steady cornering
         delta_fb = -self.p.lookahead_gain * (e_y + x_la * math.sin(e_psi + self.steady_sideslip(speed, kappa)))

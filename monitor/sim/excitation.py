@@ -62,6 +62,8 @@ class ExcitationController:
         monitor verdict and its age [s] at t (None: none received yet); the
         applied torque is the plan's level at the period's end."""
         sch = self.schedule
+        if sch is None:  # nothing planned: DONE from the start
+            return self._output(ExcitationPhase.DONE, 0.5, 0.0)
         permitted = (not self.gated) or (verdict is Command.ACTIVATE and verdict_age_s <= self.command_timeout)
         ph = self.phase
         if ph is ExcitationPhase.IDLE and t >= sch.request_s - 1e-9:
@@ -75,37 +77,40 @@ class ExcitationController:
             elif permitted:
                 self.t_apply = t
                 ph = ExcitationPhase.APPLYING
-            elif t - self.t_request >= sch.wait_s - 1e-9:
+            elif self.t_request is not None and t - self.t_request >= sch.wait_s - 1e-9:
                 ph = ExcitationPhase.DONE
                 self.t_end = t
                 self.abort_cause = "no ACTIVATE within the wait time"
         if ph is ExcitationPhase.APPLYING:
+            t_apply = self.t_apply
+            assert t_apply is not None  # set on entering APPLYING
             if not permitted:
                 ph = ExcitationPhase.ABORTING
                 self.t_abort = t
                 self.abort_cause = verdict.name if verdict is not None else "no monitor command"
                 if verdict is Command.ACTIVATE:
                     self.abort_cause = "monitor command timed out"
-            elif t + dt - self.t_apply >= sch.duration_s - 1e-9:
+            elif t + dt - t_apply >= sch.duration_s - 1e-9:
                 self.level_nm = 0.0
                 ph = ExcitationPhase.DONE
                 self.t_end = t + dt
             else:
-                self.level_nm = sch.level(t + dt - self.t_apply) * sch.torque_nm
+                self.level_nm = sch.level(t + dt - t_apply) * sch.torque_nm
         if ph is ExcitationPhase.ABORTING:
             self.level_nm = max(self.level_nm - sch.torque_nm * dt / sch.abort_ramp_s, 0.0)
             if self.level_nm <= 0.0:
                 ph = ExcitationPhase.DONE
                 self.t_end = t + dt
         self.phase = ph
+        return self._output(ph, sch.bias, sch.torque_nm)
 
-        bias = sch.bias if sch is not None else 0.5
+    def _output(self, ph: ExcitationPhase, bias: float, torque_nm: float) -> ExcitationOutput:
         request = ph in (ExcitationPhase.REQUESTING, ExcitationPhase.APPLYING)
         level = self.level_nm
         return ExcitationOutput(
             request=request,
             active=level > 0.0,
-            requested_torque=sch.torque_nm if request else 0.0,
+            requested_torque=torque_nm if request else 0.0,
             bias=bias,
             applied_torque=level,
             front_torque=bias * level,

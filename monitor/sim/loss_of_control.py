@@ -131,10 +131,11 @@ class LossOfControlDetector:
                     continue
                 for k in range(len(t)):  # rare: only blocks where a limit is crossed
                     if over[k]:
-                        if self._since[name] is None:
-                            self._since[name] = float(t[k])
-                        if t[k] - self._since[name] >= self.c.hold_s - 1e-9:
-                            self.first = LossOfControl(self._since[name], name, float(values[k]))
+                        since = self._since[name]
+                        if since is None:
+                            since = self._since[name] = float(t[k])
+                        if t[k] - since >= self.c.hold_s - 1e-9:
+                            self.first = LossOfControl(since, name, float(values[k]))
                             break
                     else:
                         self._since[name] = None

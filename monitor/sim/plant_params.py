@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from monitor.config.schema import field
-from monitor.vehicle.params import G, BrakeParams, DrivelineParams, VehicleParams
+from monitor.vehicle.params import BrakeParams, DrivelineParams, G, VehicleParams
 
 __all__ = ["G", "PlantTireScaling", "PowertrainParams", "PlantParams"]
 
@@ -81,7 +81,7 @@ class PlantParams:
         if self.step_s > 0.2 * self.powertrain.brake_lag_s:
             raise ValueError("step_s must be at most 0.2 x powertrain.brake_lag_s")
 
-    def with_vehicle(self, **changes) -> "PlantParams":
+    def with_vehicle(self, **changes) -> PlantParams:
         """A copy with some vehicle fields changed (e.g. mass_kg=2000)."""
         return replace(self, vehicle=replace(self.vehicle, **changes))
 

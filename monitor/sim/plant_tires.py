@@ -41,15 +41,15 @@ def plant_tire_models(params: PlantParams, tire_config: TireConfig | None = None
     cfg = tire_config if tire_config is not None else TireConfig()
     front, rear = wheel_tire_models(cfg, params.vehicle, model="magic_formula", config_dir=config_dir)
     out = []
-    for tire in (front, rear):
-        if not isinstance(tire, MagicFormula):
-            raise TypeError(f"plant tires must be Magic Formula models, got {type(tire).__name__}")
-        out.append(tire.with_coefficients(
-            LMUX=tire.coefficient("LMUX") * scaling.peak_friction_scale,
-            LMUY=tire.coefficient("LMUY") * scaling.peak_friction_scale,
-            LKX=tire.coefficient("LKX") * scaling.slip_stiffness_scale,
-            LKY=tire.coefficient("LKY") * scaling.cornering_stiffness_scale,
-            PDX2=LOAD_SENSITIVITY * tire.coefficient("PDX1"),
-            PDY2=LOAD_SENSITIVITY * tire.coefficient("PDY1"),
+    for wheel_tire in (front, rear):
+        if not isinstance(wheel_tire, MagicFormula):
+            raise TypeError(f"plant tires must be Magic Formula models, got {type(wheel_tire).__name__}")
+        out.append(wheel_tire.with_coefficients(
+            LMUX=wheel_tire.coefficient("LMUX") * scaling.peak_friction_scale,
+            LMUY=wheel_tire.coefficient("LMUY") * scaling.peak_friction_scale,
+            LKX=wheel_tire.coefficient("LKX") * scaling.slip_stiffness_scale,
+            LKY=wheel_tire.coefficient("LKY") * scaling.cornering_stiffness_scale,
+            PDX2=LOAD_SENSITIVITY * wheel_tire.coefficient("PDX1"),
+            PDY2=LOAD_SENSITIVITY * wheel_tire.coefficient("PDY1"),
         ))
     return out[0], out[1]

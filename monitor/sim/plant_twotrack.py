@@ -177,7 +177,8 @@ class TwoTrackPlant:
         out = np.zeros(4)
         K.road_wheel_angles(steering_wheel_angle, v.steering_ratio, v.wheelbase_m, v.track_front_m,
                             self.params.ackermann_fraction, out)
-        return tuple(float(a) for a in out)
+        fl, fr, rl, rr = out.tolist()
+        return fl, fr, rl, rr
 
     # ------------------------------------------------------------- stepping
     def advance(self, inputs: PlantInputs, duration_s: float) -> PlantRecord:

@@ -109,4 +109,5 @@ class Powertrain:
     def brake_pressures_pa(self, brake_torque) -> tuple[float, float, float, float]:
         """Wheel-cylinder pressures [Pa] behind brake torques [Nm]: p = Tb / k."""
         k = self.params.brake_gains_nm_per_pa()
-        return tuple(max(float(tb), 0.0) / ki for tb, ki in zip(brake_torque, k))
+        fl, fr, rl, rr = (max(float(tb), 0.0) / ki for tb, ki in zip(brake_torque, k))
+        return fl, fr, rl, rr

@@ -43,7 +43,7 @@ class SensorNoise:
     ins_speed: float = 0.02  #: [m/s]
 
     @classmethod
-    def none(cls) -> "SensorNoise":
+    def none(cls) -> SensorNoise:
         """No noise and no bias (for round-trip and physics tests)."""
         return cls(**{name: 0.0 for name in cls.__dataclass_fields__})
 

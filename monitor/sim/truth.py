@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from monitor.sim import plant_kernel as K
 from monitor.busio.outputs import Command
+from monitor.sim import plant_kernel as K
 from monitor.sim.excitation import ExcitationOutput
 
 __all__ = ["TruthRecorder", "TRUTH_COLUMNS"]
@@ -19,7 +19,7 @@ __all__ = ["TruthRecorder", "TRUTH_COLUMNS"]
 _W = ("fl", "fr", "rl", "rr")
 
 #: (column name with unit, source): source is a record column index, or a name computed here
-TRUTH_COLUMNS: tuple[tuple[str, object], ...] = (
+TRUTH_COLUMNS: tuple[tuple[str, int | str], ...] = (
     ("t_s", K.R_T), ("x_m", K.R_X), ("y_m", K.R_Y), ("psi_rad", K.R_PSI),
     ("vx_mps", K.R_VX), ("vy_mps", K.R_VY), ("beta_rad", "beta"), ("yaw_rate_radps", K.R_R),
     ("yaw_rate_ref_radps", "r_ref"), ("ax_mps2", K.R_AX), ("ay_mps2", K.R_AY),

@@ -53,7 +53,8 @@ import tempfile
 import threading
 import time
 from collections import Counter
-from typing import Any, Callable, Iterable
+from collections.abc import Callable, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -144,7 +145,7 @@ def score_run(expected: dict, summary: dict, table) -> dict:
         k = int(i_abort[0])
         conditions_at_abort = sorted(n.split(":", 1)[1] for n, f in flags.items() if n.startswith("condition:") and f[k])
     applied = _applied(table, summary)
-    rec = {
+    rec: dict[str, Any] = {
         "name": expected.get("name"),
         "case": expected.get("case"),
         "loop": expected.get("loop"),
@@ -180,7 +181,8 @@ def score_run(expected: dict, summary: dict, table) -> dict:
     end = exc.get("t_end")
     if t_req is not None:
         # while requesting, before the excitation is applied: what kept it from starting
-        stop = exc.get("t_apply") if exc.get("t_apply") is not None else (end if end is not None else math.inf)
+        t_apply = exc.get("t_apply")
+        stop = t_apply if t_apply is not None else (end if end is not None else math.inf)
         wait = after_req & (t < stop - 1e-9)
         rec["monitor_request_t"] = {name: _first(t, f & wait) for name, f in flags.items()}
         refused = wait & (cmd != "ACTIVATE")
@@ -236,7 +238,7 @@ def aggregate(records: Iterable[dict]) -> dict:
                                                   if not r["permitted"] and r["any_abort_t"] is not None)
     per_monitor = {}
     for n in names:
-        s = _loss_stats(losses, lambda r, n=n: r["monitor_t"].get(n))
+        s = _loss_stats(losses, lambda r: r["monitor_t"].get(n))  # noqa: B023 - called at once
         s["false_flags"] = sum(r["monitor_t"].get(n) is not None for r in harmless)
         per_monitor[n] = s
     # which monitor flagged first among the thesis monitors, per open-loop loss
@@ -251,7 +253,7 @@ def aggregate(records: Iterable[dict]) -> dict:
             first_counts["none"] += 1
 
     closed_losses = sorted(v["closed"]["case"] for v in pairs.values() if not v["closed"]["stable"])
-    avoided = {"refused": [], "aborted": [], "completed": [], "other": []}
+    avoided: dict[str, list[Any]] = {"refused": [], "aborted": [], "completed": [], "other": []}
     refused_by: Counter = Counter()
     aborted_by: Counter = Counter()
     aborted_conditions: Counter = Counter()
@@ -415,6 +417,7 @@ def _case_job(case) -> list[dict]:
     """Worker: simulate one case both ways, replay and score both logs."""
     from monitor.sim.validation_set import run_case
 
+    assert _JOB is not None  # set by the pool's initializer
     make_core, kw, folder, keep = _JOB
     made = run_case(case, folder, make_core, period_s=kw["period_s"], fallback_delay_s=kw["fallback_delay_s"])
     out = []
@@ -429,6 +432,7 @@ def _case_job(case) -> list[dict]:
 def _file_job(item) -> list[dict]:
     """Worker: replay and score one log of a stored set."""
     path, expected = item
+    assert _JOB is not None  # set by the pool's initializer
     make_core, kw, _, _ = _JOB
     return [_replay_and_score(path, expected, make_core, kw)]
 
@@ -480,7 +484,7 @@ def validate_cases(cases: list, make_core: Callable[[], Any], *, period_s: float
     Returns the report (aggregate, criteria, ``ok``, per-run records)."""
     global _JOB
     keep = logs_dir is not None
-    folder = pathlib.Path(logs_dir) if keep else pathlib.Path(tempfile.mkdtemp(prefix="stabmon-validate-"))
+    folder = pathlib.Path(logs_dir) if logs_dir is not None else pathlib.Path(tempfile.mkdtemp(prefix="stabmon-validate-"))
     _JOB = (make_core, {"period_s": period_s, "fallback_delay_s": fallback_delay_s}, folder, keep)
     try:
         records = _run_all(list(cases), _case_job, jobs, progress)
@@ -497,8 +501,7 @@ def validate_folder(folder: pathlib.Path, make_core: Callable[[], Any], *, perio
     """Replay and score a stored set: every ``*.open.log.gz`` /
     ``*.closed.log.gz`` in ``folder`` with its ``.expected.json``."""
     global _JOB
-    from monitor.replay.verdict import expected_path_for
-    from monitor.replay.verdict import load_expected
+    from monitor.replay.verdict import expected_path_for, load_expected
 
     folder = pathlib.Path(folder)
     if not folder.is_dir():

@@ -12,8 +12,8 @@ here (the encoder does that).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 __all__ = ["BusSample", "MessageContent", "DEFAULT_MESSAGES", "INS_MESSAGE"]
 

@@ -38,7 +38,9 @@ class StiffnessMismatchWarning(UserWarning):
 
 def _combined(cfg: MagicFormulaConfig) -> dict[str, float]:
     c = cfg.combined
-    return {name.upper(): getattr(c, name) for name in ("rbx1", "rbx2", "rcx1", "rex1", "rhx1", "rby1", "rby2", "rby3", "rcy1", "rey1", "rhy1")}
+    return {
+        name.upper(): getattr(c, name) for name in ("rbx1", "rbx2", "rcx1", "rex1", "rhx1", "rby1", "rby2", "rby3", "rcy1", "rey1", "rhy1")
+    }
 
 
 def _magic_formula(cfg: MagicFormulaConfig, shape: MagicFormulaShape | None, cx: float, cy: float, fz0: float) -> MagicFormula:

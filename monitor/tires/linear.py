@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import guvectorize, njit
-
 from numpy.typing import ArrayLike
 
 import monitor.numba_cache  # noqa: F401  (numba's on-disk cache made process-safe before anything compiles)

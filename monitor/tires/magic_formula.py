@@ -21,9 +21,9 @@ file's PAC2002 load laws. Road friction mu scales D (LMUX, LMUY), not K.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 from scipy.optimize import brentq
@@ -115,13 +115,13 @@ class MagicFormula(KernelTireModel):
         """Nominal load Fz0' = FNOMIN LFZO of ALL lumped tires [N]."""
         return self.coefficient("FNOMIN") * self.coefficient("LFZO") * self.coefficient("N_TIRES")
 
-    def with_tires(self, n_tires: int) -> "MagicFormula":
+    def with_tires(self, n_tires: int) -> MagicFormula:
         """The same tire lumped n_tires times: forces n F_tire(Fz / n)."""
         p = list(self.params)
         p[INDEX["N_TIRES"]] = float(n_tires)
         return MagicFormula(tuple(p), source=self.source, ignored=self.ignored)
 
-    def with_coefficients(self, **changes: float) -> "MagicFormula":
+    def with_coefficients(self, **changes: float) -> MagicFormula:
         """A copy with some coefficients replaced (PAC2002 names)."""
         p = list(self.params)
         for key, value in changes.items():
@@ -131,7 +131,7 @@ class MagicFormula(KernelTireModel):
     # --- constructors -----------------------------------------------------
     @classmethod
     def from_coefficients(cls, coefficients: Mapping[str, float], *, source: str = "coefficients",
-                          ignored: tuple[str, ...] = ()) -> "MagicFormula":
+                          ignored: tuple[str, ...] = ()) -> MagicFormula:
         """From a mapping of PAC2002 names (any subset of PARAM_NAMES; scaling
         factors default to 1, all other coefficients to 0)."""
         unknown = sorted(set(coefficients) - set(PARAM_NAMES))
@@ -145,7 +145,7 @@ class MagicFormula(KernelTireModel):
     @classmethod
     def from_shape(cls, *, b_x: float, c_x: float, d_x: float, e_x: float, b_y: float, c_y: float, d_y: float,
                    e_y: float, nominal_load_n: float, combined: Mapping[str, float] | None = None,
-                   source: str = "shape") -> "MagicFormula":
+                   source: str = "shape") -> MagicFormula:
         """From B, C, D, E per direction at road mu = 1, with D given per unit
         load (peak friction coefficient d = D / Fz): Fx0 = d Fz mu
         sin(C atan(B' k - E (B' k - atan(B' k)))), B' = B / mu (stiffness kept);
@@ -162,7 +162,7 @@ class MagicFormula(KernelTireModel):
     @classmethod
     def from_targets(cls, *, slip_stiffness_n: float, cornering_stiffness_npr: float, nominal_load_n: float,
                      peak_mu_x: float, locked_mu_x: float, peak_mu_y: float, sliding_mu_y: float,
-                     e_x: float = 0.0, e_y: float = 0.0, combined: Mapping[str, float] | None = None) -> "MagicFormula":
+                     e_x: float = 0.0, e_y: float = 0.0, combined: Mapping[str, float] | None = None) -> MagicFormula:
         """From the design targets at road mu = 1 (02-models.md 2.2 item 5):
         slip stiffness Cx [N] and cornering stiffness Cy [N/rad] at the nominal
         load [N], peak Dx/Fz, |Fx(s = -1)|/Fz, peak Dy/Fz, |Fy(90 deg)|/Fz,
@@ -179,7 +179,7 @@ class MagicFormula(KernelTireModel):
         )
 
     @classmethod
-    def from_tir(cls, path: str | Path, n_tires: int = 1) -> "MagicFormula":
+    def from_tir(cls, path: str | Path, n_tires: int = 1) -> MagicFormula:
         """From a TNO/Adams PAC2002 ``.tir`` file (one tire; ``n_tires`` = 2
         gives an axle). Raises TireFileError for a malformed file; warns
         (TireFileWarning) naming the coefficients it ignores."""

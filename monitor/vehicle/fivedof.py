@@ -76,7 +76,7 @@ class FiveDofInputs:
             out.append(np.ascontiguousarray(a))
         return tuple(out)
 
-    def take(self, index: np.ndarray, n: int, default_front_inertia: float) -> "FiveDofInputs":
+    def take(self, index: np.ndarray, n: int, default_front_inertia: float) -> FiveDofInputs:
         """The inputs of the trajectories ``index`` (of n), as arrays."""
         d, tf, tr, mu, jf = self.arrays(n, default_front_inertia)
         return FiveDofInputs(d[index], tf[index], tr[index], mu[index], jf[index])

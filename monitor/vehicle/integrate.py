@@ -59,9 +59,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from monitor.tires.base import KernelTireModel
 from monitor.vehicle import equations as eq
 from monitor.vehicle import kernel as kn
-from monitor.vehicle.fivedof import P_RE, VX, VY, WF, WR, R, FiveDofInputs, FiveDofModel
+from monitor.vehicle.fivedof import P_RE, VX, VY, WF, WR, FiveDofInputs, FiveDofModel, R
 
 #: default fixed step [s] (see module doc)
 DEFAULT_DT_S = 0.002
@@ -101,7 +102,7 @@ class StopRule:
     settle_r_tol_radps: float = math.inf
 
     @classmethod
-    def never(cls) -> "StopRule":
+    def never(cls) -> StopRule:
         """Run every trajectory to the horizon (unless it becomes non-finite)."""
         return cls(beta_max_rad=math.inf, r_max_radps=math.inf, vx_min_mps=-math.inf, lock_slip=-math.inf,
                    rear_lock_max_s=math.inf, settle=False)
@@ -165,7 +166,7 @@ def _kernel_tires(model: FiveDofModel):
 
     out = []
     for tire in (model.front_tire, model.rear_tire):
-        if getattr(type(tire), "kernel", None) is not mf_forces:
+        if not isinstance(tire, KernelTireModel) or type(tire).kernel is not mf_forces:
             return None
         out.append(np.ascontiguousarray(tire.kernel_params(), dtype=np.float64))
     return tuple(out)

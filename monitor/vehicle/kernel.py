@@ -31,19 +31,19 @@ from monitor.numba_cache import drop_stale_cache
 # (fivedof's P_* constants are frozen into the machine code) change
 drop_stale_cache(__file__, [equations, fivedof, mfk, slip])
 
-from monitor.tires.magic_formula_kernel import mf_forces
-from monitor.vehicle.equations import (
+from monitor.tires.magic_formula_kernel import mf_forces  # noqa: E402 - after the cache check above
+from monitor.vehicle.equations import (  # noqa: E402
     axle_loads_nb,
     axle_slips_nb,
     body_accelerations_nb,
+    implicit_block_solve_nb,
     resistance_force_nb,
     side_slip_rate_nb,
-    implicit_block_solve_nb,
     wheel_acceleration_nb,
     wheel_jacobian_block_nb,
     wheel_torque_nb,
 )
-from monitor.vehicle.fivedof import (
+from monitor.vehicle.fivedof import (  # noqa: E402
     FD_SLIP,
     P_FRR,
     P_FZMIN_F,

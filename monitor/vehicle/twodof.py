@@ -61,7 +61,7 @@ class TwoDofModel:
     load_transfer: bool = True
 
     @classmethod
-    def linear(cls, vehicle: VehicleParams) -> "TwoDofModel":
+    def linear(cls, vehicle: VehicleParams) -> TwoDofModel:
         """Linear tires with the vehicle's axle cornering stiffnesses, no
         load transfer: the textbook model of 02-models.md 2.5."""
         return cls(vehicle, LinearAxle(vehicle.cornering_stiffness_front_npr),

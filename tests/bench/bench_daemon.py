@@ -298,11 +298,15 @@ def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink,
         "flood_rate": stats.get("flood_rate", 0.0), "late_car_frames": stats.get("late", 0), "note": note,
         "load": load0, "proc_p50_ms": float(np.percentile(pr, 50)), "proc_p99_ms": float(np.percentile(pr, 99)),
     }
-    print(f"{name:<34s} cycles {res['cycles']:6d} (key frames {keys_sent}, key cycles {key_cycles}, timer {timer_cycles}, "
-          f"missed {missed}; after the first key frame)  latency p50 {res['p50_ms']:.3f} ms  p99 {res['p99_ms']:.3f} ms  p99.9 {res['p999_ms']:.3f} ms  "
-          f"max {res['max_ms']:.2f} ms (of it processing p50 {res['proc_p50_ms']:.3f} p99 {res['proc_p99_ms']:.3f} ms)"
-          + (f"  flood {res['flood_rate']:.0f} frames/s" if flood else "")
-          + f"  [load {load0:.1f}, switch interval {sys.getswitchinterval() * 1e3 if daemon_switch is None else daemon_switch * 1e3:.1f} ms]", flush=True)
+    print(
+        f"{name:<34s} cycles {res['cycles']:6d} (key frames {keys_sent}, key cycles {key_cycles}, timer {timer_cycles}, "
+        f"missed {missed}; after the first key frame)  latency p50 {res['p50_ms']:.3f} ms  p99 {res['p99_ms']:.3f} ms  "
+        f"p99.9 {res['p999_ms']:.3f} ms  "
+        f"max {res['max_ms']:.2f} ms (of it processing p50 {res['proc_p50_ms']:.3f} p99 {res['proc_p99_ms']:.3f} ms)"
+        + (f"  flood {res['flood_rate']:.0f} frames/s" if flood else "")
+        + f"  [load {load0:.1f}, switch interval {sys.getswitchinterval() * 1e3 if daemon_switch is None else daemon_switch * 1e3:.1f} ms]",
+        flush=True,
+    )
     return res
 
 

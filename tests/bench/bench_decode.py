@@ -80,7 +80,7 @@ def main() -> None:
     t_end = frames[-1].timestamp
     n_snap = 2000
     t0 = time.perf_counter()
-    for i in range(n_snap):
+    for _ in range(n_snap):
         dec.snapshot(t_end)
     snap_us = (time.perf_counter() - t0) / n_snap * 1e6
     counters = dec.counters()

@@ -37,8 +37,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from monitor.config.loader import default_config_path, load_config_and_mapping  # noqa: E402
-from monitor.runtime.core import build_core, load_region_lookup  # noqa: E402
 from monitor.replay.engine import replay_log  # noqa: E402
+from monitor.runtime.core import build_core, load_region_lookup  # noqa: E402
 
 BASE = ROOT / "replay" / "straight_30kmh_mu1.0_excitation.log.gz"
 PERIOD = 0.01

@@ -34,6 +34,19 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
+from pipeline_scenarios import (  # noqa: E402
+    BRAKES,
+    DRIVELINE,
+    VEHICLE,
+    const,
+    ramp,
+    request_values,
+    signals,
+    simulate,
+    snapshots,
+    tires,
+)
+
 from monitor.activation.config import ActivationConfig  # noqa: E402
 from monitor.estimation.config import EstimatorConfig  # noqa: E402
 from monitor.monitors.config import MonitorsConfig  # noqa: E402
@@ -41,9 +54,6 @@ from monitor.monitors.plausibility import PlausibilityConfig  # noqa: E402
 from monitor.pipeline import Pipeline  # noqa: E402
 from monitor.regions.lookup import RegionLookup  # noqa: E402
 from monitor.tires.base import TireModel  # noqa: E402
-from pipeline_scenarios import (  # noqa: E402
-    BRAKES, DRIVELINE, VEHICLE, const, ramp, request_values, signals, simulate, snapshots, tires,
-)
 
 
 def default_size_table():

@@ -96,8 +96,8 @@ def main() -> int:
     path = make_log(args.minutes)
     cfg, mapping = load_config_and_mapping(default_config_path())
     from monitor.busio.decoder import SignalDecoder
-    from monitor.runtime.core import build_core, load_region_lookup
     from monitor.replay.engine import replay_log
+    from monitor.runtime.core import build_core, load_region_lookup
 
     try:
         lookup = load_region_lookup(cfg)

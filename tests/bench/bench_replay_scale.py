@@ -186,7 +186,7 @@ def main() -> int:
                       f"peak RSS {r['peak_mb']:5.0f} MB (at 1/4, 1/2, 3/4: {at(r['samples'], .25):.0f}, "
                       f"{at(r['samples'], .5):.0f}, {at(r['samples'], .75):.0f} MB); cycles.csv {csv_mb:.0f} MB{pq_note}")
                 results.append((minutes, label, r, dur, folder))
-        for minutes, label, r, dur, folder in results:
+        for minutes, _label, _r, _dur, folder in results:
             if (folder / "cycles.parquet").exists():
                 print(f"{minutes} min parquet vs csv: {compare_parquet(folder / 'cycles.csv', folder / 'cycles.parquet')}")
                 break

@@ -20,10 +20,10 @@ import time
 
 from monitor.config.loader import default_config_path, load_config_and_mapping
 from monitor.runtime.core import build_core, load_region_lookup
+from monitor.sim.car import CarSetup, SimulatedCar
 from monitor.sim.replay_set import TIME_ORIGIN
 from monitor.sim.validation import format_report, validate_cases, write_report
 from monitor.sim.validation_set import make_cases
-from monitor.sim.car import CarSetup, SimulatedCar
 
 
 def open_loop_seconds(cases) -> float:

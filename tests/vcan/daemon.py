@@ -357,5 +357,7 @@ def write_player_log(frames: Sequence[Frame], path: Path, drop_ids: frozenset[in
     kept = [f for f in frames if f.can_id not in drop_ids]
     with open(path, "w") as handle:
         for frame in kept:
-            handle.write(format_candump_line(Frame(1000.0 + frame.t, "can0", frame.can_id, frame.data, frame.extended, frame.remote), "can0") + "\n")
+            handle.write(
+                format_candump_line(Frame(1000.0 + frame.t, "can0", frame.can_id, frame.data, frame.extended, frame.remote), "can0") + "\n"
+            )
     return kept
