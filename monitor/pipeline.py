@@ -1,11 +1,11 @@
 """The monitor pipeline: one :class:`~monitor.busio.signals.SignalSnapshot`
-in, one :class:`Decision` out, every cycle (design 04-monitor.md, fig. 6.1).
+in, one :class:`Decision` out, every cycle (fig. 6.1).
 The daemon, the replay and the tests all use this object; it does no I/O.
 
 Per cycle:
 
 1. signal health (4.5): every required signal fresh and valid - the
-   always-required ones of 05 section 5.1, the propulsion group of the
+   always-required ones (monitor.busio.signals.REQUIRED_SIGNALS), the propulsion group of the
    configured source (engine torque with gear or engine speed, or the e-axle
    torque), one brake-pressure form per axle, any mapped ESC/ABS/TCS/brake
    pedal flag (one the snapshot carries, whatever status it reports), and the side-slip measurement when ``sideslip_source`` is
@@ -377,7 +377,7 @@ class Pipeline:
             worst = _worst(worst, _any_of(snap, alts))
         for alts in self._brake_groups:
             # the master-cylinder pressure stands in only for an axle with no pressure of its own mapped:
-            # it shows the driver's pedal, not an excitation's braking of that axle (04 4.5)
+            # it shows the driver's pedal, not an excitation's braking of that axle
             own = tuple(g for g in alts[:-1] if any(snap[n].status is not _NOT_MAPPED for n in g))
             worst = _worst(worst, _any_of(snap, own or alts))
         for name in _SAFETY_FLAGS:
@@ -458,7 +458,7 @@ class Pipeline:
             rear_exc >= self.activation_cfg.unpermitted_rear_torque_nm)
 
         # -- friction the tires show (its point estimate while the excitation runs), and the friction
-        # judged with (04-monitor.md 4.3a)
+        # judged with
         tf = self.friction.update(t, e, started)
         mu, mismatch = self.belief.update(t, e.mu, tf)
 
@@ -467,7 +467,7 @@ class Pipeline:
         vx_m = vx if vx > _MIN_MONITOR_SPEED_MPS else (_MIN_MONITOR_SPEED_MPS if vx == vx else _NAN)
         beta, r = e.beta_rad, e.yaw_rate_radps
         T_req, bf_req = excitation_from_request(*_usable(snap, _REQUEST_VALUES, _PICK_REQUEST))
-        # T and b_f are the torques the excitation adds (03 section 3.1): the front net torque
+        # T and b_f are the torques the excitation adds: the front net torque
         # counts above the driver's own, latched in the last cycle before the excitation ran
         front = e.front_net_torque_nm
         if not started and front == front:

@@ -1,4 +1,4 @@
-"""Activation / abort state machine (04-monitor.md 4.4, 4.5): transitions,
+"""Activation / abort state machine: transitions,
 abort latencies, hold-off, fault clearing, fusion and reasons."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Handling diagram: axle characteristics with excitation and the handling
-curve (design 02-models.md 2.6; seed figs. 5.5, 5.6)."""
+curve (seed figs. 5.5, 5.6)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Equilibria by Newton against long simulations, and the eigenvalue verdict
-against the fate of a small perturbation (design 02-models.md 2.5)."""
+against the fate of a small perturbation."""
 
 from __future__ import annotations
 

@@ -1,6 +1,5 @@
 """Effective cornering stiffness under longitudinal force and the
-understeer gradient against rear braking (design 02-models.md 2.5; seed
-figs. 4.6, 4.9, 4.10)."""
+understeer gradient against rear braking (seed figs. 4.6, 4.9, 4.10)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Axle load, longitudinal and lateral force estimators and utilization
-against their closed forms (04-monitor.md 4.1)."""
+against their closed forms."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Propulsion and brake torque estimators against the driveline and brake
-equations (02-models.md 2.4, 07-defaults.md)."""
+equations."""
 
 from __future__ import annotations
 

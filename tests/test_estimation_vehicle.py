@@ -3,7 +3,7 @@ model (monitor.vehicle): constant excitation torques, steady cornering and
 a cornering excitation that saturates the rear axle. The signals carry the
 default DBC's quantization and sensor noise (tests/pipeline_scenarios.py).
 
-Figures asserted (issue 6): axle forces within 5 % of the model's, speed
+Figures asserted: axle forces within 5 % of the model's, speed
 within 0.3 m/s while both axles are excited, beta error below 0.5 deg RMS
 in steady cornering, sign and growth of beta when the rear axle saturates.
 """

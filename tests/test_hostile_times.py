@@ -1,6 +1,6 @@
 """Frame times that cannot be trusted (NaN, inf, far from the bus clock):
 rejected and counted, never stored as a receive time, in the decoder, the
-daemon and both replay paths (design 04-monitor.md 4.5)."""
+daemon and both replay paths."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Stability-region lookup monitor (04-monitor.md 4.2) with a hand-built
+"""Stability-region lookup monitor with a hand-built
 boolean-grid region (tests/hand_region.py) and with the project's region
 table lookup on a synthetic table."""
 

@@ -1,4 +1,4 @@
-"""Rear-axle side-slip limit monitor (04-monitor.md 4.3): the peak-slip
+"""Rear-axle side-slip limit monitor: the peak-slip
 table against a brute-force search of the tire model, the slip-angle
 formula, trip at the limit and clear with hysteresis."""
 

@@ -1,5 +1,5 @@
 """The pipeline object end to end: 5-DoF-generated signals in, decisions
-out (04-monitor.md 4.4, 4.5): activation on request, abort latencies for
+out: activation on request, abort latencies for
 leaving the region, stale / corrupted / non-finite inputs and ESC, the
 fail-safe on internal errors, and the per-cycle record."""
 

@@ -1,6 +1,6 @@
 """The shipped default table config/regions_default.npz: valid for the default
 config, reproducible by the builder, conservative in its lookup, physical in
-its trends (issue 5, done-when)."""
+its trends."""
 
 from __future__ import annotations
 

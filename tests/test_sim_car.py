@@ -55,7 +55,7 @@ def test_step_steer_settles_at_the_requested_angle():
 
 def test_excitation_torques_reach_the_axles():
     """+b_f T propulsive on the front axle (engine), -(1 - b_f) T braking on
-    the rear (brakes), each split left/right (design 03 3.1)."""
+    the rear (brakes), each split left/right."""
     exc = ExcitationSchedule(torque_nm=800.0, bias=0.5, start_s=3.0, ramp_s=0.3, hold_s=2.0)
     car = _run(straight_ahead(50.0, 1.0, exc, duration_s=7.0))
     tr = car.truth

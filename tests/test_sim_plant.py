@@ -82,7 +82,7 @@ def test_load_transfer_sums_to_weight_and_balances_moments(ideal_plant):
 
 def test_steady_cornering_matches_bicycle_yaw_gain():
     """Linear range (ay ~ 0.1 g): r / delta = vx / (L + K_us vx^2) with K_us
-    from the plant's own axle cornering stiffnesses (02-models.md 2.5)."""
+    from the plant's own axle cornering stiffnesses."""
     p = _ideal_params()
     v = p.vehicle
     cf, cr = _axle_stiffness(p)
@@ -193,8 +193,7 @@ def _kernel_error(case: str, step_s: float, horizon: float = 0.8):
 @pytest.mark.parametrize("case", ["brake_mu1", "lock_mu03", "drive_gear1"])
 def test_wheel_dynamics_against_stiff_reference_solver(case):
     """The 1 ms step (linearly implicit wheels, semi-implicit Euler body)
-    against scipy's Radau on the continuous right-hand side (02-models.md
-    2.4: the wheel modes are stiff): braking near the limit, rear lock-up at
+    against scipy's Radau on the continuous right-hand side: braking near the limit, rear lock-up at
     mu 0.3, and wheel spin in first gear at 5 m/s."""
     err, rec = _kernel_error(case, 1e-3)
     assert abs(err[K.S_VX]) < 0.03  # m/s after 0.8 s of hard braking / traction

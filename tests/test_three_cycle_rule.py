@@ -1,4 +1,4 @@
-"""The three-cycle rule for every input (04-monitor.md 4.5): each mapped
+"""The three-cycle rule for every input: each mapped
 message of the default config lost during ACTIVE gives ABORT within three
 monitor cycles of its first missing frame, whatever its own period, unless
 the config states why a longer time (or none) is safe for it."""

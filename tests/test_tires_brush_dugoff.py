@@ -87,7 +87,7 @@ def test_brush_anisotropic_force_is_continuous_into_full_sliding():
 
 
 def dugoff_by_hand(s, alpha, mu_x, mu_y, fz=FZ):
-    """Seed eqs. 2.12-2.17 with |s| (02-models.md 2.2 item 3), mu_x in s_bar, mu_y in a_bar."""
+    """Seed eqs. 2.12-2.17 with |s|, mu_x in s_bar, mu_y in a_bar."""
     s_bar = s * CX / (mu_x * fz * (1 - abs(s)))  # 2.12
     a_bar = CY * math.tan(alpha) / (mu_y * fz * (1 - abs(s)))  # 2.13
     s_r = math.hypot(s_bar, a_bar)  # 2.14

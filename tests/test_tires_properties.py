@@ -1,5 +1,4 @@
-"""Properties every tire model must have (design 02-models.md 2.1-2.2, issue 3
-"Done when"), for the configured axle models of the default vehicle."""
+"""Properties every tire model must have, for the configured axle models of the default vehicle."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Slip definitions (seed eq. 2.1, design 02-models.md 2.1)."""
+"""Slip definitions (seed eq. 2.1)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""The daemon (`stabmon run`) as users run it, on a real kernel's vcan0 with can-utils (issue 8).
+"""The daemon (`stabmon run`) as users run it, on a real kernel's vcan0 with can-utils.
 
 1. canplayer plays a replay/ log in real time, candump -L records, cantools decode reads
    the recording against dbc/: ABORT (with a stability reason) for an unstable run, none

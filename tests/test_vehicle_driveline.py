@@ -1,4 +1,4 @@
-"""Driveline and brake inputs (seed 2.3.2.1, fig. 2.14; design 02-models.md 2.4)."""
+"""Driveline and brake inputs (seed 2.3.2.1, fig. 2.14)."""
 
 from __future__ import annotations
 

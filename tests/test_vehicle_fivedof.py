@@ -1,4 +1,4 @@
-"""5-DoF bicycle model (design 02-models.md 2.4): physics of the right-hand
+"""5-DoF bicycle model: physics of the right-hand
 side and of simulated manoeuvres with the default car and its Magic Formula
 tires."""
 

@@ -1,4 +1,4 @@
-"""2-DoF bicycle model (design 02-models.md 2.3, 2.5) and the axle lateral
+"""2-DoF bicycle model and the axle lateral
 force models under a longitudinal force."""
 
 from __future__ import annotations

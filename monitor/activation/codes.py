@@ -1,5 +1,4 @@
-"""The monitor's output enums: command, state and abort/inhibit reason
-(design 04-monitor.md 4.4, 05-can-interface.md 5.3).
+"""The monitor's output enums: command, state and abort/inhibit reason.
 
 The integer values are the raw values of the value tables of the monitor's
 command frame in ``dbc/stabmon.dbc`` (command, state, reason); keep them in
@@ -57,7 +56,7 @@ class Command(enum.IntEnum):
 
 
 class State(enum.IntEnum):
-    """Activation state machine states (04 section 4.4)."""
+    """Activation state machine states."""
 
     INIT = 0  #: start-up, waiting for fresh valid signals
     STANDBY = 1  #: healthy, an ACTIVATE precondition is not met
@@ -68,7 +67,7 @@ class State(enum.IntEnum):
 
 
 class Reason(enum.IntEnum):
-    """Why the command is what it is (04 section 4.4; 05 section 5.3)."""
+    """Why the command is what it is."""
 
     NONE = 0
     OUTSIDE_REGION = 1

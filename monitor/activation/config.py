@@ -1,5 +1,5 @@
 """The ``activation`` config section: thresholds of the activation / abort
-state machine (design 04-monitor.md 4.4, defaults 07-defaults.md)."""
+state machine."""
 
 from __future__ import annotations
 

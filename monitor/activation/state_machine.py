@@ -1,5 +1,4 @@
-"""Activation / abort state machine (04-monitor.md 4.4, fail-safe rules 4.5;
-patent fig. 1.8 block H).
+"""Activation / abort state machine (patent fig. 1.8 block H).
 
 States INIT -> STANDBY <-> ARMED -> ACTIVE -> ABORTED / FAULT; one command
 (INHIBIT / ACTIVATE / ABORT) and one reason every cycle.

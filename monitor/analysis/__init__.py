@@ -1,4 +1,4 @@
-"""Steady-state analysis (design 02-models.md 2.5, 2.6).
+"""Steady-state analysis.
 
 steady_state  equilibria of the 2-DoF and (frozen-speed) 5-DoF models, eigenvalues
 understeer    K_us, characteristic / critical speed, cornering stiffness under Fx

@@ -1,4 +1,4 @@
-"""Handling diagram (design 02-models.md 2.6; seed 2.4.2, figs. 5.5, 5.6).
+"""Handling diagram (seed 2.4.2, figs. 5.5, 5.6).
 
 Axle characteristic: the lateral force an axle produces against its slip
 angle with the excitation's longitudinal force on it, normalized. In steady

@@ -1,5 +1,4 @@
-"""Linearization by finite differences and local stability from eigenvalues
-(design 02-models.md 2.5), batched over N operating points."""
+"""Linearization by finite differences and local stability from eigenvalues, batched over N operating points."""
 
 from __future__ import annotations
 

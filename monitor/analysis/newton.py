@@ -1,5 +1,4 @@
-"""Batched damped Newton iteration for steady states (design 02-models.md
-2.5): N independent n-dimensional systems solved at once, Jacobians by
+"""Batched damped Newton iteration for steady states: N independent n-dimensional systems solved at once, Jacobians by
 central differences (:func:`monitor.analysis.linearize.jacobian_fd`), step
 halving until the scaled residual norm decreases."""
 

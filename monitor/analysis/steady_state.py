@@ -1,5 +1,5 @@
 """Steady states (equilibria) of the 2-DoF and 5-DoF bicycle models, their
-linearization and eigenvalues (design 02-models.md 2.5, 03 section 3.2).
+linearization and eigenvalues.
 Batched: N operating points at once.
 
 2-DoF: solve (vy', r') = 0 for (vy, r) at the given speed, steering and axle

@@ -1,6 +1,6 @@
 """Understeer gradient, characteristic and critical speed, and the effect of
 axle longitudinal force on them through the effective cornering stiffness
-(design 02-models.md 2.5; seed chapter 4, figs. 4.6, 4.9, 4.10).
+(seed chapter 4, figs. 4.6, 4.9, 4.10).
 
 Linear 2-DoF model (SI; K_us in rad per m/s^2):
 

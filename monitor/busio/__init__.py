@@ -1,4 +1,4 @@
-"""The bus edge (design 05-can-interface.md): CAN frames in, canonical SI
+"""The bus edge: CAN frames in, canonical SI
 signals out, and the monitor's own frames back onto the bus.
 
 - ``signals``: canonical names, SignalStatus, SignalValue, SignalSnapshot

@@ -1,6 +1,6 @@
 """The replay's compiled frame path: a :class:`SignalDecoder`'s decoding and
 supervision, and the cycle rule, run over a :class:`FrameBlock` in one
-compiled call per block (design 05 5.1-5.2, 06 6.2 replay).
+compiled call per block.
 
 A replay as fast as possible feeds every frame of a log and takes a
 snapshot at every cycle; in Python that was about 40 µs of each cycle's

@@ -1,8 +1,7 @@
 """The ``bus``, ``database`` and ``mapping`` config sections: where the CAN
 frames come from, which databases describe them, and how canonical signals
 (monitor.busio.signals) are tied to database messages and signals with unit
-conversion, sign, timeout and protection (design 05-can-interface.md 5.1,
-06-service.md 6.3).
+conversion, sign, timeout and protection.
 """
 
 from __future__ import annotations
@@ -175,7 +174,7 @@ class SecurityConfig:
 
 @dataclass(frozen=True)
 class MappingConfig:
-    """Canonical signals <- database (design 05 5.1)."""
+    """Canonical signals <- database."""
 
     defaults: SupervisionDefaults = field(default_factory=SupervisionDefaults)
     messages: dict[str, MessageConfig] = field(default_factory=dict, metadata={"doc": "protection/supervision per database message name"})

@@ -1,5 +1,4 @@
-"""CRC8 SAE J1850 (polynomial 0x1D) and its use in AUTOSAR E2E Profile 1
-(design 05-can-interface.md 5.2).
+"""CRC8 SAE J1850 (polynomial 0x1D) and its use in AUTOSAR E2E Profile 1.
 
 Profile 1 computes the CRC over the 16-bit data ID (low byte, then high byte)
 followed by the payload without the CRC byte, with start value 0x00 and no

@@ -1,5 +1,5 @@
 """Loading CAN databases (any format cantools reads: DBC, KCD, SYM, ARXML)
-and looking messages up across several files (design 05 5.4).
+and looking messages up across several files.
 
 Errors are :class:`~monitor.errors.DatabaseError` naming the file.
 """

@@ -1,5 +1,5 @@
 """The receive side of the bus edge: CAN frames -> canonical signals in SI
-units with receive timestamps and per-signal validity (design 05 5.1-5.2).
+units with receive timestamps and per-signal validity.
 
 :class:`SignalDecoder` keeps one precomputed plan per arbitration ID (only the
 mapped signals, plus counter, CRC and qualifiers, compiled to shift/mask

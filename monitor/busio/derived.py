@@ -1,6 +1,6 @@
-"""Canonical signals computed from mapped ones (design 05 5.1), e.g. the
+"""Canonical signals computed from mapped ones, e.g. the
 excitation torque T and front bias b_f from separate front and rear torque
-requests. With the project's definition (03-stability-regions.md) the front
+requests. With the project's definition the front
 axle gets +b_f T and the rear axle -(1 - b_f) T, so
 
     T   = front - rear          [Nm]

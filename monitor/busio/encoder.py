@@ -1,5 +1,5 @@
 """The send side of the bus edge: database messages from physical values,
-with alive counter and CRC filled in (design 05 5.2-5.3).
+with alive counter and CRC filled in.
 
 :class:`FrameEncoder` encodes any message of a database by name from a dict
 of physical values in the database's units (missing signals take 0 clipped

@@ -1,4 +1,4 @@
-"""Resolve the config's mapping against the loaded databases (design 05 5.1).
+"""Resolve the config's mapping against the loaded databases.
 
 :func:`resolve_mapping` checks every mapped message and signal, the
 protection settings, units, qualifiers, derived signals, the required
@@ -100,7 +100,7 @@ class MessageSpec:
     good_frames_to_recover: int
     check_length: bool
     check_range: bool
-    #: timeout while ACTIVE [s] (None: no period known, the timeout applies); 3-cycle rule, 04 4.5
+    #: timeout while ACTIVE [s] (None: no period known, the timeout applies); the three-cycle rule
     active_timeout_s: float | None = None
     long_timeout_reason: str | None = None  #: why a longer timeout while ACTIVE is safe (config)
     #: authenticated frames (monitor.busio.secoc): (key, data ID, layout, window), None when not secured
@@ -227,7 +227,7 @@ def protection_for(message: Message, entry: MessageConfig | None, defaults: Supe
 
 
 #: while ACTIVE a message may be missed for at most this many monitor cycles
-#: after its expected frame before the monitor aborts (04-monitor.md 4.5)
+#: after its expected frame before the monitor aborts
 ACTIVE_ABORT_CYCLES = 3
 
 

@@ -1,4 +1,4 @@
-"""The monitor's own frames (design 05 5.3, fail-safe rules 04 4.5):
+"""The monitor's own frames:
 MonitorCommand every cycle with alive counter and CRC, and the diagnostics
 frames (MonitorDiagnostics, MonitorMargins and, when configured,
 MonitorFriction) at a lower rate.

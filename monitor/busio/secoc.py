@@ -1,6 +1,6 @@
 """Authenticated frames in the style of AUTOSAR SecOC (beyond E2E, which
 detects corruption but not a sender): a freshness value and a truncated
-AES-128 CMAC in the frame (design 05-can-interface.md 5.2, 04-monitor.md 4.5).
+AES-128 CMAC in the frame.
 
 A secured message carries two byte-aligned little-endian signals named
 ``<Message>_Freshness`` (32 bits: a counter the sender increments by one per

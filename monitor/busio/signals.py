@@ -1,5 +1,5 @@
 """Canonical signals: the names, SI units and per-cycle snapshot that the bus
-edge hands to the pipeline (design 05-can-interface.md 5.1).
+edge hands to the pipeline.
 
 The decoder (monitor.busio.decoder) turns CAN frames into
 :class:`SignalValue` records; :class:`SignalSnapshot` is the pipeline's view

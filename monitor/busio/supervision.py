@@ -1,5 +1,5 @@
 """Per-message supervision in the style of opendbc's CAN parser and AUTOSAR
-E2E (design 05-can-interface.md 5.2, fail-safe rules 04-monitor.md 4.5).
+E2E.
 
 Each received frame is classified (:class:`FrameStatus`); a
 :class:`MessageSupervisor` debounces the classifications of one message:
@@ -14,7 +14,7 @@ time is not finite is a failed frame (BAD_TIME), never a receive time, and a
 message is fresh at ``t`` only while its last good frame lies within the
 timeout on either side of ``t`` (``|t - last_good_t| <= timeout``): a frame
 stamped far in the future cannot keep a message fresh, and the next frame
-after it starts a recovery run (04-monitor.md 4.5).
+after it starts a recovery run.
 """
 
 from __future__ import annotations
@@ -157,7 +157,7 @@ class MessageSupervisor:
 
 
 class ActiveFreshness:
-    """The three-cycle rule while ACTIVE (04-monitor.md 4.5) for signals whose
+    """The three-cycle rule while ACTIVE for signals whose
     message is slower than the monitor cycle: each such signal has a timeout
     while ACTIVE (monitor.busio.mapping.active_timeout) shorter than its
     message's own, and :meth:`apply` marks it TIMEOUT once its last frame is

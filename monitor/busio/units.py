@@ -1,4 +1,4 @@
-"""Unit conversion at the CAN edge: database units -> SI (design 05 5.1).
+"""Unit conversion at the CAN edge: database units -> SI.
 
 A database signal's physical value (after the DBC factor/offset) is in the
 unit its database states, e.g. km/h, rpm, deg, deg/s, bar, g or %.

@@ -1,5 +1,4 @@
-"""`stabmon analyze`: steady-state analysis of the vehicle model (design
-02-models.md 2.5).
+"""`stabmon analyze`: steady-state analysis of the vehicle model.
 
 ``stabmon analyze steady-state --speed KMH --steer-deg DEG --torque NM --bias B --mu MU [--json]``
 prints the frozen-speed equilibrium of the 5-DoF model for the excitation

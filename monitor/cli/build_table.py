@@ -1,5 +1,5 @@
 """`stabmon build-table`: build the stability-region table offline
-(design 03-stability-regions.md 3.3, 3.5; monitor.regions.builder)."""
+(monitor.regions.builder)."""
 
 from __future__ import annotations
 

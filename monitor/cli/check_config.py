@@ -1,5 +1,5 @@
 """`stabmon check-config [FILE]`: load and validate everything the daemon
-would load for a config (design 06 6.2-6.3): the YAML and every section's
+would load for a config: the YAML and every section's
 keys, types and ranges; the CAN database(s) and the mapping against them;
 the tire property (.tir) files; the region table (readable, its format, its
 content hash, built for this config's vehicle, driveline and tires); the

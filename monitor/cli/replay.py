@@ -1,5 +1,5 @@
 """`stabmon replay LOG...`: the daemon's decoder and pipeline over recorded
-CAN logs, with per-cycle CSV, a summary and plots (design 06-service.md 6.2).
+CAN logs, with per-cycle CSV, a summary and plots.
 """
 
 from __future__ import annotations

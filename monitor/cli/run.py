@@ -1,4 +1,4 @@
-"""`stabmon run`: the monitor daemon on a CAN bus (design 06-service.md 6.2).
+"""`stabmon run`: the monitor daemon on a CAN bus.
 
 Loads the config and the region table (exit 2 with one message if either is
 unreadable), opens the bus (flags, else the config's bus section, else

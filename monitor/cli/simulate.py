@@ -1,4 +1,4 @@
-"""`stabmon simulate MANOEUVRE`: the vehicle simulator (design 06 6.2).
+"""`stabmon simulate MANOEUVRE`: the vehicle simulator.
 
 Open loop it writes a CAN log of the manoeuvre (candump format for .log;
 any other format python-can's Logger writes by suffix: .asc, .blf, .csv,

@@ -1,5 +1,4 @@
-"""Load a YAML config file into a validated :class:`StabmonConfig`
-(design 06-service.md 6.3).
+"""Load a YAML config file into a validated :class:`StabmonConfig`.
 
 Every problem is one :class:`~monitor.errors.ConfigError` paragraph naming the
 file, the line where known, the key path and what was expected: YAML syntax

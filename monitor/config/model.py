@@ -1,4 +1,4 @@
-"""The root config object :class:`StabmonConfig` (design 06-service.md 6.3):
+"""The root config object :class:`StabmonConfig`:
 one frozen section per concern, each defined in its domain module.
 
 =============  ==============================================
@@ -42,7 +42,7 @@ from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
 
 @dataclass(frozen=True)
 class LoggingConfig:
-    """Daemon logging (design 06 6.2): one line per state change plus a
+    """Daemon logging: one line per state change plus a
     periodic health line; JSON lines on request."""
 
     level: Literal["debug", "info", "warning", "error"] = field(default="info")

@@ -1,6 +1,5 @@
 """The ``service`` config section: which message completes a cycle and how
-the daemon reconnects to a failed bus (design 06-service.md 6.2,
-04-monitor.md: one cycle per key message, or by timer)."""
+the daemon reconnects to a failed bus (or by timer)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Online estimators of the monitor (design 04-monitor.md 4.1), each a small
+"""Online estimators of the monitor, each a small
 stateful object updated once per cycle, SI units, with a validity flag:
 
 * :mod:`.filters` - low-pass and filtered derivative (state-variable filter);

@@ -1,4 +1,4 @@
-"""All estimators of 04-monitor.md 4.1, updated once per cycle from a
+"""All estimators of the monitor, updated once per cycle from a
 :class:`~monitor.busio.signals.SignalSnapshot` in dependency order:
 
 1. filtered wheel accelerations, yaw acceleration and ay (second-order
@@ -161,7 +161,7 @@ SIDESLIP_SOURCES = ("auto", "measured", "observer")
 @njit(cache=True, nogil=True)
 def wheel_slip_ratio(w_re, v):  # pragma: no cover - compiled
     """Slip ratio of seed eq. 2.1 [-] from w Re and the wheel-centre speed v
-    [m/s]; 0 below 0.5 m/s (standstill, 02-models.md 2.1)."""
+    [m/s]; 0 below 0.5 m/s (standstill)."""
     if abs(w_re) < 0.5 and abs(v) < 0.5:
         return 0.0
     if abs(w_re) > abs(v):

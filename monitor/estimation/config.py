@@ -1,4 +1,4 @@
-"""The ``estimators`` config section (design 04-monitor.md 4.1)."""
+"""The ``estimators`` config section."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Scalar discrete filters for the per-cycle estimators (04-monitor.md 4.1).
+"""Scalar discrete filters for the per-cycle estimators.
 
 Scalar code on floats: one cycle costs a few multiplications. Both filters
 take the sample time from the cycle (``dt`` [s]) so a jittery cycle keeps

@@ -1,5 +1,5 @@
 """Axle force estimators: vertical, longitudinal and lateral axle forces and
-the tire utilization (04-monitor.md 4.1; seed 6.1.3, 6.1.5, fig. 2.18).
+the tire utilization (seed 6.1.3, 6.1.5, fig. 2.18).
 
 Forces are axle forces [N] in the axle's wheel frame (front: rotated by the
 road-wheel angle delta), ISO 8855 signs: Fx > 0 propels, Fy > 0 pushes left.
@@ -129,7 +129,7 @@ def _nan_state(state: np.ndarray | None, n: int, valid: int, name: str) -> np.nd
 
 
 class AxleLoadEstimator:
-    """Vertical axle loads with longitudinal load transfer (02-models.md 2.4):
+    """Vertical axle loads with longitudinal load transfer:
     Fzf = m (g lr - h ax) / L, Fzr = m (g lf + h ax) / L [N], from the
     measured longitudinal acceleration ax [m/s^2]; each floored at zero."""
 
@@ -153,8 +153,7 @@ class AxleLoadEstimator:
 
 
 class LongitudinalForceEstimator:
-    """Longitudinal axle forces from the wheel spin equations (02-models.md
-    2.4, seed 6.1.3): J w' = T - Re Fx, so
+    """Longitudinal axle forces from the wheel spin equations (seed 6.1.3): J w' = T - Re Fx, so
 
         Fxf = (Tp - Tb_f - J_wf w_f') / Re,   Fxr = (-Tb_r - J_wr w_r') / Re,
 
@@ -188,8 +187,7 @@ class LongitudinalForceEstimator:
 
 
 class LateralForceEstimator:
-    """Lateral axle forces from the planar force and yaw balances (04 section
-    4.1, seed fig. 2.18):
+    """Lateral axle forces from the planar force and yaw balances (seed fig. 2.18):
 
         m ay   = Fyf cos(delta) + Fxf sin(delta) + Fyr
         Iz r'  = lf (Fyf cos(delta) + Fxf sin(delta)) - lr Fyr

@@ -1,9 +1,8 @@
-"""Road friction from the tires' own force-slip data (04-monitor.md 4.3a).
+"""Road friction from the tires' own force-slip data.
 
 While an axle is excited its estimated forces, load and slips show the
 friction the road gives it. Per axle and per cycle, with the configured tire
-model ``F(s, alpha, Fz, mu)`` (its slip and cornering stiffness, 02-models.md
-2.2):
+model ``F(s, alpha, Fz, mu)`` (its slip and cornering stiffness):
 
 * **point estimate**, one per channel: longitudinal (Fx against the slip
   ratio s) and lateral (Fy against the slip angle alpha). At fixed slips the
@@ -362,7 +361,7 @@ class TireFrictionEstimator:
 
 
 class FrictionBelief:
-    """The friction the monitor judges with (04-monitor.md 4.3a): the bus
+    """The friction the monitor judges with: the bus
     estimate (or the configured default), unless the tires show less.
 
     The tires show less when their filtered estimate plus ``mismatch_sigmas``

@@ -1,4 +1,4 @@
-"""Side-slip observer (04-monitor.md 4.1 and its practical note).
+"""Side-slip observer.
 
 A two-state extended Kalman filter over x = (vy [m/s], b_ay [m/s^2], the
 lateral accelerometer bias) that blends the two designs the note names:
@@ -8,7 +8,7 @@ lateral accelerometer bias) that blends the two designs the note names:
         ay_model = (Fyf cos(delta) + Fxf sin(delta) + Fyr) / m,
         Fy_axle = tire.forces(s_axle, alpha_axle(vy), Fz_axle, mu)[1],
         alpha_f = atan((vy + lf r) / vx) - delta, alpha_r = atan((vy - lr r) / vx)
-        (02-models.md 2.1), s_axle the slip that gives the estimated Fx.
+       , s_axle the slip that gives the estimated Fx.
 
 The measurement Jacobian is H = (d ay_model / d vy, 1). In the linear tire
 range H is large and mu-independent: the model pins vy and the bias becomes

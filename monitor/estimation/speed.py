@@ -1,5 +1,4 @@
-"""Vehicle longitudinal speed fused from wheel speeds and ax (04-monitor.md
-4.1 and its practical note).
+"""Vehicle longitudinal speed fused from wheel speeds and ax.
 
 A two-state Kalman filter over x = (vx [m/s], b_ax [m/s^2], the
 accelerometer bias):

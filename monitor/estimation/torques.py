@@ -1,5 +1,4 @@
-"""Propulsion and brake torque estimators (04-monitor.md 4.1; seed 6.1.2,
-6.1.4; driveline 02-models.md 2.4).
+"""Propulsion and brake torque estimators (seed 6.1.2, 6.1.4).
 
 Inputs are SI floats, NaN where the signal is not usable this cycle. Each
 estimator keeps a ``valid`` flag; its outputs are NaN while it is False.

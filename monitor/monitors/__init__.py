@@ -1,4 +1,4 @@
-"""The stability monitors (design 04-monitor.md 4.2-4.3b), each updated once
+"""The stability monitors, each updated once
 per cycle and always reported:
 
 * :mod:`.lookup` - stability-region lookup monitor (the phase-portrait table);

@@ -1,4 +1,4 @@
-"""The ``monitors`` config section (design 04-monitor.md 4.2-4.3b)."""
+"""The ``monitors`` config section."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from monitor.monitors.plausibility import PlausibilityConfig
 
 @dataclass(frozen=True)
 class RearSlipMonitorConfig:
-    """Rear-axle side-slip limit monitor (04 section 4.3)."""
+    """Rear-axle side-slip limit monitor."""
 
     limit_mode: Literal["tire_peak", "constant"] = field(default="tire_peak", metadata={"doc": "limit from the rear tire's peak, or a constant"})
     limit_constant_deg: float = field(default=4.0, metadata={"gt": 0, "unit": "deg"})
@@ -46,7 +46,7 @@ class BetaPhasePlaneMonitorConfig:
 
 @dataclass(frozen=True)
 class UtilizationMonitorConfig:
-    """Rear-axle combined utilization with the believed friction (04 section 4.3a)."""
+    """Rear-axle combined utilization with the believed friction."""
 
     gates: bool = field(default=True, metadata={"doc": "let this monitor abort (reason utilization_limit)"})
     limit: float = field(default=0.9, metadata={"gt": 0, "max": 1.5, "unit": "-", "doc": "rear utilization sqrt(Fx^2+Fy^2)/(mu Fz) above this ..."})

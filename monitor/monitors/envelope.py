@@ -1,5 +1,4 @@
-"""Stable handling envelope (04-monitor.md 4.3b; Beal & Gerdes 2013, Brown
-et al. 2017) - a comparison monitor, gating nothing unless configured.
+"""Stable handling envelope (Beal & Gerdes 2013, Brown et al. 2017) - a comparison monitor, gating nothing unless configured.
 
 The envelope in the (beta, r) plane is bounded by
 

@@ -1,7 +1,6 @@
-"""Stability-region lookup monitor (04-monitor.md 4.2; seed 6.1.6-6.1.8).
+"""Stability-region lookup monitor (seed 6.1.6-6.1.8).
 
-The monitor asks a region lookup (the table of 03-stability-regions.md with
-the indexing strategy of 3.4, implemented in monitor.regions) whether the
+The monitor asks a region lookup (implemented in monitor.regions) whether the
 state (beta, r) lies inside the conservative stable region for the inputs
 (mu, vx, delta_sw, T, b_f), and by what margin. The excitation T and b_f come
 from the estimated axle torques once the excitation runs, or from the request
@@ -58,7 +57,7 @@ class RegionLookupLike(Protocol):
 
 def excitation_from_axle_torques(front_net_nm: float, rear_brake_nm: float) -> tuple[float, float]:
     """(T [Nm], b_f [-]) of a running excitation from the estimated axle torques
-    (03 section 3.1: T = |front added| + |rear added|, front +b_f T, rear
+    (T = |front added| + |rear added|, front +b_f T, rear
     -(1 - b_f) T): the front net torque the excitation adds (the pipeline
     passes it net of the driver's torque before the excitation) counts when
     positive, the rear brake torque as the rear's part. b_f = 0.5 when T = 0."""

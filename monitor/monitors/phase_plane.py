@@ -1,5 +1,4 @@
-"""beta / beta-dot phase-plane criterion (04-monitor.md 4.3b; Inagaki et
-al. 1995, used in ESC) - a comparison monitor, gating nothing unless
+"""beta / beta-dot phase-plane criterion (Inagaki et al. 1995, used in ESC) - a comparison monitor, gating nothing unless
 configured.
 
 Stable while |B1 beta_dot + B2 beta| <= 1, beta [rad], beta_dot [rad/s],

@@ -1,4 +1,4 @@
-"""Cross-signal plausibility (design 04-monitor.md 4.5): signals that each
+"""Cross-signal plausibility: signals that each
 pass their own supervision (fresh, CRC, counter, range) but contradict each
 other. A failed check counts as an invalid signal: the pipeline gives
 reason IMPLAUSIBLE_SIGNAL, so the monitor never ACTIVATEs on it and ABORTs a

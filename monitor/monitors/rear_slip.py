@@ -1,6 +1,6 @@
-"""Rear-axle side-slip limit monitor (04-monitor.md 4.3; seed 6.2).
+"""Rear-axle side-slip limit monitor (seed 6.2).
 
-alpha_r = atan((vy - lr r) / vx) with vy = vx tan(beta) (02-models.md 2.1).
+alpha_r = atan((vy - lr r) / vx) with vy = vx tan(beta).
 The axle is unstable when |alpha_r| exceeds the limit: ``safety_factor``
 times the slip angle at which the rear tire's lateral force peaks for the
 current mu and rear longitudinal utilization u = Fxr / (mu Fzr) (signed,
@@ -141,7 +141,7 @@ def peak_slip_table(tire: TireModel, fz_n: float) -> RearPeakSlipTable:
 
 
 def rear_slip_angle(beta_rad: float, r_radps: float, vx_mps: float, lr_m: float) -> float:
-    """alpha_r = atan((vy - lr r) / vx) [rad], vy = vx tan(beta) (02-models.md 2.1)."""
+    """alpha_r = atan((vy - lr r) / vx) [rad], vy = vx tan(beta)."""
     return math.atan((vx_mps * math.tan(beta_rad) - lr_m * r_radps) / vx_mps)
 
 

@@ -1,4 +1,4 @@
-"""Tire-utilization monitor (04-monitor.md 4.1, 4.3a; seed 6.1.5).
+"""Tire-utilization monitor (seed 6.1.5).
 
 Combined utilization per axle, eta = sqrt(Fx^2 + Fy^2) / (mu Fz), with the
 friction the monitor believes (the bus estimate, or the lower friction the

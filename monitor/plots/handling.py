@@ -1,5 +1,4 @@
-"""`stabmon plot handling`: handling diagrams with the excitation (seed figs.
-5.5, 5.6; design 02-models.md 2.6).
+"""`stabmon plot handling`: handling diagrams with the excitation (seed figs. 5.5, 5.6).
 
 handling_torque.png: normalized axle characteristics (left; front solid,
 rear dashed) and handling curves (right) for increasing excitation torque T

@@ -1,5 +1,5 @@
 """`stabmon plot portrait`: a phase portrait in the beta-r plane with its
-stable region shaded (seed figs. 2.17, 5.7; design 03-stability-regions.md 3.1).
+stable region shaded (seed figs. 2.17, 5.7).
 
 For one input set (mu, speed, steering-wheel angle, excitation torque T,
 front bias b_f) trajectories of the 5-DoF model start from a grid of initial

@@ -1,6 +1,5 @@
 """`stabmon plot regions`: stable regions of the table overlaid as one input
-varies over its grid values, the others held (seed fig. 5.9; design
-03-stability-regions.md 3.3).
+varies over its grid values, the others held (seed fig. 5.9).
 
 Each region is the conservative one the monitor uses (monitor.regions.lookup
 intersected_region at those inputs); its outline is drawn half-way between

@@ -1,5 +1,4 @@
-"""`stabmon plot sensitivity`: stable-region area against each input (seed
-fig. 5.8; design 03-stability-regions.md 3.3).
+"""`stabmon plot sensitivity`: stable-region area against each input (seed fig. 5.8).
 
 One panel per input (mu, speed, steering-wheel angle, excitation torque,
 front bias): the area of the conservative region (fraction of the

@@ -1,5 +1,5 @@
 """`stabmon plot tires`: tire characteristics of seed figs. 2.7, 2.9, 2.10,
-2.11 for each model (design 02-models.md 2.2): pure longitudinal Fx/Fz
+2.11 for each model: pure longitudinal Fx/Fz
 against slip ratio and pure lateral Fy/Fz against slip angle at road mu 0.3,
 0.5, 1, and combined slip |Fy|/Fz against Fx/Fz at alpha 2, 5, 10 deg as the
 slip ratio goes from 0 to lock (braking) and to full spin (traction).

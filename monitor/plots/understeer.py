@@ -1,6 +1,5 @@
 """`stabmon plot understeer`: cornering stiffness under longitudinal force
-and the understeer gradient against rear-axle braking (seed figs. 4.6, 4.9,
-4.10; design 02-models.md 2.5).
+and the understeer gradient against rear-axle braking (seed figs. 4.6, 4.9, 4.10).
 
 understeer_cornering_stiffness.png: (a) inverse brush, slip ratio for a
 given axle force; (b) the brush's effective cornering stiffness against the

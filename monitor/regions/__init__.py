@@ -1,4 +1,4 @@
-"""Phase portraits and the stability-region table (design 03-stability-regions.md)."""
+"""Phase portraits and the stability-region table."""
 
 #: version of the region builder's physics and classification; bump it when a
 #: change alters the regions it computes (tables record it, resume checks it)

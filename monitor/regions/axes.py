@@ -1,4 +1,4 @@
-"""Input axes of the region table (design 03-stability-regions.md 3.3, 3.4).
+"""Input axes of the region table.
 
 A table is indexed by one of two kinds of input axes:
 
@@ -17,8 +17,7 @@ A table is indexed by one of two kinds of input axes:
 
     * u_y = a_y,lin / (mu g), with a_y,lin = vx^2 delta / (L + K_us vx^2) the
       linear single-track steady-state lateral acceleration of the road-wheel
-      angle delta = delta_sw / i_s (02-models.md 2.5; K_us >= 0, an
-      oversteering car uses K_us = 0 here);
+      angle delta = delta_sw / i_s (K_us >= 0, an oversteering car uses K_us = 0 here);
     * u_r = (1 - b_f) T / (mu Fz_r Re), the excitation's rear brake force as a
       share of the rear axle's static friction capacity (Fz_r = m g lf / L).
 

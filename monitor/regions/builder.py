@@ -1,4 +1,4 @@
-"""Offline builder of the region table (design 03-stability-regions.md 3.3, 3.5).
+"""Offline builder of the region table.
 
 Work units: one per grid point of the first three input axes (mu, vx and
 the steering axis: delta_sw or u_y), holding all its conditions of the last

@@ -1,6 +1,5 @@
 """The ``table`` config section: the stability-region grid and the
-phase-portrait classification settings (design 03-stability-regions.md,
-grid 07-defaults.md)."""
+phase-portrait classification settings."""
 
 from __future__ import annotations
 
@@ -73,7 +72,7 @@ class RegionGrid:
 
 @dataclass(frozen=True)
 class ClassificationSettings:
-    """When a phase-portrait trajectory counts as stable (03 section 3.2)."""
+    """When a phase-portrait trajectory counts as stable."""
 
     horizon_s: float = field(default=3.0, metadata={"gt": 0, "unit": "s"})
     beta_tol_deg: float = field(default=1.0, metadata={"gt": 0, "unit": "deg", "doc": "final distance to the equilibrium"})

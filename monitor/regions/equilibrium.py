@@ -1,6 +1,5 @@
 """Quasi-steady equilibria of the 5-DoF model for many input sets at once
-(design 03-stability-regions.md 3.2: Newton on the steady-state equations,
-stability from the Jacobian's eigenvalues).
+(stability from the Jacobian's eigenvalues).
 
 Frozen speed: with an excitation that is not force neutral (b_f != 0.5) vx
 drifts, so there is no true equilibrium of all five states. The

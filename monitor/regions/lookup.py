@@ -1,4 +1,4 @@
-"""Run-time region lookup (design 03-stability-regions.md 3.4, 04-monitor.md 4.2).
+"""Run-time region lookup.
 
 The measured inputs (mu, vx, delta_sw, T, b_f) are first put into the
 table's coordinates (:mod:`monitor.regions.axes`): unchanged for a table on

@@ -1,5 +1,4 @@
-"""The model parameters a region table depends on, and their hash
-(design 03-stability-regions.md 3.3).
+"""The model parameters a region table depends on, and their hash.
 
 The document holds the ``vehicle``, ``driveline`` and ``tires`` config
 sections as plain values: everything the region model depends on

@@ -1,9 +1,8 @@
-"""Phase portraits and their classification into stable regions (design
-03-stability-regions.md 3.1, 3.2).
+"""Phase portraits and their classification into stable regions.
 
 A condition is one input set (mu [-], vx [m/s], steering-wheel angle [rad],
 excitation torque T [Nm], front bias b_f [-]). The excitation splits T as
-the project defines it (03 section 3.1): front axle +b_f T (propulsion), rear
+the project defines it: front axle +b_f T (propulsion), rear
 axle -(1 - b_f) T (brake). Road-wheel angle = steering-wheel angle /
 steering ratio. Front-axle spin inertia: two wheels plus the engine inertia
 reflected through the gear the driveline picks for the initial speed (the
@@ -64,7 +63,7 @@ SETTLE_WHEEL_MPS2 = 3.0
 
 def excitation_inputs(rows: np.ndarray, steering_ratio: float, front_inertia_kgm2=None) -> FiveDofInputs:
     """Model inputs for condition rows (n, 5) = (mu, vx, steer_wheel, T, b_f):
-    delta = steer / ratio, Tf = +b_f T, Tr = -(1 - b_f) T (03 section 3.1);
+    delta = steer / ratio, Tf = +b_f T, Tr = -(1 - b_f) T;
     front_inertia_kgm2 per row (None: the model's)."""
     rows = np.atleast_2d(rows)
     mu, _, steer, torque, bias = rows.T

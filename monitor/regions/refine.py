@@ -1,5 +1,4 @@
-"""Coarse-to-fine classification of an initial-state grid (design
-03-stability-regions.md 3.5: "refine only near the boundary").
+"""Coarse-to-fine classification of an initial-state grid (refine only near the boundary).
 
 The fine grid (n_beta x n_r nodes) is first classified on every
 ``stride``-th node (plus optional seed nodes, e.g. around the equilibrium);

@@ -1,4 +1,4 @@
-"""Stable regions in the (beta0, r0) plane (design 03-stability-regions.md 3.2).
+"""Stable regions in the (beta0, r0) plane.
 
 A region is a boolean grid over the initial-state grid: ``mask[i, j]`` is the
 classification of the node (beta_i, r_j). Membership of an arbitrary point is
@@ -28,7 +28,7 @@ intersection of several regions the margin is the minimum over the regions,
 which is exact for points inside all of them (the distance to the complement
 of an intersection is the smallest distance to the complements).
 
-Point reflection (03 section 3.3): the region for -delta_sw is the image of
+Point reflection: the region for -delta_sw is the image of
 the region for +delta_sw under (beta, r) -> (-beta, -r); on a grid symmetric
 about 0 that is ``mask[::-1, ::-1]``.
 """

@@ -1,4 +1,4 @@
-"""The stability-region table file (design 03-stability-regions.md 3.3).
+"""The stability-region table file.
 
 One ``.npz`` file (numpy zip, no pickled objects) holding
 

@@ -1,5 +1,5 @@
 """A replay's per-cycle rows streamed to its outputs as they are made, so
-that memory does not grow with the log's length (issue 18):
+that memory does not grow with the log's length:
 
 * ``cycles.csv``: every ``block`` rows (4096: about 15 MB of row tuples) are formatted (the CSV rules of
   :class:`monitor.replay.engine.CycleTable`, per row, so the bytes do not

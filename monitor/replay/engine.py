@@ -1,5 +1,4 @@
-"""Log replay: the daemon's decoder and pipeline over recorded CAN logs
-(design 06-service.md 6.2, issue 7).
+"""Log replay: the daemon's decoder and pipeline over recorded CAN logs.
 
 Cycles follow the daemon's rule (monitor.runtime.scheduler) on the log's own
 timestamps: a key frame makes a cycle at its time, silence lets the timer
@@ -498,7 +497,7 @@ def build_summary(
     timer_cycles: int,
     wall_s: float,
 ) -> dict:
-    """summary.json of one replay (module doc; fields of issue 7 first)."""
+    """summary.json of one replay (module doc)."""
     n = len(table)
     t = table.numeric("t")
     cmd = table.strings("command") if n else np.array([], dtype=object)

@@ -6,11 +6,11 @@ Every format python-can's :func:`can.LogReader` reads works (candump ``.log``,
 installed), also gzip-compressed (``.log.gz``, ...).
 
 * candump ``.log`` files (plain or gzip) go through this module's own line
-  parser: about 2.5 times faster than python-can's reader, and a corrupt
-  line is skipped and reported while the rest of the file still replays.
+  parser: faster than python-can's reader, and a corrupt line is skipped
+  and reported while the rest of the file still replays.
   :meth:`LogSource.blocks` reads them as FrameBlocks for the replay's
   compiled path: the common line is scanned in compiled code
-  (monitor.replay.candump_scan, another 10 times faster), every other
+  (monitor.replay.candump_scan), every other
   line goes through the same line parser, so the frames and problems are
   the same.
 * Other text formats are read by python-can's reader class over a line
@@ -22,8 +22,7 @@ installed), also gzip-compressed (``.log.gz``, ...).
 and collects the problems in :attr:`LogSource.problems`; the replay reports
 them after the readable part ran.
 
-Frame times are checked here, once for both ways of reading (design
-04-monitor.md 4.5): a frame whose time is not finite (NaN, inf) is rejected;
+Frame times are checked here, once for both ways of reading: a frame whose time is not finite (NaN, inf) is rejected;
 one more than ``max_time_jump_s`` (1 s) from the log's clock (the previous
 accepted frame), and the first frame, pass only when the next frame agrees
 with them within that (a silence in the log, at most ``max_gap_s``), else

@@ -1,11 +1,11 @@
 """What a replay found: the state transitions and, per excitation in the log,
 when the monitor aborted and when each monitor first flagged instability
-(issue 7, ``summary.json``). Pure functions over per-cycle arrays.
+(``summary.json``). Pure functions over per-cycle arrays.
 
 All times are seconds since the log's first frame. An excitation is a run
 of cycles in which the excitation was applied: the mapped
 ``excitation_active`` signal, or where it is not mapped or never received,
-the ``excitation_request`` (design 05-can-interface.md 5.1). In a recording
+the ``excitation_request``. In a recording
 the excitation happened whatever the monitor said; the commands are what
 the monitor would have sent.
 """

@@ -1,5 +1,5 @@
 """A replay's decisions against the expected outcome recorded beside a log
-(``<name>.expected.json``, monitor.sim.replay_set): the rule of issue 7.
+(``<name>.expected.json``, monitor.sim.replay_set).
 
 * expected stable: no ABORT anywhere in the log;
 * expected unstable: an ABORT at or before the loss of control (the plant's

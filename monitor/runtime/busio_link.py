@@ -2,7 +2,7 @@
 that survives bus errors and vanished interfaces by reopening with
 exponential backoff.
 
-Settings, first match wins (design 06-service.md 6.2):
+Settings, first match wins:
 
 1. command-line flags ``--interface/--channel/--bitrate``;
 2. the config file's ``bus`` section, when it names an interface;

@@ -8,7 +8,7 @@ pipeline:
 
 * while the bus is down (``inputs_down``) every mapped input is handed to
   the pipeline as TIMEOUT, whatever was received before the outage, so the
-  state machine cannot ACTIVATE until fresh frames arrive (04 section 4.5);
+  state machine cannot ACTIVATE until fresh frames arrive;
 * while the last decision's state is ACTIVE, an input slower than the cycle
   is TIMEOUT once it is older than its timeout while ACTIVE
   (monitor.busio.supervision.ActiveFreshness), so its loss aborts within

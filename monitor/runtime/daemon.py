@@ -1,4 +1,4 @@
-"""The monitor daemon's loop (design 06-service.md 6.2, 04-monitor.md 4.5).
+"""The monitor daemon's loop.
 
 One thread does everything, so no lock or thread hand-over sits between a
 frame and its decision:
@@ -278,7 +278,7 @@ class Daemon:
             self.metrics.frames += 1
             return False
         ts = msg.timestamp
-        if ts - ts != 0.0:  # NaN or inf: no receive time to trust, never restamped into one (04 4.5)
+        if ts - ts != 0.0:  # NaN or inf: no receive time to trust, never restamped into one
             self.bad_time += 1
             self.metrics.frames += 1
             return False

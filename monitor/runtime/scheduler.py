@@ -1,5 +1,4 @@
-"""When a monitor cycle runs: on the key message, else by timer (design
-04-monitor.md: one cycle per arrival of the cycle's key message, or a timer).
+"""When a monitor cycle runs: on the key message, else by timer (or a timer).
 
 The rule, the same in the daemon (wall-clock time) and in replay (the log's
 timestamps, virtual time):

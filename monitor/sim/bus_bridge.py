@@ -1,11 +1,11 @@
 """A CAN participant in another process, bridged onto an in-process bus.
 
 python-can's ``virtual`` bus lives inside one Python process, so whatever
-else talks on it (the demo's simulated car, a benchmark's traffic) used to
+else talks on it (the demo's simulated car, a benchmark's traffic) would
 run as a thread of the daemon's process and share its GIL: a CPU-bound car
-step (numba plant, pure-Python frame encoding) held the GIL for up to the
-switch interval (5 ms) while the daemon's cycle waited, and the car's own
-frames went out late enough to trip the 30 ms signal supervision.
+step (numba plant, pure-Python frame encoding) holds the GIL for up to the
+switch interval (5 ms) while the daemon's cycle waits, and the car's own
+frames go out late enough to trip the 30 ms signal supervision.
 
 Here the participant runs in a process of its own and sees a
 :class:`PipeBus` (a ``can.BusABC`` over two ``multiprocessing`` pipes);

@@ -58,11 +58,10 @@ class DemoCar:
     ends it after the current control period.
 
     The car's plant (numba) and frame encoding are CPU work of several
-    milliseconds per burst: as a thread of the daemon's process they held
-    the daemon's GIL (cycle time p99 ~9 ms, missed deadlines) and their own
-    frames went out late enough to trip the 30 ms signal supervision. In its
-    own process only the bridge's two mostly-blocked threads share the
-    daemon's GIL."""
+    milliseconds per burst: as a thread of the daemon's process they would
+    hold the daemon's GIL, delaying its cycles and the car's own frames
+    (past the 30 ms signal supervision). In its own process only the
+    bridge's two mostly-blocked threads share the daemon's GIL."""
 
     def __init__(self, channel: str, programme: tuple[DemoRun, ...] = DEMO_PROGRAMME, pause_s: float = 0.0,
                  seed: int = 0):
@@ -114,15 +113,15 @@ def drive_programme(bus, stop, programme: tuple[DemoRun, ...], pause_s: float, s
         man = build_manoeuvre(run.kind, speed_kmh=run.speed_kmh, mu=run.mu, excitation=exc, duration_s=run.duration_s)
         return run, SimulatedCar(man, CarSetup(), gated=True, seed=seed + i)
 
-    # building a car takes 15-50 ms of CPU, longer than the 30 ms signal
-    # supervision: the next run's car is built in a helper thread while the
+    # building a car takes longer than the 30 ms signal supervision allows
+    # the bus to be silent: the next run's car is built in a helper thread while the
     # current one drives, so the bus never falls silent between runs; the
     # short switch interval lets the pacing thread take the GIL back within
     # 0.5 ms of its sleep's end
     sys.setswitchinterval(0.0005)
     # the cyclic GC's full passes over the car's long-lived objects (plant,
-    # tire models, database, recorders) took up to ~50 ms: freeze them, as
-    # the daemon does, after every build
+    # tire models, database, recorders) would stall the pacing: freeze them,
+    # as the daemon does, after every build
     gc.collect()
     builder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="demo-car-builder")
     try:
@@ -147,8 +146,8 @@ def drive_programme(bus, stop, programme: tuple[DemoRun, ...], pause_s: float, s
                  "mu": run.mu, "torque_nm": run.torque_nm, "bias": run.bias},
             )
             # a period's frames in one burst, the waits spent receiving the
-            # monitor's commands: two or three wake-ups per 10 ms instead of
-            # one per frame (nine), each a chance to be scheduled late on a
+            # monitor's commands: a few wake-ups per period, not one per
+            # frame, each a chance to be scheduled late on a
             # busy host and, through the bridge, a wake-up of the daemon's
             # process too
             runner = BusCarRunner(car, bus, pace="realtime", batch_s=car.dt, listen=True)

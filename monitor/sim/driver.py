@@ -91,7 +91,7 @@ class Driver:
 
     def feedforward_steering(self, speed: float, curvature: float) -> float:
         """Steering-wheel angle [rad] for steady cornering on ``curvature``
-        [1/m] at ``speed`` [m/s] by the linear bicycle model (02-models.md 2.5)."""
+        [1/m] at ``speed`` [m/s] by the linear bicycle model."""
         return self.ratio * (self.wheelbase + self.k_us * speed * speed) * curvature
 
     def steady_sideslip(self, speed: float, curvature: float) -> float:

@@ -5,8 +5,7 @@ Criteria (each debounced by ``hold_s``; the reported time is the onset):
 - side slip: |beta| > ``beta_max`` while moving (vx > ``min_speed``);
 - excess yaw: the yaw rate exceeds the driver's reference by more than
   ``yaw_excess_max`` [rad/s] (|r| > |r_ref|, or opposite signs), the
-  reference being the ESC-style linear single-track model (02-models.md 2.3
-  with the nominal axle stiffnesses) driven by the actual road-wheel angle at
+  reference being the ESC-style linear single-track model driven by the actual road-wheel angle at
   the true speed, its steady state bounded by mu g / vx.
 
 A spin needs no criterion of its own: |beta| passes ``beta_max`` long

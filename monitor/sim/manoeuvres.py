@@ -2,7 +2,7 @@
 ahead, constant-radius cornering and step steer, each with an optional
 excitation schedule (ramp to T, hold, ramp off).
 
-Excitation inputs as design 03-stability-regions.md 3.1 defines them: T is
+Excitation inputs as the region table defines them: T is
 the excitation torque magnitude (sum of the absolute axle torques added); the
 front axle gets +b_f T (propulsive), the rear axle -(1 - b_f) T (braking).
 """
@@ -236,7 +236,7 @@ def step_steer(speed_kmh: float = 65.0, mu: float = 1.0, steer_deg: float | None
     """High-speed step steer (seed 6.3.4): open-loop steering-wheel step at
     ``start_s`` while the driver holds the speed. The default angle gives a
     steady lateral acceleration of ``DEFAULT_AY_FRACTION * mu * g`` by the
-    linear bicycle model, delta = (L + K_us v^2) ay / v^2 (02-models.md 2.5)."""
+    linear bicycle model, delta = (L + K_us v^2) ay / v^2."""
     v = speed_kmh * KMH
     if steer_deg is None:
         ay = DEFAULT_AY_FRACTION * mu * G

@@ -6,7 +6,7 @@ Equations (ISO 8855, SI units; wheel order fl, fr, rl, rr):
 
 - wheel-centre velocity in body axes: v_i = (vx - r y_i, vy + r x_i); in the
   wheel frame (steer angle delta_i): v_long, v_lat.
-- slip ratio (02-models.md 2.1, seed eq. 2.1), slip angle
+- slip ratio (seed eq. 2.1), slip angle
   alpha_i = atan2(v_lat, |v_long|); both 0 below the standstill speed.
 - tire forces per wheel from the PAC2002 Magic Formula under combined slip,
   :func:`monitor.tires.magic_formula_kernel.mf_forces` (s, alpha, Fz, mu,
@@ -101,7 +101,7 @@ def _sat(x):
 
 @njit(cache=True, inline="always")
 def slip_ratio(w_re, v_long, v_stand):
-    """Seed eq. 2.1 / 02-models.md 2.1; 0 below the standstill speed."""
+    """Seed eq. 2.1; 0 below the standstill speed."""
     aw = abs(w_re)
     av = abs(v_long)
     if aw < v_stand and av < v_stand:

@@ -1,12 +1,11 @@
-"""Parameters of the simulator's two-track plant (design 06-service.md 6.2,
-07-defaults.md), in SI units.
+"""Parameters of the simulator's two-track plant, in SI units.
 
 The plant is deliberately *not* the monitor's model: it has four wheels with
 their own spin dynamics, lateral and longitudinal load transfer, an open front
 differential with the engine inertia behind it, actuator lags, rolling
 resistance and drag, and its own tire parameter set (by default the monitor's
 Magic Formula coefficients scaled by :class:`PlantTireScaling`, or a `.tir`
-file). The geometric and mass data default to the same car (07-defaults.md).
+file). The geometric and mass data default to the same car.
 """
 
 from __future__ import annotations
@@ -74,7 +73,7 @@ class PlantParams:
     )
     step_s: float = field(default=1e-3, metadata={"gt": 0, "max": 0.005, "unit": "s", "doc": "internal integration step"})
     standstill_speed_mps: float = field(
-        default=0.5, metadata={"gt": 0, "unit": "m/s", "doc": "below this wheel speed slips are 0 (02-models.md 2.1)"}
+        default=0.5, metadata={"gt": 0, "unit": "m/s", "doc": "below this wheel speed slips are 0"}
     )
 
     def validate(self) -> None:

@@ -1,6 +1,6 @@
 """Powertrain and brake control of the simulated car: the automatic
 gearbox's shift schedule, the engine torque command for a front-axle torque
-request (Tp = Te i_gear i_final eta, 02-models.md 2.4), the driver's brake
+request (Tp = Te i_gear i_final eta), the driver's brake
 distribution and the brake pressures behind the brake torques (Tb = k p).
 """
 

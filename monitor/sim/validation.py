@@ -319,7 +319,7 @@ def aggregate(records: Iterable[dict]) -> dict:
 
 
 def criteria(report: dict) -> list[dict]:
-    """The issue's acceptance criteria on an aggregate: name, value, limit, ok."""
+    """The validation's acceptance criteria on an aggregate: name, value, limit, ok."""
     f = report["open_loop"]["fused"]
     h = report["harmless"]
     med = f["median_lead_s"]

@@ -1,4 +1,4 @@
-"""Tire models (seed 2.2; design 02-models.md 2.2).
+"""Tire models (seed 2.2).
 
 Modules: ``base`` (TireModel interface, KernelTireModel), ``slip`` (slip
 definitions of seed eq. 2.1), ``linear``, ``brush``, ``dugoff`` (Dugoff and

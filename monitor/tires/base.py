@@ -1,6 +1,6 @@
-"""The interface every tire model implements (design 02-models.md 2.2).
+"""The interface every tire model implements.
 
-Sign conventions (ISO 8855, 02-models.md 2.1): slip ratio s in [-1, 1]
+Sign conventions (ISO 8855): slip ratio s in [-1, 1]
 (seed eq. 2.1; -1 is a locked wheel, positive is traction), slip angle alpha
 [rad], lateral force opposes slip angle (Fy = -C alpha in the linear range).
 All methods are vectorized over numpy arrays of any broadcastable shape; no

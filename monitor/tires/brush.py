@@ -1,5 +1,4 @@
-"""Brush tire model, parabolic pressure, combined slip (seed 2.2.2, eqs.
-2.3-2.11; design 02-models.md 2.2 item 2).
+"""Brush tire model, parabolic pressure, combined slip (seed 2.2.2, eqs. 2.3-2.11).
 
 Slips on the wheel speed (seed 2.6-2.8), from the slip ratio s of eq. 2.1
 with q = w Re / v (:func:`monitor.tires.slip.speed_ratio`)::
@@ -13,7 +12,7 @@ With cp = Cy / (2 a^2) (2.3) and theta = 2 cp a^2 / (3 mu Fz) = Cy / (3 mu Fz)
     F = mu Fz (3 lambda - 3 lambda^2 + lambda^3)  for lambda < 1,  mu Fz otherwise.
 
 Isotropic bristles (Cx = Cy, the seed's case): Fx = F sigma_x / sigma,
-Fy = -F sigma_y / sigma (2.10, 2.11, with the sign of 02-models.md 2.1).
+Fy = -F sigma_y / sigma.
 
 The configured Cx and Cy differ, so the model uses the anisotropic brush
 (theta_x = Cx / (3 mu Fz), theta_y = Cy / (3 mu Fz),

@@ -1,5 +1,5 @@
 """The ``tires`` config section: which tire model the monitor and the
-analysis use, and its parameters (design 02-models.md 2.2)."""
+analysis use, and its parameters."""
 
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ class MagicFormulaShape:
 
 @dataclass(frozen=True)
 class MagicFormulaCombined:
-    """Pacejka 2002 combined-slip weighting coefficients (02-models.md 2.2 item 5)."""
+    """Pacejka 2002 combined-slip weighting coefficients."""
 
     rbx1: float = field(default=25.0, metadata={"min": 0, "unit": "1/rad", "doc": "G_x_alpha stiffness"})
     rbx2: float = field(default=15.0, metadata={"unit": "-", "doc": "G_x_alpha stiffness decay with kappa"})

@@ -1,5 +1,4 @@
-"""Dugoff and modified Dugoff tire models (seed 2.2.3-2.2.4, eqs. 2.12-2.23;
-design 02-models.md 2.2 items 3, 4).
+"""Dugoff and modified Dugoff tire models (seed 2.2.3-2.2.4, eqs. 2.12-2.23; 4).
 
 Dugoff, uniform pressure (2.12-2.17), slip ratio s of eq. 2.1, with the
 denominator 1 - |s| floored at 1e-9 so a locked or spinning wheel gives the

@@ -1,6 +1,6 @@
 """Inverse of the longitudinal characteristic: slip ratio for a given Fx.
 
-Used by the analysis (design 02-models.md 2.3: "invert Fx -> s first").
+Used by the analysis (invert Fx -> s first).
 Vectorized over all samples at once: every step is one call of the model's
 ``forces`` on the whole array, no Python loop over samples.
 

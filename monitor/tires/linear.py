@@ -1,4 +1,4 @@
-"""Linear tire model (seed 2.2.1, eq. 2.2; design 02-models.md 2.2 item 1).
+"""Linear tire model (seed 2.2.1, eq. 2.2).
 
     Fx = Cx(Fz) s,   Fy = -Cy(Fz) alpha
 

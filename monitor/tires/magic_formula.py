@@ -1,5 +1,4 @@
-"""Magic Formula tire model (Pacejka 2002, pure and combined slip; seed 2.2.5,
-design 02-models.md 2.2 item 5).
+"""Magic Formula tire model (Pacejka 2002, pure and combined slip; seed 2.2.5).
 
 The physics is :func:`monitor.tires.magic_formula_kernel.mf_forces`; this
 module holds the parameter sets and how they are made:
@@ -163,7 +162,7 @@ class MagicFormula(KernelTireModel):
     def from_targets(cls, *, slip_stiffness_n: float, cornering_stiffness_npr: float, nominal_load_n: float,
                      peak_mu_x: float, locked_mu_x: float, peak_mu_y: float, sliding_mu_y: float,
                      e_x: float = 0.0, e_y: float = 0.0, combined: Mapping[str, float] | None = None) -> MagicFormula:
-        """From the design targets at road mu = 1 (02-models.md 2.2 item 5):
+        """From the design targets at road mu = 1:
         slip stiffness Cx [N] and cornering stiffness Cy [N/rad] at the nominal
         load [N], peak Dx/Fz, |Fx(s = -1)|/Fz, peak Dy/Fz, |Fy(90 deg)|/Fz,
         curvatures E. C_x, C_y are solved by :func:`shape_factor_for_sliding`

@@ -135,7 +135,7 @@ def _phase(b: float, e: float, x: float) -> float:
 
 @njit(cache=True)
 def magic_sine(b: float, c: float, d: float, e: float, x: float) -> float:
-    """D sin(C atan(B x - E (B x - atan(B x)))) (seed/02-models.md 2.2 item 5)."""
+    """D sin(C atan(B x - E (B x - atan(B x))))."""
     return d * math.sin(c * math.atan(_phase(b, e, x)))
 
 

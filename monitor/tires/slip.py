@@ -1,4 +1,4 @@
-"""Slip quantities (seed eq. 2.1; design 02-models.md 2.1).
+"""Slip quantities (seed eq. 2.1).
 
 The tire models take the slip ratio ``s`` of seed eq. 2.1 (traction
 ``s = (w Re - v) / (w Re)`` in 0..1, braking ``s = (w Re - v) / v`` in

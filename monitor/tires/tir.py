@@ -1,5 +1,4 @@
-"""Reader for TNO/Adams tire property files (``.tir``: PAC2002, MF-Tyre 5.x,
-read as PAC2002; design 02-models.md 2.2 item 5).
+"""Reader for TNO/Adams tire property files (``.tir``: PAC2002, MF-Tyre 5.x, read as PAC2002).
 
 Layout: ``[SECTION]`` headers, ``KEY = value`` lines (numbers, or strings in
 single quotes), comments from ``$`` or ``!`` to the end of the line, and in

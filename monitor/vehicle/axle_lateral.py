@@ -1,6 +1,5 @@
 """Axle lateral force under a given longitudinal force: what the 2-DoF
-bicycle model (design 02-models.md 2.3) and the steady-state analysis (2.5,
-2.6) need from a tire. Each model answers ``fy(alpha, fx, fz, mu)`` [N]
+bicycle model and the steady-state analysis need from a tire. Each model answers ``fy(alpha, fx, fz, mu)`` [N]
 (opposing the slip angle alpha [rad], ISO 8855) for the axle load fz [N],
 road friction mu [-] and axle longitudinal force fx [N], and
 ``cornering_stiffness(fx, fz, mu)`` = -dFy/dalpha at alpha = 0 [N/rad] with fx

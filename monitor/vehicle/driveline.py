@@ -1,5 +1,4 @@
-"""Driveline and brakes as inputs of the bicycle models (seed 2.3.2.1, fig.
-2.14; design 02-models.md 2.4): front-wheel drive, engine torque through the
+"""Driveline and brakes as inputs of the bicycle models (seed 2.3.2.1, fig. 2.14): front-wheel drive, engine torque through the
 gearbox and final drive with efficiency, the engine inertia reflected to the
 front axle, brake torque from pressure.
 

@@ -1,5 +1,4 @@
-"""Elementwise equations of the 5-DoF bicycle model (design 02-models.md 2.1,
-2.4), written once and used twice: called on numpy arrays by the numpy model
+"""Elementwise equations of the 5-DoF bicycle model, written once and used twice: called on numpy arrays by the numpy model
 (:mod:`monitor.vehicle.fivedof`) and compiled with numba for the scalar
 trajectory kernel (:mod:`monitor.vehicle.kernel`). Only arithmetic and
 ``np.`` ufuncs that both numpy (broadcasting) and numba (scalars) accept are
@@ -13,8 +12,8 @@ standstill speed.
 Standstill: the slip denominators are floored at v0 (s = (w Re - v) /
 max(|w Re|, |v|, v0), alpha = atan(v_lat / max(v_long, v0))), so below v0 the
 slips fade linearly to 0 with the speeds instead of jumping to 0: forces stay
-finite and continuous at standstill, and above v0 the definitions are exactly
-those of 02-models.md 2.1. The model is meant for forward motion (vx >= 0).
+finite and continuous at standstill, and above v0 they are the usual slip ratio
+and slip angle. The model is meant for forward motion (vx >= 0).
 """
 
 from __future__ import annotations
@@ -46,7 +45,7 @@ def slip_ratio_and_rate(w_re, v, v0):
 
 
 def axle_slips(vx, vy, r, wf, wr, delta, lf, lr, re, v0):
-    """Axle slips of the bicycle model (02-models.md 2.1, 2.4).
+    """Axle slips of the bicycle model.
 
     Returns (s_f, alpha_f, s_r, alpha_r, ds_f/dw_f, ds_r/dw_r [s/rad],
     ds_f/dvx, ds_r/dvx [s/m]): slip ratios [-], slip angles [rad] and the
@@ -67,7 +66,7 @@ def axle_slips(vx, vy, r, wf, wr, delta, lf, lr, re, v0):
 
 
 def axle_loads(ax, m, lf, lr, h, g, fz_min_f, fz_min_r):
-    """Axle loads with longitudinal load transfer [N] (02-models.md 2.4):
+    """Axle loads with longitudinal load transfer [N]:
     Fzf = m (g lr - h ax) / L, Fzr = m (g lf + h ax) / L, floored at
     fz_min_* (a guard only; unreachable for |ax| < g lf / h)."""
     wl = m / (lf + lr)
@@ -105,7 +104,7 @@ def resistance_force(vx, m, g, rolling_resistance, half_rho_cda, v0):
 
 
 def body_accelerations(vx, vy, r, delta, fxf, fyf, fxr, fyr, f_res, m, iz, lf, lr):
-    """Body equations of 02-models.md 2.4 (tire forces in wheel axes [N]):
+    """Body equations of the 5-DoF model (tire forces in wheel axes [N]):
 
         m (vx' - vy r) = Fxf cos d - Fyf sin d + Fxr - F_resist
         m (vy' + vx r) = Fxf sin d + Fyf cos d + Fyr
@@ -125,7 +124,7 @@ def body_accelerations(vx, vy, r, delta, fxf, fyf, fxr, fyr, f_res, m, iz, lf, l
 
 
 def wheel_acceleration(torque, dtorque_dw, fx, dfx_ds, ds_dw, re, inertia):
-    """Wheel spin equation J w' = T - Re Fx (02-models.md 2.4) [rad/s^2] and
+    """Wheel spin equation J w' = T - Re Fx [rad/s^2] and
     its diagonal Jacobian dw'/dw [1/s] = (dT/dw - Re dFx/ds ds/dw) / J."""
     dw = (torque - re * fx) / inertia
     jac = (dtorque_dw - re * dfx_ds * ds_dw) / inertia
@@ -167,7 +166,7 @@ def implicit_block_solve(gh, rhs_v, rhs_wf, rhs_wr, a, b_f, b_r, c_f, c_r, d_f, 
 
 
 def side_slip(vx, vy):
-    """Side-slip angle beta = atan(vy / vx) [rad] (02-models.md 2.1)."""
+    """Side-slip angle beta = atan(vy / vx) [rad]."""
     return np.arctan2(vy, vx)
 
 

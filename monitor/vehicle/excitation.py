@@ -1,4 +1,4 @@
-"""The tire excitation as axle torques (design 03-stability-regions.md 3.1).
+"""The tire excitation as axle torques.
 
 T is the excitation torque magnitude, the sum of the absolute axle torques
 the excitation adds; b_f the front bias. The front axle gets +b_f T

@@ -1,4 +1,4 @@
-"""5-DoF bicycle model, states (vx, vy, r, w_f, w_r) (design 02-models.md 2.4),
+"""5-DoF bicycle model, states (vx, vy, r, w_f, w_r),
 numpy form: every method evaluates N states at once (arrays of shape (N, 5)),
 with per-trajectory inputs broadcastable to N, for any
 :class:`~monitor.tires.base.TireModel` pair (axle models, Fz = axle load).
@@ -109,7 +109,7 @@ class FiveDofEvaluation(NamedTuple):
 
 @dataclass(frozen=True)
 class FiveDofModel:
-    """The 5-DoF bicycle model of 02-models.md 2.4 with axle tire models.
+    """The 5-DoF bicycle model (vx, vy, r, wf, wr) with axle tire models.
 
     front_inertia_kgm2: front-axle spin inertia [kg m^2]; None = two wheels,
     2 * vehicle.wheel_inertia_kgm2 (add the driveline with

@@ -1,5 +1,4 @@
-"""Fixed-step batch integration of the 5-DoF bicycle model with early stopping
-(design 02-models.md 2.4, 03-stability-regions.md 3.2, 3.5).
+"""Fixed-step batch integration of the 5-DoF bicycle model with early stopping.
 
 Scheme (both backends, one step of dt from state y_n):
 

@@ -1,4 +1,4 @@
-"""Vehicle, driveline and brake parameters (design 07-defaults.md), as frozen
+"""Vehicle, driveline and brake parameters, as frozen
 objects in SI units. They are the ``vehicle``, ``driveline`` and ``brakes``
 sections of the config (monitor.config), and what every model takes.
 """
@@ -18,7 +18,7 @@ PA_PER_BAR = 1e5  #: pressure conversion [Pa/bar]
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """Single-track (bicycle) parameters of the car (07-defaults.md)."""
+    """Single-track (bicycle) parameters of the car."""
 
     mass_kg: float = field(default=1850.0, metadata={"gt": 0, "unit": "kg"})
     yaw_inertia_kgm2: float = field(default=3100.0, metadata={"gt": 0, "unit": "kg m^2"})
@@ -49,7 +49,7 @@ class VehicleParams:
         return w * self.lr_m, w * self.lf_m
 
     def understeer_gradient(self) -> float:
-        """Linear K_us = (m / L) (lr / Cf - lf / Cr) [rad/(m/s^2)] (02-models.md 2.5)."""
+        """Linear K_us = (m / L) (lr / Cf - lf / Cr) [rad/(m/s^2)]."""
         return self.mass_kg / self.wheelbase_m * (
             self.lr_m / self.cornering_stiffness_front_npr - self.lf_m / self.cornering_stiffness_rear_npr
         )
@@ -57,7 +57,7 @@ class VehicleParams:
 
 @dataclass(frozen=True)
 class DrivelineParams:
-    """Front-wheel-drive driveline (seed 2.3.2.1, fig. 2.14; 07-defaults.md)."""
+    """Front-wheel-drive driveline (seed 2.3.2.1, fig. 2.14)."""
 
     gear_ratios: tuple[float, ...] = field(
         default=(5.25, 3.03, 1.95, 1.46, 1.22, 1.00, 0.81, 0.67), metadata={"gt": 0, "min_len": 1, "unit": "-"}
@@ -93,7 +93,7 @@ class DrivelineParams:
 
 @dataclass(frozen=True)
 class BrakeParams:
-    """Brake torque per wheel Tb = k p (02-models.md 2.4; 07-defaults.md).
+    """Brake torque per wheel Tb = k p.
     Gains are per bar as in the config; pressures are Pa inside the program."""
 
     gain_front_nm_per_bar: float = field(default=25.0, metadata={"gt": 0, "unit": "Nm/bar", "doc": "per wheel"})

@@ -1,11 +1,9 @@
-"""2-DoF bicycle model, states (vy, r) at constant speed vx (design
-02-models.md 2.3), vectorized over N states:
+"""2-DoF bicycle model, states (vy, r) at constant speed vx, vectorized over N states:
 
     m (vy' + vx r) = Fyf cos(delta) + Fxf sin(delta) + Fyr
     Iz r'          = lf (Fyf cos(delta) + Fxf sin(delta)) - lr Fyr
 
-alpha_f = atan((vy + lf r) / vx) - delta, alpha_r = atan((vy - lr r) / vx)
-(02-models.md 2.1). The axle longitudinal forces Fxf, Fxr [N] are inputs
+alpha_f = atan((vy + lf r) / vx) - delta, alpha_r = atan((vy - lr r) / vx). The axle longitudinal forces Fxf, Fxr [N] are inputs
 (the excitation, e.g. :func:`monitor.vehicle.excitation.excitation_axle_forces`);
 the lateral forces come from an :class:`~monitor.vehicle.axle_lateral.AxleLateral`
 per axle under that Fx. Side-slip beta = atan(vy / vx).
@@ -63,7 +61,7 @@ class TwoDofModel:
     @classmethod
     def linear(cls, vehicle: VehicleParams) -> TwoDofModel:
         """Linear tires with the vehicle's axle cornering stiffnesses, no
-        load transfer: the textbook model of 02-models.md 2.5."""
+        load transfer: the textbook linear bicycle model."""
         return cls(vehicle, LinearAxle(vehicle.cornering_stiffness_front_npr),
                    LinearAxle(vehicle.cornering_stiffness_rear_npr), load_transfer=False)
 
@@ -76,7 +74,7 @@ class TwoDofModel:
         return axle_loads(ax, v.mass_kg, v.lf_m, v.lr_m, v.cog_height_m, G, 0.05 * fz0f, 0.05 * fz0r)
 
     def slip_angles(self, vy: ArrayLike, r: ArrayLike, vx: ArrayLike, delta: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """(alpha_f, alpha_r) [rad] (02-models.md 2.1)."""
+        """(alpha_f, alpha_r) [rad]."""
         v = self.vehicle
         vy, r, vx, delta = (np.asarray(a, dtype=float) for a in (vy, r, vx, delta))
         return np.arctan((vy + v.lf_m * r) / vx) - delta, np.arctan((vy - v.lr_m * r) / vx)

@@ -1,4 +1,4 @@
-"""Daemon decision latency on python-can's virtual bus (issue 7 goal: p99
+"""Daemon decision latency on python-can's virtual bus (goal: p99
 under 1 ms from the frame that completes a cycle to the command frame, no
 missed cycle), alone and with 20,000 frames/s of unrelated traffic, plus the
 loop's capacity on one core.

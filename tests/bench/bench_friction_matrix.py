@@ -1,5 +1,4 @@
-"""The monitor against friction estimates that are too high (04-monitor.md
-4.3a): replayed open-loop runs of the simulated car on roads of mu 0.3, 0.4
+"""The monitor against friction estimates that are too high: replayed open-loop runs of the simulated car on roads of mu 0.3, 0.4
 and 0.5 whose friction estimator reports 1.0, 0.8 and 1.0, straight ahead,
 in a constant-radius corner and in a step steer, next to the stored thesis
 matrix (replay/).

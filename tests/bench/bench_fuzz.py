@@ -1,4 +1,4 @@
-"""Fuzzed replay (issue 16 goal): 1,000,000 frames with corrupted payloads,
+"""Fuzzed replay: 1,000,000 frames with corrupted payloads,
 lengths, IDs, duplicates and frame times (NaN, inf, far jumps) through the
 full monitor (default config and region table): 0 exceptions, 0 ACTIVATE
 that the same log without the faults does not have, resident memory flat.

@@ -1,4 +1,4 @@
-"""Benchmark of the region builder and the run-time lookup (issue 5).
+"""Benchmark of the region builder and the run-time lookup.
 
 Measured in one run:
 

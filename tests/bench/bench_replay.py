@@ -1,5 +1,5 @@
 """Replay speed of a 10-minute log at the default database's traffic, in
-multiples of real time (issue 7 goal: >= 100x; mission: a 10-minute log in
+multiples of real time (goal: >= 100x; mission: a 10-minute log in
 under 6 s).
 
 The log: the simulated car (monitor.sim) driving a constant-radius circle

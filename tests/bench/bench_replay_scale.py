@@ -1,5 +1,5 @@
 """Replay at fleet scale: whole-process time and memory of `stabmon replay`
-for a 10- and a 60-minute log in one run (issue 18 goals: peak RSS under
+for a 10- and a 60-minute log in one run (goals: peak RSS under
 400 MB and flat in the log's length, whole process >= 100x real time, the
 columnar file >= 5x smaller than cycles.csv with the same values).
 

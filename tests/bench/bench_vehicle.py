@@ -1,4 +1,4 @@
-"""Throughput of the 5-DoF batch integrator (issue 4): trajectory-steps per
+"""Throughput of the 5-DoF batch integrator: trajectory-steps per
 second of the numba kernel and of the numpy path against scipy's solve_ivp
 (Radau, rtol 1e-6, the naive per-trajectory baseline), measured in the same
 run, plus what early stopping buys.

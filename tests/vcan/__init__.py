@@ -1,4 +1,4 @@
-"""Real-kernel SocketCAN test harness (issue 8).
+"""Real-kernel SocketCAN test harness.
 
 The tests marked ``vcan`` need a Linux kernel with a working ``vcan0``.
 :mod:`tests.vcan.environment` decides where they run: directly on a host that
