@@ -16,7 +16,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DBC_FILES = sorted(glob.glob(os.path.join(ROOT, "dbc", "*.dbc")))
 DEFAULT = os.path.join(ROOT, "dbc", "stabmon.dbc")
 
-#: input messages of design 05 5.1 with their rates [ms]
+#: the input messages of dbc/stabmon.dbc with their rates [ms]
 EXPECTED_PERIODS_MS = {
     "WheelSpeeds": 10, "YawRateAccel": 10, "SteeringAngle": 10, "InsMotion": 10,
     "EngineStatus": 20, "BrakePressures": 20, "BrakePedal": 20, "EscAbsStatus": 20, "ExcitationRequest": 20,

@@ -11,7 +11,7 @@ from monitor.busio.signals import SignalStatus
 
 @pytest.mark.parametrize("T, bf", [(400.0, 0.5), (1200.0, 0.3), (600.0, 0.7), (200.0, 1.0)])
 def test_t_and_bias_inverse_of_axle_split(T, bf):
-    front, rear = bf * T, -(1.0 - bf) * T  # 03-stability-regions.md
+    front, rear = bf * T, -(1.0 - bf) * T  # the excitation: +b_f T front, -(1 - b_f) T rear
     assert excitation_torque(front, rear) == pytest.approx(T)
     assert excitation_front_bias(front, rear) == pytest.approx(bf)
 

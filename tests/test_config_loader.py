@@ -173,7 +173,7 @@ def test_check_config_subprocess_no_traceback(tmp_path):
 
 
 def test_default_config_states_every_vehicle_driveline_and_brake_key():
-    """config/default.yaml is the default car of 07-defaults.md written out:
+    """config/default.yaml is the default car written out:
     every key of the vehicle, driveline and brakes sections appears in it
     (a user tunes what they can see) with the value the code defaults to."""
     import dataclasses

@@ -45,7 +45,7 @@ def _run(est, s_r, alpha_r, fx_r, fy_r, fz_r=FZR, cycles=20, dt=0.01, t0=0.0):
     """Feed the same rear-axle state for ``cycles`` cycles: wheel speed from
     the slip ratio, vy from the slip angle at r = 0 (alpha_r = atan(vy / vx))."""
     vy = VX * math.tan(alpha_r)
-    # s = (w Re - v) / |w Re| (traction) or / |v| (braking), 02-models.md 2.1
+    # s = (w Re - v) / |w Re| (traction) or / |v| (braking)
     w_re = VX / (1.0 - s_r) if s_r > 0 else VX * (1.0 + s_r)
     wr = w_re / V.wheel_radius_m
     wf = VX / V.wheel_radius_m
@@ -145,7 +145,7 @@ def test_sliding_axle_fx_is_not_a_transmitted_force(make):
 
 def test_peak_ratio_of_the_magic_formula():
     est = TireFrictionEstimator(V, FRONT, REAR, CFG)
-    assert est.k_peak_rear == pytest.approx(1.10, abs=0.01)  # 02-models.md 2.2: Dy / Fz about 1.10
+    assert est.k_peak_rear == pytest.approx(1.10, abs=0.01)  # the default tire: Dy / Fz about 1.10
 
 
 def test_estimate_fades_without_new_data(make):
@@ -212,7 +212,7 @@ def test_lower_bound_never_exceeds_the_plants_true_mu(bound_estimator, mu, s, al
     fx_est = fx * (1.0 + err_rel * c.bound_force_rel) + err_abs * c.bound_fx_n
     fy_est = fy * (1.0 + err_rel * c.bound_force_rel) - err_abs * c.bound_fy_n
     fz_est = axle_load * (1.0 + err_fz * c.bound_fz_rel)
-    w = (VX / (1.0 - s) if s > 0 else VX * (1.0 + s)) / V.wheel_radius_m  # slip ratio s, 02-models.md 2.1
+    w = (VX / (1.0 - s) if s > 0 else VX * (1.0 + s)) / V.wheel_radius_m  # slip ratio s
     w0 = VX / V.wheel_radius_m
     vy = VX * math.tan(alpha)  # r = 0, delta = 0: both axles at slip angle alpha
     est = bound_estimator

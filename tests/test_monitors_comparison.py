@@ -1,4 +1,4 @@
-"""The comparison monitors of 04-monitor.md 4.3b at hand-computed cases:
+"""The comparison monitors (handling envelope, phase plane) at hand-computed cases:
 stable handling envelope (Beal & Gerdes 2013) and the beta / beta-dot
 phase plane (Inagaki et al. 1995)."""
 

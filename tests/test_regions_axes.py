@@ -58,7 +58,7 @@ def test_rear_utilization_closed_form():
 def test_lateral_utilization_is_the_linear_steady_state_lateral_acceleration_over_mu_g():
     vx, mu, sw = 20.0, 0.6, math.radians(30.0)
     delta = sw / VEH.steering_ratio
-    r = vx * delta / (VEH.wheelbase_m + VEH.understeer_gradient() * vx ** 2)  # 02-models.md 2.5
+    r = vx * delta / (VEH.wheelbase_m + VEH.understeer_gradient() * vx ** 2)  # linear steady state
     assert lateral_utilization(ARR, mu, vx, sw) == pytest.approx(vx * r / (mu * G), rel=1e-12)
     # odd in the steering angle (the lookup reflects negative steering before it converts)
     assert lateral_utilization(ARR, mu, vx, -sw) == pytest.approx(-lateral_utilization(ARR, mu, vx, sw), rel=1e-15)

@@ -14,7 +14,7 @@ CX, CY = 80e3, 60e3  # N, N/rad at FZ
 
 
 def slip_ratio_eq_2_1(omega_re, vx):
-    """Seed eq. 2.1 with the braking branch signed as in 02-models.md 2.1."""
+    """Seed eq. 2.1 with the braking branch signed: s < 0 when braking, -1 locked."""
     if abs(omega_re) > abs(vx):
         return (omega_re - vx) / abs(omega_re)
     return (omega_re - vx) / abs(vx)
@@ -34,7 +34,7 @@ WHEEL_POINTS = [
 
 
 def brush_by_hand(omega_re, vx, alpha, mu, c, fz=FZ, a=0.07):
-    """Seed eqs. 2.3-2.11 literally (isotropic, stiffness c), sign of 02-models.md."""
+    """Seed eqs. 2.3-2.11 literally (isotropic, stiffness c), with the project's sign convention."""
     cp = c / (2 * a**2)  # 2.3
     theta = 2 * cp * a**2 / (3 * mu * fz)  # 2.4
     sigma_m = 1 / theta  # 2.5

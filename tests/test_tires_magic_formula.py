@@ -25,7 +25,7 @@ A_DENSE = np.linspace(-math.pi / 2, math.pi / 2, 1441)
 
 @pytest.mark.parametrize("model,fz,stiff", CASES, ids=IDS)
 def test_default_ratios_at_mu_1(model, fz, stiff):
-    """02-models.md 2.2 item 5: Dx/Fz 1.08, Dy/Fz 1.10, Fx(-1)/Fz 0.71, Fy(90 deg)/Fz 0.11 (3 %)."""
+    """The default Magic Formula targets: Dx/Fz 1.08, Dy/Fz 1.10, Fx(-1)/Fz 0.71, Fy(90 deg)/Fz 0.11 (3 %)."""
     fx = model.fx_pure(S_DENSE, fz, 1.0) / fz
     fy = model.fy_pure(A_DENSE, fz, 1.0) / fz
     assert fx.max() == pytest.approx(1.08, rel=0.03)

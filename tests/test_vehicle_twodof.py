@@ -34,7 +34,7 @@ def oversteering():
 
 def test_default_car_understeers(vehicle):
     k = understeer_gradient(vehicle)
-    assert k == pytest.approx(3.0e-3, rel=0.03)  # 07-defaults.md
+    assert k == pytest.approx(3.0e-3, rel=0.03)  # the default car: 1.7 deg/g
     assert math.degrees(k) * G == pytest.approx(1.7, abs=0.05)  # deg per g
     assert np.isnan(critical_speed(k, vehicle.wheelbase_m))
     model = TwoDofModel.linear(vehicle)

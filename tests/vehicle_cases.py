@@ -1,5 +1,5 @@
 """Shared setup of the vehicle and analysis tests (tests/test_vehicle_*,
-tests/test_analysis_*): the default car of 07-defaults.md, its Magic
+tests/test_analysis_*): the default car of config/default.yaml, its Magic
 Formula axle tires and its 5-DoF model as module-scoped fixtures, and the
 unit helpers. A test module imports the fixtures it uses by name."""
 
