@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from monitor.estimation.config import FrictionEstimatorConfig
-from monitor.estimation.friction import FrictionBelief, TireFriction, TireFrictionEstimator, lower_bound
+from monitor.estimation.friction import FrictionBelief, TireFriction, TireFrictionEstimator, lower_bound, observability
 from monitor.sim.plant_params import PlantParams
 from monitor.sim.plant_tires import plant_tire_models
 from monitor.tires.config import TireConfig
@@ -96,6 +96,61 @@ def test_linear_range_gives_no_estimate_never_a_made_up_one(make):
         assert 0.0 <= res.lower_bound < mu
 
 
+@pytest.mark.parametrize("comp", [0, 1])
+@pytest.mark.parametrize("mu", [0.3, 0.5, 1.0])
+def test_half_the_capacity_is_too_weak_to_tell(mu, comp):
+    """At 0.5 and 0.7 of the peak force the force at the measured slip
+    changes with mu by less than its errors (dF/dmu about 0.09 Fz at 0.5):
+    no bounded sigma, on braking and on cornering alike. At the peak the
+    same equations give the road's mu within a sigma below sigma_max."""
+    for u in (0.5, 0.7):
+        m, sigma = observability(REAR, FZR, mu, u, comp)
+        assert sigma > CFG.sigma_max, (mu, comp, u, sigma)
+    m, sigma = observability(REAR, FZR, mu, 1.0, comp)
+    assert sigma <= CFG.sigma_max and m == pytest.approx(mu, abs=0.01)
+
+
+@pytest.mark.parametrize("stiffness_error", [-0.08, 0.08])
+@pytest.mark.parametrize("comp", [0, 1])
+@pytest.mark.parametrize("mu", [0.3, 0.5, 1.0])
+def test_a_stiffness_error_is_covered_by_the_sigma(mu, comp, stiffness_error):
+    """A road tire 8 % stiffer or softer than the model (the simulator's
+    plant: slip stiffness +8 %, cornering stiffness -7 %) moves the point
+    estimate far off in the linear range (mu 0.3 read as up to 1.4); wherever
+    the sigma is small enough to publish, the estimate is within 0.1 of the
+    road's mu, and the error stays inside two sigma everywhere."""
+    for u in np.linspace(0.3, 1.0, 15):
+        m, sigma = observability(REAR, FZR, mu, float(u), comp, stiffness_error=stiffness_error)
+        if sigma <= CFG.sigma_max:
+            assert abs(m - mu) <= 0.1, (u, m, sigma)
+        if m == m and sigma < math.inf:
+            assert abs(m - mu) <= 2.0 * sigma + 0.01, (u, m, sigma)
+    far, _ = observability(REAR, FZR, 0.3, 0.6, 0, stiffness_error=0.08)
+    assert far > 0.4  # the linear range would give a made-up value without the sigma
+
+
+def test_speed_uncertainty_widens_the_estimate(make):
+    """The slip ratio's error includes the speed estimate's (sigma_vx / vx):
+    the same saturated braking data with a speed sigma of 0.5 m/s at 15 m/s
+    (a slip error of 0.033) leave a wider sigma than with a precise speed,
+    past the peak too (where the force changes little with the slip)."""
+    s, alpha, mu = -0.06, 0.0, 0.5
+    fx, fy = _rear_data(s, alpha, mu)
+    vy = 0.0
+    w_rear = VX * (1.0 + s) / V.wheel_radius_m
+    sharp, blurred = make(), make()
+    for k in range(20):
+        a = sharp.step(k * 0.01, 0.0, 0.0, FZF, fx, fy, FZR, VX / V.wheel_radius_m, w_rear, VX, vy, 0.0, 0.0,
+                       vx_sigma_mps=0.01)
+        b = blurred.step(k * 0.01, 0.0, 0.0, FZF, fx, fy, FZR, VX / V.wheel_radius_m, w_rear, VX, vy, 0.0, 0.0,
+                         vx_sigma_mps=0.5)
+    assert a.mu_rear == pytest.approx(mu, abs=0.02) and b.mu_rear == pytest.approx(mu, abs=0.02)
+    assert b.sigma_rear > a.sigma_rear + 0.01
+    nan = make().step(0.0, 0.0, 0.0, FZF, fx, fy, FZR, VX / V.wheel_radius_m, w_rear, VX, vy, 0.0, 0.0,
+                      vx_sigma_mps=math.nan)
+    assert math.isnan(nan.mu_rear) or nan.sigma_rear == math.inf  # an unknown speed error: no estimate
+
+
 def test_wrong_sign_force_gives_no_estimate(make):
     """A braking slip with a propelling force (a sign error in the brake or
     torque chain) is not data of any mu: no estimate."""
@@ -163,7 +218,7 @@ def _tf(mu_any, sigma, lb=0.0) -> TireFriction:
 
 
 def test_belief_mismatch_needs_the_upper_end_below_the_bus():
-    b = FrictionBelief(FrictionEstimatorConfig(mismatch_sigmas=2.0, mismatch_hold_s=0.5))
+    b = FrictionBelief(FrictionEstimatorConfig(mismatch_sigmas=2.0, believe_sigmas=0.0, mismatch_hold_s=0.5))
     assert b.update(0.0, 1.0, _tf(0.5, 0.3)) == (1.0, False)  # 0.5 + 0.6 > 1.0: not shown
     mu, mm = b.update(0.01, 1.0, _tf(0.3, 0.1, lb=0.2))
     assert mm and mu == pytest.approx(0.3)

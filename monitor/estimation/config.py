@@ -50,7 +50,8 @@ class FrictionEstimatorConfig:
     mu_max: float = field(default=1.5, metadata={"gt": 0, "max": 3, "unit": "-", "doc": "highest; a force beyond the model's at mu_max gives no estimate"})
     sigma_fx_n: float = field(default=150.0, metadata={"gt": 0, "unit": "N", "doc": "axle Fx estimation error, absolute part"})
     sigma_fy_n: float = field(default=250.0, metadata={"gt": 0, "unit": "N", "doc": "axle Fy estimation error, absolute part"})
-    sigma_force_rel: float = field(default=0.08, metadata={"min": 0, "lt": 1, "unit": "-", "doc": "force error relative to the force (estimation and tire-model error)"})
+    sigma_force_rel: float = field(default=0.05, metadata={"min": 0, "lt": 1, "unit": "-", "doc": "force estimation error relative to the force (torque and brake-gain errors)"})
+    sigma_stiffness_rel: float = field(default=0.10, metadata={"min": 0, "lt": 1, "unit": "-", "doc": "tire model's slip and cornering stiffness error, relative (the road's tire against the model); acts as a slip error proportional to the slip"})
     sigma_slip: float = field(default=0.003, metadata={"gt": 0, "unit": "-", "doc": "slip-ratio error (wheel speeds and the speed estimate)"})
     sigma_slip_angle_deg: float = field(default=0.6, metadata={"gt": 0, "unit": "deg", "doc": "slip-angle error (side-slip estimate)"})
     sigma_max: float = field(default=0.1, metadata={"gt": 0, "unit": "-", "doc": "the estimate is published when its sigma is at most this"})
@@ -66,7 +67,7 @@ class FrictionEstimatorConfig:
     rolling_slip_max: float = field(default=0.3, metadata={"gt": 0, "max": 1, "unit": "-", "doc": "|s| above: the axle slides, its Fx from torques is not a transmitted force"})
     min_speed_kmh: float = field(default=10.8, metadata={"gt": 0, "unit": "km/h", "doc": "below: no estimate"})
     mismatch_sigmas: float = field(default=2.0, metadata={"min": 0, "unit": "-", "doc": "tires show less friction when estimate + this many sigma is below the bus value"})
-    believe_sigmas: float = field(default=0.0, metadata={"min": 0, "unit": "-", "doc": "on a mismatch the monitor believes the tires' estimate plus this many sigma (never below the lower bound, never above the bus value); 0: the estimate itself"})
+    believe_sigmas: float = field(default=1.0, metadata={"min": 0, "unit": "-", "doc": "on a mismatch the monitor believes the tires' estimate plus this many sigma (never below the lower bound, never above the bus value); 0: the estimate itself"})
     mismatch_hold_s: float = field(default=1.0, metadata={"min": 0, "unit": "s", "doc": "a mismatch keeps the lower friction this long after it was last seen"})
 
     def validate(self) -> None:

@@ -9,11 +9,22 @@ model ``F(s, alpha, Fz, mu)`` (its slip and cornering stiffness):
   model force grows monotonically with mu and saturates at the linear value
   (C s, C alpha), so ``F(s, alpha, Fz, mu) = F_measured`` is solved for mu by
   bisection on [mu_min, mu_max]. Its uncertainty comes from the same
-  equation solved one standard deviation up: the force raised by sigma_F
-  (sigma_F = sigma_F_abs + rel |F|, force estimation and tire-model error)
-  at the slips moved one sigma to where they give the least force; sigma_mu
-  is the distance (the mu the data still allow above the estimate).
-  In the linear range the force does not depend on mu, the raised force is
+  equation solved one standard deviation up: the force raised by sigma_F,
+  the force estimate's error (sigma_F_abs + rel |F|) and the slips' errors
+  combined through the model's slopes at the operating point,
+
+      sigma_F^2 = sigma_f^2 + (dF/ds sigma_s')^2 + (dF/dalpha sigma_alpha')^2,
+
+  sigma_s' = hypot(sigma_s, k |s|), sigma_alpha' = hypot(sigma_alpha, k |alpha|),
+  where sigma_s holds the speed estimate's sigma (ds/dvx ~ -1 / vx) and k
+  is the model's relative stiffness error (a stiffness error shifts the
+  curve like a slip error in proportion to the slip: B x = K x / (C D));
+  sigma_mu is the distance to the mu that gives the raised force. The
+  force's sensitivity to mu grows from nothing in the linear range (about
+  0.09 Fz per unit mu at half the peak force, against errors of 0.1 F and
+  more) to its largest at the peak, so the point estimate's sigma reaches
+  0.1 only near the force peak (README: which excitations make it
+  observable). In the linear range the raised force is
   out of the model's reach at any mu and sigma_mu is infinite: a weak
   excitation gives no estimate, never a made-up one. A measured force
   of the wrong sign for the slip, or larger than the model gives even at
@@ -76,8 +87,8 @@ _INF = math.inf
 # ---- parameters -------------------------------------------------------------------
 (FP_MU_MIN, FP_MU_MAX, FP_SFX, FP_SFY, FP_SREL, FP_SSLIP, FP_SALPHA, FP_SIGMA_MAX, FP_SIGMA_CYCLE, FP_KPEAK_F,
  FP_KPEAK_R, FP_PEAK_MARGIN, FP_FZ_REL, FP_BX_ABS, FP_BY_ABS, FP_B_REL, FP_FORCE_MIN, FP_ROLL_MAX, FP_TAU, FP_N_MIN,
- FP_LF, FP_LR, FP_RE, FP_V_MIN, FP_ITER) = range(25)
-FP_N = 25
+ FP_LF, FP_LR, FP_RE, FP_V_MIN, FP_ITER, FP_KREL) = range(26)
+FP_N = 26
 # ---- state: filter sums, then the latest outputs ----------------------------------------
 (FS_T_PREV, FS_INFO, FS_SUM, FS_COUNT, FS_MU, FS_SIGMA, FS_VALID, FS_LB, FS_LB_F, FS_LB_R, FS_MU_F, FS_SIG_F,
  FS_MU_R, FS_SIG_R, FS_MU_CYCLE, FS_SIG_CYCLE, FS_S_F, FS_S_R, FS_A_F, FS_A_R, FS_MU_ANY) = range(21)
@@ -125,18 +136,35 @@ def _away_from_zero(x, d):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def channel_mu(kind, slot, p, s, alpha, fz, f_meas, comp, sigma_f, sigma_s, sigma_a, mu_min, mu_max,
+def _slope(kind, slot, p, s, alpha, fz, mu, comp, sgn, var, h):  # pragma: no cover - compiled
+    """d(sgn F_comp) / d(var) [N per unit] at (s, alpha, mu): central
+    difference of step h in var (0: the slip ratio s, 1: the slip angle alpha)."""
+    if var == 0:
+        return sgn * (_component(kind, slot, p, s + h, alpha, fz, mu, comp)
+                      - _component(kind, slot, p, s - h, alpha, fz, mu, comp)) / (2.0 * h)
+    return sgn * (_component(kind, slot, p, s, alpha + h, fz, mu, comp)
+                  - _component(kind, slot, p, s, alpha - h, fz, mu, comp)) / (2.0 * h)
+
+
+@njit(cache=True, nogil=True)
+def channel_mu(kind, slot, p, s, alpha, fz, f_meas, comp, sigma_f, sigma_s, sigma_a, k_rel, mu_min, mu_max,
                iterations):  # pragma: no cover - compiled
     """(mu, sigma_mu) [-] of one channel (comp 0: Fx against the slip ratio
     s, 1: Fy against the slip angle alpha [rad]) from the measured force
     f_meas [N] at load fz [N]; (NaN, inf) without information.
 
-    mu solves model force = |f_meas|; mu + sigma_mu solves model force =
-    |f_meas| + sigma_f at the slips that give the least force: the
-    channel's own slip moved one sigma toward zero, the other one sigma
-    away from it (combined slip takes force away). sigma_mu is inf when no
-    mu up to mu_max reaches the raised force (the data do not bound mu from
-    above: the linear range)."""
+    mu solves model force = |f_meas|; mu + sigma_mu solves it for the force
+    one standard deviation up, sigma_F of the force and the slips combined
+    through the model's slopes at that point (module doc):
+
+        sigma_F^2 = sigma_f^2 + (dF/ds sigma_s')^2 + (dF/dalpha sigma_a')^2
+
+    with the slip errors sigma_s' = hypot(sigma_s, k_rel |s|), sigma_a' =
+    hypot(sigma_a, k_rel |alpha|): a relative stiffness error k_rel of the
+    model against the road's tire moves the curve like a slip error in
+    proportion to the slip (the Magic Formula's B x = K x / (C D)). sigma_mu
+    is inf when no mu up to mu_max reaches the raised force (the data do not
+    bound mu from above: the linear range)."""
     if not (fz > 0.0 and f_meas == f_meas and s == s and alpha == alpha):
         return _NAN, _INF
     g_hi = _component(kind, slot, p, s, alpha, fz, mu_max, comp)
@@ -146,13 +174,12 @@ def channel_mu(kind, slot, p, s, alpha, fz, f_meas, comp, sigma_f, sigma_s, sigm
     mu = solve_mu(kind, slot, p, s, alpha, fz, abs(f_meas), comp, sgn, mu_min, mu_max, iterations)
     if mu != mu:
         return _NAN, _INF
-    if comp == 0:
-        s_u, a_u = _toward_zero(s, sigma_s), _away_from_zero(alpha, sigma_a)
-    else:
-        s_u, a_u = _away_from_zero(s, sigma_s), _toward_zero(alpha, sigma_a)
-    if not sgn * _component(kind, slot, p, s_u, a_u, fz, mu_max, comp) > 0.0:
-        return mu, _INF
-    mu_up = solve_mu(kind, slot, p, s_u, a_u, fz, abs(f_meas) + sigma_f, comp, sgn, mu_min, mu_max, iterations)
+    g_s = _slope(kind, slot, p, s, alpha, fz, mu, comp, sgn, 0, 1e-5)
+    g_a = _slope(kind, slot, p, s, alpha, fz, mu, comp, sgn, 1, 1e-5)
+    es = g_s * math.hypot(sigma_s, k_rel * s)
+    ea = g_a * math.hypot(sigma_a, k_rel * alpha)
+    sigma_force = math.sqrt(sigma_f * sigma_f + es * es + ea * ea)
+    mu_up = solve_mu(kind, slot, p, s, alpha, fz, abs(f_meas) + sigma_force, comp, sgn, mu_min, mu_max, iterations)
     if mu_up != mu_up:
         return mu, _INF
     return mu, max(mu_up - mu, 1e-3)
@@ -192,15 +219,15 @@ def axle_friction(kind, slot, tp, pp, s, alpha, fx, fy, fz, k_peak, sigma_s, exc
     wm = 0.0
     it = int(pp[FP_ITER])
     if not sliding and abs(fx) > f_min:
-        m, sg = channel_mu(kind, slot, tp, s, alpha, fz, fx, 0, sfx, sigma_s, pp[FP_SALPHA], pp[FP_MU_MIN],
-                           pp[FP_MU_MAX], it)
+        m, sg = channel_mu(kind, slot, tp, s, alpha, fz, fx, 0, sfx, sigma_s, pp[FP_SALPHA], pp[FP_KREL],
+                           pp[FP_MU_MIN], pp[FP_MU_MAX], it)
         if m == m and sg < _INF:
             wi = 1.0 / (sg * sg)
             w += wi
             wm += wi * m
     if abs(fy) > f_min:
-        m, sg = channel_mu(kind, slot, tp, s, alpha, fz, fy, 1, sfy, sigma_s,
-                           pp[FP_SALPHA], pp[FP_MU_MIN], pp[FP_MU_MAX], it)
+        m, sg = channel_mu(kind, slot, tp, s, alpha, fz, fy, 1, sfy, sigma_s, pp[FP_SALPHA], pp[FP_KREL],
+                           pp[FP_MU_MIN], pp[FP_MU_MAX], it)
         if m == m and sg < _INF:
             wi = 1.0 / (sg * sg)
             w += wi
@@ -212,11 +239,11 @@ def axle_friction(kind, slot, tp, pp, s, alpha, fx, fy, fz, k_peak, sigma_s, exc
 
 @njit(cache=True)
 def friction_step(st, pp, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf, fxr, fyr, fzr, wf, wr, vx, vy, r,
-                  delta, excited):  # pragma: no cover - compiled
+                  delta, excited, vx_sigma):  # pragma: no cover - compiled
     """One cycle at time t [s]: axle forces [N], mean axle wheel speeds
     [rad/s], vx, vy [m/s], yaw rate r [rad/s], road-wheel angle delta
-    [rad], whether an excitation runs; results in the state vector st
-    (FS_*)."""
+    [rad], whether an excitation runs, the speed estimate's standard
+    deviation vx_sigma [m/s]; results in the state vector st (FS_*)."""
     t_prev = st[FS_T_PREV]
     dt = t - t_prev if (t_prev == t_prev and t > t_prev) else 0.0
     st[FS_T_PREV] = t
@@ -231,7 +258,8 @@ def friction_step(st, pp, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf, fxr, fyr
         s_r = wheel_slip_ratio(wr * re, vx)
         a_f = math.atan((vy + lf * r) / vx) - delta
         a_r = math.atan((vy - lr * r) / vx)
-        sigma_s = pp[FP_SSLIP]
+        # slip-ratio error: the configured part and the speed estimate's, ds/dvx = -(1 + s) / vx ~ -1 / vx
+        sigma_s = math.hypot(pp[FP_SSLIP], vx_sigma / vx)
         mu_f, sg_f, lb_f = axle_friction(kf, slf, tpf, pp, s_f, a_f, fxf, fyf, fzf, pp[FP_KPEAK_F], sigma_s, excited)
         mu_r, sg_r, lb_r = axle_friction(kr, slr, tpr, pp, s_r, a_r, fxr, fyr, fzr, pp[FP_KPEAK_R], sigma_s, excited)
         w = 0.0
@@ -268,6 +296,34 @@ def friction_step(st, pp, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf, fxr, fyr
     st[FS_MU_F], st[FS_SIG_F], st[FS_MU_R], st[FS_SIG_R] = mu_f, sg_f, mu_r, sg_r
     st[FS_MU_CYCLE], st[FS_SIG_CYCLE] = mu_c, sg_c
     st[FS_S_F], st[FS_S_R], st[FS_A_F], st[FS_A_R] = s_f, s_r, a_f, a_r
+
+
+def observability(tire: TireModel, fz_n: float, mu: float, utilization: float, comp: int,
+                  cfg: FrictionEstimatorConfig = FrictionEstimatorConfig(), vx_mps: float = 15.0,
+                  vx_sigma_mps: float = 0.05, stiffness_error: float = 0.0) -> tuple[float, float]:
+    """(mu, sigma_mu) [-] one cycle of pure-slip data gives (comp 0: braking
+    Fx against the slip ratio, 1: Fy against the slip angle) with the axle
+    at ``utilization`` of its peak force on a road of friction ``mu``, load
+    fz_n [N], at speed vx_mps with the speed estimate's sigma vx_sigma_mps
+    [m/s]; the same equations as the cycle (:func:`channel_mu`). The data
+    come from the model itself, its stiffness changed by the relative
+    ``stiffness_error`` (a road tire stiffer than the model: > 0); (NaN,
+    inf) where the data do not tell."""
+    if not 0.0 < utilization <= 1.0:
+        raise ValueError(f"utilization must be in (0, 1], got {utilization}")
+    st = ScalarTire(tire)
+    x = np.linspace(1e-5, 0.3 if comp == 0 else math.radians(15.0), 6001)
+    sgn = -1.0 if comp == 0 else 1.0  # braking slip; the slip angle's force is negative for alpha > 0
+    f = np.abs(tire.forces(sgn * x, 0.0, fz_n, mu)[0] if comp == 0 else tire.forces(0.0, x, fz_n, mu)[1])
+    k_peak = int(np.argmax(f))
+    i = int(np.argmax(f[:k_peak + 1] >= utilization * f[k_peak])) if utilization < 1.0 else k_peak
+    x_meas = x[i] / (1.0 + stiffness_error)  # a stiffer tire reaches the force at less slip (B x = K x / (C D))
+    s, alpha = (sgn * x_meas, 0.0) if comp == 0 else (0.0, x_meas)
+    f_meas = (sgn if comp == 0 else -1.0) * float(f[i])
+    sigma_s = math.hypot(cfg.sigma_slip, vx_sigma_mps / vx_mps)
+    sigma_f = (cfg.sigma_fx_n if comp == 0 else cfg.sigma_fy_n) + cfg.sigma_force_rel * abs(f_meas)
+    return channel_mu(st.kind, st.slot, st.params, s, alpha, float(fz_n), f_meas, comp, sigma_f, sigma_s,
+                      math.radians(cfg.sigma_slip_angle_deg), cfg.sigma_stiffness_rel, cfg.mu_min, cfg.mu_max, 30)
 
 
 def peak_force_ratio(tire: TireModel, fz_n: float) -> float:
@@ -318,6 +374,7 @@ class TireFrictionEstimator:
         p[FP_MU_MIN], p[FP_MU_MAX] = cfg.mu_min, cfg.mu_max
         p[FP_SFX], p[FP_SFY], p[FP_SREL] = cfg.sigma_fx_n, cfg.sigma_fy_n, cfg.sigma_force_rel
         p[FP_SSLIP], p[FP_SALPHA] = cfg.sigma_slip, math.radians(cfg.sigma_slip_angle_deg)
+        p[FP_KREL] = cfg.sigma_stiffness_rel
         p[FP_SIGMA_MAX], p[FP_SIGMA_CYCLE] = cfg.sigma_max, cfg.sigma_cycle_max
         p[FP_KPEAK_F], p[FP_KPEAK_R] = self.k_peak_front, self.k_peak_rear
         p[FP_PEAK_MARGIN], p[FP_FZ_REL] = cfg.peak_margin, cfg.bound_fz_rel
@@ -339,20 +396,21 @@ class TireFrictionEstimator:
 
     def step(self, t: float, fxf: float, fyf: float, fzf: float, fxr: float, fyr: float, fzr: float,
              wheel_front_radps: float, wheel_rear_radps: float, vx_mps: float, vy_mps: float,
-             yaw_rate_radps: float, delta_rad: float, excited: bool = True) -> TireFriction:
+             yaw_rate_radps: float, delta_rad: float, excited: bool = True,
+             vx_sigma_mps: float = 0.0) -> TireFriction:
         """One cycle from explicit inputs (SI; see friction_step)."""
         f, r = self._front, self._rear
         friction_step(self._s, self._p, f.kind, f.slot, f.params, r.kind, r.slot, r.params, float(t), float(fxf),
                       float(fyf), float(fzf), float(fxr), float(fyr), float(fzr), float(wheel_front_radps),
                       float(wheel_rear_radps), float(vx_mps), float(vy_mps),
-                      float(yaw_rate_radps), float(delta_rad), bool(excited))
+                      float(yaw_rate_radps), float(delta_rad), bool(excited), float(vx_sigma_mps))
         return self.result()
 
     def update(self, t: float, e, excited: bool) -> TireFriction:
         """One cycle from the bank's Estimates ``e`` at time t [s]."""
         return self.step(t, e.fx_front_n, e.fy_front_n, e.fz_front_n, e.fx_rear_n, e.fy_rear_n, e.fz_rear_n,
                          e.wheel_speed_front_radps, e.wheel_speed_rear_radps, e.vx_mps, e.vy_mps,
-                         e.yaw_rate_radps, e.delta_rad, excited)
+                         e.yaw_rate_radps, e.delta_rad, excited, e.vx_sigma_mps)
 
     def result(self) -> TireFriction:
         s = self._s.tolist()
@@ -367,10 +425,16 @@ class FrictionBelief:
     The tires show less when their filtered estimate plus ``mismatch_sigmas``
     standard deviations is below the bus value: then the monitor believes
     the tires' estimate plus ``believe_sigmas`` standard deviations (default
-    0: the estimate; never below their lower bound, never above the bus
-    value) and reports a mismatch, and keeps both for ``mismatch_hold_s``
-    after the tires last showed it. Tires showing more friction than the
-    bus never raise the friction used (the lower value is the safe one).
+    1: the upper end of the estimate's one-sigma band, never below their
+    lower bound, never above the bus value) and reports a mismatch, and
+    keeps both for ``mismatch_hold_s`` after the tires last showed it. The
+    mismatch can be shown before the estimate is published (sigma above
+    sigma_max): the data then exclude the bus value without telling the
+    road's mu to 0.1, and judging with the point estimate itself would judge
+    with a value the data do not support (up to sigma below the road's).
+    With a published estimate the believed value is within sigma_max of it.
+    Tires showing more friction than the bus never raise the friction used
+    (the lower value is the safe one).
     """
 
     __slots__ = ("k", "k_believe", "hold_s", "mu_low", "last_t", "mu", "mismatch")

@@ -49,13 +49,22 @@ JUDGED = {"friction_mismatch", "utilization_limit", "outside_region", "no_region
 LEAD_S = 0.3
 
 
+#: lateral acceleration of the tight corner, as a share of the road's mu g (the default corner: 0.4)
+TIGHT_AY_FRACTION = 0.68
+
+
 def too_high_cases() -> list[MatrixCase]:
     """Roads of mu 0.5 and 0.4 with a friction estimate of 1.0 and 0.8: the
     matrix's low-friction excitations (T 1000 Nm b_f 0.3 in the corners and
     the step steer, T 600 Nm b_f 0.5 straight) and a stronger one on each
-    manoeuvre (T 1000 Nm b_f 0.3 straight, 1100 Nm in the others)."""
+    manoeuvre (T 1000 Nm b_f 0.3 straight, 1100 Nm in the others), and a
+    tight corner at 55 km/h (radius for TIGHT_AY_FRACTION of the road's
+    lateral friction: 70 m on mu 0.5, 88 m on mu 0.4) with T 1000 Nm b_f 0.3
+    and without an excitation: the default corner at 0.4 of the lateral
+    friction keeps enough reserve that no permitted excitation on mu 0.5
+    loses control there."""
     out = []
-    seed = 100
+    seed, tight_seed = 100, 200
     runs = (("straight", 30.0, "straight_30kmh", (600.0, 0.5)), ("constant-radius", 30.0, "constant_radius_30kmh",
             (1000.0, 0.3)), ("constant-radius", 55.0, "constant_radius_55kmh", (1000.0, 0.3)),
             ("step-steer", 65.0, "step_steer_65kmh", (1000.0, 0.3)))
@@ -65,6 +74,14 @@ def too_high_cases() -> list[MatrixCase]:
                 seed += 1
                 out.append(MatrixCase(name=f"{stem}_mu{mu:.1f}_est{est:.1f}_T{t:.0f}", manoeuvre=kind, speed_kmh=speed,
                                       mu=mu, friction_estimate=est, torque_nm=t, bias=b, seed=seed))
+        v = 55.0 / 3.6
+        radius = round(v * v / (TIGHT_AY_FRACTION * mu * 9.81))
+        for t in (1000.0, 0.0):
+            tight_seed += 1
+            tail = f"T{t:.0f}" if t > 0 else "control"
+            out.append(MatrixCase(name=f"tight_corner_55kmh_r{radius}_mu{mu:.1f}_est{est:.1f}_{tail}",
+                                  manoeuvre="constant-radius", speed_kmh=55.0, mu=mu, friction_estimate=est,
+                                  torque_nm=t, bias=0.3, radius_m=float(radius), seed=tight_seed))
     return out
 
 
