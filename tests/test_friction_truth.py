@@ -92,12 +92,19 @@ def test_estimate_within_0_1_of_the_road_where_the_excitation_reaches_half_the_c
 
 def test_weak_excitation_gives_no_estimate(run):
     """Until the plant's rear axle has used half its capacity there is no
-    published estimate: too weak to tell, never a made-up value."""
+    published estimate: too weak to tell, never a made-up value, nor a
+    mismatch. Up to 0.8 of it there is none either: below the force peak the
+    force at the measured slip changes with mu by less than the force, slip
+    and stiffness errors (README: sigma above 0.1 below 0.8 of the peak on
+    every road)."""
     rec = run["rec"]
-    weak = (np.maximum.accumulate(run["use"]) < 0.5) & run["before"]
+    peak_use = np.maximum.accumulate(run["use"])
+    weak = (peak_use < 0.5) & run["before"]
     assert weak.sum() >= 50
     assert not np.isfinite(rec[weak, 1]).any()
     assert not np.any(rec[weak, 4] > 0.5)  # nor a mismatch
+    below_peak = (peak_use < 0.8) & run["before"]
+    assert not np.isfinite(rec[below_peak, 1]).any()
 
 
 def test_lower_bound_below_the_road_mu_until_the_loss_of_control(run):
