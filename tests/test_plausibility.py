@@ -1,7 +1,8 @@
-"""Cross-signal plausibility (monitor.monitors.plausibility): frames with valid CRCs and counters whose values contradict each
-other. During ACTIVE each case aborts within three cycles with reason
-IMPLAUSIBLE_SIGNAL; from the start it never ACTIVATEs; the unmodified
-recordings of the replay matrix never trip a check."""
+"""Cross-signal plausibility (monitor.monitors.plausibility): frames with valid
+CRCs and counters whose values contradict each other. During ACTIVE each case
+aborts within three cycles with reason IMPLAUSIBLE_SIGNAL; from the start it
+never ACTIVATEs; the unmodified recordings of the replay matrix never trip a
+check."""
 
 from __future__ import annotations
 

@@ -193,8 +193,8 @@ def _kernel_error(case: str, step_s: float, horizon: float = 0.8):
 @pytest.mark.parametrize("case", ["brake_mu1", "lock_mu03", "drive_gear1"])
 def test_wheel_dynamics_against_stiff_reference_solver(case):
     """The 1 ms step (linearly implicit wheels, semi-implicit Euler body)
-    against scipy's Radau on the continuous right-hand side: braking near the limit, rear lock-up at
-    mu 0.3, and wheel spin in first gear at 5 m/s."""
+    against scipy's Radau on the continuous right-hand side: braking near the
+    limit, rear lock-up at mu 0.3, and wheel spin in first gear at 5 m/s."""
     err, rec = _kernel_error(case, 1e-3)
     assert abs(err[K.S_VX]) < 0.03  # m/s after 0.8 s of hard braking / traction
     assert abs(err[K.S_VY]) < 0.02

@@ -1,4 +1,5 @@
-"""Linearization by finite differences and local stability from eigenvalues, batched over N operating points."""
+"""Linearization by finite differences and local stability from eigenvalues,
+batched over N operating points."""
 
 from __future__ import annotations
 

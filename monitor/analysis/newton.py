@@ -1,6 +1,7 @@
-"""Batched damped Newton iteration for steady states: N independent n-dimensional systems solved at once, Jacobians by
-central differences (:func:`monitor.analysis.linearize.jacobian_fd`), step
-halving until the scaled residual norm decreases."""
+"""Batched damped Newton iteration for steady states: N independent
+n-dimensional systems solved at once, Jacobians by central differences
+(:func:`monitor.analysis.linearize.jacobian_fd`), step halving until the scaled
+residual norm decreases."""
 
 from __future__ import annotations
 

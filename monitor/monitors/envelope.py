@@ -1,4 +1,5 @@
-"""Stable handling envelope (Beal & Gerdes 2013, Brown et al. 2017) - a comparison monitor, gating nothing unless configured.
+"""Stable handling envelope (Beal & Gerdes 2013, Brown et al. 2017) - a
+comparison monitor, gating nothing unless configured.
 
 The envelope in the (beta, r) plane is bounded by
 

@@ -1,5 +1,5 @@
-"""beta / beta-dot phase-plane criterion (Inagaki et al. 1995, used in ESC) - a comparison monitor, gating nothing unless
-configured.
+"""beta / beta-dot phase-plane criterion (Inagaki et al. 1995, used in ESC) - a
+comparison monitor, gating nothing unless configured.
 
 Stable while |B1 beta_dot + B2 beta| <= 1, beta [rad], beta_dot [rad/s],
 B1 [s], B2 [1/rad]. The coefficients come from the config: one pair for

@@ -22,13 +22,13 @@ installed), also gzip-compressed (``.log.gz``, ...).
 and collects the problems in :attr:`LogSource.problems`; the replay reports
 them after the readable part ran.
 
-Frame times are checked here, once for both ways of reading: a frame whose time is not finite (NaN, inf) is rejected;
-one more than ``max_time_jump_s`` (1 s) from the log's clock (the previous
-accepted frame), and the first frame, pass only when the next frame agrees
-with them within that (a silence in the log, at most ``max_gap_s``), else
-they are rejected. Rejected frames are reported with their line (record), so
-the replay never stores such a time nor makes cycles up to it. Steps back in
-time are counted (:attr:`LogSource.steps_back`).
+Frame times are checked here, once for both ways of reading: a frame whose time
+is not finite (NaN, inf) is rejected; one more than ``max_time_jump_s`` (1 s)
+from the log's clock (the previous accepted frame), and the first frame, pass
+only when the next frame agrees with them within that (a silence in the log, at
+most ``max_gap_s``), else they are rejected. Rejected frames are reported with
+their line (record), so the replay never stores such a time nor makes cycles up
+to it. Steps back in time are counted (:attr:`LogSource.steps_back`).
 """
 
 from __future__ import annotations

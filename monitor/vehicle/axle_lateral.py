@@ -1,9 +1,9 @@
 """Axle lateral force under a given longitudinal force: what the 2-DoF
-bicycle model and the steady-state analysis need from a tire. Each model answers ``fy(alpha, fx, fz, mu)`` [N]
-(opposing the slip angle alpha [rad], ISO 8855) for the axle load fz [N],
-road friction mu [-] and axle longitudinal force fx [N], and
-``cornering_stiffness(fx, fz, mu)`` = -dFy/dalpha at alpha = 0 [N/rad] with fx
-held. All vectorized over numpy arrays.
+bicycle model and the steady-state analysis need from a tire. Each model
+answers ``fy(alpha, fx, fz, mu)`` [N] (opposing the slip angle alpha [rad], ISO
+8855) for the axle load fz [N], road friction mu [-] and axle longitudinal
+force fx [N], and ``cornering_stiffness(fx, fz, mu)`` = -dFy/dalpha at alpha =
+0 [N/rad] with fx held. All vectorized over numpy arrays.
 
 * :class:`LinearAxle`: Fy = -C alpha (no saturation, fx ignored).
 * :class:`FrictionCircleAxle`: the pure lateral brush (Fiala) curve with

@@ -1,6 +1,7 @@
-"""Driveline and brakes as inputs of the bicycle models (seed 2.3.2.1, fig. 2.14): front-wheel drive, engine torque through the
-gearbox and final drive with efficiency, the engine inertia reflected to the
-front axle, brake torque from pressure.
+"""Driveline and brakes as inputs of the bicycle models (seed 2.3.2.1, fig.
+2.14): front-wheel drive, engine torque through the gearbox and final drive
+with efficiency, the engine inertia reflected to the front axle, brake torque
+from pressure.
 
     Tp = Te i_gear i_final eta                  (front propulsion torque)
     Jf = 2 J_wheel + (i_gear i_final)^2 J_engine (front-axle spin inertia)

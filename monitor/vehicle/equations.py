@@ -1,8 +1,9 @@
-"""Elementwise equations of the 5-DoF bicycle model, written once and used twice: called on numpy arrays by the numpy model
+"""Elementwise equations of the 5-DoF bicycle model, written once and used
+twice: called on numpy arrays by the numpy model
 (:mod:`monitor.vehicle.fivedof`) and compiled with numba for the scalar
-trajectory kernel (:mod:`monitor.vehicle.kernel`). Only arithmetic and
-``np.`` ufuncs that both numpy (broadcasting) and numba (scalars) accept are
-used, so both paths evaluate the same formulas.
+trajectory kernel (:mod:`monitor.vehicle.kernel`). Only arithmetic and ``np.``
+ufuncs that both numpy (broadcasting) and numba (scalars) accept are used, so
+both paths evaluate the same formulas.
 
 Symbols (SI): vx, vy [m/s] body-axis CoG velocity, r [rad/s] yaw rate
 (ISO 8855, + left), wf, wr [rad/s] axle spin rates, delta [rad] road-wheel

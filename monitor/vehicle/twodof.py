@@ -3,10 +3,11 @@
     m (vy' + vx r) = Fyf cos(delta) + Fxf sin(delta) + Fyr
     Iz r'          = lf (Fyf cos(delta) + Fxf sin(delta)) - lr Fyr
 
-alpha_f = atan((vy + lf r) / vx) - delta, alpha_r = atan((vy - lr r) / vx). The axle longitudinal forces Fxf, Fxr [N] are inputs
-(the excitation, e.g. :func:`monitor.vehicle.excitation.excitation_axle_forces`);
-the lateral forces come from an :class:`~monitor.vehicle.axle_lateral.AxleLateral`
-per axle under that Fx. Side-slip beta = atan(vy / vx).
+alpha_f = atan((vy + lf r) / vx) - delta, alpha_r = atan((vy - lr r) / vx). The
+axle longitudinal forces Fxf, Fxr [N] are inputs (the excitation, e.g.
+:func:`monitor.vehicle.excitation.excitation_axle_forces`); the lateral forces
+come from an :class:`~monitor.vehicle.axle_lateral.AxleLateral` per axle under
+that Fx. Side-slip beta = atan(vy / vx).
 
 Axle loads: static, or (``load_transfer=True``) with the longitudinal load
 transfer of the net force, ax = (Fxf + Fxr) / m, as in the 5-DoF model.

@@ -1,7 +1,7 @@
-"""The monitor against friction estimates that are too high: replayed open-loop runs of the simulated car on roads of mu 0.3, 0.4
-and 0.5 whose friction estimator reports 1.0, 0.8 and 1.0, straight ahead,
-in a constant-radius corner and in a step steer, next to the stored thesis
-matrix (replay/).
+"""The monitor against friction estimates that are too high: replayed open-loop
+runs of the simulated car on roads of mu 0.3, 0.4 and 0.5 whose friction
+estimator reports 1.0, 0.8 and 1.0, straight ahead, in a constant-radius corner
+and in a step steer, next to the stored thesis matrix (replay/).
 
 Per run: the plant's outcome (stable, or the loss of control's time), the
 first ABORT (time, reason) and its lead on the loss of control, the first

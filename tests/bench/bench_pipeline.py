@@ -4,8 +4,9 @@ Snapshots come from the 5-DoF model (tests/pipeline_scenarios.py): a
 straight-line excitation and a cornering excitation that saturates the rear
 axle (every estimator, all four monitors and the state machine through
 INIT, ARMED, ACTIVE and ABORTED), with the region lookup of monitor.regions
-over a synthetic table of the default grid's size (41 x 41 state nodes; disks growing with mu, shrinking with T).
-Figures, all measured in this run on this machine:
+over a synthetic table of the default grid's size (41 x 41 state nodes; disks
+growing with mu, shrinking with T). Figures, all measured in this run on this
+machine:
 
 * pipeline: median, p99 and max of Pipeline.step per cycle, as wall time
   and as the thread's CPU time (the machine is shared: wall-time tails
