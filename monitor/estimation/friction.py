@@ -21,7 +21,7 @@ model ``F(s, alpha, Fz, mu)`` (its slip and cornering stiffness):
   curve like a slip error in proportion to the slip: B x = K x / (C D));
   sigma_mu is the distance to the mu that gives the raised force. The
   force's sensitivity to mu grows from nothing in the linear range (about
-  0.09 Fz per unit mu at half the peak force, against errors of 0.1 F and
+  0.08 Fz per unit mu at half the peak force, against errors of 0.1 F and
   more) to its largest at the peak, so the point estimate's sigma reaches
   0.1 only near the force peak (README: which excitations make it
   observable). In the linear range the raised force is
@@ -120,19 +120,6 @@ def solve_mu(kind, slot, p, s, alpha, fz, target, comp, sgn, mu_min, mu_max, ite
         else:
             hi = mid
     return 0.5 * (lo + hi)
-
-
-@njit(cache=True, nogil=True)
-def _toward_zero(x, d):  # pragma: no cover - compiled
-    """x moved by d >= 0 toward 0, not past it."""
-    if x > 0.0:
-        return x - d if x > d else 0.0
-    return x + d if -x > d else 0.0
-
-
-@njit(cache=True, nogil=True)
-def _away_from_zero(x, d):  # pragma: no cover - compiled
-    return x + d if x >= 0.0 else x - d
 
 
 @njit(cache=True, nogil=True)
