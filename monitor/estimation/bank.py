@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 import operator
 from dataclasses import dataclass, fields
+from enum import IntEnum
 
 import numpy as np
 from numba import njit
@@ -134,9 +135,8 @@ _INPUTS = (
     "brake_pressure_rear", "brake_pressure_master", "ground_speed", "friction_estimate", "friction_quality",
     "sideslip_angle", "lateral_velocity",
 )
-(IN_W_FL, IN_W_FR, IN_W_RL, IN_W_RR, IN_R, IN_AX, IN_AY, IN_SW, IN_SW_RATE, IN_ENG_T, IN_ENG_W, IN_GEAR, IN_AXLE_T,
- IN_P_FL, IN_P_FR, IN_P_RL, IN_P_RR, IN_P_FRONT, IN_P_REAR, IN_P_MASTER, IN_V_GROUND, IN_MU_BUS, IN_MU_QUALITY,
- IN_BETA, IN_VY) = range(len(_INPUTS))
+#: slot of each input signal in the input vector, named after the signal (``inp[IN.yaw_rate]``)
+IN = IntEnum("IN", [(n, i) for i, n in enumerate(_INPUTS)], module=__name__)
 
 
 #: _INPUTS picked from SignalSnapshot.usable_values()
@@ -254,18 +254,13 @@ class Estimates:
         return a if a < b else b
 
 
-#: Estimates fields in order (the output vector of bank_step)
-_EST_FIELDS = tuple(f.name for f in fields(Estimates))
-_E = {name: i for i, name in enumerate(_EST_FIELDS)}
-E_N = len(_EST_FIELDS)
-(E_DT, E_WF, E_WR, E_WF_DOT, E_WR_DOT, E_R, E_R_DOT, E_AX, E_AY, E_AY_F, E_SW, E_SW_RATE, E_DELTA, E_GEAR,
- E_GEAR_INFERRED, E_PROP, E_TB_FL, E_TB_FR, E_TB_RL, E_TB_RR, E_TB_FRONT, E_TB_REAR, E_FRONT_NET, E_FZF, E_FZR,
- E_FXF, E_FXR, E_FYF, E_FYR, E_MU, E_MU_FROM_BUS, E_VX, E_VX_SIGMA, E_AX_BIAS, E_VX_FRONT, E_VX_REAR, E_U_FRONT,
- E_U_REAR, E_BETA, E_BETA_DOT, E_BETA_MEASURED, E_BETA_OBSERVER, E_BETA_MEASURED_RAD, E_VY, E_AY_BIAS, E_WEIGHT,
- E_SLIP_RL, E_SLIP_RR) = range(E_N)
-assert _EST_FIELDS[E_SLIP_RR] == "slip_rr" and _EST_FIELDS[E_MU_FROM_BUS] == "mu_from_bus"  # layout in step
-_E_INT = (E_GEAR,)
-_E_BOOL = (E_GEAR_INFERRED, E_MU_FROM_BUS, E_BETA_MEASURED)
+#: the output vector of bank_step: one slot per Estimates field, in field order, named after the field
+#: (``out[E.slip_rr]``); numba compiles the members in as constants
+E = IntEnum("E", [(f.name, i) for i, f in enumerate(fields(Estimates))], module=__name__)
+E_N = len(E)
+#: the slots of int and bool fields (the vector holds float64)
+_E_INT = tuple(E[f.name] for f in fields(Estimates) if f.type in (int, "int"))
+_E_BOOL = tuple(E[f.name] for f in fields(Estimates) if f.type in (bool, "bool"))
 
 # ---- the bank's own parameters and state, then every estimator's, in one vector each ----
 BK_STEERING_RATIO, BK_RE, BK_HALF_TR, BK_DEFAULT_MU, BK_QUALITY_MIN, BK_SIDESLIP_SOURCE = range(6)
@@ -315,103 +310,106 @@ def bank_step(st, pp, pf, pr, inp, t, quality_mapped, out):  # pragma: no cover 
     t_prev = st[S_BANK + BK_T_PREV]
     dt = t - t_prev if t_prev == t_prev else 0.0
     st[S_BANK + BK_T_PREV] = t
-    out[E_DT] = dt
-    w_fl, w_fr, w_rl, w_rr = inp[IN_W_FL], inp[IN_W_FR], inp[IN_W_RL], inp[IN_W_RR]
-    r, ax, ay = inp[IN_R], inp[IN_AX], inp[IN_AY]
-    sw, sw_rate = inp[IN_SW], inp[IN_SW_RATE]
+    out[E.dt_s] = dt
+    w_fl, w_fr = inp[IN.wheel_speed_fl], inp[IN.wheel_speed_fr]
+    w_rl, w_rr = inp[IN.wheel_speed_rl], inp[IN.wheel_speed_rr]
+    r, ax, ay = inp[IN.yaw_rate], inp[IN.accel_x], inp[IN.accel_y]
+    sw, sw_rate = inp[IN.steering_wheel_angle], inp[IN.steering_wheel_rate]
     wf, wr = 0.5 * (w_fl + w_fr), 0.5 * (w_rl + w_rr)
-    out[E_WF], out[E_WR] = wf, wr
+    out[E.wheel_speed_front_radps], out[E.wheel_speed_rear_radps] = wf, wr
     # 1. filtered derivatives
     wf_dot = _deriv(st, pp, S_FWF, P_FWF, wf, dt)
     wr_dot = _deriv(st, pp, S_FWR, P_FWR, wr, dt)
-    out[E_WF_DOT], out[E_WR_DOT] = wf_dot, wr_dot
-    out[E_R], out[E_AX], out[E_AY] = r, ax, ay
+    out[E.wheel_accel_front_radps2], out[E.wheel_accel_rear_radps2] = wf_dot, wr_dot
+    out[E.yaw_rate_radps], out[E.ax_mps2], out[E.ay_mps2] = r, ax, ay
     r_dot = _deriv(st, pp, S_FYAW, P_FYAW, r, dt)
     _deriv(st, pp, S_FAY, P_FAY, ay, dt)
     ay_f = st[S_FAY + FD_X1] if ay == ay else math.nan
-    out[E_R_DOT], out[E_AY_F] = r_dot, ay_f
+    out[E.yaw_accel_radps2], out[E.ay_filtered_mps2] = r_dot, ay_f
     sw_rate_derived = _deriv(st, pp, S_FSTEER, P_FSTEER, sw, dt)
-    out[E_SW] = sw
-    out[E_SW_RATE] = sw_rate if sw_rate == sw_rate else sw_rate_derived
+    out[E.steering_wheel_angle_rad] = sw
+    out[E.steering_wheel_rate_radps] = sw_rate if sw_rate == sw_rate else sw_rate_derived
     delta = sw / pp[P_BANK + BK_STEERING_RATIO]
-    out[E_DELTA] = delta
+    out[E.delta_rad] = delta
 
     # 2. torques
     sp = st[S_PROP:S_PROP + PT_NS]
-    tp = propulsion_update(sp, pp[P_PROP:P_PROP + PT_NP], inp[IN_ENG_T], inp[IN_ENG_W], inp[IN_GEAR],
-                           inp[IN_AXLE_T], wf, wf_dot, dt)  # = the state's torque
-    out[E_GEAR], out[E_GEAR_INFERRED] = sp[PT_GEAR], sp[PT_INFERRED]
-    out[E_PROP] = tp
+    tp = propulsion_update(sp, pp[P_PROP:P_PROP + PT_NP], inp[IN.engine_torque], inp[IN.engine_speed], inp[IN.gear],
+                           inp[IN.front_axle_torque], wf, wf_dot, dt)  # = the state's torque
+    out[E.gear_used], out[E.gear_inferred] = sp[PT_GEAR], sp[PT_INFERRED]
+    out[E.propulsion_torque_nm] = tp
     sb = st[S_BRAKE:S_BRAKE + BT_NS]
-    brake_update(sb, pp[P_BRAKE:P_BRAKE + BT_NP], inp[IN_P_FL], inp[IN_P_FR], inp[IN_P_RL], inp[IN_P_RR],
-                 inp[IN_P_FRONT], inp[IN_P_REAR], inp[IN_P_MASTER])
+    brake_update(sb, pp[P_BRAKE:P_BRAKE + BT_NP], inp[IN.brake_pressure_fl], inp[IN.brake_pressure_fr],
+                 inp[IN.brake_pressure_rl], inp[IN.brake_pressure_rr], inp[IN.brake_pressure_front],
+                 inp[IN.brake_pressure_rear], inp[IN.brake_pressure_master])
     tb_front, tb_rear = sb[BT_FRONT], sb[BT_REAR]
-    out[E_TB_FL], out[E_TB_FR], out[E_TB_RL], out[E_TB_RR] = sb[BT_FL], sb[BT_FR], sb[BT_RL], sb[BT_RR]
-    out[E_TB_FRONT], out[E_TB_REAR] = tb_front, tb_rear
-    out[E_FRONT_NET] = tp - tb_front
+    out[E.brake_torque_fl_nm], out[E.brake_torque_fr_nm] = sb[BT_FL], sb[BT_FR]
+    out[E.brake_torque_rl_nm], out[E.brake_torque_rr_nm] = sb[BT_RL], sb[BT_RR]
+    out[E.brake_torque_front_nm], out[E.brake_torque_rear_nm] = tb_front, tb_rear
+    out[E.front_net_torque_nm] = tp - tb_front
 
     # 3. axle loads and longitudinal forces
     sl = st[S_LOAD:S_LOAD + AL_NS]
     axle_load_update(sl, pp[P_LOAD:P_LOAD + AL_NP], ax)
     fzf, fzr = sl[AL_FZF], sl[AL_FZR]
-    out[E_FZF], out[E_FZR] = fzf, fzr
+    out[E.fz_front_n], out[E.fz_rear_n] = fzf, fzr
     so = st[S_LON:S_LON + LO_NS]
     longitudinal_update(so, pp[P_LON:P_LON + LO_NP], tp, tb_front, tb_rear, wf_dot, wr_dot)
     fxf, fxr = so[LO_FXF], so[LO_FXR]
-    out[E_FXF], out[E_FXR] = fxf, fxr
+    out[E.fx_front_n], out[E.fx_rear_n] = fxf, fxr
 
     # 4. friction used
-    mu, from_bus = friction_used(inp[IN_MU_BUS], inp[IN_MU_QUALITY], quality_mapped, pp[P_BANK + BK_QUALITY_MIN],
-                                 pp[P_BANK + BK_DEFAULT_MU])
-    out[E_MU], out[E_MU_FROM_BUS] = mu, 1.0 if from_bus else 0.0
+    mu, from_bus = friction_used(inp[IN.friction_estimate], inp[IN.friction_quality], quality_mapped,
+                                 pp[P_BANK + BK_QUALITY_MIN], pp[P_BANK + BK_DEFAULT_MU])
+    out[E.mu], out[E.mu_from_bus] = mu, 1.0 if from_bus else 0.0
 
     # 5. lateral forces
     sa = st[S_LAT:S_LAT + LA_NS]
     lateral_update(sa, pp[P_LAT:P_LAT + LA_NP], ay_f, r_dot, delta, fxf)
     fyf, fyr = sa[LA_FYF], sa[LA_FYR]
-    out[E_FYF], out[E_FYR] = fyf, fyr
+    out[E.fy_front_n], out[E.fy_rear_n] = fyf, fyr
 
     # 6. speed, utilization
     ss = st[S_SPEED:S_SPEED + SP_NS]
     vx = speed_update(ss, pp[P_SPEED:P_SPEED + SP_NP], dt, w_fl, w_fr, w_rl, w_rr, ax, r,
-                      st[S_BANK + BK_VY_PREV], delta, fxf, fxr, fzf, fzr, mu, inp[IN_V_GROUND], fyf, fyr, wf_dot,
+                      st[S_BANK + BK_VY_PREV], delta, fxf, fxr, fzf, fzr, mu, inp[IN.ground_speed], fyf, fyr, wf_dot,
                       wr_dot)
-    out[E_VX], out[E_VX_SIGMA], out[E_AX_BIAS] = vx, math.sqrt(max(ss[SP_P11], 0.0)), ss[SP_BIAS]
-    out[E_VX_FRONT], out[E_VX_REAR] = ss[SP_VX_FRONT], ss[SP_VX_REAR]
+    out[E.vx_mps], out[E.vx_sigma_mps], out[E.ax_bias_mps2] = vx, math.sqrt(max(ss[SP_P11], 0.0)), ss[SP_BIAS]
+    out[E.vx_front_wheels_mps], out[E.vx_rear_wheels_mps] = ss[SP_VX_FRONT], ss[SP_VX_REAR]
     su = st[S_UTIL:S_UTIL + UT_NS]
     utilization_update(su, fxf, fyf, fzf, fxr, fyr, fzr, mu)
     u_front, u_rear = su[UT_FRONT], su[UT_REAR]
-    out[E_U_FRONT], out[E_U_REAR] = u_front, u_rear
+    out[E.utilization_front], out[E.utilization_rear] = u_front, u_rear
 
     # 7. side-slip
     sv = st[S_OBS:S_OBS + SO_NS]
     observer_update(sv, pp[P_OBS:P_OBS + SO_NP], pf, pr, dt, vx, r, ay, ax, delta, fxf, fxr, fzf, fzr, mu, u_front,
                     u_rear)
-    out[E_BETA_OBSERVER] = sv[SO_BETA]
-    out[E_AY_BIAS], out[E_WEIGHT] = sv[SO_BIAS], sv[SO_WEIGHT]
-    beta_meas = measured_beta(inp[IN_BETA], inp[IN_VY], vx)
-    out[E_BETA_MEASURED_RAD] = beta_meas
+    out[E.beta_observer_rad] = sv[SO_BETA]
+    out[E.ay_bias_mps2], out[E.observer_weight] = sv[SO_BIAS], sv[SO_WEIGHT]
+    beta_meas = measured_beta(inp[IN.sideslip_angle], inp[IN.lateral_velocity], vx)
+    out[E.beta_measured_rad] = beta_meas
     src = pp[P_BANK + BK_SIDESLIP_SOURCE]
     if src == 1.0 or (src == 0.0 and beta_meas == beta_meas):  # measured, or auto with a measurement
         beta = beta_meas
-        out[E_BETA_MEASURED] = 1.0
+        out[E.beta_measured] = 1.0
     else:
         beta = sv[SO_BETA]
-        out[E_BETA_MEASURED] = 0.0
-    out[E_BETA] = beta
+        out[E.beta_measured] = 0.0
+    out[E.beta_rad] = beta
     # beta_dot: the kinematic rate of the observer (ay, r, vx measured) either way
-    out[E_BETA_DOT] = sv[SO_BETA_DOT]
+    out[E.beta_dot_radps] = sv[SO_BETA_DOT]
     vy = vx * math.tan(beta) if beta == beta and vx == vx else math.nan
-    out[E_VY] = vy
+    out[E.vy_mps] = vy
     st[S_BANK + BK_VY_PREV] = vy if vy == vy else 0.0
 
     # 8. rear wheel slip ratios
     if vx == vx and r == r:
         re, half_tr = pp[P_BANK + BK_RE], pp[P_BANK + BK_HALF_TR]
-        out[E_SLIP_RL] = wheel_slip_ratio(w_rl * re, vx - r * half_tr)
-        out[E_SLIP_RR] = wheel_slip_ratio(w_rr * re, vx + r * half_tr)
+        out[E.slip_rl] = wheel_slip_ratio(w_rl * re, vx - r * half_tr)
+        out[E.slip_rr] = wheel_slip_ratio(w_rr * re, vx + r * half_tr)
     else:
-        out[E_SLIP_RL] = out[E_SLIP_RR] = math.nan
+        out[E.slip_rl] = out[E.slip_rr] = math.nan
 
 
 class EstimatorBank:
@@ -520,10 +518,10 @@ class EstimatorBank:
         out = self._out
         bank_step(self._st, self._pp, self._pf, self._pr, inp, float(snap.time), q_mapped, out)
         vals = out.tolist()
-        vals[E_GEAR] = int(vals[E_GEAR])
-        vals[E_GEAR_INFERRED] = vals[E_GEAR_INFERRED] != 0.0
-        vals[E_MU_FROM_BUS] = vals[E_MU_FROM_BUS] != 0.0
-        vals[E_BETA_MEASURED] = vals[E_BETA_MEASURED] != 0.0
+        for k in _E_INT:
+            vals[k] = int(vals[k])
+        for k in _E_BOOL:
+            vals[k] = vals[k] != 0.0
         return Estimates(*vals)
 
     @staticmethod
