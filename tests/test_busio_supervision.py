@@ -286,3 +286,51 @@ def test_snapshots_taken_every_cycle_equal_a_fresh_decoders_under_faults(default
             statuses += a.status is not SignalStatus.OK
             seen.add(a.status)
     assert compared > 200 and statuses > 20 and len(seen) >= 2  # faults were visible in the compared snapshots
+
+
+def test_the_rules_compiled_for_the_replay_answer_as_the_python_ones():
+    """The replay's block path runs the supervision rules as numba compiles
+    them (monitor.busio.block_decoder), on int64 state with the failure
+    history as a 64-bit pattern; over random states, windows up to 64 frames
+    and times with NaN and inf, every rule answers bit for bit as the Python
+    functions the decoder calls."""
+    import math
+
+    import numba
+
+    from monitor.busio import supervision as sv
+    from monitor.busio.block_decoder import _int64_bits
+
+    @numba.njit
+    def compiled(h, valid, reason, run, mask, k, recover, failure, last, c, modulus, max_delta, received, t, t_good,
+                 timeout, n, length, check):
+        return (sv.after_failure(h, valid, reason, mask, k, failure), sv.after_good(h, valid, reason, run, mask, recover),
+                sv.counter_check(last, c, modulus, max_delta), sv.message_status(received, valid, reason, t, t_good,
+                                                                                 timeout),
+                sv.stale(received, t, t_good, timeout), sv.timed_out(run), sv.bad_time(t),
+                sv.length_error(n, length, check))
+
+    rng = random.Random(11)
+    failures = [code for code, reason in enumerate(sv.FAILURE_CODE) if reason >= 0]
+    times = [0.0, 0.01, -0.02, 1e9, math.nan, math.inf, -math.inf]
+    for _ in range(3000):
+        window = rng.choice([1, 2, 8, 63, 64])
+        mask = (1 << window) - 1
+        h = rng.getrandbits(64) & mask
+        valid, received, check = rng.random() < 0.5, rng.random() < 0.7, rng.random() < 0.5
+        reason, run = rng.randrange(len(sv.SIGNAL_STATUSES)), rng.randrange(5)
+        k, recover, failure = rng.randint(1, window), rng.randint(1, 5), rng.choice(failures)
+        modulus = rng.choice([15, 16, 256])
+        last, c, max_delta = rng.randrange(-1, modulus), rng.randrange(-2, modulus + 2), rng.randrange(1, 4)
+        t, t_good, timeout = rng.choice(times), rng.choice(times), rng.choice([0.03, math.inf])
+        n, length = rng.randrange(9), rng.randrange(1, 9)
+        py = (sv.after_failure(h, valid, reason, mask, k, failure), sv.after_good(h, valid, reason, run, mask, recover),
+              sv.counter_check(last, c, modulus, max_delta), sv.message_status(received, valid, reason, t, t_good,
+                                                                               timeout),
+              sv.stale(received, t, t_good, timeout), sv.timed_out(run), sv.bad_time(t),
+              sv.length_error(n, length, check))
+        got = compiled(_int64_bits(h), valid, reason, run, _int64_bits(mask), k, recover, failure, last, c, modulus,
+                       max_delta, received, t, t_good, timeout, n, length, check)
+        (fh, fv, fr), (gh, gv, gr, grun) = py[0], py[1]
+        want = ((_int64_bits(fh), fv, fr), (_int64_bits(gh), gv, gr, grun)) + py[2:]
+        assert got == want, (h, window, valid, reason, failure)

@@ -337,7 +337,7 @@ def test_decoding_can_go_on_frame_by_frame_after_a_compiled_part(default_config,
 def test_decoders_the_compiled_path_does_not_cover_are_named(default_mapping):
     dec = SignalDecoder(default_mapping)
     assert unsupported_reason(dec) is None
-    plan = next(iter(dec._plans.values()))
+    plan = next(iter(dec.plans.values()))
     plan.slow = True
     assert plan.name in unsupported_reason(dec)
     with pytest.raises(ValueError, match="multiplexed"):

@@ -31,43 +31,34 @@ import math
 import numba
 import numpy as np
 
-from monitor.busio import frame_block, signals, supervision
-from monitor.busio.crc import CRC8_TABLE
+from monitor.busio import crc, frame_block, signals, supervision
+from monitor.busio.crc import CRC8_TABLE, e2e_p01_payload
 from monitor.busio.decoder import SignalDecoder, derived_value
 from monitor.busio.frame_block import KIND_DATA, FrameBlock
-from monitor.busio.signals import CANONICAL_NAMES, SignalSnapshot, SignalStatus, SignalValue
-from monitor.busio.supervision import FAILURE_REASON, FrameStatus
+from monitor.busio.signals import CANONICAL_NAMES, SignalSnapshot, SignalValue
+from monitor.busio.supervision import FRAME_STATUSES, SIGNAL_STATUSES, F, S
 from monitor.numba_cache import drop_stale_cache
 
-# the kernels compile in the status codes and the frame kinds of these modules as constants
-drop_stale_cache(__file__, [signals, supervision, frame_block])
+# the kernels compile in the supervision rules, the CRC, the status codes and the frame kinds of these modules
+drop_stale_cache(__file__, [crc, signals, supervision, frame_block])
 
 __all__ = ["BlockDecoder", "unsupported_reason", "TRIGGER_KEY", "TRIGGER_TIMER"]
 
 TRIGGER_KEY, TRIGGER_TIMER = 0, 1
 _ALL_UNMAPPED = (SignalSnapshot._UNMAPPED,) * len(CANONICAL_NAMES)
 
-_SIGNAL_STATUSES = tuple(SignalStatus)
-_FRAME_STATUSES = tuple(FrameStatus)
-_SS = {s: i for i, s in enumerate(_SIGNAL_STATUSES)}
-_FS = {s: i for i, s in enumerate(_FRAME_STATUSES)}
-_S_OK, _S_MISSING, _S_TIMEOUT, _S_RANGE, _S_INVALID = (_SS[SignalStatus.OK], _SS[SignalStatus.MISSING],
-                                                        _SS[SignalStatus.TIMEOUT], _SS[SignalStatus.RANGE],
-                                                        _SS[SignalStatus.INVALID])
-_F_OK, _F_SOME_LOST, _F_REPEATED, _F_WRONG, _F_CRC, _F_LENGTH, _F_BAD_TIME = (
-    _FS[FrameStatus.OK], _FS[FrameStatus.OK_SOME_LOST], _FS[FrameStatus.REPEATED], _FS[FrameStatus.WRONG_SEQUENCE],
-    _FS[FrameStatus.CRC_ERROR], _FS[FrameStatus.LENGTH_ERROR], _FS[FrameStatus.BAD_TIME])
-#: per FrameStatus code, the SignalStatus code a failure of that kind invalidates with (-1: not a failure)
-_FAIL_REASON = np.array([_SS[FAILURE_REASON[s]] if s in FAILURE_REASON else -1 for s in _FRAME_STATUSES], np.int64)
+_SS = {s: i for i, s in enumerate(SIGNAL_STATUSES)}
 _CRC_TABLE = np.array(CRC8_TABLE, np.int64)
+#: the failure history's bits as numba's int64 (a 64-frame window uses the sign bit)
+_U64 = (1 << 64) - 1
 
 # plan integer columns
 (P_LENGTH, P_CHECK_LENGTH, P_CRC_BYTE, P_CRC_START, P_HAS_COUNTER, P_CTR_BE, P_CTR_SHIFT, P_CTR_BITS, P_MODULUS,
  P_MAX_DELTA, P_FAIL_TO_INVALID, P_GOOD_TO_RECOVER, P_VALID, P_REASON, P_GOOD_RUN, P_LAST_COUNTER, P_RECEIVED,
- P_TIMEOUTS, P_N_RECEIVED, P_ACCEPTED, P_LOST, P_RANGE, P_QUAL, P_FIELD_START, P_FIELD_STOP) = range(25)
-_P_INT_COLS = 25
-# plan uint64 columns, float columns
-PH_HISTORY, PH_WINDOW_MASK = 0, 1
+ P_TIMEOUTS, P_N_RECEIVED, P_ACCEPTED, P_LOST, P_RANGE, P_QUAL, P_FIELD_START, P_FIELD_STOP, P_HISTORY,
+ P_WINDOW_MASK) = range(27)
+_P_INT_COLS = 27
+# plan float columns
 PF_TIMEOUT, PF_LAST_GOOD_T = 0, 1
 # field integer columns
 (F_PLAN, F_BE, F_SHIFT, F_BITS, F_SIGNED, F_HAS_QUAL, F_Q_BE, F_Q_SHIFT, F_Q_BITS, F_Q_SIGNED, F_N_QOK,
@@ -85,11 +76,16 @@ _SAME_TIME_S = 1e-9
 G_UNKNOWN, G_IGNORED = 0, 1
 
 
+def _int64_bits(x: int) -> int:
+    """The 64-bit pattern of ``x`` (0 <= x < 2**64) as an int64 value."""
+    return x - (1 << 64) if x >> 63 else x
+
+
 def unsupported_reason(decoder: object) -> str | None:
     """Why ``decoder`` cannot run compiled (None when it can)."""
     if type(decoder) is not SignalDecoder:
         return f"the decoder is a {type(decoder).__name__}, not a SignalDecoder"
-    for plan in decoder._plans.values():
+    for plan in decoder.plans.values():
         if plan.slow:
             return f"message {plan.name} is multiplexed or has IEEE-float signals"
         if plan.auth is not None:
@@ -125,32 +121,18 @@ def _signed(v, nbits):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _popcount(x):  # pragma: no cover - compiled
-    n = 0
-    while x:
-        x &= x - np.uint64(1)
-        n += 1
-    return n
-
-
-@numba.njit(cache=True, nogil=True)
-def _failed(p, status, pi, ph, counts, fail_reason):  # pragma: no cover - compiled
-    """SignalDecoder._failed / MessageSupervisor.failed."""
+def _failed(p, status, pi, counts):  # pragma: no cover - compiled
+    """SignalDecoder._failed: MessageSupervisor.failed of plan p."""
     counts[p, status] += 1
-    ph[p, PH_HISTORY] = ((ph[p, PH_HISTORY] << np.uint64(1)) | np.uint64(1)) & ph[p, PH_WINDOW_MASK]
+    pi[p, P_HISTORY], valid, pi[p, P_REASON] = supervision.after_failure(
+        pi[p, P_HISTORY], pi[p, P_VALID] != 0, pi[p, P_REASON], pi[p, P_WINDOW_MASK], pi[p, P_FAIL_TO_INVALID], status)
+    pi[p, P_VALID] = valid
     pi[p, P_GOOD_RUN] = 0
-    if pi[p, P_VALID] and _popcount(ph[p, PH_HISTORY]) >= pi[p, P_FAIL_TO_INVALID]:
-        pi[p, P_VALID] = 0
-        pi[p, P_REASON] = fail_reason[status]
-        pi[p, P_GOOD_RUN] = 0
-    elif not pi[p, P_VALID] and pi[p, P_REASON] == _S_TIMEOUT:
-        pi[p, P_REASON] = fail_reason[status]
 
 
 @numba.njit(cache=True, nogil=True)
-def _feed(i, t, pidx, kind, length, data, pi, ph, pf, fi, ff, qok, counts, g, crc_table,
-          fail_reason):  # pragma: no cover - compiled
-    """SignalDecoder.feed of frame i."""
+def _feed(i, t, pidx, kind, length, data, pi, pf, fi, ff, qok, counts, g, crc_table):  # pragma: no cover - compiled
+    """SignalDecoder.feed of frame i, with the same rules (monitor.busio.supervision) in the same order."""
     p = pidx[i]
     if p < 0:
         g[G_UNKNOWN] += 1
@@ -160,66 +142,39 @@ def _feed(i, t, pidx, kind, length, data, pi, ph, pf, fi, ff, qok, counts, g, cr
         return
     pi[p, P_N_RECEIVED] += 1
     ti = t[i]
-    if ti - ti != 0.0:  # NaN or inf: BAD_TIME
-        _failed(p, _F_BAD_TIME, pi, ph, counts, fail_reason)
+    if supervision.bad_time(ti):
+        _failed(p, F.BAD_TIME, pi, counts)
         return
-    n = length[i]
     L = pi[p, P_LENGTH]
-    if n != L and (pi[p, P_CHECK_LENGTH] or n < L):
-        _failed(p, _F_LENGTH, pi, ph, counts, fail_reason)
+    if supervision.length_error(length[i], L, pi[p, P_CHECK_LENGTH] != 0):
+        _failed(p, F.LENGTH_ERROR, pi, counts)
         return
-    if pi[p, P_RECEIVED] and abs(ti - pf[p, PF_LAST_GOOD_T]) > pf[p, PF_TIMEOUT]:  # MessageSupervisor.check_gap
-        pi[p, P_VALID] = 0
-        pi[p, P_REASON] = _S_TIMEOUT
-        pi[p, P_GOOD_RUN] = 0
-        pi[p, P_TIMEOUTS] += 1
-        pi[p, P_LAST_COUNTER] = -1
+    if supervision.stale(pi[p, P_RECEIVED] != 0, ti, pf[p, PF_LAST_GOOD_T], pf[p, PF_TIMEOUT]):  # check_gap
+        valid, pi[p, P_REASON], pi[p, P_GOOD_RUN], pi[p, P_LAST_COUNTER], pi[p, P_TIMEOUTS] = \
+            supervision.timed_out(pi[p, P_TIMEOUTS])
+        pi[p, P_VALID] = valid
     cb = pi[p, P_CRC_BYTE]
-    if cb >= 0:
-        crc = pi[p, P_CRC_START]
-        for j in range(L):
-            if j != cb:
-                crc = crc_table[crc ^ data[i, j]]
-        if crc != data[i, cb]:
-            _failed(p, _F_CRC, pi, ph, counts, fail_reason)
-            return
-    status = _F_OK
+    if cb >= 0 and e2e_p01_payload(pi[p, P_CRC_START], data[i], L, cb, crc_table) != data[i, cb]:
+        _failed(p, F.CRC_ERROR, pi, counts)
+        return
+    status = F.OK
     if pi[p, P_HAS_COUNTER]:
         c = np.int64(_bits(data, i, L, pi[p, P_CTR_BE], pi[p, P_CTR_SHIFT], pi[p, P_CTR_BITS]))
-        last = pi[p, P_LAST_COUNTER]
-        m = pi[p, P_MODULUS]
-        if not (last >= 0 and c < m and (c - last) % m == 1):  # classify_counter
-            if c >= m or c < 0:
-                status = _F_WRONG
-            elif last < 0:
-                status = _F_OK
-            else:
-                delta = (c - last) % m
-                if delta == 1:
-                    status = _F_OK
-                elif delta == 0:
-                    status = _F_REPEATED
-                elif delta <= pi[p, P_MAX_DELTA]:
-                    status = _F_SOME_LOST
-                else:
-                    status = _F_WRONG
-            if status == _F_SOME_LOST:
-                pi[p, P_LOST] += (c - last) % m - 1
-            elif status != _F_OK:
-                if status == _F_WRONG and c < m:
-                    pi[p, P_LAST_COUNTER] = c  # resynchronise
-                _failed(p, status, pi, ph, counts, fail_reason)
-                return
-        pi[p, P_LAST_COUNTER] = c
+        status, pi[p, P_LAST_COUNTER], lost = supervision.counter_check(pi[p, P_LAST_COUNTER], c, pi[p, P_MODULUS],
+                                                                        pi[p, P_MAX_DELTA])
+        pi[p, P_LOST] += lost
+        if status != F.OK and status != F.OK_SOME_LOST:
+            _failed(p, status, pi, counts)
+            return
     for f in range(pi[p, P_FIELD_START], pi[p, P_FIELD_STOP]):
         raw = _bits(data, i, L, fi[f, F_BE], fi[f, F_SHIFT], fi[f, F_BITS])
         if fi[f, F_SIGNED]:
             phys = np.float64(_signed(raw, fi[f, F_BITS])) * ff[f, FF_SCALE] + ff[f, FF_OFFSET]
         else:
             phys = np.float64(raw) * ff[f, FF_SCALE] + ff[f, FF_OFFSET]
-        st = _S_OK
+        st = S.OK
         if phys < ff[f, FF_LO] or phys > ff[f, FF_HI]:
-            st = _S_RANGE
+            st = S.RANGE
             pi[p, P_RANGE] += 1
         if fi[f, F_HAS_QUAL]:
             qraw = _bits(data, i, L, fi[f, F_Q_BE], fi[f, F_Q_SHIFT], fi[f, F_Q_BITS])
@@ -229,21 +184,18 @@ def _feed(i, t, pidx, kind, length, data, pi, ph, pf, fi, ff, qok, counts, g, cr
                 if qok[f, k] == qv:
                     ok = True
             if not ok:
-                st = _S_INVALID
+                st = S.INVALID
                 pi[p, P_QUAL] += 1
         ff[f, FF_VALUE] = phys * ff[f, FF_A] + ff[f, FF_B]
         fi[f, F_STATUS] = st
         ff[f, FF_TIME] = ti
-    # MessageSupervisor.accepted
-    ph[p, PH_HISTORY] = (ph[p, PH_HISTORY] << np.uint64(1)) & ph[p, PH_WINDOW_MASK]
+    # SignalDecoder._accepted: MessageSupervisor.accepted
+    pi[p, P_HISTORY], valid, pi[p, P_REASON], pi[p, P_GOOD_RUN] = supervision.after_good(
+        pi[p, P_HISTORY], pi[p, P_VALID] != 0, pi[p, P_REASON], pi[p, P_GOOD_RUN], pi[p, P_WINDOW_MASK],
+        pi[p, P_GOOD_TO_RECOVER])
+    pi[p, P_VALID] = valid
     pf[p, PF_LAST_GOOD_T] = ti
     pi[p, P_RECEIVED] = 1
-    if not pi[p, P_VALID]:
-        pi[p, P_GOOD_RUN] += 1
-        if pi[p, P_GOOD_RUN] >= pi[p, P_GOOD_TO_RECOVER]:
-            pi[p, P_VALID] = 1
-            pi[p, P_REASON] = _S_OK
-            pi[p, P_GOOD_RUN] = 0
     pi[p, P_ACCEPTED] += 1
     counts[p, status] += 1
 
@@ -264,18 +216,12 @@ def _emit(n, tc, trigger, sc, pi, pf, fi, ff, out):  # pragma: no cover - compil
     cyc_trigger[n] = trigger
     m = chg_off[n]
     for p in range(pi.shape[0]):
-        if not pi[p, P_RECEIVED]:
-            ms = _S_MISSING if pi[p, P_VALID] else pi[p, P_REASON]
-        elif not pi[p, P_VALID]:
-            ms = pi[p, P_REASON]
-        elif abs(tc - pf[p, PF_LAST_GOOD_T]) > pf[p, PF_TIMEOUT]:
-            ms = _S_TIMEOUT
-        else:
-            ms = _S_OK
+        ms = supervision.message_status(pi[p, P_RECEIVED] != 0, pi[p, P_VALID] != 0, pi[p, P_REASON], tc,
+                                        pf[p, PF_LAST_GOOD_T], pf[p, PF_TIMEOUT])
         for f in range(pi[p, P_FIELD_START], pi[p, P_FIELD_STOP]):
             v = ff[f, FF_VALUE]
             tm = ff[f, FF_TIME]
-            st = fi[f, F_STATUS] if ms == _S_OK else ms
+            st = fi[f, F_STATUS] if ms == S.OK else ms
             out_value[n, f] = v
             out_time[n, f] = tm
             out_status[n, f] = st
@@ -293,8 +239,8 @@ def _emit(n, tc, trigger, sc, pi, pf, fi, ff, out):  # pragma: no cover - compil
 
 
 @numba.njit(cache=True, nogil=True)
-def _cycles_kernel(start, t, pidx, kind, length, data, is_key, pi, ph, pf, fi, ff, qok, counts, g, sc,
-                   crc_table, fail_reason, out):  # pragma: no cover - compiled
+def _cycles_kernel(start, t, pidx, kind, length, data, is_key, pi, pf, fi, ff, qok, counts, g, sc, crc_table,
+                   out):  # pragma: no cover - compiled
     """Frames from ``start`` on, with the cycles they make, until the block
     ends or the cycle arrays are full: (cycles recorded, next frame)."""
     cap = out[0].shape[0]
@@ -318,7 +264,7 @@ def _cycles_kernel(start, t, pidx, kind, length, data, is_key, pi, ph, pf, fi, f
             n += 1
         if is_key[i] and n == cap:
             return n, i
-        _feed(i, t, pidx, kind, length, data, pi, ph, pf, fi, ff, qok, counts, g, crc_table, fail_reason)
+        _feed(i, t, pidx, kind, length, data, pi, pf, fi, ff, qok, counts, g, crc_table)
         if is_key[i]:  # CycleScheduler.key_frame
             due = sc[S_LAST_KEY_T] + sc[S_PERIOD]
             if ti >= due - _SAME_TIME_S and ti > sc[S_LAST_CYCLE_T]:  # CycleScheduler.key_cycle
@@ -352,16 +298,15 @@ class BlockDecoder:
             raise ValueError(f"the compiled frame path cannot run this decoder: {why}")
         self.decoder = decoder
         self.key_ids = np.array(sorted(int(k) for k in key_ids), np.int64)
-        plans = list(decoder._plans.values())
-        self._plans = plans
+        plans = list(decoder.plans.values())
+        self.plans = plans
         fields = [f for p in plans for f in p.fields]
         self._fields = fields
         self._field_index = {id(f): k for k, f in enumerate(fields)}
         nq = max([len(f.qual_ok) for f in fields if f.qual is not None] + [1])
         self.pi = np.zeros((len(plans), _P_INT_COLS), np.int64)
-        self.ph = np.zeros((len(plans), 2), np.uint64)
         self.pf = np.zeros((len(plans), 2))
-        self.counts = np.zeros((len(plans), len(_FRAME_STATUSES)), np.int64)
+        self.counts = np.zeros((len(plans), len(FRAME_STATUSES)), np.int64)
         self.fi = np.zeros((len(fields), _F_INT_COLS), np.int64)
         self.ff = np.zeros((len(fields), _F_FLOAT_COLS))
         self.qok = np.zeros((len(fields), nq), np.int64)
@@ -373,13 +318,13 @@ class BlockDecoder:
         self._plan_extended = np.array([p.extended for p in plans], np.bool_)
         self.load()
         # the snapshot's public fields and derived signals
-        self._public = [(name, self._field_index[id(f)], ci) for name, f, _, ci in decoder._public_sup]
+        self._public = [(name, self._field_index[id(f)], ci) for name, f, _, ci in decoder.outputs]
         self._pub_cols = np.array([k for _, k, _ in self._public], np.int64)
         self._pub_names = [n for n, _, _ in self._public]
         self._pub_ci = [ci for _, _, ci in self._public]
         self._derived = [(name, fn, [self._field_index[id(f)] for f in inputs], ci)
-                         for (name, fn, inputs), ci in zip(decoder._derived, decoder._derived_index)]
-        self._canonical = decoder._canonical
+                         for (name, fn, inputs), ci in zip(decoder.derived, decoder.derived_index)]
+        self._canonical = decoder.canonical
         self.capacity = int(capacity)
         nf = len(fields)
         cap = self.capacity
@@ -409,7 +354,7 @@ class BlockDecoder:
     def load(self) -> None:
         """Copy the decoder's plans and current state into the arrays."""
         k = 0
-        for p, plan in enumerate(self._plans):
+        for p, plan in enumerate(self.plans):
             sup = plan.sup
             row = self.pi[p]
             row[P_LENGTH] = plan.length
@@ -425,9 +370,9 @@ class BlockDecoder:
             row[P_FAIL_TO_INVALID] = sup.failures_to_invalid
             row[P_GOOD_TO_RECOVER] = sup.good_frames_to_recover
             row[P_VALID] = int(sup.valid)
-            row[P_REASON] = _SS[sup.reason]
+            row[P_REASON] = sup.reason
             row[P_GOOD_RUN] = sup.good_run
-            row[P_LAST_COUNTER] = sup.last_counter if sup.last_counter is not None else -1
+            row[P_LAST_COUNTER] = sup.last_counter
             row[P_RECEIVED] = int(sup.received)
             row[P_TIMEOUTS] = sup.timeouts
             row[P_N_RECEIVED] = plan.received
@@ -438,15 +383,14 @@ class BlockDecoder:
             row[P_FIELD_START] = k
             k += len(plan.fields)
             row[P_FIELD_STOP] = k
-            self.ph[p, PH_HISTORY] = sup.history
-            self.ph[p, PH_WINDOW_MASK] = sup.window_mask
+            row[P_HISTORY] = _int64_bits(sup.history)
+            row[P_WINDOW_MASK] = _int64_bits(sup.window_mask)
             self.pf[p, PF_TIMEOUT] = sup.timeout_s
             self.pf[p, PF_LAST_GOOD_T] = sup.last_good_t
-            for s, c in plan.counts.items():
-                self.counts[p, _FS[s]] = c
+            self.counts[p] = plan.counts
         for j, f in enumerate(self._fields):
             row = self.fi[j]
-            row[F_PLAN] = self._plans.index(f.plan)
+            row[F_PLAN] = self.plans.index(f.plan)
             lay = f.layout
             row[F_BE], row[F_SHIFT], row[F_BITS] = int(lay.big_endian), lay.shift, lay.mask.bit_length()
             row[F_SIGNED] = int(bool(lay.sign_bit))
@@ -465,27 +409,26 @@ class BlockDecoder:
         """Write the arrays' state back into the decoder (counters, supervision,
         each field's last value), as if it had fed the frames itself."""
         dec = self.decoder
-        for p, plan in enumerate(self._plans):
+        for p, plan in enumerate(self.plans):
             sup = plan.sup
             row = self.pi[p]
             sup.valid = bool(row[P_VALID])
-            sup.reason = _SIGNAL_STATUSES[row[P_REASON]]
+            sup.reason = int(row[P_REASON])
             sup.good_run = int(row[P_GOOD_RUN])
-            sup.last_counter = int(row[P_LAST_COUNTER]) if row[P_LAST_COUNTER] >= 0 else None
+            sup.last_counter = int(row[P_LAST_COUNTER])
             sup.received = bool(row[P_RECEIVED])
             sup.timeouts = int(row[P_TIMEOUTS])
-            sup.history = int(self.ph[p, PH_HISTORY])
+            sup.history = int(row[P_HISTORY]) & _U64
             sup.last_good_t = float(self.pf[p, PF_LAST_GOOD_T])
             plan.received = int(row[P_N_RECEIVED])
             plan.accepted = int(row[P_ACCEPTED])
             plan.lost = int(row[P_LOST])
             plan.range_violations = int(row[P_RANGE])
             plan.qualifier_invalid = int(row[P_QUAL])
-            for s in plan.counts:
-                plan.counts[s] = int(self.counts[p, _FS[s]])
+            plan.counts[:] = self.counts[p].tolist()
         for j, f in enumerate(self._fields):
             value, time = float(self.ff[j, FF_VALUE]), float(self.ff[j, FF_TIME])
-            status = _SIGNAL_STATUSES[self.fi[j, F_STATUS]]
+            status = SIGNAL_STATUSES[self.fi[j, F_STATUS]]
             if (value, time, status) != (f.value, f.time, f.status) or f.sv is None:
                 if time == time:  # decoded at least once
                     f.value, f.time, f.status = value, time, status
@@ -534,9 +477,8 @@ class BlockDecoder:
                              f"got {scheduler.dtype} {scheduler.shape}")
         if self._next != self._n:  # the last call's snapshots were not all taken in order: list every field anew
             self._last[:, 2] = -1
-        n, nxt = _cycles_kernel(start, block.t, pidx, block.kind, block.length, block.data, is_key, self.pi, self.ph,
-                                self.pf, self.fi, self.ff, self.qok, self.counts, self.g, scheduler, _CRC_TABLE,
-                                _FAIL_REASON, self._out)
+        n, nxt = _cycles_kernel(start, block.t, pidx, block.kind, block.length, block.data, is_key, self.pi, self.pf,
+                                self.fi, self.ff, self.qok, self.counts, self.g, scheduler, _CRC_TABLE, self._out)
         chg_pos, chg_v, chg_t, chg_s, chg_off = self._out[9:]
         m = int(chg_off[n])
         self._changes = (chg_pos[:m].tolist(), chg_v[:m].tolist(), chg_t[:m].tolist(), chg_s[:m].tolist(),
@@ -552,7 +494,7 @@ class BlockDecoder:
         from the cycle's whole row."""
         if not 0 <= j < self._n:
             raise IndexError(f"cycle {j} is not among the {self._n} recorded")
-        statuses = _SIGNAL_STATUSES
+        statuses = SIGNAL_STATUSES
         names = self._pub_names
         if j == self._next:
             pos, vals, times, codes, off = self._changes

@@ -10,6 +10,8 @@ b"123456789" is 0x4B) is :func:`crc8_sae_j1850`.
 
 from __future__ import annotations
 
+from numba.extending import register_jitable
+
 POLY_SAE_J1850 = 0x1D
 
 
@@ -50,12 +52,19 @@ def e2e_p01_start(data_id: int) -> int:
     return table[crc ^ (data_id >> 8)]
 
 
+@register_jitable
+def e2e_p01_payload(crc, payload, length, crc_index, table):
+    """The Profile 1 CRC register ``crc`` (after the data ID) fed with the
+    first ``length`` bytes of ``payload`` except the CRC byte at
+    ``crc_index``; ``table``: CRC8_TABLE (numba compiles this function into
+    the replay's block path, which passes the table as an array)."""
+    for i in range(length):
+        if i != crc_index:
+            crc = table[crc ^ payload[i]]
+    return crc
+
+
 def e2e_p01_crc(data_id: int, payload: bytes | bytearray, crc_index: int) -> int:
     """Profile 1 CRC of ``payload`` whose CRC byte sits at ``crc_index``: over
     the data ID low byte, high byte, then every payload byte except the CRC."""
-    crc = e2e_p01_start(data_id)
-    table = CRC8_TABLE
-    for i, b in enumerate(payload):
-        if i != crc_index:
-            crc = table[crc ^ b]
-    return crc
+    return e2e_p01_payload(e2e_p01_start(data_id), payload, len(payload), crc_index, CRC8_TABLE)

@@ -21,11 +21,20 @@ from typing import TYPE_CHECKING
 import can
 
 from monitor.busio.bitcodec import FieldLayout
-from monitor.busio.crc import CRC8_TABLE, e2e_p01_start
+from monitor.busio.crc import CRC8_TABLE, e2e_p01_payload, e2e_p01_start
 from monitor.busio.derived import FUNCTIONS
 from monitor.busio.mapping import MessageSpec, ResolvedMapping, resolve_mapping
 from monitor.busio.signals import CANONICAL_INDEX, CANONICAL_NAMES, SignalSnapshot, SignalStatus, SignalValue
-from monitor.busio.supervision import FrameStatus, MessageSupervisor, classify_counter
+from monitor.busio.supervision import (
+    FRAME_CODE,
+    FRAME_STATUSES,
+    F,
+    FrameStatus,
+    MessageSupervisor,
+    bad_time,
+    counter_check,
+    length_error,
+)
 
 if TYPE_CHECKING:
     from monitor.config.model import StabmonConfig
@@ -36,7 +45,6 @@ _NAN = float("nan")
 _OK = SignalStatus.OK
 _RANGE = SignalStatus.RANGE
 _INVALID = SignalStatus.INVALID
-_FRAME_OK = FrameStatus.OK
 _ALL_UNMAPPED = (SignalSnapshot._UNMAPPED,) * len(CANONICAL_NAMES)
 
 
@@ -90,7 +98,7 @@ def derived_value(fn, inputs) -> SignalValue:
     return SignalValue(value, ts if ts != math.inf else _NAN, st)
 
 
-class _Field:
+class FieldPlan:
     __slots__ = ("name", "layout", "a", "b", "lo", "hi", "qual", "qual_ok", "value", "status", "time", "plan",
                  "be", "shift", "mask", "sign_bit", "scale", "offset", "lo_", "hi_", "sv", "sv_msg",
                  "q_be", "q_shift", "q_mask", "q_sign_bit")
@@ -131,7 +139,7 @@ class _Field:
             self.q_be, self.q_shift, self.q_mask, self.q_sign_bit = False, 0, 0, 0
 
 
-class _Plan:
+class MessagePlan:
     __slots__ = ("spec", "name", "message", "length", "check_length", "extended", "fields", "need_be", "slow",
                  "counter", "modulus", "max_delta", "crc_byte", "crc_start", "sup", "counts", "received",
                  "accepted", "lost", "range_violations", "qualifier_invalid", "auth")
@@ -144,7 +152,7 @@ class _Plan:
         self.length = msg.length
         self.check_length = spec.check_length
         self.extended = bool(msg.is_extended_frame)
-        self.fields: list[_Field] = []
+        self.fields: list[FieldPlan] = []
         self.need_be = False
         self.slow = bool(msg.is_multiplexed()) or any(getattr(s.conversion, "is_float", False) for s in msg.signals)
         prot = spec.protection
@@ -155,7 +163,7 @@ class _Plan:
         self.crc_start = e2e_p01_start(prot.data_id) if self.crc_byte is not None else 0
         self.sup = MessageSupervisor(spec.timeout_s, spec.failure_window, spec.failures_to_invalid,
                                      spec.good_frames_to_recover)
-        self.counts = {s: 0 for s in FrameStatus}
+        self.counts = [0] * len(FRAME_STATUSES)  #: frames by supervision.F code
         self.auth = None  #: the frames' authenticator (monitor.busio.secoc), None when not secured
         if spec.auth is not None:
             from monitor.busio.secoc import Authenticator
@@ -171,8 +179,8 @@ class _Plan:
         self.need_be = self.need_be or layout.big_endian
         return layout
 
-    def add_field(self, name, sspec) -> _Field:
-        f = _Field(name, self._layout(sspec.signal), sspec.a, sspec.b, sspec.minimum, sspec.maximum,
+    def add_field(self, name, sspec) -> FieldPlan:
+        f = FieldPlan(name, self._layout(sspec.signal), sspec.a, sspec.b, sspec.minimum, sspec.maximum,
                    self._layout(sspec.qualifier) if sspec.qualifier is not None else None, sspec.qualifier_ok, self)
         if f.lo is not None:
             f.lo -= 1e-9 * max(1.0, abs(f.lo))
@@ -188,13 +196,14 @@ class SignalDecoder:
 
     def __init__(self, mapping: ResolvedMapping):
         self.mapping = mapping
-        self._plans: dict[int, _Plan] = {}
-        self._by_name: dict[str, _Plan] = {}
+        #: per arbitration ID, the message's plan (the compiled replay path copies them: block_decoder)
+        self.plans: dict[int, MessagePlan] = {}
+        self._by_name: dict[str, MessagePlan] = {}
         for name, spec in mapping.messages.items():
-            plan = _Plan(spec)
-            self._plans[spec.frame_id] = plan
+            plan = MessagePlan(spec)
+            self.plans[spec.frame_id] = plan
             self._by_name[name] = plan
-        self._fields: dict[str, _Field] = {}
+        self._fields: dict[str, FieldPlan] = {}
         for name, sspec in mapping.signals.items():
             self._fields[name] = self._by_name[sspec.message].add_field(name, sspec)
         # canonical outputs (aux_* are inputs of derived signals only)
@@ -205,13 +214,15 @@ class SignalDecoder:
         for _, f in self._public:
             sups.setdefault(f.plan.sup, len(sups))
         self._snapshot_sups = tuple(sups)
-        self._derived = [(d.name, FUNCTIONS[d.function], tuple(self._fields[i] for i in d.inputs))
-                         for d in mapping.derived.values()]
-        # the snapshot also lists its SignalValues in canonical order (when every output is canonical)
-        names = [n for n, _ in self._public] + [n for n, _, _ in self._derived]
-        self._canonical = all(n in CANONICAL_INDEX for n in names) and len(set(names)) == len(names)
-        self._public_sup = [(n, f, sups[f.plan.sup], CANONICAL_INDEX.get(n, -1)) for n, f in self._public]
-        self._derived_index = [CANONICAL_INDEX.get(n, -1) for n, _, _ in self._derived]
+        #: derived signals: (name, function, input fields)
+        self.derived = [(d.name, FUNCTIONS[d.function], tuple(self._fields[i] for i in d.inputs))
+                        for d in mapping.derived.values()]
+        #: the snapshot also lists its SignalValues in canonical order (when every output is canonical)
+        names = [n for n, _ in self._public] + [n for n, _, _ in self.derived]
+        self.canonical = all(n in CANONICAL_INDEX for n in names) and len(set(names)) == len(names)
+        #: per output signal: (name, field, its supervisor's index among the snapshot's, canonical index)
+        self.outputs = [(n, f, sups[f.plan.sup], CANONICAL_INDEX.get(n, -1)) for n, f in self._public]
+        self.derived_index = [CANONICAL_INDEX.get(n, -1) for n, _, _ in self.derived]
         self.unknown = 0
         self.ignored = 0
 
@@ -222,10 +233,12 @@ class SignalDecoder:
 
     # ------------------------------------------------------------------ per frame
     def feed(self, msg: can.Message) -> FrameStatus | None:
-        """Decode and supervise one received frame. Returns its classification,
-        or None for frames not mapped (unknown IDs, error/remote frames).
-        Never raises for any frame content."""
-        plan = self._plans.get(msg.arbitration_id)
+        """Decode and supervise one received frame (the rules of
+        monitor.busio.supervision, in this order: receive time, length,
+        timeout gap, E2E CRC, MAC, alive counter; then the fields). Returns
+        its classification, or None for frames not mapped (unknown IDs,
+        error/remote frames). Never raises for any frame content."""
+        plan = self.plans.get(msg.arbitration_id)
         if plan is None or plan.extended != msg.is_extended_id:
             self.unknown += 1
             return None
@@ -234,52 +247,34 @@ class SignalDecoder:
             return None
         plan.received += 1
         t = msg.timestamp
-        if t - t != 0.0:  # NaN or inf: no receive time to trust (supervision module doc)
-            return self._failed(plan, FrameStatus.BAD_TIME)
+        if bad_time(t):
+            return self._failed(plan, F.BAD_TIME)
         data = msg.data
         n = len(data)
         if n != plan.length:
-            if plan.check_length or n < plan.length:
-                return self._failed(plan, FrameStatus.LENGTH_ERROR)
+            if length_error(n, plan.length, plan.check_length):
+                return self._failed(plan, F.LENGTH_ERROR)
             data = data[: plan.length]
         sup = plan.sup
-        if sup.received and abs(t - sup.last_good_t) > sup.timeout_s:
-            sup.check_gap(t)
+        sup.check_gap(t)
         cb = plan.crc_byte
-        if cb is not None:
-            table = CRC8_TABLE
-            crc = plan.crc_start
-            if cb:
-                for byte in data[:cb]:
-                    crc = table[crc ^ byte]
-            for byte in data[cb + 1:]:
-                crc = table[crc ^ byte]
-            if crc != data[cb]:
-                return self._failed(plan, FrameStatus.CRC_ERROR)
+        if cb is not None and e2e_p01_payload(plan.crc_start, data, plan.length, cb, CRC8_TABLE) != data[cb]:
+            return self._failed(plan, F.CRC_ERROR)
         if plan.auth is not None:  # MAC and freshness (monitor.busio.secoc): a forged or replayed frame is no input
             st = plan.auth.verify(data)
-            if st is not _FRAME_OK:
-                return self._failed(plan, st)
+            if st is not FrameStatus.OK:
+                return self._failed(plan, FRAME_CODE[st])
         if plan.slow:
             return self._feed_slow(plan, data, t)
         le = int.from_bytes(data, "little")
         be = int.from_bytes(data, "big") if plan.need_be else 0
-        status = _FRAME_OK
+        status = F.OK
         counter = plan.counter
         if counter is not None:
             c = (le >> counter.shift) & counter.mask if not counter.big_endian else (be >> counter.shift) & counter.mask
-            last = sup.last_counter
-            modulus = plan.modulus
-            # the usual case inline: the next counter value (classify_counter's OK)
-            if not (last is not None and c < modulus and (c - last) % modulus == 1):
-                status = classify_counter(last, c, modulus, plan.max_delta)
-                if status is FrameStatus.OK_SOME_LOST:
-                    plan.lost += (c - last) % modulus - 1
-                elif status is not _FRAME_OK:
-                    if status is FrameStatus.WRONG_SEQUENCE and c < modulus:
-                        sup.last_counter = c  # resynchronise
-                    return self._failed(plan, status)
-            sup.last_counter = c
+            status = self._counter(plan, c)
+            if status != F.OK and status != F.OK_SOME_LOST:
+                return self._failed(plan, status)
         for f in plan.fields:
             v = ((be if f.be else le) >> f.shift) & f.mask
             sign_bit = f.sign_bit
@@ -302,37 +297,22 @@ class SignalDecoder:
             f.status = st
             f.time = t
             f.sv = SignalValue(v, t, st)  # made here, not in the cycle's snapshot (off the decision's path)
-        if sup.valid:  # MessageSupervisor.accepted, inline for a valid message
-            sup.history = (sup.history << 1) & sup.window_mask
-            sup.last_good_t = t
-            sup.received = True
-        else:
-            sup.accepted(t)
-        plan.accepted += 1
-        plan.counts[status] += 1
-        return status
+        return self._accepted(plan, status, t)
 
-    def _feed_slow(self, plan: _Plan, data, t: float) -> FrameStatus:
+    def _feed_slow(self, plan: MessagePlan, data, t: float) -> FrameStatus:
         try:
             decoded = plan.message.decode(bytes(data), decode_choices=False, scaling=True)
         except Exception:
-            return self._failed(plan, FrameStatus.DECODE_ERROR)
-        sup = plan.sup
-        status = FrameStatus.OK
+            return self._failed(plan, F.DECODE_ERROR)
+        status = F.OK
         if plan.counter is not None:
             sig = plan.message.get_signal_by_name(plan.counter)
             c = decoded.get(plan.counter)
             if c is None:
-                return self._failed(plan, FrameStatus.DECODE_ERROR)
-            c = int(round((c - sig.offset) / sig.scale))
-            status = classify_counter(sup.last_counter, c, plan.modulus, plan.max_delta)
-            if status is FrameStatus.OK_SOME_LOST:
-                plan.lost += (c - sup.last_counter) % plan.modulus - 1
-            elif status is not FrameStatus.OK:
-                if status is FrameStatus.WRONG_SEQUENCE and 0 <= c < plan.modulus:
-                    sup.last_counter = c
+                return self._failed(plan, F.DECODE_ERROR)
+            status = self._counter(plan, int(round((c - sig.offset) / sig.scale)))
+            if status != F.OK and status != F.OK_SOME_LOST:
                 return self._failed(plan, status)
-            sup.last_counter = c
         for f in plan.fields:
             phys = decoded.get(f.layout)
             if phys is None:
@@ -352,16 +332,30 @@ class SignalDecoder:
             f.status = st if math.isfinite(f.value) else _INVALID
             f.time = t
             f.sv = SignalValue(f.value, t, f.status)
-        sup.accepted(t)
-        plan.accepted += 1
-        plan.counts[status] += 1
+        return self._accepted(plan, status, t)
+
+    @staticmethod
+    def _counter(plan: MessagePlan, c: int) -> int:
+        """supervision.counter_check of counter value ``c``: its code; keeps
+        the counter and counts the frames lost."""
+        sup = plan.sup
+        status, sup.last_counter, lost = counter_check(sup.last_counter, c, plan.modulus, plan.max_delta)
+        plan.lost += lost
         return status
 
     @staticmethod
-    def _failed(plan: _Plan, status: FrameStatus) -> FrameStatus:
+    def _accepted(plan: MessagePlan, status: int, t: float) -> FrameStatus:
+        plan.sup.accepted(t)
+        plan.accepted += 1
         plan.counts[status] += 1
-        plan.sup.failed(status)
-        return status
+        return FRAME_STATUSES[status]
+
+    @staticmethod
+    def _failed(plan: MessagePlan, status: int) -> FrameStatus:
+        plan.counts[status] += 1
+        fs = FRAME_STATUSES[status]
+        plan.sup.failed(fs)
+        return fs
 
     def feed_many(self, msgs: Iterable[can.Message]) -> None:
         for m in msgs:
@@ -371,10 +365,10 @@ class SignalDecoder:
     def snapshot(self, t: float) -> SignalSnapshot:
         """Every mapped (and derived) canonical signal at cycle time ``t`` [s]."""
         values: dict[str, SignalValue] = {}
-        canonical = list(_ALL_UNMAPPED) if self._canonical else None
+        canonical = list(_ALL_UNMAPPED) if self.canonical else None
         # each supervisor's status at t (pure in t; once per message, not per signal)
         sts = [sup.status(t) for sup in self._snapshot_sups]
-        for name, f, k, ci in self._public_sup:
+        for name, f, k, ci in self.outputs:
             st = sts[k]
             if st is _OK:  # the message is valid and fresh: the last frame's value with its field status
                 sv = f.sv
@@ -387,10 +381,10 @@ class SignalDecoder:
             values[name] = sv
             if canonical is not None:
                 canonical[ci] = sv
-        if not self._derived:
+        if not self.derived:
             return SignalSnapshot._own(t, values, canonical)
         msg_status = dict(zip(self._snapshot_sups, sts))
-        for (name, fn, inputs), ci in zip(self._derived, self._derived_index):
+        for (name, fn, inputs), ci in zip(self.derived, self.derived_index):
             triples = []
             for f in inputs:
                 sup = f.plan.sup
@@ -417,7 +411,7 @@ class SignalDecoder:
         for name, p in self._by_name.items():
             mc = MessageCounters(received=p.received, accepted=p.accepted, lost=p.lost, timeouts=p.sup.timeouts,
                                  range_violations=p.range_violations, qualifier_invalid=p.qualifier_invalid,
-                                 by_status={s.value: c for s, c in p.counts.items() if c})
+                                 by_status={s.value: c for s, c in zip(FRAME_STATUSES, p.counts) if c})
             out.messages[name] = mc
             out.received += p.received
             out.accepted += p.accepted
@@ -425,7 +419,7 @@ class SignalDecoder:
             out.timeouts += p.sup.timeouts
             out.range_violations += p.range_violations
             out.qualifier_invalid += p.qualifier_invalid
-            for s, c in p.counts.items():
+            for s, c in zip(FRAME_STATUSES, p.counts):
                 if not s.good and c:
                     out.rejected[s.value] = out.rejected.get(s.value, 0) + c
         return out

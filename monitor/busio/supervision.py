@@ -20,7 +20,10 @@ after it starts a recovery run.
 from __future__ import annotations
 
 import enum
+from collections import namedtuple
 from typing import TYPE_CHECKING
+
+from numba.extending import register_jitable
 
 from monitor.busio.signals import SignalStatus
 
@@ -65,30 +68,139 @@ FAILURE_REASON: dict[FrameStatus, SignalStatus] = {
 }
 
 
-def classify_counter(previous: int | None, received: int, modulus: int, max_delta: int) -> FrameStatus:
-    """E2E-style counter check. delta = (received - previous) mod modulus:
-    1 -> OK, 2..max_delta -> OK_SOME_LOST, 0 -> REPEATED, else WRONG_SEQUENCE.
-    A counter value >= modulus (15 under Profile 1) is WRONG_SEQUENCE; with no
-    previous counter (first frame, after a timeout) any valid value is OK."""
+#: The rules below work on codes, a status's position in these tuples (:data:`F`, :data:`S`), and on
+#: plain numbers: they are plain Python functions that :class:`MessageSupervisor` and the decoder call,
+#: and numba compiles the same definitions into the replay's block path (monitor.busio.block_decoder)
+#: when a compiled function calls them (``register_jitable``).
+FRAME_STATUSES: tuple[FrameStatus, ...] = tuple(FrameStatus)
+SIGNAL_STATUSES: tuple[SignalStatus, ...] = tuple(SignalStatus)
+#: the codes by name (``F.CRC_ERROR``, ``S.TIMEOUT``); numba compiles them in as constants
+F = namedtuple("FrameCodes", [s.name for s in FRAME_STATUSES])(*range(len(FRAME_STATUSES)))
+S = namedtuple("SignalCodes", [s.name for s in SIGNAL_STATUSES])(*range(len(SIGNAL_STATUSES)))
+#: FrameStatus -> its code
+FRAME_CODE: dict[FrameStatus, int] = {s: i for i, s in enumerate(FRAME_STATUSES)}
+#: per frame status code, the signal status code a failure of that kind invalidates with (-1: no failure)
+FAILURE_CODE: tuple[int, ...] = tuple(SIGNAL_STATUSES.index(FAILURE_REASON[s]) if s in FAILURE_REASON else -1
+                                      for s in FRAME_STATUSES)
+
+
+@register_jitable
+def bad_time(t):
+    """A receive time that is not finite (NaN, inf): BAD_TIME, never a receive time."""
+    return t - t != 0.0
+
+
+@register_jitable
+def length_error(n, length, check_length):
+    """LENGTH_ERROR for a payload of ``n`` bytes where the database says
+    ``length``: a shorter one always, a longer one when lengths are checked
+    (else the decoder reads its first ``length`` bytes)."""
+    return n != length and (check_length or n < length)
+
+
+@register_jitable
+def stale(received, t, last_good_t, timeout_s):
+    """The last good frame (at ``last_good_t``, one was ``received``) lies
+    more than the timeout away from ``t``, on either side."""
+    return received and abs(t - last_good_t) > timeout_s
+
+
+@register_jitable
+def counter_check(last, received, modulus, max_delta):
+    """E2E-style alive-counter check of ``received`` after ``last``, the
+    counter of the last accepted frame (-1: none, the first frame or after a
+    timeout). delta = (received - last) mod modulus: 1 -> OK, 2..max_delta ->
+    OK_SOME_LOST, 0 -> REPEATED, else WRONG_SEQUENCE; a value outside
+    0..modulus-1 (15 under Profile 1) is WRONG_SEQUENCE; with no last counter
+    any valid value is OK. Returns (frame status code, the counter to keep,
+    frames lost): a wrong sequence with a valid value resynchronises on it."""
     if received >= modulus or received < 0:
-        return FrameStatus.WRONG_SEQUENCE
-    if previous is None:
-        return FrameStatus.OK
-    delta = (received - previous) % modulus
+        return F.WRONG_SEQUENCE, last, 0
+    if last < 0:
+        return F.OK, received, 0
+    delta = (received - last) % modulus
     if delta == 1:
-        return FrameStatus.OK
+        return F.OK, received, 0
     if delta == 0:
-        return FrameStatus.REPEATED
+        return F.REPEATED, last, 0
     if delta <= max_delta:
-        return FrameStatus.OK_SOME_LOST
-    return FrameStatus.WRONG_SEQUENCE
+        return F.OK_SOME_LOST, received, delta - 1
+    return F.WRONG_SEQUENCE, received, 0
+
+
+@register_jitable
+def popcount(x):
+    """Set bits of the history ``x`` (a Python int, or numba's int64 bit pattern)."""
+    n = 0
+    while x:
+        x &= x - 1
+        n += 1
+    return n
+
+
+@register_jitable
+def after_failure(history, valid, reason, window_mask, failures_to_invalid, failure):
+    """A failed frame of code ``failure``: it enters the failure history; a
+    valid message turns invalid at ``failures_to_invalid`` failures within
+    the window, with the failure's reason; an invalid message that timed out
+    takes the failure's reason. Returns (history, valid, reason); the run of
+    good frames starts again."""
+    history = ((history << 1) | 1) & window_mask
+    if valid and popcount(history) >= failures_to_invalid:
+        return history, False, FAILURE_CODE[failure]
+    if not valid and reason == S.TIMEOUT:
+        return history, valid, FAILURE_CODE[failure]
+    return history, valid, reason
+
+
+@register_jitable
+def after_good(history, valid, reason, good_run, window_mask, good_frames_to_recover):
+    """A good frame: it enters the history as no failure; an invalid message
+    is valid again after ``good_frames_to_recover`` good frames in a row.
+    Returns (history, valid, reason, good_run)."""
+    history = (history << 1) & window_mask
+    if valid:
+        return history, valid, reason, good_run
+    good_run += 1
+    if good_run >= good_frames_to_recover:
+        return history, True, S.OK, 0
+    return history, valid, reason, good_run
+
+
+@register_jitable
+def timed_out(timeouts):
+    """A gap longer than the timeout before a frame: the message is invalid
+    (TIMEOUT; the frame starts the recovery run) and the counter
+    resynchronises. Returns (valid, reason, good_run, last counter, timeouts)."""
+    return False, S.TIMEOUT, 0, -1, timeouts + 1
+
+
+@register_jitable
+def message_status(received, valid, reason, t, last_good_t, timeout_s):
+    """The message's status code at ``t``: MISSING before its first good
+    frame (unless invalid already), its reason while invalid, TIMEOUT when
+    stale, else OK."""
+    if not received:
+        return S.MISSING if valid else reason
+    if not valid:
+        return reason
+    if stale(received, t, last_good_t, timeout_s):
+        return S.TIMEOUT
+    return S.OK
+
+
+def classify_counter(previous: int | None, received: int, modulus: int, max_delta: int) -> FrameStatus:
+    """:func:`counter_check`'s frame status, ``previous`` None for no counter."""
+    return FRAME_STATUSES[counter_check(-1 if previous is None else previous, received, modulus, max_delta)[0]]
 
 
 class MessageSupervisor:
-    """Debounced validity of one message (see module docstring).
+    """Debounced validity of one message (see module docstring), the rules
+    above applied to its state.
 
     Times are receive timestamps [s]. ``last_counter`` is the counter of the
-    last accepted frame (None = resynchronise on the next frame).
+    last accepted frame (-1 = resynchronise on the next frame); ``reason``
+    and :meth:`status` codes are :data:`S` codes.
     """
 
     __slots__ = ("timeout_s", "window_mask", "failures_to_invalid", "good_frames_to_recover",
@@ -103,57 +215,37 @@ class MessageSupervisor:
         self.good_frames_to_recover = good_frames_to_recover
         self.history = 0  #: bit i set = the i-th latest frame failed
         self.valid = True  #: False after invalidation until a run of good frames
-        self.reason = SignalStatus.OK  #: why invalid
+        self.reason = S.OK  #: why invalid
         self.good_run = 0
         self.last_good_t = float("nan")
-        self.last_counter: int | None = None
+        self.last_counter = -1
         self.received = False  #: a good frame was ever accepted
         self.timeouts = 0
 
     def check_gap(self, t: float) -> None:
-        """Before accepting a frame at ``t``: a gap longer than the timeout since
-        the last good frame invalidates the message (the frame then starts the
-        recovery run) and resynchronises the counter."""
-        if self.received and abs(t - self.last_good_t) > self.timeout_s:
-            self._invalidate(SignalStatus.TIMEOUT)
-            self.timeouts += 1
-            self.last_counter = None
+        """Before accepting a frame at ``t``: :func:`timed_out` when the last
+        good frame is :func:`stale` at ``t``."""
+        if stale(self.received, t, self.last_good_t, self.timeout_s):
+            self.valid, self.reason, self.good_run, self.last_counter, self.timeouts = timed_out(self.timeouts)
 
     def failed(self, status: FrameStatus) -> None:
         """Record a failed frame."""
-        self.history = ((self.history << 1) | 1) & self.window_mask
+        self.history, self.valid, self.reason = after_failure(self.history, self.valid, self.reason,
+                                                              self.window_mask, self.failures_to_invalid,
+                                                              FRAME_CODE[status])
         self.good_run = 0
-        if self.valid and self.history.bit_count() >= self.failures_to_invalid:
-            self._invalidate(FAILURE_REASON[status])
-        elif not self.valid and self.reason is SignalStatus.TIMEOUT:
-            self.reason = FAILURE_REASON[status]
 
     def accepted(self, t: float) -> None:
         """Record a good frame received at ``t``."""
-        self.history = (self.history << 1) & self.window_mask
+        self.history, self.valid, self.reason, self.good_run = after_good(
+            self.history, self.valid, self.reason, self.good_run, self.window_mask, self.good_frames_to_recover)
         self.last_good_t = t
         self.received = True
-        if not self.valid:
-            self.good_run += 1
-            if self.good_run >= self.good_frames_to_recover:
-                self.valid = True
-                self.reason = SignalStatus.OK
-                self.good_run = 0
-
-    def _invalidate(self, reason: SignalStatus) -> None:
-        self.valid = False
-        self.reason = reason
-        self.good_run = 0
 
     def status(self, t: float) -> SignalStatus:
         """Message-level status at time ``t``."""
-        if not self.received:
-            return SignalStatus.MISSING if self.valid else self.reason
-        if not self.valid:
-            return self.reason
-        if abs(t - self.last_good_t) > self.timeout_s:
-            return SignalStatus.TIMEOUT
-        return SignalStatus.OK
+        return SIGNAL_STATUSES[message_status(self.received, self.valid, self.reason, t, self.last_good_t,
+                                              self.timeout_s)]
 
 
 class ActiveFreshness:
