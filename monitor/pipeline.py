@@ -82,16 +82,13 @@ from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
 _NAN = math.nan
 _OK = SignalStatus.OK
 _NOT_MAPPED = SignalStatus.NOT_MAPPED
-_UNMAPPED = SignalSnapshot._UNMAPPED
 _TIMEOUT_LIKE = frozenset({SignalStatus.NOT_MAPPED, SignalStatus.MISSING, SignalStatus.TIMEOUT})
 _MIN_MONITOR_SPEED_MPS = 1.0
 _MARGIN_CLAMP = 3.0
 _PA_PER_BAR = 1e5
 
-_SAFETY_FLAGS = ("esc_active", "abs_active", "tcs_active", "brake_pedal")
-_STATUS_OF = operator.attrgetter("status")
-_VALUE_OF = operator.attrgetter("value")
-_HEALTH_MEMO_SIZE = 256  #: combinations of signal statuses whose health is kept
+#: (name, canonical index) of the flags that must be usable when mapped
+_SAFETY_FLAGS = tuple((n, CANONICAL_INDEX[n]) for n in ("esc_active", "abs_active", "tcs_active", "brake_pedal"))
 _SIGNAL_NAMES = tuple(CANONICAL_SIGNALS)
 _EST_FIELDS = tuple(f.name for f in fields(Estimates))
 _EST_GETTER = operator.attrgetter(*_EST_FIELDS)
@@ -118,12 +115,14 @@ _PICK_INTERVENTION = operator.itemgetter(*(CANONICAL_INDEX[n] for n in _INTERVEN
 _PICK_BRAKING = operator.itemgetter(*(CANONICAL_INDEX[n] for n in _BRAKING_VALUES))
 
 
-def _usable(snap: SignalSnapshot, names: tuple[str, ...], pick) -> tuple[float, ...]:
-    """``snap.value(n)`` (NaN when not usable) of each of ``names``; ``pick``
-    takes them from SignalSnapshot.usable_values()."""
-    if type(snap) is SignalSnapshot:
-        return pick(snap.usable_values())
-    return tuple(snap.value(n) for n in names)
+def _alternatives(*groups: tuple[str, ...]) -> tuple[tuple[int, ...], ...]:
+    """Alternative groups of signal names as canonical indices (for _any_of)."""
+    return tuple(tuple(CANONICAL_INDEX[n] for n in g) for g in groups)
+
+
+_SIDESLIP_GROUP = _alternatives(("sideslip_angle",), ("lateral_velocity",))
+_REQUEST_GROUP = _alternatives(("requested_torque", "requested_bias"),
+                               ("requested_front_torque", "requested_rear_torque"))
 
 
 def signal_reason(sv: SignalValue) -> Reason:
@@ -145,15 +144,16 @@ def _worst(a: Reason, b: Reason) -> Reason:
     return a
 
 
-def _any_of(snap: SignalSnapshot, alternatives: tuple[tuple[str, ...], ...]) -> Reason:
-    """NONE when every signal of at least one alternative is usable, else
-    the worst reason over all of them."""
+def _any_of(svs: list[SignalValue], alternatives: tuple[tuple[int, ...], ...]) -> Reason:
+    """NONE when every signal of at least one alternative (canonical
+    indices into ``svs``, SignalSnapshot.canonical()) is usable, else the
+    worst reason over all of them."""
     isfinite = math.isfinite
     worst = Reason.NONE
     for group in alternatives:
         r = Reason.NONE
-        for name in group:
-            sv = snap[name]
+        for i in group:
+            sv = svs[i]
             if sv.status is _OK and isfinite(sv.value):
                 continue
             r = _worst(r, signal_reason(sv))
@@ -260,26 +260,17 @@ class Pipeline:
             utilization_gates=monitors.utilization.gates,
         )
         if estimators.propulsion_source == "engine":
-            self._propulsion_groups = ((("engine_torque", "gear"), ("engine_torque", "engine_speed")),)
+            self._propulsion_groups = (_alternatives(("engine_torque", "gear"), ("engine_torque", "engine_speed")),)
         else:
-            self._propulsion_groups = ((("front_axle_torque",),),)
+            self._propulsion_groups = (_alternatives(("front_axle_torque",)),)
         self._brake_groups = (
-            (("brake_pressure_fl", "brake_pressure_fr"), ("brake_pressure_front",), ("brake_pressure_master",)),
-            (("brake_pressure_rl", "brake_pressure_rr"), ("brake_pressure_rear",), ("brake_pressure_master",)),
+            _alternatives(("brake_pressure_fl", "brake_pressure_fr"), ("brake_pressure_front",),
+                          ("brake_pressure_master",)),
+            _alternatives(("brake_pressure_rl", "brake_pressure_rr"), ("brake_pressure_rear",),
+                          ("brake_pressure_master",)),
         )
         self._measured_sideslip = estimators.sideslip_source == "measured"
-        groups = self._propulsion_groups + self._brake_groups
-        if self._measured_sideslip:
-            groups += ((("sideslip_angle",), ("lateral_velocity",)),)
-        #: signal_health's fast path: required signals and each group's first alternative
-        self._health_first = tuple(dict.fromkeys(REQUIRED_SIGNALS + sum((alts[0] for alts in groups), ())))
-        self._pick_health_first = _picker(self._health_first)
-        #: signal_health's slow path depends only on the status and finiteness of these
-        #: signals (and which safety flags the snapshot carries): its results are kept by them
-        self._health_all = tuple(dict.fromkeys(REQUIRED_SIGNALS + sum((sum(alts, ()) for alts in groups), ())
-                                               + _SAFETY_FLAGS))
-        self._pick_health_all = _picker(self._health_all)
-        self._health_memo: dict[tuple, Reason] = {}
+        self._pick_required = _picker(REQUIRED_SIGNALS)
         self._hard_brake_pa = activation.hard_brake_pressure_bar * _PA_PER_BAR
         self.record_fields: tuple[str, ...] = self._record_template()
         self.last_error: str = ""
@@ -328,65 +319,25 @@ class Pipeline:
     # ------------------------------------------------------------- health
     def signal_health(self, snap: SignalSnapshot) -> Reason:
         """NONE when every required signal is usable, else the reason (module doc, step 1)."""
-        if type(snap) is SignalSnapshot:
-            # the usual case first: every required signal, the first alternative of
-            # each group and every mapped safety flag usable means NONE
-            svs = snap.canonical()
-            isfinite = math.isfinite
-            for sv in self._pick_health_first(svs):
-                if sv.status is not _OK or not isfinite(sv.value):
-                    break
-            else:
-                values = snap._values
-                for name in _SAFETY_FLAGS:
-                    sv = values.get(name)
-                    if sv is not None and (sv.status is not _OK or not isfinite(sv.value)):
-                        break
-                else:
-                    return Reason.NONE
-            # some signal is not usable (timed out, say, for every cycle of an
-            # outage): the full examination, once per combination of statuses
-            picked = self._pick_health_all(svs)
-            try:
-                key = (tuple(map(_STATUS_OF, picked)), tuple(map(isfinite, map(_VALUE_OF, picked))),
-                       tuple(n in snap._values for n in _SAFETY_FLAGS))
-            except TypeError:  # a value that is not a number: no key, examined every time
-                return self._signal_health_all(snap)
-            memo = self._health_memo
-            reason = memo.get(key)
-            if reason is None:
-                reason = self._signal_health_all(snap)
-                if len(memo) >= _HEALTH_MEMO_SIZE:
-                    memo.clear()
-                memo[key] = reason
-            return reason
-        return self._signal_health_all(snap)
-
-    def _signal_health_all(self, snap: SignalSnapshot) -> Reason:
-        """signal_health, every group and alternative examined."""
-        values = snap._values if type(snap) is SignalSnapshot else snap
-        unmapped = _UNMAPPED
-        isfinite = math.isfinite
+        svs = snap.canonical()
         worst = Reason.NONE
-        for name in REQUIRED_SIGNALS:
-            sv = values.get(name, unmapped)
-            if sv.status is _OK and isfinite(sv.value):
-                continue
-            worst = _worst(worst, signal_reason(sv))
+        for sv in self._pick_required(svs):
+            if sv.status is not _OK or not math.isfinite(sv.value):
+                worst = _worst(worst, signal_reason(sv))
         for alts in self._propulsion_groups:
-            worst = _worst(worst, _any_of(snap, alts))
+            worst = _worst(worst, _any_of(svs, alts))
         for alts in self._brake_groups:
             # the master-cylinder pressure stands in only for an axle with no pressure of its own mapped:
             # it shows the driver's pedal, not an excitation's braking of that axle
-            own = tuple(g for g in alts[:-1] if any(snap[n].status is not _NOT_MAPPED for n in g))
-            worst = _worst(worst, _any_of(snap, own or alts))
-        for name in _SAFETY_FLAGS:
+            own = tuple(g for g in alts[:-1] if any(svs[i].status is not _NOT_MAPPED for i in g))
+            worst = _worst(worst, _any_of(svs, own or alts))
+        for name, i in _SAFETY_FLAGS:
             # a flag the snapshot carries is mapped: it must be usable, whatever its status says
             # (a carried flag reporting NOT_MAPPED is unknown, hence unsafe); absent flags are not configured
             if name in snap:
-                worst = _worst(worst, signal_reason(snap[name]))
+                worst = _worst(worst, signal_reason(svs[i]))
         if self._measured_sideslip:
-            worst = _worst(worst, _any_of(snap, (("sideslip_angle",), ("lateral_velocity",))))
+            worst = _worst(worst, _any_of(svs, _SIDESLIP_GROUP))
         return worst
 
     @staticmethod
@@ -402,8 +353,7 @@ class Pipeline:
             fault = _worst(fault, signal_reason(act))
         requested = fault is Reason.NONE and sv.value >= 0.5
         if requested:
-            fault = _any_of(snap, (("requested_torque", "requested_bias"),
-                                   ("requested_front_torque", "requested_rear_torque")))
+            fault = _any_of(snap.canonical(), _REQUEST_GROUP)
             if fault is Reason.NONE:
                 t, bf = excitation_from_request(snap.value("requested_torque"), snap.value("requested_bias"),
                                                 snap.value("requested_front_torque"), snap.value("requested_rear_torque"))
@@ -414,7 +364,7 @@ class Pipeline:
     def _driver_braking(self, snap: SignalSnapshot) -> bool:
         """Hard braking: master-cylinder pressure (else the front brake
         pressure) above the threshold; with no pressure to judge, the brake pedal."""
-        pm, pl, pr, p_front, pedal = _usable(snap, _BRAKING_VALUES, _PICK_BRAKING)
+        pm, pl, pr, p_front, pedal = _PICK_BRAKING(snap.usable_values())
         if pm == pm:
             return pm > self._hard_brake_pa
         pf = 0.5 * (pl + pr) if (pl == pl and pr == pr) else p_front
@@ -424,7 +374,7 @@ class Pipeline:
 
     @staticmethod
     def _intervention(snap: SignalSnapshot) -> bool:
-        esc, abs_, tcs = _usable(snap, _INTERVENTION_FLAGS, _PICK_INTERVENTION)
+        esc, abs_, tcs = _PICK_INTERVENTION(snap.usable_values())
         return esc >= 0.5 or abs_ >= 0.5 or tcs >= 0.5  # an unusable flag (NaN) is not set
 
     def force_fault(self, t: float, reason: Reason = Reason.INTERNAL_ERROR):
@@ -466,7 +416,7 @@ class Pipeline:
         vx = e.vx_mps
         vx_m = vx if vx > _MIN_MONITOR_SPEED_MPS else (_MIN_MONITOR_SPEED_MPS if vx == vx else _NAN)
         beta, r = e.beta_rad, e.yaw_rate_radps
-        T_req, bf_req = excitation_from_request(*_usable(snap, _REQUEST_VALUES, _PICK_REQUEST))
+        T_req, bf_req = excitation_from_request(*_PICK_REQUEST(snap.usable_values()))
         # T and b_f are the torques the excitation adds: the front net torque
         # counts above the driver's own, latched in the last cycle before the excitation ran
         front = e.front_net_torque_nm
@@ -608,18 +558,11 @@ class Pipeline:
         (signal value or NaN, status value) per canonical signal, estimates
         (booleans as 0/1, all NaN when ``e`` is None)."""
         vals: list = [snap.time]
-        append = vals.append
-        if type(snap) is SignalSnapshot:  # _SIGNAL_NAMES is the canonical order
-            svs = snap.canonical()
-            pairs = [None] * (2 * len(svs))  # value, status value, per signal
-            pairs[0::2] = snap.usable_values()
-            pairs[1::2] = [sv.status._value_ for sv in svs]
-            vals += pairs
-        else:
-            for n in _SIGNAL_NAMES:
-                sv = snap[n]
-                append(sv.value if sv.status is _OK else _NAN)
-                append(sv.status.value)
+        svs = snap.canonical()  # _SIGNAL_NAMES is the canonical order
+        pairs = [None] * (2 * len(svs))  # value, status value, per signal
+        pairs[0::2] = snap.usable_values()
+        pairs[1::2] = [sv.status._value_ for sv in svs]
+        vals += pairs
         if e is None:
             vals.extend(_EST_NANS)
         else:

@@ -261,35 +261,46 @@ def test_from_config():
     assert d.command is Command.INHIBIT
 
 
-def test_signal_health_kept_per_status_combination_equals_the_full_examination(straight):
-    """signal_health keeps its slow-path results by the statuses and finiteness
-    of the signals it examines: over random breakages of random signals, in any
-    order and repeated, it always equals the full examination."""
+def test_signal_health_under_random_breakages_is_the_worst_reason_of_the_broken_signals(straight):
+    """Random breakages of random required signals (each has no
+    alternative), with safety flags the snapshot does not carry: health is
+    SIGNAL_INVALID when one broken signal is invalid (a bad status, or OK
+    with a non-finite value), else SIGNAL_TIMEOUT when one is missing, timed
+    out or not mapped, else NONE; the same snapshot answers the same every
+    time."""
     import random
 
-    from monitor.busio.signals import CANONICAL_SIGNALS
+    from monitor.busio.signals import CANONICAL_SIGNALS, REQUIRED_SIGNALS
 
     _, snaps = straight
     p = pipeline()
     base = snaps[150]
     names = [n for n in CANONICAL_SIGNALS if n in base]
+    assert p.signal_health(base) is Reason.NONE
+    timeout_like = (SignalStatus.TIMEOUT, SignalStatus.MISSING, SignalStatus.NOT_MAPPED)
     breakage = [(SignalStatus.TIMEOUT, 1.0), (SignalStatus.MISSING, math.nan), (SignalStatus.CRC, 1.0),
                 (SignalStatus.OK, math.nan), (SignalStatus.OK, math.inf), (SignalStatus.RANGE, 2.0),
-                (SignalStatus.NOT_MAPPED, math.nan)]
+                (SignalStatus.NOT_MAPPED, math.nan), (SignalStatus.OK, 3.0)]
     rng = random.Random(7)
     seen = set()
     for _ in range(400):
         values = {n: base[n] for n in names}
-        for n in rng.sample(names, rng.randint(1, 4)):
+        broken = []
+        for n in rng.sample(REQUIRED_SIGNALS, rng.randint(1, 4)):
             status, value = rng.choice(breakage)
             values[n] = SignalValue(value, base[n].timestamp, status)
+            broken.append((status, value))
         if rng.random() < 0.3:
             for n in rng.sample(["esc_active", "abs_active", "tcs_active", "brake_pedal"], 2):
                 values.pop(n, None)  # a flag the snapshot does not carry
+        if any(st not in timeout_like and not (st is SignalStatus.OK and math.isfinite(v)) for st, v in broken):
+            want = Reason.SIGNAL_INVALID
+        elif any(st in timeout_like for st, _ in broken):
+            want = Reason.SIGNAL_TIMEOUT
+        else:
+            want = Reason.NONE
         snap = SignalSnapshot(base.time, values)
-        full = p._signal_health_all(snap)
-        assert p.signal_health(snap) is full
-        assert p.signal_health(SignalSnapshot(base.time, values)) is full, "the kept result differs"
-        seen.add(full)
+        assert p.signal_health(snap) is want, broken
+        assert p.signal_health(SignalSnapshot(base.time, values)) is want
+        seen.add(want)
     assert seen == {Reason.NONE, Reason.SIGNAL_TIMEOUT, Reason.SIGNAL_INVALID}
-    assert 0 < len(p._health_memo) <= 256

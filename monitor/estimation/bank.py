@@ -124,7 +124,6 @@ from monitor.estimation.torques import (  # noqa: E402
 )
 
 _NAN = math.nan
-_OK = SignalStatus.OK
 _NOT_MAPPED = SignalStatus.NOT_MAPPED
 
 #: the signals EstimatorBank.update reads, in the order of the input vector
@@ -141,15 +140,6 @@ IN = IntEnum("IN", [(n, i) for i, n in enumerate(_INPUTS)], module=__name__)
 
 #: _INPUTS picked from SignalSnapshot.usable_values()
 _PICK_INPUTS = operator.itemgetter(*(CANONICAL_INDEX[n] for n in _INPUTS))
-
-
-def _usable_values(snap: SignalSnapshot, names: tuple[str, ...]) -> list[float]:
-    """``snap.value(n)`` for each name (SI value when OK, else NaN) in one call."""
-    if type(snap) is not SignalSnapshot:
-        return [snap.value(n) for n in names]
-    get = snap._values.get
-    unmapped = SignalSnapshot._UNMAPPED
-    return [sv.value if sv.status is _OK else _NAN for sv in [get(n, unmapped) for n in names]]
 
 
 _MU_MAX = 1.5
@@ -510,10 +500,7 @@ class EstimatorBank:
     def update(self, snap: SignalSnapshot) -> Estimates:
         """Run every estimator once on this cycle's snapshot."""
         inp = self._inp
-        if type(snap) is SignalSnapshot:
-            inp[:] = _PICK_INPUTS(snap.usable_values())
-        else:
-            inp[:] = _usable_values(snap, _INPUTS)
+        inp[:] = _PICK_INPUTS(snap.usable_values())
         q_mapped = self._quality_checked and snap["friction_quality"].status is not _NOT_MAPPED
         out = self._out
         bank_step(self._st, self._pp, self._pf, self._pr, inp, float(snap.time), q_mapped, out)

@@ -113,14 +113,9 @@ class PlausibilityMonitor:
         """The first failing check's name, "" when all pass (module doc)."""
         cfg = self.cfg
         # -- a mapped signal whose own frames carry a bad value is never ignored
-        if type(snap) is SignalSnapshot:
-            if not _BAD_VALUE.isdisjoint(map(_STATUS_OF, snap.canonical())):
-                return "redundant"
-            vals = _PICK(snap.usable_values())
-        else:
-            if any(snap[n].status in _BAD_VALUE for n in snap):
-                return "redundant"
-            vals = tuple(snap.value(n) for n in _NAMES)
+        if not _BAD_VALUE.isdisjoint(map(_STATUS_OF, snap.canonical())):
+            return "redundant"
+        vals = _PICK(snap.usable_values())
         (wfl, wfr, wrl, wrr, ay, r, sw_rate, esc, abs_, tcs, pm, pfl, pfr, pf, prl, prr, pr, req, act, t_req, bf_req,
          front, rear, ground) = vals
         intervening = esc >= 0.5 or abs_ >= 0.5 or tcs >= 0.5  # an unusable flag (NaN) is not set
