@@ -31,7 +31,9 @@ Per cycle:
 
 Anything raised inside a cycle gives ABORT (when ACTIVE or within an abort's
 hold-off) or INHIBIT with reason internal_error and the FAULT state; no
-exception leaves :meth:`Pipeline.step`.
+exception leaves :meth:`Pipeline.step`. :meth:`Pipeline.fail_safe` is that
+answer, for this pipeline and for the callers around it (a decoder that
+raised, a cycle decided too late).
 
 ``Decision.margin`` is the smallest margin of the gating monitors (1 deep
 inside, 0 on the boundary, negative outside; -1 when unknown), clamped to
@@ -377,20 +379,17 @@ class Pipeline:
         esc, abs_, tcs = _PICK_INTERVENTION(snap.usable_values())
         return esc >= 0.5 or abs_ >= 0.5 or tcs >= 0.5  # an unusable flag (NaN) is not set
 
-    def force_fault(self, t: float, reason: Reason = Reason.INTERNAL_ERROR):
-        """For a caller whose cycle failed outside :meth:`step` (e.g. the
-        decoder): the state machine's fail-safe exit (ABORT when ACTIVE or
-        within an abort's hold-off, else INHIBIT; -> FAULT). Returns an
-        object with ``command``, ``state``, ``reason``."""
-        return self.state_machine.force_fault(t, reason)
-
     # -------------------------------------------------------------- cycle
     def step(self, snap: SignalSnapshot) -> Decision:
         """One cycle: never raises (module doc)."""
         try:
             return self._step(snap)
         except Exception as exc:  # noqa: BLE001 - fail-safe boundary
-            return self._failsafe(snap, exc)
+            try:
+                t = float(snap.time)
+            except Exception:  # noqa: BLE001 - not even a snapshot
+                t = _NAN
+            return self.fail_safe(t, f"{type(exc).__name__}: {exc}", snap)
 
     def _step(self, snap: SignalSnapshot) -> Decision:
         t = snap.time
@@ -574,21 +573,21 @@ class Pipeline:
                     vals[base + k] = int(v)
         return vals
 
-    def _failsafe(self, snap: SignalSnapshot, exc: BaseException) -> Decision:
-        """Decision of a cycle that raised: ABORT/INHIBIT, internal_error, FAULT."""
-        try:
-            t = float(snap.time)
-        except Exception:  # noqa: BLE001
-            t = _NAN
-        self.last_error = f"{type(exc).__name__}: {exc}"
+    def fail_safe(self, t: float, error: str, snap: SignalSnapshot | None = None) -> Decision:
+        """The decision of a cycle at ``t`` [s] that could not be decided (an
+        exception in the cycle, the decoder's or this pipeline's, or a cycle
+        decided too late; ``error`` says which): the state machine's
+        fail-safe exit (ABORT when ACTIVE or within an abort's hold-off, else
+        INHIBIT; -> FAULT, reason internal_error), margin unknown (-1). Its
+        record carries ``snap``'s signals when they can be read."""
+        self.last_error = error
         res = self.state_machine.force_fault(t, Reason.INTERNAL_ERROR)
+        rec = dict.fromkeys(self.record_fields, _NAN)
         try:
-            rec = dict.fromkeys(self.record_fields, _NAN)
-            rec.update(self._record(snap, None))
-        except Exception:  # noqa: BLE001
-            rec = dict.fromkeys(self.record_fields, _NAN)
+            rec.update(self._record(snap, None) if snap is not None else {"time": t})
+        except Exception:  # noqa: BLE001 - a snapshot that cannot be read: its signals stay NaN
             rec["time"] = t
         rec.update(command=res.command.name, state=res.state.name, reason=res.reason.name,
                    previous_state=res.previous_state.name, signal_fault=Reason.INTERNAL_ERROR.name,
-                   margin=-1.0, active_time_s=0.0, error=self.last_error)
+                   margin=-1.0, active_time_s=0.0, error=error)
         return Decision(t, res.command, res.state, res.reason, -1.0, 0.0, rec)

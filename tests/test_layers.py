@@ -38,8 +38,8 @@ def test_layers_kept():
     ("module", "planted", "broken"),
     [
         # the runtime reaching up into the replay (inside a function: still an import)
-        ("monitor/runtime/scheduler.py", "def _planted():\n    from monitor.replay import engine\n",
-         "monitor.runtime.scheduler -> monitor.replay.engine"),
+        ("monitor/runtime/metrics.py", "def _planted():\n    from monitor.replay import engine\n",
+         "monitor.runtime.metrics -> monitor.replay.engine"),
         # the bus edge loading matplotlib, which the daemon then would too
         ("monitor/busio/units.py", "import matplotlib\n", "monitor.busio.units -> matplotlib"),
         # the replay reaching up into the simulator's tools

@@ -20,9 +20,9 @@ from monitor.busio.block_decoder import TRIGGER_TIMER, BlockDecoder, unsupported
 from monitor.busio.decoder import SignalDecoder
 from monitor.busio.frame_block import FrameBlock
 from monitor.replay.engine import replay_log
+from monitor.busio.scheduler import CycleScheduler, cycle_time
 from monitor.replay.logread import LogSource
 from monitor.runtime.core import build_core, key_message_ids
-from monitor.runtime.scheduler import CycleScheduler
 
 REPLAY = pathlib.Path(__file__).resolve().parents[1] / "replay"
 STEP_STEER = REPLAY / "step_steer_65kmh_mu1.0_excitation.log.gz"
@@ -185,9 +185,7 @@ def _reference_cycles(decoder, frames, keys, period_s):
 
     def cycle(t, trigger):
         nonlocal last
-        if t <= last:
-            t = last + 1e-6
-        last = t
+        t = last = cycle_time(t, last)
         out.append((t, trigger, decoder.snapshot(t)))
 
     for i, m in enumerate(frames):

@@ -236,9 +236,11 @@ def test_bus_outage_backs_off_feeds_stale_and_recovers(make_core, car_frames, cm
 
 def test_cycle_exception_sends_fail_safe_frame(make_core, car_frames, cmd_decoder, caplog):
     core = make_core()
+    pipeline = core.pipeline
 
-    class Broken:
-        record_fields = ()
+    class Broken:  # a step that raises (Pipeline.step itself never does): the core answers with fail_safe
+        record_fields = pipeline.record_fields
+        fail_safe = pipeline.fail_safe
 
         def step(self, snap):
             raise RuntimeError("estimator blew up")

@@ -17,7 +17,7 @@ from monitor.config.service import ReconnectConfig
 from monitor.runtime.busio_link import BusLink, BusSettings, resolve_bus_settings
 from monitor.runtime.logsetup import configure_logging
 from monitor.runtime.metrics import HealthMetrics
-from monitor.runtime.scheduler import CycleScheduler
+from monitor.busio.scheduler import CycleScheduler
 from monitor.runtime.sdnotify import SdNotifier
 
 
@@ -98,12 +98,12 @@ def test_key_frames_make_cycles_and_timer_takes_over_when_silent():
     s = CycleScheduler(period_s=0.01, key_ids={0xB0})
     s.start(0.0)
     assert s.is_key(0xB0) and not s.is_key(0xB1)
-    s.key_cycle(0.010)
+    assert s.key_frame(0.010)
     assert not s.timer_due(0.0249)  # 1.5 periods of grace after the last key frame
     assert s.timer_due(0.025)
     assert s.pop_deadline() == pytest.approx(0.025)
     assert s.timer_due(0.035) and s.pop_deadline() == pytest.approx(0.035)  # then every period
-    s.key_cycle(0.0401)  # the key frame is back: timer re-synchronises to it
+    assert s.key_frame(0.0401)  # the key frame is back: timer re-synchronises to it
     assert s.next_deadline == pytest.approx(0.0551)
 
 

@@ -2,26 +2,25 @@
 supervision, and the cycle rule, run over a :class:`FrameBlock` in one
 compiled call per block.
 
-A replay as fast as possible feeds every frame of a log and takes a
-snapshot at every cycle; in Python that was about 40 µs of each cycle's
-cost, compiled it is about 10 µs (with the log's scanning, 0.7 s instead of
-3 s for a 10-minute log). :class:`BlockDecoder` copies the decoder's plans and state into
-arrays, and ``cycles`` then, per frame, does what ``SignalDecoder.feed``
-does (length, timeout gap, E2E CRC, alive counter, field extraction, range
-and qualifier checks, debouncing), applies the cycle rule of
-monitor.runtime.scheduler.CycleScheduler (a cycle after each key frame, a
-timer cycle at each deadline the next frame passes), and records at each
-cycle every field's value, receive time and status as ``snapshot(t)``
-would. :meth:`BlockDecoder.snapshot` makes the cycle's
-:class:`SignalSnapshot` from those rows, and :meth:`BlockDecoder.store`
-writes the state back into the decoder (its counters, its next ``feed``).
+:class:`BlockDecoder` copies the decoder's plans and state into arrays, and
+``cycles`` then, per frame, does what ``SignalDecoder.feed`` does, calling
+the same rule functions (monitor.busio.supervision: receive time, length,
+timeout gap, alive counter, debouncing; monitor.busio.crc: the E2E CRC),
+which numba compiles in; it extracts the fields and checks range and
+qualifier, applies the cycle rule (monitor.busio.scheduler's functions: a
+cycle after each key frame, a timer cycle at each deadline the next frame
+passes, never back in time), and records at each cycle every field's
+value, receive time and status as ``snapshot(t)`` would.
+:meth:`BlockDecoder.snapshot` makes the cycle's :class:`SignalSnapshot`
+from those rows, and :meth:`BlockDecoder.store` writes the state back into
+the decoder (its counters, its next ``feed``).
 
-The Python decoder stays the reference: the daemon feeds frame by frame,
-and the tests require identical snapshots, counters and replay output from
-both on the replay logs and on logs with injected faults. Decoders the
-compiled path does not cover (multiplexed or IEEE-float messages, fields
-over 63 bits) are reported by :func:`unsupported_reason`; the replay then
-takes the frame-by-frame path.
+The daemon feeds frame by frame; the tests require identical snapshots,
+counters and replay output from both paths on the replay logs and on logs
+with injected faults. Decoders the compiled path does not cover
+(multiplexed or IEEE-float messages, authenticated messages, fields over 63
+bits) are reported by :func:`unsupported_reason`; the replay then takes the
+frame-by-frame path.
 """
 
 from __future__ import annotations
@@ -31,16 +30,17 @@ import math
 import numba
 import numpy as np
 
-from monitor.busio import crc, frame_block, signals, supervision
+from monitor.busio import crc, frame_block, scheduler, signals, supervision
 from monitor.busio.crc import CRC8_TABLE, e2e_p01_payload
 from monitor.busio.decoder import SignalDecoder, derived_value
 from monitor.busio.frame_block import KIND_DATA, FrameBlock
+from monitor.busio.scheduler import cycle_time, deadline_rule, key_frame_rule
 from monitor.busio.signals import CANONICAL_NAMES, SignalSnapshot, SignalValue
 from monitor.busio.supervision import FRAME_STATUSES, SIGNAL_STATUSES, F, S
 from monitor.numba_cache import drop_stale_cache
 
-# the kernels compile in the supervision rules, the CRC, the status codes and the frame kinds of these modules
-drop_stale_cache(__file__, [crc, signals, supervision, frame_block])
+# the kernels compile in the supervision and cycle rules, the CRC, the status codes and the frame kinds of these
+drop_stale_cache(__file__, [crc, scheduler, signals, supervision, frame_block])
 
 __all__ = ["BlockDecoder", "unsupported_reason", "TRIGGER_KEY", "TRIGGER_TIMER"]
 
@@ -70,8 +70,6 @@ _F_FLOAT_COLS = 8
 # scheduler state
 (S_NEXT_DEADLINE, S_LAST_CYCLE_T, S_PERIOD, S_FALLBACK, S_REPLAY_LAST_T, S_PENDING_KEY, S_DEFERRED, S_BURSTS,
  S_LAST_KEY_T) = range(9)
-#: CycleScheduler's tolerance for a key frame a period after the last cycle [s]
-_SAME_TIME_S = 1e-9
 # global counters
 G_UNKNOWN, G_IGNORED = 0, 1
 
@@ -209,8 +207,7 @@ def _emit(n, tc, trigger, sc, pi, pf, fi, ff, out):  # pragma: no cover - compil
     previous cycle's."""
     (cyc_t, cyc_trigger, out_value, out_time, out_status, value_bits, time_bits, last, pub_pos, chg_pos, chg_v,
      chg_t, chg_s, chg_off) = out
-    if tc <= sc[S_REPLAY_LAST_T]:
-        tc = sc[S_REPLAY_LAST_T] + 1e-6  # out-of-order timestamps: never step back in time (replay rule)
+    tc = cycle_time(tc, sc[S_REPLAY_LAST_T])
     sc[S_REPLAY_LAST_T] = tc
     cyc_t[n] = tc
     cyc_trigger[n] = trigger
@@ -251,37 +248,25 @@ def _cycles_kernel(start, t, pidx, kind, length, data, is_key, pi, pf, fi, ff, q
         while ti >= sc[S_NEXT_DEADLINE]:  # CycleScheduler.pop_deadline
             if n == cap:
                 return n, i
-            d = sc[S_NEXT_DEADLINE]
+            d, key, sc[S_NEXT_DEADLINE], sc[S_LAST_KEY_T] = deadline_rule(
+                sc[S_NEXT_DEADLINE], sc[S_PERIOD], sc[S_FALLBACK], sc[S_LAST_KEY_T], sc[S_PENDING_KEY] != 0.0)
             sc[S_LAST_CYCLE_T] = d
-            if sc[S_PENDING_KEY] != 0.0:  # a deferred key cycle
-                sc[S_PENDING_KEY] = 0.0
-                sc[S_LAST_KEY_T] = d
-                sc[S_NEXT_DEADLINE] = d + sc[S_FALLBACK]
-                _emit(n, d, TRIGGER_KEY, sc, pi, pf, fi, ff, out)
-            else:
-                sc[S_NEXT_DEADLINE] = d + sc[S_PERIOD]
-                _emit(n, d, TRIGGER_TIMER, sc, pi, pf, fi, ff, out)
+            sc[S_PENDING_KEY] = 0.0
+            _emit(n, d, TRIGGER_KEY if key else TRIGGER_TIMER, sc, pi, pf, fi, ff, out)
             n += 1
         if is_key[i] and n == cap:
             return n, i
         _feed(i, t, pidx, kind, length, data, pi, pf, fi, ff, qok, counts, g, crc_table)
         if is_key[i]:  # CycleScheduler.key_frame
-            due = sc[S_LAST_KEY_T] + sc[S_PERIOD]
-            if ti >= due - _SAME_TIME_S and ti > sc[S_LAST_CYCLE_T]:  # CycleScheduler.key_cycle
-                sc[S_LAST_CYCLE_T] = ti
-                sc[S_LAST_KEY_T] = ti
-                sc[S_NEXT_DEADLINE] = ti + sc[S_FALLBACK]
-                sc[S_PENDING_KEY] = 0.0
+            now, sc[S_NEXT_DEADLINE], sc[S_LAST_CYCLE_T], sc[S_LAST_KEY_T], pending, deferred, burst = \
+                key_frame_rule(ti, sc[S_PERIOD], sc[S_FALLBACK], sc[S_NEXT_DEADLINE], sc[S_LAST_CYCLE_T],
+                               sc[S_LAST_KEY_T], sc[S_PENDING_KEY] != 0.0)
+            sc[S_PENDING_KEY] = 1.0 if pending else 0.0
+            sc[S_DEFERRED] += deferred
+            sc[S_BURSTS] += burst
+            if now:
                 _emit(n, ti, TRIGGER_KEY, sc, pi, pf, fi, ff, out)
                 n += 1
-            else:
-                if sc[S_PENDING_KEY] != 0.0:
-                    sc[S_BURSTS] += 1.0
-                sc[S_PENDING_KEY] = 1.0
-                sc[S_DEFERRED] += 1.0
-                due = max(due, sc[S_LAST_CYCLE_T] + _SAME_TIME_S)
-                if due < sc[S_NEXT_DEADLINE]:
-                    sc[S_NEXT_DEADLINE] = due
     return n, t.shape[0]
 
 
@@ -439,7 +424,7 @@ class BlockDecoder:
     @staticmethod
     def scheduler_state(scheduler) -> np.ndarray:
         """The ``scheduler`` argument of :meth:`cycles` from a started
-        monitor.runtime.scheduler.CycleScheduler (no replay cycle yet)."""
+        monitor.service.scheduler.CycleScheduler (no replay cycle yet)."""
         return np.array([scheduler.next_deadline, scheduler.last_cycle_t, scheduler.period_s,
                          scheduler.fallback_delay_s, -math.inf, float(scheduler.pending_key),
                          float(scheduler.deferred_keys), float(scheduler.key_bursts), scheduler.last_key_t])

@@ -1,6 +1,6 @@
 """Log replay: the daemon's decoder and pipeline over recorded CAN logs.
 
-Cycles follow the daemon's rule (monitor.runtime.scheduler) on the log's own
+Cycles follow the daemon's rule (monitor.busio.scheduler) on the log's own
 timestamps: a key frame makes a cycle at its time, silence lets the timer
 make cycles every period. As fast as the machine goes, or paced in real time
 onto a bus (``pace=BusLink``), frame by frame at the recorded intervals.
@@ -46,7 +46,7 @@ from monitor.errors import StabmonError
 from monitor.replay import summary as summ
 from monitor.replay.logread import LogProblem, LogSource
 from monitor.replay.verdict import describe, expected_path_for, judge, load_expected
-from monitor.runtime.scheduler import CycleScheduler
+from monitor.busio.scheduler import CycleScheduler
 
 log = logging.getLogger("stabmon.replay")
 
@@ -299,7 +299,6 @@ def replay_log(
     decide = core.decide
     feed = core.feed
     first_t: float | None = None
-    last_cycle_t = -math.inf
     last_t = 0.0
     frames = 0
     timer_cycles = 0
@@ -318,13 +317,8 @@ def replay_log(
         return False
 
     def cycle(t: float, trigger: str, snapshot: Callable[[], Any] | None = None) -> None:
-        """One cycle at t; ``snapshot`` (compiled path): its snapshot, with t
-        already moved past the previous cycle."""
-        nonlocal last_cycle_t
-        if snapshot is None:
-            if t <= last_cycle_t:
-                t = last_cycle_t + 1e-6  # out-of-order timestamps: never step back in time
-            last_cycle_t = t
+        """One cycle due at t (the core moves it past the previous cycle's
+        time: the decision's time); ``snapshot`` (compiled path): its snapshot."""
         if send_commands and pace is not None:
             out = core.cycle(t)
             for f in out.frames:
@@ -332,6 +326,7 @@ def replay_log(
             d = out.decision
         else:
             d = decide(t, False, snapshot)[1]
+        t = d.time
         vals = getattr(d, "values", None)  # the pipeline's record values, in record_fields order
         rec = getattr(d, "record", None) if vals is None else None
         if vals is not None and len(vals) == n_fields and same_fields(getattr(d, "fields", None)):

@@ -13,11 +13,16 @@ pipeline:
   is TIMEOUT once it is older than its timeout while ACTIVE
   (monitor.busio.supervision.ActiveFreshness), so its loss aborts within
   three cycles of its first missing frame;
-* a cycle that raises (decoder snapshot or pipeline) is answered fail-safe:
-  ABORT if the last command was ACTIVATE (or ABORT), else INHIBIT, state
-  FAULT, reason internal_error; the error is logged once per run of failures.
-  A frame the decoder raises on is counted and dropped (the first and every
-  1000th logged), so the loop and its command frames go on.
+* a cycle never steps back in time (monitor.busio.scheduler.cycle_time): one
+  due at or before the previous cycle's time (out-of-order timestamps in a
+  log, a frame stamped ahead of the daemon's clock) is decided just after it;
+* a cycle that raises (decoder snapshot or pipeline), or that is decided too
+  late, is answered fail-safe: the pipeline's answer to a cycle it could not
+  decide (monitor.pipeline.Pipeline.fail_safe: ABORT when ACTIVE or within an
+  abort's hold-off, else INHIBIT; FAULT, internal_error); the error is logged
+  once per run of failures. A frame the decoder raises on is counted and
+  dropped (the first and every 1000th logged), so the loop and its command
+  frames go on.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import can
 
 from monitor.activation.codes import Command, Reason, State
+from monitor.busio.scheduler import cycle_time
 from monitor.busio.signals import SignalSnapshot, SignalStatus, SignalValue
 from monitor.errors import ConfigError
 
@@ -43,15 +49,16 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("stabmon.core")
 
-__all__ = ["MonitorCore", "CycleOutput", "FailSafeDecision", "Decision", "DecisionPipeline", "FrameDecoder",
-           "key_message_ids", "stale_snapshot"]
+__all__ = ["MonitorCore", "CycleOutput", "Decision", "DecisionPipeline", "FrameDecoder", "key_message_ids",
+           "stale_snapshot"]
 
 _NAN = float("nan")
 
 
 class Decision(Protocol):
-    """One cycle's decision (monitor.pipeline.Decision, FailSafeDecision)."""
+    """One cycle's decision (monitor.pipeline.Decision)."""
 
+    time: float  #: cycle time [s]
     command: Command
     state: State
     reason: Reason
@@ -81,20 +88,7 @@ class DecisionPipeline(Protocol):
 
     def step(self, snap: SignalSnapshot) -> Decision: ...
 
-    def force_fault(self, t: float, reason: Reason = ...) -> Decision: ...
-
-
-@dataclass(slots=True)
-class FailSafeDecision:
-    """The decision sent when the pipeline could not produce one."""
-
-    command: Command
-    state: State
-    reason: Reason
-    margin: float = _NAN
-    active_time_s: float = 0.0
-    record: dict[str, Any] | None = None
-    error: str = ""
+    def fail_safe(self, t: float, error: str, snap: SignalSnapshot | None = None) -> Decision: ...
 
 
 @dataclass(slots=True)
@@ -165,6 +159,7 @@ class MonitorCore:
         self.key_ids = frozenset(key_ids)
         self._diagnostics = diagnostics
         self.last_decision: Decision | None = None
+        self.last_t = -math.inf  #: time of the last cycle [s]
         self.failures = 0
         self._failing = False
         self.feed_failures = 0  #: frames the decoder raised on (dropped)
@@ -199,9 +194,12 @@ class MonitorCore:
     # -- per cycle ------------------------------------------------------------
     def decide(self, t: float, inputs_down: bool = False,
                snapshot: Callable[[], SignalSnapshot] | None = None) -> tuple[SignalSnapshot, Decision]:
-        """Snapshot at ``t`` [s] and the pipeline's decision (fail-safe on error).
-        ``snapshot``: makes the cycle's snapshot instead of the decoder (the
-        replay's compiled frame path)."""
+        """Snapshot at ``t`` [s] (moved past the last cycle's time, module doc)
+        and the pipeline's decision (fail-safe on error); the decision's
+        ``time`` is the cycle's. ``snapshot``: makes the cycle's snapshot
+        instead of the decoder (the replay's compiled frame path, which
+        moved its time past the last cycle's already)."""
+        t = self.last_t = cycle_time(t, self.last_t)
         snap = None
         try:
             snap = self.decoder.snapshot(t) if snapshot is None else snapshot()
@@ -231,6 +229,7 @@ class MonitorCore:
         estimators stay current) but the answer is the fail-safe one (ABORT
         when active, else INHIBIT; FAULT, internal_error)."""
         snap, d = self.decide(t, inputs_down)
+        t = d.time
         if late_s > 0.0:
             d = self.late_decision(t, late_s)
         elif self._late:
@@ -259,7 +258,7 @@ class MonitorCore:
         except Exception:  # noqa: BLE001 - diagnostics are informative; never block the command
             return []
 
-    def late_decision(self, t: float, late_s: float) -> FailSafeDecision:
+    def late_decision(self, t: float, late_s: float) -> Decision:
         """The fail-safe answer to a cycle decided ``late_s`` [s] too late
         (logged once per run of late cycles)."""
         self.late_cycles += 1
@@ -272,30 +271,18 @@ class MonitorCore:
         self.last_decision = d
         return d
 
-    def _fail_safe(self, t: float, exc: BaseException | None) -> FailSafeDecision:
-        """FAULT, internal_error: after an exception ``exc`` (counted, logged
-        once per run of failures), or for a late cycle (``exc`` None)."""
+    def _fail_safe(self, t: float, exc: BaseException | None) -> Decision:
+        """The pipeline's fail-safe decision (Pipeline.fail_safe) after an
+        exception ``exc`` (counted, logged once per run of failures), or for
+        a late cycle (``exc`` None)."""
         if exc is not None:
             self.failures += 1
-        if exc is not None and not self._failing:
-            log.error(
-                "cycle at t=%.3f failed (%s: %s); sending the fail-safe command",
-                t,
-                type(exc).__name__,
-                exc,
-                exc_info=exc,
-                extra={"fields": {"event": "cycle_error", "error": f"{type(exc).__name__}: {exc}"}},
-            )
-            self._failing = True
-        try:
-            res = self.pipeline.force_fault(t, Reason.INTERNAL_ERROR)
-            return FailSafeDecision(res.command, res.state, res.reason, error=str(exc) if exc else "late")
-        except Exception:  # noqa: BLE001 - fall through to the static rule
-            pass
-        last = self.last_decision
-        was_active = last is not None and int(last.command) in (int(Command.ACTIVATE), int(Command.ABORT))
-        cmd = Command.ABORT if was_active else Command.INHIBIT
-        return FailSafeDecision(cmd, State.FAULT, Reason.INTERNAL_ERROR, error=str(exc) if exc else "late")
+            if not self._failing:
+                log.error("cycle at t=%.3f failed (%s: %s); sending the fail-safe command", t, type(exc).__name__,
+                          exc, exc_info=exc,
+                          extra={"fields": {"event": "cycle_error", "error": f"{type(exc).__name__}: {exc}"}})
+                self._failing = True
+        return self.pipeline.fail_safe(t, f"{type(exc).__name__}: {exc}" if exc is not None else "late")
 
     def final_frames(self, t: float) -> list[can.Message]:
         """The command frame sent when the daemon stops: INHIBIT, state INIT

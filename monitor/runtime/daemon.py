@@ -9,7 +9,7 @@ frame and its decision:
   less than a period after the last cycle has its cycle one period after
   that one; a burst's extra key frames are counted as ``key_burst`` in the
   health line); without key frames the timer makes the cycles
-  (monitor.runtime.scheduler), so a silent or dead bus still yields
+  (monitor.busio.scheduler), so a silent or dead bus still yields
   INHIBIT/ABORT on time;
 * each cycle sends the MonitorCommand first, then the diagnostics when due
   (their values and encoding never delay the command);
@@ -56,8 +56,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 import can
 
 from monitor.runtime.busio_link import BusLink
+from monitor.busio.scheduler import CycleScheduler
 from monitor.runtime.metrics import HealthMetrics, HealthReport
-from monitor.runtime.scheduler import CycleScheduler
 from monitor.runtime.sdnotify import SdNotifier
 
 if TYPE_CHECKING:

@@ -240,24 +240,20 @@ def log_name(case_name: str, loop: str) -> str:
 class CoreInTheLoop:
     """A monitor core as :class:`~monitor.sim.closed_loop.LockstepLoop`'s
     monitor: the cycle rule of the daemon and the replay
-    (monitor.runtime.scheduler.CycleScheduler, driven as the replay's frame
+    (monitor.busio.scheduler.CycleScheduler, driven as the replay's frame
     path drives it) on the frames' timestamps; each cycle's frames
     (MonitorCommand first) go back to the car. The tests check that a
     replay of the recorded loop makes the same commands."""
 
     def __init__(self, core, period_s: float, fallback_delay_s: float | None):
-        from monitor.runtime.scheduler import CycleScheduler
+        from monitor.busio.scheduler import CycleScheduler
 
         self.core = core
         self.sched = CycleScheduler(period_s, core.key_ids, fallback_delay_s)
         self._started = False
-        self._last_t = -math.inf
 
     def _cycle(self, t: float, out: list) -> None:
-        if t <= self._last_t:
-            t = self._last_t + 1e-6  # never step back in time (as the replay)
-        self._last_t = t
-        out.extend(self.core.cycle(t).frames)
+        out.extend(self.core.cycle(t).frames)  # the core never steps back in time
 
     def __call__(self, frames):
         out: list = []

@@ -16,8 +16,15 @@ timestamps, virtual time):
   frame arrives again, so a silent bus still yields INHIBIT/ABORT on time;
 * with no key IDs at all the timer alone runs the cycles, every period.
 
+A cycle's time never steps back (:func:`cycle_time`): a cycle whose time is
+not after the previous cycle's (out-of-order timestamps in a log, a frame
+stamped ahead of the daemon's clock) runs 1 µs after it.
+
 The scheduler holds no clock; callers pass times [s]. It is pure state and
-cheap: one comparison per frame.
+cheap: one comparison per frame. The rules are the plain functions
+:func:`key_frame_rule`, :func:`deadline_rule` and :func:`cycle_time`, which
+:class:`CycleScheduler` applies to its state and numba compiles into the
+replay's block path (monitor.busio.block_decoder) as they are.
 """
 
 from __future__ import annotations
@@ -25,10 +32,46 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-__all__ = ["CycleScheduler"]
+from numba.extending import register_jitable
+
+__all__ = ["CycleScheduler", "key_frame_rule", "deadline_rule", "cycle_time"]
 
 #: key frames this close to a period after the last cycle count as a period apart [s] (float rounding)
-_SAME_TIME_S = 1e-9
+SAME_TIME_S = 1e-9
+#: a cycle not after the previous one runs this long after it [s]
+STEP_S = 1e-6
+
+
+@register_jitable
+def key_frame_rule(t, period_s, fallback_delay_s, next_deadline, last_cycle_t, last_key_t, pending_key):
+    """A key frame at ``t`` (module doc). Returns (its cycle runs now, next
+    deadline, last cycle t, last key cycle t, a key frame waits for its
+    deferred cycle, deferred key frames added, key bursts added)."""
+    due = last_key_t + period_s
+    if t >= due - SAME_TIME_S and t > last_cycle_t:
+        return True, t + fallback_delay_s, t, t, False, 0, 0
+    burst = 1 if pending_key else 0
+    due = max(due, last_cycle_t + SAME_TIME_S)
+    return False, min(due, next_deadline), last_cycle_t, last_key_t, True, 1, burst
+
+
+@register_jitable
+def deadline_rule(next_deadline, period_s, fallback_delay_s, last_key_t, pending_key):
+    """The due deadline's cycle: a deferred key cycle when a key frame
+    waits, else a timer cycle; the next deadline one fallback delay (after a
+    key cycle) or one period later. Returns (cycle t, it is a key cycle,
+    next deadline, last key cycle t)."""
+    d = next_deadline
+    if pending_key:
+        return d, True, d + fallback_delay_s, d
+    return d, False, d + period_s, last_key_t
+
+
+@register_jitable
+def cycle_time(t, last_t):
+    """The time of a cycle due at ``t`` after a cycle at ``last_t``: ``t``,
+    or STEP_S after ``last_t`` when ``t`` is not after it (never back in time)."""
+    return t if t > last_t else last_t + STEP_S
 
 
 class CycleScheduler:
@@ -76,24 +119,12 @@ class CycleScheduler:
         """A key frame at ``t``: True when it makes its cycle now (at ``t``),
         False when the last key cycle was less than a period ago (its cycle
         is the deadline one period after that one; module doc)."""
-        due = self.last_key_t + self.period_s
-        if t >= due - _SAME_TIME_S and t > self.last_cycle_t:
-            self.key_cycle(t)
-            return True
-        if self.pending_key:
-            self.key_bursts += 1
-        self.pending_key = True
-        self.deferred_keys += 1
-        due = max(due, self.last_cycle_t + _SAME_TIME_S)
-        if due < self.next_deadline:
-            self.next_deadline = due
-        return False
-
-    def key_cycle(self, t: float) -> None:
-        """Record a cycle made by a key frame at ``t``."""
-        self.last_cycle_t = self.last_key_t = t
-        self.next_deadline = t + self.fallback_delay_s
-        self.pending_key = False
+        now, self.next_deadline, self.last_cycle_t, self.last_key_t, self.pending_key, deferred, burst = \
+            key_frame_rule(t, self.period_s, self.fallback_delay_s, self.next_deadline, self.last_cycle_t,
+                           self.last_key_t, self.pending_key)
+        self.deferred_keys += deferred
+        self.key_bursts += burst
+        return now
 
     def timer_due(self, t: float) -> bool:
         """True when the timer deadline is at or before ``t``."""
@@ -103,13 +134,10 @@ class CycleScheduler:
         """Consume the due deadline (the cycle time of a timer cycle, or of a
         deferred key cycle: :attr:`popped_key`) and schedule the next one a
         period (after a key cycle, the fallback delay) later."""
-        d = self.next_deadline
+        d, self.popped_key, self.next_deadline, self.last_key_t = deadline_rule(
+            self.next_deadline, self.period_s, self.fallback_delay_s, self.last_key_t, self.pending_key)
         self.last_cycle_t = d
-        self.popped_key = self.pending_key
         self.pending_key = False
-        if self.popped_key:
-            self.last_key_t = d
-        self.next_deadline = d + (self.fallback_delay_s if self.popped_key else self.period_s)
         return d
 
     def skip_to(self, t: float) -> int:
