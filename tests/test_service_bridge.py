@@ -90,10 +90,10 @@ def test_stopped_participant_closes_the_bridge(method):
 
 
 def test_bridge_delivers_to_a_filtered_link_only_the_ids_it_wants():
-    """A BusLink with receive_ids gets only those IDs from the bridge (the
-    rest is counted in link.filtered); an unfiltered bus on the same channel
-    still gets every frame."""
-    from monitor.runtime.busio_link import DELIVERY_FILTERS, BusLink, BusSettings
+    """A BusLink with receive_ids (python-can's receive filters) gets only
+    those IDs from the bridge; an unfiltered bus on the same channel still
+    gets every frame."""
+    from monitor.runtime.busio_link import BusLink, BusSettings
 
     channel = f"bridge-test-{uuid.uuid4().hex}"
     link = BusLink(BusSettings("virtual", channel, {}, "test"))
@@ -112,7 +112,7 @@ def test_bridge_delivers_to_a_filtered_link_only_the_ids_it_wants():
         while (m := link.recv(0.2)) is not None:
             got.append(m.arbitration_id)
         assert all_ids == [0x10, 0x11, 0x12, 0x13, 0x14]
-        assert got == [0x11, 0x13] and link.filtered == 3
+        assert got == [0x11, 0x13]
         # the link's own sends go to the unfiltered receiver as before
         assert link.send(can.Message(arbitration_id=0x99, data=b"\x01", is_extended_id=False))
         assert everyone.recv(1.0).arbitration_id == 0x99
@@ -120,14 +120,12 @@ def test_bridge_delivers_to_a_filtered_link_only_the_ids_it_wants():
         part.stop()
         link.close()
         everyone.shutdown()
-    assert link.filtered >= 3 and not any(f is link._filter for f in DELIVERY_FILTERS.values())  # + echoes of 0x99
 
 
-def test_forward_ids_keep_other_frames_out_of_the_bridge_queue():
+def test_forward_ids_keep_other_frames_from_the_participant():
     """Frames sent by a BusLink (the daemon's sends) that the participant
-    does not take are not queued for the bridge (python-can's own
-    VirtualBus.send would still queue them; the outbound thread drops them)."""
-    from monitor.runtime.busio_link import DELIVERY_FILTERS, BusLink, BusSettings
+    does not take do not cross the pipe."""
+    from monitor.runtime.busio_link import BusLink, BusSettings
 
     channel = f"bridge-test-{uuid.uuid4().hex}"
     link = BusLink(BusSettings("virtual", channel, {}, "test"))
@@ -150,12 +148,10 @@ def test_forward_ids_keep_other_frames_out_of_the_bridge_queue():
         while (m := bus.recv(0.05)) is not None:
             echoes.append(m.arbitration_id)
         assert echoes == [0x201 + ECHO_OFFSET]
-        assert part.bridge._filter is not None and part.bridge._filter.dropped == 2
         assert part.bridge.frames_out == 1
     finally:
         part.stop()
         link.close()
-    assert all(f is not part.bridge._filter for f in DELIVERY_FILTERS.values())
 
 
 @pytest.mark.parametrize("sender_stamps", [True, False])
@@ -168,12 +164,12 @@ def test_sender_stamps_keep_the_send_time_however_late_the_bridge_puts_the_frame
     up_rx, up_tx = multiprocessing.Pipe(duplex=False)
     down_rx, down_tx = multiprocessing.Pipe(duplex=False)
     participant = PipeBus(up_tx, down_rx, stamp_sends=sender_stamps)
-    bus = can.Bus(interface="virtual", channel=channel)
+    bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=sender_stamps)
     receiver = can.Bus(interface="virtual", channel=channel)
     t_sent = time.time()
     participant.send_batch([can.Message(arbitration_id=0x42, data=b"\x01", is_extended_id=False, timestamp=3.0)])
     time.sleep(0.2)  # the bridge (the daemon's process) is late
-    bridge = BusBridge(bus, up_rx, down_tx, sender_stamps=sender_stamps)
+    bridge = BusBridge(bus, up_rx, down_tx)
     bridge.start()
     try:
         got = receiver.recv(2.0)
@@ -204,12 +200,11 @@ def _quiet(bridge, still_s: float = 0.2, timeout_s: float = 5.0) -> None:
 
 @contextlib.contextmanager
 def _filtered_bridge():
-    """A PipeBus participant bridged onto a virtual bus whose one other
-    receiver has a DeliveryFilter for 0x10; yields (participant, bridge,
-    receiver, its filter, the channel) and takes it all down after."""
+    """A PipeBus participant bridged onto a virtual bus whose receivers want
+    only 0x10 (deliver_ids); yields (participant, bridge, a receiver, the
+    channel) and takes it all down after."""
     import multiprocessing
 
-    from monitor.runtime.busio_link import DELIVERY_FILTERS, DeliveryFilter
     from monitor.sim.bus_bridge import BusBridge, PipeBus
 
     channel = f"bridge-test-{uuid.uuid4().hex}"
@@ -218,15 +213,13 @@ def _filtered_bridge():
     participant = PipeBus(up_tx, down_rx)
     bus = can.Bus(interface="virtual", channel=channel)
     receiver = can.Bus(interface="virtual", channel=channel)
-    flt = DELIVERY_FILTERS[receiver.queue] = DeliveryFilter(frozenset({0x10}))
-    bridge = BusBridge(bus, up_rx, down_tx, forward_ids=())
+    bridge = BusBridge(bus, up_rx, down_tx, forward_ids=(), deliver_ids=(0x10,))
     bridge.start()
     try:
-        yield participant, bridge, receiver, flt, channel
+        yield participant, bridge, receiver, channel
     finally:
         bridge.stop()
         participant.shutdown()
-        DELIVERY_FILTERS.pop(receiver.queue, None)
         for b in (bus, receiver):
             b.shutdown()
 
@@ -246,16 +239,15 @@ def _burst_until_wanted(participant, wanted) -> None:
     assert participant.wanted == wanted
 
 
-def test_frames_no_receiver_wants_stay_in_the_participant_and_are_counted_as_filtered():
-    """A receiver with a DeliveryFilter for 0x10: once the bridge has told the
+def test_frames_no_receiver_wants_stay_in_the_participant_and_are_counted():
+    """Receivers that want 0x10 only: once the bridge has told the
     participant, the participant sends only 0x10 across the pipe; the 0x99
-    flood is counted in the receiver's filter (as a kernel filter would drop
-    it), and every 0x10 frame still arrives."""
-    with _filtered_bridge() as (participant, bridge, receiver, flt, _):
+    flood is counted at the source (as a kernel filter would drop it), and
+    every 0x10 frame still arrives."""
+    with _filtered_bridge() as (participant, bridge, receiver, _):
         _burst_until_wanted(participant, frozenset({0x10}))
         _quiet(bridge)  # what was sent so far has been handled
-        in_before, flt_before, src_before = bridge.frames_in, flt.dropped, participant.dropped
-        reported_before = bridge.dropped_at_source  # (drops of the last burst may not be reported yet)
+        in_before, src_before = bridge.frames_in, participant.dropped
         for k in range(1, 51):
             _burst(participant, k)
         participant.shutdown()  # reports what is left to report
@@ -265,7 +257,6 @@ def test_frames_no_receiver_wants_stay_in_the_participant_and_are_counted_as_fil
         assert participant.dropped - src_before == 450
         assert bridge.dropped_at_source == participant.dropped  # every drop reported
         assert bridge.frames_in - in_before == 50  # only the wanted frames crossed the pipe
-        assert flt.dropped - flt_before == participant.dropped - reported_before  # counted in the filter
         got = []
         while (m := receiver.recv(0.2)) is not None:
             got.append(m)
@@ -273,17 +264,27 @@ def test_frames_no_receiver_wants_stay_in_the_participant_and_are_counted_as_fil
         assert all(m.arbitration_id == 0x10 for m in got)
 
 
-def test_a_receiver_without_a_filter_joining_gets_every_frame_again():
-    with _filtered_bridge() as (participant, _, _, _, channel):
-        _burst_until_wanted(participant, frozenset({0x10}))
-        late = can.Bus(interface="virtual", channel=channel)
-        try:
-            _burst_until_wanted(participant, None)
-            _burst(participant, 7)
-            got = []
-            while (m := late.recv(0.5)) is not None:
-                got.append((m.arbitration_id, bytes(m.data)))
-            assert (0x10, b"\x07") in got, got
-            assert got[got.index((0x10, b"\x07")):] == [(0x10, b"\x07")] + [(0x99, b"\x00")] * 9
-        finally:
-            late.shutdown()
+def test_a_bridge_without_deliver_ids_delivers_every_frame():
+    import multiprocessing
+
+    from monitor.sim.bus_bridge import BusBridge, PipeBus
+
+    channel = f"bridge-test-{uuid.uuid4().hex}"
+    up_rx, up_tx = multiprocessing.Pipe(duplex=False)
+    down_rx, down_tx = multiprocessing.Pipe(duplex=False)
+    participant = PipeBus(up_tx, down_rx)
+    bus = can.Bus(interface="virtual", channel=channel)
+    late = can.Bus(interface="virtual", channel=channel)
+    bridge = BusBridge(bus, up_rx, down_tx, forward_ids=())
+    bridge.start()
+    try:
+        _burst(participant, 7)
+        got = []
+        while (m := late.recv(0.5)) is not None:
+            got.append((m.arbitration_id, bytes(m.data)))
+        assert got == [(0x10, b"\x07")] + [(0x99, b"\x00")] * 9 and participant.wanted is None
+    finally:
+        bridge.stop()
+        participant.shutdown()
+        for b in (bus, late):
+            b.shutdown()

@@ -26,12 +26,11 @@ from typing import Any
 import can
 
 from monitor.config.service import ReconnectConfig
-from monitor.runtime.socketcan_io import KernelFilter, is_socketcan, socketcan_receiver, socketcan_sender
+from monitor.runtime.socketcan_io import KernelFilter, is_socketcan, receive_filters
 
 log = logging.getLogger("stabmon.bus")
 
-__all__ = ["BusSettings", "resolve_bus_settings", "BusLink", "DEMO_CHANNEL", "vcan0_present", "virtual_sender",
-           "DeliveryFilter", "DELIVERY_FILTERS"]
+__all__ = ["BusSettings", "resolve_bus_settings", "BusLink", "DEMO_CHANNEL", "vcan0_present"]
 
 #: virtual-bus channel of the built-in demo (daemon + simulated car)
 DEMO_CHANNEL = "stabmon-demo"
@@ -115,65 +114,6 @@ def resolve_bus_settings(
     return BusSettings("virtual", DEMO_CHANNEL, {}, "demo: no bus configured and no vcan0", demo=True)
 
 
-class DeliveryFilter:
-    """The arbitration IDs a receiver on python-can's virtual bus wants; the
-    senders of this package (BusLink, the bus bridge) do not put other frames
-    into its queue, they count them (``dropped``), as a kernel's receive
-    filter would drop them before the socket (python-can's own
-    ``VirtualBus.send`` ignores this and delivers everything)."""
-
-    __slots__ = ("ids", "dropped")
-
-    def __init__(self, ids: frozenset[int]):
-        self.ids = ids
-        self.dropped = 0
-
-
-#: receive queue of a virtual bus -> its DeliveryFilter (see BusLink.receive_ids)
-DELIVERY_FILTERS: dict[Any, DeliveryFilter] = {}
-
-
-def virtual_sender(bus: can.BusABC) -> Callable[[can.Message], None] | None:
-    """For python-can's ``virtual`` bus: a ``send`` that delivers a frame to
-    every other participant as ``VirtualBus.send`` does (arrival stamp,
-    channel, ``is_rx``, a message of its own per receiver), building each
-    receiver's message directly instead of deep-copying the sent one (9 of
-    the 10 us a send costs per receiver). None for other buses, or a
-    python-can whose virtual bus lacks these attributes."""
-    import can.interfaces.virtual as virtual
-
-    own = getattr(bus, "queue", None)
-    peers = getattr(bus, "channel", None)
-    if not isinstance(bus, virtual.VirtualBus) or own is None or not isinstance(peers, list) \
-            or not hasattr(bus, "_open") or not hasattr(bus, "channel_id"):
-        return None
-    channel_id = bus.channel_id
-    preserve = bool(getattr(bus, "preserve_timestamps", False))
-    own_too = bool(getattr(bus, "receive_own_messages", False))
-    Message = can.Message
-    now = time.time
-
-    filters = DELIVERY_FILTERS
-
-    def send(msg: can.Message) -> None:
-        if not bus._open:
-            raise can.CanOperationError("Cannot operate on a closed bus")
-        t = msg.timestamp if preserve else now()
-        data = bytes(msg.data)
-        for q in peers:
-            rx = q is not own
-            if rx or own_too:
-                f = filters.get(q)
-                if f is not None and msg.arbitration_id not in f.ids:
-                    f.dropped += 1
-                    continue
-                q.put(Message(timestamp=t, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-                              is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, is_fd=msg.is_fd,
-                              bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator,
-                              data=data, dlc=msg.dlc, channel=channel_id, is_rx=rx))
-    return send
-
-
 def _default_channel(interface: str) -> Any:
     return {"socketcan": "vcan0", "virtual": DEMO_CHANNEL}.get(interface)
 
@@ -189,15 +129,15 @@ class BusLink:
     running) and ``send`` returns False.
 
     ``factory`` builds the bus from the settings (``can.Bus`` by default;
-    tests pass fault injectors). On python-can's socketcan bus, frames are
-    sent and received through :mod:`monitor.runtime.socketcan_io` (the same
-    frames and messages, fewer system calls per frame).
+    tests pass fault injectors). Frames go through python-can's own
+    ``send`` and ``recv``.
 
-    :attr:`receive_ids` (None: all): on python-can's virtual bus, frames of
-    other IDs are not delivered to this link's queue by the package's own
-    senders (:class:`DeliveryFilter`; counted in :attr:`filtered`). Other
-    interfaces deliver everything (no kernel filter: the daemon counts the
-    unknown IDs it drops)."""
+    :attr:`receive_ids` (None: all) become the bus's python-can receive
+    filters (``can_filters``, and ``set_filters`` when they change): on
+    SocketCAN the kernel's, whose kept-away frames :attr:`filtered` counts
+    (monitor.runtime.socketcan_io.KernelFilter); other interfaces filter as
+    python-can does for them (the virtual bus in this process's ``recv``,
+    uncounted)."""
 
     def __init__(
         self,
@@ -213,9 +153,6 @@ class BusLink:
         self._clock = clock
         self._sleep = sleep
         self.bus: can.BusABC | None = None
-        self._fast_send: Callable[[can.Message], None] | None = None
-        #: socketcan: monitor.runtime.socketcan_io's receive (one recvmsg per frame), else None
-        self._fast_recv: Callable[[float | None], can.Message | None] | None = None
         self.retry_at = 0.0
         self._delay = reconnect.initial_s
         self._down_since: float | None = None
@@ -223,9 +160,8 @@ class BusLink:
         self.errors = 0  #: bus failures (open, recv or send) since start
         self.outages = 0  #: times the link went down
         self.receive_ids: frozenset[int] | None = None
-        self._filter: DeliveryFilter | None = None
+        self._filter: KernelFilter | None = None
         self._filtered_before = 0  #: frames filtered on buses closed since
-        self._overflows_before = 0  #: receive-queue overflows on buses closed since
         self._next_filter_sample = 0.0  #: clock time of the next KernelFilter.sample
         self.received = 0  #: frames received since start
         self.sent = 0  #: frames sent since start
@@ -234,43 +170,31 @@ class BusLink:
         """The IDs this link receives (None: all); applies now and at every reopen."""
         self.receive_ids = None if ids is None else frozenset(ids)
         self._unregister()
-        self._register()
+        if self.bus is not None:
+            try:
+                self.bus.set_filters(self._can_filters())
+            except BUS_ERRORS as exc:  # no filter: the daemon drops and counts unknown IDs itself
+                log.warning("bus %s: receive filter not set (%s); unknown IDs are dropped in the daemon",
+                            self.settings.channel, exc)
+                return
+            self._register()
 
-    @property
-    def overflows(self) -> int:
-        """Frames the kernel dropped because the receive queue was full, since
-        start (socketcan; 0 elsewhere)."""
-        fast = self._fast_recv
-        return self._overflows_before + (getattr(fast, "overflows", 0) if fast is not None else 0)
+    def _can_filters(self) -> list[dict] | None:
+        return None if self.receive_ids is None else receive_filters(self.receive_ids)
 
     @property
     def filtered(self) -> int:
-        """Frames not delivered to this link by its delivery filter (virtual bus) or
-        the kernel's receive filter (socketcan), since start."""
+        """Frames the kernel's receive filter kept away from this link since start (socketcan)."""
         return self._filtered_before + (self._filter.dropped if self._filter is not None else 0)
 
     def _register(self) -> None:
-        if self.receive_ids is None or self.bus is None:
-            return
-        if is_socketcan(self.bus):
-            try:
-                self._filter = KernelFilter(self.bus, self.receive_ids, lambda: (self.received, self.sent, self.overflows))
-            except BUS_ERRORS as exc:  # no filter: the daemon drops and counts unknown IDs itself
-                log.warning("bus %s: kernel receive filter not set (%s); unknown IDs are dropped in the daemon",
-                            self.settings.channel, exc)
-            return
-        q = getattr(self.bus, "queue", None)
-        if q is None or virtual_sender(self.bus) is None:
-            return
-        self._filter = DELIVERY_FILTERS[q] = DeliveryFilter(self.receive_ids)
+        if self.receive_ids is not None and self.bus is not None and is_socketcan(self.bus):
+            self._filter = KernelFilter(self.bus, lambda: (self.received, self.sent))
 
     def _unregister(self) -> None:
         f, self._filter = self._filter, None
         if f is not None:
             self._filtered_before += f.dropped
-            for q, g in list(DELIVERY_FILTERS.items()):
-                if g is f:
-                    del DELIVERY_FILTERS[q]
 
     @property
     def up(self) -> bool:
@@ -280,15 +204,16 @@ class BusLink:
         """Try to open now; on failure schedule the next attempt. After an
         outage the link counts as back only once a frame was received or
         sent on it (a socketcan bus opens on a link that is down)."""
+        options = dict(self.settings.options)
+        filters = self._can_filters()
+        if filters is not None:
+            options["can_filters"] = filters
         try:
-            self.bus = self._factory(interface=self.settings.interface, channel=self.settings.channel, **self.settings.options)
+            self.bus = self._factory(interface=self.settings.interface, channel=self.settings.channel, **options)
         except BUS_ERRORS as exc:
             self.bus = None
-            self._fast_send = self._fast_recv = None
             self._failed(f"cannot open {self.settings.interface} {self.settings.channel}: {exc}")
             return False
-        self._fast_send = virtual_sender(self.bus) or socketcan_sender(self.bus)
-        self._fast_recv = socketcan_receiver(self.bus)
         self._register()
         return True
 
@@ -335,8 +260,6 @@ class BusLink:
     def _drop(self, what: str) -> None:
         self._unregister()
         bus, self.bus = self.bus, None
-        self._overflows_before = self.overflows
-        self._fast_send = self._fast_recv = None
         if bus is not None:
             try:
                 bus.shutdown()
@@ -359,8 +282,7 @@ class BusLink:
             self.poll()
             return None
         try:
-            fast = self._fast_recv
-            msg = fast(timeout) if fast is not None else bus.recv(timeout)
+            msg = bus.recv(timeout)
         except BUS_ERRORS as exc:
             self._drop(f"receive on {self.settings.interface} {self.settings.channel} failed: {exc}")
             return None
@@ -368,7 +290,7 @@ class BusLink:
             self.received += 1
             if self._down_since is not None:
                 self._working()
-        elif self._filter is not None and self._fast_recv is not None:
+        elif self._filter is not None:
             now = self._clock()
             if now >= self._next_filter_sample:  # the queue is empty now: the kernel filter's count is exact
                 self._next_filter_sample = now + 1.0
@@ -381,11 +303,7 @@ class BusLink:
         if bus is None:
             return False
         try:
-            fast = self._fast_send
-            if fast is not None:
-                fast(msg)
-            else:
-                bus.send(msg)
+            bus.send(msg)
         except BUS_ERRORS as exc:
             self._drop(f"send on {self.settings.interface} {self.settings.channel} failed: {exc}")
             return False
@@ -397,8 +315,6 @@ class BusLink:
     def close(self) -> None:
         self._unregister()
         bus, self.bus = self.bus, None
-        self._overflows_before = self.overflows
-        self._fast_send = self._fast_recv = None
         if bus is not None:
             try:
                 bus.shutdown()

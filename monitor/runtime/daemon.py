@@ -122,10 +122,9 @@ class Daemon:
     interval while :meth:`run` runs (restored after; None leaves it): how
     long the woken loop may wait for another thread of this process.
     ``receive_filter``: frames of IDs the core does not use
-    (``core.receive_ids``) are dropped as they arrive, counted as unknown
-    IDs in the health line, and on python-can's virtual bus not even
-    delivered to the daemon's queue by the bus bridge (see
-    monitor.runtime.busio_link.DeliveryFilter)."""
+    (``core.receive_ids``) are the link's python-can receive filters (on
+    SocketCAN the kernel's); those that still arrive are dropped, counted
+    as unknown IDs in the health line."""
 
     def __init__(
         self,
@@ -387,9 +386,6 @@ class Daemon:
             rejected["bad_time"] = rejected.get("bad_time", 0) + self.bad_time
         if self.scheduler.key_bursts:  # key frames beyond one per period: decoded, but no cycle of their own
             rejected["key_burst"] = self.scheduler.key_bursts
-        overflows = getattr(self.link, "overflows", 0)
-        if overflows:  # frames lost before the daemon read them: its receive queue was full
-            rejected["rx_overflow"] = overflows
         rep = self.metrics.report(now, rejected, bus_up=self.link.up and not self.link.in_outage, state=state)
         self.last_health = rep
         log.info(rep.text(), extra={"fields": rep.as_fields()})

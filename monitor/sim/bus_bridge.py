@@ -18,17 +18,15 @@ The bridge also forwards ``logging`` records of the participant (a tuple
 ``("log", level, text, fields)``), so its log lines appear in the daemon's
 log.
 
-Receive filters at the source: on python-can's virtual bus the bridge tells
-the participant which IDs the bus's other receivers want (``("wanted", ids)``,
-the union of their :class:`~monitor.runtime.busio_link.DeliveryFilter`, or
-None when one of them takes everything), checked every 50 ms. The
-participant does not send the frames no receiver wants across the pipe; it
-reports how many it dropped (``("dropped", n)``) and the bridge counts them
-in each receiver's filter, as if each had dropped them. This is what a
+Receive filters at the source: ``deliver_ids`` (None: all) are the IDs the
+bus's receivers want from the participant (the daemon's: ``core.receive_ids``);
+the bridge tells the participant (``("wanted", ids)``), which does not send
+the other frames across the pipe and reports how many it dropped
+(``("dropped", n)``, :attr:`BusBridge.dropped_at_source`). This is what a
 kernel's receive filters do on socketcan: a flood of foreign IDs costs the
-daemon's process nothing. A receiver that joins the bus without a filter,
-or with other IDs, gets them within about two check periods (the bridge's
-check, then the participant's next read of it).
+daemon's process nothing. Frames that cross go onto the bus with python-can's
+``send`` (its virtual bus stamps them on arrival, or keeps the participant's
+send time with ``preserve_timestamps``).
 """
 
 from __future__ import annotations
@@ -42,7 +40,6 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import can
-import can.interfaces.virtual
 
 log = logging.getLogger("stabmon.bridge")
 
@@ -180,17 +177,18 @@ class BusBridge:
     """The daemon process's side: frames from the participant's pipe go onto
     ``bus`` (python-can stamps them there, as a real arrival), frames on
     ``bus`` whose ID is in ``forward_ids`` (all when None) go to the
-    participant. Call :meth:`start`; :meth:`stop` ends both threads."""
+    participant, which sends only frames of ``deliver_ids`` (all when None;
+    module doc). Call :meth:`start`; :meth:`stop` ends both threads."""
 
     def __init__(self, bus: can.BusABC, from_participant: mpc.Connection, to_participant: mpc.Connection,
                  forward_ids: Iterable[int] | None = None, name: str = "bridge", logger: str = "stabmon.bridge",
-                 sender_stamps: bool = False):
+                 deliver_ids: Iterable[int] | None = None):
         self.bus = bus
         self.log = logging.getLogger(logger)
         self._rx = from_participant
         self._tx = to_participant
         self.forward_ids = None if forward_ids is None else frozenset(forward_ids)
-        self.sender_stamps = sender_stamps
+        self.deliver_ids = None if deliver_ids is None else frozenset(deliver_ids)
         self.name = name
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -200,19 +198,15 @@ class BusBridge:
         self.records: dict[str, int] = {}  #: the participant's log records by their "event" field
         self.last_error: str | None = None  #: the last ERROR-level record's text
         self.last_fields: dict[str, dict] = {}  #: the fields of the participant's last record per "event"
-        self._filter = None  #: the DeliveryFilter of ``bus`` (forward_ids on a virtual bus)
         self._tx_lock = threading.Lock()  #: both threads write to the participant's pipe
-        self._wanted_key: tuple | None = None  #: the receivers' filters last told to the participant
-        self.dropped_at_source = 0  #: frames the participant did not send (no receiver wanted them)
+        self.dropped_at_source = 0  #: frames the participant did not send (not in deliver_ids)
 
     def start(self) -> None:
-        # on a virtual bus, frames the participant does not want are not even
-        # queued for the outbound thread (a DeliveryFilter, as the daemon's)
-        from monitor.runtime.busio_link import DELIVERY_FILTERS, DeliveryFilter, virtual_sender
-
-        q = getattr(self.bus, "queue", None)
-        if self.forward_ids is not None and q is not None and virtual_sender(self.bus) is not None:
-            self._filter = DELIVERY_FILTERS[q] = DeliveryFilter(self.forward_ids)
+        if self.deliver_ids is not None:
+            try:
+                self._tx.send(("wanted", self.deliver_ids))
+            except (OSError, EOFError):
+                pass
         for target, what in ((self._inbound, "in"), (self._outbound, "out")):
             th = threading.Thread(target=target, name=f"{self.name}-{what}", daemon=True)
             th.start()
@@ -222,67 +216,16 @@ class BusBridge:
         self._stop.set()
         for th in self._threads:
             th.join(timeout)
-        from monitor.runtime.busio_link import DELIVERY_FILTERS
-
-        q = getattr(self.bus, "queue", None)
-        if self._filter is not None and DELIVERY_FILTERS.get(q) is self._filter:
-            del DELIVERY_FILTERS[q]
-
-    def _put_on_virtual(self):
-        """For python-can's virtual bus: a function that puts one frame from
-        its fields into every other participant's receive queue, stamped
-        with the arrival time as ``VirtualBus.send`` does, but building the
-        message once per receiver instead of building and deep-copying it
-        (a third of the cost per frame at 20,000 frames/s), and only to
-        receivers whose :class:`~monitor.runtime.busio_link.DeliveryFilter`
-        wants the ID (the daemon's: the IDs it decodes; the others are
-        counted there, not built and queued); None for other interfaces or
-        python-can versions without these attributes."""
-        bus = self.bus
-        own, peers, channel_id = getattr(bus, "queue", None), getattr(bus, "channel", None), getattr(bus, "channel_id", None)
-        if not isinstance(bus, can.interfaces.virtual.VirtualBus) or own is None or not isinstance(peers, list) \
-                or getattr(bus, "preserve_timestamps", False):
-            return None
-        from monitor.runtime.busio_link import DELIVERY_FILTERS as filters
-
-        now = time.time
-        Message = can.Message
-
-        keep = self.sender_stamps
-
-        def put(f: Fields) -> None:
-            t = f[0] if keep else now()
-            for q in peers:
-                if q is not own:
-                    flt = filters.get(q)
-                    if flt is not None and f[1] not in flt.ids:
-                        flt.dropped += 1  # the receiver's filter: not delivered (a kernel filter's job on socketcan)
-                        continue
-                    q.put(Message(timestamp=t, arbitration_id=f[1], is_extended_id=f[2], is_remote_frame=f[3],
-                                  is_fd=f[4], bitrate_switch=f[5], data=f[6], dlc=0 if f[3] else len(f[6]),
-                                  channel=channel_id, is_rx=True))
-        return put
 
     def _inbound(self) -> None:
-        rx = self._rx
-        put = self._put_on_virtual()
-        if put is None:
-            send, make = self.bus.send, message_from_fields
-
-            def put(f: Fields) -> None:
-                send(make(f))
-        wanted = self._wanted_check()
-        next_check = time.monotonic()
+        rx, send, make = self._rx, self.bus.send, message_from_fields
         try:
             while not self._stop.is_set():
-                if wanted is not None and time.monotonic() >= next_check:
-                    wanted()
-                    next_check = time.monotonic() + _WANTED_CHECK_S
                 if not rx.poll(_WANTED_CHECK_S):
                     continue
                 item = rx.recv()
                 if isinstance(item, tuple) and item and item[0] == "dropped":
-                    self._count_dropped(int(item[1]))
+                    self.dropped_at_source += int(item[1])
                     continue
                 if isinstance(item, tuple):  # ("log", level, text, fields)
                     _, level, text, fields = item
@@ -294,7 +237,7 @@ class BusBridge:
                     self.log.log(level, text, extra={"fields": fields})
                     continue
                 for f in item:
-                    put(f)
+                    send(make(f))
                 self.frames_in += len(item)
         except (EOFError, OSError):
             pass
@@ -316,51 +259,6 @@ class BusBridge:
         except (EOFError, OSError, can.CanError):
             pass
 
-    def _receivers(self) -> list | None:
-        """The receive queues of the bus's other participants (virtual bus), else None."""
-        bus = self.bus
-        own, peers = getattr(bus, "queue", None), getattr(bus, "channel", None)
-        if not isinstance(bus, can.interfaces.virtual.VirtualBus) or own is None or not isinstance(peers, list):
-            return None
-        return [q for q in peers if q is not own]
-
-    def _wanted_check(self) -> Callable[[], None] | None:
-        """For a virtual bus: a function that tells the participant the IDs
-        the other receivers want when their filters changed (module doc)."""
-        if self._receivers() is None:
-            return None
-        from monitor.runtime.busio_link import DELIVERY_FILTERS as filters
-
-        def check() -> None:
-            queues = self._receivers() or []
-            flts = [filters.get(q) for q in queues]
-            key = tuple((id(q), id(f), f.ids if f is not None else None) for q, f in zip(queues, flts))
-            if key == self._wanted_key:
-                return
-            self._wanted_key = key
-            ids: frozenset[int] | None = frozenset()
-            for f in flts:
-                if f is None:
-                    ids = None
-                    break
-                ids |= f.ids
-            try:
-                with self._tx_lock:
-                    self._tx.send(("wanted", ids))
-            except (OSError, EOFError):
-                pass
-        return check
-
-    def _count_dropped(self, n: int) -> None:
-        """Frames the participant dropped at the source: each receiver's filter would have dropped them."""
-        from monitor.runtime.busio_link import DELIVERY_FILTERS as filters
-
-        self.dropped_at_source += n
-        for q in self._receivers() or []:
-            f = filters.get(q)
-            if f is not None:
-                f.dropped += n
-
 
 class ParticipantProcess:
     """Runs ``target(bus, stop_event, *args)`` in a process of its own with a
@@ -376,17 +274,21 @@ class ParticipantProcess:
     stamps a frame on arrival, however late the receiving process reads
     it), instead of the time the bridge thread of this process put them on
     the bus, which a stall of this process (the daemon's) would delay and
-    turn into a false gap between frames; virtual bus only."""
+    turn into a false gap between frames (python-can's
+    ``preserve_timestamps``); virtual bus only. ``deliver_ids``: the IDs
+    the bus's receivers want from the participant (BusBridge)."""
 
     def __init__(self, target: Callable[..., Any], args: tuple = (), *, channel: str, interface: str = "virtual",
                  forward_ids: Iterable[int] | None = None, name: str = "participant", logger: str = "stabmon.bridge",
-                 start_method: str | None = None, sender_stamps: bool = False):
+                 start_method: str | None = None, sender_stamps: bool = False,
+                 deliver_ids: Iterable[int] | None = None):
         self.target = target
         self.logger = logger
         self.args = args
         self.channel = channel
         self.interface = interface
         self.forward_ids = forward_ids
+        self.deliver_ids = deliver_ids
         self.sender_stamps = sender_stamps
         self.name = name
         if start_method is None:
@@ -400,7 +302,8 @@ class ParticipantProcess:
     def start(self) -> None:
         up_rx, up_tx = self._ctx.Pipe(duplex=False)  # participant -> bridge
         down_rx, down_tx = self._ctx.Pipe(duplex=False)  # bridge -> participant
-        self._bus = can.Bus(interface=self.interface, channel=self.channel)
+        options = {"preserve_timestamps": True} if self.sender_stamps and self.interface == "virtual" else {}
+        self._bus = can.Bus(interface=self.interface, channel=self.channel, **options)
         self.process = self._ctx.Process(target=_participant_main, name=self.name, daemon=True,
                                          args=(self.target, up_tx, down_rx, self.stop_event, self.args,
                                                self.sender_stamps))
@@ -408,7 +311,7 @@ class ParticipantProcess:
         up_tx.close()  # the child holds its ends; EOF reaches us when it exits
         down_rx.close()
         self.bridge = BusBridge(self._bus, up_rx, down_tx, self.forward_ids, name=self.name, logger=self.logger,
-                                sender_stamps=self.sender_stamps)
+                                deliver_ids=self.deliver_ids)
         self.bridge.start()
 
     def stop(self, timeout: float = 3.0) -> int | None:

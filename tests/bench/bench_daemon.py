@@ -16,10 +16,10 @@ Scenarios (each over --cycles cycles of the simulated car's real traffic,
 2. processes: the same traffic from spawned processes, bridged onto the
    daemon's virtual bus by monitor.sim.bus_bridge (two mostly-blocked
    threads per participant in the daemon's process), so the measured
-   latency is the daemon's, not the generator's; the flood's ID, which no
-   receiver on the bus wants, stays in the flood's process (the bridge's
-   receive filter at the source, as a kernel filter on socketcan) and is
-   counted in the daemon's rejects;
+   latency is the daemon's, not the generator's; the flood's ID, which the
+   daemon does not receive, stays in the flood's process (the bridge's
+   ``deliver_ids``: a receive filter at the source, as a kernel filter on
+   socketcan) and is counted by the bridge;
 3. --notifier: the thread variants with a 0.2 ms switch interval and with
    frames handed over by a can.Notifier thread through a queue (the
    process-wide switch interval as given; scenarios 1 and 2 run with the
@@ -241,7 +241,8 @@ def scenario(name: str, cfg, mapping, frames, *, flood: float, link_cls=BusLink,
 
         car_p = ParticipantProcess(car_participant, ([message_fields(f) for f in frames], 1.5), channel=channel,
                                    forward_ids=(0x80,), name="bench-car")
-        flood_p = ParticipantProcess(flood_participant, (flood,), channel=channel, forward_ids=(), name="bench-flood") \
+        flood_p = ParticipantProcess(flood_participant, (flood,), channel=channel, forward_ids=(), name="bench-flood",
+                                     deliver_ids=core.receive_ids) \
             if flood else None
         car_p.start()
         if flood_p is not None:
