@@ -266,10 +266,10 @@ def test_realtime_replay_paces_the_log_onto_a_bus(make_core, excited_run, tmp_pa
     assert np.median(np.abs(gaps - rec_gaps)) < 2e-3  # the recorded spacing, give or take the scheduler
 
 
-def test_cycles_csv_written_by_two_processes_is_the_same_bytes(tmp_path):
-    """write_csv's forked second half gives exactly the bytes of one process:
-    NaN blanking, quoting of text cells with commas/quotes/line breaks, an int
-    column holding a float later, a cell of another type (the per-cell path)."""
+def test_cycles_csv_reads_back_with_the_csv_module(tmp_path):
+    """write_csv's rules, read back by the csv module: NaN blanking, quoting
+    of text cells with commas/quotes/line breaks, an int column holding a
+    float later, a cell of another type (the per-cell path)."""
     from monitor.replay.engine import CycleTable
 
     nan = float("nan")
@@ -284,11 +284,9 @@ def test_cycles_csv_written_by_two_processes_is_the_same_bytes(tmp_path):
             x = "text in a float column"
         rows.append((0.01 * k, "key" if k % 2 else "timer", 1.7e9 + 0.01 * k, x, n, cell, state))
     table = CycleTable(cols, rows)
-    one, two = tmp_path / "one.csv", tmp_path / "two.csv"
-    table.write_csv(one, parallel=False)
-    table.write_csv(two, parallel=True)
-    assert two.read_bytes() == one.read_bytes()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["one.csv", "two.csv"]  # no part file left behind
+    one = tmp_path / "one.csv"
+    table.write_csv(one)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["one.csv"]
     back = list(csv.reader(one.open(newline="")))
     assert back[0] == list(cols) and len(back) == len(rows) + 1
     assert back[1 + 7000][6] == 'say "hi"\nnow' and back[1][5] == "((1, 0), (2, 3))" and back[1][3] == ""

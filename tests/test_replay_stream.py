@@ -1,6 +1,6 @@
 """Replay rows streamed to the outputs (monitor.replay.cycle_output): the
 streamed cycles.csv is byte for byte the CSV of the whole table, whatever the
-block size and whether forked children format the blocks; the kept columns
+block size; the kept columns
 read back as the table's; cycles.parquet holds the same rows; a replay with
 --no-plots imports no matplotlib."""
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
-import os
+import math
 import pathlib
 import subprocess
 import sys
@@ -40,9 +40,8 @@ def tricky_rows(n: int = 9001) -> tuple[tuple[str, ...], list[tuple]]:
     return cols, rows
 
 
-def stream(cols, rows, out: pathlib.Path, block: int, fork: bool, parquet: bool = False, keep=None):
-    s = CycleStream(cols, out, parquet=parquet, block=block, fork=fork,
-                    **({} if keep is None else {"keep": keep}))
+def stream(cols, rows, out: pathlib.Path, block: int, parquet: bool = False, keep=None):
+    s = CycleStream(cols, out, parquet=parquet, block=block, **({} if keep is None else {"keep": keep}))
     for r in rows:
         s.rows.append(r)
         if len(s.rows) >= s.block:
@@ -53,8 +52,8 @@ def stream(cols, rows, out: pathlib.Path, block: int, fork: bool, parquet: bool 
 @pytest.mark.parametrize("block", [1000, 4096, 20000])
 def test_streamed_csv_is_the_bytes_of_the_whole_table(tmp_path, block):
     cols, rows = tricky_rows()
-    CycleTable(cols, rows).write_csv(tmp_path / "whole.csv", parallel=False)
-    s, store = stream(cols, rows, tmp_path / "out", block, fork=False)
+    CycleTable(cols, rows).write_csv(tmp_path / "whole.csv")
+    s, store = stream(cols, rows, tmp_path / "out", block)
     assert (tmp_path / "out" / "cycles.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
     assert len(store) == len(rows)
     s.close()
@@ -63,37 +62,10 @@ def test_streamed_csv_is_the_bytes_of_the_whole_table(tmp_path, block):
     assert back[1 + 7000][6] == 'say "hi"\nnow' and back[1][3] == ""
 
 
-_FORKED = """
-import pathlib, sys
-sys.path.insert(0, sys.argv[2])
-from tests.test_replay_stream import tricky_rows, stream
-from monitor.replay.engine import CycleTable
-tmp = pathlib.Path(sys.argv[1])
-cols, rows = tricky_rows()
-CycleTable(cols, rows).write_csv(tmp / "whole.csv", parallel=False)
-s, store = stream(cols, rows, tmp / "out", 1000, fork=True)
-assert s._parts >= 9, s._parts
-assert (tmp / "out" / "cycles.csv").read_bytes() == (tmp / "whole.csv").read_bytes()
-s.close()
-print("parts", s._parts)
-"""
-
-
-def test_blocks_formatted_by_forked_children_are_the_same_bytes(tmp_path):
-    """Run in a fresh interpreter: a fork is only safe where no other thread
-    runs, which the test session (bus bridges, numba) cannot promise."""
-    if not hasattr(os, "fork"):
-        pytest.skip("needs os.fork (POSIX)")
-    proc = subprocess.run([sys.executable, "-c", _FORKED, str(tmp_path), str(ROOT)], capture_output=True, text=True,
-                          timeout=300, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert proc.stdout.startswith("parts ")
-
-
 def test_kept_columns_read_back_as_the_table(tmp_path):
     cols, rows = tricky_rows(3000)
     table = CycleTable(cols, rows)
-    s, store = stream(cols, rows, tmp_path / "out", 700, fork=False, keep=("t", "x", "state", "lookup_stable"))
+    s, store = stream(cols, rows, tmp_path / "out", 700, keep=("t", "x", "state", "lookup_stable"))
     np.testing.assert_array_equal(store.numeric("t"), table.numeric("t"))  # float64: exact
     np.testing.assert_allclose(store.numeric("x"), table.numeric("x").astype(np.float32), rtol=0, equal_nan=True)
     assert store.strings("state").tolist() == table.strings("state").tolist()
@@ -108,7 +80,7 @@ def test_kept_columns_read_back_as_the_table(tmp_path):
 def test_parquet_holds_the_rows_of_the_csv(tmp_path):
     pq = pytest.importorskip("pyarrow.parquet")
     cols, rows = tricky_rows(5000)
-    s, _ = stream(cols, rows, tmp_path / "out", 1200, fork=False, parquet=True)
+    s, _ = stream(cols, rows, tmp_path / "out", 1200, parquet=True)
     s.close()
     table = pq.read_table(tmp_path / "out" / "cycles.parquet")
     assert table.column_names == list(cols) and table.num_rows == len(rows)
@@ -141,7 +113,7 @@ def test_replay_streams_the_same_outputs_as_the_whole_table(tmp_path):
     cfg, mapping = load_config_and_mapping(default_config_path())
     ref = replay_log(log, build_core(cfg, mapping, lookup=load_region_lookup(cfg)), period_s=cfg.bus.command_period_s,
                      fallback_delay_s=cfg.service.fallback_delay_periods * cfg.bus.command_period_s)
-    ref.table.write_csv(tmp_path / "ref.csv", parallel=False)
+    ref.table.write_csv(tmp_path / "ref.csv")
     assert (out / "cycles.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
     got = json.loads((out / "summary.json").read_text())
     for key in ("frames", "cycles", "transitions", "excitations", "aborts", "first_abort_t", "timer_cycles"):

@@ -3,11 +3,7 @@ that memory does not grow with the log's length:
 
 * ``cycles.csv``: every ``block`` rows (4096: about 15 MB of row tuples) are formatted (the CSV rules of
   :class:`monitor.replay.engine.CycleTable`, per row, so the bytes do not
-  depend on the block size) and appended; where the platform forks, no
-  other thread runs and no Parquet file is written (pyarrow's thread pool
-  and allocator are not safe to fork), a forked child formats each block
-  into a part file while the replay goes on (one child at a time), and the
-  parent appends the parts in order;
+  depend on the block size) and appended;
 * ``cycles.parquet`` (optional, pyarrow): the same rows and columns as
   Parquet row groups of :data:`PARQUET_ROW_GROUP` rows: the times (``t``, ``time``) as float64,
   every other number as float32 (7 significant digits, relative error at
@@ -32,11 +28,9 @@ a table of estimates and decisions, not a sampled bus measurement.
 
 from __future__ import annotations
 
-import os
 import pathlib
 import shutil
 import tempfile
-import threading
 from collections.abc import Sequence
 from typing import Any
 
@@ -139,8 +133,7 @@ class CycleStream:
     files (after the figures)."""
 
     def __init__(self, columns: Sequence[str], out_dir: pathlib.Path, *, parquet: bool = False,
-                 block: int = 4096, keep: Sequence[str] = SUMMARY_COLUMNS + PLOT_COLUMNS,
-                 fork: bool | None = None):
+                 block: int = 4096, keep: Sequence[str] = SUMMARY_COLUMNS + PLOT_COLUMNS):
         from monitor.replay.engine import CycleTable
 
         self.columns = tuple(columns)
@@ -157,13 +150,6 @@ class CycleStream:
         self._kinds: dict[str, str] = {}
         self._codes: dict[str, dict] = {}
         self._files: dict[str, Any] = {}
-        # forked CSV children only where no other Python thread runs, and not next to
-        # pyarrow (its thread pool and allocator are not safe to fork)
-        if fork is None:
-            fork = hasattr(os, "fork") and threading.active_count() == 1 and not parquet
-        self._fork = fork
-        self._child: tuple[int, pathlib.Path] | None = None
-        self._parts = 0
         self.parquet_path = out_dir / "cycles.parquet" if parquet else None
         self._pq_writer = None
         self._pq_schema = None
@@ -209,47 +195,8 @@ class CycleStream:
             arr.tofile(self._files[name])
 
     def _csv_block(self, rows: list[tuple]) -> None:
-        self._reap_child()
         fmt, text_columns = self._fmt_table._format(rows)
-        if self._fork:
-            part = self._tmp / f"part{self._parts}.csv"
-            self._parts += 1
-            try:
-                pid = os.fork()
-            except OSError:
-                pid = None
-                self._fork = False
-            if pid == 0:  # the child: format the block, then leave without the parent's cleanup
-                code = 1
-                try:
-                    with open(part, "w", encoding="utf-8", newline="") as f:
-                        self._fmt_table._write_rows(f, rows, 0, len(rows), fmt, text_columns)
-                    code = 0
-                finally:
-                    os._exit(code)
-            if pid is not None:
-                self._child = (pid, part, list(rows))  # rows kept until the part is known good
-                return
         self._fmt_table._write_rows(self._csv, rows, 0, len(rows), fmt, text_columns)
-
-    def _reap_child(self) -> None:
-        """Wait for the block being formatted and append its part (or, if the
-        child failed, format that block here)."""
-        if self._child is None:
-            return
-        pid, part, rows = self._child
-        self._child = None
-        try:
-            _, status = os.waitpid(pid, 0)
-        except ChildProcessError:
-            status = -1
-        if status == 0:
-            with open(part, encoding="utf-8", newline="") as g:
-                shutil.copyfileobj(g, self._csv, 1 << 22)
-        else:
-            fmt, text_columns = self._fmt_table._format(rows)
-            self._fmt_table._write_rows(self._csv, rows, 0, len(rows), fmt, text_columns)
-        part.unlink(missing_ok=True)
 
     def _parquet_block(self, cols: list[tuple]) -> None:
         import pyarrow as pa
@@ -298,7 +245,6 @@ class CycleStream:
     def finish(self) -> ColumnStore:
         """Write the remaining rows, close the files; the kept columns."""
         self.flush()
-        self._reap_child()
         self._csv.close()
         if self._pq_writer is not None:
             self._parquet_write()
@@ -319,13 +265,7 @@ class CycleStream:
         return ColumnStore(self.columns, self._tmp, self.n, dict(self._kinds), codes)
 
     def close(self) -> None:
-        """Reap a child still running and remove the temporary folder."""
-        if self._child is not None:
-            try:
-                os.waitpid(self._child[0], 0)
-            except ChildProcessError:
-                pass
-            self._child = None
+        """Remove the temporary folder."""
         for f in self._files.values():
             f.close()
         if not self._csv.closed:

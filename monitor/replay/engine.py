@@ -91,54 +91,14 @@ class CycleTable:
     def strings(self, name: str) -> np.ndarray:
         return np.asarray(self.column(name), dtype=object)
 
-    #: tables with at least this many rows are written by two processes where the
-    #: platform forks (POSIX) and the caller runs no other thread
-    PARALLEL_CSV_ROWS = 20_000
-
-    def write_csv(self, path: pathlib.Path, *, parallel: bool | None = None) -> None:
+    def write_csv(self, path: pathlib.Path) -> None:
         """Write as CSV (RFC 4180): floats with 9 significant digits (the
         absolute ``time`` with microseconds), NaN as an empty cell, text
-        cells with commas or quotes quoted.
-
-        A large table (``parallel`` None: PARALLEL_CSV_ROWS rows or more) is
-        formatted by two processes: a forked child formats the second half of
-        the rows into a temporary file beside ``path`` while this process
-        formats the first; the bytes are the same as from one process (every
-        rule here is per row). Without fork, with other threads running, or
-        when the child fails, this process formats everything."""
+        cells with commas or quotes quoted."""
         fmt, text_columns = self._format()
-        rows = self.rows
-        if parallel is None:
-            parallel = len(rows) >= self.PARALLEL_CSV_ROWS
-        child = None
-        half = len(rows)
-        part = pathlib.Path(f"{path}.part{os.getpid()}")
-        if parallel and len(rows) >= 2 and hasattr(os, "fork") and threading.active_count() == 1:
-            half = len(rows) // 2
-            try:
-                child = os.fork()
-            except OSError:
-                child, half = None, len(rows)
-            if child == 0:  # the child: the second half, then leave without running the parent's cleanup
-                code = 1
-                try:
-                    with open(part, "w", encoding="utf-8", newline="") as f:
-                        self._write_rows(f, rows, half, len(rows), fmt, text_columns)
-                    code = 0
-                finally:
-                    os._exit(code)
         with open(path, "w", encoding="utf-8", newline="") as f:
             f.write(",".join(self.columns) + "\n")
-            self._write_rows(f, rows, 0, half, fmt, text_columns)
-            if child is not None:
-                _, status = os.waitpid(child, 0)
-                if status == 0:
-                    with open(part, encoding="utf-8", newline="") as g:
-                        shutil.copyfileobj(g, f, 1 << 22)
-                else:
-                    self._write_rows(f, rows, half, len(rows), fmt, text_columns)
-        if child is not None:
-            part.unlink(missing_ok=True)
+            self._write_rows(f, self.rows, 0, len(self.rows), fmt, text_columns)
 
     def _write_rows(self, f, rows: list[tuple], start: int, stop: int, fmt: str, text_columns: list[int]) -> None:
         """Rows start..stop as CSV lines (write_csv); text cells with a comma,
