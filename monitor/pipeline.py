@@ -83,6 +83,8 @@ from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
 
 _NAN = math.nan
 _OK = SignalStatus.OK
+_NONE = Reason.NONE
+_INVALID = Reason.SIGNAL_INVALID
 _NOT_MAPPED = SignalStatus.NOT_MAPPED
 _TIMEOUT_LIKE = frozenset({SignalStatus.NOT_MAPPED, SignalStatus.MISSING, SignalStatus.TIMEOUT})
 _MIN_MONITOR_SPEED_MPS = 1.0
@@ -139,29 +141,28 @@ def signal_reason(sv: SignalValue) -> Reason:
 
 def _worst(a: Reason, b: Reason) -> Reason:
     """Combine two signal reasons: invalid beats timeout beats none."""
-    if a is Reason.SIGNAL_INVALID or b is Reason.SIGNAL_INVALID:
-        return Reason.SIGNAL_INVALID
-    if a is Reason.NONE:
+    if a is _INVALID or b is _INVALID:
+        return _INVALID
+    if a is _NONE:
         return b
     return a
 
 
-def _any_of(svs: list[SignalValue], alternatives: tuple[tuple[int, ...], ...]) -> Reason:
+def _any_of(u: list[float], svs: list[SignalValue], alternatives: tuple[tuple[int, ...], ...]) -> Reason:
     """NONE when every signal of at least one alternative (canonical
-    indices into ``svs``, SignalSnapshot.canonical()) is usable, else the
-    worst reason over all of them."""
-    isfinite = math.isfinite
-    worst = Reason.NONE
+    indices) is usable, else the worst reason over all of them; ``u`` and
+    ``svs``: SignalSnapshot.usable_values() and canonical()."""
+    worst = _NONE
     for group in alternatives:
-        r = Reason.NONE
+        r = _NONE
         for i in group:
-            sv = svs[i]
-            if sv.status is _OK and isfinite(sv.value):
+            x = u[i]
+            if x - x == 0.0:  # OK and finite
                 continue
-            r = _worst(r, signal_reason(sv))
-        if r is Reason.NONE:
-            return Reason.NONE
-        worst = _worst(worst, r) if worst is not Reason.NONE else r
+            r = _worst(r, signal_reason(svs[i]))
+        if r is _NONE:
+            return _NONE
+        worst = _worst(worst, r) if worst is not _NONE else r
     return worst
 
 
@@ -265,14 +266,15 @@ class Pipeline:
             self._propulsion_groups = (_alternatives(("engine_torque", "gear"), ("engine_torque", "engine_speed")),)
         else:
             self._propulsion_groups = (_alternatives(("front_axle_torque",)),)
-        self._brake_groups = (
+        #: per axle: (its alternatives, those of the axle's own pressures: all but the master cylinder's)
+        self._brake_groups = tuple((alts, alts[:-1]) for alts in (
             _alternatives(("brake_pressure_fl", "brake_pressure_fr"), ("brake_pressure_front",),
                           ("brake_pressure_master",)),
             _alternatives(("brake_pressure_rl", "brake_pressure_rr"), ("brake_pressure_rear",),
                           ("brake_pressure_master",)),
-        )
+        ))
         self._measured_sideslip = estimators.sideslip_source == "measured"
-        self._pick_required = _picker(REQUIRED_SIGNALS)
+        self._required = tuple(CANONICAL_INDEX[n] for n in REQUIRED_SIGNALS)
         self._hard_brake_pa = activation.hard_brake_pressure_bar * _PA_PER_BAR
         self.record_fields: tuple[str, ...] = self._record_template()
         self.last_error: str = ""
@@ -321,25 +323,31 @@ class Pipeline:
     # ------------------------------------------------------------- health
     def signal_health(self, snap: SignalSnapshot) -> Reason:
         """NONE when every required signal is usable, else the reason (module doc, step 1)."""
-        svs = snap.canonical()
-        worst = Reason.NONE
-        for sv in self._pick_required(svs):
-            if sv.status is not _OK or not math.isfinite(sv.value):
-                worst = _worst(worst, signal_reason(sv))
+        u, svs = snap.usable_values(), snap.canonical()  # a usable signal's value is finite, else NaN or inf
+        worst = _NONE
+        for i in self._required:
+            x = u[i]
+            if x - x != 0.0:
+                worst = _worst(worst, signal_reason(svs[i]))
         for alts in self._propulsion_groups:
-            worst = _worst(worst, _any_of(svs, alts))
-        for alts in self._brake_groups:
+            worst = _worst(worst, _any_of(u, svs, alts))
+        for alts, axle in self._brake_groups:
             # the master-cylinder pressure stands in only for an axle with no pressure of its own mapped:
-            # it shows the driver's pedal, not an excitation's braking of that axle
-            own = tuple(g for g in alts[:-1] if any(svs[i].status is not _NOT_MAPPED for i in g))
-            worst = _worst(worst, _any_of(svs, own or alts))
+            # it shows the driver's pedal, not an excitation's braking of that axle; an axle
+            # pressure that is usable is mapped, so the examination of the rest waits for a first failure
+            r = _any_of(u, svs, axle)
+            if r is not _NONE:
+                own = tuple(g for g in axle if any(svs[i].status is not _NOT_MAPPED for i in g))
+                r = _any_of(u, svs, own or alts)
+            worst = _worst(worst, r)
         for name, i in _SAFETY_FLAGS:
             # a flag the snapshot carries is mapped: it must be usable, whatever its status says
             # (a carried flag reporting NOT_MAPPED is unknown, hence unsafe); absent flags are not configured
-            if name in snap:
+            x = u[i]
+            if x - x != 0.0 and name in snap:
                 worst = _worst(worst, signal_reason(svs[i]))
         if self._measured_sideslip:
-            worst = _worst(worst, _any_of(svs, _SIDESLIP_GROUP))
+            worst = _worst(worst, _any_of(u, svs, _SIDESLIP_GROUP))
         return worst
 
     @staticmethod
@@ -355,7 +363,7 @@ class Pipeline:
             fault = _worst(fault, signal_reason(act))
         requested = fault is Reason.NONE and sv.value >= 0.5
         if requested:
-            fault = _any_of(snap.canonical(), _REQUEST_GROUP)
+            fault = _any_of(snap.usable_values(), snap.canonical(), _REQUEST_GROUP)
             if fault is Reason.NONE:
                 t, bf = excitation_from_request(snap.value("requested_torque"), snap.value("requested_bias"),
                                                 snap.value("requested_front_torque"), snap.value("requested_rear_torque"))
