@@ -19,8 +19,8 @@ import pytest
 from monitor.busio.block_decoder import TRIGGER_TIMER, BlockDecoder, unsupported_reason
 from monitor.busio.decoder import SignalDecoder
 from monitor.busio.frame_block import FrameBlock
-from monitor.replay.engine import replay_log
 from monitor.busio.scheduler import CycleScheduler, cycle_time
+from monitor.replay.engine import replay_log
 from monitor.replay.logread import LogSource
 from monitor.runtime.core import build_core, key_message_ids
 

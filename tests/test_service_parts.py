@@ -13,11 +13,11 @@ import socket
 import can
 import pytest
 
+from monitor.busio.scheduler import CycleScheduler
 from monitor.config.service import ReconnectConfig
 from monitor.runtime.busio_link import BusLink, BusSettings, resolve_bus_settings
 from monitor.runtime.logsetup import configure_logging
 from monitor.runtime.metrics import HealthMetrics
-from monitor.busio.scheduler import CycleScheduler
 from monitor.runtime.sdnotify import SdNotifier
 
 

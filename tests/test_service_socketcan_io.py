@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import socket
 
-import can
 import pytest
 from can.interfaces.socketcan import SocketcanBus
 

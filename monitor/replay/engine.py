@@ -31,7 +31,6 @@ import operator
 import os
 import pathlib
 import re
-import shutil
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -42,11 +41,11 @@ from typing import Any
 import numpy as np
 
 from monitor.busio.block_decoder import S_BURSTS, TRIGGER_TIMER, BlockDecoder, unsupported_reason
+from monitor.busio.scheduler import CycleScheduler
 from monitor.errors import StabmonError
 from monitor.replay import summary as summ
 from monitor.replay.logread import LogProblem, LogSource
 from monitor.replay.verdict import describe, expected_path_for, judge, load_expected
-from monitor.busio.scheduler import CycleScheduler
 
 log = logging.getLogger("stabmon.replay")
 

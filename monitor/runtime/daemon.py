@@ -55,8 +55,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import can
 
-from monitor.runtime.busio_link import BusLink
 from monitor.busio.scheduler import CycleScheduler
+from monitor.runtime.busio_link import BusLink
 from monitor.runtime.metrics import HealthMetrics, HealthReport
 from monitor.runtime.sdnotify import SdNotifier
 

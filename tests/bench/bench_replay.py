@@ -128,8 +128,8 @@ def main() -> int:
 
     def parse_decode_compiled():
         from monitor.busio.block_decoder import BlockDecoder
-        from monitor.runtime.core import key_message_ids
         from monitor.busio.scheduler import CycleScheduler
+        from monitor.runtime.core import key_message_ids
 
         keys = key_message_ids(mapping, cfg.service.key_messages)
         bd = BlockDecoder(SignalDecoder(mapping), keys)
