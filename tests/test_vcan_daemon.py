@@ -1,16 +1,28 @@
 """The daemon (`stabmon run`) as users run it, on a real kernel's vcan0 with can-utils.
 
-1. canplayer plays a replay/ log in real time, candump -L records, cantools decode reads
-   the recording against dbc/: ABORT (with a stability reason) for an unstable run, none
-   for a stable one;
-2. the closed-loop simulator and the daemon as two processes over vcan0;
+1. canplayer plays a replay/ log, candump -L records, cantools decode reads the recording
+   against dbc/: ABORT (with a stability reason, before the car lost control) for an
+   unstable run, none (and ACTIVATE) for a stable one;
+2. the closed-loop simulator and the daemon as two processes over vcan (vcan1);
 3. a ``cangen -g 0`` flood of an unrelated ID while the daemon runs;
 4. ``ip link set vcan0 down`` / ``up`` during a run;
 5. SIGTERM: the last command frame is INHIBIT and the exit code 0.
 
+The daemons start together once (a start is the slow part under emulation): one on vcan0
+serves tests 1, 3, 4 and 5 in this order, as one long-running daemon would (test 5 ends it);
+the closed loop has its own on vcan1, one that has heard no other drive (the estimators carry
+what they learnt from one drive into the next); a third on vcan2 runs at another time scale.
+
+They run on a stretched clock, time scale k (``$STABMON_TIME_SCALE``,
+monitor.timescale): the daemon and the simulator read it, the replayed logs are
+stretched by k, and every time the tests wait or judge is logical (wall / k). On a
+host with vcan0 k = 1; in the QEMU guest (tests/vcan, one boot for all) k comes from
+the guest's measured speed (tests.vcan.speed). Two more tests show why and that it
+holds: at k = 1 the guest falls behind and the daemon's lag guard fires; at 1.5 k the
+unstable run passes the same logical timing assertions as at k.
+
 Each test skips with the precise reason while what it needs (the ``run`` or
 ``simulate`` command, a replay log with its expected outcome) does not exist.
-They run directly where vcan0 exists, else all in one QEMU guest boot (tests/vcan).
 """
 
 from __future__ import annotations
@@ -18,10 +30,11 @@ from __future__ import annotations
 import bisect
 import json
 import os
-import time
 
 import pytest
 
+from monitor.timescale import TimeScale
+from tests.vcan import environment
 from tests.vcan.canutils import Frame, Process, Recorder, link_counters, missing_tools, set_link
 from tests.vcan.daemon import (
     START_TIMEOUT_S,
@@ -42,29 +55,36 @@ from tests.vcan.daemon import (
 from tests.vcan.flood import Flood
 
 pytest_plugins = ["tests.vcan.pytest_plugin"]
-#: opt-in (``-m vcan_daemon``): under QEMU software emulation (TCG; KVM hangs here)
-#: the guest runs Python about 18x slower than the host, so the daemon and the
-#: simulator hold their 10 ms cycle only on a quiet host and these tests then fail
-#: on timing, not on logic; on a host with vcan0 or a KVM guest they are meant to
-#: run. See README "Tests on a real kernel's vcan0".
-pytestmark = [pytest.mark.vcan, pytest.mark.vcan_daemon]
+pytestmark = pytest.mark.vcan
 
 CHANNEL = "vcan0"
-RUN_OPTIONS = ("--interface", "--channel", "--log-format", "--rt-priority")
+RUN_OPTIONS = ("--interface", "--channel", "--log-format", "--rt-priority", "--health-interval")
 SIMULATE_OPTIONS = ("--closed-loop", "--interface", "--channel")
 #: abort reasons that mean the daemon did not get the inputs right, not that the car was unstable
 INPUT_REASONS = {"NONE", "SIGNAL_TIMEOUT", "SIGNAL_INVALID", "INTERNAL_ERROR", ""}
+#: logical seconds between the daemon's health lines (the flood test reads them)
+HEALTH_INTERVAL_S = 1.0
+#: logical seconds of an unstable log played after the car lost control
+AFTER_LOSS_S = 0.5
+#: logical seconds of a stable log played after its excitation ended
+AFTER_EXCITATION_S = 1.0
 
 
 # --- requirements (skip with the reason) -------------------------------------------
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def mdb() -> MonitorDatabase:
     db = monitor_database()
     if isinstance(db, str):
         pytest.skip(db)
     return db
+
+
+@pytest.fixture(scope="module")
+def scale() -> TimeScale:
+    """The run's clock: k from $STABMON_TIME_SCALE (set in the guest by tests.vcan.speed; 1 on a host)."""
+    return TimeScale.from_env()
 
 
 def _require_daemon() -> None:
@@ -86,19 +106,65 @@ def _case(stable: bool) -> ReplayCase:
     return case
 
 
-@pytest.fixture
-def daemons(tmp_path):
-    """Start daemons with ``daemons()``; any still running at teardown get SIGTERM (then SIGKILL)."""
-    started: list[DaemonProcess] = []
+def _played_until(case: ReplayCase) -> float | None:
+    """Log time [s] after which a replay may stop: a while after the loss of control, or after the excitation."""
+    if case.loss_of_control_t is not None:
+        return case.loss_of_control_t + AFTER_LOSS_S
+    t_end = (case.data.get("excitation") or {}).get("t_end")
+    return float(t_end) + AFTER_EXCITATION_S if t_end is not None else None
 
-    def start(name: str = "daemon", extra=()) -> DaemonProcess:
-        daemon = DaemonProcess(tmp_path / f"{name}.out", CHANNEL, extra)
-        started.append(daemon)
-        return daemon
 
-    yield start
-    for daemon in started:
-        daemon.stop()
+#: the daemons of the module and their buses: ``main`` serves tests 1 and 3-5; ``closed_loop`` (test 2)
+#: has heard no other drive before the simulator's (a monitor's estimators carry what they learnt
+#: from one drive into the next); ``other_k`` runs at 1.5 k for the last test
+FLEET = {"main": "vcan0", "closed_loop": "vcan1", "other_k": "vcan2"}
+
+
+class Fleet:
+    """The module's daemons, started together (a start is the slow part under emulation; in
+    parallel they take little longer than one), each running once its first state line is logged."""
+
+    def __init__(self, out, scale: TimeScale) -> None:
+        self.scales = {"main": scale, "closed_loop": scale, "other_k": TimeScale(1.5 * scale.k)}
+        self.missing = {name: environment.host_vcan(channel) for name, channel in FLEET.items()}
+        self.procs: dict[str, DaemonProcess] = {}
+        for name, channel in FLEET.items():
+            if self.missing[name] is None:
+                self.procs[name] = DaemonProcess(out / f"{name}.out", channel, ("--health-interval", f"{HEALTH_INTERVAL_S:g}"),
+                                                 time_scale=self.scales[name].k)
+        try:
+            for name, proc in self.procs.items():
+                wait_for(lambda p=proc: p.events("state_change"), START_TIMEOUT_S, f"the {name} daemon's first state line", proc)
+        except BaseException:
+            self.stop()
+            raise
+
+    def get(self, name: str) -> tuple[DaemonProcess, str, TimeScale]:
+        """(daemon, its channel, its time scale); skips when its channel cannot be made here."""
+        if self.missing[name] is not None:
+            pytest.skip(f"the {name} daemon needs {FLEET[name]}: {self.missing[name]}")
+        return self.procs[name], FLEET[name], self.scales[name]
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            proc.stop()
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory, mdb, scale):
+    _require_daemon()
+    _require_tools("candump", "cansend")
+    fleet = Fleet(tmp_path_factory.mktemp("daemons"), scale)
+    try:
+        yield fleet
+    finally:
+        fleet.stop()
+
+
+@pytest.fixture(scope="module")
+def daemon(fleet):
+    """The main daemon on vcan0 (tests 1, 3-5; test 5 ends it)."""
+    return fleet.get("main")[0]
 
 
 def _period_s(mdb: MonitorDatabase) -> float:
@@ -117,6 +183,18 @@ def _play(play_log, tmp_path, name: str = "canplayer") -> Process:
     return Process(["canplayer", "-I", str(play_log), f"{CHANNEL}=can0"], tmp_path / f"{name}.out")
 
 
+def _player_log(case: ReplayCase, path, mdb: MonitorDatabase, scale: TimeScale) -> list[Frame]:
+    """The case's log as canplayer input, stretched by k, cut after :func:`_played_until`."""
+    return write_player_log(read_log_frames(case.log), path, mdb.monitor_ids, stretch=scale.k, until_s=_played_until(case))
+
+
+def _play_through(path, played: list[Frame], scale: TimeScale, tmp_path, name: str) -> None:
+    """Play a player log to its end (k times its logical length of wall time, plus start allowance)."""
+    with _play(path, tmp_path, name) as player:
+        code = player.wait(scale.wall_s(played[-1].t) + 120)
+    assert code == 0, f"canplayer ({name}): {player.text()}"
+
+
 def _replayed(recorder: Recorder, mdb: MonitorDatabase) -> list[Frame]:
     return [f for f in recorder.frames() if f.can_id not in mdb.monitor_ids]
 
@@ -133,39 +211,67 @@ def _log_time_at(t_bus: float, replayed: list[Frame], played: list[Frame]) -> fl
     return played[index].t if index >= 0 else None
 
 
+def _events_between(daemon: DaemonProcess, scale: TimeScale, t0: float, t1: float, name: str | None = None) -> list[dict]:
+    """The daemon's JSON log records (event ``name``) stamped within logical times [t0, t1]."""
+    return [r for r in daemon.events(name) if t0 <= scale.stamp(float(r.get("ts", 0))) <= t1]
+
+
 # --- 1. replayed log, candump, cantools decode --------------------------------------------
 
 
-def test_replayed_logs_abort_the_unstable_run_and_not_the_stable_one(tmp_path, mdb, daemons, record_property):
-    """One daemon (started once: slow under emulation) hears a stable, then an unstable replay log."""
-    _require_daemon()
+def _judge_unstable(case, played, replayed, commands, mdb, daemon, record_property, prefix=""):
+    """The assertions on an unstable run (times logical): command frames in at least half the
+    cycles, an ABORT for a stability reason, the first one no later than the loss of control.
+    Returns the log time of the first ABORT."""
+    t_first, t_last = replayed[0].t, replayed[-1].t
+    during = [c for c in commands if t_first <= c[0] <= t_last]
+    expected_cycles = (t_last - t_first) / _period_s(mdb)
+    record_property(f"{prefix}unstable_command_frames_per_cycle", round(len(during) / expected_cycles, 3))
+    assert len(during) >= 0.5 * expected_cycles, f"{len(during)} command frames in {t_last - t_first:.1f} s of unstable replay"
+    aborts = [c for c in during if c[1] == "ABORT"]
+    assert aborts, f"no ABORT while replaying the unstable run {case.log.name}\n{daemon.summary()}"
+    t_abort, _, reason = aborts[0]
+    t_log = _log_time_at(t_abort, replayed, played)
+    record_property(f"{prefix}first_abort_log_t_s", t_log)
+    record_property(f"{prefix}first_abort_reason", reason)
+    record_property("loss_of_control_t_s", case.loss_of_control_t)
+    assert reason not in INPUT_REASONS, f"ABORT for reason {reason!r}: the inputs, not the car's stability\n{daemon.summary()}"
+    if case.loss_of_control_t is not None:
+        assert t_log is not None and t_log <= case.loss_of_control_t, (
+            f"first ABORT after log time {t_log} s; the car lost control at {case.loss_of_control_t} s"
+        )
+    return t_log
+
+
+def test_replayed_logs_abort_the_unstable_run_and_not_the_stable_one(tmp_path, mdb, daemon, scale, record_property):
+    """The daemon hears a stable, then an unstable replay log (each played k times slower)."""
     _require_tools("candump", "canplayer", "cansend")
     cases = {"stable": _case(stable=True), "unstable": _case(stable=False)}
     played = {}
     for name, case in cases.items():
-        played[name] = write_player_log(read_log_frames(case.log), tmp_path / f"{name}.log", mdb.monitor_ids)
+        played[name] = _player_log(case, tmp_path / f"{name}.log", mdb, scale)
         record_property(f"{name}_log", case.log.name)
+    record_property("time_scale_k", scale.k)
     windows = {}
-    with Recorder(tmp_path / "rec.log", CHANNEL) as recorder:
+    with Recorder(tmp_path / "rec.log", CHANNEL, time_scale=scale) as recorder:
         recorder.wait_ready()
-        daemon = daemons()
-        _wait_first_command(recorder, mdb, daemon)
         for name in cases:
-            time.sleep(2.0)  # inputs time out between the drives
-            t_start = time.time()
-            with _play(tmp_path / f"{name}.log", tmp_path, f"canplayer-{name}") as player:
-                code = player.wait(played[name][-1].t + 120)
-            assert code == 0, f"canplayer ({name}): {player.text()}"
-            windows[name] = (t_start, time.time())
-        time.sleep(0.5)
-        exit_code = daemon.stop()
+            scale.sleep(0.5)  # inputs time out between the drives
+            t_start = scale.time()
+            _play_through(tmp_path / f"{name}.log", played[name], scale, tmp_path, f"canplayer-{name}")
+            windows[name] = (t_start, scale.time())
+        scale.sleep(0.5)
         recorder.stop()
-    assert exit_code == 0, daemon.text()[-3000:]
+    assert daemon.running(), daemon.text()[-3000:]
     assert recorder.dropped() == 0, f"candump lost {recorder.dropped()} frames; the recording is incomplete"
 
-    decoded = cantools_decode(recorder.path, mdb.path)  # the recording as a user would read it
+    # the recording's command frames as a user would read them (``candump vcan0,<id>:7FF`` + cantools decode)
+    command_id = f"{mdb.command_message.frame_id:03X}#"
+    commands_log = tmp_path / "rec-commands.log"
+    commands_log.write_text("".join(line + "\n" for line in recorder.raw().splitlines() if f" {command_id}" in line))
+    decoded = cantools_decode(commands_log, mdb.path)
     commands = [
-        (float(values["__t__"]), values[mdb.command_signal], values.get(mdb.reason_signal or "", ""))
+        (scale.stamp(float(values["__t__"])), values[mdb.command_signal], values.get(mdb.reason_signal or "", ""))
         for name, values in decoded
         if name == mdb.command_message.name
     ]
@@ -175,33 +281,23 @@ def test_replayed_logs_abort_the_unstable_run_and_not_the_stable_one(tmp_path, m
         t0, t1 = windows[name]
         replayed = [f for f in replayed_all if t0 <= f.t <= t1]
         _assert_complete(replayed, played[name], name)
+        if not case.stable:
+            _judge_unstable(case, played[name], replayed, commands, mdb, daemon, record_property)
+            continue
         t_first, t_last = replayed[0].t, replayed[-1].t
         during = [c for c in commands if t_first <= c[0] <= t_last]
         expected_cycles = (t_last - t_first) / _period_s(mdb)
-        record_property(f"{name}_command_frames_per_cycle", round(len(during) / expected_cycles, 3))
-        assert len(during) >= 0.5 * expected_cycles, f"{len(during)} command frames in {t_last - t_first:.1f} s of {name} replay"
+        record_property("stable_command_frames_per_cycle", round(len(during) / expected_cycles, 3))
+        assert len(during) >= 0.5 * expected_cycles, f"{len(during)} command frames in {t_last - t_first:.1f} s of stable replay"
         aborts = [c for c in during if c[1] == "ABORT"]
         activates = [c for c in during if c[1] == "ACTIVATE"]
-        record_property(f"{name}_activate_frames", len(activates))
-        if case.stable:
-            assert not aborts, (
-                f"ABORT in the stable run {case.log.name}: first after log time "
-                f"{_log_time_at(aborts[0][0], replayed, played[name])} s, reason {aborts[0][2]}\n{daemon.summary()}"
-            )
-            # "no ABORT" proves something only if the excitation was permitted
-            assert activates, f"no ACTIVATE in the stable run {case.log.name}\n{daemon.summary()}"
-            continue
-        assert aborts, f"no ABORT while replaying the unstable run {case.log.name}\n{daemon.summary()}"
-        t_abort, _, reason = aborts[0]
-        t_log = _log_time_at(t_abort, replayed, played[name])
-        record_property("first_abort_log_t_s", t_log)
-        record_property("first_abort_reason", reason)
-        record_property("loss_of_control_t_s", case.loss_of_control_t)
-        assert reason not in INPUT_REASONS, f"ABORT for reason {reason!r}: the inputs, not the car's stability"
-        if case.loss_of_control_t is not None:
-            assert t_log is not None and t_log <= case.loss_of_control_t, (
-                f"first ABORT after log time {t_log} s; the car lost control at {case.loss_of_control_t} s"
-            )
+        record_property("stable_activate_frames", len(activates))
+        assert not aborts, (
+            f"ABORT in the stable run {case.log.name}: first after log time "
+            f"{_log_time_at(aborts[0][0], replayed, played[name])} s, reason {aborts[0][2]}\n{daemon.summary()}"
+        )
+        # "no ABORT" proves something only if the excitation was permitted
+        assert activates, f"no ACTIVATE in the stable run {case.log.name}\n{daemon.summary()}"
 
 
 # --- 2. closed loop: simulator and daemon as two processes -----------------------------------
@@ -214,8 +310,9 @@ def _signal_with_choice(message, label: str) -> str | None:
     return None
 
 
-def test_closed_loop_simulator_against_daemon_over_vcan0(tmp_path, mdb, daemons, record_property):
-    _require_daemon()
+def test_closed_loop_simulator_against_daemon_over_vcan0(tmp_path, mdb, fleet, record_property):
+    """The simulator against a daemon that heard no drive before (on vcan1, as vcan0 in production)."""
+    daemon, channel, scale = fleet.get("closed_loop")
     reason = command_missing("simulate", SIMULATE_OPTIONS)
     if reason:
         pytest.skip(reason)
@@ -229,9 +326,9 @@ def test_closed_loop_simulator_against_daemon_over_vcan0(tmp_path, mdb, daemons,
     # the same run as the open-loop log, now with the excitation gated by the daemon
     excitation = data.get("excitation") or {}
     direction = data.get("direction")
-    args = ["simulate", manoeuvre, "--closed-loop", "--interface", "socketcan", "--channel", CHANNEL]
+    args = ["simulate", manoeuvre, "--closed-loop", "--interface", "socketcan", "--channel", channel]
     if isinstance(data.get("simulate_args"), list):  # the log's own simulator arguments
-        args = ["simulate", *map(str, data["simulate_args"]), "--closed-loop", "--interface", "socketcan", "--channel", CHANNEL]
+        args = ["simulate", *map(str, data["simulate_args"]), "--closed-loop", "--interface", "socketcan", "--channel", channel]
         direction = None
     for option, value in (
         ("--speed", data.get("speed_kmh")), ("--mu", data.get("mu")), ("--radius", data.get("radius_m")),
@@ -253,19 +350,19 @@ def test_closed_loop_simulator_against_daemon_over_vcan0(tmp_path, mdb, daemons,
     applying_sig = _signal_with_choice(request_msg, "APPLYING")
     assert requested_sig and applying_sig, f"{request_msg.name} lacks REQUEST / APPLYING choices"
 
-    with Recorder(tmp_path / "rec.log", CHANNEL, only_ids=[mdb.command_message.frame_id, request_msg.frame_id]) as recorder:
+    only = [mdb.command_message.frame_id, request_msg.frame_id]
+    with Recorder(tmp_path / "rec.log", channel, only_ids=only, time_scale=scale) as recorder:
         recorder.wait_ready()
-        daemon = daemons()
-        _wait_first_command(recorder, mdb, daemon)
         duration = float(data.get("duration_s") or 30.0)
+        # the simulator inherits $STABMON_TIME_SCALE: its 10 ms period lasts k x 10 ms
         with Process(stabmon_argv(*args), tmp_path / "simulate.out", cwd=None) as sim:
-            sim_code = sim.wait(duration * 3 + START_TIMEOUT_S)
-        time.sleep(0.5)
-        exit_code = daemon.stop()
+            sim_code = sim.wait(scale.wall_s(duration) * 3 + START_TIMEOUT_S)
+        scale.sleep(0.5)
         recorder.stop()
     assert sim_code == 0, f"simulator: exit {sim_code}\n{sim.text()[-3000:]}"
-    assert exit_code == 0, daemon.text()[-3000:]
+    assert daemon.running(), daemon.text()[-3000:]
     assert recorder.dropped() == 0
+    record_property("simulator", sim.text().strip().splitlines()[-1] if sim.text().strip() else "")
 
     commands = mdb.commands(recorder.frames())
     requests = []
@@ -302,35 +399,31 @@ def test_closed_loop_simulator_against_daemon_over_vcan0(tmp_path, mdb, daemons,
             f"{manoeuvre} lost control in closed loop too (at {outcome.get('loss_of_control_t')} s, "
             f"{outcome.get('loss_of_control_criterion')}); open loop at {case.loss_of_control_t} s"
         )
+    assert daemon.stop() == 0, daemon.text()[-3000:]
 
 
 # --- 3. flood of unrelated frames -------------------------------------------------------
 
 
-def test_cangen_flood_while_daemon_runs(tmp_path, mdb, daemons, record_property):
-    _require_daemon()
+def test_cangen_flood_while_daemon_runs(tmp_path, mdb, daemon, scale, record_property):
     _require_tools("candump", "cansend", "cangen")
     flood_id = mdb.free_id()
     period = _period_s(mdb)
-    quiet_s, flood_s = 3.0, 10.0
-    with Recorder(tmp_path / "rec.log", CHANNEL, exclude_id=flood_id) as recorder:
+    quiet_s, flood_s = 2.0, 3.0  # logical
+    with Recorder(tmp_path / "rec.log", CHANNEL, exclude_id=flood_id, time_scale=scale) as recorder:
         recorder.wait_ready()
-        daemon = daemons()
-        _wait_first_command(recorder, mdb, daemon)
-        time.sleep(quiet_s)
-        t0 = time.time()
+        scale.sleep(quiet_s)
+        t0 = scale.time()
         before = link_counters(CHANNEL)
-        with Flood(tmp_path / "cangen.out", CHANNEL, can_id=flood_id) as flood:
-            time.sleep(flood_s)
+        with Flood(tmp_path / "cangen.out", CHANNEL, can_id=flood_id) as flood:  # as fast as the kernel takes them
+            scale.sleep(flood_s)
             assert flood.running(), f"cangen exited: {flood.text()}"
             flood.stop()
-        t1 = time.time()
+        t1 = scale.time()
         after = link_counters(CHANNEL)
-        time.sleep(quiet_s)
+        scale.sleep(HEALTH_INTERVAL_S * 1.5)  # the health line that covers the flood's end
         assert daemon.running(), f"the daemon died under the flood:\n{daemon.text()[-3000:]}"
-        exit_code = daemon.stop()
         recorder.stop()
-    assert exit_code == 0, daemon.text()[-3000:]
     assert recorder.dropped() == 0
     frames = recorder.frames()
     commands = mdb.commands(frames)
@@ -339,10 +432,14 @@ def test_cangen_flood_while_daemon_runs(tmp_path, mdb, daemons, record_property)
     other = [f for f in frames if t0 <= f.t <= t1]
     offered = (after["tx_packets"] - before["tx_packets"]) - len(other)
     gaps = [b.t - a.t for a, b in zip(during, during[1:])]
-    rejected = daemon.rejected_total()
-    health = daemon.events("health")
+    # the health lines whose interval lies within the flood (each covers the interval before it)
+    health = _events_between(daemon, scale, t0 + HEALTH_INTERVAL_S, t1 + HEALTH_INTERVAL_S, "health")
+    rejected: dict[str, int] = {}
+    for record in health:
+        for why, count in (record.get("rejected") or {}).items():
+            rejected[why] = rejected.get(why, 0) + int(count)
     rates = [h.get("frames_per_s", 0) for h in health]
-    record_property("flood_offered_per_s", round(offered / (t1 - t0)))
+    record_property("flood_offered_per_logical_s", round(offered / (t1 - t0)))
     record_property("daemon_frames_per_s_max", max(rates, default=None))
     record_property("daemon_rejected", rejected)
     record_property("command_frames_per_s_flood", round(len(during) / (t1 - t0), 1))
@@ -353,51 +450,40 @@ def test_cangen_flood_while_daemon_runs(tmp_path, mdb, daemons, record_property)
     # the command frame keeps coming every cycle: same rate as before the flood, within 10 %
     assert len(during) / (t1 - t0) >= 0.9 * len(quiet) / quiet_s, f"command frames thinned out under the flood\n{daemon.summary()}"
     assert len(during) / (t1 - t0) >= 0.5 / period, f"fewer than half the cycles sent a command during the flood\n{daemon.summary()}"
-    assert sum(rejected.values()) > 0, f"the daemon counted no rejected frame; health lines: {health[-2:]}"
-    assert daemon.events("health"), "no health line"
+    assert health, "no health line during the flood"
+    assert sum(rejected.values()) > 0, f"the daemon counted no rejected frame during the flood; health lines: {health[-2:]}"
 
 
 # --- 4. link down and up during a run ------------------------------------------------------
 
 
-def test_link_down_and_up_during_run(tmp_path, mdb, daemons, record_property):
-    _require_daemon()
+def test_link_down_and_up_during_run(tmp_path, mdb, daemon, scale, record_property):
     _require_tools("candump", "canplayer", "cansend")
     if os.geteuid() != 0:
         pytest.skip("`ip link set vcan0 down` needs root (CAP_NET_ADMIN)")
     case = _case(stable=True)
     record_property("log", case.log.name)
-    played = write_player_log(read_log_frames(case.log), tmp_path / "play.log", mdb.monitor_ids)
-    daemon = daemons()
-    # first play: the decisions on fresh inputs
-    with Recorder(tmp_path / "before.log", CHANNEL) as before:
-        before.wait_ready()
-        _wait_first_command(before, mdb, daemon)
-        with _play(tmp_path / "play.log", tmp_path, "canplayer1") as player:
-            assert player.wait(played[-1].t + 120) == 0, player.text()
-        time.sleep(0.3)
-    activated_before = any(c.command == "ACTIVATE" for c in mdb.commands(before.frames()))
-    t_down = time.time()
+    played = _player_log(case, tmp_path / "play.log", mdb, scale)
+    # the daemon runs on a silent bus (its inputs timed out) when the link goes down
+    t_down = scale.time()
     set_link(CHANNEL, up=False)
     try:
-        time.sleep(3.0)
+        scale.sleep(1.5)
         assert daemon.running(), f"the daemon died when vcan0 went down:\n{daemon.text()[-3000:]}"
     finally:
         set_link(CHANNEL, up=True)
-    t_up = time.time()
-    with Recorder(tmp_path / "after.log", CHANNEL) as after:
+    t_up = scale.time()
+    with Recorder(tmp_path / "after.log", CHANNEL, time_scale=scale) as after:
         after.wait_ready()
         watch = CommandWatch(after, mdb)
-        resumed = wait_for(lambda: [c for c in watch.commands() if c.t > t_up], 60.0,
+        resumed = wait_for(lambda: [c for c in watch.commands() if c.t > t_up], scale.wall_s(10.0) + 60.0,
                            "command frames after vcan0 came back", daemon)  # fmt: skip
         record_property("commands_resumed_after_s", round(resumed[0].t - t_up, 2))
-        time.sleep(1.0)
-        t_inputs = time.time()
-        with _play(tmp_path / "play.log", tmp_path, "canplayer2") as player:
-            assert player.wait(played[-1].t + 120) == 0, player.text()
-        time.sleep(0.3)
-        exit_code = daemon.stop()
-    assert exit_code == 0, daemon.text()[-3000:]
+        scale.sleep(1.0)
+        t_inputs = scale.time()
+        _play_through(tmp_path / "play.log", played, scale, tmp_path, "canplayer")
+        scale.sleep(0.3)
+    assert daemon.running(), daemon.text()[-3000:]
     commands = mdb.commands(after.frames())
     replayed = [f for f in after.frames() if f.can_id not in mdb.monitor_ids]
     t_fresh = replayed[0].t if replayed else t_inputs
@@ -406,22 +492,22 @@ def test_link_down_and_up_during_run(tmp_path, mdb, daemons, record_property):
     assert all(c.command != "ACTIVATE" for c in stale), "ACTIVATE before the inputs were fresh again"
     assert all(c.command == "INHIBIT" for c in stale if c.t > t_up), {c.command for c in stale}
     # the daemon said something about the outage while it lasted
-    records = [r for r in daemon.events() if t_down <= float(r.get("ts", 0)) <= t_up + 10]
+    records = _events_between(daemon, scale, t_down, t_up + 10.0)
     reported = [r for r in records if r.get("level") in ("warning", "error")]
     assert reported, f"no warning/error log line about the outage; log lines then: {records[:5]}"
     record_property("outage_reports", len(reported))
-    if activated_before:
-        assert any(c.command == "ACTIVATE" for c in commands if c.t >= t_fresh), (
-            "ACTIVATE on this log before the outage, never again after it with fresh inputs"
-        )
+    # the stable excitation run is permitted (test 1): so again after the outage, on fresh inputs
+    assert any(c.command == "ACTIVATE" for c in commands if c.t >= t_fresh), (
+        f"no ACTIVATE on the stable excitation run {case.log.name} after the outage\n{daemon.summary()}"
+    )
 
 
 # --- 5. SIGTERM ------------------------------------------------------------------------------
 
 
-def _sigterm_and_check(daemon: DaemonProcess, recorder: Recorder, mdb: MonitorDatabase) -> list:
+def _sigterm_and_check(daemon: DaemonProcess, recorder: Recorder, mdb: MonitorDatabase, scale: TimeScale) -> list:
     exit_code = daemon.stop()  # SIGTERM to its PID
-    time.sleep(0.5)
+    scale.sleep(0.5)
     recorder.stop()
     assert exit_code == 0, f"exit code {exit_code} after SIGTERM:\n{daemon.text()[-3000:]}"
     commands = mdb.commands(recorder.frames())
@@ -430,28 +516,80 @@ def _sigterm_and_check(daemon: DaemonProcess, recorder: Recorder, mdb: MonitorDa
     return commands
 
 
-def test_sigterm_last_command_frame_inhibit_exit_0(tmp_path, mdb, daemons, record_property):
-    """SIGTERM during an excitation (ACTIVATE) when a stable excitation log exists, else while idle."""
-    _require_daemon()
-    _require_tools("candump", "cansend")
+def test_sigterm_last_command_frame_inhibit_exit_0(tmp_path, mdb, daemon, scale, record_property):
+    """SIGTERM during an excitation (ACTIVATE) when a stable excitation log exists, else while idle;
+    it ends the module's daemon."""
     case = pick_case(stable=True)
     if isinstance(case, ReplayCase) and missing_tools(["canplayer"]):
         case = "canplayer missing"
-    with Recorder(tmp_path / "rec.log", CHANNEL, only_ids=[mdb.command_message.frame_id]) as recorder:
+    with Recorder(tmp_path / "rec.log", CHANNEL, only_ids=[mdb.command_message.frame_id], time_scale=scale) as recorder:
         recorder.wait_ready()
-        daemon = daemons()
-        _wait_first_command(recorder, mdb, daemon)
         if isinstance(case, ReplayCase):
-            played = write_player_log(read_log_frames(case.log), tmp_path / "play.log", mdb.monitor_ids)
+            played = _player_log(case, tmp_path / "play.log", mdb, scale)
             watch = CommandWatch(recorder, mdb)
             with _play(tmp_path / "play.log", tmp_path) as player:
                 wait_for(lambda: watch.commands() and watch.commands()[-1].command == "ACTIVATE",
-                         played[-1].t + 60, f"ACTIVATE while replaying {case.log.name}", daemon)  # fmt: skip
+                         scale.wall_s(played[-1].t) + 60, f"ACTIVATE while replaying {case.log.name}", daemon)  # fmt: skip
                 record_property("sigterm_while", f"ACTIVATE ({case.log.name})")
-                commands = _sigterm_and_check(daemon, recorder, mdb)
+                commands = _sigterm_and_check(daemon, recorder, mdb, scale)
                 player.stop()
             assert commands[-2].command == "ACTIVATE", f"the frame before the last: {commands[-2]}"
         else:
-            time.sleep(1.0)
+            scale.sleep(1.0)
             record_property("sigterm_while", f"idle ({case})")
-            _sigterm_and_check(daemon, recorder, mdb)
+            _sigterm_and_check(daemon, recorder, mdb, scale)
+
+
+# --- why the time scale, and that it holds ---------------------------------------------------
+
+
+def _replay_unstable(tmp_path, mdb, scale, daemon, channel, record_property, prefix, complete=True):
+    """Play the unstable case on ``channel`` at ``scale``; returns (case, played, replayed, commands,
+    the daemon's late-cycle reports while it played), times logical."""
+    case = _case(stable=False)
+    played = _player_log(case, tmp_path / f"{prefix}unstable.log", mdb, scale)
+    with Recorder(tmp_path / f"{prefix}rec.log", channel, time_scale=scale) as recorder:
+        recorder.wait_ready()
+        scale.sleep(0.5)
+        t0 = scale.time()
+        with Process(["canplayer", "-I", str(tmp_path / f"{prefix}unstable.log"), f"{channel}=can0"],
+                     tmp_path / f"{prefix}canplayer.out") as player:
+            code = player.wait(scale.wall_s(played[-1].t) + 120)
+        assert code == 0, f"canplayer: {player.text()}"
+        t1 = scale.time()
+        scale.sleep(0.3)
+        recorder.stop()
+    replayed = [f for f in _replayed(recorder, mdb) if t0 <= f.t <= t1]
+    if complete:
+        assert recorder.dropped() == 0
+        _assert_complete(replayed, played, "unstable log")
+    commands = [(c.t, c.command, c.reason) for c in mdb.commands(recorder.frames())]
+    late = _events_between(daemon, scale, t0, t1, "late_cycle")
+    record_property(f"{prefix}late_cycle_reports", len(late))
+    return case, played, replayed, commands, late
+
+
+def test_at_real_time_the_emulated_guest_falls_behind_and_the_lag_guard_fires(tmp_path, mdb, fleet, record_property):
+    """The reason for the time scale: in the guest at k = 1 the daemon cannot keep its 10 ms cycle
+    while a log is replayed, and its lag guard answers late cycles fail-safe."""
+    if environment.detect().mode is not environment.Mode.GUEST:
+        pytest.skip("on a host with vcan0 the tests run at k = 1: there is no slower clock to compare with")
+    fleet.get("main")[0].stop()  # vcan0 to itself (test 5 has ended the main daemon already)
+    real_time = TimeScale(1.0)
+    daemon = DaemonProcess(tmp_path / "real-time.out", CHANNEL, ("--health-interval", f"{HEALTH_INTERVAL_S:g}"), time_scale=1.0)
+    with daemon:
+        wait_for(lambda: daemon.events("state_change"), START_TIMEOUT_S, "the k = 1 daemon's first state line", daemon)
+        late = _replay_unstable(tmp_path, mdb, real_time, daemon, CHANNEL, record_property, "k1_", complete=False)[-1]
+        record_property("k1_first_late_ms", late[0].get("late_ms") if late else None)
+        assert late, f"at k = 1 the guest kept up: no late cycle while the log played\n{daemon.summary()}"
+        assert daemon.stop() == 0
+
+
+def test_the_logical_timing_holds_at_another_time_scale(tmp_path, mdb, fleet, record_property):
+    """The unstable run at 1.5 k (on vcan2, a daemon that heard no drive before): the same assertions as at k."""
+    daemon, channel, other = fleet.get("other_k")
+    record_property("time_scale_k", other.k)
+    case, played, replayed, commands, late = _replay_unstable(tmp_path, mdb, other, daemon, channel, record_property, "k2_")
+    _judge_unstable(case, played, replayed, commands, mdb, daemon, record_property, "k2_")
+    assert not late, f"late cycles at k = {other.k:g} while the log played\n{daemon.summary()}"
+    assert daemon.stop() == 0

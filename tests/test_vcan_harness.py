@@ -191,3 +191,24 @@ def test_vcan_daemon_runs_with_the_systemd_unit_s_scheduling():
     assert int(re.search(r"^CPUSchedulingPriority=(\d+)$", unit, re.M).group(1)) == daemon.RT_PRIORITY
     argv = daemon.DaemonProcess.__init__.__code__.co_consts
     assert "--rt-priority" in argv
+
+
+def test_guest_time_scale_from_its_speed_with_a_floor(monkeypatch):
+    from monitor.timescale import ENV
+    from tests.vcan import speed
+
+    ref = speed.REALTIME_BENCH_S
+    assert speed.choose_scale(0.0) == speed.K_FLOOR  # a fast (or KVM) guest still gets the floor
+    assert speed.choose_scale(ref * speed.K_FLOOR) == speed.K_FLOOR
+    assert speed.choose_scale(ref * (speed.K_FLOOR + 0.2)) == speed.K_FLOOR + 0.5  # slower: larger k, up to 0.5
+    assert speed.choose_scale(ref * 9.0) == 9.0
+    assert speed.choose_scale(ref * 20) > speed.choose_scale(ref * 10)
+    # a k given in the environment is kept; else the measurement sets it for the processes the tests start
+    env = {ENV: "7"}
+    assert speed.apply_in_guest(env).k == 7.0 and env[ENV] == "7"
+    monkeypatch.setattr(speed, "measure", lambda runs=speed.RUNS: ref * 6.1)
+    env = {}
+    choice = speed.apply_in_guest(env)
+    assert choice.k == 6.5 and env[ENV] == "6.5" and choice.bench_s == ref * 6.1
+    assert "6.5" in choice.describe() and "measured" in choice.describe()
+    assert speed.fixed_work(1000) == speed.fixed_work(1000)  # the same work every time

@@ -14,6 +14,7 @@ import logging
 import math
 import signal
 import threading
+import time
 from typing import Literal
 
 log = logging.getLogger("stabmon.run")
@@ -101,6 +102,8 @@ def run(args: argparse.Namespace) -> int:
     from monitor.runtime.core import build_core
     from monitor.runtime.daemon import Daemon
     from monitor.runtime.logsetup import configure_logging
+    from monitor.timescale import ENV as TIME_SCALE_ENV
+    from monitor.timescale import TimeScale
 
     cfg, mapping = load_config_and_mapping(args.config or default_config_path())
     fmt: Literal["text", "json"] = args.log_format or ("json" if cfg.logging.json else "text")
@@ -109,6 +112,9 @@ def run(args: argparse.Namespace) -> int:
         stream = open(cfg.logging.file, "a", encoding="utf-8", buffering=1)  # noqa: SIM115 - lives as long as the process
     configure_logging(fmt, _log_level(cfg.logging.level, getattr(args, "verbose", 0)), stream=stream)
 
+    # $STABMON_TIME_SCALE (tests under emulation): the link and the daemon read one stretched
+    # clock, so every period, timeout and deadline lasts k times longer on the wall clock
+    scale = TimeScale.from_env()  # ConfigError -> exit 2
     core = build_core(cfg, mapping)  # TableError / ConfigError -> exit 2 via the CLI
     health = args.health_interval if args.health_interval is not None else cfg.logging.health_period_s
     if not health > 0:
@@ -125,9 +131,18 @@ def run(args: argparse.Namespace) -> int:
         settings = BusSettings("virtual", DEMO_CHANNEL, {}, "--demo", demo=True)
     else:
         settings = resolve_bus_settings(args.interface, args.channel, args.bitrate or None, cfg.bus)
+    if not scale.real_time:
+        if settings.demo:  # the demo's car and bus bridge keep real time
+            from monitor.errors import ConfigError
+
+            raise ConfigError(f"${TIME_SCALE_ENV}={scale.k:g}: the demo runs in real time only; "
+                              "unset it or name a bus (--interface/--channel)")
+        log.warning("%s from $%s: every period, timeout and deadline lasts %g times longer on the wall clock "
+                    "(a test setting, never for a car)", scale.describe(), TIME_SCALE_ENV, scale.k,
+                    extra={"fields": {"event": "time_scale", "k": scale.k}})
     if getattr(args, "rt_priority", 0):
         request_realtime_priority(args.rt_priority)
-    link = BusLink(settings, cfg.service.reconnect)
+    link = BusLink(settings, cfg.service.reconnect, time_scale=scale)
     period = cfg.bus.command_period_s
     # the lag guard compares a cycle's due time (its key frame's receive stamp) with the local
     # clock: only where the bus stamps frames with that clock (the kernel, python-can's virtual bus);
@@ -143,6 +158,7 @@ def run(args: argparse.Namespace) -> int:
         fallback_delay_s=cfg.service.fallback_delay_periods * period,
         health_interval_s=health,
         max_lag_s=cfg.service.max_lag_periods * period if lag_guard else math.inf,
+        clock=time.time if scale.real_time else scale.time,
     )
     keys = ", ".join(f"0x{k:03X}" for k in sorted(core.key_ids))
     log.info(
@@ -181,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
             old[s] = signal.signal(s, on_signal)
     timer = None
     if args.duration is not None:
-        timer = threading.Timer(max(args.duration, 0.0), daemon.stop)
+        timer = threading.Timer(scale.wall_s(max(args.duration, 0.0)), daemon.stop)
         timer.daemon = True
         timer.start()
     try:

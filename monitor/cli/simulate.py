@@ -18,6 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from monitor.errors import ConfigError, StabmonError
+from monitor.timescale import TimeScale
 
 
 def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -137,7 +138,7 @@ def _setup(args):
             except ValueError:
                 raise ConfigError(f"--friction-estimate: expected a number or 'none', got {fe!r}") from None
     if args.closed_loop:
-        kwargs["time_origin"] = time.time()
+        kwargs["time_origin"] = TimeScale.from_env().time()  # logical time under $STABMON_TIME_SCALE
     return CarSetup(**kwargs)
 
 
@@ -243,7 +244,9 @@ def _closed_loop(car, args):
         raise StabmonError(
             f"cannot open the CAN bus ({', '.join(f'{k}={v}' for k, v in kwargs.items()) or 'python-can defaults'}): {exc}"
         ) from None
-    runner = BusCarRunner(car, bus, pace=args.pace, reply_timeout_s=args.reply_timeout, record=bool(args.log))
+    # $STABMON_TIME_SCALE: the car's period lasts k x its dt of wall time (as the daemon's, monitor.timescale)
+    runner = BusCarRunner(car, bus, pace=args.pace, reply_timeout_s=args.reply_timeout, record=bool(args.log),
+                          time_scale=TimeScale.from_env())
     try:
         stats = runner.run()
     except KeyboardInterrupt:

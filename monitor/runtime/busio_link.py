@@ -27,6 +27,7 @@ import can
 
 from monitor.config.service import ReconnectConfig
 from monitor.runtime.socketcan_io import KernelFilter, is_socketcan, receive_filters
+from monitor.timescale import TimeScale
 
 log = logging.getLogger("stabmon.bus")
 
@@ -137,7 +138,14 @@ class BusLink:
     SocketCAN the kernel's, whose kept-away frames :attr:`filtered` counts
     (monitor.runtime.socketcan_io.KernelFilter); other interfaces filter as
     python-can does for them (the virtual bus in this process's ``recv``,
-    uncounted)."""
+    uncounted).
+
+    ``time_scale`` (:class:`monitor.timescale.TimeScale`; replaces ``clock``
+    and ``sleep``): the link works in logical time: its clock and sleeps (the
+    reconnect delays) are logical, a receive timeout is logical seconds and
+    a received frame's stamp is logical time (wall stamp / k). With the
+    daemon's clock (the same scale's ``time``) this is the one place where
+    the daemon's frames and waits meet the wall clock."""
 
     def __init__(
         self,
@@ -146,7 +154,12 @@ class BusLink:
         factory: Callable[..., can.BusABC] | None = None,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
+        time_scale: TimeScale | None = None,
     ):
+        if time_scale is not None:
+            clock, sleep = time_scale.monotonic, time_scale.sleep
+        #: the stretched clock whose conversions recv applies (None: real time, k = 1)
+        self.time_scale = time_scale if time_scale is not None and not time_scale.real_time else None
         self.settings = settings
         self.reconnect = reconnect
         self._factory = factory or can.Bus
@@ -281,12 +294,17 @@ class BusLink:
                 self._sleep(wait)
             self.poll()
             return None
+        scale = self.time_scale
+        if scale is not None:
+            timeout = scale.wall_s(timeout)
         try:
             msg = bus.recv(timeout)
         except BUS_ERRORS as exc:
             self._drop(f"receive on {self.settings.interface} {self.settings.channel} failed: {exc}")
             return None
         if msg is not None:
+            if scale is not None:
+                msg.timestamp = scale.stamp(msg.timestamp)
             self.received += 1
             if self._down_since is not None:
                 self._working()

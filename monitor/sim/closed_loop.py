@@ -11,6 +11,9 @@ with ``gated=True``) against a stability monitor.
   as one burst; with ``listen``, receiving while it waits); ``pace="lockstep"`` sends a period's frames as fast as
   possible and waits (up to ``reply_timeout_s``) for the monitor's command
   before the next period, so a run takes as long as the daemon needs.
+  With a ``time_scale`` (:class:`monitor.timescale.TimeScale`) its clock,
+  sleeps and receive timeouts are logical: each 10 ms period lasts k x 10 ms
+  of wall time.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from typing import Literal
 import can
 
 from monitor.sim.car import SimulatedCar
+from monitor.timescale import TimeScale
 
 __all__ = ["LockstepLoop", "BusCarRunner", "RunnerStats"]
 
@@ -82,7 +86,8 @@ class BusCarRunner:
     """The simulated car on a python-can bus (see module doc)."""
 
     def __init__(self, car: SimulatedCar, bus: can.BusABC, *, pace: Literal["realtime", "lockstep"] = "realtime",
-                 reply_timeout_s: float = 0.05, record: bool = False, batch_s: float = 0.0, listen: bool = False):
+                 reply_timeout_s: float = 0.05, record: bool = False, batch_s: float = 0.0, listen: bool = False,
+                 time_scale: TimeScale | None = None):
         if pace not in ("realtime", "lockstep"):
             raise ValueError(f"pace must be 'realtime' or 'lockstep', got {pace!r}")
         if not batch_s >= 0:
@@ -96,6 +101,11 @@ class BusCarRunner:
         self.listen = listen
         self.stats = RunnerStats()
         self._wall0: float | None = None
+        #: the clock every wait reads (logical under a time scale, else the wall clock)
+        scale = time_scale
+        self._now = scale.monotonic if scale is not None else time.monotonic
+        self._sleep = scale.sleep if scale is not None else time.sleep
+        self._wall_s = scale.wall_s if scale is not None else float
         send_batch = getattr(bus, "send_batch", None)
         self._send_batch = send_batch if callable(send_batch) else None
 
@@ -123,7 +133,7 @@ class BusCarRunner:
         if self.pace == "realtime":
             origin = self.car.setup.time_origin
             if self._wall0 is None:
-                self._wall0 = time.monotonic() - (frames[0].timestamp - origin if frames else 0.0)
+                self._wall0 = self._now() - (frames[0].timestamp - origin if frames else 0.0)
             behind = False
             i, n = 0, len(frames)
             while i < n:
@@ -132,7 +142,7 @@ class BusCarRunner:
                     while j < n and frames[j].timestamp - frames[i].timestamp < self.batch_s:
                         j += 1
                 due = self._wall0 + (frames[i].timestamp - origin)
-                wait = due - time.monotonic()
+                wait = due - self._now()
                 if wait > 0:
                     self._wait(due, wait)
                 else:
@@ -157,13 +167,13 @@ class BusCarRunner:
         """Until monotonic time ``due`` (``wait`` s from now): asleep, or with
         ``listen`` receiving frames for the car."""
         if not self.listen:
-            time.sleep(wait)
+            self._sleep(wait)
             return
         while wait > 0:
-            msg = self.bus.recv(timeout=wait)
+            msg = self.bus.recv(timeout=self._wall_s(wait))
             if msg is not None:
                 self._deliver(msg)
-            wait = due - time.monotonic()
+            wait = due - self._now()
 
     def _send_many(self, msgs: list[can.Message]) -> None:
         send_batch = self._send_batch
@@ -193,10 +203,10 @@ class BusCarRunner:
         sets its verdict); with ``timeout_s`` > 0 wait that long for the first
         command. Returns the number of commands received."""
         got = 0
-        deadline = time.monotonic() + timeout_s
+        deadline = self._now() + timeout_s
         while True:
-            remaining = deadline - time.monotonic()
-            msg = self.bus.recv(timeout=max(remaining, 0.0) if got == 0 and timeout_s > 0 else 0.0)
+            remaining = deadline - self._now()
+            msg = self.bus.recv(timeout=self._wall_s(max(remaining, 0.0)) if got == 0 and timeout_s > 0 else 0.0)
             if msg is None:
                 break
             got += self._deliver(msg)
@@ -205,7 +215,7 @@ class BusCarRunner:
     def run(self, duration_s: float | None = None) -> RunnerStats:
         """Run to the end of the manoeuvre (or ``duration_s`` [s])."""
         end = self.car.manoeuvre.duration_s if duration_s is None else duration_s
-        t_start = time.monotonic()
+        t_start = time.monotonic()  # stats.wall_s: wall time, whatever the scale
         while self.car.time < end - 1e-9:
             self.send_period()
             if self.pace == "lockstep":

@@ -6,6 +6,7 @@ Every process here is started by this module and ended through its own PID
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import shutil
 import signal
@@ -164,7 +165,8 @@ class Recorder(Process):
     ``exclude_id``: record everything but this ID. Kernel-side filters, so a
     flood of other IDs cannot overflow the recorder's socket. ``-D`` keeps
     candump running when the link goes down; ``-d`` reports socket drops
-    (:meth:`dropped`).
+    (:meth:`dropped`). ``time_scale`` (:class:`monitor.timescale.TimeScale`):
+    :meth:`frames` gives the kernel's receive stamps as logical time.
     """
 
     def __init__(
@@ -173,8 +175,10 @@ class Recorder(Process):
         channel: str = "vcan0",
         only_ids: Sequence[int] | None = None,
         exclude_id: int | None = None,
+        time_scale=None,
     ) -> None:
         self.path = path
+        self.time_scale = time_scale if time_scale is not None and not time_scale.real_time else None
         spec = channel
         if only_ids is not None:
             spec += "".join(f",{i:03X}:7FF" for i in (*only_ids, PROBE_ID))
@@ -210,6 +214,8 @@ class Recorder(Process):
             text = chunk[:end].decode(errors="replace")
             self._drops = max([self._drops, *(int(m) for m in re.findall(r"total drops (\d+)", text))])
             new = parse_candump_log(text)
+            if self.time_scale is not None:
+                new = [dataclasses.replace(f, t=self.time_scale.stamp(f.t)) for f in new]
             self._all.extend(new)
             self._data.extend(f for f in new if f.can_id != PROBE_ID)
         return list(self._all) if include_probes else list(self._data)

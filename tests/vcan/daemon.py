@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 import re
 import signal
 import subprocess
@@ -24,6 +25,7 @@ from pathlib import Path
 
 import cantools
 
+from monitor.timescale import ENV as TIME_SCALE_ENV
 from tests.vcan.canutils import Frame, Process, format_candump_line
 
 REPO = Path(__file__).resolve().parents[2]
@@ -193,12 +195,15 @@ def cantools_decode(recording: Path, dbc: Path) -> list[tuple[str, dict[str, str
 class DaemonProcess(Process):
     """``stabmon run --interface socketcan --channel CH --log-format json`` as a child process."""
 
-    def __init__(self, output: Path, channel: str = "vcan0", extra: Sequence[str] = ()) -> None:
+    def __init__(self, output: Path, channel: str = "vcan0", extra: Sequence[str] = (),
+                 time_scale: float | None = None) -> None:
         # scheduled as config/systemd/stabmon.service runs it: SCHED_FIFO 50 (the command line's
         # --rt-priority); where that is not permitted the daemon warns and runs as usual
         argv = stabmon_argv("run", "--interface", "socketcan", "--channel", channel, "--log-format", "json",
                             "--rt-priority", str(RT_PRIORITY), *extra)
-        super().__init__(argv, output, stop_signal=signal.SIGTERM, grace_s=60.0, cwd=REPO)
+        # time_scale: this daemon's k ($STABMON_TIME_SCALE), else the one this process has
+        env = None if time_scale is None else {**os.environ, TIME_SCALE_ENV: f"{time_scale:g}"}
+        super().__init__(argv, output, stop_signal=signal.SIGTERM, grace_s=60.0, cwd=REPO, env=env)
 
     def events(self, name: str | None = None) -> list[dict]:
         """The JSON log records (``event`` == ``name`` if given)."""
@@ -349,15 +354,17 @@ def read_log_frames(path: Path) -> list[Frame]:
     return [Frame(f.t - t0, f.channel, f.can_id, f.data, f.extended, f.remote) for f in frames]
 
 
-def write_player_log(frames: Sequence[Frame], path: Path, drop_ids: frozenset[int] = frozenset()) -> list[Frame]:
-    """A candump -L file for ``canplayer ... vcan0=can0`` with the car's frames (monitor outputs dropped).
+def write_player_log(frames: Sequence[Frame], path: Path, drop_ids: frozenset[int] = frozenset(),
+                     stretch: float = 1.0, until_s: float | None = None) -> list[Frame]:
+    """A candump -L file for ``canplayer ... vcan0=can0`` with the car's frames (monitor outputs dropped),
+    its times stretched by ``stretch`` (the time scale k: canplayer then plays it k times slower),
+    cut after log time ``until_s`` [s] if given.
 
-    Returns the frames written (their ``t`` = s since the log's first frame).
+    Returns the frames written (their ``t`` = s since the log's first frame, not stretched).
     """
-    kept = [f for f in frames if f.can_id not in drop_ids]
+    kept = [f for f in frames if f.can_id not in drop_ids and (until_s is None or f.t <= until_s)]
     with open(path, "w") as handle:
         for frame in kept:
-            handle.write(
-                format_candump_line(Frame(1000.0 + frame.t, "can0", frame.can_id, frame.data, frame.extended, frame.remote), "can0") + "\n"
-            )
+            stamp = 1000.0 + frame.t * stretch
+            handle.write(format_candump_line(Frame(stamp, "can0", frame.can_id, frame.data, frame.extended, frame.remote), "can0") + "\n")
     return kept

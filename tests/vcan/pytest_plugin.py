@@ -4,7 +4,9 @@ Test modules load it with ``pytest_plugins = ["tests.vcan.pytest_plugin"]``.
 
 - Directly usable vcan0 (host or inside the guest): nothing changes; inside
   the guest each test's outcome is also appended as a JSON line to
-  ``$STABMON_VCAN_REPORT`` for the host to read.
+  ``$STABMON_VCAN_REPORT`` for the host to read, and at the start of the
+  session the guest's speed is measured and the time scale the daemon tests
+  run at is set in ``$STABMON_TIME_SCALE`` (:mod:`tests.vcan.speed`).
 - QEMU: after selection (``-k``/``-m`` already applied), every selected
   ``vcan`` test is replaced by a proxy item with the same node id. The first
   proxy to run boots ONE guest that runs all of them in one pytest session;
@@ -29,7 +31,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.vcan import environment, guest, warm
+from tests.vcan import environment, guest, speed, warm
 
 REPORT_ENV = "STABMON_VCAN_REPORT"
 #: pytest-timeout per test inside the guest, s
@@ -40,9 +42,16 @@ GUEST_PER_TEST_S = 600
 GUEST_SESSION_MAX_S = 3600
 
 
-# --- inside the guest: write one JSON line per test -------------------------
+# --- inside the guest: the time scale, one JSON line per test -------------------------
 
 _phases: dict[str, list] = {}
+_scale: speed.Choice | None = None
+
+
+def pytest_configure(config) -> None:
+    global _scale
+    if os.environ.get(guest.GUEST_ENV) and _scale is None:
+        _scale = speed.apply_in_guest()
 
 
 def _skip_reason(report) -> str:
@@ -65,6 +74,7 @@ def pytest_runtest_logreport(report) -> None:
     record["duration_s"] = sum(r.duration for r in reports)
     record["call_s"] = sum(r.duration for r in reports if r.when == "call")
     record["properties"] = [list(p) for p in report.user_properties]
+    record["time_scale"] = _scale.describe() if _scale is not None else None
     for r in reports:
         if r.failed:
             sections = "".join(f"\n--- {title} ---\n{body}" for title, body in r.sections)
@@ -253,6 +263,9 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
                       f"whole run {res.wall_s:.1f} s, guest pytest exit code {res.returncode}"
                       + (f" ({res.boot_attempts} boots: QEMU failed during boot)" if res.boot_attempts > 1 else ""))
         tr.write_line(f"guest uptime at /init stages, s: {stages}")
+    scales = {r.get("time_scale") for r in session.records.values()} - {None}
+    for line in sorted(scales):
+        tr.write_line(f"guest {line}")
     if session.warm_up is not None:
         w = session.warm_up
         tr.write_line(f"host numba warm-up for the guest: {w.seconds:.1f} s, cache files {w.files_before} -> {w.files_after}"
