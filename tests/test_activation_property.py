@@ -64,7 +64,8 @@ def test_state_machine_never_activates_on_invalid_inputs(seq, gates):
             if gates:
                 assert c.envelope_slip_ok and c.envelope_yaw_ok and c.phase_plane_ok
             if res.previous_state is not State.ACTIVE:  # the ACTIVATE decision itself
-                assert c.lookup_margin >= cfg.required_margin
+                # the requirement at the lookup's fixed-point resolution (1 / 2048)
+                assert c.lookup_margin >= cfg.required_margin - 1 / 2048
                 assert 20 / 3.6 <= c.speed_mps <= 120 / 3.6
         if c.signal_fault is not Reason.NONE:
             assert res.state is State.FAULT or (res.state is State.INIT and c.signal_fault is Reason.SIGNAL_TIMEOUT)

@@ -125,6 +125,20 @@ def test_inside_but_below_required_margin_does_not_abort():
     assert all(r.command is Command.ACTIVATE for r in run.steps(50, lookup_margin=0.01))
 
 
+def test_required_margin_at_the_lookups_fixed_point_resolution():
+    """A state exactly one state cell (0.05) inside reads 102 / 2048 from the
+    lookup's int16 distances (rounded down): that meets a required margin of
+    0.05; one fixed-point step less does not."""
+    assert ActivationStateMachine(ActivationConfig(required_margin=0.05)).margin_needed == 102 / 2048
+    for margin, expected in ((102 / 2048, Command.ACTIVATE), (101 / 2048, Command.INHIBIT)):
+        run = Run(ActivationConfig(required_margin=0.05))
+        run.steps(51, request=False, lookup_margin=margin)  # start-up to ARMED
+        res = run.step(request=True, lookup_margin=margin)
+        assert res.command is expected, margin
+        if expected is Command.INHIBIT:
+            assert res.reason is Reason.OUTSIDE_REGION
+
+
 def test_debounce_only_for_small_margins():
     run = Run(ActivationConfig(abort_debounce_cycles=3, debounce_margin=0.05))
     run.activate()

@@ -17,7 +17,7 @@ from monitor.regions.table import STATUS_NO_STABLE_EQUILIBRIUM, STATUS_SIMULATED
 from monitor.tires.config import TireConfig
 from monitor.tires.factory import axle_tire_models
 from monitor.vehicle.fivedof import FiveDofModel
-from monitor.vehicle.integrate import Status
+from monitor.vehicle.integrate import Status, StopRule
 from monitor.vehicle.params import DrivelineParams, VehicleParams
 
 KMH = 1 / 3.6
@@ -67,13 +67,50 @@ def test_no_excitation_straight_ahead_mu1(solver, grid):
 
 
 def test_region_shrinks_as_mu_falls(solver):
-    rows = np.stack([row(mu, 55, 0, 400, 0.5) for mu in (1.0, 0.6, 0.4, 0.3)])
+    """The same 400 Nm on less friction: a smaller region in (beta, r)
+    (each condition's grid is mu times the stored one: physical area = nodes
+    x mu^2), and the lower-friction region lies inside the higher-friction
+    one (its inner nodes, mapped to physical states, are inside)."""
+    mus = (1.0, 0.6, 0.4, 0.3)
+    rows = np.stack([row(mu, 55, 0, 400, 0.5) for mu in mus])
     res = solver.solve(rows)
-    sizes = res.masks.sum(axis=(1, 2))
-    assert np.all(np.diff(sizes) < 0), sizes
-    # the lower-friction region lies inside the higher-friction one (up to boundary nodes)
-    for hi, lo in zip(res.masks[:-1], res.masks[1:]):
-        assert not (lo & ~hi & ~near_boundary(hi)).any()
+    area = res.masks.sum(axis=(1, 2)) * np.square(mus)
+    assert np.all(np.diff(area) < 0), area
+    for k in range(len(mus) - 1):
+        hi = Region(StateGrid(*solver.state_nodes(rows[k])), res.masks[k])
+        lo_grid = StateGrid(*solver.state_nodes(rows[k + 1]))
+        B, R = lo_grid.mesh()
+        inner = res.masks[k + 1] & ~near_boundary(res.masks[k + 1], 2)
+        assert hi.contains_many(B[inner], R[inner]).all()
+
+
+def test_phase_portrait_is_self_similar_in_mu(solver):
+    """The same lateral and rear utilization on friction 1.0 and 0.4 from
+    states scaled by mu: beta(t) / mu and r(t) / mu coincide (the Magic
+    Formula's force at slip s on friction mu is mu times the force at s / mu
+    on friction 1), to within a few percent of the state range over 2 s, and
+    the stored regions, in the grid coordinates they share, agree up to
+    boundary nodes. This is what the lookup's state scaling rests on."""
+    from monitor.regions.axes import normalization_for, physical_rows
+
+    norm = normalization_for(solver.model.vehicle)
+    util = np.array([[1.0, 55 * KMH, 0.3, 0.4, 0.5], [0.4, 55 * KMH, 0.3, 0.4, 0.5]])
+    rows = physical_rows("utilization", norm, util)
+    beta0 = np.array([2.0, -3.0, 5.0]) * DEG
+    r0 = np.array([10.0, -6.0, 20.0]) * DEG
+    traj = []
+    for k, mu in enumerate((1.0, 0.4)):
+        rr = np.repeat(rows[k:k + 1], beta0.size, axis=0)
+        res = solver.simulate(rr, mu * beta0, mu * r0, None, record_every=20, stop=StopRule.never())
+        rec = res.records
+        traj.append((np.arctan2(rec[:, :, 1], rec[:, :, 0]) / mu, rec[:, :, 2] / mu))
+    (b1, r1), (b4, r4) = traj
+    assert np.max(np.abs(b1 - b4)) < 0.05 * 20 * DEG
+    assert np.max(np.abs(r1 - r4)) < 0.05 * 60 * DEG
+    m = solver.solve(rows).masks
+    differ = m[0] != m[1]
+    assert not (differ & ~near_boundary(m[0]) & ~near_boundary(m[1])).any()
+    assert differ.sum() <= 0.05 * m[0].sum()
 
 
 @pytest.mark.parametrize("bias", [0.3, 0.5])
@@ -178,11 +215,12 @@ def _fresh_stable(solver, r_, beta0, r0, dt):
 
 @pytest.mark.parametrize("cond", [(1.0, 55, 0, 0, 0.5), (0.5, 55, 0, 400, 0.5), (0.4, 70, 20, 600, 0.4),
                                   (0.8, 30, 60, 800, 0.6)])
-def test_table_membership_matches_fresh_simulation(solver, grid, cond):
+def test_table_membership_matches_fresh_simulation(solver, cond):
     """Random (off-grid) initial states, simulated afresh at dt = 1 ms: at least
     98 % agreement with the region away from its boundary, and never 'stable'
     in the region where the fresh run is unstable, outside one cell of the boundary."""
     r_ = row(*cond)
+    grid = StateGrid(*solver.state_nodes(r_))  # this condition's own grid
     reg = Region(grid, solver.solve(r_[None]).masks[0])
     rng = np.random.default_rng(11)
     n = 400

@@ -59,6 +59,7 @@ from dataclasses import dataclass
 
 from monitor.activation.codes import Command, Reason, State
 from monitor.activation.config import ActivationConfig
+from monitor.regions.region import SD_SCALE
 
 _NAN = math.nan
 _EPS_T = 1e-9  # time comparisons tolerate float round-off of summed cycle times
@@ -115,6 +116,11 @@ class ActivationStateMachine:
         self.cfg = cfg
         self.utilization_gates = utilization_gates
         self.lookup_gates = cfg.fusion in ("either", "lookup")
+        # the lookup's margins are fixed point, rounded down to 1 / SD_SCALE: a
+        # state exactly required_margin inside reads a hair less, so the
+        # requirement is rounded down to the same resolution (0.05 is then one
+        # state cell, not one cell and one fixed-point step)
+        self.margin_needed = math.floor(cfg.required_margin * SD_SCALE) / SD_SCALE
         self.rear_slip_gates = cfg.fusion in ("either", "rear_slip")
         self.envelope_gates = envelope_gates
         self.phase_plane_gates = phase_plane_gates
@@ -195,7 +201,7 @@ class ActivationStateMachine:
         the state is inside with at least the required margin."""
         if not self.lookup_gates:
             return Reason.NONE
-        if not (c.lookup_in_table and c.lookup_stable and c.lookup_margin >= self.cfg.required_margin):
+        if not (c.lookup_in_table and c.lookup_stable and c.lookup_margin >= self.margin_needed):
             if c.friction_mismatch:
                 return Reason.FRICTION_MISMATCH
             return Reason.OUTSIDE_REGION if c.lookup_in_table else Reason.NO_REGION

@@ -28,7 +28,7 @@ DEG = math.pi / 180
 def portrait_data(solver, row: np.ndarray, n_beta: int = 9, n_r: int = 9, record_every: int = 4) -> dict:
     """Trajectories from an n_beta x n_r grid of initial states over the state
     grid, their classification, the fresh region and the equilibrium."""
-    grid = StateGrid(solver.beta_nodes, solver.r_nodes)
+    grid = StateGrid(*solver.state_nodes(row))
     b0 = np.linspace(grid.beta_rad[0], grid.beta_rad[-1], n_beta)
     r0 = np.linspace(grid.r_radps[0], grid.r_radps[-1], n_r)
     B, R = np.meshgrid(b0, r0, indexing="ij")

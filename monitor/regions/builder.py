@@ -344,6 +344,7 @@ def build_table(
         builder_version=BUILDER_VERSION,
         kind=ctx.table.grid.axes,
         normalization=normalization_for(ctx.vehicle) if ctx.table.grid.axes == "utilization" else None,
+        state_scaling=ctx.table.grid.state_scaling,
     )
     table.validate("built table")
     return BuildReport(table, len(units), resumed, time.monotonic() - t0, int(n_sim.sum()))

@@ -19,16 +19,26 @@ class RegionGrid:
     ``axes`` picks the input axes (monitor.regions.axes): ``utilization``
     (mu, speed, lateral_utilization, rear_utilization, bias_front; the
     default) or ``excitation`` (mu, speed, steer_deg, torque_nm,
-    bias_front). The keys of the other kind are not used."""
+    bias_front). The keys of the other kind are not used.
+
+    ``state_scaling`` ``mu`` (the default) scales the initial-state grid of
+    each condition with its mu: the phase portrait of the model is
+    self-similar in mu (with the Magic Formula's peak D = mu Fz and its
+    stiffness BCD independent of mu, the force at slip s on friction mu is mu
+    times the force at s / mu on friction 1, so beta, r, the slips and the
+    forces all scale with mu at a given speed and utilization), and a state
+    (beta, r) on friction mu is compared in the coordinates (beta / mu,
+    r / mu) with every bounding condition."""
 
     axes: Literal["utilization", "excitation"] = field(default="utilization", metadata={"doc": "input axes of the table: shares of the friction capacity, or steering angle and torque"})
-    mu: tuple[float, ...] = field(default=(0.2, 0.3, 0.45, 0.6, 0.8, 1.0), metadata={"gt": 0, "increasing": True, "min_len": 1})
+    mu: tuple[float, ...] = field(default=(0.2, 0.35, 0.6, 1.0), metadata={"gt": 0, "increasing": True, "min_len": 1, "doc": "with state scaling mu the regions at neighbouring values nearly coincide, so few values suffice"})
     speed_kmh: tuple[float, ...] = field(default=(20, 30, 45, 60, 80, 100, 120), metadata={"gt": 0, "increasing": True, "min_len": 1})
     steer_deg: tuple[float, ...] = field(default=(0, 10, 20, 30, 45, 60, 90), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "steering-wheel angle >= 0; negative by symmetry"})
     torque_nm: tuple[float, ...] = field(default=(0, 200, 400, 600, 800, 1000, 1200), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "excitation torque T"})
     lateral_utilization: tuple[float, ...] = field(default=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "linear steady-state lateral acceleration / (mu g) (utilization axes)"})
-    rear_utilization: tuple[float, ...] = field(default=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "(1 - b_f) T / (mu Fz_r Re) (utilization axes)"})
+    rear_utilization: tuple[float, ...] = field(default=(0.0, 0.15, 0.3, 0.45, 0.55, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "(1 - b_f) T / (mu Fz_r Re) (utilization axes); fine where the stable equilibrium ends (0.5-1 of the rear capacity, by the lateral utilization)"})
     bias_front: tuple[float, ...] = field(default=(0.3, 0.5, 0.7), metadata={"min": 0, "lt": 1, "increasing": True, "min_len": 1})
+    state_scaling: Literal["mu", "none"] = field(default="mu", metadata={"doc": "mu: the initial-state grid of a condition is mu times the beta0/r0 ranges and steps below (those are the grid at mu = 1), so every friction level is resolved alike; none: the same grid at every mu"})
     beta0_deg: tuple[float, float] = field(default=(-20.0, 20.0), metadata={"doc": "initial side-slip range"})
     r0_degps: tuple[float, float] = field(default=(-60.0, 60.0), metadata={"doc": "initial yaw-rate range"})
     beta0_step_deg: float = field(default=1.0, metadata={"gt": 0, "unit": "deg"})
@@ -48,7 +58,9 @@ class RegionGrid:
                 raise ValueError(f"{name}: the step must divide the range into at least 2 intervals")
 
     def state_axes_si(self) -> tuple[np.ndarray, np.ndarray]:
-        """Initial-state grid nodes: (beta0 [rad], r0 [rad/s]), symmetric about 0."""
+        """Initial-state grid nodes at mu = 1 (with ``state_scaling`` mu a
+        condition's own grid is mu times these): (beta0 [rad], r0 [rad/s]),
+        symmetric about 0."""
         nb = int(round((self.beta0_deg[1] - self.beta0_deg[0]) / self.beta0_step_deg)) + 1
         nr = int(round((self.r0_degps[1] - self.r0_degps[0]) / self.r0_step_degps)) + 1
         return (np.deg2rad(np.linspace(self.beta0_deg[0], self.beta0_deg[1], nb)),

@@ -6,9 +6,11 @@ excitation axes; (mu, vx, u_y, u_r, b_f) for one on utilization axes, with
 the lateral and rear utilization of the measured steering and torque at the
 measured (clamped) mu. Each coordinate is bracketed by its lower and upper
 grid values (one value when it sits on a grid value); the region used is the
-intersection of the stored regions at all 2^k bounding grid points, which is
-conservative without assuming that the region changes monotonically between
-grid values. Membership and margin of (beta, r) follow
+intersection of the stored regions at all 2^k bounding grid points. Between
+grid points that intersection is the working assumption (a state stable at
+every corner of the cell is stable inside it); the table-accuracy benchmark
+(tests/bench/bench_table_accuracy.py) checks it against fresh simulations at
+exact off-grid inputs. Membership and margin of (beta, r) follow
 :mod:`monitor.regions.region` (all nodes of the state cell in every corner
 region). The node distances of every stored region are stored in the table
 file (or computed when the lookup is built, for a version 1 table), so one
@@ -21,6 +23,16 @@ a proportionally milder manoeuvre, so neighbouring grid values compare like
 with like and a cell is rarely cut by the boundary where the stable
 equilibrium ceases to exist (on excitation axes the same torque at the
 lower mu often has none, and the whole cell is lost).
+
+With state scaling ``mu`` (the default table) the state is compared in the
+stored grid's coordinates (beta / mu, r / mu), mu the query's (clamped)
+friction, at every corner: the model's phase portrait is self-similar in mu
+(monitor.regions.config.RegionGrid), so the corners at the neighbouring mu
+grid values hold nearly the same region in these coordinates and the
+intersection over the mu bracket costs little; on low friction the grid is
+as fine, relative to the region, as on high friction. The margin is then in
+the stored grid's normalized units too (one state cell, 1 deg of beta at
+mu = 1, is 0.2 deg at mu = 0.2).
 
 Negative steering uses the point-reflection symmetry: the region for
 (-delta_sw) at (beta, r) is the region for (+delta_sw) at (-beta, -r).
@@ -155,8 +167,8 @@ def _state_bounds(x, x0, h, n, cell, k):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, norm, mu, vx, steer, torque, bias, beta,
-                  r, cell):  # pragma: no cover - compiled
+def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, state_by_mu, norm, mu, vx, steer, torque,
+                  bias, beta, r, cell):  # pragma: no cover - compiled
     """One query (:meth:`RegionLookup.query`): (what, q, flags, key) with
     ``what`` one of _Q_*, q the minimum node distance over the cell (int16
     units, valid for _Q_REGION), flags _F_* and key a number that identifies
@@ -200,6 +212,8 @@ def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, norm,
         return _Q_STATE_INVALID, 0, flags, key
     if mirrored:
         beta, r = -beta, -r
+    if state_by_mu:  # into the stored grid's coordinates (the grid at mu = 1), with the clamped mu
+        beta, r = beta / mu, r / mu
     if not (_state_bounds(beta, sgrid[0], sgrid[1], sgrid[2], cell, 5)
             and _state_bounds(r, sgrid[3], sgrid[4], sgrid[5], cell, 6)):
         return _Q_OUTSIDE_STATE, 0, flags, key
@@ -238,6 +252,7 @@ class RegionLookup:
         if self._node_distance.ndim != 7 or self._empty.ndim != 5:
             raise ValueError("region table: expected 5 input axes and a 2-D state grid")
         self._utilization = table.kind == "utilization"
+        self._state_by_mu = table.state_scaling == "mu"
         self._norm = normalization_array(table.normalization)
         self._axis_names = table.axis_names
         axes = [np.asarray(table.axes[n], dtype=np.float64) for n in table.axis_names]
@@ -281,7 +296,8 @@ class RegionLookup:
         answers, immutable, are kept by (what the kernel found, the cell)."""
         cell = np.empty(14, dtype=np.int64)  # per call: queries from two threads never share it
         what, q, flags, key = _query_kernel(self._axes, self._lengths, self._node_distance, self._empty,
-                                            self._sgrid, self._utilization, self._norm, float(mu), float(vx_mps), float(steer_wheel_rad),
+                                            self._sgrid, self._utilization, self._state_by_mu, self._norm, float(mu),
+                                            float(vx_mps), float(steer_wheel_rad),
                                             float(torque_nm), float(bias_front), float(beta_rad), float(r_radps),
                                             cell)
         memo_key = (what, q, flags, key)
@@ -326,12 +342,13 @@ class RegionLookup:
             return None, res
         sl = tuple(slice(lo, hi + 1) for lo, hi in res.cell)
         nb, nr = self.grid.shape
+        mu_top = float(self.table.axes["mu"][-1])
         masks = self.table.masks[sl].reshape(-1, nb, nr)
         mask = np.asarray(masks.all(axis=0))
         sd = self._node_distance[sl].reshape(-1, nb, nr).min(axis=0).astype(np.float32) / SD_SCALE
         if res.mirrored:
             mask = mask[::-1, ::-1]
             sd = sd[::-1, ::-1]
-        region = Region(self.grid, mask)
+        region = Region(self.table.state_grid_at(min(float(mu), mu_top)), mask)
         region._sd.append(np.ascontiguousarray(sd))
         return region, res

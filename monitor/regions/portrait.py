@@ -111,8 +111,9 @@ class ConditionSolver:
         self.stride = table.builder.coarse_stride
         self.backend = backend
         beta, r = table.grid.state_axes_si()
-        self.beta_nodes = beta
+        self.beta_nodes = beta  # the state grid at mu = 1 (state_nodes: a condition's own)
         self.r_nodes = r
+        self.state_by_mu = table.grid.state_scaling == "mu"
         c = self.cls
         self.beta_tol = math.radians(c.beta_tol_deg)
         self.r_tol = math.radians(c.r_tol_degps)
@@ -140,6 +141,17 @@ class ConditionSolver:
 
         front, rear = axle_tire_models(ctx.tires, ctx.vehicle, config_dir=ctx.config_dir)
         return cls(FiveDofModel(ctx.vehicle, front, rear), ctx.table, driveline=ctx.driveline)
+
+    def state_scale(self, rows: np.ndarray) -> np.ndarray:
+        """Per condition row, the factor from the stored state grid to the
+        row's own (its mu with state scaling mu, else 1)."""
+        rows = np.atleast_2d(rows)
+        return rows[:, 0].copy() if self.state_by_mu else np.ones(rows.shape[0])
+
+    def state_nodes(self, row) -> tuple[np.ndarray, np.ndarray]:
+        """The initial-state grid (beta [rad], r [rad/s]) of one condition."""
+        k = float(self.state_scale(np.asarray(row, float).reshape(1, -1))[0])
+        return self.beta_nodes * k, self.r_nodes * k
 
     def inputs(self, rows: np.ndarray) -> FiveDofInputs:
         """Model inputs of condition rows (excitation torques, road-wheel
@@ -271,7 +283,9 @@ class ConditionSolver:
         sub = rows[live]
         sub_e = _take(e0, live)
         speeds, beta_tab, r_tab = self._drift_tables(sub, sub_e)
-        refs = [RegionRefinement((nb, nr), stride, seeds=self._seeds(sub_e.beta_rad[k], sub_e.r_radps[k]))
+        scale = self.state_scale(sub)
+        refs = [RegionRefinement((nb, nr), stride, seeds=self._seeds(sub_e.beta_rad[k] / scale[k],
+                                                                     sub_e.r_radps[k] / scale[k]))
                 for k in range(live.size)]
         symmetric = sub[:, 2] == 0.0
         cache = np.full((live.size, nb, nr), -1, np.int8)  # labels by (condition, node); -1 unknown
@@ -299,7 +313,7 @@ class ConditionSolver:
                 own_s, rem = np.divmod(flat, nb * nr)
                 bi_s, ri_s = np.divmod(rem, nr)
                 trows = sub[own_s]
-                result = self.simulate(trows, self.beta_nodes[bi_s], self.r_nodes[ri_s],
+                result = self.simulate(trows, self.beta_nodes[bi_s] * scale[own_s], self.r_nodes[ri_s] * scale[own_s],
                                        (sub_e.beta_rad[own_s], sub_e.r_radps[own_s]))
                 stable = self.classify(result, trows, speeds[own_s], beta_tab[own_s], r_tab[own_s])
                 cache.reshape(-1)[flat] = stable.astype(np.int8)
@@ -320,8 +334,9 @@ class ConditionSolver:
         return ConditionBatch(masks, status, equilibrium, n_sim)
 
     def _seeds(self, beta_eq: float, r_eq: float) -> tuple[np.ndarray, np.ndarray]:
-        """Node indices of the state cell holding the equilibrium (so a region
-        smaller than a coarse cell is found)."""
+        """Node indices of the state cell holding the equilibrium (in the
+        stored grid's coordinates), so a region smaller than a coarse cell is
+        found."""
         hb = self.beta_nodes[1] - self.beta_nodes[0]
         hr = self.r_nodes[1] - self.r_nodes[0]
         ub = (beta_eq - self.beta_nodes[0]) / hb

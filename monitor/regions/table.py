@@ -24,7 +24,10 @@ One ``.npz`` file (numpy zip, no pickled objects) holding
 * ``meta_json``: the vehicle/driveline/tire parameters the table was built
   from and their SHA-256 (:func:`monitor.regions.params.model_params_hash`),
   the grid, classification and builder settings, the builder version, and
-  (format version 3) the axis kind with its normalization constants;
+  (format version 3) the axis kind with its normalization constants and the
+  state scaling (``state_scaling``: ``mu`` when a condition's initial-state
+  grid is mu times the stored one, the grid at mu = 1; ``none``, and absent
+  in older files, when the stored grid holds at every mu);
 * ``content_sha256``: SHA-256 over every other entry, so truncation or any
   edit is detected on load.
 
@@ -55,6 +58,8 @@ FORMAT_VERSION = 3
 #: versions load_table reads (1: without the stored node distances; 1 and 2:
 #: excitation axes only)
 READABLE_VERSIONS = (1, 2, 3)
+#: state scalings (monitor.regions.config.RegionGrid.state_scaling)
+STATE_SCALINGS = ("none", "mu")
 
 #: the excitation kind's axis order (names of the SI input axes)
 INPUT_AXES = AXES_BY_KIND["excitation"]
@@ -105,6 +110,7 @@ class RegionTable:
     node_distance: np.ndarray | None = None
     kind: str = "excitation"  #: axis kind (monitor.regions.axes)
     normalization: dict | None = None  #: the utilization axes' constants (None for excitation axes)
+    state_scaling: str = "none"  #: "mu": a condition's state grid is mu times ``grid`` (monitor.regions.config)
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -127,9 +133,19 @@ class RegionTable:
     def input_shape(self) -> tuple[int, ...]:
         return tuple(self.axes[n].size for n in self.axis_names)
 
+    def state_grid_at(self, mu: float) -> StateGrid:
+        """The initial-state grid of conditions at friction mu (physical
+        units): ``grid`` itself, or mu times it with state scaling ``mu``."""
+        if self.state_scaling != "mu":
+            return self.grid
+        g = self.grid
+        return StateGrid(g.beta_rad * mu, g.r_radps * mu, g.beta_scale_rad * mu, g.r_scale_radps * mu)
+
     def region(self, index: tuple[int, ...]) -> Region:
-        """The stored region at a full input index (steer >= 0)."""
-        return Region(self.grid, self.masks[tuple(index)])
+        """The stored region at a full input index (steer >= 0), on that
+        condition's own state grid (physical units)."""
+        index = tuple(index)
+        return Region(self.state_grid_at(float(self.axes["mu"][index[0]])), self.masks[index])
 
     def area_fraction(self) -> np.ndarray:
         """Conservative region area / grid area for every condition [-]."""
@@ -141,6 +157,9 @@ class RegionTable:
         """Consistency of shapes, dtypes, axes, status (raises TableError)."""
         if self.kind not in KINDS:
             raise TableError(f"{source}: unknown axis kind {self.kind!r} (expected one of {', '.join(KINDS)})")
+        if self.state_scaling not in STATE_SCALINGS:
+            raise TableError(f"{source}: unknown state scaling {self.state_scaling!r} "
+                             f"(expected one of {', '.join(STATE_SCALINGS)})")
         missing = [n for n in self.axis_names if n not in self.axes]
         if missing:
             raise TableError(f"{source}: {self.kind} axes missing: {', '.join(missing)}")
@@ -230,6 +249,7 @@ def save_table(table: RegionTable, path: str | os.PathLike) -> None:
         "state_scales": [table.grid.beta_scale_rad, table.grid.r_scale_radps],
         "axis_kind": table.kind,
         "normalization": table.normalization,
+        "state_scaling": table.state_scaling,
     }
     meta_json = _canonical_json(meta)
     digest = _content_hash(arrays, FORMAT_NAME, FORMAT_VERSION, meta_json)
@@ -308,6 +328,7 @@ def load_table(
         builder_version = str(meta["builder_version"])
         beta_scale, r_scale = (float(v) for v in meta["state_scales"])
         normalization = meta.get("normalization") if kind == "utilization" else None
+        state_scaling = str(meta.get("state_scaling", "none"))
     except (ValueError, KeyError, TypeError) as exc:
         raise TableError(f"{src}: malformed meta_json ({exc})") from None
 
@@ -349,6 +370,7 @@ def load_table(
         node_distance=np.asarray(raw["node_distance"]) if fmt_version >= 2 else None,
         kind=kind,
         normalization=normalization,
+        state_scaling=state_scaling,
     )
     table.validate(src)
     if fmt_version < FORMAT_VERSION:
