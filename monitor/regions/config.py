@@ -32,11 +32,11 @@ class RegionGrid:
 
     axes: Literal["utilization", "excitation"] = field(default="utilization", metadata={"doc": "input axes of the table: shares of the friction capacity, or steering angle and torque"})
     mu: tuple[float, ...] = field(default=(0.2, 0.35, 0.6, 1.0), metadata={"gt": 0, "increasing": True, "min_len": 1, "doc": "with state scaling mu the regions at neighbouring values nearly coincide, so few values suffice"})
-    speed_kmh: tuple[float, ...] = field(default=(20, 30, 45, 60, 80, 100, 120), metadata={"gt": 0, "increasing": True, "min_len": 1})
+    speed_kmh: tuple[float, ...] = field(default=(15, 20, 30, 45, 60, 80, 100, 120), metadata={"gt": 0, "increasing": True, "min_len": 1, "doc": "from below the activation window (an excitation that brakes the car under 20 km/h stays inside the table)"})
     steer_deg: tuple[float, ...] = field(default=(0, 10, 20, 30, 45, 60, 90), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "steering-wheel angle >= 0; negative by symmetry"})
     torque_nm: tuple[float, ...] = field(default=(0, 200, 400, 600, 800, 1000, 1200), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "excitation torque T"})
     lateral_utilization: tuple[float, ...] = field(default=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "linear steady-state lateral acceleration / (mu g) (utilization axes)"})
-    rear_utilization: tuple[float, ...] = field(default=(0.0, 0.15, 0.3, 0.45, 0.55, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "(1 - b_f) T / (mu Fz_r Re) (utilization axes); fine where the stable equilibrium ends (0.5-1 of the rear capacity, by the lateral utilization)"})
+    rear_utilization: tuple[float, ...] = field(default=(0.0, 0.25, 0.45, 0.55, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "(1 - b_f) T / (mu Fz_r Re) (utilization axes); fine where the stable equilibrium ends (0.5-1 of the rear capacity, by the lateral utilization)"})
     bias_front: tuple[float, ...] = field(default=(0.3, 0.5, 0.7), metadata={"min": 0, "lt": 1, "increasing": True, "min_len": 1})
     state_scaling: Literal["mu", "none"] = field(default="mu", metadata={"doc": "mu: the initial-state grid of a condition is mu times the beta0/r0 ranges and steps below (those are the grid at mu = 1), so every friction level is resolved alike; none: the same grid at every mu"})
     beta0_deg: tuple[float, float] = field(default=(-20.0, 20.0), metadata={"doc": "initial side-slip range"})
