@@ -18,7 +18,15 @@ from monitor.cli import main
 from monitor.replay.engine import CycleTable
 from monitor.sim.car import DEFAULT_DBC
 from monitor.sim.validation import aggregate, criteria, score_run
-from monitor.sim.validation_set import LOCK_SLIP, MAX_TORQUE_NM, PLANT_SPREAD, make_case, make_cases, rear_lock_onset
+from monitor.sim.validation_set import (
+    LOCK_SLIP,
+    MAX_AXLE_TORQUE_NM,
+    MAX_TORQUE_NM,
+    PLANT_SPREAD,
+    make_case,
+    make_cases,
+    rear_lock_onset,
+)
 from monitor.vehicle.params import G, VehicleParams
 
 # ------------------------------------------------------------------ generator
@@ -50,6 +58,8 @@ def test_cases_cover_the_ranges_of_the_issue():
     cap = nominal.static_axle_loads_n()[1] * nominal.wheel_radius_m
     for c in cases:
         assert c.torque_nm <= MAX_TORQUE_NM
+        # both axle torques fit their request signals, so the request's two forms agree
+        assert max(c.bias, 1 - c.bias) * c.torque_nm <= MAX_AXLE_TORQUE_NM + 1e-9
         assert c.rho == pytest.approx((1 - c.bias) * c.torque_nm / (c.mu * cap), rel=1e-3)
     rho = np.array([c.rho for c in cases])
     assert (rho < 0.3).sum() > 20 and (rho > 1.5).sum() > 10  # harmless to far beyond the rear lock

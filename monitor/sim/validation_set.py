@@ -15,7 +15,8 @@ long one):
   torque's share of the rear axle's static friction capacity,
   rho = (1 - b_f) T / (mu Fz_r Re), log-uniform over :data:`RHO_RANGE`
   (from harmless to several times the torque that locks the rear wheels),
-  T at most :data:`MAX_TORQUE_NM` (the request signal's range); requested
+  T at most :data:`MAX_TORQUE_NM` and each axle's share at most
+  :data:`MAX_AXLE_TORQUE_NM` (the request signals' ranges); requested
   ``request_lead_s`` before the planned start, ramp 0.3-0.5 s, hold
   0.8-1.5 s;
 * friction estimate on the bus: the true mu, or mu + 0.05, or mu - 0.05;
@@ -75,6 +76,7 @@ AY_FRACTION_RANGE = (0.1, 0.5)  #: steady lateral acceleration / (mu g) in a tur
 BIAS_RANGE = (0.3, 0.7)
 RHO_RANGE = (0.1, 3.0)  #: (1 - b_f) T / (mu Fz_r Re), log-uniform
 MAX_TORQUE_NM = 3000.0  #: the range of the request's RequestedTorque signal
+MAX_AXLE_TORQUE_NM = 2000.0  #: the range of its RequestedFrontTorque / RequestedRearTorque signals
 FRICTION_OFFSETS = (0.0, 0.0, 0.05, -0.05)  #: drawn uniformly: half right, a quarter each off
 MAX_STEER_DEG = 80.0
 MAX_YAW_RATE_DEGPS = 35.0
@@ -194,8 +196,10 @@ def make_case(seed: int, index: int) -> ValidationCase:
     bias = _round(rng.uniform(*BIAS_RANGE), 0.01)
     rho = float(np.exp(rng.uniform(math.log(RHO_RANGE[0]), math.log(RHO_RANGE[1]))))
     _, fz_rear = nominal.static_axle_loads_n()
-    torque = min(rho * mu * fz_rear * nominal.wheel_radius_m / (1.0 - bias), MAX_TORQUE_NM)
-    torque = _round(max(torque, 10.0), 10.0)
+    # the request must be encodable: T and both axle torques within their signals' ranges
+    # (a clipped axle torque would contradict T and b_f, which the plausibility check rejects)
+    t_max = min(MAX_TORQUE_NM, math.floor(MAX_AXLE_TORQUE_NM / max(bias, 1.0 - bias) / 10.0) * 10.0)
+    torque = min(_round(max(rho * mu * fz_rear * nominal.wheel_radius_m / (1.0 - bias), 10.0), 10.0), t_max)
     rho = round((1.0 - bias) * torque / (mu * fz_rear * nominal.wheel_radius_m), 4)
     ramp = _round(rng.uniform(0.3, 0.5), 0.05)
     hold = _round(rng.uniform(0.8, 1.5), 0.05)
