@@ -17,6 +17,7 @@ from monitor.regions.lookup import (
     REASON_OUTSIDE_STATE_GRID,
     RegionLookup,
 )
+from monitor.regions.region import Region
 from monitor.regions.table import INPUT_AXES
 
 
@@ -234,3 +235,67 @@ def test_compiled_query_agrees_with_numpy_slicing(lookup, table):
         elif cell is None:
             kinds["no_region"] += 1
     assert min(kinds.values()) > 20, kinds  # every kind of answer was exercised
+
+
+# -- state scaling mu: the state compared as (beta / mu, r / mu) ------------------------
+@pytest.fixture(scope="module")
+def scaled():
+    t = small_table(seed=3, state_scaling="mu")
+    return t, RegionLookup(t)
+
+
+def test_scaled_on_grid_equals_the_stored_region_on_its_own_grid(scaled):
+    """At a grid node the answer is the stored region on that condition's own
+    state grid, mu times the stored one (RegionTable.region)."""
+    table, lookup = scaled
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        idx = tuple(rng.integers(0, s) for s in table.input_shape)
+        inputs = [table.axes[n][i] for n, i in zip(INPUT_AXES, idx)]
+        mu = inputs[0]
+        reg = table.region(idx)
+        assert reg.grid.beta_rad[-1] == pytest.approx(mu * table.grid.beta_rad[-1])
+        b, r = rng.uniform(-0.36, 0.36) * mu, rng.uniform(-1.06, 1.06) * mu
+        res = lookup.query(*inputs, b, r)
+        assert res.inside == reg.contains(b, r)
+        if table.status[idx] == 0:
+            assert res.margin == pytest.approx(reg.margin(b, r), abs=1e-3)
+
+
+def test_scaled_between_grid_points_every_corner_in_the_querys_coordinates(scaled):
+    """Off the grid, inside means inside every corner's stored region at
+    (beta / mu, r / mu) with the query's mu, and the margin is no larger than
+    any corner's there."""
+    table, lookup = scaled
+    rng = np.random.default_rng(6)
+    n_inside = 0
+    for _ in range(400):
+        inputs = _random_inputs(rng, table)
+        mu = inputs[0]
+        scale = rng.choice([0.05, 0.15, 0.3])
+        b, r = rng.uniform(-scale, scale) * mu, rng.uniform(-3 * scale, 3 * scale) * mu
+        res = lookup.query(*inputs, b, r)
+        corners = list(itertools.product(*(sorted(set(c)) for c in res.cell)))
+        stored = [Region(table.grid, table.masks[c]) for c in corners]
+        corner_inside = [reg.contains(b / mu, r / mu) and table.status[c] == 0 for reg, c in zip(stored, corners)]
+        assert res.inside == all(corner_inside)
+        if res.inside:
+            n_inside += 1
+            assert res.margin <= min(reg.margin(b / mu, r / mu) for reg in stored) + 1e-9
+    assert n_inside > 20
+
+
+def test_scaled_intersected_region_matches_queries(scaled):
+    table, lookup = scaled
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        inputs = _random_inputs(rng, table)
+        if rng.random() < 0.5:
+            inputs[2] = -inputs[2]
+        reg, res = lookup.intersected_region(*inputs)
+        assert reg is not None
+        mu = inputs[0]
+        for b, r in zip(rng.uniform(-0.36, 0.36, 50) * mu, rng.uniform(-1.06, 1.06, 50) * mu):
+            q = lookup.query(*inputs, b, r)
+            assert reg.contains(b, r) == q.inside
+            assert reg.margin(b, r) == pytest.approx(q.margin, abs=1e-6)

@@ -250,3 +250,24 @@ def test_unknown_format_version_is_refused(tmp_path):
     _rewrite(p, _entries(p), 4)
     with pytest.raises(TableError, match="format version 4"):
         load_table(p)
+
+
+def test_state_scaling_round_trip_and_grid(tmp_path):
+    """The state scaling is stored; a condition's grid is mu times the
+    stored one with ``mu``, the stored one itself with ``none`` (and in files
+    without the key); an unknown scaling is refused."""
+    t = small_table(seed=1, state_scaling="mu")
+    p = tmp_path / "t.npz"
+    save_table(t, p)
+    back = load_table(p)
+    assert back.state_scaling == "mu"
+    g = back.state_grid_at(0.3)
+    assert np.allclose(g.beta_rad, 0.3 * back.grid.beta_rad) and np.allclose(g.r_radps, 0.3 * back.grid.r_radps)
+    assert g.beta_scale_rad == pytest.approx(0.3 * back.grid.beta_scale_rad)
+    assert back.region((0, 0, 0, 0, 0)).grid.r_radps[-1] == pytest.approx(0.3 * back.grid.r_radps[-1])
+    plain = small_table(seed=1)
+    save_table(plain, p)
+    assert load_table(p).state_scaling == "none"
+    assert np.array_equal(load_table(p).state_grid_at(0.3).beta_rad, plain.grid.beta_rad)
+    with pytest.raises(TableError, match="state scaling"):
+        dataclasses.replace(t, state_scaling="speed").validate("t")
