@@ -19,6 +19,7 @@ from monitor.regions.builder import BuildContext, build_table
 from monitor.regions.config import RegionGrid
 from monitor.regions.lookup import RegionLookup
 from monitor.regions.params import model_params_hash
+from monitor.regions.region import Region
 from monitor.regions.table import STATUS_NO_STABLE_EQUILIBRIUM, STATUS_SIMULATED, load_table
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,6 +50,7 @@ def test_default_config_points_at_the_shipped_table(cfg):
 def test_table_has_the_default_grid_and_settings(table, cfg):
     g = RegionGrid()
     assert table.kind == "utilization" and g.axes == "utilization"
+    assert table.state_scaling == g.state_scaling == "mu"
     assert np.allclose(table.axes["mu"], g.mu)
     assert np.allclose(table.axes["vx_mps"] * 3.6, g.speed_kmh)
     assert np.allclose(table.axes["lateral_utilization"], g.lateral_utilization)
@@ -62,7 +64,7 @@ def test_table_has_the_default_grid_and_settings(table, cfg):
 
 
 def test_rebuilding_a_slice_gives_identical_regions(table, cfg):
-    idx = {"mu": [1, 4], "vx_mps": [2, 5], "lateral_utilization": [0, 3], "rear_utilization": [0, 3],
+    idx = {"mu": [1, 3], "vx_mps": [2, 5], "lateral_utilization": [0, 3], "rear_utilization": [0, 3],
            "bias_front": [1]}
     g = cfg.table.grid
     sub = dataclasses.replace(
@@ -101,10 +103,13 @@ def test_interpolated_lookup_never_less_conservative_than_its_corners(table, loo
         if not res.inside:
             continue
         exercised += 1
-        sb, sr = (-b, -r) if res.mirrored else (b, r)
+        # every corner holds the state in the stored grid's coordinates (beta / mu, r / mu)
+        mu = min(inputs[0], float(table.axes["mu"][-1]))
+        sb, sr = ((-b, -r) if res.mirrored else (b, r))
+        sb, sr = sb / mu, sr / mu
         for corner in itertools.product(*(sorted({lo, hi}) for lo, hi in res.cell)):
             assert table.status[corner] == STATUS_SIMULATED
-            reg = table.region(corner)
+            reg = Region(table.grid, table.masks[corner])
             assert reg.contains(sb, sr)
             assert res.margin <= reg.margin(sb, sr) + 1e-9
     assert exercised > 200
@@ -123,12 +128,13 @@ def test_regions_grow_with_friction(table, cfg):
     """The mu clamp above the grid (lookup module docstring) relies on this:
     at the same torque, bias and steering, more friction does not turn a
     stable state unstable (simulated at exact inputs, top grid mu against
-    1.3); and on the table's axes the area grows with mu at the same
-    utilizations."""
+    1.3); and on the table's axes the physical area (the stored fraction
+    times mu^2, each condition's grid being mu times the stored one) grows
+    with mu at the same utilizations."""
     from monitor.regions.portrait import ConditionSolver
 
-    area = table.area_fraction()
-    d = np.diff(area, axis=0)
+    mu = table.axes["mu"].reshape(-1, 1, 1, 1, 1)
+    d = np.diff(table.area_fraction() * mu**2, axis=0)
     assert (d >= -0.01).mean() >= 0.97
     solver = ConditionSolver.from_context(BuildContext(cfg.vehicle, cfg.driveline, cfg.tires, cfg.table))
     rng = np.random.default_rng(11)
@@ -188,7 +194,7 @@ def test_negative_steering_is_the_reflection(lookup):
         assert (pos.inside, pos.margin, pos.cell) == (neg.inside, neg.margin, neg.cell)
 
 
-@pytest.mark.parametrize("index", [(5, 3, 0, 0, 2), (3, 4, 2, 3, 1), (1, 1, 4, 2, 0), (4, 6, 1, 5, 2)])
+@pytest.mark.parametrize("index", [(3, 4, 0, 0, 2), (2, 5, 2, 3, 1), (1, 2, 4, 2, 0), (0, 6, 1, 6, 2)])
 def test_shipped_membership_matches_fresh_simulation(table, cfg, index):
     """Random off-grid initial states of a grid condition, simulated afresh
     (dt 1 ms instead of the builder's step): >= 98 % agreement with the table
@@ -204,7 +210,7 @@ def test_shipped_membership_matches_fresh_simulation(table, cfg, index):
     fresh = ConditionSolver.from_context(BuildContext(cfg.vehicle, cfg.driveline, cfg.tires,
                                                       dataclasses.replace(cfg.table, builder=BuilderSettings(dt_s=0.001))))
     reg = table.region(index)
-    g = table.grid
+    g = reg.grid  # the condition's own state grid
     rng = np.random.default_rng(sum(index))
     b = rng.uniform(g.beta_rad[0], g.beta_rad[-1], 300)
     r = rng.uniform(g.r_radps[0], g.r_radps[-1], 300)
