@@ -120,6 +120,16 @@ _REASON_TEXT = {_Q_INVALID: REASON_INVALID, _Q_STATE_INVALID: REASON_INVALID,
 _MEMO_SIZE = 4096  #: query answers kept (they repeat from cycle to cycle)
 
 
+def _cell_of_key(key: int, lengths: tuple[int, ...]) -> tuple[tuple[int, int], ...]:
+    """The input cell ((lo, hi) per axis) from the kernel's key."""
+    out = []
+    for n in reversed(lengths):
+        key, d = divmod(key, 2)
+        key, lo = divmod(key, n)
+        out.append((lo, lo + d))
+    return tuple(reversed(out))
+
+
 @numba.njit(cache=True, nogil=True)
 def _bracket(axis, n, x, cell, k):  # pragma: no cover - compiled
     """Write (lo, hi), the indices of axis[:n]'s values around x, to
@@ -168,12 +178,12 @@ def _state_bounds(x, x0, h, n, cell, k):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True)
 def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, state_by_mu, norm, mu, vx, steer, torque,
-                  bias, beta, r, cell):  # pragma: no cover - compiled
+                  bias, beta, r):  # pragma: no cover - compiled
     """One query (:meth:`RegionLookup.query`): (what, q, flags, key) with
     ``what`` one of _Q_*, q the minimum node distance over the cell (int16
-    units, valid for _Q_REGION), flags _F_* and key a number that identifies
-    the input cell (written to cell[0:10] as (lo, hi) per input axis, and the
-    state cell to cell[10:14])."""
+    units, valid for _Q_REGION), flags _F_* and key the input cell in mixed
+    radix, ((lo_0 n_1 + ...) * 2 + (hi - lo)) per axis (:func:`_cell_of_key`)."""
+    cell = np.empty(14, dtype=np.int64)  # (lo, hi) per input axis, then the state cell
     if not (np.isfinite(mu) and np.isfinite(vx) and np.isfinite(steer) and np.isfinite(torque)
             and np.isfinite(bias)):
         return _Q_INVALID, 0, 0, 0
@@ -257,6 +267,7 @@ class RegionLookup:
         self._axis_names = table.axis_names
         axes = [np.asarray(table.axes[n], dtype=np.float64) for n in table.axis_names]
         self._lengths = np.array([a.size for a in axes], dtype=np.int64)
+        self._lengths_t = tuple(int(n) for n in self._lengths)
         self._axes = np.zeros((len(axes), int(self._lengths.max())), dtype=np.float64)
         for k, a in enumerate(axes):
             self._axes[k, :a.size] = a
@@ -294,23 +305,22 @@ class RegionLookup:
 
         One compiled kernel brackets the inputs and takes the minimum; the
         answers, immutable, are kept by (what the kernel found, the cell)."""
-        cell = np.empty(14, dtype=np.int64)  # per call: queries from two threads never share it
         what, q, flags, key = _query_kernel(self._axes, self._lengths, self._node_distance, self._empty,
                                             self._sgrid, self._utilization, self._state_by_mu, self._norm, float(mu),
                                             float(vx_mps), float(steer_wheel_rad),
-                                            float(torque_nm), float(bias_front), float(beta_rad), float(r_radps),
-                                            cell)
+                                            float(torque_nm), float(bias_front), float(beta_rad), float(r_radps))
         memo_key = (what, q, flags, key)
         res = self._memo.get(memo_key)
         if res is None:
-            res = self._result(what, q, flags, cell, self._axis_names)
+            res = self._result(what, q, flags, key, self._lengths_t, self._axis_names)
             if len(self._memo) >= _MEMO_SIZE:
                 self._memo.clear()
             self._memo[memo_key] = res
         return res
 
     @staticmethod
-    def _result(what: int, q: int, flags: int, cell: np.ndarray, axis_names: tuple[str, ...]) -> LookupResult:
+    def _result(what: int, q: int, flags: int, key: int, lengths: tuple[int, ...],
+                axis_names: tuple[str, ...]) -> LookupResult:
         """The LookupResult of a kernel answer (_query_kernel)."""
         mirrored = bool(flags & _F_MIRRORED)
         clamped = tuple(n for n, f in (("mu", _F_MU_CLAMPED), ("bias_front", _F_BIAS_CLAMPED)) if flags & f)
@@ -321,8 +331,7 @@ class RegionLookup:
             side = "above" if flags & _F_ABOVE else "below"
             return LookupResult(False, -FAR_OUTSIDE, None, f"{REASON_NO_REGION}: {name} {side} the grid", mirrored,
                                 clamped)
-        c = cell[:10].tolist()
-        in_cell = tuple(zip(c[0::2], c[1::2]))
+        in_cell = _cell_of_key(key, lengths)
         if what != _Q_REGION:
             return LookupResult(False, -FAR_OUTSIDE, in_cell, _REASON_TEXT[what], mirrored, clamped)
         inside = q >= 0
