@@ -197,7 +197,6 @@ activation:
 
 table:
   path: regions_default.npz
-  align_equilibria: true         # compare the state's offset from the equilibrium with each corner's region
 
 # --- authenticated frames (SecOC style) -----------------------------------------
 # Off by default. With a key file (32 hexadecimal digits; keep it out of the

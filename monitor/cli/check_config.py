@@ -55,7 +55,7 @@ def check(file: str | os.PathLike) -> tuple[list[str], str]:
         try:  # decoder, pipeline (estimators, monitors, rear-slip limit), output sender, key messages
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                build_core(cfg, mapping, lookup=RegionLookup(table, align_equilibria=cfg.table.align_equilibria))
+                build_core(cfg, mapping, lookup=RegionLookup(table))
         except (StabmonError, ValueError, KeyError) as exc:
             problems.append(f"{src}: the monitor cannot be built from this config: {exc}")
     log_file = cfg.logging.file

@@ -60,8 +60,7 @@ def load_lookup(args: argparse.Namespace):
     cfg = load_config(args.config or default_config_path(), check_database=False)
     path = args.table or cfg.table.path
     expected = model_params_hash(cfg.vehicle, cfg.driveline, cfg.tires)
-    return RegionLookup(load_table(path, expected_params_hash=expected, allow_hash_mismatch=cfg.table.allow_hash_mismatch),
-                        align_equilibria=cfg.table.align_equilibria)
+    return RegionLookup(load_table(path, expected_params_hash=expected, allow_hash_mismatch=cfg.table.allow_hash_mismatch))
 
 
 def display(name: str, value_si: float) -> str:

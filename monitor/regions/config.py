@@ -116,7 +116,6 @@ class BuilderSettings:
 class TableConfig:
     path: str = field(default="config/regions_default.npz", metadata={"doc": "region table file; relative to the config file"})
     allow_hash_mismatch: bool = field(default=False, metadata={"doc": "load a table built for other vehicle parameters (unsafe)"})
-    align_equilibria: bool = field(default=True, metadata={"doc": "the lookup compares the state's offset from the query's equilibrium (interpolated from the corners') with each corner's region around its own equilibrium; false: the same state in every corner"})
     grid: RegionGrid = field(default_factory=RegionGrid)
     classification: ClassificationSettings = field(default_factory=ClassificationSettings)
     builder: BuilderSettings = field(default_factory=BuilderSettings)

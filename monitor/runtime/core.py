@@ -360,7 +360,7 @@ def load_region_lookup(cfg: StabmonConfig) -> RegionLookup:
     base = os.path.dirname(os.path.abspath(cfg.source)) if cfg.source else None
     expected = model_params_hash(cfg.vehicle, cfg.driveline, cfg.tires, base_dir=base)
     table = load_table(cfg.table.path, expected_params_hash=expected, allow_hash_mismatch=cfg.table.allow_hash_mismatch)
-    return RegionLookup(table, align_equilibria=cfg.table.align_equilibria)
+    return RegionLookup(table)
 
 
 def build_core(cfg: StabmonConfig, mapping: ResolvedMapping | None = None, *,
