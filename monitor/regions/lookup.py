@@ -177,14 +177,12 @@ def _state_bounds(x, x0, h, n, cell, k):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _query_kernel(axes, lengths, node_distance, empty, eqs, sgrid, utilization, state_by_mu, align, norm, mu, vx,
-                  steer, torque, bias, beta, r):  # pragma: no cover - compiled
+def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, state_by_mu, norm, mu, vx, steer, torque,
+                  bias, beta, r):  # pragma: no cover - compiled
     """One query (:meth:`RegionLookup.query`): (what, q, flags, key) with
     ``what`` one of _Q_*, q the minimum node distance over the cell (int16
     units, valid for _Q_REGION), flags _F_* and key the input cell in mixed
-    radix, ((lo_0 n_1 + ...) * 2 + (hi - lo)) per axis (:func:`_cell_of_key`).
-    ``eqs``: each condition's equilibrium in the stored grid's coordinates
-    (used with ``align``, module docstring)."""
+    radix, ((lo_0 n_1 + ...) * 2 + (hi - lo)) per axis (:func:`_cell_of_key`)."""
     cell = np.empty(14, dtype=np.int64)  # (lo, hi) per input axis, then the state cell
     if not (np.isfinite(mu) and np.isfinite(vx) and np.isfinite(steer) and np.isfinite(torque)
             and np.isfinite(bias)):
@@ -226,12 +224,12 @@ def _query_kernel(axes, lengths, node_distance, empty, eqs, sgrid, utilization, 
         beta, r = -beta, -r
     if state_by_mu:  # into the stored grid's coordinates (the grid at mu = 1), with the clamped mu
         beta, r = beta / mu, r / mu
+    if not (_state_bounds(beta, sgrid[0], sgrid[1], sgrid[2], cell, 5)
+            and _state_bounds(r, sgrid[3], sgrid[4], sgrid[5], cell, 6)):
+        return _Q_OUTSIDE_STATE, 0, flags, key
     a0, a1, b0, b1, c0, c1, d0, d1, e0, e1 = (cell[0], cell[1], cell[2], cell[3], cell[4], cell[5], cell[6],
                                               cell[7], cell[8], cell[9])
-    if not align:
-        if not (_state_bounds(beta, sgrid[0], sgrid[1], sgrid[2], cell, 5)
-                and _state_bounds(r, sgrid[3], sgrid[4], sgrid[5], cell, 6)):
-            return _Q_OUTSIDE_STATE, 0, flags, key
+    i0, i1, j0, j1 = cell[10], cell[11], cell[12], cell[13]
     for a in range(a0, a1 + 1):
         for b in range(b0, b1 + 1):
             for c in range(c0, c1 + 1):
@@ -239,55 +237,14 @@ def _query_kernel(axes, lengths, node_distance, empty, eqs, sgrid, utilization, 
                     for e in range(e0, e1 + 1):
                         if empty[a, b, c, d, e]:
                             return _Q_EMPTY, 0, flags, key
-    if not align:
-        i0, i1, j0, j1 = cell[10], cell[11], cell[12], cell[13]
-        q = np.int64(node_distance[a0, b0, c0, d0, e0, i0, j0])
-        for a in range(a0, a1 + 1):
-            for b in range(b0, b1 + 1):
-                for c in range(c0, c1 + 1):
-                    for d in range(d0, d1 + 1):
-                        for e in range(e0, e1 + 1):
-                            for i in range(i0, i1 + 1):
-                                for j in range(j0, j1 + 1):
-                                    v = np.int64(node_distance[a, b, c, d, e, i, j])
-                                    if v < q:
-                                        q = v
-        return _Q_REGION, q, flags, key
-    # aligned: the query's equilibrium by multilinear interpolation of the
-    # corners' (fractional position t_k per bracketed axis), and at each
-    # corner the state at the same offset from that corner's equilibrium
-    t = np.zeros(5)
-    for k in range(5):
-        lo, hi = cell[2 * k], cell[2 * k + 1]
-        if hi > lo:
-            t[k] = (xs[k] - axes[k, lo]) / (axes[k, hi] - axes[k, lo])
-    eb = 0.0
-    er = 0.0
-    for a in range(a0, a1 + 1):
-        wa = t[0] if a > a0 else (1.0 - t[0] if a1 > a0 else 1.0)
-        for b in range(b0, b1 + 1):
-            wb = wa * (t[1] if b > b0 else (1.0 - t[1] if b1 > b0 else 1.0))
-            for c in range(c0, c1 + 1):
-                wc = wb * (t[2] if c > c0 else (1.0 - t[2] if c1 > c0 else 1.0))
-                for d in range(d0, d1 + 1):
-                    wd = wc * (t[3] if d > d0 else (1.0 - t[3] if d1 > d0 else 1.0))
-                    for e in range(e0, e1 + 1):
-                        w = wd * (t[4] if e > e0 else (1.0 - t[4] if e1 > e0 else 1.0))
-                        eb += w * eqs[a, b, c, d, e, 0]
-                        er += w * eqs[a, b, c, d, e, 1]
-    q = np.int64(1 << 40)
+    q = np.int64(node_distance[a0, b0, c0, d0, e0, i0, j0])
     for a in range(a0, a1 + 1):
         for b in range(b0, b1 + 1):
             for c in range(c0, c1 + 1):
                 for d in range(d0, d1 + 1):
                     for e in range(e0, e1 + 1):
-                        sb = beta - eb + eqs[a, b, c, d, e, 0]
-                        sr = r - er + eqs[a, b, c, d, e, 1]
-                        if not (_state_bounds(sb, sgrid[0], sgrid[1], sgrid[2], cell, 5)
-                                and _state_bounds(sr, sgrid[3], sgrid[4], sgrid[5], cell, 6)):
-                            return _Q_OUTSIDE_STATE, 0, flags, key
-                        for i in range(cell[10], cell[11] + 1):
-                            for j in range(cell[12], cell[13] + 1):
+                        for i in range(i0, i1 + 1):
+                            for j in range(j0, j1 + 1):
                                 v = np.int64(node_distance[a, b, c, d, e, i, j])
                                 if v < q:
                                     q = v
@@ -297,10 +254,9 @@ def _query_kernel(axes, lengths, node_distance, empty, eqs, sgrid, utilization, 
 class RegionLookup:
     """Conservative region lookup over a :class:`RegionTable` (module docstring)."""
 
-    def __init__(self, table: RegionTable, align_equilibria: bool = True):
+    def __init__(self, table: RegionTable):
         self.table = table
         self.grid = table.grid
-        self.align_equilibria = bool(align_equilibria)
         self._node_distance = table.node_distance_fixed()
         self._empty = table.status == STATUS_NO_STABLE_EQUILIBRIUM
         if self._node_distance.ndim != 7 or self._empty.ndim != 5:
@@ -319,11 +275,6 @@ class RegionLookup:
         r = table.grid.r_radps
         self._sgrid = np.array([beta[0], beta[1] - beta[0], beta.size - 1, r[0], r[1] - r[0], r.size - 1],
                                dtype=np.float64)
-        # each condition's equilibrium in the stored grid's coordinates (NaN where none: empty)
-        eqs = np.asarray(table.equilibrium, dtype=np.float64)
-        if self._state_by_mu:
-            eqs = eqs / np.asarray(table.axes["mu"], np.float64).reshape(-1, 1, 1, 1, 1, 1)
-        self._eqs = np.ascontiguousarray(eqs)
         self._memo: dict[tuple, LookupResult] = {}
         self.query(float(axes[0][0]), float(axes[1][0]), 0.0, 0.0, float(axes[4][0]), 0.0,
                    0.0)  # compile (or load) the kernel now, not in the first cycle
@@ -354,9 +305,8 @@ class RegionLookup:
 
         One compiled kernel brackets the inputs and takes the minimum; the
         answers, immutable, are kept by (what the kernel found, the cell)."""
-        what, q, flags, key = _query_kernel(self._axes, self._lengths, self._node_distance, self._empty, self._eqs,
-                                            self._sgrid, self._utilization, self._state_by_mu, self.align_equilibria,
-                                            self._norm, float(mu),
+        what, q, flags, key = _query_kernel(self._axes, self._lengths, self._node_distance, self._empty,
+                                            self._sgrid, self._utilization, self._state_by_mu, self._norm, float(mu),
                                             float(vx_mps), float(steer_wheel_rad),
                                             float(torque_nm), float(bias_front), float(beta_rad), float(r_radps))
         memo_key = (what, q, flags, key)
@@ -395,30 +345,13 @@ class RegionLookup:
         """The conservative region used for these inputs, in the query's own
         (beta, r) frame (already reflected for negative steering), and a
         LookupResult describing the cell (its inside/margin fields refer to the
-        origin of the state plane). None when there is no region.
-
-        With aligned equilibria the corners' regions are shifted by
-        different offsets, so the region is the query's answer at each node
-        of the query's own state grid (exact at the nodes, the Region's cell
-        rule between them)."""
+        origin of the state plane). None when there is no region."""
         res = self.query(mu, vx_mps, steer_wheel_rad, torque_nm, bias_front, 0.0, 0.0)
         if res.cell is None:
             return None, res
         sl = tuple(slice(lo, hi + 1) for lo, hi in res.cell)
         nb, nr = self.grid.shape
         mu_top = float(self.table.axes["mu"][-1])
-        if self.align_equilibria:
-            grid = self.table.state_grid_at(min(float(mu), mu_top))
-            mask = np.zeros((nb, nr), bool)
-            sd = np.full((nb, nr), -FAR_OUTSIDE, np.float32)
-            for i, b in enumerate(grid.beta_rad):
-                for j, r in enumerate(grid.r_radps):
-                    q = self.query(mu, vx_mps, steer_wheel_rad, torque_nm, bias_front, float(b), float(r))
-                    mask[i, j] = q.inside
-                    sd[i, j] = q.margin
-            region = Region(grid, mask)
-            region._sd.append(np.ascontiguousarray(sd))
-            return region, res
         masks = self.table.masks[sl].reshape(-1, nb, nr)
         mask = np.asarray(masks.all(axis=0))
         sd = self._node_distance[sl].reshape(-1, nb, nr).min(axis=0).astype(np.float32) / SD_SCALE

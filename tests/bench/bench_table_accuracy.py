@@ -22,7 +22,7 @@ ranges (on utilization axes the sampled steering and torque can lie beyond
 them); the lookup's cost per query (p50/p99).
 
     python tests/bench/bench_table_accuracy.py [--n 10000] [--seed 1] [--table FILE] [--config FILE]
-        [--json FILE] [--baseline-table FILE] [--unaligned]
+        [--json FILE]
 
 A plain script, not collected by pytest. Exit 1 when a "stable but diverges"
 case is found.
@@ -130,8 +130,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="write the figures here")
     ap.add_argument("--baseline-table", default=None, metavar="FILE",
                     help="also judge this table (built for the same vehicle) on the same queries")
-    ap.add_argument("--unaligned", action="store_true",
-                    help="also judge the table's lookup without equilibrium alignment on the same queries")
     args = ap.parse_args(argv)
 
     cfg = load_config(args.config or default_config_path(), check_database=False)
@@ -139,8 +137,6 @@ def main(argv: list[str] | None = None) -> int:
     table = load_table(args.table or cfg.table.path,
                        expected_params_hash=model_params_hash(cfg.vehicle, cfg.driveline, cfg.tires, base_dir=base))
     lookups = {"table": RegionLookup(table)}
-    if args.unaligned:
-        lookups["table, unaligned"] = RegionLookup(table, align_equilibria=False)
     if args.baseline_table:  # the same vehicle: the same parameter hash
         lookups["baseline"] = RegionLookup(load_table(
             args.baseline_table,
