@@ -122,11 +122,11 @@ def test_lookup_is_exact_at_grid_nodes_and_mirrors(built):
     ctx, t, _ = built
     lk = RegionLookup(t)
     axes = [t.axes[n] for n in t.axis_names]
-    grid = t.grid
     for idx in [(0, 0, 1, 1, 0), (1, 1, 1, 0, 1), (1, 0, 0, 1, 1)]:
         node = np.array([[axes[k][i] for k, i in enumerate(idx)]])
         mu, vx, sw, T, bf = physical_rows("utilization", NORM, node)[0]
         mask = t.masks[idx]
+        grid = t.region(idx).grid  # the condition's own state grid (mu times the stored one)
         for i in range(0, grid.beta_rad.size, 2):
             for j in range(0, grid.r_radps.size, 2):
                 b, r = grid.beta_rad[i], grid.r_radps[j]
@@ -163,7 +163,7 @@ def test_lookup_between_nodes_is_inside_only_where_every_corner_is(built):
     mu, vx, sw, T, bf = physical_rows("utilization", NORM, node)[0]
     inter = t.masks.reshape(-1, *t.grid.shape).all(axis=0)
     cells = inter[:-1, :-1] & inter[1:, :-1] & inter[:-1, 1:] & inter[1:, 1:]
-    g = t.grid
+    g = t.state_grid_at(mu)  # the query's own state grid: the stored one times its mu
     for i in range(g.beta_rad.size - 1):
         for j in range(g.r_radps.size - 1):
             b = 0.5 * (g.beta_rad[i] + g.beta_rad[i + 1])

@@ -56,8 +56,10 @@ def test_reference_table_is_physical(reference):
     area = t.area_fraction()
     # T = 0: the bias has no effect
     assert np.array_equal(t.masks[:, :, :, 0, 0], t.masks[:, :, :, 0, 1])
-    # more friction, larger region; excitation with rear braking shrinks it
-    assert np.all(area[1] >= area[0])
+    # more friction, larger region (physical area: the stored fraction times mu^2, each
+    # condition's state grid being mu times the stored one); rear braking shrinks it
+    mu = t.axes["mu"].reshape(-1, 1, 1, 1, 1)
+    assert np.all(area[1] * mu[1] ** 2 >= area[0] * mu[0] ** 2)
     assert np.all(area[:, :, :, 1, 0] <= area[:, :, :, 0, 0])
 
 

@@ -43,7 +43,8 @@ def test_portrait_trajectories_agree_with_the_shaded_region():
 
 def test_regions_grow_with_mu_in_the_overlay(lookup):
     items = regions_varying(lookup, {"mu": 0.5, "speed": 50 / 3.6, "steer": 0.0, "torque": 400.0, "bias": 0.5}, "mu")
-    areas = [r.area_fraction() for _, r, _ in items]
+    # physical area: each region is on the query's own state grid (mu times the stored one)
+    areas = [r.area_fraction() * r.grid.beta_scale_rad * r.grid.r_scale_radps for _, r, _ in items]
     assert np.all(np.diff(areas) > 0)
 
 
@@ -52,7 +53,10 @@ def test_sensitivity_has_every_input(lookup):
     assert set(data) == {"mu", "speed", "steer", "torque", "bias"}
     values, at_base, mean = data["speed"]
     assert values.size == lookup.table.axes["vx_mps"].size
-    assert mean[-1] < 0.7 * mean[0] and (np.diff(mean) < 0).mean() >= 0.8  # faster, smaller regions on average
+    # faster, smaller regions on average, from 30 km/h up (below it the regions reach the state
+    # grid's edge: yaw rates beyond 60 mu deg/s, so the stored area stops growing)
+    fast = values >= 30 / 3.6 - 1e-9
+    assert mean[fast][-1] < 0.7 * mean[fast][0] and (np.diff(mean[fast]) < 0).mean() >= 0.8
     values, at_base, mean = data["torque"]  # not a table axis: the regions at the base point
     assert values[0] == 0.0 and at_base[-1] < at_base[0]
 

@@ -2,7 +2,7 @@
 
 One panel per input (mu, speed, steering-wheel angle, excitation torque,
 front bias): the area of the conservative region (fraction of the
-initial-state grid) over the input's grid values, with the other inputs at
+initial-state grid at mu = 1; a condition's own grid scales with mu) over the input's grid values, with the other inputs at
 the base point (solid), and averaged over every combination of the other
 inputs' grid values (dashed, the input's overall effect).
 """
@@ -20,13 +20,16 @@ from monitor.plots.regions import ORDER, VARY, add_input_arguments, base_inputs,
 
 def sensitivity_data(lookup, base: dict[str, float]) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """name -> (grid values [SI], area at the base point, mean area over the other inputs)."""
-    area = lookup.table.area_fraction()
-    names = lookup.table.axis_names
+    table = lookup.table
+    area = table.physical_area_fraction()
+    names = table.axis_names
+    ref = table.grid.beta_scale_rad * table.grid.r_scale_radps  # the stored grid's (mu = 1) extent
     out = {}
     for name in ORDER:
         items = regions_varying(lookup, base, name)
         values = np.array([v for v, _, _ in items])
-        at_base = np.array([np.nan if r is None else r.area_fraction() for _, r, _ in items])
+        at_base = np.array([np.nan if r is None else r.area_fraction() * r.grid.beta_scale_rad * r.grid.r_scale_radps / ref
+                            for _, r, _ in items])
         if VARY[name][0] in names:  # a table axis: the mean over every other input's grid values
             axis_no = names.index(VARY[name][0])
             mean = area.mean(axis=tuple(i for i in range(area.ndim) if i != axis_no))
@@ -49,7 +52,7 @@ def plot_sensitivity(data, base: dict[str, float], path: Path) -> None:
         ax.axvline(base[name] * f, color="k", lw=0.6, ls=":")
         ax.set_xlabel(f"{label}" + (f" [{unit}]" if unit else " [-]"))
         ax.grid(True, alpha=0.3)
-    axes[0].set_ylabel("stable region area [% of the state grid]")
+    axes[0].set_ylabel("stable region area [% of the state grid at mu = 1]")
     axes[0].set_ylim(0, 100)
     axes[0].legend(loc="upper left", fontsize=9)
     fig.suptitle("Sensitivity of the stable region to each input; base point: "

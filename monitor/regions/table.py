@@ -147,6 +147,16 @@ class RegionTable:
         index = tuple(index)
         return Region(self.state_grid_at(float(self.axes["mu"][index[0]])), self.masks[index])
 
+    def physical_area_fraction(self) -> np.ndarray:
+        """Conservative region area over the area of the stored state grid
+        (the grid at mu = 1) for every condition [-]: :meth:`area_fraction`,
+        times mu^2 with state scaling mu (a condition's grid is mu times the
+        stored one in both directions)."""
+        area = self.area_fraction()
+        if self.state_scaling == "mu":
+            area = area * np.square(np.asarray(self.axes["mu"], float)).reshape(-1, *([1] * (area.ndim - 1)))
+        return area
+
     def area_fraction(self) -> np.ndarray:
         """Conservative region area / grid area for every condition [-]."""
         m = self.masks
