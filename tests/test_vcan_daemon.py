@@ -18,8 +18,9 @@ monitor.timescale): the daemon and the simulator read it, the replayed logs are
 stretched by k, and every time the tests wait or judge is logical (wall / k). On a
 host with vcan0 k = 1; in the QEMU guest (tests/vcan, one boot for all) k comes from
 the guest's measured speed (tests.vcan.speed). Two more tests show why and that it
-holds: at k = 1 the guest falls behind and the daemon's lag guard fires; at 1.5 k the
-unstable run passes the same logical timing assertions as at k.
+holds: at k = 1 the guest falls behind and the daemon's lag guard fires (opt-in,
+``STABMON_VCAN_REAL_TIME=1``: it depends on the host's speed); at 1.5 k the unstable run
+passes the same logical timing assertions as at k.
 
 Each test skips with the precise reason while what it needs (the ``run`` or
 ``simulate`` command, a replay log with its expected outcome) does not exist.
@@ -571,9 +572,16 @@ def _replay_unstable(tmp_path, mdb, scale, daemon, channel, record_property, pre
 
 def test_at_real_time_the_emulated_guest_falls_behind_and_the_lag_guard_fires(tmp_path, mdb, fleet, record_property):
     """The reason for the time scale: in the guest at k = 1 the daemon cannot keep its 10 ms cycle
-    while a log is replayed, and its lag guard answers late cycles fail-safe."""
+    while a log is replayed, and its lag guard answers late cycles fail-safe.
+
+    Opt-in (``STABMON_VCAN_REAL_TIME=1``): how far an emulated guest falls behind at k = 1
+    depends on the host's speed (on a loaded 2-core host the guard fired once or twice in a
+    5 s replay, 8-16 ms past its limit), so on a fast, quiet host it may keep up and this
+    would fail for a reason that says nothing about the daemon."""
     if environment.detect().mode is not environment.Mode.GUEST:
         pytest.skip("on a host with vcan0 the tests run at k = 1: there is no slower clock to compare with")
+    if os.environ.get("STABMON_VCAN_REAL_TIME") != "1":
+        pytest.skip("opt-in: STABMON_VCAN_REAL_TIME=1 (the guest's lag at k = 1 depends on the host's speed)")
     fleet.get("main")[0].stop()  # vcan0 to itself (test 5 has ended the main daemon already)
     real_time = TimeScale(1.0)
     daemon = DaemonProcess(tmp_path / "real-time.out", CHANNEL, ("--health-interval", f"{HEALTH_INTERVAL_S:g}"), time_scale=1.0)

@@ -41,7 +41,8 @@ CPU_ENV = "STABMON_VCAN_CPU"
 #: environment variable set inside the guest (tests run directly there)
 GUEST_ENV = "STABMON_VCAN_GUEST"
 #: host variables handed to the guest command as they are
-PASSED_ENV = ("PATH", "LANG", "LC_ALL", "TZ", "PYTHONPATH", "CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE")
+PASSED_ENV = ("PATH", "LANG", "LC_ALL", "TZ", "PYTHONPATH", "CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE",
+              "STABMON_VCAN_REAL_TIME")
 
 
 class GuestError(RuntimeError):
