@@ -140,7 +140,13 @@ def test_empty_corner_empties_the_intersection(lookup, table):
     assert lookup.query(*inputs, 0.0, 0.0).reason == REASON_EMPTY
 
 
-def test_intersected_region_matches_queries(lookup, table):
+@pytest.mark.parametrize("state_scaling", ["none", "mu"])
+def test_intersected_region_matches_queries(state_scaling):
+    """The region drawn for a set of inputs answers every state as the query
+    does; with state scaling mu it lies on the query's own grid (mu times the
+    stored one)."""
+    table = small_table(seed=3, state_scaling=state_scaling)
+    lookup = RegionLookup(table)
     rng = np.random.default_rng(4)
     for _ in range(20):
         inputs = _random_inputs(rng, table)
@@ -148,7 +154,8 @@ def test_intersected_region_matches_queries(lookup, table):
             inputs[2] = -inputs[2]
         reg, res = lookup.intersected_region(*inputs)
         assert reg is not None
-        for b, r in zip(rng.uniform(-0.36, 0.36, 50), rng.uniform(-1.06, 1.06, 50)):
+        k = inputs[0] if state_scaling == "mu" else 1.0
+        for b, r in zip(rng.uniform(-0.36, 0.36, 50) * k, rng.uniform(-1.06, 1.06, 50) * k):
             q = lookup.query(*inputs, b, r)
             assert reg.contains(b, r) == q.inside
             assert reg.margin(b, r) == pytest.approx(q.margin, abs=1e-6)
@@ -283,19 +290,3 @@ def test_scaled_between_grid_points_every_corner_in_the_querys_coordinates(scale
             n_inside += 1
             assert res.margin <= min(reg.margin(b / mu, r / mu) for reg in stored) + 1e-9
     assert n_inside > 20
-
-
-def test_scaled_intersected_region_matches_queries(scaled):
-    table, lookup = scaled
-    rng = np.random.default_rng(7)
-    for _ in range(20):
-        inputs = _random_inputs(rng, table)
-        if rng.random() < 0.5:
-            inputs[2] = -inputs[2]
-        reg, res = lookup.intersected_region(*inputs)
-        assert reg is not None
-        mu = inputs[0]
-        for b, r in zip(rng.uniform(-0.36, 0.36, 50) * mu, rng.uniform(-1.06, 1.06, 50) * mu):
-            q = lookup.query(*inputs, b, r)
-            assert reg.contains(b, r) == q.inside
-            assert reg.margin(b, r) == pytest.approx(q.margin, abs=1e-6)
