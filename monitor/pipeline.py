@@ -49,7 +49,9 @@ from __future__ import annotations
 import math
 import operator
 import os
+from collections.abc import Callable, Sequence
 from dataclasses import fields
+from typing import TYPE_CHECKING, Any
 
 from monitor.activation.codes import Command, Reason, State
 from monitor.activation.config import ActivationConfig
@@ -81,6 +83,14 @@ from monitor.monitors.utilization import UtilizationMonitor
 from monitor.tires.base import TireModel
 from monitor.vehicle.params import BrakeParams, DrivelineParams, VehicleParams
 
+if TYPE_CHECKING:
+    from monitor.config.model import StabmonConfig
+
+#: a cycle's record: every input, estimate, monitor value and the decision by name (floats and names)
+Record = dict[str, Any]
+#: Decision's lazy record values: (head function, snapshot, estimates, tail values)
+_Lazy = tuple[Callable[[SignalSnapshot, "Estimates | None"], list[Any]], SignalSnapshot, "Estimates | None", Sequence[Any]]
+
 _NAN = math.nan
 _OK = SignalStatus.OK
 _NONE = Reason.NONE
@@ -101,7 +111,7 @@ _EST_BOOL_INDEX = tuple(i for i, f in enumerate(fields(Estimates)) if f.type in 
 assert _SIGNAL_NAMES == CANONICAL_NAMES  # the record's signal part reads SignalSnapshot.canonical()
 
 
-def _picker(names: tuple[str, ...]):
+def _picker(names: tuple[str, ...]) -> Callable[[Sequence[SignalValue]], tuple[SignalValue, ...]]:
     """A function giving the SignalValues of ``names`` (a tuple) from SignalSnapshot.canonical()."""
     idx = [CANONICAL_INDEX[n] for n in names]
     if len(idx) == 1:
@@ -179,15 +189,17 @@ class Decision:
                  "_record")
 
     def __init__(self, time: float, command: Command, state: State, reason: Reason, margin: float,
-                 active_time_s: float, record: dict | None = None, *, values=None, fields: tuple[str, ...] = (),
-                 lazy=None):
+                 active_time_s: float, record: Record | None = None, *, values: list[Any] | None = None,
+                 fields: tuple[str, ...] = (), lazy: _Lazy | None = None):
         self.time = time  #: cycle time [s]
         self.command = command
         self.state = state
         self.reason = reason
         self.margin = margin  #: smallest gating margin [-], -1 when unknown, clamped to [-3, 3]
         self.active_time_s = active_time_s  #: time since ACTIVATE began [s], 0 when not ACTIVE
-        self._lazy = None
+        self._lazy: _Lazy | None = None
+        self._record: Record | None
+        self._values: list[Any] | None
         if record is not None:
             self._record = record
             self.fields = tuple(record)
@@ -202,10 +214,11 @@ class Decision:
                 self._values = values if values is not None else []
 
     @property
-    def values(self) -> list:
+    def values(self) -> list[Any]:
         """The record's values in ``fields`` order."""
         vals = self._values
         if vals is None:
+            assert self._lazy is not None  # values or the lazy record, set by __init__
             head, snap, e, tail = self._lazy
             vals = head(snap, e)
             vals += tail
@@ -213,7 +226,7 @@ class Decision:
         return vals
 
     @property
-    def record(self) -> dict:
+    def record(self) -> Record:
         """Flat dict of every input, estimate, monitor value and the decision (module doc)."""
         rec = self._record
         if rec is None:
@@ -278,7 +291,7 @@ class Pipeline:
         self._hard_brake_pa = activation.hard_brake_pressure_bar * _PA_PER_BAR
         self.record_fields: tuple[str, ...] = self._record_template()
         self.last_error: str = ""
-        self._cell_seen: tuple | None = None  #: the last lookup cell and its text in the record
+        self._cell_seen: tuple[Any, ...] | None = None  #: the last lookup cell and its text in the record
         self._cell_text = ""
         self._front_baseline_nm = 0.0  #: the driver's front net torque before the excitation [Nm]
 
@@ -307,15 +320,16 @@ class Pipeline:
         self._front_baseline_nm = 0.0
 
     @classmethod
-    def from_config(cls, cfg, region_lookup: RegionLookupLike | None, *, config_dir: str | None = None) -> Pipeline:
+    def from_config(cls, cfg: StabmonConfig, region_lookup: RegionLookupLike | None, *, config_dir: str | None = None) -> Pipeline:
         """Build from the root config (monitor.config.model.StabmonConfig):
         its vehicle, driveline, brakes, tires, estimators, monitors and
         activation sections; tire files resolve against ``config_dir``
         (default: the config file's directory)."""
         from monitor.tires.factory import axle_tire_models
 
-        if config_dir is None and getattr(cfg, "source", None):
-            config_dir = os.path.dirname(os.path.abspath(cfg.source))
+        source = getattr(cfg, "source", None)  # a config built in code has none
+        if config_dir is None and source:
+            config_dir = os.path.dirname(os.path.abspath(source))
         front, rear = axle_tire_models(cfg.tires, cfg.vehicle, config_dir=config_dir)
         return cls(cfg.vehicle, cfg.driveline, cfg.brakes, front, rear, cfg.estimators, cfg.monitors,
                    cfg.activation, region_lookup)
@@ -376,16 +390,16 @@ class Pipeline:
         pressure) above the threshold; with no pressure to judge, the brake pedal."""
         pm, pl, pr, p_front, pedal = _PICK_BRAKING(snap.usable_values())
         if pm == pm:
-            return pm > self._hard_brake_pa
+            return bool(pm > self._hard_brake_pa)
         pf = 0.5 * (pl + pr) if (pl == pl and pr == pr) else p_front
         if pf == pf:
-            return pf > self._hard_brake_pa
-        return pedal >= 0.5  # an unusable pedal (NaN) is not pressed
+            return bool(pf > self._hard_brake_pa)
+        return bool(pedal >= 0.5)  # an unusable pedal (NaN) is not pressed
 
     @staticmethod
     def _intervention(snap: SignalSnapshot) -> bool:
         esc, abs_, tcs = _PICK_INTERVENTION(snap.usable_values())
-        return esc >= 0.5 or abs_ >= 0.5 or tcs >= 0.5  # an unusable flag (NaN) is not set
+        return bool(esc >= 0.5 or abs_ >= 0.5 or tcs >= 0.5)  # an unusable flag (NaN) is not set
 
     # -------------------------------------------------------------- cycle
     def step(self, snap: SignalSnapshot) -> Decision:
@@ -555,18 +569,18 @@ class Pipeline:
         ]
         return tuple(keys)
 
-    def _record(self, snap: SignalSnapshot, e: Estimates | None) -> dict:
+    def _record(self, snap: SignalSnapshot, e: Estimates | None) -> Record:
         """The record's leading part (time, signals with statuses, estimates)."""
         return dict(zip(self.record_fields, self._record_head(snap, e)))
 
     @staticmethod
-    def _record_head(snap: SignalSnapshot, e: Estimates | None) -> list:
+    def _record_head(snap: SignalSnapshot, e: Estimates | None) -> list[Any]:
         """Values of the record's leading fields, in template order: time,
         (signal value or NaN, status value) per canonical signal, estimates
         (booleans as 0/1, all NaN when ``e`` is None)."""
-        vals: list = [snap.time]
+        vals: list[Any] = [snap.time]
         svs = snap.canonical()  # _SIGNAL_NAMES is the canonical order
-        pairs = [None] * (2 * len(svs))  # value, status value, per signal
+        pairs: list[Any] = [None] * (2 * len(svs))  # value, status value, per signal
         pairs[0::2] = snap.usable_values()
         pairs[1::2] = [sv.status._value_ for sv in svs]
         vals += pairs
@@ -590,7 +604,7 @@ class Pipeline:
         record carries ``snap``'s signals when they can be read."""
         self.last_error = error
         res = self.state_machine.force_fault(t, Reason.INTERNAL_ERROR)
-        rec = dict.fromkeys(self.record_fields, _NAN)
+        rec: Record = dict.fromkeys(self.record_fields, _NAN)
         try:
             rec.update(self._record(snap, None) if snap is not None else {"time": t})
         except Exception:  # noqa: BLE001 - a snapshot that cannot be read: its signals stay NaN

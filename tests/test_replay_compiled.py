@@ -179,25 +179,11 @@ def _faulty_frames(n: int = 4000, seed: int = 5) -> list[can.Message]:
 
 def _reference_cycles(decoder, frames, keys, period_s):
     """(t, trigger, snapshot) of every cycle, frame by frame (the replay's rule)."""
-    sched = CycleScheduler(period_s, keys)
     out = []
     last = -math.inf
-
-    def cycle(t, trigger):
-        nonlocal last
+    for t, key in CycleScheduler(period_s, keys).run(frames, decoder.feed):
         t = last = cycle_time(t, last)
-        out.append((t, trigger, decoder.snapshot(t)))
-
-    for i, m in enumerate(frames):
-        if i == 0:
-            sched.start(m.timestamp)
-        while m.timestamp >= sched.next_deadline:
-            d = sched.pop_deadline()
-            cycle(d, "key" if sched.popped_key else "timer")
-        decoder.feed(m)
-        if m.arbitration_id in keys and not m.is_error_frame and not m.is_remote_frame:
-            if sched.key_frame(m.timestamp):
-                cycle(m.timestamp, "key")
+        out.append((t, "key" if key else "timer", decoder.snapshot(t)))
     return out
 
 

@@ -10,13 +10,57 @@ signal's least significant bit is at that position minus (length - 1).
 Signed signals are two's complement. The physical value is raw * scale + offset,
 as cantools computes it with ``decode_choices=False``. The tests check this
 against cantools on random payloads.
+
+:func:`signed`, :func:`physical` and :func:`field_check` are the rules from a
+field's raw bits to its value and status; the decoder calls them per frame and
+numba compiles the same definitions into the replay's block path
+(monitor.busio.block_decoder), which reads the raw bits from the payload's
+bytes instead of one integer.
 """
 
 from __future__ import annotations
 
+from collections.abc import Container
 from dataclasses import dataclass
 
 from cantools.database.can import Signal
+from numba.extending import register_jitable
+
+from monitor.busio.supervision import S
+
+
+@register_jitable
+def signed(v: int, sign_bit: int) -> int:
+    """The value of the raw bits ``v`` of a field: two's complement when
+    ``sign_bit`` (1 << (length - 1)) is set for a signed field, 0 for an
+    unsigned one."""
+    if sign_bit and v & sign_bit:
+        return v - (sign_bit << 1)
+    return v
+
+
+@register_jitable
+def physical(v: int, sign_bit: int, scale: float, offset: float) -> float:
+    """The physical value of the raw bits ``v``: signed(v) * scale + offset."""
+    return signed(v, sign_bit) * scale + offset
+
+
+@register_jitable
+def qualifier_ok(v: int, sign_bit: int, ok_values: Container[int]) -> bool:
+    """The qualifier field with raw bits ``v`` says the value is valid: its
+    value is among ``ok_values``."""
+    return signed(v, sign_bit) in ok_values
+
+
+@register_jitable
+def field_check(phys: float, lo: float, hi: float, qualified: bool) -> tuple[int, bool]:
+    """A decoded field's status code (monitor.busio.supervision.S): INVALID
+    when its qualifier says invalid, else RANGE when the physical value lies
+    outside [lo, hi], else OK. Returns (code, out of range)."""
+    out = phys < lo or phys > hi
+    if not qualified:
+        return S.INVALID, out
+    return (S.RANGE if out else S.OK), out
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,15 +100,16 @@ class FieldLayout:
             offset=float(signal.offset),
         )
 
+    def bits(self, le: int, be: int) -> int:
+        """The field's raw bits (unsigned) from the payload's integers."""
+        return ((be if self.big_endian else le) >> self.shift) & self.mask
+
     def raw(self, le: int, be: int) -> int:
         """Raw (signed where the signal is signed) integer value."""
-        v = ((be if self.big_endian else le) >> self.shift) & self.mask
-        if self.sign_bit and v & self.sign_bit:
-            v -= self.sign_bit << 1
-        return v
+        return signed(self.bits(le, be), self.sign_bit)
 
     def physical(self, le: int, be: int) -> float:
-        return self.raw(le, be) * self.scale + self.offset
+        return physical(self.bits(le, be), self.sign_bit, self.scale, self.offset)
 
     def insert(self, le: int, be: int, raw: int) -> tuple[int, int]:
         """Return (le, be) payload integers with ``raw`` written into this field

@@ -5,9 +5,9 @@ compiled call per block.
 :class:`BlockDecoder` copies the decoder's plans and state into arrays, and
 ``cycles`` then, per frame, does what ``SignalDecoder.feed`` does, calling
 the same rule functions (monitor.busio.supervision: receive time, length,
-timeout gap, alive counter, debouncing; monitor.busio.crc: the E2E CRC),
-which numba compiles in; it extracts the fields and checks range and
-qualifier, applies the cycle rule (monitor.busio.scheduler's functions: a
+timeout gap, alive counter, debouncing; monitor.busio.crc: the E2E CRC;
+monitor.busio.bitcodec: a field's value, range and qualifier), which numba
+compiles in; it reads each field's bits from the payload's bytes, applies the cycle rule (monitor.busio.scheduler's functions: a
 cycle after each key frame, a timer cycle at each deadline the next frame
 passes, never back in time), and records at each cycle every field's
 value, receive time and status as ``snapshot(t)`` would.
@@ -26,21 +26,24 @@ frame-by-frame path.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
+from typing import Any, cast
 
 import numba
 import numpy as np
 
-from monitor.busio import crc, frame_block, scheduler, signals, supervision
+from monitor.busio import bitcodec, crc, frame_block, scheduler, signals, supervision
+from monitor.busio.bitcodec import field_check, physical, qualifier_ok
 from monitor.busio.crc import CRC8_TABLE, e2e_p01_payload
 from monitor.busio.decoder import SignalDecoder, derived_value
 from monitor.busio.frame_block import KIND_DATA, FrameBlock
-from monitor.busio.scheduler import cycle_time, deadline_rule, key_frame_rule
+from monitor.busio.scheduler import CycleScheduler, cycle_time, deadline_rule, key_frame_rule
 from monitor.busio.signals import CANONICAL_NAMES, SignalSnapshot, SignalValue
 from monitor.busio.supervision import FRAME_STATUSES, SIGNAL_STATUSES, F, S
 from monitor.numba_cache import drop_stale_cache
 
-# the kernels compile in the supervision and cycle rules, the CRC, the status codes and the frame kinds of these
-drop_stale_cache(__file__, [crc, scheduler, signals, supervision, frame_block])
+# the kernels compile in the supervision, field and cycle rules, the CRC, the status codes and the frame kinds of these
+drop_stale_cache(__file__, [bitcodec, crc, scheduler, signals, supervision, frame_block])
 
 __all__ = ["BlockDecoder", "unsupported_reason", "TRIGGER_KEY", "TRIGGER_TIMER"]
 
@@ -61,7 +64,7 @@ _P_INT_COLS = 27
 # plan float columns
 PF_TIMEOUT, PF_LAST_GOOD_T = 0, 1
 # field integer columns
-(F_PLAN, F_BE, F_SHIFT, F_BITS, F_SIGNED, F_HAS_QUAL, F_Q_BE, F_Q_SHIFT, F_Q_BITS, F_Q_SIGNED, F_N_QOK,
+(F_PLAN, F_BE, F_SHIFT, F_BITS, F_SIGN_BIT, F_HAS_QUAL, F_Q_BE, F_Q_SHIFT, F_Q_BITS, F_Q_SIGN_BIT, F_N_QOK,
  F_STATUS) = range(12)
 _F_INT_COLS = 12
 # field float columns
@@ -92,34 +95,35 @@ def unsupported_reason(decoder: object) -> str | None:
             for lay in (f.layout, f.qual):
                 if lay is not None and lay.mask.bit_length() > 63:
                     return f"signal {f.name} of message {plan.name} is wider than 63 bits"
+            if any(v.bit_length() > 63 for v in f.qual_ok):
+                return f"a valid qualifier value of signal {f.name} of message {plan.name} is wider than 63 bits"
         if plan.counter is not None and plan.counter.mask.bit_length() > 63:
             return f"the counter of message {plan.name} is wider than 63 bits"
     return None
 
 
+#: the kernels' arrays (numba compiles them; annotated for the reader and the type checker)
+_Ints = np.ndarray[Any, np.dtype[np.int64]]
+_Floats = np.ndarray[Any, np.dtype[np.float64]]
+_Bytes = np.ndarray[Any, np.dtype[np.uint8]]
+
+
 @numba.njit(cache=True, nogil=True)
-def _bits(data, row, n, big, shift, nbits):  # pragma: no cover - compiled
-    """Bits [shift, shift + nbits) of the payload's little-endian integer (or
-    big-endian one when ``big``) over its first ``n`` bytes, unsigned."""
-    v = np.uint64(0)
+def _bits(data: _Bytes, row: int, n: int, big: int, shift: int, nbits: int) -> int:  # pragma: no cover - compiled
+    """FieldLayout.bits from the payload's bytes: bits [shift, shift + nbits)
+    of its little-endian integer (or big-endian one when ``big``) over its
+    first ``n`` bytes, unsigned (nbits <= 63)."""
+    v = np.int64(0)
     for k in range(nbits):
         pos = shift + k
         byte = (n - 1 - pos // 8) if big else pos // 8
         if (data[row, byte] >> (pos % 8)) & 1:
-            v |= np.uint64(1) << np.uint64(k)
-    return v
+            v |= np.int64(1) << np.int64(k)
+    return int(v)
 
 
 @numba.njit(cache=True, nogil=True)
-def _signed(v, nbits):  # pragma: no cover - compiled
-    """Two's complement value of the nbits-wide unsigned v."""
-    if (v >> np.uint64(nbits - 1)) & np.uint64(1):
-        return np.int64(v) - (np.int64(1) << np.int64(nbits))
-    return np.int64(v)
-
-
-@numba.njit(cache=True, nogil=True)
-def _failed(p, status, pi, counts):  # pragma: no cover - compiled
+def _failed(p: int, status: int, pi: _Ints, counts: _Ints) -> None:  # pragma: no cover - compiled
     """SignalDecoder._failed: MessageSupervisor.failed of plan p."""
     counts[p, status] += 1
     pi[p, P_HISTORY], valid, pi[p, P_REASON] = supervision.after_failure(
@@ -129,7 +133,8 @@ def _failed(p, status, pi, counts):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _feed(i, t, pidx, kind, length, data, pi, pf, fi, ff, qok, counts, g, crc_table):  # pragma: no cover - compiled
+def _feed(i: int, t: _Floats, pidx: _Ints, kind: _Bytes, length: _Ints, data: _Bytes, pi: _Ints, pf: _Floats,
+          fi: _Ints, ff: _Floats, qok: _Ints, counts: _Ints, g: _Ints, crc_table: _Ints) -> None:  # pragma: no cover
     """SignalDecoder.feed of frame i, with the same rules (monitor.busio.supervision) in the same order."""
     p = pidx[i]
     if p < 0:
@@ -157,33 +162,25 @@ def _feed(i, t, pidx, kind, length, data, pi, pf, fi, ff, qok, counts, g, crc_ta
         return
     status = F.OK
     if pi[p, P_HAS_COUNTER]:
-        c = np.int64(_bits(data, i, L, pi[p, P_CTR_BE], pi[p, P_CTR_SHIFT], pi[p, P_CTR_BITS]))
+        c = _bits(data, i, L, pi[p, P_CTR_BE], pi[p, P_CTR_SHIFT], pi[p, P_CTR_BITS])
         status, pi[p, P_LAST_COUNTER], lost = supervision.counter_check(pi[p, P_LAST_COUNTER], c, pi[p, P_MODULUS],
                                                                         pi[p, P_MAX_DELTA])
         pi[p, P_LOST] += lost
         if status != F.OK and status != F.OK_SOME_LOST:
             _failed(p, status, pi, counts)
             return
-    for f in range(pi[p, P_FIELD_START], pi[p, P_FIELD_STOP]):
-        raw = _bits(data, i, L, fi[f, F_BE], fi[f, F_SHIFT], fi[f, F_BITS])
-        if fi[f, F_SIGNED]:
-            phys = np.float64(_signed(raw, fi[f, F_BITS])) * ff[f, FF_SCALE] + ff[f, FF_OFFSET]
-        else:
-            phys = np.float64(raw) * ff[f, FF_SCALE] + ff[f, FF_OFFSET]
-        st = S.OK
-        if phys < ff[f, FF_LO] or phys > ff[f, FF_HI]:
-            st = S.RANGE
-            pi[p, P_RANGE] += 1
+    for f in range(pi[p, P_FIELD_START], pi[p, P_FIELD_STOP]):  # FieldPlan.decoded
+        phys = physical(_bits(data, i, L, fi[f, F_BE], fi[f, F_SHIFT], fi[f, F_BITS]), fi[f, F_SIGN_BIT],
+                        ff[f, FF_SCALE], ff[f, FF_OFFSET])
+        qualified = True
         if fi[f, F_HAS_QUAL]:
-            qraw = _bits(data, i, L, fi[f, F_Q_BE], fi[f, F_Q_SHIFT], fi[f, F_Q_BITS])
-            qv = _signed(qraw, fi[f, F_Q_BITS]) if fi[f, F_Q_SIGNED] else np.int64(qraw)
-            ok = False
-            for k in range(fi[f, F_N_QOK]):
-                if qok[f, k] == qv:
-                    ok = True
-            if not ok:
-                st = S.INVALID
-                pi[p, P_QUAL] += 1
+            qualified = qualifier_ok(_bits(data, i, L, fi[f, F_Q_BE], fi[f, F_Q_SHIFT], fi[f, F_Q_BITS]),
+                                     fi[f, F_Q_SIGN_BIT], qok[f, :fi[f, F_N_QOK]])
+        st, out = field_check(phys, ff[f, FF_LO], ff[f, FF_HI], qualified)
+        if out:
+            pi[p, P_RANGE] += 1
+        if not qualified:
+            pi[p, P_QUAL] += 1
         ff[f, FF_VALUE] = phys * ff[f, FF_A] + ff[f, FF_B]
         fi[f, F_STATUS] = st
         ff[f, FF_TIME] = ti
@@ -199,7 +196,8 @@ def _feed(i, t, pidx, kind, length, data, pi, pf, fi, ff, qok, counts, g, crc_ta
 
 
 @numba.njit(cache=True, nogil=True)
-def _emit(n, tc, trigger, sc, pi, pf, fi, ff, out):  # pragma: no cover - compiled
+def _emit(n: int, tc: float, trigger: int, sc: _Floats, pi: _Ints, pf: _Floats, fi: _Ints, ff: _Floats,
+          out: tuple[Any, ...]) -> None:  # pragma: no cover - compiled
     """Record cycle n at tc: every field's value, time and status as
     SignalDecoder.snapshot sees them (the message's status overrides the
     field's unless OK: MessageSupervisor.status), and, as a list, the
@@ -236,8 +234,9 @@ def _emit(n, tc, trigger, sc, pi, pf, fi, ff, out):  # pragma: no cover - compil
 
 
 @numba.njit(cache=True, nogil=True)
-def _cycles_kernel(start, t, pidx, kind, length, data, is_key, pi, pf, fi, ff, qok, counts, g, sc, crc_table,
-                   out):  # pragma: no cover - compiled
+def _cycles_kernel(start: int, t: _Floats, pidx: _Ints, kind: _Bytes, length: _Ints, data: _Bytes, is_key: _Bytes,
+                   pi: _Ints, pf: _Floats, fi: _Ints, ff: _Floats, qok: _Ints, counts: _Ints, g: _Ints, sc: _Floats,
+                   crc_table: _Ints, out: tuple[Any, ...]) -> tuple[int, int]:  # pragma: no cover - compiled
     """Frames from ``start`` on, with the cycles they make, until the block
     ends or the cycle arrays are full: (cycles recorded, next frame)."""
     cap = out[0].shape[0]
@@ -277,7 +276,7 @@ class BlockDecoder:
     ``key_ids``: arbitration IDs of the key messages; ``capacity``: cycles
     recorded per :meth:`cycles` call."""
 
-    def __init__(self, decoder: SignalDecoder, key_ids, capacity: int = 4096):
+    def __init__(self, decoder: SignalDecoder, key_ids: Iterable[int], capacity: int = 4096):
         why = unsupported_reason(decoder)
         if why is not None:
             raise ValueError(f"the compiled frame path cannot run this decoder: {why}")
@@ -329,10 +328,11 @@ class BlockDecoder:
                      self._value.view(np.int64), self._time.view(np.int64), self._last, pub_pos,
                      np.zeros(cap * npub, np.int64), np.zeros(cap * npub), np.zeros(cap * npub),
                      np.zeros(cap * npub, np.int64), np.zeros(cap + 1, np.int64))
-        self._changes: tuple | None = None
+        self._changes: tuple[list[int], list[float], list[float], list[int], list[int]] = ([], [], [], [], [0])
         self._n = 0
         self._next = 0  #: the cycle whose snapshot the incremental one is ready for
-        self._svs = dict.fromkeys(self._pub_names)  # the last snapshot's SignalValues, public order
+        # the last snapshot's SignalValues, public order (placeholders until the first cycle lists every field)
+        self._svs = cast(dict[str, SignalValue], dict.fromkeys(self._pub_names))
         self._canonical_svs = list(_ALL_UNMAPPED)
 
     # -- state in and out -------------------------------------------------------
@@ -377,17 +377,18 @@ class BlockDecoder:
             row = self.fi[j]
             row[F_PLAN] = self.plans.index(f.plan)
             lay = f.layout
+            assert lay is not None  # unsupported_reason: no message cantools decodes
             row[F_BE], row[F_SHIFT], row[F_BITS] = int(lay.big_endian), lay.shift, lay.mask.bit_length()
-            row[F_SIGNED] = int(bool(lay.sign_bit))
+            row[F_SIGN_BIT] = lay.sign_bit
             if f.qual is not None:
                 q = f.qual
                 row[F_HAS_QUAL] = 1
                 row[F_Q_BE], row[F_Q_SHIFT], row[F_Q_BITS] = int(q.big_endian), q.shift, q.mask.bit_length()
-                row[F_Q_SIGNED] = int(bool(q.sign_bit))
+                row[F_Q_SIGN_BIT] = q.sign_bit
                 row[F_N_QOK] = len(f.qual_ok)
                 self.qok[j, :len(f.qual_ok)] = sorted(f.qual_ok)
             row[F_STATUS] = _SS[f.status]
-            self.ff[j] = (f.scale, f.offset, f.lo_, f.hi_, f.a, f.b, f.value, f.time)
+            self.ff[j] = (lay.scale, lay.offset, f.lo, f.hi, f.a, f.b, f.value, f.time)
         self.g[:] = (self.decoder.unknown, self.decoder.ignored)
 
     def store(self) -> None:
@@ -422,9 +423,9 @@ class BlockDecoder:
         dec.unknown, dec.ignored = int(self.g[G_UNKNOWN]), int(self.g[G_IGNORED])
 
     @staticmethod
-    def scheduler_state(scheduler) -> np.ndarray:
+    def scheduler_state(scheduler: CycleScheduler) -> np.ndarray:
         """The ``scheduler`` argument of :meth:`cycles` from a started
-        monitor.service.scheduler.CycleScheduler (no replay cycle yet)."""
+        monitor.busio.scheduler.CycleScheduler (no replay cycle yet)."""
         return np.array([scheduler.next_deadline, scheduler.last_cycle_t, scheduler.period_s,
                          scheduler.fallback_delay_s, -math.inf, float(scheduler.pending_key),
                          float(scheduler.deferred_keys), float(scheduler.key_bursts), scheduler.last_key_t])
@@ -483,10 +484,9 @@ class BlockDecoder:
         names = self._pub_names
         if j == self._next:
             pos, vals, times, codes, off = self._changes
-            svs = self._svs
-            canonical = self._canonical_svs
-            values = dict(svs)
-            canonical = list(canonical)
+            values = dict(self._svs)
+            canonical: list[SignalValue] | None = list(self._canonical_svs)
+            assert canonical is not None
             ci = self._pub_ci
             for k in range(off[j], off[j + 1]):
                 p = pos[k]
@@ -500,8 +500,8 @@ class BlockDecoder:
             row = zip(self._value[j, cols].tolist(), self._time[j, cols].tolist(), self._status[j, cols].tolist())
             values = {n: SignalValue(v, tm, statuses[c]) for n, (v, tm, c) in zip(names, row)}
             canonical = list(_ALL_UNMAPPED)
-            for n, ci in zip(names, self._pub_ci):
-                canonical[ci] = values[n]
+            for n, c in zip(names, self._pub_ci):
+                canonical[c] = values[n]
             self._next = -1
             self._last[:, 2] = -1  # the next cycles list every field again
         if not self._canonical:
@@ -509,11 +509,11 @@ class BlockDecoder:
         if self._derived:
             values = dict(values)
             all_v, all_t, all_s = self._value, self._time, self._status
-            for name, fn, cols, ci in self._derived:
+            for name, fn, dcols, dci in self._derived:
                 sv = values[name] = derived_value(fn, [(float(all_v[j, k]), float(all_t[j, k]), statuses[all_s[j, k]])
-                                                       for k in cols])
+                                                       for k in dcols])
                 if canonical is not None:
                     canonical = list(canonical) if canonical is self._canonical_svs else canonical
-                    canonical[ci] = sv
+                    canonical[dci] = sv
         return SignalSnapshot._own(float(self.cycle_t[j]), values, canonical)
 

@@ -10,6 +10,9 @@ b"123456789" is 0x4B) is :func:`crc8_sae_j1850`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
+import numpy as np
 from numba.extending import register_jitable
 
 POLY_SAE_J1850 = 0x1D
@@ -53,7 +56,8 @@ def e2e_p01_start(data_id: int) -> int:
 
 
 @register_jitable
-def e2e_p01_payload(crc, payload, length, crc_index, table):
+def e2e_p01_payload(crc: int, payload: Sequence[int] | np.ndarray, length: int, crc_index: int,
+                    table: Sequence[int] | np.ndarray) -> int:
     """The Profile 1 CRC register ``crc`` (after the data ID) fed with the
     first ``length`` bytes of ``payload`` except the CRC byte at
     ``crc_index``; ``table``: CRC8_TABLE (numba compiles this function into

@@ -14,20 +14,22 @@ Multiplexed messages and IEEE-float signals take cantools' decoder instead.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import can
+from cantools.database.can import Signal
 
-from monitor.busio.bitcodec import FieldLayout
+from monitor.busio.bitcodec import FieldLayout, field_check, physical, qualifier_ok
 from monitor.busio.crc import CRC8_TABLE, e2e_p01_payload, e2e_p01_start
 from monitor.busio.derived import FUNCTIONS
-from monitor.busio.mapping import MessageSpec, ResolvedMapping, resolve_mapping
+from monitor.busio.mapping import MessageSpec, ResolvedMapping, SignalSpec, resolve_mapping
 from monitor.busio.signals import CANONICAL_INDEX, CANONICAL_NAMES, SignalSnapshot, SignalStatus, SignalValue
 from monitor.busio.supervision import (
     FRAME_CODE,
     FRAME_STATUSES,
+    SIGNAL_STATUSES,
     F,
     FrameStatus,
     MessageSupervisor,
@@ -37,7 +39,11 @@ from monitor.busio.supervision import (
 )
 
 if TYPE_CHECKING:
+    from monitor.busio.secoc import Authenticator
     from monitor.config.model import StabmonConfig
+
+#: a derived signal's function of its inputs' values (monitor.busio.derived)
+DerivedFunction = Callable[[Sequence[float]], float]
 
 __all__ = ["SignalDecoder", "DecoderCounters", "MessageCounters", "derived_value"]
 
@@ -46,6 +52,7 @@ _OK = SignalStatus.OK
 _RANGE = SignalStatus.RANGE
 _INVALID = SignalStatus.INVALID
 _ALL_UNMAPPED = (SignalSnapshot._UNMAPPED,) * len(CANONICAL_NAMES)
+_STATUSES = SIGNAL_STATUSES
 
 
 @dataclass
@@ -77,7 +84,7 @@ class DecoderCounters:
     messages: dict[str, MessageCounters] = field(default_factory=dict)
 
 
-def derived_value(fn, inputs) -> SignalValue:
+def derived_value(fn: DerivedFunction, inputs: Iterable[tuple[float, float, SignalStatus]]) -> SignalValue:
     """A derived signal from its inputs' (value, receive time [s], status at
     the cycle): the first input status that is not OK (INVALID for a
     non-finite result), the oldest input time (NaN if one is NaN)."""
@@ -99,72 +106,80 @@ def derived_value(fn, inputs) -> SignalValue:
 
 
 class FieldPlan:
-    __slots__ = ("name", "layout", "a", "b", "lo", "hi", "qual", "qual_ok", "value", "status", "time", "plan",
-                 "be", "shift", "mask", "sign_bit", "scale", "offset", "lo_", "hi_", "sv", "sv_msg",
-                 "q_be", "q_shift", "q_mask", "q_sign_bit")
+    """One mapped signal of a message: where its bits sit (``layout``, and
+    its qualifier's), its range and its linear map to SI (value = physical *
+    a + b), and its last decoded value, receive time and status."""
 
-    def __init__(self, name, layout, a, b, lo, hi, qual, qual_ok, plan):
+    __slots__ = ("name", "signal", "layout", "a", "b", "lo", "hi", "qual", "qual_signal", "qual_ok", "value",
+                 "status", "time", "plan", "sv", "sv_msg")
+
+    def __init__(self, name: str, plan: MessagePlan, sspec: SignalSpec):
         self.name = name
-        self.layout = layout
-        self.a = a
-        self.b = b
-        self.lo = lo
-        self.hi = hi
-        self.qual = qual
-        self.qual_ok = qual_ok
+        self.plan = plan
+        self.signal: str = sspec.signal.name  #: the database's signal (cantools' decoded dict key on the slow path)
+        #: the bits' layout (None on a message decoded by cantools: MessagePlan.slow)
+        self.layout: FieldLayout | None = plan.layout(sspec.signal)
+        q = sspec.qualifier
+        self.qual: FieldLayout | None = plan.layout(q) if q is not None else None
+        self.qual_signal: str | None = q.name if q is not None else None
+        self.qual_ok: frozenset[int] = frozenset(sspec.qualifier_ok)
+        self.a, self.b = sspec.a, sspec.b
+        # the range, widened by a relative 1e-9 so a value at a bound after float scaling is in range
+        lo, hi = sspec.minimum, sspec.maximum
+        self.lo = lo - 1e-9 * max(1.0, abs(lo)) if lo is not None else -math.inf
+        self.hi = hi + 1e-9 * max(1.0, abs(hi)) if hi is not None else math.inf
         self.value = _NAN
         self.status = _OK
         self.time = _NAN
-        self.plan = plan
         #: the SignalValue of the last decoded frame (its value, time and field status), made by feed
         self.sv: SignalValue | None = None
         #: the last snapshot's SignalValue under a message-level status (timeout, invalid), reused while unchanged
         self.sv_msg: SignalValue | None = None
-        self.finish()
 
-    def finish(self) -> None:
-        """Copy the layout's numbers and the range onto the field (the per-frame loop reads them directly)."""
-        lay = self.layout
-        if isinstance(lay, FieldLayout):
-            self.be, self.shift, self.mask = lay.big_endian, lay.shift, lay.mask
-            self.sign_bit, self.scale, self.offset = lay.sign_bit, lay.scale, lay.offset
-        else:
-            self.be, self.shift, self.mask, self.sign_bit, self.scale, self.offset = False, 0, 0, 0, 1.0, 0.0
-        self.lo_ = self.lo if self.lo is not None else -math.inf
-        self.hi_ = self.hi if self.hi is not None else math.inf
-        q = self.qual
-        if isinstance(q, FieldLayout):
-            self.q_be, self.q_shift, self.q_mask, self.q_sign_bit = q.big_endian, q.shift, q.mask, q.sign_bit
-        else:
-            self.q_be, self.q_shift, self.q_mask, self.q_sign_bit = False, 0, 0, 0
+    def decoded(self, phys: float, qualified: bool, t: float) -> None:
+        """Record the field of a frame at ``t``: its physical value and
+        whether its qualifier says valid (bitcodec.field_check)."""
+        code, out = field_check(phys, self.lo, self.hi, qualified)
+        plan = self.plan
+        plan.range_violations += out
+        plan.qualifier_invalid += not qualified
+        v = self.value = phys * self.a + self.b
+        st = self.status = _STATUSES[code] if v - v == 0.0 else _INVALID  # a non-finite value (IEEE float) is no value
+        self.time = t
+        self.sv = SignalValue(v, t, st)  # made here, not in the cycle's snapshot (off the decision's path)
 
 
 class MessagePlan:
+    """One mapped message: its length, protection (counter, CRC, MAC), its
+    supervisor, its fields, and the frames counted by classification."""
+
     __slots__ = ("spec", "name", "message", "length", "check_length", "extended", "fields", "need_be", "slow",
-                 "counter", "modulus", "max_delta", "crc_byte", "crc_start", "sup", "counts", "received",
-                 "accepted", "lost", "range_violations", "qualifier_invalid", "auth")
+                 "counter", "counter_signal", "modulus", "max_delta", "crc_byte", "crc_start", "sup", "counts",
+                 "received", "accepted", "lost", "range_violations", "qualifier_invalid", "auth")
 
     def __init__(self, spec: MessageSpec):
         msg = spec.message
         self.spec = spec
         self.name = spec.name
         self.message = msg
-        self.length = msg.length
+        self.length: int = msg.length
         self.check_length = spec.check_length
         self.extended = bool(msg.is_extended_frame)
         self.fields: list[FieldPlan] = []
         self.need_be = False
+        #: decoded by cantools (multiplexed, or IEEE-float signals), not by shift and mask
         self.slow = bool(msg.is_multiplexed()) or any(getattr(s.conversion, "is_float", False) for s in msg.signals)
         prot = spec.protection
-        self.counter = self._layout(prot.counter) if prot.counter is not None else None
+        self.counter = self.layout(prot.counter) if prot.counter is not None else None
+        self.counter_signal = prot.counter.name if prot.counter is not None else None
         self.modulus = prot.modulus
         self.max_delta = prot.max_delta
         self.crc_byte = prot.crc_byte if prot.crc is not None else None
-        self.crc_start = e2e_p01_start(prot.data_id) if self.crc_byte is not None else 0
+        self.crc_start = e2e_p01_start(prot.data_id) if self.crc_byte is not None and prot.data_id is not None else 0
         self.sup = MessageSupervisor(spec.timeout_s, spec.failure_window, spec.failures_to_invalid,
                                      spec.good_frames_to_recover)
         self.counts = [0] * len(FRAME_STATUSES)  #: frames by supervision.F code
-        self.auth = None  #: the frames' authenticator (monitor.busio.secoc), None when not secured
+        self.auth: Authenticator | None = None  #: the frames' authenticator (monitor.busio.secoc), None when not secured
         if spec.auth is not None:
             from monitor.busio.secoc import Authenticator
 
@@ -172,23 +187,13 @@ class MessagePlan:
             self.auth = Authenticator(key, data_id, layout, window)
         self.received = self.accepted = self.lost = self.range_violations = self.qualifier_invalid = 0
 
-    def _layout(self, signal) -> FieldLayout | str:
+    def layout(self, signal: Signal) -> FieldLayout | None:
+        """The signal's bits (None on the slow path: cantools decodes)."""
         if self.slow:
-            return signal.name  # looked up in cantools' decoded dict
+            return None
         layout = FieldLayout.from_signal(signal, self.length)
         self.need_be = self.need_be or layout.big_endian
         return layout
-
-    def add_field(self, name, sspec) -> FieldPlan:
-        f = FieldPlan(name, self._layout(sspec.signal), sspec.a, sspec.b, sspec.minimum, sspec.maximum,
-                   self._layout(sspec.qualifier) if sspec.qualifier is not None else None, sspec.qualifier_ok, self)
-        if f.lo is not None:
-            f.lo -= 1e-9 * max(1.0, abs(f.lo))
-        if f.hi is not None:
-            f.hi += 1e-9 * max(1.0, abs(f.hi))
-        f.finish()
-        self.fields.append(f)
-        return f
 
 
 class SignalDecoder:
@@ -205,12 +210,14 @@ class SignalDecoder:
             self._by_name[name] = plan
         self._fields: dict[str, FieldPlan] = {}
         for name, sspec in mapping.signals.items():
-            self._fields[name] = self._by_name[sspec.message].add_field(name, sspec)
+            plan = self._by_name[sspec.message]
+            f = self._fields[name] = FieldPlan(name, plan, sspec)
+            plan.fields.append(f)
         # canonical outputs (aux_* are inputs of derived signals only)
         self._public = [(n, f) for n, f in self._fields.items() if not n.startswith("aux_")]
         # the supervisors the snapshot asks for a status (once each per snapshot), and per
         # public signal its supervisor's index among them
-        sups: dict = {}
+        sups: dict[MessageSupervisor, int] = {}
         for _, f in self._public:
             sups.setdefault(f.plan.sup, len(sups))
         self._snapshot_sups = tuple(sups)
@@ -235,9 +242,10 @@ class SignalDecoder:
     def feed(self, msg: can.Message) -> FrameStatus | None:
         """Decode and supervise one received frame (the rules of
         monitor.busio.supervision, in this order: receive time, length,
-        timeout gap, E2E CRC, MAC, alive counter; then the fields). Returns
-        its classification, or None for frames not mapped (unknown IDs,
-        error/remote frames). Never raises for any frame content."""
+        timeout gap, E2E CRC, MAC, alive counter; then the fields:
+        monitor.busio.bitcodec). Returns its classification, or None for
+        frames not mapped (unknown IDs, error/remote frames). Never raises
+        for any frame content."""
         plan = self.plans.get(msg.arbitration_id)
         if plan is None or plan.extended != msg.is_extended_id:
             self.unknown += 1
@@ -261,9 +269,9 @@ class SignalDecoder:
         if cb is not None and e2e_p01_payload(plan.crc_start, data, plan.length, cb, CRC8_TABLE) != data[cb]:
             return self._failed(plan, F.CRC_ERROR)
         if plan.auth is not None:  # MAC and freshness (monitor.busio.secoc): a forged or replayed frame is no input
-            st = plan.auth.verify(data)
-            if st is not FrameStatus.OK:
-                return self._failed(plan, FRAME_CODE[st])
+            ast = plan.auth.verify(data)
+            if ast is not FrameStatus.OK:
+                return self._failed(plan, FRAME_CODE[ast])
         if plan.slow:
             return self._feed_slow(plan, data, t)
         le = int.from_bytes(data, "little")
@@ -271,68 +279,48 @@ class SignalDecoder:
         status = F.OK
         counter = plan.counter
         if counter is not None:
-            c = (le >> counter.shift) & counter.mask if not counter.big_endian else (be >> counter.shift) & counter.mask
-            status = self._counter(plan, c)
+            status = self._counter(plan, counter.bits(le, be))
             if status != F.OK and status != F.OK_SOME_LOST:
                 return self._failed(plan, status)
         for f in plan.fields:
-            v = ((be if f.be else le) >> f.shift) & f.mask
-            sign_bit = f.sign_bit
-            if sign_bit and v & sign_bit:
-                v -= sign_bit << 1
-            phys = v * f.scale + f.offset
-            st = _OK
-            if phys < f.lo_ or phys > f.hi_:
-                st = _RANGE
-                plan.range_violations += 1
-            if f.qual is not None:  # FieldLayout.raw of the qualifier, inline
-                qv = ((be if f.q_be else le) >> f.q_shift) & f.q_mask
-                sign_bit = f.q_sign_bit
-                if sign_bit and qv & sign_bit:
-                    qv -= sign_bit << 1
-                if qv not in f.qual_ok:
-                    st = _INVALID
-                    plan.qualifier_invalid += 1
-            v = f.value = phys * f.a + f.b
-            f.status = st
-            f.time = t
-            f.sv = SignalValue(v, t, st)  # made here, not in the cycle's snapshot (off the decision's path)
+            lay = f.layout
+            q = f.qual
+            assert lay is not None  # every field of a message decoded by shift and mask has its layout
+            f.decoded(physical(lay.bits(le, be), lay.sign_bit, lay.scale, lay.offset),
+                      q is None or qualifier_ok(q.bits(le, be), q.sign_bit, f.qual_ok), t)
         return self._accepted(plan, status, t)
 
-    def _feed_slow(self, plan: MessagePlan, data, t: float) -> FrameStatus:
+    def _feed_slow(self, plan: MessagePlan, data: bytes | bytearray, t: float) -> FrameStatus:
+        """The fields of a message cantools decodes (multiplexed, IEEE-float signals)."""
         try:
             decoded = plan.message.decode(bytes(data), decode_choices=False, scaling=True)
         except Exception:
             return self._failed(plan, F.DECODE_ERROR)
+        assert isinstance(decoded, dict)  # a plain message (not a container) decodes to a dict
         status = F.OK
-        if plan.counter is not None:
-            sig = plan.message.get_signal_by_name(plan.counter)
-            c = decoded.get(plan.counter)
+        if plan.counter_signal is not None:
+            c = self._raw(plan, plan.counter_signal, decoded)
             if c is None:
                 return self._failed(plan, F.DECODE_ERROR)
-            status = self._counter(plan, int(round((c - sig.offset) / sig.scale)))
+            status = self._counter(plan, c)
             if status != F.OK and status != F.OK_SOME_LOST:
                 return self._failed(plan, status)
         for f in plan.fields:
-            phys = decoded.get(f.layout)
-            if phys is None:
+            phys = decoded.get(f.signal)
+            if not isinstance(phys, (int, float)):
                 continue  # not in this multiplexed variant
-            phys = float(phys)
-            st = _OK
-            if (f.lo is not None and phys < f.lo) or (f.hi is not None and phys > f.hi):
-                st = _RANGE
-                plan.range_violations += 1
-            if f.qual is not None:
-                qsig = plan.message.get_signal_by_name(f.qual)
-                qv = decoded.get(f.qual)
-                if qv is None or int(round((qv - qsig.offset) / qsig.scale)) not in f.qual_ok:
-                    st = _INVALID
-                    plan.qualifier_invalid += 1
-            f.value = phys * f.a + f.b
-            f.status = st if math.isfinite(f.value) else _INVALID
-            f.time = t
-            f.sv = SignalValue(f.value, t, f.status)
+            qv = self._raw(plan, f.qual_signal, decoded) if f.qual_signal is not None else None
+            f.decoded(float(phys), f.qual_signal is None or (qv is not None and qv in f.qual_ok), t)
         return self._accepted(plan, status, t)
+
+    @staticmethod
+    def _raw(plan: MessagePlan, name: str, decoded: Mapping[str, object]) -> int | None:
+        """The raw integer of signal ``name`` from cantools' scaled ``decoded`` (None when absent)."""
+        v = decoded.get(name)
+        if not isinstance(v, (int, float)):
+            return None
+        sig = plan.message.get_signal_by_name(name)
+        return int(round((v - sig.offset) / sig.scale))
 
     @staticmethod
     def _counter(plan: MessagePlan, c: int) -> int:

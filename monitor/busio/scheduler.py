@@ -21,7 +21,10 @@ not after the previous cycle's (out-of-order timestamps in a log, a frame
 stamped ahead of the daemon's clock) runs 1 µs after it.
 
 The scheduler holds no clock; callers pass times [s]. It is pure state and
-cheap: one comparison per frame. The rules are the plain functions
+cheap: one comparison per frame. :meth:`CycleScheduler.run` applies the
+rule to frames in their order (the replay's frame path, the simulator's
+monitor in the loop); the daemon applies it to frames as they arrive, and the
+replay's compiled path compiles the same rules. The rules are the plain functions
 :func:`key_frame_rule`, :func:`deadline_rule` and :func:`cycle_time`, which
 :class:`CycleScheduler` applies to its state and numba compiles into the
 replay's block path (monitor.busio.block_decoder) as they are.
@@ -30,8 +33,9 @@ replay's block path (monitor.busio.block_decoder) as they are.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
 
+import can
 from numba.extending import register_jitable
 
 __all__ = ["CycleScheduler", "key_frame_rule", "deadline_rule", "cycle_time"]
@@ -43,7 +47,8 @@ STEP_S = 1e-6
 
 
 @register_jitable
-def key_frame_rule(t, period_s, fallback_delay_s, next_deadline, last_cycle_t, last_key_t, pending_key):
+def key_frame_rule(t: float, period_s: float, fallback_delay_s: float, next_deadline: float, last_cycle_t: float,
+                   last_key_t: float, pending_key: bool) -> tuple[bool, float, float, float, bool, int, int]:
     """A key frame at ``t`` (module doc). Returns (its cycle runs now, next
     deadline, last cycle t, last key cycle t, a key frame waits for its
     deferred cycle, deferred key frames added, key bursts added)."""
@@ -56,7 +61,8 @@ def key_frame_rule(t, period_s, fallback_delay_s, next_deadline, last_cycle_t, l
 
 
 @register_jitable
-def deadline_rule(next_deadline, period_s, fallback_delay_s, last_key_t, pending_key):
+def deadline_rule(next_deadline: float, period_s: float, fallback_delay_s: float, last_key_t: float,
+                  pending_key: bool) -> tuple[float, bool, float, float]:
     """The due deadline's cycle: a deferred key cycle when a key frame
     waits, else a timer cycle; the next deadline one fallback delay (after a
     key cycle) or one period later. Returns (cycle t, it is a key cycle,
@@ -68,7 +74,7 @@ def deadline_rule(next_deadline, period_s, fallback_delay_s, last_key_t, pending
 
 
 @register_jitable
-def cycle_time(t, last_t):
+def cycle_time(t: float, last_t: float) -> float:
     """The time of a cycle due at ``t`` after a cycle at ``last_t``: ``t``,
     or STEP_S after ``last_t`` when ``t`` is not after it (never back in time)."""
     return t if t > last_t else last_t + STEP_S
@@ -86,7 +92,7 @@ class CycleScheduler:
     """
 
     __slots__ = ("period_s", "fallback_delay_s", "key_ids", "next_deadline", "last_cycle_t", "pending_key",
-                 "popped_key", "deferred_keys", "key_bursts", "last_key_t")
+                 "popped_key", "deferred_keys", "key_bursts", "last_key_t", "started")
 
     def __init__(self, period_s: float = 0.01, key_ids: Iterable[int] = (), fallback_delay_s: float | None = None):
         if not period_s > 0:
@@ -105,15 +111,21 @@ class CycleScheduler:
         self.deferred_keys = 0  #: key frames whose cycle ran at the next period (not at their time)
         self.key_bursts = 0  #: key frames beyond one per period (no cycle of their own)
         self.last_key_t = -math.inf  #: time of the last cycle made by a key frame (at once or deferred)
+        self.started = False  #: start() armed the timer
 
     def start(self, t: float) -> None:
         """Arm the timer at time ``t`` (the first deadline is one fallback
         delay later)."""
         self.next_deadline = t + self.fallback_delay_s
         self.last_cycle_t = t
+        self.started = True
 
     def is_key(self, arbitration_id: int) -> bool:
         return arbitration_id in self.key_ids
+
+    def is_key_frame(self, msg: can.Message) -> bool:
+        """A data frame of a key message (error and remote frames make no cycle)."""
+        return msg.arbitration_id in self.key_ids and not msg.is_error_frame and not msg.is_remote_frame
 
     def key_frame(self, t: float) -> bool:
         """A key frame at ``t``: True when it makes its cycle now (at ``t``),
@@ -139,6 +151,24 @@ class CycleScheduler:
         self.last_cycle_t = d
         self.pending_key = False
         return d
+
+    def run(self, frames: Iterable[can.Message], feed: Callable[[can.Message], object]) -> Iterator[tuple[float, bool]]:
+        """The rule over ``frames`` in their order, on their timestamps:
+        arms the timer at the first frame (unless started), and per frame
+        yields (cycle time [s], a key cycle) for every deadline up to the
+        frame's time, then feeds the frame (``feed``), then yields its own key cycle
+        when it makes one at once. The caller runs each cycle as it is
+        yielded (before the next frame is fed)."""
+        for msg in frames:
+            t = msg.timestamp
+            if not self.started:
+                self.start(t)
+            while t >= self.next_deadline:
+                d = self.pop_deadline()
+                yield d, self.popped_key
+            feed(msg)
+            if self.is_key_frame(msg) and self.key_frame(t):
+                yield t, True
 
     def skip_to(self, t: float) -> int:
         """Real-time catch-up: when the loop was blocked past several

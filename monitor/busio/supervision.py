@@ -20,12 +20,12 @@ after it starts a recovery run.
 from __future__ import annotations
 
 import enum
-from collections import namedtuple
 from typing import TYPE_CHECKING
 
 from numba.extending import register_jitable
 
 from monitor.busio.signals import SignalStatus
+from monitor.codes import code_tuple
 
 if TYPE_CHECKING:
     from monitor.busio.mapping import ResolvedMapping
@@ -75,8 +75,8 @@ FAILURE_REASON: dict[FrameStatus, SignalStatus] = {
 FRAME_STATUSES: tuple[FrameStatus, ...] = tuple(FrameStatus)
 SIGNAL_STATUSES: tuple[SignalStatus, ...] = tuple(SignalStatus)
 #: the codes by name (``F.CRC_ERROR``, ``S.TIMEOUT``); numba compiles them in as constants
-F = namedtuple("FrameCodes", [s.name for s in FRAME_STATUSES])(*range(len(FRAME_STATUSES)))
-S = namedtuple("SignalCodes", [s.name for s in SIGNAL_STATUSES])(*range(len(SIGNAL_STATUSES)))
+F = code_tuple("FrameCodes", (s.name for s in FRAME_STATUSES))
+S = code_tuple("SignalCodes", (s.name for s in SIGNAL_STATUSES))
 #: FrameStatus -> its code
 FRAME_CODE: dict[FrameStatus, int] = {s: i for i, s in enumerate(FRAME_STATUSES)}
 #: per frame status code, the signal status code a failure of that kind invalidates with (-1: no failure)
@@ -85,13 +85,13 @@ FAILURE_CODE: tuple[int, ...] = tuple(SIGNAL_STATUSES.index(FAILURE_REASON[s]) i
 
 
 @register_jitable
-def bad_time(t):
+def bad_time(t: float) -> bool:
     """A receive time that is not finite (NaN, inf): BAD_TIME, never a receive time."""
     return t - t != 0.0
 
 
 @register_jitable
-def length_error(n, length, check_length):
+def length_error(n: int, length: int, check_length: bool) -> bool:
     """LENGTH_ERROR for a payload of ``n`` bytes where the database says
     ``length``: a shorter one always, a longer one when lengths are checked
     (else the decoder reads its first ``length`` bytes)."""
@@ -99,14 +99,14 @@ def length_error(n, length, check_length):
 
 
 @register_jitable
-def stale(received, t, last_good_t, timeout_s):
+def stale(received: bool, t: float, last_good_t: float, timeout_s: float) -> bool:
     """The last good frame (at ``last_good_t``, one was ``received``) lies
     more than the timeout away from ``t``, on either side."""
     return received and abs(t - last_good_t) > timeout_s
 
 
 @register_jitable
-def counter_check(last, received, modulus, max_delta):
+def counter_check(last: int, received: int, modulus: int, max_delta: int) -> tuple[int, int, int]:
     """E2E-style alive-counter check of ``received`` after ``last``, the
     counter of the last accepted frame (-1: none, the first frame or after a
     timeout). delta = (received - last) mod modulus: 1 -> OK, 2..max_delta ->
@@ -129,7 +129,7 @@ def counter_check(last, received, modulus, max_delta):
 
 
 @register_jitable
-def popcount(x):
+def popcount(x: int) -> int:
     """Set bits of the history ``x`` (a Python int, or numba's int64 bit pattern)."""
     n = 0
     while x:
@@ -139,7 +139,8 @@ def popcount(x):
 
 
 @register_jitable
-def after_failure(history, valid, reason, window_mask, failures_to_invalid, failure):
+def after_failure(history: int, valid: bool, reason: int, window_mask: int, failures_to_invalid: int,
+                  failure: int) -> tuple[int, bool, int]:
     """A failed frame of code ``failure``: it enters the failure history; a
     valid message turns invalid at ``failures_to_invalid`` failures within
     the window, with the failure's reason; an invalid message that timed out
@@ -154,7 +155,8 @@ def after_failure(history, valid, reason, window_mask, failures_to_invalid, fail
 
 
 @register_jitable
-def after_good(history, valid, reason, good_run, window_mask, good_frames_to_recover):
+def after_good(history: int, valid: bool, reason: int, good_run: int, window_mask: int,
+               good_frames_to_recover: int) -> tuple[int, bool, int, int]:
     """A good frame: it enters the history as no failure; an invalid message
     is valid again after ``good_frames_to_recover`` good frames in a row.
     Returns (history, valid, reason, good_run)."""
@@ -168,7 +170,7 @@ def after_good(history, valid, reason, good_run, window_mask, good_frames_to_rec
 
 
 @register_jitable
-def timed_out(timeouts):
+def timed_out(timeouts: int) -> tuple[bool, int, int, int, int]:
     """A gap longer than the timeout before a frame: the message is invalid
     (TIMEOUT; the frame starts the recovery run) and the counter
     resynchronises. Returns (valid, reason, good_run, last counter, timeouts)."""
@@ -176,7 +178,7 @@ def timed_out(timeouts):
 
 
 @register_jitable
-def message_status(received, valid, reason, t, last_good_t, timeout_s):
+def message_status(received: bool, valid: bool, reason: int, t: float, last_good_t: float, timeout_s: float) -> int:
     """The message's status code at ``t``: MISSING before its first good
     frame (unless invalid already), its reason while invalid, TIMEOUT when
     stale, else OK."""

@@ -32,7 +32,6 @@ from __future__ import annotations
 import math
 import operator
 from dataclasses import dataclass, fields
-from enum import IntEnum
 
 import numpy as np
 from numba import njit
@@ -49,6 +48,7 @@ import monitor.tires.linear as _linear
 import monitor.tires.magic_formula_kernel as _mfk
 import monitor.tires.slip as _slip
 from monitor.busio.signals import CANONICAL_INDEX, SignalSnapshot, SignalStatus
+from monitor.codes import slot_enum
 from monitor.estimation.config import EstimatorConfig
 from monitor.numba_cache import drop_stale_cache
 from monitor.tires.base import TireModel
@@ -135,7 +135,7 @@ _INPUTS = (
     "sideslip_angle", "lateral_velocity",
 )
 #: slot of each input signal in the input vector, named after the signal (``inp[IN.yaw_rate]``)
-IN = IntEnum("IN", [(n, i) for i, n in enumerate(_INPUTS)], module=__name__)
+IN = slot_enum("IN", _INPUTS, __name__)
 
 
 #: _INPUTS picked from SignalSnapshot.usable_values()
@@ -246,7 +246,7 @@ class Estimates:
 
 #: the output vector of bank_step: one slot per Estimates field, in field order, named after the field
 #: (``out[E.slip_rr]``); numba compiles the members in as constants
-E = IntEnum("E", [(f.name, i) for i, f in enumerate(fields(Estimates))], module=__name__)
+E = slot_enum("E", (f.name for f in fields(Estimates)), __name__)
 E_N = len(E)
 #: the slots of int and bool fields (the vector holds float64)
 _E_INT = tuple(E[f.name] for f in fields(Estimates) if f.type in (int, "int"))

@@ -151,8 +151,8 @@ class CycleStream:
         self._codes: dict[str, dict] = {}
         self._files: dict[str, Any] = {}
         self.parquet_path = out_dir / "cycles.parquet" if parquet else None
-        self._pq_writer = None
-        self._pq_schema = None
+        self._pq_writer: Any = None  # pyarrow.parquet.ParquetWriter once the first block came (pyarrow is optional)
+        self._pq_schema: Any = None
         self._pq_pending: list = []  # blocks (pyarrow tables) of the next row group
         self._pq_rows = 0
 

@@ -24,6 +24,7 @@ Per log, in ``<out>/<log name>/``:
 from __future__ import annotations
 
 import gc
+import itertools
 import json
 import logging
 import math
@@ -33,11 +34,12 @@ import pathlib
 import re
 import threading
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import can
 import numpy as np
 
 from monitor.busio.block_decoder import S_BURSTS, TRIGGER_TIMER, BlockDecoder, unsupported_reason
@@ -46,6 +48,9 @@ from monitor.errors import StabmonError
 from monitor.replay import summary as summ
 from monitor.replay.logread import LogProblem, LogSource
 from monitor.replay.verdict import describe, expected_path_for, judge, load_expected
+
+if TYPE_CHECKING:
+    from monitor.replay.cycle_output import ColumnStore
 
 log = logging.getLogger("stabmon.replay")
 
@@ -108,10 +113,10 @@ class CycleTable:
         for row in part:
             quoted = row
             if quote:
-                quoted = list(row)
+                cells = list(row)
                 for j, table in quote:
-                    quoted[j] = table.get(quoted[j], quoted[j])
-                quoted = tuple(quoted)
+                    cells[j] = table.get(cells[j], cells[j])
+                quoted = tuple(cells)
             try:
                 chunk.append(fmt % quoted)
             except (TypeError, ValueError):  # a cell of another type than its column's first value
@@ -187,7 +192,7 @@ class ReplayResult:
     wall_s: float
     summary: dict
     problems: list[LogProblem]
-    table: CycleTable | None  #: None for a log replayed in a worker process (replay_logs with jobs > 1)
+    table: CycleTable | ColumnStore | None  #: None for a log replayed in a worker process (replay_logs with jobs > 1)
 
     @property
     def speed_x_realtime(self) -> float:
@@ -244,25 +249,25 @@ def replay_log(
     fields = tuple(dict.fromkeys(getattr(pipeline, "record_fields", ())))  # a record holds each key once
     columns = ("t", "trigger") + fields
     stream = None
+    memory: CycleTable | None = None  # every row, when they do not stream to the outputs
+    flush_at: float
     if out_dir is not None:
         from monitor.replay.cycle_output import CycleStream
 
         stream = CycleStream(columns, out_dir, parquet=parquet)
-        table = None
         rows = stream.rows
         flush_at = stream.block
     else:
-        table = CycleTable(columns)
-        rows = table.rows
+        memory = CycleTable(columns)
+        rows = memory.rows
         flush_at = math.inf
     decide = core.decide
     feed = core.feed
-    first_t: float | None = None
+    first_t: float | None = None  # the first frame's time: the rows' t counts from it
     last_t = 0.0
     frames = 0
     timer_cycles = 0
     wall0 = time.perf_counter()
-    pace_t0 = None
 
     n_fields = len(fields)
     checked_fields: list = [fields]  # field tuples found equal to ``fields`` (compared once each)
@@ -278,6 +283,7 @@ def replay_log(
     def cycle(t: float, trigger: str, snapshot: Callable[[], Any] | None = None) -> None:
         """One cycle due at t (the core moves it past the previous cycle's
         time: the decision's time); ``snapshot`` (compiled path): its snapshot."""
+        assert first_t is not None  # cycles come after the first frame
         if send_commands and pace is not None:
             out = core.cycle(t)
             for f in out.frames:
@@ -299,7 +305,7 @@ def replay_log(
                 vals.update({k: v for k, v in rec.items() if k in vals})
             vals.update(command=d.command.name, state=d.state.name, reason=d.reason.name)
             rows.append((t - first_t, trigger, *(vals[k] for k in fields)) if fields else (t - first_t, trigger))
-        if len(rows) >= flush_at:
+        if len(rows) >= flush_at and stream is not None:
             stream.flush()
         if on_cycle is not None:
             on_cycle(t, d)
@@ -319,7 +325,7 @@ def replay_log(
             log.info("%s: decoded frame by frame (%s)", path, why,
                      extra={"fields": {"event": "replay_frame_by_frame", "log": str(path), "why": why}})
     try:
-        sched_state = None
+        sched_state = np.zeros(0)
         if block_decoder is not None:
             for block in source.blocks():
                 if first_t is None:
@@ -339,30 +345,21 @@ def replay_log(
                 frames += len(block)
                 last_t = float(block.t[-1])
             block_decoder.store()
-        for msg in source if block_decoder is None else ():
-            t = msg.timestamp
-            if first_t is None:
-                first_t = t
-                sched.start(t)
-            if pace is not None:
-                if pace_t0 is None:
-                    pace_t0 = time.perf_counter() - (t - first_t)
-                wait = pace_t0 + (t - first_t) - time.perf_counter()
-                if wait > 1e-4:
-                    time.sleep(wait)
-                pace.send(msg)
-            while t >= sched.next_deadline:
-                d = sched.pop_deadline()
-                cycle(d, "key" if sched.popped_key else "timer")
-                timer_cycles += not sched.popped_key
-            feed(msg)
-            frames += 1
-            last_t = t
-            if msg.arbitration_id in key_ids and not msg.is_error_frame and not msg.is_remote_frame:
-                if sched.key_frame(t):
-                    cycle(t, "key")
-        if stream is not None:
-            table = stream.finish()  # the kept columns (cycle_output.ColumnStore)
+        else:
+            def fed(msg: can.Message) -> None:
+                nonlocal first_t, frames, last_t
+                if first_t is None:
+                    first_t = msg.timestamp
+                feed(msg)
+                frames += 1
+                last_t = msg.timestamp
+
+            for t, key in sched.run(source if pace is None else _paced(source, pace), fed):
+                cycle(t, "key" if key else "timer")
+                timer_cycles += not key
+        kept = stream.finish() if stream is not None else None  # the kept columns (cycle_output.ColumnStore)
+        table = kept if kept is not None else memory
+        assert table is not None
         wall = time.perf_counter() - wall0
 
         duration = (last_t - first_t) if first_t is not None else 0.0
@@ -373,17 +370,16 @@ def replay_log(
             summary["rejected_frames"] = dict(sorted(rej.items()))
         summary["warnings"] = log_warnings(source, frames)
         # key frames beyond one per period (decoded, but without a cycle of their own: the rate limit)
-        summary["key_bursts"] = int(sched_state[S_BURSTS]) if block_decoder is not None and sched_state is not None \
-            else sched.key_bursts
+        summary["key_bursts"] = int(sched_state[S_BURSTS]) if len(sched_state) else sched.key_bursts
         if expected is not None:
             summary["expected"] = {k: expected.get(k) for k in ("stable", "loss_of_control_t",
                                                                  "loss_of_control_criterion", "manoeuvre", "speed_kmh",
                                                                  "mu", "friction_estimate")}
             summary["verdict"] = judge(summary, expected)
         result = ReplayResult(str(path), out_dir, frames, len(table), duration, wall, summary,
-                              list(source.problems), table if stream is None else None)
-        if stream is not None and keep_columns:
-            result.table = table.hold()
+                              list(source.problems), memory)
+        if kept is not None and keep_columns:
+            result.table = kept.hold()
         if out_dir is not None:
             (out_dir / "summary.json").write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n",
                                                   encoding="utf-8")
@@ -399,6 +395,22 @@ def replay_log(
         if gc_enabled:
             gc.enable()
     return result
+
+
+def _paced(frames: Iterable[can.Message], link: Any) -> Iterator[can.Message]:
+    """``frames``, each sent onto ``link`` (a BusLink) at its recorded
+    interval from the first one, in real time."""
+    it = iter(frames)
+    first = next(it, None)
+    if first is None:
+        return
+    t0, wall0 = first.timestamp, time.perf_counter()
+    for msg in itertools.chain((first,), it):
+        wait = wall0 + (msg.timestamp - t0) - time.perf_counter()
+        if wait > 1e-4:
+            time.sleep(wait)
+        link.send(msg)
+        yield msg
 
 
 def log_warnings(source: LogSource, frames: int) -> list[str]:
@@ -429,7 +441,7 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
-def _excitation_flags(table: CycleTable) -> tuple[np.ndarray, str]:
+def _excitation_flags(table: CycleTable | ColumnStore) -> tuple[np.ndarray, str]:
     """Per cycle: was the excitation applied, and from which signal."""
     for name in ("excitation_active", "excitation_request"):
         if f"{name}_status" not in table.columns:
@@ -443,7 +455,7 @@ def _excitation_flags(table: CycleTable) -> tuple[np.ndarray, str]:
 
 def build_summary(
     path: pathlib.Path,
-    table: CycleTable,
+    table: CycleTable | ColumnStore,
     frames: int,
     duration: float,
     core: Any,
@@ -558,6 +570,7 @@ _WORKER_JOB: tuple | None = None
 
 def _replay_in_worker(job: tuple) -> ReplayResult:
     """One log in a worker process of :func:`replay_logs`; the result without its table."""
+    assert _WORKER_JOB is not None  # set before the workers fork
     make_core, kwargs = _WORKER_JOB
     p, out_dir, expected = job
     res = replay_log(p, make_core(), out_dir=out_dir, expected=expected, **kwargs)

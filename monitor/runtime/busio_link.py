@@ -21,13 +21,16 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
 from monitor.config.service import ReconnectConfig
 from monitor.runtime.socketcan_io import KernelFilter, is_socketcan, receive_filters
 from monitor.timescale import TimeScale
+
+if TYPE_CHECKING:
+    from can.typechecking import CanFilter
 
 log = logging.getLogger("stabmon.bus")
 
@@ -46,7 +49,7 @@ class BusSettings:
 
     interface: str
     channel: Any
-    options: dict = field(default_factory=dict)  #: further can.Bus keyword arguments (bitrate, ...)
+    options: dict[str, Any] = field(default_factory=dict)  #: further can.Bus keyword arguments (bitrate, ...)
     source: str = ""  #: "command line", "config file", "python-can configuration", "vcan0 present", "demo"
     demo: bool = False  #: True: run the simulated car next to the daemon
 
@@ -74,7 +77,7 @@ def resolve_bus_settings(
     bitrate: int | None = None,
     config_bus: Any = None,
     *,
-    python_can_config: Callable[[], dict] | None = None,
+    python_can_config: Callable[[], dict[str, Any]] | None = None,
     has_vcan0: Callable[[], bool] = vcan0_present,
 ) -> BusSettings:
     """Pick the bus settings by the precedence of this module's docstring.
@@ -192,7 +195,7 @@ class BusLink:
                 return
             self._register()
 
-    def _can_filters(self) -> list[dict] | None:
+    def _can_filters(self) -> list[CanFilter] | None:
         return None if self.receive_ids is None else receive_filters(self.receive_ids)
 
     @property

@@ -291,7 +291,7 @@ class Daemon:
         self.core.feed(msg)
         self.metrics.frames += 1
         sched = self.scheduler
-        if msg.arbitration_id in sched.key_ids and not msg.is_remote_frame:
+        if sched.is_key_frame(msg):
             # at most one cycle per period: a key frame less than a period after the last
             # cycle makes no cycle now; its cycle is the scheduler's next deadline
             t_cycle = msg.timestamp

@@ -13,20 +13,25 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
+from typing import TYPE_CHECKING, TypeGuard
 
 import can
+
+if TYPE_CHECKING:
+    from can.interfaces.socketcan import SocketcanBus
+    from can.typechecking import CanFilter
 
 __all__ = ["KernelFilter", "is_socketcan", "receive_filters"]
 
 
-def receive_filters(ids: frozenset[int]) -> list[dict]:
+def receive_filters(ids: frozenset[int]) -> list[CanFilter]:
     """python-can ``can_filters`` passing exactly the arbitration IDs ``ids``
     (11-bit IDs as standard frames, larger ones as extended frames)."""
     return [{"can_id": i, "can_mask": 0x1FFFFFFF if i > 0x7FF else 0x7FF, "extended": i > 0x7FF}
             for i in sorted(ids)]
 
 
-def is_socketcan(bus: can.BusABC) -> bool:
+def is_socketcan(bus: can.BusABC) -> TypeGuard[SocketcanBus]:
     """True for python-can's SocketCAN bus bound to one interface."""
     try:
         from can.interfaces.socketcan import SocketcanBus
@@ -49,7 +54,7 @@ class KernelFilter:
     full receive queue lost count as kept away (python-can does not report
     them)."""
 
-    def __init__(self, bus: can.BusABC, received_sent: Callable[[], tuple[int, int]],
+    def __init__(self, bus: SocketcanBus, received_sent: Callable[[], tuple[int, int]],
                  sysfs_net: str = "/sys/class/net"):
         self.channel = str(bus.channel)
         self._counts = received_sent

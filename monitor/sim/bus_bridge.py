@@ -37,7 +37,7 @@ import multiprocessing.connection as mpc
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import can
 
@@ -293,7 +293,8 @@ class ParticipantProcess:
         self.name = name
         if start_method is None:
             start_method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-        self._ctx = multiprocessing.get_context(start_method)
+        # every start method's context has the Process and Pipe of the default one
+        self._ctx = cast(multiprocessing.context.DefaultContext, multiprocessing.get_context(start_method))
         self.stop_event = self._ctx.Event()
         self.process: multiprocessing.process.BaseProcess | None = None
         self.bridge: BusBridge | None = None
@@ -302,7 +303,7 @@ class ParticipantProcess:
     def start(self) -> None:
         up_rx, up_tx = self._ctx.Pipe(duplex=False)  # participant -> bridge
         down_rx, down_tx = self._ctx.Pipe(duplex=False)  # bridge -> participant
-        options = {"preserve_timestamps": True} if self.sender_stamps and self.interface == "virtual" else {}
+        options: dict[str, Any] = {"preserve_timestamps": True} if self.sender_stamps and self.interface == "virtual" else {}
         self._bus = can.Bus(interface=self.interface, channel=self.channel, **options)
         self.process = self._ctx.Process(target=_participant_main, name=self.name, daemon=True,
                                          args=(self.target, up_tx, down_rx, self.stop_event, self.args,

@@ -244,8 +244,8 @@ def log_name(case_name: str, loop: str) -> str:
 class CoreInTheLoop:
     """A monitor core as :class:`~monitor.sim.closed_loop.LockstepLoop`'s
     monitor: the cycle rule of the daemon and the replay
-    (monitor.busio.scheduler.CycleScheduler, driven as the replay's frame
-    path drives it) on the frames' timestamps; each cycle's frames
+    (monitor.busio.scheduler.CycleScheduler.run, as the replay's frame
+    path runs it) on the frames' timestamps; each cycle's frames
     (MonitorCommand first) go back to the car. The tests check that a
     replay of the recorded loop makes the same commands."""
 
@@ -254,25 +254,11 @@ class CoreInTheLoop:
 
         self.core = core
         self.sched = CycleScheduler(period_s, core.key_ids, fallback_delay_s)
-        self._started = False
-
-    def _cycle(self, t: float, out: list) -> None:
-        out.extend(self.core.cycle(t).frames)  # the core never steps back in time
 
     def __call__(self, frames):
         out: list = []
-        sched = self.sched
-        for msg in frames:
-            t = msg.timestamp
-            if not self._started:
-                sched.start(t)
-                self._started = True
-            while t >= sched.next_deadline:
-                self._cycle(sched.pop_deadline(), out)
-            self.core.feed(msg)
-            if msg.arbitration_id in sched.key_ids and not msg.is_error_frame and not msg.is_remote_frame:
-                if sched.key_frame(t):  # else its cycle is a deadline a period after the last key cycle
-                    self._cycle(t, out)
+        for t, _ in self.sched.run(frames, self.core.feed):
+            out.extend(self.core.cycle(t).frames)  # the core never steps back in time
         return out
 
 
