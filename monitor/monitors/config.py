@@ -49,7 +49,7 @@ class UtilizationMonitorConfig:
     """Rear-axle combined utilization with the believed friction."""
 
     gates: bool = field(default=True, metadata={"doc": "let this monitor abort (reason utilization_limit)"})
-    limit: float = field(default=0.9, metadata={"gt": 0, "max": 1.5, "unit": "-", "doc": "rear utilization sqrt(Fx^2+Fy^2)/(mu Fz) above this ..."})
+    limit: float = field(default=1.0, metadata={"gt": 0, "max": 1.5, "unit": "-", "doc": "rear utilization sqrt(Fx^2+Fy^2)/(mu Fz) above this ... (1: the axle transmits mu Fz, 0.91 of the Magic Formula's peak of 1.10 mu Fz)"})
     time_s: float = field(default=0.1, metadata={"min": 0, "unit": "s", "doc": "... for this long aborts"})
 
 
