@@ -23,8 +23,8 @@ gap: numba's cache is not safe between processes. Two processes that compile
 new signatures of one function at the same time both read the index, both
 number their entry 1, and the last index written can name the other's machine
 code: a later process then calls code compiled for other argument types and
-crashes (seen here as a segmentation fault in a tire gufunc after a test run
-and a daemon compiled on a fresh checkout at the same time). The lock makes
+crashes (a segmentation fault, e.g. in a tire gufunc, when a test run and a
+daemon compile on a fresh checkout at the same time). The lock makes
 each index-and-data save exclusive (and a load shared) per cached function,
 with ``flock`` on ``<index>.lock`` beside numba's files.
 """

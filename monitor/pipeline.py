@@ -111,13 +111,6 @@ _EST_BOOL_INDEX = tuple(i for i, f in enumerate(fields(Estimates)) if f.type in 
 assert _SIGNAL_NAMES == CANONICAL_NAMES  # the record's signal part reads SignalSnapshot.canonical()
 
 
-def _picker(names: tuple[str, ...]) -> Callable[[Sequence[SignalValue]], tuple[SignalValue, ...]]:
-    """A function giving the SignalValues of ``names`` (a tuple) from SignalSnapshot.canonical()."""
-    idx = [CANONICAL_INDEX[n] for n in names]
-    if len(idx) == 1:
-        return lambda svs: (svs[idx[0]],)
-    return operator.itemgetter(*idx)
-
 
 
 _REQUEST_VALUES = ("requested_torque", "requested_bias", "requested_front_torque", "requested_rear_torque")

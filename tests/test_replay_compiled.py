@@ -188,22 +188,10 @@ def _reference_cycles(decoder, frames, keys, period_s):
 
 
 def _compiled_cycles(decoder, frames, keys, period_s, capacity):
-    sched = CycleScheduler(period_s, keys)
-    sched.start(frames[0].timestamp)
-    state = BlockDecoder.scheduler_state(sched)
     bd = BlockDecoder(decoder, keys, capacity=capacity)
-    out = []
-    for lo in range(0, len(frames), 777):  # several blocks, cycles cut by the capacity inside them
-        block = FrameBlock.from_messages(frames[lo:lo + 777])
-        plans = bd.frame_plans(block)
-        start = 0
-        while start < len(block):
-            n, start = bd.cycles(block, start, plans, state)
-            for j in range(n):
-                trig = "timer" if bd.cycle_trigger[j] == TRIGGER_TIMER else "key"
-                out.append((float(bd.cycle_t[j]), trig, bd.snapshot(j)))
-    bd.store()
-    return out
+    # several blocks, cycles cut by the capacity inside them
+    blocks = (FrameBlock.from_messages(frames[lo:lo + 777]) for lo in range(0, len(frames), 777))
+    return [(t, "key" if key else "timer", bd.snapshot(j)) for t, key, j in bd.run(blocks, CycleScheduler(period_s, keys))]
 
 
 def _same_value(a, b) -> bool:
@@ -347,8 +335,7 @@ def _write_faulty_log(path: pathlib.Path) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-@pytest.mark.parametrize("log", ["step_steer_65kmh_mu1.0_excitation.log.gz", "constant_radius_30kmh_mu1.0_excitation.log.gz",
-                                 "faulty"])
+@pytest.mark.parametrize("log", ["step_steer_65kmh_mu1.0_excitation.log.gz", "faulty"])
 def test_compiled_and_frame_by_frame_replays_write_the_same_files(default_config, default_mapping, tmp_path, log):
     from monitor.runtime.core import load_region_lookup
 

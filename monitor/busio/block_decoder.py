@@ -26,7 +26,7 @@ frame-by-frame path.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from typing import Any, cast
 
 import numba
@@ -429,6 +429,37 @@ class BlockDecoder:
         return np.array([scheduler.next_deadline, scheduler.last_cycle_t, scheduler.period_s,
                          scheduler.fallback_delay_s, -math.inf, float(scheduler.pending_key),
                          float(scheduler.deferred_keys), float(scheduler.key_bursts), scheduler.last_key_t])
+
+    def store_scheduler(self, scheduler: CycleScheduler, state: np.ndarray) -> None:
+        """Write :meth:`cycles`' scheduler ``state`` back into ``scheduler``
+        (as if it had run frame by frame)."""
+        scheduler.next_deadline, scheduler.last_cycle_t, scheduler.last_key_t = (
+            float(state[S_NEXT_DEADLINE]), float(state[S_LAST_CYCLE_T]), float(state[S_LAST_KEY_T]))
+        scheduler.pending_key = bool(state[S_PENDING_KEY])
+        scheduler.deferred_keys, scheduler.key_bursts = int(state[S_DEFERRED]), int(state[S_BURSTS])
+
+    def run(self, blocks: Iterable[FrameBlock], scheduler: CycleScheduler) -> Iterator[tuple[float, bool, int]]:
+        """CycleScheduler.run over ``blocks``, compiled: arms ``scheduler`` at
+        the first frame (unless started) and yields (cycle time [s], a key
+        cycle, j) per cycle, whose snapshot is :meth:`snapshot` (j) until the
+        next cycle is yielded. At the end the decoder (:meth:`store`) and
+        ``scheduler`` hold the state frame-by-frame feeding would have left."""
+        state = None
+        for block in blocks:
+            if state is None:
+                if not scheduler.started:
+                    scheduler.start(float(block.t[0]))
+                state = self.scheduler_state(scheduler)
+            plans = self.frame_plans(block)
+            start = 0
+            while start < len(block):
+                n, start = self.cycles(block, start, plans, state)
+                times, triggers = self.cycle_t[:n].tolist(), self.cycle_trigger[:n].tolist()
+                for j in range(n):
+                    yield times[j], triggers[j] != TRIGGER_TIMER, j
+        self.store()
+        if state is not None:
+            self.store_scheduler(scheduler, state)
 
     # -- per block ----------------------------------------------------------------
     def frame_plans(self, block: FrameBlock) -> tuple[np.ndarray, np.ndarray]:

@@ -345,10 +345,6 @@ class SignalDecoder:
         plan.sup.failed(fs)
         return fs
 
-    def feed_many(self, msgs: Iterable[can.Message]) -> None:
-        for m in msgs:
-            self.feed(m)
-
     # ----------------------------------------------------------------- per cycle
     def snapshot(self, t: float) -> SignalSnapshot:
         """Every mapped (and derived) canonical signal at cycle time ``t`` [s]."""

@@ -72,14 +72,6 @@ class ProtectionSpec:
     modulus: int = 16
     max_delta: int = 2
 
-    @property
-    def has_counter(self) -> bool:
-        return self.counter is not None
-
-    @property
-    def has_crc(self) -> bool:
-        return self.crc is not None
-
 
 NO_PROTECTION = ProtectionSpec("none")
 

@@ -70,11 +70,6 @@ def _key(unit: str) -> str:
     return unit.strip().lower().replace(" ", "")
 
 
-def known_unit(unit: str) -> bool:
-    """True when ``unit`` is a spelling this module can convert."""
-    return _key(unit) in _UNITS
-
-
 def dimension_of(unit: str) -> str:
     """SI unit of the dimension of ``unit`` (e.g. 'km/h' -> 'm/s')."""
     try:

@@ -483,11 +483,6 @@ class EstimatorBank:
         """Time of the previous cycle [s] (NaN before the first)."""
         return float(self._st[S_BANK + BK_T_PREV])
 
-    @property
-    def vy_prev(self) -> float:
-        """Lateral velocity of the previous cycle [m/s] (0 when unknown)."""
-        return float(self._st[S_BANK + BK_VY_PREV])
-
     def friction(self, snap: SignalSnapshot) -> tuple[float, bool]:
         """(mu used, came from the bus): the bus estimate when usable, in
         (0, 1.5] and of quality >= friction_quality_min (when a quality signal
@@ -510,9 +505,3 @@ class EstimatorBank:
         for k in _E_BOOL:
             vals[k] = vals[k] != 0.0
         return Estimates(*vals)
-
-    @staticmethod
-    def _measured_beta(snap: SignalSnapshot, vx: float) -> float:
-        """beta [rad] from a side-slip signal, or atan2(vy, vx) from a lateral
-        velocity signal; NaN when neither is usable."""
-        return float(measured_beta(snap.value("sideslip_angle"), snap.value("lateral_velocity"), float(vx)))

@@ -79,16 +79,6 @@ def linearity_weight_nb(p, eta_front, eta_rear):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def model_ay_nb(s, p, pf, pr, vy, vx, r, delta, fxf, fzf, fzr, mu):  # pragma: no cover - compiled
-    """ay_model(vy) [m/s^2] at the current slips (module doc)."""
-    af = math.atan((vy + p[SO_LF] * r) / vx) - delta
-    ar = math.atan((vy - p[SO_LR] * r) / vx)
-    fyf = tire_forces(int(p[SO_KIND_F]), int(p[SO_SLOT_F]), s[SO_SLIP_F], af, fzf, mu, pf)[1]
-    fyr = tire_forces(int(p[SO_KIND_R]), int(p[SO_SLOT_R]), s[SO_SLIP_R], ar, fzr, mu, pr)[1]
-    return (fyf * math.cos(delta) + fxf * math.sin(delta) + fyr) / p[SO_M]
-
-
-@njit(cache=True, nogil=True)
 def rear_stiffness_nb(p, pr, fzr, mu):  # pragma: no cover - compiled
     """The rear tire's cornering stiffness dFy/dalpha at zero slip [N/rad],
     signed as the tire model's convention (a secant over 1e-4 rad)."""
@@ -308,17 +298,6 @@ class SideslipObserver:
         self._init = False
         self.valid = False
         self.vy_mps = 0.0
-
-    def linearity_weight(self, eta_front: float, eta_rear: float) -> float:
-        """w in [min_weight, 1] from the larger axle utilization (NaN -> min_weight)."""
-        return float(linearity_weight_nb(self._p, float(eta_front), float(eta_rear)))
-
-    def model_ay(self, vy: float, vx: float, r: float, delta: float, fxf: float, fzf: float,
-                 fzr: float, mu: float) -> float:
-        """ay_model(vy) [m/s^2] at the current slips (module doc)."""
-        f = float
-        return float(model_ay_nb(self._s, self._p, self.front.params, self.rear.params, f(vy), f(vx), f(r),
-                                 f(delta), f(fxf), f(fzf), f(fzr), f(mu)))
 
     def update(
         self,

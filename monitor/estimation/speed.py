@@ -286,11 +286,6 @@ class VehicleSpeedEstimator:
         s[SP_VX_FRONT] = s[SP_VX_REAR] = _NAN
         s[SP_SIGMA_FRONT] = s[SP_SIGMA_REAR] = _NAN
 
-    @property
-    def sigma_vx_mps(self) -> float:
-        """Standard deviation of the speed estimate [m/s]."""
-        return math.sqrt(max(self.p11, 0.0))
-
     def reset(self) -> None:
         self._init = False
         self.valid = False

@@ -253,11 +253,6 @@ class PropulsionTorqueEstimator:
         """Gear of the estimate (-1 unknown, 0 neutral)."""
         return int(self._s[PT_GEAR])
 
-    @property
-    def _ratios(self) -> tuple[float, ...]:
-        """Total ratio (gear x final drive) per gear."""
-        return tuple(self._p[PT_RATIOS:PT_RATIOS + int(self._p[PT_N_GEARS])].tolist())
-
     def infer_gear(self, engine_speed_radps: float, front_wheel_speed_radps: float) -> int:
         """Gear 1..n from engine speed / front wheel speed [rad/s], or -1 when
         no gear ratio matches within the tolerance."""

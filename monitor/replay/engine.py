@@ -42,7 +42,8 @@ from typing import TYPE_CHECKING, Any
 import can
 import numpy as np
 
-from monitor.busio.block_decoder import S_BURSTS, TRIGGER_TIMER, BlockDecoder, unsupported_reason
+from monitor.busio.block_decoder import BlockDecoder, unsupported_reason
+from monitor.busio.frame_block import FrameBlock
 from monitor.busio.scheduler import CycleScheduler
 from monitor.errors import StabmonError
 from monitor.replay import summary as summ
@@ -325,26 +326,20 @@ def replay_log(
             log.info("%s: decoded frame by frame (%s)", path, why,
                      extra={"fields": {"event": "replay_frame_by_frame", "log": str(path), "why": why}})
     try:
-        sched_state = np.zeros(0)
         if block_decoder is not None:
-            for block in source.blocks():
-                if first_t is None:
-                    first_t = float(block.t[0])
-                    sched.start(first_t)
-                    sched_state = block_decoder.scheduler_state(sched)
-                plans = block_decoder.frame_plans(block)
-                start = 0
-                while start < len(block):
-                    n, start = block_decoder.cycles(block, start, plans, sched_state)
-                    times = block_decoder.cycle_t[:n].tolist()
-                    triggers = block_decoder.cycle_trigger[:n].tolist()
-                    for j in range(n):
-                        timer = triggers[j] == TRIGGER_TIMER
-                        cycle(times[j], "timer" if timer else "key", partial(block_decoder.snapshot, j))
-                        timer_cycles += timer
-                frames += len(block)
-                last_t = float(block.t[-1])
-            block_decoder.store()
+            def counted(blocks: Iterable[FrameBlock]) -> Iterator[FrameBlock]:
+                nonlocal first_t, frames, last_t
+                for block in blocks:
+                    if first_t is None:
+                        first_t = float(block.t[0])
+                    yield block
+                    frames += len(block)
+                    last_t = float(block.t[-1])
+
+            snapshot = block_decoder.snapshot
+            for t, key, j in block_decoder.run(counted(source.blocks()), sched):
+                cycle(t, "key" if key else "timer", partial(snapshot, j))
+                timer_cycles += not key
         else:
             def fed(msg: can.Message) -> None:
                 nonlocal first_t, frames, last_t
@@ -370,7 +365,7 @@ def replay_log(
             summary["rejected_frames"] = dict(sorted(rej.items()))
         summary["warnings"] = log_warnings(source, frames)
         # key frames beyond one per period (decoded, but without a cycle of their own: the rate limit)
-        summary["key_bursts"] = int(sched_state[S_BURSTS]) if len(sched_state) else sched.key_bursts
+        summary["key_bursts"] = sched.key_bursts
         if expected is not None:
             summary["expected"] = {k: expected.get(k) for k in ("stable", "loss_of_control_t",
                                                                  "loss_of_control_criterion", "manoeuvre", "speed_kmh",

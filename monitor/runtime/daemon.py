@@ -160,7 +160,6 @@ class Daemon:
         self._stop = threading.Event()
         self._running = threading.Event()
         self._last_state: tuple[str, str] | None = None
-        self.last_output: Any = None
         self.last_health: HealthReport | None = None
         self._link_errors_seen = 0
         self.exit_code: int | None = None
@@ -341,7 +340,6 @@ class Daemon:
                 self.metrics.send_errors += 1
                 break
             frames.append(frame)
-        self.last_output = out
         self._log_change(t, out)
         if self.on_cycle is not None:
             self.on_cycle(out, latency)

@@ -25,7 +25,7 @@ from monitor.sim import plant_kernel as K
 from monitor.sim.can_output import CarFrameSource, MonitorCommandReader
 from monitor.sim.driver import Driver, DriverParams
 from monitor.sim.excitation import ExcitationController, ExcitationOutput
-from monitor.sim.loss_of_control import LossOfControl, LossOfControlCriteria, LossOfControlDetector
+from monitor.sim.loss_of_control import LossOfControlCriteria, LossOfControlDetector
 from monitor.sim.manoeuvres import CirclePath, Manoeuvre
 from monitor.sim.plant_params import G, PlantParams
 from monitor.sim.plant_tires import plant_tire_models
@@ -152,10 +152,6 @@ class SimulatedCar:
     @property
     def finished(self) -> bool:
         return self.time >= self.manoeuvre.duration_s - 1e-9
-
-    @property
-    def loss_of_control(self) -> LossOfControl | None:
-        return self.detector.first
 
     # -------------------------------------------------------------- stepping
     def step(self) -> list[can.Message]:

@@ -78,11 +78,6 @@ class DemoCar:
                                                name="stabmon-demo-car", logger="stabmon.demo", sender_stamps=True)
 
     @property
-    def runs_done(self) -> int:
-        """Manoeuvres the car finished (counted from its outcome log lines)."""
-        return self._participant.bridge.records.get("demo_outcome", 0) if self._participant.bridge else 0
-
-    @property
     def error(self) -> str | None:
         """The car's error message, if it stopped on one."""
         return self._participant.bridge.last_error if self._participant.bridge else None

@@ -196,9 +196,6 @@ class Manoeuvre:
         """Path curvature at the start [1/m] (0 for open-loop steering)."""
         return self.path.curvature if self.path is not None else 0.0
 
-    def with_excitation(self, excitation: ExcitationSchedule | None) -> Manoeuvre:
-        return replace(self, excitation=excitation)
-
     def mirrored(self) -> Manoeuvre:
         """The same run to the other side (left <-> right)."""
         path = self.path

@@ -119,12 +119,6 @@ def cos_atan(x: float) -> float:
 
 
 @njit(cache=True)
-def sin_atan(x: float) -> float:
-    """sin(atan(x)) = x / sqrt(1 + x^2) (exact identity, no trig call)."""
-    return x / math.sqrt(1.0 + x * x)
-
-
-@njit(cache=True)
 def _phase(b: float, e: float, x: float) -> float:
     """B x - E (B x - atan(B x))."""
     bx = b * x

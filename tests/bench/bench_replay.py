@@ -133,19 +133,9 @@ def main() -> int:
 
         keys = key_message_ids(mapping, cfg.service.key_messages)
         bd = BlockDecoder(SignalDecoder(mapping), keys)
-        state = None
-        for block in LogSource(path).blocks():
-            if state is None:
-                sched = CycleScheduler(cfg.bus.command_period_s, keys,
-                                       cfg.service.fallback_delay_periods * cfg.bus.command_period_s)
-                sched.start(float(block.t[0]))
-                state = bd.scheduler_state(sched)
-            plans = bd.frame_plans(block)
-            start = 0
-            while start < len(block):
-                n, start = bd.cycles(block, start, plans, state)
-                for j in range(n):
-                    bd.snapshot(j)
+        sched = CycleScheduler(cfg.bus.command_period_s, keys, cfg.service.fallback_delay_periods * cfg.bus.command_period_s)
+        for _, _, j in bd.run(LogSource(path).blocks(), sched):
+            bd.snapshot(j)
 
     timed("parse + decode + snapshots (compiled)", parse_decode_compiled, duration, base)
 
