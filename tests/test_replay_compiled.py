@@ -177,21 +177,22 @@ def _faulty_frames(n: int = 4000, seed: int = 5) -> list[can.Message]:
     return out
 
 
-def _reference_cycles(decoder, frames, keys, period_s):
+def _reference_cycles(decoder, frames, keys, period_s, sched=None):
     """(t, trigger, snapshot) of every cycle, frame by frame (the replay's rule)."""
     out = []
     last = -math.inf
-    for t, key in CycleScheduler(period_s, keys).run(frames, decoder.feed):
+    for t, key in (sched or CycleScheduler(period_s, keys)).run(frames, decoder.feed):
         t = last = cycle_time(t, last)
         out.append((t, "key" if key else "timer", decoder.snapshot(t)))
     return out
 
 
-def _compiled_cycles(decoder, frames, keys, period_s, capacity):
+def _compiled_cycles(decoder, frames, keys, period_s, capacity, sched=None):
     bd = BlockDecoder(decoder, keys, capacity=capacity)
     # several blocks, cycles cut by the capacity inside them
     blocks = (FrameBlock.from_messages(frames[lo:lo + 777]) for lo in range(0, len(frames), 777))
-    return [(t, "key" if key else "timer", bd.snapshot(j)) for t, key, j in bd.run(blocks, CycleScheduler(period_s, keys))]
+    sched = sched or CycleScheduler(period_s, keys)
+    return [(t, "key" if key else "timer", bd.snapshot(j)) for t, key, j in bd.run(blocks, sched)]
 
 
 def _same_value(a, b) -> bool:
@@ -226,10 +227,16 @@ def test_compiled_decoding_gives_every_cycle_the_reference_snapshot_under_faults
     keys = key_message_ids(mapping, default_config.service.key_messages)
     frames = _faulty_frames()
     ref_dec, dec = SignalDecoder(mapping), SignalDecoder(mapping)
-    ref = _reference_cycles(ref_dec, frames, keys, 0.01)
-    got = _compiled_cycles(dec, frames, keys, 0.01, capacity=7)
+    ref_sched, sched = CycleScheduler(0.01, keys), CycleScheduler(0.01, keys)
+    ref = _reference_cycles(ref_dec, frames, keys, 0.01, ref_sched)
+    got = _compiled_cycles(dec, frames, keys, 0.01, capacity=7, sched=sched)
     not_ok = _assert_same_snapshots(ref, got)
     assert dec.counters() == ref_dec.counters()
+    # the scheduler is left as frame by frame leaves it (its counts go into the replay's summary;
+    # popped_key only says what the last pop_deadline popped)
+    state = [k for k in CycleScheduler.__slots__ if k != "popped_key"]
+    assert [getattr(sched, k) for k in state] == [getattr(ref_sched, k) for k in state]
+    assert ref_sched.key_bursts + ref_sched.deferred_keys > 0
     c = ref_dec.counters()
     # the faults were there: every kind of rejection, timeouts, and signals not OK in many cycles
     assert {"crc_error", "length_error", "repeated"} <= set(c.rejected) and c.timeouts > 5 and c.lost > 10

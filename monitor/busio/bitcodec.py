@@ -11,11 +11,11 @@ Signed signals are two's complement. The physical value is raw * scale + offset,
 as cantools computes it with ``decode_choices=False``. The tests check this
 against cantools on random payloads.
 
-:func:`signed`, :func:`physical` and :func:`field_check` are the rules from a
-field's raw bits to its value and status; the decoder calls them per frame and
-numba compiles the same definitions into the replay's block path
-(monitor.busio.block_decoder), which reads the raw bits from the payload's
-bytes instead of one integer.
+:func:`signed`, :func:`qualifier_ok`, :func:`field_value` and
+:func:`field_check` are the rules from a field's raw bits to its value and
+status; the decoder calls them per frame and numba compiles the same
+definitions into the replay's block path (monitor.busio.block_decoder),
+which reads the raw bits from the payload's bytes instead of one integer.
 """
 
 from __future__ import annotations
@@ -27,6 +27,9 @@ from cantools.database.can import Signal
 from numba.extending import register_jitable
 
 from monitor.busio.supervision import S
+
+#: the field statuses' codes as module constants (read per field; numba compiles them in)
+_OK, _RANGE, _INVALID = S.OK, S.RANGE, S.INVALID
 
 
 @register_jitable
@@ -40,12 +43,6 @@ def signed(v: int, sign_bit: int) -> int:
 
 
 @register_jitable
-def physical(v: int, sign_bit: int, scale: float, offset: float) -> float:
-    """The physical value of the raw bits ``v``: signed(v) * scale + offset."""
-    return signed(v, sign_bit) * scale + offset
-
-
-@register_jitable
 def qualifier_ok(v: int, sign_bit: int, ok_values: Container[int]) -> bool:
     """The qualifier field with raw bits ``v`` says the value is valid: its
     value is among ``ok_values``."""
@@ -53,14 +50,23 @@ def qualifier_ok(v: int, sign_bit: int, ok_values: Container[int]) -> bool:
 
 
 @register_jitable
-def field_check(phys: float, lo: float, hi: float, qualified: bool) -> tuple[int, bool]:
-    """A decoded field's status code (monitor.busio.supervision.S): INVALID
-    when its qualifier says invalid, else RANGE when the physical value lies
-    outside [lo, hi], else OK. Returns (code, out of range)."""
+def field_check(phys: float, lo: float, hi: float, a: float, b: float, qualified: bool) -> tuple[float, int, bool]:
+    """A mapped field of a frame from its physical value: its status code
+    (monitor.busio.supervision.S), INVALID when its qualifier says invalid,
+    else RANGE when the value lies outside [lo, hi], else OK; and the value
+    in SI units, phys * a + b (the mapping's linear map). Returns (SI value,
+    status code, out of range)."""
     out = phys < lo or phys > hi
-    if not qualified:
-        return S.INVALID, out
-    return (S.RANGE if out else S.OK), out
+    code = _INVALID if not qualified else (_RANGE if out else _OK)
+    return phys * a + b, code, out
+
+
+@register_jitable
+def field_value(v: int, sign_bit: int, scale: float, offset: float, lo: float, hi: float, a: float, b: float,
+                qualified: bool) -> tuple[float, int, bool]:
+    """:func:`field_check` of the field with raw bits ``v``: its physical
+    value is signed(v) * scale + offset (cantools' scaling)."""
+    return field_check(signed(v, sign_bit) * scale + offset, lo, hi, a, b, qualified)
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,7 +115,7 @@ class FieldLayout:
         return signed(self.bits(le, be), self.sign_bit)
 
     def physical(self, le: int, be: int) -> float:
-        return physical(self.bits(le, be), self.sign_bit, self.scale, self.offset)
+        return self.raw(le, be) * self.scale + self.offset
 
     def insert(self, le: int, be: int, raw: int) -> tuple[int, int]:
         """Return (le, be) payload integers with ``raw`` written into this field

@@ -33,7 +33,7 @@ import numba
 import numpy as np
 
 from monitor.busio import bitcodec, crc, frame_block, scheduler, signals, supervision
-from monitor.busio.bitcodec import field_check, physical, qualifier_ok
+from monitor.busio.bitcodec import field_value, qualifier_ok
 from monitor.busio.crc import CRC8_TABLE, e2e_p01_payload
 from monitor.busio.decoder import SignalDecoder, derived_value
 from monitor.busio.frame_block import KIND_DATA, FrameBlock
@@ -170,18 +170,18 @@ def _feed(i: int, t: _Floats, pidx: _Ints, kind: _Bytes, length: _Ints, data: _B
             _failed(p, status, pi, counts)
             return
     for f in range(pi[p, P_FIELD_START], pi[p, P_FIELD_STOP]):  # FieldPlan.decoded
-        phys = physical(_bits(data, i, L, fi[f, F_BE], fi[f, F_SHIFT], fi[f, F_BITS]), fi[f, F_SIGN_BIT],
-                        ff[f, FF_SCALE], ff[f, FF_OFFSET])
         qualified = True
         if fi[f, F_HAS_QUAL]:
             qualified = qualifier_ok(_bits(data, i, L, fi[f, F_Q_BE], fi[f, F_Q_SHIFT], fi[f, F_Q_BITS]),
                                      fi[f, F_Q_SIGN_BIT], qok[f, :fi[f, F_N_QOK]])
-        st, out = field_check(phys, ff[f, FF_LO], ff[f, FF_HI], qualified)
+        value, st, out = field_value(_bits(data, i, L, fi[f, F_BE], fi[f, F_SHIFT], fi[f, F_BITS]), fi[f, F_SIGN_BIT],
+                                     ff[f, FF_SCALE], ff[f, FF_OFFSET], ff[f, FF_LO], ff[f, FF_HI], ff[f, FF_A],
+                                     ff[f, FF_B], qualified)
         if out:
             pi[p, P_RANGE] += 1
         if not qualified:
             pi[p, P_QUAL] += 1
-        ff[f, FF_VALUE] = phys * ff[f, FF_A] + ff[f, FF_B]
+        ff[f, FF_VALUE] = value
         fi[f, F_STATUS] = st
         ff[f, FF_TIME] = ti
     # SignalDecoder._accepted: MessageSupervisor.accepted

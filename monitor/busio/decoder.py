@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import can
 from cantools.database.can import Signal
 
-from monitor.busio.bitcodec import FieldLayout, field_check, physical, qualifier_ok
+from monitor.busio.bitcodec import FieldLayout, field_check, field_value, qualifier_ok
 from monitor.busio.crc import CRC8_TABLE, e2e_p01_payload, e2e_p01_start
 from monitor.busio.derived import FUNCTIONS
 from monitor.busio.mapping import MessageSpec, ResolvedMapping, SignalSpec, resolve_mapping
@@ -136,17 +136,16 @@ class FieldPlan:
         #: the last snapshot's SignalValue under a message-level status (timeout, invalid), reused while unchanged
         self.sv_msg: SignalValue | None = None
 
-    def decoded(self, phys: float, qualified: bool, t: float) -> None:
-        """Record the field of a frame at ``t``: its physical value and
-        whether its qualifier says valid (bitcodec.field_check)."""
-        code, out = field_check(phys, self.lo, self.hi, qualified)
+    def decoded(self, value: float, code: int, out: bool, qualified: bool, t: float) -> None:
+        """Record the field of a frame at ``t``: bitcodec.field_check's
+        (value, code, out of range), and whether its qualifier says valid."""
         plan = self.plan
         plan.range_violations += out
         plan.qualifier_invalid += not qualified
-        v = self.value = phys * self.a + self.b
-        st = self.status = _STATUSES[code] if v - v == 0.0 else _INVALID  # a non-finite value (IEEE float) is no value
+        self.value = value
+        st = self.status = _STATUSES[code] if value - value == 0.0 else _INVALID  # a non-finite (IEEE float) is no value
         self.time = t
-        self.sv = SignalValue(v, t, st)  # made here, not in the cycle's snapshot (off the decision's path)
+        self.sv = SignalValue(value, t, st)  # made here, not in the cycle's snapshot (off the decision's path)
 
 
 class MessagePlan:
@@ -286,8 +285,18 @@ class SignalDecoder:
             lay = f.layout
             q = f.qual
             assert lay is not None  # every field of a message decoded by shift and mask has its layout
-            f.decoded(physical(lay.bits(le, be), lay.sign_bit, lay.scale, lay.offset),
-                      q is None or qualifier_ok(q.bits(le, be), q.sign_bit, f.qual_ok), t)
+            ok = q is None or qualifier_ok(q.bits(le, be), q.sign_bit, f.qual_ok)
+            v, code, out = field_value(((be if lay.big_endian else le) >> lay.shift) & lay.mask,  # FieldLayout.bits
+                                       lay.sign_bit, lay.scale, lay.offset, f.lo, f.hi, f.a, f.b, ok)
+            # FieldPlan.decoded, inline (the per-frame loop)
+            if out:
+                plan.range_violations += 1
+            if not ok:
+                plan.qualifier_invalid += 1
+            f.value = v
+            st = f.status = _STATUSES[code]
+            f.time = t
+            f.sv = SignalValue(v, t, st)
         return self._accepted(plan, status, t)
 
     def _feed_slow(self, plan: MessagePlan, data: bytes | bytearray, t: float) -> FrameStatus:
@@ -310,7 +319,8 @@ class SignalDecoder:
             if not isinstance(phys, (int, float)):
                 continue  # not in this multiplexed variant
             qv = self._raw(plan, f.qual_signal, decoded) if f.qual_signal is not None else None
-            f.decoded(float(phys), f.qual_signal is None or (qv is not None and qv in f.qual_ok), t)
+            ok = f.qual_signal is None or (qv is not None and qv in f.qual_ok)
+            f.decoded(*field_check(float(phys), f.lo, f.hi, f.a, f.b, ok), ok, t)
         return self._accepted(plan, status, t)
 
     @staticmethod

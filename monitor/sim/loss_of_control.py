@@ -58,13 +58,6 @@ class YawReference:
     def reset(self, vy: float, r: float) -> None:
         self.vy, self.r = vy, r
 
-    def steady_state(self, delta: float, vx: float) -> float:
-        """r_ss = vx delta / (L + K_us vx^2) [rad/s], bounded by mu g / vx."""
-        v = self.v
-        r = vx * delta / (v.wheelbase_m + v.understeer_gradient() * vx * vx)
-        bound = self.mu * G / max(vx, 0.1)
-        return max(-bound, min(bound, r))
-
     def update(self, delta: float, vx: float, dt: float) -> float:
         """Advance by dt [s] with road-wheel angle delta [rad] at vx [m/s];
         returns r_ref [rad/s]."""
