@@ -15,7 +15,7 @@ import sys
 import numpy as np
 import pytest
 
-from monitor.replay.cycle_output import PLOT_COLUMNS, SUMMARY_COLUMNS, CycleStream
+from monitor.replay.cycle_output import PARQUET_ROW_GROUP, PLOT_COLUMNS, SUMMARY_COLUMNS, CycleStream
 from monitor.replay.engine import CycleTable
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -76,6 +76,17 @@ def test_kept_columns_read_back_as_the_table(tmp_path):
     s.close()
 
 
+@pytest.mark.parametrize("parquet", [False, True])
+def test_one_kept_column(tmp_path, parquet):
+    """A single kept column (its cells picked alone, not as a tuple per row)."""
+    if parquet:
+        pytest.importorskip("pyarrow")
+    cols, rows = tricky_rows(2500)
+    s, store = stream(cols, rows, tmp_path / "out", 700, parquet=parquet, keep=("t",))
+    np.testing.assert_array_equal(store.numeric("t"), CycleTable(cols, rows).numeric("t"))
+    s.close()
+
+
 def test_parquet_holds_the_rows_of_the_csv(tmp_path):
     pq = pytest.importorskip("pyarrow.parquet")
     cols, rows = tricky_rows(5000)
@@ -83,7 +94,11 @@ def test_parquet_holds_the_rows_of_the_csv(tmp_path):
     s.close()
     table = pq.read_table(tmp_path / "out" / "cycles.parquet")
     assert table.column_names == list(cols) and table.num_rows == len(rows)
-    assert pq.ParquetFile(tmp_path / "out" / "cycles.parquet").metadata.num_row_groups == 1  # < PARQUET_ROW_GROUP
+    meta = pq.ParquetFile(tmp_path / "out" / "cycles.parquet").metadata
+    groups = [meta.row_group(k).num_rows for k in range(meta.num_row_groups)]
+    # blocks of 1200 rows gathered to at least PARQUET_ROW_GROUP rows a group; the rest in the last
+    assert sum(groups) == len(rows) and all(PARQUET_ROW_GROUP <= g < PARQUET_ROW_GROUP + 1200 for g in groups[:-1])
+    assert 0 < groups[-1] < PARQUET_ROW_GROUP + 1200 and len(groups) == -(-len(rows) // (-(-PARQUET_ROW_GROUP // 1200) * 1200))
     back = list(csv.reader((tmp_path / "out" / "cycles.csv").open(newline="")))[1:]
     for j, name in enumerate(cols):
         got = table.column(name).to_pylist()

@@ -1,7 +1,7 @@
 """A replay's per-cycle rows streamed to its outputs as they are made, so
 that memory does not grow with the log's length:
 
-* ``cycles.csv``: every ``block`` rows (4096: about 15 MB of row tuples) are formatted (the CSV rules of
+* ``cycles.csv``: every ``block`` rows (1024: about 5 MB of row tuples) are formatted (the CSV rules of
   :class:`monitor.replay.engine.CycleTable`, per row, so the bytes do not
   depend on the block size) and appended;
 * ``cycles.parquet`` (optional, pyarrow): the same rows and columns as
@@ -28,6 +28,7 @@ a table of estimates and decisions, not a sampled bus measurement.
 
 from __future__ import annotations
 
+import operator
 import pathlib
 import shutil
 import tempfile
@@ -51,7 +52,7 @@ PLOT_COLUMNS = ("vx_mps", "steering_wheel_angle", "steering_wheel_angle_rad", "l
                 "mu_lower_bound", "friction_mismatch", "utilization_front_believed", "utilization_rear_believed")
 
 #: rows per Parquet row group (blocks are gathered until this many)
-PARQUET_ROW_GROUP = 16384
+PARQUET_ROW_GROUP = 4096
 #: Parquet columns kept as float64 (times); every other number is float32
 PARQUET_FLOAT64 = ("t", "time")
 #: a kept text column may have at most this many distinct values
@@ -133,7 +134,7 @@ class CycleStream:
     files (after the figures)."""
 
     def __init__(self, columns: Sequence[str], out_dir: pathlib.Path, *, parquet: bool = False,
-                 block: int = 4096, keep: Sequence[str] = SUMMARY_COLUMNS + PLOT_COLUMNS):
+                 block: int = 1024, keep: Sequence[str] = SUMMARY_COLUMNS + PLOT_COLUMNS):
         from monitor.replay.engine import CycleTable
 
         self.columns = tuple(columns)
@@ -147,6 +148,7 @@ class CycleStream:
         self._csv.write(",".join(self.columns) + "\n")
         self._tmp = pathlib.Path(tempfile.mkdtemp(prefix=".cycles-", dir=out_dir))
         self._keep = [(j, name) for j, name in enumerate(self.columns) if name in set(keep)]
+        self._pick = operator.itemgetter(*(j for j, _ in self._keep)) if self._keep else None
         self._kinds: dict[str, str] = {}
         self._codes: dict[str, dict] = {}
         self._files: dict[str, Any] = {}
@@ -162,17 +164,21 @@ class CycleStream:
         rows = self.rows
         if not rows:
             return
-        cols = list(zip(*rows))  # the block by column
-        self._keep_block(cols)
         if self.parquet_path is not None:
+            cols = list(zip(*rows))  # the block by column
+            self._keep_block([cols[j] for j, _ in self._keep])
             self._parquet_block(cols)
+            del cols
+        elif self._keep:  # only the kept columns: a fifth of the cells
+            self._keep_block(list(zip(*map(self._pick, rows))) if len(self._keep) > 1
+                             else [tuple(map(self._pick, rows))])
         self._csv_block(rows)
         self.n += len(rows)
         rows.clear()
 
     def _keep_block(self, cols: list[tuple]) -> None:
-        for j, name in self._keep:
-            col = cols[j]
+        """Append each kept column (``cols``: their cells, in :attr:`_keep` order) to its file."""
+        for (_, name), col in zip(self._keep, cols):
             kind = self._kinds.get(name)
             if kind is None:
                 kind = "t" if name == "t" else ("s" if str in set(map(type, col)) else "f")
