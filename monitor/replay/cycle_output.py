@@ -52,7 +52,7 @@ PLOT_COLUMNS = ("vx_mps", "steering_wheel_angle", "steering_wheel_angle_rad", "l
                 "mu_lower_bound", "friction_mismatch", "utilization_front_believed", "utilization_rear_believed")
 
 #: rows per Parquet row group (blocks are gathered until this many)
-PARQUET_ROW_GROUP = 4096
+PARQUET_ROW_GROUP = 8192
 #: Parquet columns kept as float64 (times); every other number is float32
 PARQUET_FLOAT64 = ("t", "time")
 #: a kept text column may have at most this many distinct values
@@ -169,9 +169,9 @@ class CycleStream:
             self._keep_block([cols[j] for j, _ in self._keep])
             self._parquet_block(cols)
             del cols
-        elif self._keep:  # only the kept columns: a fifth of the cells
-            self._keep_block(list(zip(*map(self._pick, rows))) if len(self._keep) > 1
-                             else [tuple(map(self._pick, rows))])
+        elif self._pick is not None:  # only the kept columns: a fifth of the cells
+            pick = self._pick
+            self._keep_block(list(zip(*map(pick, rows))) if len(self._keep) > 1 else [tuple(map(pick, rows))])
         self._csv_block(rows)
         self.n += len(rows)
         rows.clear()

@@ -37,7 +37,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import partial
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, overload
 
 import can
 import numpy as np
@@ -436,6 +436,28 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
+class _LowerCase(Sequence[str]):
+    """``values`` (reasons) lower-cased where read: the summary reads a few
+    of them (at transitions and aborts), so none is made for the others."""
+
+    def __init__(self, values: np.ndarray):
+        self._values = values
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    @overload
+    def __getitem__(self, i: int) -> str: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> list[str]: ...
+
+    def __getitem__(self, i: int | slice) -> str | list[str]:
+        if isinstance(i, slice):
+            return [str(v).lower() for v in self._values[i]]
+        return str(self._values[i]).lower()
+
+
 def _excitation_flags(table: CycleTable | ColumnStore) -> tuple[np.ndarray, str]:
     """Per cycle: was the excitation applied, and from which signal."""
     for name in ("excitation_active", "excitation_request"):
@@ -461,10 +483,12 @@ def build_summary(
     """summary.json of one replay (module doc)."""
     n = len(table)
     t = table.numeric("t")
+    # per cycle only arrays of references to the columns' few distinct strings (no string per
+    # cycle): the summary's memory is a few bytes a cycle, whatever the log's length
     cmd = table.strings("command") if n else np.array([], dtype=object)
     st = table.strings("state") if n else np.array([], dtype=object)
-    rsn = [str(x).lower() for x in table.column("reason")] if n else []
-    trans = summ.transitions(t, list(cmd), list(st), rsn)
+    rsn = _LowerCase(table.strings("reason") if n else np.array([], dtype=object))
+    trans = summ.transitions(t, cmd, st, rsn)
     active, source_signal = _excitation_flags(table)
     lookup_unstable = table.numeric("lookup_stable") == 0
     rear_trip = table.numeric("rear_slip_tripped") == 1

@@ -23,7 +23,8 @@ def _r(x: float) -> float:
     return round(float(x), 6)
 
 
-def transitions(t: np.ndarray, command: Sequence[str], state: Sequence[str], reason: Sequence[str]) -> list[dict]:
+def transitions(t: np.ndarray, command: Sequence[str] | np.ndarray, state: Sequence[str] | np.ndarray,
+                reason: Sequence[str]) -> list[dict]:
     """``{t, command, state, reason}`` at the first cycle and at every cycle
     where the state or the command changes."""
     n = len(t)

@@ -80,7 +80,8 @@ def timed(label: str, fn, duration_s: float, baseline: float | None = None) -> f
             cpu = (t1.user - t0.user) + (t1.system - t0.system) + (t1.children_user - t0.children_user) \
                 + (t1.children_system - t0.children_system)
     ratio = f", {best / baseline:5.2f} x baseline" if baseline else ""
-    print(f"{label:<44s} {best:7.2f} s  {duration_s / best:7.1f} x real time{ratio}  (cpu {cpu:.2f} s)")
+    print(f"{label:<44s} {best:7.2f} s  {duration_s / best:7.1f} x real time{ratio}  (cpu {cpu:.2f} s; "
+          f"load {os.getloadavg()[0]:.1f})")
     return best
 
 

@@ -9,7 +9,11 @@ circle with the default DBC's traffic, cached in .cache/bench/), and a
 ones before (the same traffic, continuous time).
 
 Each replay is a separate process, as a user runs it: `stabmon replay LOG
---out DIR --jobs 1` with `--no-plots --parquet`, then with the figures. Its
+--out DIR --jobs 1` with `--no-plots --parquet`, then with the figures. A
+replay of the log's first second, run first, fills numba's on-disk cache (so
+every figure below is a warm start) and measures the start-up alone: imports,
+config, region table, the pipeline and its compiled kernels loaded from the
+cache. Every line ends with the 1-minute load average when it was taken. Its
 resident memory is sampled every 0.1 s (VmRSS) and its peak taken from the
 kernel (wait4 ru_maxrss); printed as the peak and the RSS at a quarter, half,
 three quarters of the run. Baseline in the same run: python-can's LogReader
@@ -165,9 +169,24 @@ def main() -> int:
     print(f"load average before: {os.getloadavg()[0]:.2f} (2 shared cores)")
     try:
         d10 = log_duration(base)
+        tiny = work / "first_second.log"
+        with open(base) as f, open(tiny, "w") as g:
+            t_first = None
+            for line in f:
+                t = float(line.split(")")[0][1:])
+                t_first = t if t_first is None else t_first
+                if t - t_first > 1.0:
+                    break
+                g.write(line)
+        for label, extra in (("--no-plots", ["--no-plots"]), ("--no-plots --parquet", ["--no-plots", "--parquet"])):
+            cold = run_measured([*STABMON, "replay", str(tiny), "--out", str(work / "tiny"), "--jobs", "1", *extra], work)
+            r = run_measured([*STABMON, "replay", str(tiny), "--out", str(work / "tiny"), "--jobs", "1", *extra], work)
+            print(f"start-up, 1 s log {label:<22s} {r['wall']:5.2f} s, peak RSS {r['peak_mb']:4.0f} MB (warm cache; "
+                  f"the run before it {cold['wall']:.2f} s, {cold['peak_mb']:.0f} MB); load {os.getloadavg()[0]:.1f}")
         b = run_measured([sys.executable, "-c", BASELINE, str(base), str(ROOT / "dbc" / "stabmon.dbc")], work)
         print(f"baseline, whole process: python-can LogReader + cantools decode of every frame, 10 min: "
-              f"{b['wall']:.2f} s ({d10 / b['wall']:.0f}x real time), peak {b['peak_mb']:.0f} MB")
+              f"{b['wall']:.2f} s ({d10 / b['wall']:.0f}x real time), peak {b['peak_mb']:.0f} MB; "
+              f"load {os.getloadavg()[0]:.1f}")
         results = []
         for minutes in args.minutes:
             log = base if minutes == 10 else long_log(base, minutes // 10)
@@ -184,7 +203,8 @@ def main() -> int:
                     pq_note = f"; cycles.parquet {pq_mb:.1f} MB ({csv_mb / pq_mb:.1f}x smaller)"
                 print(f"{minutes:3d} min {label:<22s} {r['wall']:7.2f} s  {dur / r['wall']:6.1f}x real time  "
                       f"peak RSS {r['peak_mb']:5.0f} MB (at 1/4, 1/2, 3/4: {at(r['samples'], .25):.0f}, "
-                      f"{at(r['samples'], .5):.0f}, {at(r['samples'], .75):.0f} MB); cycles.csv {csv_mb:.0f} MB{pq_note}")
+                      f"{at(r['samples'], .5):.0f}, {at(r['samples'], .75):.0f} MB); cycles.csv {csv_mb:.0f} MB{pq_note}; "
+                      f"load {os.getloadavg()[0]:.1f}")
                 results.append((minutes, label, r, dur, folder))
         for minutes, _label, _r, _dur, folder in results:
             if (folder / "cycles.parquet").exists():
