@@ -89,7 +89,7 @@ def test_one_kept_column(tmp_path, parquet):
 
 def test_parquet_holds_the_rows_of_the_csv(tmp_path):
     pq = pytest.importorskip("pyarrow.parquet")
-    cols, rows = tricky_rows(5000)
+    cols, rows = tricky_rows(20000)
     s, _ = stream(cols, rows, tmp_path / "out", 1200, parquet=True)
     s.close()
     table = pq.read_table(tmp_path / "out" / "cycles.parquet")
