@@ -20,7 +20,8 @@ git -C "$ROOT" ls-files -z | (cd "$ROOT" && tar --null -T - -cf -) | (mkdir -p "
 "$WORK/build-env/bin/python" -m build -q --outdir "$WORK/dist" "$WORK/src"
 ls -l "$WORK/dist"
 for f in monitor/py.typed monitor/_data/config/default.yaml monitor/_data/dbc/stabmon.dbc \
-         monitor/_data/config/regions_default.npz monitor/_data/config/systemd/stabmon.service; do
+         monitor/_data/config/regions_default.npz monitor/_data/config/systemd/stabmon.service \
+         monitor/_data/config/examples/hyundai_2015_ccan.yaml monitor/_data/config/examples/regions_hyundai_2015.npz; do
     "$WORK/build-env/bin/python" - "$WORK"/dist/*.whl "$f" <<'EOF'
 import sys, zipfile
 names = zipfile.ZipFile(sys.argv[1]).namelist()

@@ -18,7 +18,10 @@
 # are free in this database, which is not necessarily the whole bus: check
 # with candump on the car. Vehicle parameters are placeholders for a compact
 # front-wheel-drive car: replace them with the real car's, then build its
-# region table (stabmon build-table --config THIS_FILE).
+# region table (stabmon build-table --config THIS_FILE). The table beside this
+# file, regions_hyundai_2015.npz, is that command's output for the
+# placeholders; once a parameter changes, check-config reports it as built
+# for other parameters until it is rebuilt.
 
 bus:
   interface: socketcan
