@@ -287,3 +287,37 @@ def test_belief_can_take_the_upper_end_of_the_tires_estimate():
     assert mm and mu == pytest.approx(0.5)
     mu, mm = b.update(0.01, 0.55, _tf(0.3, 0.1, lb=0.1))  # 0.5 < 0.55: shown; 0.4 believed
     assert mm and mu == pytest.approx(0.4)
+
+
+def test_steering_transient_leaves_the_lateral_channel_out(make):
+    """While the steering wheel turns fast (and for steering_hold_s after)
+    the lateral force estimates lag the slip angles: saturated cornering
+    data then give no estimate, nor a lower one; once the steering is steady
+    past the hold, the same data give the model's mu. The longitudinal
+    channel does not wait."""
+    mu, alpha = 0.4, math.radians(8.0)
+    _, fy = _rear_data(0.0, alpha, mu)
+    vy = VX * math.tan(alpha)
+    w = VX / V.wheel_radius_m
+    est = make()
+    rate = math.radians(2.0 * CFG.steady_steering_rate_degps)
+    res = None
+    for k in range(20):  # 0.2 s of fast steering
+        res = est.step(k * 0.01, 0.0, 0.0, FZF, 0.0, fy, FZR, w, w, VX, vy, 0.0, 0.0, steering_rate_radps=rate)
+    assert math.isnan(res.mu_rear) and math.isnan(res.mu_any)
+    assert res.lower_bound_rear > 0.0  # the bound does not wait
+    k0 = 20
+    for k in range(k0, k0 + int(CFG.steering_hold_s / 0.01) - 2):  # steady, still inside the hold
+        res = est.step(k * 0.01, 0.0, 0.0, FZF, 0.0, fy, FZR, w, w, VX, vy, 0.0, 0.0, steering_rate_radps=0.0)
+        assert math.isnan(res.mu_rear)
+    for k in range(k0 + 40, k0 + 60):
+        res = est.step(k * 0.01, 0.0, 0.0, FZF, 0.0, fy, FZR, w, w, VX, vy, 0.0, 0.0, steering_rate_radps=-0.01)
+    assert res.valid and res.mu == pytest.approx(mu, abs=0.03)
+    # an unknown steering rate counts as a transient; braking data are used all the same
+    s = -0.25
+    fx, fy2 = _rear_data(s, 0.0, mu)
+    braking = make()
+    for k in range(20):
+        res = braking.step(k * 0.01, 0.0, 0.0, FZF, fx, fy2, FZR, w, VX * (1 + s) / V.wheel_radius_m, VX, 0.0, 0.0,
+                           0.0, steering_rate_radps=math.nan)
+    assert res.valid and res.mu == pytest.approx(mu, abs=0.02)

@@ -27,9 +27,11 @@ RUNS = {
     "straight_mu0.5": ("straight", 40.0, 0.5, 1.0, 1400.0, 0.3, 1.5),
     "corner_mu0.5": ("constant-radius", 55.0, 0.5, 1.0, 1400.0, 0.3, 2.0),
     "corner_mu1.0": ("constant-radius", 55.0, 1.0, 1.0, 800.0, 0.3, 2.0),
+    # the excitation starts with the steering: the lateral force estimates trail the slip angles at first
+    "step_steer_mu0.4": ("step-steer", 65.0, 0.4, 0.8, 1100.0, 0.3, 2.0),
 }
 #: runs whose rear axle passes its force peak (the others stay below it)
-SATURATING = {"corner_mu0.3", "corner_mu0.5"}
+SATURATING = {"corner_mu0.3", "corner_mu0.5", "step_steer_mu0.4"}
 
 
 def _peak_ratio(tire, fz_wheel: float, mu: float) -> float:
@@ -49,14 +51,15 @@ def run(request, default_config, default_mapping):
     decoder = SignalDecoder(default_mapping)
     pipeline = Pipeline.from_config(default_config, None)  # no table: never ACTIVATE; the estimators run
     recs, truth = [], []
-    cols = [f"{q}_{w}_n" for q in ("fx", "fy", "fz") for w in ("rl", "rr")]
+    cols = [f"{q}_{w}_n" for q in ("fx", "fy", "fz") for w in ("rl", "rr")] + ["slip_ratio_rl", "slip_ratio_rr"]
     while not car.finished:
         for f in car.step():
             decoder.feed(f)
         d = pipeline.step(decoder.snapshot(car.time))
         r = d.record
         recs.append((r["time"], r["mu_tires"], r["mu_tires_sigma"], r["mu_lower_bound"], r["friction_mismatch"],
-                     r["excitation_active"], r["mu_tires_any"], r["mu_tires_rear_cycle"]))
+                     r["excitation_active"], r["mu_tires_any"], r["mu_tires_rear_cycle"], r["fx_rear_n"],
+                     r["fy_rear_n"], r["excitation_applied"]))
         row = car.truth.array()[-1]
         truth.append([row[TRUTH_NAMES.index(c)] for c in cols])
     rec = np.array(recs, dtype=float)
@@ -66,8 +69,9 @@ def run(request, default_config, default_mapping):
     capacity = _peak_ratio(rear_tire, float(np.median(fz)) / 2, mu) * fz  # the rear axle's friction capacity [N]
     loss = car.outcome()["loss_of_control_t"]
     before = rec[:, 0] < (loss if loss is not None else math.inf)
+    rolling = np.maximum(np.abs(tr[:, 6]), np.abs(tr[:, 7])) <= 0.3  # both rear wheels roll (true slip)
     return {"name": request.param, "mu": mu, "bus": est, "rec": rec, "use": np.hypot(fx, fy) / capacity,
-            "before": before, "loss": loss}
+            "before": before, "loss": loss, "fx": fx, "fy": fy, "rolling": rolling}
 
 
 def test_estimate_within_0_1_of_the_road_where_the_excitation_reaches_half_the_capacity(run):
@@ -126,3 +130,23 @@ def test_too_high_bus_estimate_is_seen_as_a_mismatch(run):
     assert shown.any(), run["name"]
     first = rec[np.argmax(shown), 0]
     assert first <= run["loss"] - 0.3, (run["name"], first, run["loss"])
+
+
+def test_force_estimates_stay_inside_the_lower_bounds_error_bounds(run, default_config):
+    """The lower bound holds as long as the axle force estimates stay inside
+    its configured error bounds (bound_fx_n / bound_fy_n plus
+    bound_force_rel of the force): on the simulator's truth they do, in
+    every cycle with the excitation applied, the rear wheels rolling and
+    before any loss of control (measured: Fx errors of 80 +- 70 N, at most
+    150 N, Fy at most 230 N in the saturating corners; the Fx bias is the
+    plant's rolling resistance, which the torque balance books as force)."""
+    c = default_config.estimators.friction
+    rec = run["rec"]
+    sel = (rec[:, 10] > 0.5) & run["before"] & run["rolling"]
+    assert sel.sum() >= 20
+    ex = np.abs(rec[sel, 8] - run["fx"][sel])
+    ey = np.abs(rec[sel, 9] - run["fy"][sel])
+    assert np.all(ex <= c.bound_fx_n + c.bound_force_rel * np.abs(run["fx"][sel])), (run["name"], ex.max())
+    assert np.all(ey <= c.bound_fy_n + c.bound_force_rel * np.abs(run["fy"][sel])), (run["name"], ey.max())
+    # and a wrong unit or sign in the chain would not: the same errors against the mirrored true force
+    assert np.max(np.abs(rec[sel, 8] + run["fx"][sel])) > c.bound_fx_n + c.bound_force_rel * np.max(np.abs(run["fx"][sel]))

@@ -66,6 +66,8 @@ class FrictionEstimatorConfig:
     force_min_ratio: float = field(default=0.03, metadata={"min": 0, "unit": "-", "doc": "channels with |F| / Fz below this are not evaluated"})
     rolling_slip_max: float = field(default=0.3, metadata={"gt": 0, "max": 1, "unit": "-", "doc": "|s| above: the axle slides, its Fx from torques is not a transmitted force"})
     min_speed_kmh: float = field(default=10.8, metadata={"gt": 0, "unit": "km/h", "doc": "below: no estimate"})
+    steady_steering_rate_degps: float = field(default=30.0, metadata={"gt": 0, "unit": "deg/s", "doc": "steering-wheel rate above which the lateral channels are not used (their force estimates lag the slip angles)"})
+    steering_hold_s: float = field(default=0.3, metadata={"min": 0, "unit": "s", "doc": "... nor for this long after"})
     mismatch_sigmas: float = field(default=2.0, metadata={"min": 0, "unit": "-", "doc": "tires show less friction when estimate + this many sigma is below the bus value"})
     believe_sigmas: float = field(default=1.0, metadata={"min": 0, "unit": "-", "doc": "on a mismatch the monitor believes the tires' estimate plus this many sigma (never below the lower bound, never above the bus value); 0: the estimate itself"})
     mismatch_hold_s: float = field(default=1.0, metadata={"min": 0, "unit": "s", "doc": "a mismatch keeps the lower friction this long after it was last seen"})

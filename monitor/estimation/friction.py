@@ -50,6 +50,13 @@ applied): the excitation is the known, slowly varying input under which the
 force estimates hold; a fast steering transient, where the lateral force
 estimate (from ay and the yaw acceleration) and the side-slip lag, is not.
 
+The lateral channels also wait for a steady steering: while the
+steering-wheel rate is above ``steady_steering_rate_degps`` and for
+``steering_hold_s`` after, the lateral force estimates (from ay and the yaw
+acceleration, both filtered) lag the slip angles, which follow the steering
+at once; a step steer's first 0.2 s would read the front axle's lagging Fy
+at its full slip angle as a friction of 0.07 on a road of 0.4.
+
 An axle whose wheels slide (|s| above ``rolling_slip_max``: locked or
 spinning) has no usable longitudinal force: the brake or drive torque then
 exceeds what the road transmits and Fx = (T - J w') / Re overstates it.
@@ -87,12 +94,12 @@ _INF = math.inf
 # ---- parameters -------------------------------------------------------------------
 (FP_MU_MIN, FP_MU_MAX, FP_SFX, FP_SFY, FP_SREL, FP_SSLIP, FP_SALPHA, FP_SIGMA_MAX, FP_SIGMA_CYCLE, FP_KPEAK_F,
  FP_KPEAK_R, FP_PEAK_MARGIN, FP_FZ_REL, FP_BX_ABS, FP_BY_ABS, FP_B_REL, FP_FORCE_MIN, FP_ROLL_MAX, FP_TAU, FP_N_MIN,
- FP_LF, FP_LR, FP_RE, FP_V_MIN, FP_ITER, FP_KREL) = range(26)
-FP_N = 26
+ FP_LF, FP_LR, FP_RE, FP_V_MIN, FP_ITER, FP_KREL, FP_STEER_RATE, FP_STEER_HOLD) = range(28)
+FP_N = 28
 # ---- state: filter sums, then the latest outputs ----------------------------------------
 (FS_T_PREV, FS_INFO, FS_SUM, FS_COUNT, FS_MU, FS_SIGMA, FS_VALID, FS_LB, FS_LB_F, FS_LB_R, FS_MU_F, FS_SIG_F,
- FS_MU_R, FS_SIG_R, FS_MU_CYCLE, FS_SIG_CYCLE, FS_S_F, FS_S_R, FS_A_F, FS_A_R, FS_MU_ANY) = range(21)
-FS_N = 21
+ FS_MU_R, FS_SIG_R, FS_MU_CYCLE, FS_SIG_CYCLE, FS_S_F, FS_S_R, FS_A_F, FS_A_R, FS_MU_ANY, FS_T_STEER) = range(22)
+FS_N = 22
 
 
 @njit(cache=True, nogil=True)
@@ -189,9 +196,10 @@ def lower_bound(fx, fy, fz, fx_err_n, fy_err_n, rel_err, k_peak, fz_rel):  # pra
 
 
 @njit(cache=True, nogil=True)
-def axle_friction(kind, slot, tp, pp, s, alpha, fx, fy, fz, k_peak, sigma_s, excited):  # pragma: no cover - compiled
+def axle_friction(kind, slot, tp, pp, s, alpha, fx, fy, fz, k_peak, sigma_s, excited, lateral=True):  # pragma: no cover - compiled
     """(mu, sigma, lower bound) of one axle from both channels (module doc);
-    the point estimate only while ``excited``."""
+    the point estimate only while ``excited``, its lateral channel only
+    while ``lateral`` (no steering transient)."""
     rel = pp[FP_SREL]
     sfx = pp[FP_SFX] + rel * abs(fx) if fx == fx else _INF
     sfy = pp[FP_SFY] + rel * abs(fy) if fy == fy else _INF
@@ -212,7 +220,7 @@ def axle_friction(kind, slot, tp, pp, s, alpha, fx, fy, fz, k_peak, sigma_s, exc
             wi = 1.0 / (sg * sg)
             w += wi
             wm += wi * m
-    if abs(fy) > f_min:
+    if lateral and abs(fy) > f_min:
         m, sg = channel_mu(kind, slot, tp, s, alpha, fz, fy, 1, sfy, sigma_s, pp[FP_SALPHA], pp[FP_KREL],
                            pp[FP_MU_MIN], pp[FP_MU_MAX], it)
         if m == m and sg < _INF:
@@ -226,14 +234,21 @@ def axle_friction(kind, slot, tp, pp, s, alpha, fx, fy, fz, k_peak, sigma_s, exc
 
 @njit(cache=True)
 def friction_step(st, pp, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf, fxr, fyr, fzr, wf, wr, vx, vy, r,
-                  delta, excited, vx_sigma):  # pragma: no cover - compiled
+                  delta, excited, vx_sigma, steer_rate):  # pragma: no cover - compiled
     """One cycle at time t [s]: axle forces [N], mean axle wheel speeds
     [rad/s], vx, vy [m/s], yaw rate r [rad/s], road-wheel angle delta
     [rad], whether an excitation runs, the speed estimate's standard
-    deviation vx_sigma [m/s]; results in the state vector st (FS_*)."""
+    deviation vx_sigma [m/s], the steering-wheel rate [rad/s] (NaN: unknown,
+    taken as a transient); results in the state vector st (FS_*)."""
     t_prev = st[FS_T_PREV]
     dt = t - t_prev if (t_prev == t_prev and t > t_prev) else 0.0
     st[FS_T_PREV] = t
+    # a steering transient: the lateral force estimates (from the filtered ay and yaw acceleration) lag the
+    # slip angles, which follow the steering at once; no lateral channel during it and for a hold after it
+    if not abs(steer_rate) <= pp[FP_STEER_RATE]:
+        st[FS_T_STEER] = t
+    t_steer = st[FS_T_STEER]
+    lateral = not (t_steer == t_steer and t - t_steer < pp[FP_STEER_HOLD])
     re, lf, lr = pp[FP_RE], pp[FP_LF], pp[FP_LR]
     mu_f = sg_f = mu_r = sg_r = _NAN
     lb_f = lb_r = 0.0
@@ -247,8 +262,10 @@ def friction_step(st, pp, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf, fxr, fyr
         a_r = math.atan((vy - lr * r) / vx)
         # slip-ratio error: the configured part and the speed estimate's, ds/dvx = -(1 + s) / vx ~ -1 / vx
         sigma_s = math.hypot(pp[FP_SSLIP], vx_sigma / vx)
-        mu_f, sg_f, lb_f = axle_friction(kf, slf, tpf, pp, s_f, a_f, fxf, fyf, fzf, pp[FP_KPEAK_F], sigma_s, excited)
-        mu_r, sg_r, lb_r = axle_friction(kr, slr, tpr, pp, s_r, a_r, fxr, fyr, fzr, pp[FP_KPEAK_R], sigma_s, excited)
+        mu_f, sg_f, lb_f = axle_friction(kf, slf, tpf, pp, s_f, a_f, fxf, fyf, fzf, pp[FP_KPEAK_F], sigma_s, excited,
+                                         lateral)
+        mu_r, sg_r, lb_r = axle_friction(kr, slr, tpr, pp, s_r, a_r, fxr, fyr, fzr, pp[FP_KPEAK_R], sigma_s, excited,
+                                         lateral)
         w = 0.0
         wm = 0.0
         if mu_f == mu_f and sg_f <= pp[FP_SIGMA_CYCLE]:
@@ -370,6 +387,7 @@ class TireFrictionEstimator:
         p[FP_TAU], p[FP_N_MIN] = cfg.tau_s, cfg.min_cycles
         p[FP_LF], p[FP_LR], p[FP_RE] = vehicle.lf_m, vehicle.lr_m, vehicle.wheel_radius_m
         p[FP_V_MIN], p[FP_ITER] = cfg.min_speed_kmh / 3.6, 12
+        p[FP_STEER_RATE], p[FP_STEER_HOLD] = math.radians(cfg.steady_steering_rate_degps), cfg.steering_hold_s
         self._s = np.zeros(FS_N)
         self.reset()
 
@@ -384,20 +402,21 @@ class TireFrictionEstimator:
     def step(self, t: float, fxf: float, fyf: float, fzf: float, fxr: float, fyr: float, fzr: float,
              wheel_front_radps: float, wheel_rear_radps: float, vx_mps: float, vy_mps: float,
              yaw_rate_radps: float, delta_rad: float, excited: bool = True,
-             vx_sigma_mps: float = 0.0) -> TireFriction:
+             vx_sigma_mps: float = 0.0, steering_rate_radps: float = 0.0) -> TireFriction:
         """One cycle from explicit inputs (SI; see friction_step)."""
         f, r = self._front, self._rear
         friction_step(self._s, self._p, f.kind, f.slot, f.params, r.kind, r.slot, r.params, float(t), float(fxf),
                       float(fyf), float(fzf), float(fxr), float(fyr), float(fzr), float(wheel_front_radps),
                       float(wheel_rear_radps), float(vx_mps), float(vy_mps),
-                      float(yaw_rate_radps), float(delta_rad), bool(excited), float(vx_sigma_mps))
+                      float(yaw_rate_radps), float(delta_rad), bool(excited), float(vx_sigma_mps),
+                      float(steering_rate_radps))
         return self.result()
 
     def update(self, t: float, e, excited: bool) -> TireFriction:
         """One cycle from the bank's Estimates ``e`` at time t [s]."""
         return self.step(t, e.fx_front_n, e.fy_front_n, e.fz_front_n, e.fx_rear_n, e.fy_rear_n, e.fz_rear_n,
                          e.wheel_speed_front_radps, e.wheel_speed_rear_radps, e.vx_mps, e.vy_mps,
-                         e.yaw_rate_radps, e.delta_rad, excited, e.vx_sigma_mps)
+                         e.yaw_rate_radps, e.delta_rad, excited, e.vx_sigma_mps, e.steering_wheel_rate_radps)
 
     def result(self) -> TireFriction:
         s = self._s.tolist()
