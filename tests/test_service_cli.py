@@ -202,3 +202,16 @@ def test_the_lag_guard_is_on_only_where_frames_carry_local_clock_stamps(monkeypa
         assert made["max_lag_s"] == pytest.approx(3.0 * period)
     else:
         assert math.isinf(made["max_lag_s"])
+
+
+def test_output_reader_that_goes_away_ends_without_a_traceback():
+    """`stabmon check-config | head`: the reader closes the pipe before the
+    report is written; the command stops quietly (exit 1), no traceback."""
+    r, w = os.pipe()
+    os.close(r)  # the reader is gone before anything is written
+    e = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.run([sys.executable, "-m", "monitor", "check-config", str(DEFAULT)], stdout=w,
+                          stderr=subprocess.PIPE, text=True, timeout=300, cwd=ROOT, env=e)
+    os.close(w)
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr and "BrokenPipeError" not in proc.stderr, proc.stderr
