@@ -11,6 +11,7 @@ from monitor.regions.table import INPUT_AXES, STATUS_NO_STABLE_EQUILIBRIUM, Regi
 
 
 def small_table(seed: int = 0, state_scaling: str = "none") -> RegionTable:
+    """Excitation axes; with state scaling mu_speed the reference speed is 15 m/s."""
     axes = {
         "mu": np.array([0.3, 0.6, 1.0]),
         "vx_mps": np.array([10.0, 20.0]),
@@ -32,4 +33,5 @@ def small_table(seed: int = 0, state_scaling: str = "none") -> RegionTable:
     eq[0, 1, 1, 1, 0] = np.nan
     doc = {"vehicle": {"mass_kg": 1850.0}}
     return RegionTable(axes, grid, masks, status, eq, np.full(shape, 7, np.int32), doc, hash_params_document(doc),
-                       {"classification": {"horizon_s": 3.0}}, "test", state_scaling=state_scaling)
+                       {"classification": {"horizon_s": 3.0}}, "test", state_scaling=state_scaling,
+                       state_reference_speed_mps=15.0 if state_scaling == "mu_speed" else 0.0)

@@ -140,11 +140,11 @@ def test_empty_corner_empties_the_intersection(lookup, table):
     assert lookup.query(*inputs, 0.0, 0.0).reason == REASON_EMPTY
 
 
-@pytest.mark.parametrize("state_scaling", ["none", "mu"])
+@pytest.mark.parametrize("state_scaling", ["none", "mu", "mu_speed"])
 def test_intersected_region_matches_queries(state_scaling):
     """The region drawn for a set of inputs answers every state as the query
-    does; with state scaling mu it lies on the query's own grid (mu times the
-    stored one)."""
+    does; with a state scaling it lies on the query's own grid (the stored
+    one scaled by the query's mu and speed)."""
     table = small_table(seed=3, state_scaling=state_scaling)
     lookup = RegionLookup(table)
     rng = np.random.default_rng(4)
@@ -154,8 +154,8 @@ def test_intersected_region_matches_queries(state_scaling):
             inputs[2] = -inputs[2]
         reg, res = lookup.intersected_region(*inputs)
         assert reg is not None
-        k = inputs[0] if state_scaling == "mu" else 1.0
-        for b, r in zip(rng.uniform(-0.36, 0.36, 50) * k, rng.uniform(-1.06, 1.06, 50) * k):
+        kb, kr = table.state_factors(inputs[0], inputs[1])
+        for b, r in zip(rng.uniform(-0.36, 0.36, 50) * kb, rng.uniform(-1.06, 1.06, 50) * kr):
             q = lookup.query(*inputs, b, r)
             assert reg.contains(b, r) == q.inside
             assert reg.margin(b, r) == pytest.approx(q.margin, abs=1e-6)
@@ -244,25 +244,26 @@ def test_compiled_query_agrees_with_numpy_slicing(lookup, table):
     assert min(kinds.values()) > 20, kinds  # every kind of answer was exercised
 
 
-# -- state scaling mu: the state compared as (beta / mu, r / mu) ------------------------
-@pytest.fixture(scope="module")
-def scaled():
-    t = small_table(seed=3, state_scaling="mu")
+# -- state scalings: the state compared as (beta / k_beta, r / k_r) ----------------------
+@pytest.fixture(scope="module", params=["mu", "mu_speed"])
+def scaled(request):
+    t = small_table(seed=3, state_scaling=request.param)
     return t, RegionLookup(t)
 
 
 def test_scaled_on_grid_equals_the_stored_region_on_its_own_grid(scaled):
     """At a grid node the answer is the stored region on that condition's own
-    state grid, mu times the stored one (RegionTable.region)."""
+    state grid, the stored one scaled by its mu and speed (RegionTable.region)."""
     table, lookup = scaled
     rng = np.random.default_rng(5)
     for _ in range(200):
         idx = tuple(rng.integers(0, s) for s in table.input_shape)
         inputs = [table.axes[n][i] for n, i in zip(INPUT_AXES, idx)]
-        mu = inputs[0]
+        kb, kr = table.state_factors(inputs[0], inputs[1])
         reg = table.region(idx)
-        assert reg.grid.beta_rad[-1] == pytest.approx(mu * table.grid.beta_rad[-1])
-        b, r = rng.uniform(-0.36, 0.36) * mu, rng.uniform(-1.06, 1.06) * mu
+        assert reg.grid.beta_rad[-1] == pytest.approx(kb * table.grid.beta_rad[-1])
+        assert reg.grid.r_radps[-1] == pytest.approx(kr * table.grid.r_radps[-1])
+        b, r = rng.uniform(-0.36, 0.36) * kb, rng.uniform(-1.06, 1.06) * kr
         res = lookup.query(*inputs, b, r)
         assert res.inside == reg.contains(b, r)
         if table.status[idx] == 0:
@@ -271,22 +272,22 @@ def test_scaled_on_grid_equals_the_stored_region_on_its_own_grid(scaled):
 
 def test_scaled_between_grid_points_every_corner_in_the_querys_coordinates(scaled):
     """Off the grid, inside means inside every corner's stored region at
-    (beta / mu, r / mu) with the query's mu, and the margin is no larger than
-    any corner's there."""
+    (beta / k_beta, r / k_r) with the query's mu and speed, and the margin is
+    no larger than any corner's there."""
     table, lookup = scaled
     rng = np.random.default_rng(6)
     n_inside = 0
     for _ in range(400):
         inputs = _random_inputs(rng, table)
-        mu = inputs[0]
+        kb, kr = table.state_factors(inputs[0], inputs[1])
         scale = rng.choice([0.05, 0.15, 0.3])
-        b, r = rng.uniform(-scale, scale) * mu, rng.uniform(-3 * scale, 3 * scale) * mu
+        b, r = rng.uniform(-scale, scale) * kb, rng.uniform(-3 * scale, 3 * scale) * kr
         res = lookup.query(*inputs, b, r)
         corners = list(itertools.product(*(sorted(set(c)) for c in res.cell)))
         stored = [Region(table.grid, table.masks[c]) for c in corners]
-        corner_inside = [reg.contains(b / mu, r / mu) and table.status[c] == 0 for reg, c in zip(stored, corners)]
+        corner_inside = [reg.contains(b / kb, r / kr) and table.status[c] == 0 for reg, c in zip(stored, corners)]
         assert res.inside == all(corner_inside)
         if res.inside:
             n_inside += 1
-            assert res.margin <= min(reg.margin(b / mu, r / mu) for reg in stored) + 1e-9
+            assert res.margin <= min(reg.margin(b / kb, r / kr) for reg in stored) + 1e-9
     assert n_inside > 20

@@ -14,6 +14,7 @@ from regions_synthetic import small_table
 from monitor.errors import ConfigError, TableError
 from monitor.regions.params import model_params_document, model_params_hash
 from monitor.regions.table import (
+    FORMAT_VERSION,
     INPUT_AXES,
     load_table,
     save_table,
@@ -203,7 +204,7 @@ def test_version_1_file_is_read_and_its_distances_computed(tmp_path, caplog):
     np.testing.assert_array_equal(u.node_distance_fixed(), stored)
     out = tmp_path / "v2.npz"
     assert upgrade(p, out) == 0
-    assert int(_entries(out)["format_version"]) == 3
+    assert int(_entries(out)["format_version"]) == FORMAT_VERSION
     np.testing.assert_array_equal(load_table(out).node_distance, stored)
 
 
@@ -247,27 +248,34 @@ def test_tampered_node_distance_is_detected_by_the_hash(tmp_path):
 def test_unknown_format_version_is_refused(tmp_path):
     p = tmp_path / "t.npz"
     save_table(small_table(), p)
-    _rewrite(p, _entries(p), 4)
-    with pytest.raises(TableError, match="format version 4"):
+    _rewrite(p, _entries(p), FORMAT_VERSION + 1)
+    with pytest.raises(TableError, match=f"format version {FORMAT_VERSION + 1}"):
         load_table(p)
 
 
 def test_state_scaling_round_trip_and_grid(tmp_path):
     """The state scaling is stored; a condition's grid is mu times the
-    stored one with ``mu``, the stored one itself with ``none`` (and in files
-    without the key); an unknown scaling is refused."""
-    t = small_table(seed=1, state_scaling="mu")
+    stored one with ``mu``, beta mu times and r mu v_ref / vx times with
+    ``mu_speed``, the stored one itself with ``none`` (and in files without
+    the key); an unknown scaling, or mu_speed without a reference speed, is
+    refused."""
     p = tmp_path / "t.npz"
-    save_table(t, p)
-    back = load_table(p)
-    assert back.state_scaling == "mu"
-    g = back.state_grid_at(0.3)
-    assert np.allclose(g.beta_rad, 0.3 * back.grid.beta_rad) and np.allclose(g.r_radps, 0.3 * back.grid.r_radps)
-    assert g.beta_scale_rad == pytest.approx(0.3 * back.grid.beta_scale_rad)
-    assert back.region((0, 0, 0, 0, 0)).grid.r_radps[-1] == pytest.approx(0.3 * back.grid.r_radps[-1])
+    for scaling, k_r in (("mu", 0.3), ("mu_speed", 0.3 * 15.0 / 20.0)):
+        t = small_table(seed=1, state_scaling=scaling)
+        save_table(t, p)
+        back = load_table(p)
+        assert back.state_scaling == scaling and back.state_reference_speed_mps == t.state_reference_speed_mps
+        g = back.state_grid_at(0.3, 20.0)
+        assert np.allclose(g.beta_rad, 0.3 * back.grid.beta_rad) and np.allclose(g.r_radps, k_r * back.grid.r_radps)
+        assert g.beta_scale_rad == pytest.approx(0.3 * back.grid.beta_scale_rad)
+        assert g.r_scale_radps == pytest.approx(k_r * back.grid.r_scale_radps)
+        # condition (0, 1, ...): mu 0.3 at 20 m/s
+        assert back.region((0, 1, 0, 0, 0)).grid.r_radps[-1] == pytest.approx(k_r * back.grid.r_radps[-1])
     plain = small_table(seed=1)
     save_table(plain, p)
     assert load_table(p).state_scaling == "none"
-    assert np.array_equal(load_table(p).state_grid_at(0.3).beta_rad, plain.grid.beta_rad)
+    assert np.array_equal(load_table(p).state_grid_at(0.3, 20.0).beta_rad, plain.grid.beta_rad)
     with pytest.raises(TableError, match="state scaling"):
         dataclasses.replace(t, state_scaling="speed").validate("t")
+    with pytest.raises(TableError, match="state_reference_speed_mps"):
+        dataclasses.replace(t, state_reference_speed_mps=0.0).validate("t")

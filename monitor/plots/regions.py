@@ -69,9 +69,10 @@ def display(name: str, value_si: float) -> str:
 
 
 #: values of an input that is not a table axis (a table on utilization axes has no
-#: steering or torque axis), SI
+#: steering, torque or bias axis), SI
 _VALUES = {"steer": np.deg2rad([0.0, 10.0, 20.0, 30.0, 45.0, 60.0, 90.0]),
-           "torque": np.arange(0.0, 1201.0, 200.0)}
+           "torque": np.arange(0.0, 1201.0, 200.0),
+           "bias": np.array([0.3, 0.4, 0.5, 0.6, 0.7])}
 
 
 def regions_varying(lookup, base: dict[str, float], vary: str):

@@ -2,7 +2,7 @@
 
 One panel per input (mu, speed, steering-wheel angle, excitation torque,
 front bias): the area of the conservative region (fraction of the
-initial-state grid at mu = 1; a condition's own grid scales with mu) over the input's grid values, with the other inputs at
+stored initial-state grid; a condition's own grid scales with its mu and speed) over the input's grid values, with the other inputs at
 the base point (solid), and averaged over every combination of the other
 inputs' grid values (dashed, the input's overall effect).
 """
@@ -23,7 +23,7 @@ def sensitivity_data(lookup, base: dict[str, float]) -> dict[str, tuple[np.ndarr
     table = lookup.table
     area = table.physical_area_fraction()
     names = table.axis_names
-    ref = table.grid.beta_scale_rad * table.grid.r_scale_radps  # the stored grid's (mu = 1) extent
+    ref = table.grid.beta_scale_rad * table.grid.r_scale_radps  # the stored grid's extent
     out = {}
     for name in ORDER:
         items = regions_varying(lookup, base, name)
@@ -33,7 +33,7 @@ def sensitivity_data(lookup, base: dict[str, float]) -> dict[str, tuple[np.ndarr
         if VARY[name][0] in names:  # a table axis: the mean over every other input's grid values
             axis_no = names.index(VARY[name][0])
             mean = area.mean(axis=tuple(i for i in range(area.ndim) if i != axis_no))
-        else:  # steering / torque of a table on utilization axes: no grid of their own
+        else:  # steering / torque / bias of a table on utilization axes: no grid of their own
             mean = np.full(values.shape, np.nan)
         out[name] = (values, at_base, mean)
     return out
@@ -52,7 +52,7 @@ def plot_sensitivity(data, base: dict[str, float], path: Path) -> None:
         ax.axvline(base[name] * f, color="k", lw=0.6, ls=":")
         ax.set_xlabel(f"{label}" + (f" [{unit}]" if unit else " [-]"))
         ax.grid(True, alpha=0.3)
-    axes[0].set_ylabel("stable region area [% of the state grid at mu = 1]")
+    axes[0].set_ylabel("stable region area [% of the stored state grid]")
     axes[0].set_ylim(0, 100)
     axes[0].legend(loc="upper left", fontsize=9)
     fig.suptitle("Sensitivity of the stable region to each input; base point: "

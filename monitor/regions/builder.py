@@ -345,6 +345,7 @@ def build_table(
         kind=ctx.table.grid.axes,
         normalization=normalization_for(ctx.vehicle) if ctx.table.grid.axes == "utilization" else None,
         state_scaling=ctx.table.grid.state_scaling,
+        state_reference_speed_mps=ctx.table.grid.state_reference_speed_kmh / 3.6,
     )
     table.validate("built table")
     return BuildReport(table, len(units), resumed, time.monotonic() - t0, int(n_sim.sum()))

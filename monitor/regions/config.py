@@ -17,18 +17,31 @@ class RegionGrid:
     Units are those of the key names; converted to SI by the builder.
 
     ``axes`` picks the input axes (monitor.regions.axes): ``utilization``
-    (mu, speed, lateral_utilization, rear_utilization, bias_front; the
-    default) or ``excitation`` (mu, speed, steer_deg, torque_nm,
+    (mu, speed, lateral_utilization, rear_utilization, front_utilization;
+    the default) or ``excitation`` (mu, speed, steer_deg, torque_nm,
     bias_front). The keys of the other kind are not used.
 
-    ``state_scaling`` ``mu`` (the default) scales the initial-state grid of
-    each condition with its mu: the phase portrait of the model is
-    self-similar in mu (with the Magic Formula's peak D = mu Fz and its
-    stiffness BCD independent of mu, the force at slip s on friction mu is mu
-    times the force at s / mu on friction 1, so beta, r, the slips and the
-    forces all scale with mu at a given speed and utilization), and a state
-    (beta, r) on friction mu is compared in the coordinates (beta / mu,
-    r / mu) with every bounding condition."""
+    ``state_scaling`` scales the initial-state grid of each condition:
+
+    * ``mu``: beta and r with its mu. The phase portrait of the model is
+      self-similar in mu (with the Magic Formula's peak D = mu Fz and its
+      stiffness BCD independent of mu, the force at slip s on friction mu is
+      mu times the force at s / mu on friction 1, so beta, r, the slips and
+      the forces all scale with mu at a given speed and utilization), and a
+      state (beta, r) on friction mu is compared in the coordinates
+      (beta / mu, r / mu) with every bounding condition.
+    * ``mu_speed`` (the default): beta with mu, r with mu g / vx, the yaw
+      rate at which the tires' whole friction turns the car (ay = vx r =
+      mu g). A condition at speed vx has r0 nodes mu v_ref / vx times the
+      stored ones (v_ref: ``state_reference_speed_kmh``), and a state is
+      compared in (beta / mu, r vx / (mu v_ref)). At a given lateral
+      utilization the steady state, r = u_y mu g / vx, then sits at the same
+      stored yaw rate at every speed, so the corners at neighbouring speeds
+      and steering utilizations hold their regions in the same place; and
+      each speed's grid spans the same share of its friction-limited yaw
+      rates (a fixed grid cuts the regions at low speed, where they reach
+      far in r, and resolves them coarsely at high speed).
+    * ``none``: the same grid at every condition."""
 
     axes: Literal["utilization", "excitation"] = field(default="utilization", metadata={"doc": "input axes of the table: shares of the friction capacity, or steering angle and torque"})
     mu: tuple[float, ...] = field(default=(0.2, 0.35, 0.6, 1.0), metadata={"gt": 0, "increasing": True, "min_len": 1, "doc": "with state scaling mu the regions at neighbouring values nearly coincide, so few values suffice"})
@@ -36,9 +49,11 @@ class RegionGrid:
     steer_deg: tuple[float, ...] = field(default=(0, 10, 20, 30, 45, 60, 90), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "steering-wheel angle >= 0; negative by symmetry"})
     torque_nm: tuple[float, ...] = field(default=(0, 200, 400, 600, 800, 1000, 1200), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "excitation torque T"})
     lateral_utilization: tuple[float, ...] = field(default=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "linear steady-state lateral acceleration / (mu g) (utilization axes)"})
-    rear_utilization: tuple[float, ...] = field(default=(0.0, 0.25, 0.45, 0.55, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "(1 - b_f) T / (mu Fz_r Re) (utilization axes); fine where the stable equilibrium ends (0.5-1 of the rear capacity, by the lateral utilization)"})
-    bias_front: tuple[float, ...] = field(default=(0.3, 0.5, 0.7), metadata={"min": 0, "lt": 1, "increasing": True, "min_len": 1})
-    state_scaling: Literal["mu", "none"] = field(default="mu", metadata={"doc": "mu: the initial-state grid of a condition is mu times the beta0/r0 ranges and steps below (those are the grid at mu = 1), so every friction level is resolved alike; none: the same grid at every mu"})
+    rear_utilization: tuple[float, ...] = field(default=(0.0, 0.25, 0.45, 0.55, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "(1 - b_f) T / (mu Fz_r Re) at the rear load the excitation leaves (utilization axes); fine where the stable equilibrium ends (0.5-1 of the rear capacity, by the lateral utilization)"})
+    front_utilization: tuple[float, ...] = field(default=(0.0, 0.3, 0.6, 0.85), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "b_f T / (mu Fz_f Re) at the front load the excitation leaves (utilization axes); beyond 1 the front wheels spin"})
+    bias_front: tuple[float, ...] = field(default=(0.3, 0.5, 0.7), metadata={"min": 0, "lt": 1, "increasing": True, "min_len": 1, "doc": "front bias b_f (excitation axes)"})
+    state_scaling: Literal["mu_speed", "mu", "none"] = field(default="mu_speed", metadata={"doc": "how a condition's initial-state grid follows its mu and speed (class doc); the beta0/r0 ranges and steps below are the grid at mu = 1 (and, with mu_speed, at state_reference_speed_kmh)"})
+    state_reference_speed_kmh: float = field(default=60.0, metadata={"gt": 0, "unit": "km/h", "doc": "with state scaling mu_speed: the speed at which the r0 grid is as given"})
     beta0_deg: tuple[float, float] = field(default=(-20.0, 20.0), metadata={"doc": "initial side-slip range"})
     r0_degps: tuple[float, float] = field(default=(-60.0, 60.0), metadata={"doc": "initial yaw-rate range"})
     beta0_step_deg: float = field(default=1.0, metadata={"gt": 0, "unit": "deg"})
@@ -58,9 +73,9 @@ class RegionGrid:
                 raise ValueError(f"{name}: the step must divide the range into at least 2 intervals")
 
     def state_axes_si(self) -> tuple[np.ndarray, np.ndarray]:
-        """Initial-state grid nodes at mu = 1 (with ``state_scaling`` mu a
-        condition's own grid is mu times these): (beta0 [rad], r0 [rad/s]),
-        symmetric about 0."""
+        """The stored initial-state grid (beta0 [rad], r0 [rad/s]), symmetric
+        about 0: a condition's own with state scaling none, else the grid at
+        mu = 1 (and at the reference speed) that ``state_scaling`` scales."""
         nb = int(round((self.beta0_deg[1] - self.beta0_deg[0]) / self.beta0_step_deg)) + 1
         nr = int(round((self.r0_degps[1] - self.r0_degps[0]) / self.r0_step_degps)) + 1
         return (np.deg2rad(np.linspace(self.beta0_deg[0], self.beta0_deg[1], nb)),
@@ -70,7 +85,8 @@ class RegionGrid:
         """Input grid in SI, table axis order: mu [-], vx [m/s], then
         steering-wheel angle [rad] and excitation torque T [Nm]
         (``excitation``) or lateral and rear utilization [-]
-        (``utilization``), then front bias b_f [-]."""
+        (``utilization``), then front bias b_f [-] (``excitation``) or
+        front utilization [-] (``utilization``)."""
         axes = {"mu": np.asarray(self.mu, float), "vx_mps": np.asarray(self.speed_kmh, float) / 3.6}
         if self.axes == "excitation":
             axes["steer_wheel_rad"] = np.deg2rad(np.asarray(self.steer_deg, float))
@@ -78,6 +94,8 @@ class RegionGrid:
         else:
             axes["lateral_utilization"] = np.asarray(self.lateral_utilization, float)
             axes["rear_utilization"] = np.asarray(self.rear_utilization, float)
+            axes["front_utilization"] = np.asarray(self.front_utilization, float)
+            return axes
         axes["bias_front"] = np.asarray(self.bias_front, float)
         return axes
 

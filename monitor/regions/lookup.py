@@ -2,9 +2,9 @@
 
 The measured inputs (mu, vx, delta_sw, T, b_f) are first put into the
 table's coordinates (:mod:`monitor.regions.axes`): unchanged for a table on
-excitation axes; (mu, vx, u_y, u_r, b_f) for one on utilization axes, with
-the lateral and rear utilization of the measured steering and torque at the
-measured (clamped) mu. Each coordinate is bracketed by its lower and upper
+excitation axes; (mu, vx, u_y, u_r, u_f) for one on utilization axes, with
+the lateral, rear and front utilization of the measured steering, torque and
+bias at the measured (clamped) mu. Each coordinate is bracketed by its lower and upper
 grid values (one value when it sits on a grid value); the region used is the
 intersection of the stored regions at all 2^k bounding grid points. Between
 grid points that intersection is the working assumption (a state stable at
@@ -18,21 +18,27 @@ query is a handful of bisections and one min over at most 2^5 * 4 stored
 int16 values (a few microseconds).
 
 On utilization axes the corners of a cell are the query's steering and
-excitation as the same shares of each corner's friction: a lower-mu corner is
-a proportionally milder manoeuvre, so neighbouring grid values compare like
-with like and a cell is rarely cut by the boundary where the stable
-equilibrium ceases to exist (on excitation axes the same torque at the
-lower mu often has none, and the whole cell is lost).
+each axle's excitation force as the same shares of each corner's friction: a
+lower-mu corner is a proportionally milder manoeuvre, a corner of the front
+axis the same rear braking with a little more or less front drive, so
+neighbouring grid values compare like with like and a cell is rarely cut by
+the boundary where the stable equilibrium ceases to exist (on excitation
+axes the same torque at the lower mu often has none, and a front bias corner
+of 0.7 puts a spinning front axle into the cell of a query at 0.55: the
+whole cell is lost).
 
-With state scaling ``mu`` (the default table) the state is compared in the
-stored grid's coordinates (beta / mu, r / mu), mu the query's (clamped)
-friction, at every corner: the model's phase portrait is self-similar in mu
-(monitor.regions.config.RegionGrid), so the corners at the neighbouring mu
-grid values hold nearly the same region in these coordinates and the
-intersection over the mu bracket costs little; on low friction the grid is
-as fine, relative to the region, as on high friction. The margin is then in
-the stored grid's normalized units too (one state cell, 1 deg of beta at
-mu = 1, is 0.2 deg at mu = 0.2).
+With a state scaling (the default table: ``mu_speed``) the state is
+compared in the stored grid's coordinates (beta / k_beta, r / k_r) of the
+query's (clamped) mu and its speed (monitor.regions.table.state_scale) at
+every corner: the model's phase portrait is self-similar in mu, and with r
+scaled by mu g / vx the steady state of a lateral utilization sits at the
+same stored yaw rate at every speed (monitor.regions.config.RegionGrid), so
+the corners at neighbouring mu, speed and steering values hold nearly the
+same region in these coordinates and the intersection over the cell costs
+little; on low friction and at any speed the grid is as fine, relative to
+the region, as anywhere else. The margin is then in the stored grid's
+normalized units too (one state cell, 1 deg of beta at mu = 1, is 0.2 deg
+at mu = 0.2).
 
 Negative steering uses the point-reflection symmetry: the region for
 (-delta_sw) at (beta, r) is the region for (+delta_sw) at (-beta, -r).
@@ -53,8 +59,10 @@ check the monotonicity each clamp relies on):
   utilization: no region -> not stable.
 * T above the largest grid torque, or u_r above the largest rear utilization:
   no region. T below 0 is not a magnitude: 'invalid input'.
-* b_f outside the grid range: no region, except within BIAS_SNAP (0.01) of
-  its ends, where it is taken at the end (the bias's resolution on the bus and
+* u_f (utilization axes) above the grid: no region (beyond 1 the front
+  wheels spin).
+* b_f outside the grid range (excitation axes): no region, except within
+  BIAS_SNAP (0.01) of its ends, where it is taken at the end (the bias's resolution on the bus and
   its estimate's noise), and at T = 0 exactly, where the bias has no physical
   effect (both axle torques are zero) and it is clamped into the grid range.
 * (beta, r) outside the initial-state grid: not stable ('outside state grid').
@@ -72,9 +80,9 @@ import numba
 import numpy as np
 
 import monitor.numba_cache  # noqa: F401  (numba's on-disk cache made process-safe before anything compiles)
-from monitor.regions.axes import lateral_utilization, normalization_array, rear_utilization
+from monitor.regions.axes import front_utilization, lateral_utilization, normalization_array, rear_utilization
 from monitor.regions.region import FAR_OUTSIDE, SD_SCALE, Region
-from monitor.regions.table import STATUS_NO_STABLE_EQUILIBRIUM, RegionTable
+from monitor.regions.table import STATE_SCALINGS, STATUS_NO_STABLE_EQUILIBRIUM, RegionTable, state_scale
 
 #: reasons reported by :meth:`RegionLookup.query`
 REASON_INSIDE = "inside"
@@ -177,7 +185,7 @@ def _state_bounds(x, x0, h, n, cell, k):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, state_by_mu, norm, mu, vx, steer, torque,
+def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, scaling, norm, mu, vx, steer, torque,
                   bias, beta, r):  # pragma: no cover - compiled
     """One query (:meth:`RegionLookup.query`): (what, q, flags, key) with
     ``what`` one of _Q_*, q the minimum node distance over the cell (int16
@@ -198,15 +206,16 @@ def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, state
     if mu > axes[0, n_mu - 1]:
         mu = axes[0, n_mu - 1]
         flags |= _F_MU_CLAMPED
-    n_b = lengths[4]
-    b_lo, b_hi = axes[4, 0], axes[4, n_b - 1]
-    if not (b_lo <= bias <= b_hi) and ((torque == 0.0 and axes[3, 0] == 0.0)
-                                       or b_lo - BIAS_SNAP <= bias <= b_hi + BIAS_SNAP):
-        bias = min(max(bias, b_lo), b_hi)
-        flags |= _F_BIAS_CLAMPED
     if utilization:  # the table's coordinates (monitor.regions.axes), with the clamped mu
-        xs = (mu, vx, lateral_utilization(norm, mu, vx, steer), rear_utilization(norm, mu, torque, bias), bias)
+        xs = (mu, vx, lateral_utilization(norm, mu, vx, steer), rear_utilization(norm, mu, torque, bias),
+              front_utilization(norm, mu, torque, bias))
     else:
+        n_b = lengths[4]
+        b_lo, b_hi = axes[4, 0], axes[4, n_b - 1]
+        if not (b_lo <= bias <= b_hi) and ((torque == 0.0 and axes[3, 0] == 0.0)
+                                           or b_lo - BIAS_SNAP <= bias <= b_hi + BIAS_SNAP):
+            bias = min(max(bias, b_lo), b_hi)
+            flags |= _F_BIAS_CLAMPED
         xs = (mu, vx, steer, torque, bias)
     key = 0
     for k in range(5):
@@ -222,8 +231,8 @@ def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, state
         return _Q_STATE_INVALID, 0, flags, key
     if mirrored:
         beta, r = -beta, -r
-    if state_by_mu:  # into the stored grid's coordinates (the grid at mu = 1), with the clamped mu
-        beta, r = beta / mu, r / mu
+    kb, kr = state_scale(scaling[0], scaling[1], scaling[2], mu, vx)  # into the stored grid's coordinates
+    beta, r = beta / kb, r / kr
     if not (_state_bounds(beta, sgrid[0], sgrid[1], sgrid[2], cell, 5)
             and _state_bounds(r, sgrid[3], sgrid[4], sgrid[5], cell, 6)):
         return _Q_OUTSIDE_STATE, 0, flags, key
@@ -262,7 +271,8 @@ class RegionLookup:
         if self._node_distance.ndim != 7 or self._empty.ndim != 5:
             raise ValueError("region table: expected 5 input axes and a 2-D state grid")
         self._utilization = table.kind == "utilization"
-        self._state_by_mu = table.state_scaling == "mu"
+        a, p = STATE_SCALINGS[table.state_scaling]
+        self._scaling = (np.int64(a), np.int64(p), float(table.state_reference_speed_mps))
         self._norm = normalization_array(table.normalization)
         self._axis_names = table.axis_names
         axes = [np.asarray(table.axes[n], dtype=np.float64) for n in table.axis_names]
@@ -306,7 +316,7 @@ class RegionLookup:
         One compiled kernel brackets the inputs and takes the minimum; the
         answers, immutable, are kept by (what the kernel found, the cell)."""
         what, q, flags, key = _query_kernel(self._axes, self._lengths, self._node_distance, self._empty,
-                                            self._sgrid, self._utilization, self._state_by_mu, self._norm, float(mu),
+                                            self._sgrid, self._utilization, self._scaling, self._norm, float(mu),
                                             float(vx_mps), float(steer_wheel_rad),
                                             float(torque_nm), float(bias_front), float(beta_rad), float(r_radps))
         memo_key = (what, q, flags, key)
@@ -358,6 +368,6 @@ class RegionLookup:
         if res.mirrored:
             mask = mask[::-1, ::-1]
             sd = sd[::-1, ::-1]
-        region = Region(self.table.state_grid_at(min(float(mu), mu_top)), mask)
+        region = Region(self.table.state_grid_at(min(float(mu), mu_top), float(vx_mps)), mask)
         region._sd.append(np.ascontiguousarray(sd))
         return region, res

@@ -50,7 +50,7 @@ import numpy as np
 from monitor.regions.config import TableConfig
 from monitor.regions.equilibrium import Equilibria, find_equilibria
 from monitor.regions.refine import RegionRefinement
-from monitor.regions.table import STATUS_NO_STABLE_EQUILIBRIUM, STATUS_SIMULATED
+from monitor.regions.table import STATE_SCALINGS, STATUS_NO_STABLE_EQUILIBRIUM, STATUS_SIMULATED, state_scale
 from monitor.vehicle import equations as eq
 from monitor.vehicle.excitation import excitation_axle_torques
 from monitor.vehicle.fivedof import FiveDofInputs, FiveDofModel
@@ -111,9 +111,10 @@ class ConditionSolver:
         self.stride = table.builder.coarse_stride
         self.backend = backend
         beta, r = table.grid.state_axes_si()
-        self.beta_nodes = beta  # the state grid at mu = 1 (state_nodes: a condition's own)
+        self.beta_nodes = beta  # the stored state grid (state_nodes: a condition's own)
         self.r_nodes = r
-        self.state_by_mu = table.grid.state_scaling == "mu"
+        self.state_exponents = STATE_SCALINGS[table.grid.state_scaling]
+        self.state_v_ref = table.grid.state_reference_speed_kmh / 3.6
         c = self.cls
         self.beta_tol = math.radians(c.beta_tol_deg)
         self.r_tol = math.radians(c.r_tol_degps)
@@ -142,16 +143,18 @@ class ConditionSolver:
         front, rear = axle_tire_models(ctx.tires, ctx.vehicle, config_dir=ctx.config_dir)
         return cls(FiveDofModel(ctx.vehicle, front, rear), ctx.table, driveline=ctx.driveline)
 
-    def state_scale(self, rows: np.ndarray) -> np.ndarray:
-        """Per condition row, the factor from the stored state grid to the
-        row's own (its mu with state scaling mu, else 1)."""
-        rows = np.atleast_2d(rows)
-        return rows[:, 0].copy() if self.state_by_mu else np.ones(rows.shape[0])
+    def state_scale(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per condition row, the factors (k_beta, k_r) from the stored state
+        grid to the row's own (monitor.regions.table.state_scale)."""
+        rows = np.atleast_2d(np.asarray(rows, float))
+        a, p = self.state_exponents
+        kb, kr = state_scale(a, p, self.state_v_ref, rows[:, 0].copy(), rows[:, 1].copy())
+        return np.asarray(kb, float), np.asarray(kr, float)
 
     def state_nodes(self, row) -> tuple[np.ndarray, np.ndarray]:
         """The initial-state grid (beta [rad], r [rad/s]) of one condition."""
-        k = float(self.state_scale(np.asarray(row, float).reshape(1, -1))[0])
-        return self.beta_nodes * k, self.r_nodes * k
+        kb, kr = self.state_scale(np.asarray(row, float).reshape(1, -1))
+        return self.beta_nodes * float(kb[0]), self.r_nodes * float(kr[0])
 
     def inputs(self, rows: np.ndarray) -> FiveDofInputs:
         """Model inputs of condition rows (excitation torques, road-wheel
@@ -283,9 +286,9 @@ class ConditionSolver:
         sub = rows[live]
         sub_e = _take(e0, live)
         speeds, beta_tab, r_tab = self._drift_tables(sub, sub_e)
-        scale = self.state_scale(sub)
-        refs = [RegionRefinement((nb, nr), stride, seeds=self._seeds(sub_e.beta_rad[k] / scale[k],
-                                                                     sub_e.r_radps[k] / scale[k]))
+        scale_b, scale_r = self.state_scale(sub)
+        refs = [RegionRefinement((nb, nr), stride, seeds=self._seeds(sub_e.beta_rad[k] / scale_b[k],
+                                                                     sub_e.r_radps[k] / scale_r[k]))
                 for k in range(live.size)]
         symmetric = sub[:, 2] == 0.0
         cache = np.full((live.size, nb, nr), -1, np.int8)  # labels by (condition, node); -1 unknown
@@ -313,7 +316,7 @@ class ConditionSolver:
                 own_s, rem = np.divmod(flat, nb * nr)
                 bi_s, ri_s = np.divmod(rem, nr)
                 trows = sub[own_s]
-                result = self.simulate(trows, self.beta_nodes[bi_s] * scale[own_s], self.r_nodes[ri_s] * scale[own_s],
+                result = self.simulate(trows, self.beta_nodes[bi_s] * scale_b[own_s], self.r_nodes[ri_s] * scale_r[own_s],
                                        (sub_e.beta_rad[own_s], sub_e.r_radps[own_s]))
                 stable = self.classify(result, trows, speeds[own_s], beta_tab[own_s], r_tab[own_s])
                 cache.reshape(-1)[flat] = stable.astype(np.int8)

@@ -25,9 +25,14 @@ One ``.npz`` file (numpy zip, no pickled objects) holding
   from and their SHA-256 (:func:`monitor.regions.params.model_params_hash`),
   the grid, classification and builder settings, the builder version, and
   (format version 3) the axis kind with its normalization constants and the
-  state scaling (``state_scaling``: ``mu`` when a condition's initial-state
-  grid is mu times the stored one, the grid at mu = 1; ``none``, and absent
-  in older files, when the stored grid holds at every mu);
+  state scaling (``state_scaling``: how a condition's initial-state grid is
+  the stored one scaled with its mu and speed, :data:`STATE_SCALINGS`, with
+  ``state_reference_speed_mps`` for ``mu_speed``; ``none``, and absent in
+  older files, when the stored grid holds at every condition). Format
+  version 4 has the utilization axes with front utilization (u_f) as the
+  fifth axis and load transfer in u_r and u_f (:mod:`monitor.regions.axes`);
+  a version 3 file on utilization axes (front bias as the fifth axis) must
+  be rebuilt;
 * ``content_sha256``: SHA-256 over every other entry, so truncation or any
   edit is detected on load.
 
@@ -45,8 +50,10 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba
 import numpy as np
 
+import monitor.numba_cache  # noqa: F401  (process-safe on-disk cache before anything compiles)
 from monitor.errors import TableError
 from monitor.regions.axes import AXES_BY_KIND, KINDS, NORMALIZATION_KEYS
 from monitor.regions.region import Region, StateGrid
@@ -54,12 +61,23 @@ from monitor.regions.region import Region, StateGrid
 log = logging.getLogger(__name__)
 
 FORMAT_NAME = "stabmon-region-table"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 #: versions load_table reads (1: without the stored node distances; 1 and 2:
-#: excitation axes only)
-READABLE_VERSIONS = (1, 2, 3)
-#: state scalings (monitor.regions.config.RegionGrid.state_scaling)
-STATE_SCALINGS = ("none", "mu")
+#: excitation axes only; 3: excitation axes, its utilization axes are not read)
+READABLE_VERSIONS = (1, 2, 3, 4)
+#: state scalings (monitor.regions.config.RegionGrid.state_scaling) as the exponents
+#: (a, p) of :func:`state_scale`
+STATE_SCALINGS = {"none": (0, 0), "mu": (1, 0), "mu_speed": (1, 1)}
+
+
+@numba.njit(cache=True, nogil=True)
+def state_scale(a, p, v_ref, mu, vx):  # pragma: no cover - compiled
+    """(k_beta, k_r) = (mu^a, mu^a (v_ref / vx)^p): a condition at friction mu
+    and speed vx [m/s] has the stored initial-state grid times these, and a
+    state (beta, r) there is (beta / k_beta, r / k_r) on the stored grid
+    (scalars or arrays; the one rule of the builder, the table and the lookup)."""
+    kb = mu ** a
+    return kb, kb * (v_ref / vx) ** p
 
 #: the excitation kind's axis order (names of the SI input axes)
 INPUT_AXES = AXES_BY_KIND["excitation"]
@@ -110,7 +128,8 @@ class RegionTable:
     node_distance: np.ndarray | None = None
     kind: str = "excitation"  #: axis kind (monitor.regions.axes)
     normalization: dict | None = None  #: the utilization axes' constants (None for excitation axes)
-    state_scaling: str = "none"  #: "mu": a condition's state grid is mu times ``grid`` (monitor.regions.config)
+    state_scaling: str = "none"  #: how a condition's state grid follows mu and speed (:data:`STATE_SCALINGS`)
+    state_reference_speed_mps: float = 0.0  #: v_ref of state scaling mu_speed [m/s]
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -133,29 +152,34 @@ class RegionTable:
     def input_shape(self) -> tuple[int, ...]:
         return tuple(self.axes[n].size for n in self.axis_names)
 
-    def state_grid_at(self, mu: float) -> StateGrid:
-        """The initial-state grid of conditions at friction mu (physical
-        units): ``grid`` itself, or mu times it with state scaling ``mu``."""
-        if self.state_scaling != "mu":
-            return self.grid
+    def state_factors(self, mu, vx):
+        """(k_beta, k_r) of conditions or queries at (mu, vx) (:func:`state_scale`)."""
+        a, p = STATE_SCALINGS[self.state_scaling]
+        return state_scale(a, p, self.state_reference_speed_mps, mu, vx)
+
+    def state_grid_at(self, mu: float, vx: float) -> StateGrid:
+        """The initial-state grid of conditions at friction mu and speed vx
+        [m/s] (physical units): ``grid`` scaled by :meth:`state_factors`."""
+        kb, kr = self.state_factors(float(mu), float(vx))
         g = self.grid
-        return StateGrid(g.beta_rad * mu, g.r_radps * mu, g.beta_scale_rad * mu, g.r_scale_radps * mu)
+        return StateGrid(g.beta_rad * kb, g.r_radps * kr, g.beta_scale_rad * kb, g.r_scale_radps * kr)
 
     def region(self, index: tuple[int, ...]) -> Region:
         """The stored region at a full input index (steer >= 0), on that
         condition's own state grid (physical units)."""
         index = tuple(index)
-        return Region(self.state_grid_at(float(self.axes["mu"][index[0]])), self.masks[index])
+        return Region(self.state_grid_at(float(self.axes["mu"][index[0]]), float(self.axes["vx_mps"][index[1]])),
+                      self.masks[index])
 
     def physical_area_fraction(self) -> np.ndarray:
-        """Conservative region area over the area of the stored state grid
-        (the grid at mu = 1) for every condition [-]: :meth:`area_fraction`,
-        times mu^2 with state scaling mu (a condition's grid is mu times the
-        stored one in both directions)."""
+        """Conservative region area of every condition over the area of the
+        stored state grid [-]: :meth:`area_fraction` times k_beta k_r of the
+        condition (its own grid is the stored one scaled by them)."""
         area = self.area_fraction()
-        if self.state_scaling == "mu":
-            area = area * np.square(np.asarray(self.axes["mu"], float)).reshape(-1, *([1] * (area.ndim - 1)))
-        return area
+        mu = np.asarray(self.axes["mu"], float).reshape(-1, 1)
+        vx = np.asarray(self.axes["vx_mps"], float).reshape(1, -1)
+        kb, kr = self.state_factors(mu * np.ones_like(vx), vx * np.ones_like(mu))
+        return area * (kb * kr).reshape(*(kb * kr).shape, *([1] * (area.ndim - 2)))
 
     def area_fraction(self) -> np.ndarray:
         """Conservative region area / grid area for every condition [-]."""
@@ -189,8 +213,11 @@ class RegionTable:
                            and norm["g_mps2"] > 0):
                 raise TableError(f"{source}: utilization axes need positive normalization constants "
                                  f"{', '.join(NORMALIZATION_KEYS)}")
-            if self.axes["rear_utilization"][0] < 0 or self.axes["bias_front"][-1] >= 1.0:
-                raise TableError(f"{source}: rear_utilization must be >= 0 and bias_front below 1")
+            if self.axes["rear_utilization"][0] < 0 or self.axes["front_utilization"][0] < 0:
+                raise TableError(f"{source}: rear_utilization and front_utilization must be >= 0")
+        if self.state_scaling == "mu_speed" and not (np.isfinite(self.state_reference_speed_mps)
+                                                      and self.state_reference_speed_mps > 0):
+            raise TableError(f"{source}: state scaling mu_speed needs a positive state_reference_speed_mps")
         if self.masks.shape != (*shp, *self.grid.shape) or self.masks.dtype != bool:
             raise TableError(f"{source}: regions have shape {self.masks.shape}, expected {(*shp, *self.grid.shape)}")
         if self.status.shape != shp or self.n_simulated.shape != shp or self.equilibrium.shape != (*shp, 2):
@@ -260,6 +287,7 @@ def save_table(table: RegionTable, path: str | os.PathLike) -> None:
         "axis_kind": table.kind,
         "normalization": table.normalization,
         "state_scaling": table.state_scaling,
+        "state_reference_speed_mps": table.state_reference_speed_mps,
     }
     meta_json = _canonical_json(meta)
     digest = _content_hash(arrays, FORMAT_NAME, FORMAT_VERSION, meta_json)
@@ -324,6 +352,9 @@ def load_table(
         raise TableError(f"{src}: malformed meta_json ({exc})") from None
     if kind not in KINDS:
         raise TableError(f"{src}: unknown axis kind {kind!r} (expected one of {', '.join(KINDS)})")
+    if kind == "utilization" and fmt_version < 4:
+        raise TableError(f"{src}: format version {fmt_version} utilization axes (front bias as the fifth axis) "
+                         "are not read; rebuild the table with `stabmon build-table`")
     keys = _array_keys(fmt_version, kind)
     missing = [k for k in keys if k not in raw]
     if missing:
@@ -339,6 +370,7 @@ def load_table(
         beta_scale, r_scale = (float(v) for v in meta["state_scales"])
         normalization = meta.get("normalization") if kind == "utilization" else None
         state_scaling = str(meta.get("state_scaling", "none"))
+        v_ref = float(meta.get("state_reference_speed_mps", 0.0))
     except (ValueError, KeyError, TypeError) as exc:
         raise TableError(f"{src}: malformed meta_json ({exc})") from None
 
@@ -381,6 +413,7 @@ def load_table(
         kind=kind,
         normalization=normalization,
         state_scaling=state_scaling,
+        state_reference_speed_mps=v_ref,
     )
     table.validate(src)
     if fmt_version < FORMAT_VERSION:
