@@ -50,22 +50,23 @@ def test_default_config_points_at_the_shipped_table(cfg):
 def test_table_has_the_default_grid_and_settings(table, cfg):
     g = RegionGrid()
     assert table.kind == "utilization" and g.axes == "utilization"
-    assert table.state_scaling == g.state_scaling == "mu"
+    assert table.state_scaling == g.state_scaling == "mu_speed"
+    assert table.state_reference_speed_mps == pytest.approx(g.state_reference_speed_kmh / 3.6)
     assert np.allclose(table.axes["mu"], g.mu)
     assert np.allclose(table.axes["vx_mps"] * 3.6, g.speed_kmh)
     assert np.allclose(table.axes["lateral_utilization"], g.lateral_utilization)
     assert np.allclose(table.axes["rear_utilization"], g.rear_utilization)
-    assert np.allclose(table.axes["bias_front"], g.bias_front)
+    assert np.allclose(table.axes["front_utilization"], g.front_utilization)
     assert table.normalization == pytest.approx(normalization_for(cfg.vehicle))
     assert table.grid.shape == (41, 41)
     assert table.settings == BuildContext(cfg.vehicle, cfg.driveline, cfg.tires, cfg.table).settings_document()
     assert table.masks.shape == (len(g.mu), len(g.speed_kmh), len(g.lateral_utilization), len(g.rear_utilization),
-                                 len(g.bias_front), 41, 41)
+                                 len(g.front_utilization), 41, 41)
 
 
 def test_rebuilding_a_slice_gives_identical_regions(table, cfg):
     idx = {"mu": [1, 3], "vx_mps": [2, 5], "lateral_utilization": [0, 3], "rear_utilization": [0, 3],
-           "bias_front": [1]}
+           "front_utilization": [1]}
     g = cfg.table.grid
     sub = dataclasses.replace(
         g,
@@ -73,7 +74,7 @@ def test_rebuilding_a_slice_gives_identical_regions(table, cfg):
         speed_kmh=tuple(g.speed_kmh[i] for i in idx["vx_mps"]),
         lateral_utilization=tuple(g.lateral_utilization[i] for i in idx["lateral_utilization"]),
         rear_utilization=tuple(g.rear_utilization[i] for i in idx["rear_utilization"]),
-        bias_front=tuple(g.bias_front[i] for i in idx["bias_front"]),
+        front_utilization=tuple(g.front_utilization[i] for i in idx["front_utilization"]),
     )
     ctx = BuildContext(cfg.vehicle, cfg.driveline, cfg.tires, dataclasses.replace(cfg.table, grid=sub))
     rebuilt = build_table(ctx, workers=1, progress=False).table
@@ -103,10 +104,10 @@ def test_interpolated_lookup_never_less_conservative_than_its_corners(table, loo
         if not res.inside:
             continue
         exercised += 1
-        # every corner holds the state in the stored grid's coordinates (beta / mu, r / mu)
-        mu = min(inputs[0], float(table.axes["mu"][-1]))
+        # every corner holds the state in the stored grid's coordinates (beta / k_beta, r / k_r)
+        kb, kr = table.state_factors(min(inputs[0], float(table.axes["mu"][-1])), inputs[1])
         sb, sr = ((-b, -r) if res.mirrored else (b, r))
-        sb, sr = sb / mu, sr / mu
+        sb, sr = sb / kb, sr / kr
         for corner in itertools.product(*(sorted({lo, hi}) for lo, hi in res.cell)):
             assert table.status[corner] == STATUS_SIMULATED
             reg = Region(table.grid, table.masks[corner])
@@ -129,17 +130,24 @@ def test_regions_grow_with_friction(table, cfg):
     at the same torque, bias and steering, more friction does not turn a
     stable state unstable (simulated at exact inputs, top grid mu against
     1.3); and on the table's axes the physical area (the stored fraction
-    times mu^2, each condition's grid being mu times the stored one) grows
-    with mu at the same utilizations wherever the higher friction has a
-    stable equilibrium at all (near the end of the equilibria, at the largest
-    shares, it can end at a lower share on more friction: there the lookup's
-    intersection over the mu bracket is empty)."""
+    times k_beta k_r, each condition's grid being the stored one scaled by
+    its mu and speed) grows with mu at the same utilizations wherever the
+    higher friction has a stable equilibrium at all (near the end of the
+    equilibria, at the largest shares, it can end at a lower share on more
+    friction: there the lookup's intersection over the mu bracket is empty).
+    The area check is made at the speeds where even the top mu's state grid
+    lies inside the classification's yaw-rate bound (below, the fixed bound
+    cuts the grid more on more friction, which says nothing of the model)."""
     from monitor.regions.portrait import ConditionSolver
 
-    mu = table.axes["mu"].reshape(-1, 1, 1, 1, 1)
-    d = np.diff(table.area_fraction() * mu**2, axis=0)
+    d = np.diff(table.physical_area_fraction(), axis=0)
     has_eq = table.status[1:] == STATUS_SIMULATED
-    assert (d[has_eq] >= -0.01).mean() >= 0.97
+    top = float(table.axes["mu"][-1])
+    _, k_r = table.state_factors(np.full(table.axes["vx_mps"].size, top), table.axes["vx_mps"])
+    within = k_r * table.grid.r_radps[-1] <= cfg.table.classification.r_bound_radps
+    assert within.sum() >= 4  # 45 km/h and faster on the default grid
+    sel = has_eq & within.reshape(1, -1, 1, 1, 1)
+    assert (d[sel] >= -0.01).mean() >= 0.99
     solver = ConditionSolver.from_context(BuildContext(cfg.vehicle, cfg.driveline, cfg.tires, cfg.table))
     rng = np.random.default_rng(11)
     n = 400
@@ -159,21 +167,19 @@ def test_regions_grow_with_friction(table, cfg):
 
 
 def test_regions_shrink_with_rear_braking_excitation(table):
-    """Area against the rear utilization at b_f < 0.6: with net rear braking
-    (b_f < 0.5) it does not grow (by more than a few boundary cells); at the
-    force-neutral b_f = 0.5 it falls almost everywhere (front propulsion adds
-    understeer, which can let a tiny region appear at large steering on low
-    friction). Front-biased excitation (b_f >= 0.6) is where the region may
-    grow: the stabilizing understeer of front drive."""
+    """Area against the rear utilization at each front utilization: more
+    rear braking does not enlarge the region (by more than a few boundary
+    nodes) almost anywhere; with little front drive (u_f <= 0.3) nowhere by
+    more than a few nodes. Strong front drive can: its understeer stabilizes,
+    and the drive it balances slows the car less."""
     area = table.area_fraction()
-    for k, b in enumerate(table.axes["bias_front"]):
+    for k, uf in enumerate(table.axes["front_utilization"]):
         d = np.diff(area[:, :, :, :, k], axis=3)
-        if b < 0.5:
-            assert (d <= 0.01).mean() >= 0.995 and (d <= 0).mean() >= 0.99, b
-        elif b < 0.6:
-            assert (d <= 0.01).mean() >= 0.99, b
-            assert (area[:, :, :, -1, k] <= area[:, :, :, 0, k] + 0.02).all()
-    # the excitation shrinks the region markedly: mean area at the top rear utilization vs none, b_f = 0.3
+        assert (d <= 0.01).mean() >= 0.97, uf
+        if uf <= 0.3:
+            assert (d <= 0.01).mean() >= 0.99, uf
+            assert (area[:, :, :, -1, k] <= area[:, :, :, 0, k] + 0.02).all(), uf
+    # the excitation shrinks the region markedly: mean area at the top rear utilization vs none, u_f = 0
     assert area[:, :, :, -1, 0].mean() < 0.7 * area[:, :, :, 0, 0].mean()
 
 
@@ -182,10 +188,12 @@ def test_empty_exactly_where_no_stable_equilibrium(table):
     assert empty.any() and (~empty).any()
     assert not table.masks[empty].any()
     assert np.isnan(table.equilibrium[empty]).all()
-    # rear braking near the axle's capacity on top of cornering near the limit: no equilibrium
-    assert empty[:, :, -1, -1, 0].all()
-    # and none is empty without an excitation and with no more than half the lateral capacity used
-    assert not empty[:, :, :6, 0, :].any()
+    # rear braking at the axle's capacity on top of cornering near the limit: no equilibrium in the
+    # activation window (from 20 km/h; at 15 km/h on mu 1 the slow car still has one)
+    assert empty[:, 1:, -1, -1, 0].all()
+    # and none is empty without an excitation (no axle torque) and with no more than half the lateral
+    # capacity used
+    assert not empty[:, :, :6, 0, 0].any()
 
 
 def test_negative_steering_is_the_reflection(lookup):

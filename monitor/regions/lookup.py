@@ -271,8 +271,8 @@ class RegionLookup:
         if self._node_distance.ndim != 7 or self._empty.ndim != 5:
             raise ValueError("region table: expected 5 input axes and a 2-D state grid")
         self._utilization = table.kind == "utilization"
-        a, p = STATE_SCALINGS[table.state_scaling]
-        self._scaling = (np.int64(a), np.int64(p), float(table.state_reference_speed_mps))
+        mu_exp, speed_exp = STATE_SCALINGS[table.state_scaling]
+        self._scaling = (np.int64(mu_exp), np.int64(speed_exp), float(table.state_reference_speed_mps))
         self._norm = normalization_array(table.normalization)
         self._axis_names = table.axis_names
         axes = [np.asarray(table.axes[n], dtype=np.float64) for n in table.axis_names]
