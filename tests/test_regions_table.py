@@ -271,6 +271,13 @@ def test_state_scaling_round_trip_and_grid(tmp_path):
         assert g.r_scale_radps == pytest.approx(k_r * back.grid.r_scale_radps)
         # condition (0, 1, ...): mu 0.3 at 20 m/s
         assert back.region((0, 1, 0, 0, 0)).grid.r_radps[-1] == pytest.approx(k_r * back.grid.r_radps[-1])
+    # below the speed floor r scales as at the floor; the floor is stored
+    floored = dataclasses.replace(t, state_speed_floor_mps=25.0)
+    save_table(floored, p)
+    back = load_table(p)
+    assert back.state_speed_floor_mps == 25.0
+    assert back.state_factors(0.3, 10.0) == pytest.approx(back.state_factors(0.3, 25.0))
+    assert back.state_factors(0.3, 30.0)[1] == pytest.approx(0.3 * 15.0 / 30.0)
     plain = small_table(seed=1)
     save_table(plain, p)
     assert load_table(p).state_scaling == "none"

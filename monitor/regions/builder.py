@@ -346,6 +346,7 @@ def build_table(
         normalization=normalization_for(ctx.vehicle) if ctx.table.grid.axes == "utilization" else None,
         state_scaling=ctx.table.grid.state_scaling,
         state_reference_speed_mps=ctx.table.grid.state_reference_speed_kmh / 3.6,
+        state_speed_floor_mps=ctx.table.grid.state_speed_floor_kmh / 3.6,
     )
     table.validate("built table")
     return BuildReport(table, len(units), resumed, time.monotonic() - t0, int(n_sim.sum()))

@@ -40,7 +40,11 @@ class RegionGrid:
       and steering utilizations hold their regions in the same place; and
       each speed's grid spans the same share of its friction-limited yaw
       rates (a fixed grid cuts the regions at low speed, where they reach
-      far in r, and resolves them coarsely at high speed).
+      far in r, and resolves them coarsely at high speed). Below
+      ``state_speed_floor_kmh`` r scales as at that speed: there the stable
+      region is a band of the rear slip angle, alpha_r = beta - lr r / vx
+      below saturation, whose width in r shrinks with vx while mu g / vx
+      grows, so further scaling would leave the band a few r-cells wide.
     * ``none``: the same grid at every condition."""
 
     axes: Literal["utilization", "excitation"] = field(default="utilization", metadata={"doc": "input axes of the table: shares of the friction capacity, or steering angle and torque"})
@@ -54,6 +58,7 @@ class RegionGrid:
     bias_front: tuple[float, ...] = field(default=(0.3, 0.5, 0.7), metadata={"min": 0, "lt": 1, "increasing": True, "min_len": 1, "doc": "front bias b_f (excitation axes)"})
     state_scaling: Literal["mu_speed", "mu", "none"] = field(default="mu_speed", metadata={"doc": "how a condition's initial-state grid follows its mu and speed (class doc); the beta0/r0 ranges and steps below are the grid at mu = 1 (and, with mu_speed, at state_reference_speed_kmh)"})
     state_reference_speed_kmh: float = field(default=60.0, metadata={"gt": 0, "unit": "km/h", "doc": "with state scaling mu_speed: the speed at which the r0 grid is as given"})
+    state_speed_floor_kmh: float = field(default=30.0, metadata={"min": 0, "unit": "km/h", "doc": "with state scaling mu_speed: below this speed r scales as at it (class doc)"})
     beta0_deg: tuple[float, float] = field(default=(-20.0, 20.0), metadata={"doc": "initial side-slip range"})
     r0_degps: tuple[float, float] = field(default=(-60.0, 60.0), metadata={"doc": "initial yaw-rate range"})
     beta0_step_deg: float = field(default=1.0, metadata={"gt": 0, "unit": "deg"})

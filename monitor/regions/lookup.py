@@ -231,7 +231,7 @@ def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, scali
         return _Q_STATE_INVALID, 0, flags, key
     if mirrored:
         beta, r = -beta, -r
-    kb, kr = state_scale(scaling[0], scaling[1], scaling[2], mu, vx)  # into the stored grid's coordinates
+    kb, kr = state_scale(scaling[0], scaling[1], scaling[2], scaling[3], mu, vx)  # into the stored grid's coordinates
     beta, r = beta / kb, r / kr
     if not (_state_bounds(beta, sgrid[0], sgrid[1], sgrid[2], cell, 5)
             and _state_bounds(r, sgrid[3], sgrid[4], sgrid[5], cell, 6)):
@@ -272,7 +272,8 @@ class RegionLookup:
             raise ValueError("region table: expected 5 input axes and a 2-D state grid")
         self._utilization = table.kind == "utilization"
         mu_exp, speed_exp = STATE_SCALINGS[table.state_scaling]
-        self._scaling = (np.int64(mu_exp), np.int64(speed_exp), float(table.state_reference_speed_mps))
+        self._scaling = (np.int64(mu_exp), np.int64(speed_exp), float(table.state_reference_speed_mps),
+                         float(table.state_speed_floor_mps))
         self._norm = normalization_array(table.normalization)
         self._axis_names = table.axis_names
         axes = [np.asarray(table.axes[n], dtype=np.float64) for n in table.axis_names]

@@ -115,6 +115,7 @@ class ConditionSolver:
         self.r_nodes = r
         self.state_exponents = STATE_SCALINGS[table.grid.state_scaling]
         self.state_v_ref = table.grid.state_reference_speed_kmh / 3.6
+        self.state_v_floor = table.grid.state_speed_floor_kmh / 3.6
         c = self.cls
         self.beta_tol = math.radians(c.beta_tol_deg)
         self.r_tol = math.radians(c.r_tol_degps)
@@ -148,7 +149,7 @@ class ConditionSolver:
         grid to the row's own (monitor.regions.table.state_scale)."""
         rows = np.atleast_2d(np.asarray(rows, float))
         a, p = self.state_exponents
-        kb, kr = state_scale(a, p, self.state_v_ref, rows[:, 0].copy(), rows[:, 1].copy())
+        kb, kr = state_scale(a, p, self.state_v_ref, self.state_v_floor, rows[:, 0].copy(), rows[:, 1].copy())
         return np.asarray(kb, float), np.asarray(kr, float)
 
     def state_nodes(self, row) -> tuple[np.ndarray, np.ndarray]:

@@ -27,7 +27,7 @@ One ``.npz`` file (numpy zip, no pickled objects) holding
   (format version 3) the axis kind with its normalization constants and the
   state scaling (``state_scaling``: how a condition's initial-state grid is
   the stored one scaled with its mu and speed, :data:`STATE_SCALINGS`, with
-  ``state_reference_speed_mps`` for ``mu_speed``; ``none``, and absent in
+  ``state_reference_speed_mps`` and ``state_speed_floor_mps`` for ``mu_speed``; ``none``, and absent in
   older files, when the stored grid holds at every condition). Format
   version 4 has the utilization axes with front utilization (u_f) as the
   fifth axis and load transfer in u_r and u_f (:mod:`monitor.regions.axes`);
@@ -71,13 +71,14 @@ STATE_SCALINGS = {"none": (0, 0), "mu": (1, 0), "mu_speed": (1, 1)}
 
 
 @numba.njit(cache=True, nogil=True)
-def state_scale(a, p, v_ref, mu, vx):  # pragma: no cover - compiled
-    """(k_beta, k_r) = (mu^a, mu^a (v_ref / vx)^p): a condition at friction mu
-    and speed vx [m/s] has the stored initial-state grid times these, and a
-    state (beta, r) there is (beta / k_beta, r / k_r) on the stored grid
-    (scalars or arrays; the one rule of the builder, the table and the lookup)."""
+def state_scale(a, p, v_ref, v_floor, mu, vx):  # pragma: no cover - compiled
+    """(k_beta, k_r) = (mu^a, mu^a (v_ref / max(vx, v_floor))^p): a condition
+    at friction mu and speed vx [m/s] has the stored initial-state grid times
+    these, and a state (beta, r) there is (beta / k_beta, r / k_r) on the
+    stored grid (scalars or arrays; the one rule of the builder, the table
+    and the lookup)."""
     kb = mu ** a
-    return kb, kb * (v_ref / vx) ** p
+    return kb, kb * (v_ref / np.maximum(vx, v_floor)) ** p
 
 #: the excitation kind's axis order (names of the SI input axes)
 INPUT_AXES = AXES_BY_KIND["excitation"]
@@ -130,6 +131,7 @@ class RegionTable:
     normalization: dict | None = None  #: the utilization axes' constants (None for excitation axes)
     state_scaling: str = "none"  #: how a condition's state grid follows mu and speed (:data:`STATE_SCALINGS`)
     state_reference_speed_mps: float = 0.0  #: v_ref of state scaling mu_speed [m/s]
+    state_speed_floor_mps: float = 0.0  #: below this speed r scales as at it (state scaling mu_speed) [m/s]
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -155,7 +157,7 @@ class RegionTable:
     def state_factors(self, mu, vx):
         """(k_beta, k_r) of conditions or queries at (mu, vx) (:func:`state_scale`)."""
         a, p = STATE_SCALINGS[self.state_scaling]
-        return state_scale(a, p, self.state_reference_speed_mps, mu, vx)
+        return state_scale(a, p, self.state_reference_speed_mps, self.state_speed_floor_mps, mu, vx)
 
     def state_grid_at(self, mu: float, vx: float) -> StateGrid:
         """The initial-state grid of conditions at friction mu and speed vx
@@ -288,6 +290,7 @@ def save_table(table: RegionTable, path: str | os.PathLike) -> None:
         "normalization": table.normalization,
         "state_scaling": table.state_scaling,
         "state_reference_speed_mps": table.state_reference_speed_mps,
+        "state_speed_floor_mps": table.state_speed_floor_mps,
     }
     meta_json = _canonical_json(meta)
     digest = _content_hash(arrays, FORMAT_NAME, FORMAT_VERSION, meta_json)
@@ -371,6 +374,7 @@ def load_table(
         normalization = meta.get("normalization") if kind == "utilization" else None
         state_scaling = str(meta.get("state_scaling", "none"))
         v_ref = float(meta.get("state_reference_speed_mps", 0.0))
+        v_floor = float(meta.get("state_speed_floor_mps", 0.0))
     except (ValueError, KeyError, TypeError) as exc:
         raise TableError(f"{src}: malformed meta_json ({exc})") from None
 
@@ -414,6 +418,7 @@ def load_table(
         normalization=normalization,
         state_scaling=state_scaling,
         state_reference_speed_mps=v_ref,
+        state_speed_floor_mps=v_floor,
     )
     table.validate(src)
     if fmt_version < FORMAT_VERSION:
