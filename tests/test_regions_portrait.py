@@ -269,3 +269,26 @@ def test_classification_agrees_with_scipy_reference(solver):
         beta_end = math.atan2(sol.y[1, -1], sol.y[0, -1])
         settled = abs(beta_end - e.beta_rad[0]) < 1 * DEG and abs(sol.y[2, -1] - e.r_radps[0]) < 3 * DEG
         assert stable[k] == (settled and not diverged), (b, r)
+
+
+def test_a_car_braked_to_a_stop_is_stable_a_spinning_one_is_not(solver):
+    """Pure rear braking (u_r 0.45, no front drive) at 20 km/h in a turn (u_y
+    0.2, a steering-wheel angle of 170 deg) slows the car below the 5 km/h
+    speed floor within the horizon: from the steady state that is stable (the
+    yaw rate follows the kinematic vx tan(delta) / L down to the floor), for
+    either turn direction; from a state far from the equilibrium (beta
+    15 deg, yaw rate against the steering) it is unstable."""
+    from monitor.regions.axes import normalization_for, physical_rows
+
+    node = physical_rows("utilization", normalization_for(solver.model.vehicle),
+                         np.array([[1.0, 20 / 3.6, 0.2, 0.45, 0.0]]))[0]
+    mirrored = node.copy()
+    mirrored[2] = -mirrored[2]
+    rows = np.array([node, mirrored, node])
+    e, ok = solver.equilibria(rows)
+    assert ok.all()
+    beta0 = np.append(e.beta_rad[:2], math.radians(15.0))
+    r0 = np.append(e.r_radps[:2], -1.5)
+    res = solver.simulate(rows, beta0, r0, (e.beta_rad, e.r_radps))
+    assert (res.status[:2] == Status.SLOW).all()  # the excitation brakes the car below the floor
+    assert solver.classify_states(rows, beta0, r0).tolist() == [True, True, False]

@@ -13,8 +13,12 @@ wheels free rolling; the torques step on at t = 0.
 Classification of one trajectory (settings: ClassificationSettings):
 
 * unstable when it leaves the bounds: |beta| > beta_bound, |r| > r_bound,
-  vx below the speed floor, rear slip ratio below rear_lock_slip for longer
-  than rear_lock_max_s (the integrator's stop rule);
+  rear slip ratio below rear_lock_slip for longer than rear_lock_max_s (the
+  integrator's stop rule);
+* below the speed floor (the excitation braked the car almost to a stop
+  within the horizon): stable when the rear wheel rolls and the yaw rate is
+  within r_tol of the kinematic vx tan(delta) / L at that speed (a car
+  braked to a stop without spinning is not unstable), else unstable;
 * stable when it settles early: within half the tolerances (beta_tol, r_tol)
   of the equilibrium at the initial speed with |beta'|, |r'| below half their
   rate tolerances for settle_hold_s, and the rear wheel not locked;
@@ -215,6 +219,11 @@ class ConditionSolver:
                                      self.model.standstill_speed_mps)[0]
         rolling = s_r > self.cls.rear_lock_slip  # a locked rear wheel never counts as settled
         stable = (res.status == Status.SETTLED) & rolling
+        slow = np.flatnonzero((res.status == Status.SLOW) & rolling)
+        if slow.size:  # braked to the speed floor: stable when it turns only as the wheels roll
+            delta = rows[slow, 2] / self.model.vehicle.steering_ratio
+            r_kin = x[slow, 0] * np.tan(delta) / self.model.vehicle.wheelbase_m
+            stable[slow] = np.abs(x[slow, 2] - r_kin) < self.r_tol
         open_ = np.flatnonzero((res.status == Status.HORIZON) & rolling)
         if open_.size:
             x = res.x_final[open_]
