@@ -76,7 +76,8 @@ def test_every_example_table_is_built_on_its_config_grid(example):
     assert np.allclose(table.axes["vx_mps"] * 3.6, g.speed_kmh)
     assert np.allclose(table.axes["lateral_utilization"], g.lateral_utilization)
     assert np.allclose(table.axes["rear_utilization"], g.rear_utilization)
-    assert np.allclose(table.axes["bias_front"], g.bias_front)
+    assert np.allclose(table.axes["front_utilization"], g.front_utilization)
+    assert table.state_speed_floor_mps == pytest.approx(g.state_speed_floor_kmh / 3.6)
     assert table.grid.shape == (round((g.beta0_deg[1] - g.beta0_deg[0]) / g.beta0_step_deg) + 1,
                                 round((g.r0_degps[1] - g.r0_degps[0]) / g.r0_step_degps) + 1)
 
