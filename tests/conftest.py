@@ -64,6 +64,40 @@ def decoder(default_config, default_mapping) -> SignalDecoder:
     return SignalDecoder.from_config(default_config, default_mapping)
 
 
+@pytest.fixture(scope="session")
+def default_lookup(default_config):
+    """The region lookup of the default config's table."""
+    from monitor.runtime.core import load_region_lookup
+
+    return load_region_lookup(default_config)
+
+
+@pytest.fixture(scope="session")
+def make_full_core(default_config, default_mapping, default_lookup):
+    """Makes a fresh core of the default config with its region table."""
+    from monitor.runtime.core import build_core
+
+    return lambda: build_core(default_config, default_mapping, lookup=default_lookup)
+
+
+@pytest.fixture(scope="session")
+def make_core(default_config, default_mapping):
+    """Makes a fresh core of the default config without a region table
+    (the lookup finds no region, so the monitor never ACTIVATEs): for tests of
+    timing, frames, bookkeeping and fail-safety."""
+    from monitor.busio.outputs import OutputSender
+    from monitor.pipeline import Pipeline
+    from monitor.runtime.core import MonitorCore, diagnostics_from_decision, key_message_ids
+
+    def make() -> MonitorCore:
+        return MonitorCore(SignalDecoder(default_mapping), Pipeline.from_config(default_config, None),
+                           OutputSender.from_config(default_config, None, default_mapping),
+                           key_message_ids(default_mapping, default_config.service.key_messages),
+                           diagnostics_from_decision)
+
+    return make
+
+
 @pytest.fixture
 def bus_pair():
     """(car_bus, monitor_bus) on a python-can virtual channel of their own."""

@@ -126,3 +126,37 @@ class CommandDecoder:
     def counters_continuous(decoded: list[tuple[float, dict]]) -> bool:
         c = [int(d["MonitorCommand_Counter"]) for _, d in decoded]
         return all((b - a) % 15 == 1 for a, b in zip(c, c[1:]))
+
+
+def run_cli_with_fake_daemon(monkeypatch, argv: list[str]) -> tuple[int, dict]:
+    """``stabmon ARGV`` in this process with the daemon replaced: (exit code,
+    the Daemon's keyword arguments plus ``link_scale``, the BusLink's time
+    scale). The command sets up the process's logging; pytest's is given back."""
+    import logging
+
+    from monitor import cli
+    from monitor.runtime import daemon as daemon_module
+
+    made: dict = {}
+
+    class FakeDaemon:
+        def __init__(self, core, link, **kwargs):
+            made.update(kwargs, link_scale=link.time_scale)
+
+        def run(self):
+            return 0
+
+        def stop(self):
+            pass
+
+    monkeypatch.setattr(daemon_module, "Daemon", FakeDaemon)
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    try:
+        return cli.main(argv), made
+    finally:
+        for h in list(root.handlers):
+            root.removeHandler(h)
+        for h in handlers:
+            root.addHandler(h)
+        root.setLevel(level)

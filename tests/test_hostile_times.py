@@ -12,7 +12,6 @@ import pytest
 
 from monitor.busio.signals import SignalStatus
 from monitor.busio.supervision import FrameStatus
-from monitor.runtime.core import build_core
 from tests.hostile import (
     ACTIVE_FROM,
     PERIOD,
@@ -26,18 +25,6 @@ from tests.hostile import (
 
 YAW_ID = 0xB1
 WHEEL_ID = 0xB0
-
-
-@pytest.fixture(scope="module")
-def lookup(default_config):
-    from monitor.runtime.core import load_region_lookup
-
-    return load_region_lookup(default_config)
-
-
-@pytest.fixture
-def make_full_core(default_config, default_mapping, lookup):
-    return lambda: build_core(default_config, default_mapping, lookup=lookup)
 
 
 @pytest.fixture(scope="module")
@@ -83,11 +70,7 @@ def test_a_frame_stamped_far_ahead_keeps_nothing_fresh(decoder, car_encoder):
 
 
 # -- the daemon ----------------------------------------------------------------------
-def test_daemon_drops_a_nan_stamped_frame_and_the_timeout_still_counts(default_config, default_mapping, frames):
-    from monitor.busio.decoder import SignalDecoder
-    from monitor.busio.outputs import OutputSender
-    from monitor.pipeline import Pipeline
-    from monitor.runtime.core import MonitorCore, diagnostics_from_decision, key_message_ids
+def test_daemon_drops_a_nan_stamped_frame_and_the_timeout_still_counts(make_core, frames):
     from tests.service_harness import CommandDecoder
     from tests.test_service_daemon import T0, _run_scripted
 
@@ -102,11 +85,7 @@ def test_daemon_drops_a_nan_stamped_frame_and_the_timeout_still_counts(default_c
     # delivered just after the last good yaw frame (the scripted bus delivers by list order and time)
     kept.insert(kept.index(next(m for m in kept if m.timestamp > last_yaw)), nan_yaw)
 
-    core = MonitorCore(SignalDecoder(default_mapping), Pipeline.from_config(default_config, None),
-                       OutputSender.from_config(default_config, None, default_mapping),
-                       key_message_ids(default_mapping, ()), diagnostics_from_decision)
-    clock_frames = kept
-    daemon, script = _run_scripted(core, clock_frames, until=T0 + 1.8, health_s=0.5, presorted=True)
+    daemon, script = _run_scripted(make_core(), kept, until=T0 + 1.8, health_s=0.5, presorted=True)
     cmds = CommandDecoder().commands(script.sent)
     after = [(t, d["AbortReason"]) for t, d in cmds if t > last_yaw + 0.031 + 1e-9 and t < T0 + 1.79]
     assert after and {r for _, r in after} == {"SIGNAL_TIMEOUT"}

@@ -11,7 +11,6 @@ import pytest
 from monitor.busio.encoder import FrameEncoder
 from monitor.busio.signals import SignalSnapshot, SignalStatus, SignalValue
 from monitor.monitors.plausibility import PlausibilityConfig, PlausibilityMonitor
-from monitor.runtime.core import build_core, load_region_lookup
 from tests.hostile import ACTIVE_FROM, PERIOD, active_frames, candump_line, commands, first_abort_after, replay, write_lines
 
 CUT = ACTIVE_FROM + 0.5
@@ -20,12 +19,6 @@ CUT = ACTIVE_FROM + 0.5
 @pytest.fixture(scope="module")
 def frames():
     return active_frames()
-
-
-@pytest.fixture(scope="module")
-def make_full_core(default_config, default_mapping):
-    lookup = load_region_lookup(default_config)
-    return lambda: build_core(default_config, default_mapping, lookup=lookup)
 
 
 def _rewrite(frames, mapping, config, message: str, change: dict, t_from: float):

@@ -14,7 +14,6 @@ import pytest
 
 from monitor.replay import summary as summ
 from monitor.replay.engine import replay_log
-from monitor.runtime.core import MonitorCore, diagnostics_from_decision, key_message_ids
 from monitor.sim.can_output import write_candump
 from monitor.sim.car import CarSetup, SimulatedCar
 from monitor.sim.manoeuvres import ExcitationSchedule, build_manoeuvre
@@ -23,22 +22,6 @@ T0 = 1700000000.0
 WHEEL_SPEEDS_ID = 0xB0
 SUMMARY_KEYS = {"log", "frames", "cycles", "duration_s", "rejected_frames", "transitions", "excitations"}
 EXCITATION_KEYS = {"t_start", "t_end", "first_abort_t", "first_abort_reason", "lookup_first_unstable_t", "rear_slip_first_trip_t"}
-
-
-@pytest.fixture
-def make_core(default_config, default_mapping):
-    """Core without a region table (no region: never ACTIVATE); the replay's
-    bookkeeping is what these tests check."""
-    from monitor.busio.decoder import SignalDecoder
-    from monitor.busio.outputs import OutputSender
-    from monitor.pipeline import Pipeline
-
-    def make() -> MonitorCore:
-        return MonitorCore(SignalDecoder(default_mapping), Pipeline.from_config(default_config, None),
-                           OutputSender.from_config(default_config, None, default_mapping),
-                           key_message_ids(default_mapping, ()), diagnostics_from_decision)
-
-    return make
 
 
 @pytest.fixture(scope="module")

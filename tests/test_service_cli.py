@@ -168,35 +168,12 @@ def test_rt_priority_out_of_range_is_a_config_error_naming_the_flag():
 def test_the_lag_guard_is_on_only_where_frames_carry_local_clock_stamps(monkeypatch, interface, guarded):
     """service.max_lag_periods reaches the daemon for socketcan and the virtual
     bus; an interface stamping with its own (hardware) clock gets no guard."""
-    import logging
     import math
 
-    from monitor import cli
-    from monitor.runtime import daemon as daemon_module
+    from tests.service_harness import run_cli_with_fake_daemon
 
-    made = {}
-
-    class FakeDaemon:
-        def __init__(self, core, link, **kwargs):
-            made.update(kwargs)
-
-        def run(self):
-            return 0
-
-        def stop(self):
-            pass
-
-    monkeypatch.setattr(daemon_module, "Daemon", FakeDaemon)
-    root = logging.getLogger()
-    handlers, level = list(root.handlers), root.level
-    try:
-        assert cli.main(["run", "--interface", interface, "--channel", "test-lag-guard"]) == 0
-    finally:  # the command set up the process's logging: give pytest's back
-        for h in list(root.handlers):
-            root.removeHandler(h)
-        for h in handlers:
-            root.addHandler(h)
-        root.setLevel(level)
+    code, made = run_cli_with_fake_daemon(monkeypatch, ["run", "--interface", interface, "--channel", "test-lag-guard"])
+    assert code == 0
     period = 0.01
     if guarded:
         assert made["max_lag_s"] == pytest.approx(3.0 * period)

@@ -14,10 +14,9 @@ import threading
 import uuid
 
 import can
-import pytest
 
 from monitor.runtime.busio_link import BusLink, BusSettings
-from monitor.runtime.core import build_core, load_region_lookup
+from monitor.runtime.core import build_core
 from monitor.runtime.daemon import Daemon
 from monitor.runtime.sdnotify import SdNotifier
 from monitor.sim.car import CarSetup, SimulatedCar
@@ -37,11 +36,6 @@ def _manoeuvre(duration_s=None):
 
 def _setup(**kw):
     return CarSetup(friction_estimate=CASE.friction_estimate, **kw)
-
-
-@pytest.fixture(scope="module")
-def lookup(default_config):
-    return load_region_lookup(default_config)
 
 
 class CarAsBus(can.BusABC):
@@ -76,7 +70,7 @@ class CarAsBus(can.BusABC):
             self.commands.append((self.clock.now - T0, msg))
 
 
-def test_open_loop_spins_closed_loop_stays_stable_virtual_time(default_config, default_mapping, lookup):
+def test_open_loop_spins_closed_loop_stays_stable_virtual_time(default_config, default_mapping, default_lookup):
     open_car = SimulatedCar(_manoeuvre(), _setup(time_origin=T0), gated=False)
     open_car.run()
     open_out = open_car.outcome()
@@ -87,7 +81,7 @@ def test_open_loop_spins_closed_loop_stays_stable_virtual_time(default_config, d
     clock = FakeClock(T0)
     bus = CarAsBus(car, clock)
     link = BusLink(BusSettings("car", "sim", {}, "test"), factory=lambda **kw: bus, clock=clock, sleep=clock.sleep)
-    core = build_core(default_config, default_mapping, lookup=lookup)
+    core = build_core(default_config, default_mapping, lookup=default_lookup)
     decisions = []
 
     def on_cycle(out, lat):
@@ -111,13 +105,13 @@ def test_open_loop_spins_closed_loop_stays_stable_virtual_time(default_config, d
     assert activates and activates[0][0] <= exc["t_apply"] + 1e-9
 
 
-def test_closed_loop_on_the_virtual_bus_in_real_time(default_config, default_mapping, lookup):
+def test_closed_loop_on_the_virtual_bus_in_real_time(default_config, default_mapping, default_lookup):
     from monitor.sim.closed_loop import BusCarRunner
 
     channel = f"stabmon-cl-{uuid.uuid4().hex}"
     link = BusLink(BusSettings("virtual", channel, {}, "test"))
     link.open()
-    daemon = Daemon(build_core(default_config, default_mapping, lookup=lookup), link, period_s=0.01,
+    daemon = Daemon(build_core(default_config, default_mapping, lookup=default_lookup), link, period_s=0.01,
                     health_interval_s=60.0, notifier=SdNotifier({}))
     th = threading.Thread(target=daemon.run, daemon=True)
     th.start()

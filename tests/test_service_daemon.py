@@ -16,7 +16,6 @@ import pytest
 from monitor.activation.codes import Command
 from monitor.config.service import ReconnectConfig
 from monitor.runtime.busio_link import BusLink, BusSettings
-from monitor.runtime.core import MonitorCore
 from monitor.runtime.daemon import Daemon
 from monitor.runtime.logsetup import configure_logging
 from monitor.runtime.sdnotify import SdNotifier
@@ -49,25 +48,6 @@ def _key_frames_on_grid(frames):
     for k, m in enumerate(keys):
         m.timestamp = t0 + k * 0.01
     return sorted(frames, key=lambda m: m.timestamp)
-
-
-@pytest.fixture
-def make_core(default_config, default_mapping):
-    """A fresh core over the default config. No region table is loaded
-    (``region_lookup=None``: the lookup finds no region, so the monitor never
-    ACTIVATEs); these tests are about timing, frames and fail-safety."""
-    from monitor.busio.decoder import SignalDecoder
-    from monitor.busio.outputs import OutputSender
-    from monitor.pipeline import Pipeline
-    from monitor.runtime.core import diagnostics_from_decision, key_message_ids
-
-    def make() -> MonitorCore:
-        keys = key_message_ids(default_mapping, default_config.service.key_messages)
-        return MonitorCore(SignalDecoder(default_mapping), Pipeline.from_config(default_config, None),
-                           OutputSender.from_config(default_config, None, default_mapping), keys,
-                           diagnostics_from_decision)
-
-    return make
 
 
 def _run_scripted(core, frames, until, *, faults=(), health_s=10.0, reconnect=ReconnectConfig(), presorted=False):

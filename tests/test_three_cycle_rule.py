@@ -8,7 +8,6 @@ from __future__ import annotations
 import pytest
 
 from monitor.busio.mapping import ACTIVE_ABORT_CYCLES
-from monitor.runtime.core import build_core, load_region_lookup
 from tests.hostile import ACTIVE_FROM, PERIOD, active_frames, candump_line, commands, first_abort_after, replay, write_lines
 
 CUT = ACTIVE_FROM + 0.5  #: s after the log's first frame: the message stops here
@@ -17,12 +16,6 @@ CUT = ACTIVE_FROM + 0.5  #: s after the log's first frame: the message stops her
 @pytest.fixture(scope="module")
 def frames():
     return active_frames()
-
-
-@pytest.fixture(scope="module")
-def make_full_core(default_config, default_mapping):
-    lookup = load_region_lookup(default_config)
-    return lambda: build_core(default_config, default_mapping, lookup=lookup)
 
 
 def _message_names():

@@ -11,14 +11,13 @@ import pytest
 from monitor.config.service import ReconnectConfig
 from monitor.errors import ConfigError
 from monitor.runtime.busio_link import BusLink, BusSettings
-from monitor.runtime.core import MonitorCore
 from monitor.runtime.daemon import Daemon
 from monitor.runtime.sdnotify import SdNotifier
 from monitor.sim.car import CarSetup, SimulatedCar
 from monitor.sim.closed_loop import BusCarRunner
 from monitor.sim.manoeuvres import build_manoeuvre
 from monitor.timescale import ENV, TimeScale
-from tests.service_harness import BusScript, CommandDecoder, FakeClock, ScriptedBus
+from tests.service_harness import BusScript, CommandDecoder, FakeClock, ScriptedBus, run_cli_with_fake_daemon
 
 T0 = 1000.0
 WHEEL_SPEEDS_ID = 0xB0
@@ -52,22 +51,6 @@ def car_frames():
     """2 s of the car's frames (straight, 50 km/h), times in logical seconds from T0."""
     car = SimulatedCar(build_manoeuvre("straight", speed_kmh=50.0, duration_s=2.0), CarSetup(time_origin=T0))
     return car.run()
-
-
-@pytest.fixture
-def make_core(default_config, default_mapping):
-    from monitor.busio.decoder import SignalDecoder
-    from monitor.busio.outputs import OutputSender
-    from monitor.pipeline import Pipeline
-    from monitor.runtime.core import diagnostics_from_decision, key_message_ids
-
-    def make() -> MonitorCore:
-        keys = key_message_ids(default_mapping, default_config.service.key_messages)
-        return MonitorCore(SignalDecoder(default_mapping), Pipeline.from_config(default_config, None),
-                           OutputSender.from_config(default_config, None, default_mapping), keys,
-                           diagnostics_from_decision)
-
-    return make
 
 
 def _wall_frames(frames, k):
@@ -186,39 +169,12 @@ def test_the_car_on_a_bus_steps_every_k_times_its_period_of_wall_time(k):
 
 
 def _run_cli(monkeypatch, argv, k_text):
-    """`stabmon run ARGV` in this process with $STABMON_TIME_SCALE = k_text and the daemon replaced:
-    (exit code, the Daemon's keyword arguments, the BusLink's time scale)."""
-    import logging
-
-    from monitor import cli
+    """`stabmon run ARGV` with $STABMON_TIME_SCALE = k_text and the daemon replaced."""
     from monitor.runtime import busio_link
-    from monitor.runtime import daemon as daemon_module
 
-    made = {}
-
-    class FakeDaemon:
-        def __init__(self, core, link, **kwargs):
-            made.update(kwargs, link_scale=link.time_scale)
-
-        def run(self):
-            return 0
-
-        def stop(self):
-            pass
-
-    monkeypatch.setattr(daemon_module, "Daemon", FakeDaemon)
     monkeypatch.setattr(busio_link, "vcan0_present", lambda: False)
     monkeypatch.setenv(ENV, k_text)
-    root = logging.getLogger()
-    handlers, level = list(root.handlers), root.level
-    try:
-        return cli.main(["run", *argv]), made
-    finally:  # the command set up the process's logging: give pytest's back
-        for h in list(root.handlers):
-            root.removeHandler(h)
-        for h in handlers:
-            root.addHandler(h)
-        root.setLevel(level)
+    return run_cli_with_fake_daemon(monkeypatch, ["run", *argv])
 
 
 def test_stabmon_run_reads_the_scale_once_for_its_link_and_its_clock(monkeypatch, capsys):
