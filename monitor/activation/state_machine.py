@@ -243,11 +243,6 @@ class ActivationStateMachine:
             out.append(Reason.MAX_DURATION)
         return tuple(out)
 
-    def abort_reason_for(self, c: CycleConditions, locked: bool) -> Reason:
-        """The first abort condition that holds while ACTIVE, or NONE."""
-        conds = self.abort_conditions(c, locked)
-        return conds[0] if conds else Reason.NONE
-
     # -- the cycle ---------------------------------------------------------
     def step(self, c: CycleConditions) -> StepResult:
         t = c.time

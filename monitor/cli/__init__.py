@@ -15,7 +15,7 @@ import os
 import sys
 
 from monitor import __version__
-from monitor.errors import StabmonError
+from monitor.errors import ConfigError, StabmonError
 
 #: command name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -52,6 +52,18 @@ def build_parser() -> argparse.ArgumentParser:
         else:
             sub.add_parser(name, help=help_text, add_help=False)
     return parser
+
+
+def worker_count(jobs: int | None) -> int:
+    """The ``--jobs`` option: processes at once (>= 1); None: the CPUs this process may use."""
+    if jobs is None:
+        try:
+            return len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            return os.cpu_count() or 1
+    if jobs < 1:
+        raise ConfigError(f"--jobs: expected a number of processes >= 1, got {jobs}")
+    return jobs
 
 
 def _requested_commands() -> set[str]:

@@ -79,6 +79,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from monitor.cli import worker_count
     from monitor.config.loader import default_config_path, load_config_and_mapping
     from monitor.errors import ConfigError
     from monitor.replay.engine import replay_logs
@@ -105,9 +106,7 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError("--parquet: pyarrow is not installed (pip install 'stabmon[parquet]' or pip install pyarrow)")
     if args.send_commands and not args.realtime:
         raise ConfigError("--send-commands: only with --realtime (a bus to send to)")
-    jobs = args.jobs if args.jobs is not None else _usable_cpus()
-    if jobs < 1:
-        raise ConfigError(f"--jobs: expected a number of processes >= 1, got {jobs}")
+    jobs = worker_count(args.jobs)
     if args.scheduler:
         if args.realtime:
             raise ConfigError("--scheduler: not with --realtime (a cluster cannot pace logs onto this bus)")
@@ -172,15 +171,6 @@ def _exit_code(results, strict: bool = False) -> int:
     if judged:
         log.info("%d of %d logs with an expected outcome replayed as expected", len(judged) - len(wrong), len(judged))
     return 1 if wrong else 0
-
-
-def _usable_cpus() -> int:
-    import os
-
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
 
 
 #: the log suffixes a folder is searched for (python-can's formats, also gzip-compressed)

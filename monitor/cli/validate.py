@@ -78,6 +78,7 @@ def _sha256(path: str) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from monitor.cli import worker_count
     from monitor.config.loader import default_config_path, load_config_and_mapping
     from monitor.errors import ConfigError
     from monitor.runtime.core import build_core, load_region_lookup
@@ -88,9 +89,7 @@ def run(args: argparse.Namespace) -> int:
     configure_logging("text", logging.DEBUG if getattr(args, "verbose", 0) else logging.INFO)
     if args.count < 1:
         raise ConfigError(f"--count: expected a number of cases >= 1, got {args.count}")
-    jobs = args.jobs if args.jobs is not None else _usable_cpus()
-    if jobs < 1:
-        raise ConfigError(f"--jobs: expected a number of processes >= 1, got {jobs}")
+    jobs = worker_count(args.jobs)
     config_path = args.config or default_config_path()
     cfg, mapping = load_config_and_mapping(config_path)
     lookup = load_region_lookup(cfg)
@@ -126,12 +125,3 @@ def run(args: argparse.Namespace) -> int:
     print(f"report: {out / 'report.json'}")
     sys.stdout.flush()
     return 0 if (report["ok"] or args.no_fail) else 1
-
-
-def _usable_cpus() -> int:
-    import os
-
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1

@@ -159,11 +159,6 @@ class FilteredDerivative:
         """Filtered signal x1 (unit of the input)."""
         return float(self._s[FD_X1])
 
-    @property
-    def derivative(self) -> float:
-        """Filtered derivative x2 (unit of the input per second)."""
-        return float(self._s[FD_X2])
-
     def reset(self) -> None:
         fd_reset(self._s)
 

@@ -8,6 +8,7 @@ monitor's MonitorCommand back (CRC checked) and writing candump logs.
 
 from __future__ import annotations
 
+import gzip
 import math
 from collections.abc import Iterable
 from pathlib import Path
@@ -22,7 +23,7 @@ from monitor.busio.outputs import Command
 from monitor.errors import DatabaseError
 from monitor.sim.vehicle_messages import DEFAULT_MESSAGES, INS_MESSAGE, BusSample, MessageContent
 
-__all__ = ["CarFrameSource", "MonitorCommandReader", "write_candump", "write_log"]
+__all__ = ["CarFrameSource", "MonitorCommandReader", "write_candump", "write_candump_gz", "write_log"]
 
 
 class CarFrameSource:
@@ -156,6 +157,16 @@ def write_candump(frames: Iterable[can.Message], path: str | Path, channel: str 
     """Write frames as a candump -L log (``(timestamp) can0 123#DEADBEEF``)
     with python-can's writer; returns the number of frames."""
     return _write_all(can.CanutilsLogWriter(str(path), channel=channel), frames)
+
+
+def write_candump_gz(frames: Iterable[can.Message], path: Path, compresslevel: int = 9) -> None:
+    """Write frames as a gzip-compressed candump -L log with mtime 0, so the
+    same run gives the same bytes."""
+    plain = path.with_name(f".{path.name}.tmp")
+    write_candump(frames, plain)
+    with open(plain, "rb") as src, gzip.GzipFile(path, "wb", mtime=0, compresslevel=compresslevel) as dst:
+        dst.write(src.read())
+    plain.unlink()
 
 
 def write_log(frames: Iterable[can.Message], path: str | Path, channel: str = "can0") -> int:

@@ -31,7 +31,6 @@ Run: ``python -m monitor.sim.replay_set [--out replay] [--only NAME...]``.
 from __future__ import annotations
 
 import argparse
-import gzip
 import json
 import math
 import pathlib
@@ -118,14 +117,15 @@ def _matrix() -> tuple[MatrixCase, ...]:
 MATRIX: tuple[MatrixCase, ...] = _matrix()
 
 
-def _shift(value, offset: float):
+def shift_time(value, offset: float):
+    """A simulation time [s] as seconds since the log's first frame (simulation time ``offset``)."""
     return None if value is None else round(float(value) - offset, 6)
 
 
 def generate_case(case: MatrixCase, out_dir: pathlib.Path) -> tuple[pathlib.Path, dict]:
     """Simulate one case open loop; write ``<name>.log.gz`` and
     ``<name>.expected.json``; return the log path and the expectation."""
-    from monitor.sim.can_output import write_candump
+    from monitor.sim.can_output import write_candump_gz
     from monitor.sim.car import CarSetup, SimulatedCar
     from monitor.sim.manoeuvres import ExcitationSchedule, build_manoeuvre
 
@@ -141,18 +141,14 @@ def generate_case(case: MatrixCase, out_dir: pathlib.Path) -> tuple[pathlib.Path
     offset = frames[0].timestamp - TIME_ORIGIN  # simulation time of the log's first frame
     out_dir.mkdir(parents=True, exist_ok=True)
     log = out_dir / f"{case.name}.log.gz"
-    plain = out_dir / f".{case.name}.log.tmp"
-    write_candump(frames, plain)
-    with open(plain, "rb") as src, gzip.GzipFile(log, "wb", mtime=0, compresslevel=9) as dst:
-        dst.write(src.read())  # mtime 0: the same run gives the same bytes
-    plain.unlink()
+    write_candump_gz(frames, log)
     e = outcome.get("excitation")
     expected = {
         "name": case.name,
         "log": log.name,
         "time_base": "seconds since the log's first frame",
         "stable": bool(outcome["stable"]),
-        "loss_of_control_t": _shift(outcome.get("loss_of_control_t"), offset),
+        "loss_of_control_t": shift_time(outcome.get("loss_of_control_t"), offset),
         "loss_of_control_criterion": outcome.get("loss_of_control_criterion"),
         "manoeuvre": case.manoeuvre,
         "speed_kmh": case.speed_kmh,
@@ -164,8 +160,8 @@ def generate_case(case: MatrixCase, out_dir: pathlib.Path) -> tuple[pathlib.Path
         "duration_s": outcome.get("duration_s"),
         "excitation": None if e is None else {
             "torque_nm": e["torque_nm"], "bias": e["bias"], "ramp_s": e["ramp_s"], "hold_s": e["hold_s"],
-            "t_request": _shift(e.get("t_request"), offset), "t_apply": _shift(e.get("t_apply"), offset),
-            "t_end": _shift(e.get("t_end"), offset),
+            "t_request": shift_time(e.get("t_request"), offset), "t_apply": shift_time(e.get("t_apply"), offset),
+            "t_end": shift_time(e.get("t_end"), offset),
         },
         "frames": len(frames),
         "first_frame_sim_t": round(offset, 6),

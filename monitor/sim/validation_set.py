@@ -45,7 +45,6 @@ start, abort and end, all in seconds since the log's first frame.
 
 from __future__ import annotations
 
-import gzip
 import json
 import math
 import pathlib
@@ -53,7 +52,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from monitor.sim.replay_set import TIME_ORIGIN
+from monitor.sim.replay_set import TIME_ORIGIN, shift_time
 from monitor.vehicle.params import G
 
 __all__ = [
@@ -262,20 +261,6 @@ class CoreInTheLoop:
         return out
 
 
-def _shift(value, offset: float):
-    return None if value is None else round(float(value) - offset, 6)
-
-
-def _write_log(frames, path: pathlib.Path) -> None:
-    from monitor.sim.can_output import write_candump
-
-    plain = path.with_name(f".{path.name}.tmp")
-    write_candump(frames, plain)
-    with open(plain, "rb") as src, gzip.GzipFile(path, "wb", mtime=0, compresslevel=1) as dst:
-        dst.write(src.read())  # mtime 0: the same run gives the same bytes
-    plain.unlink()
-
-
 def _expected(case: ValidationCase, loop: str, car, frames, log: pathlib.Path) -> dict:
     """The expected-outcome record of one simulated run (module doc)."""
     out = car.outcome()
@@ -291,10 +276,10 @@ def _expected(case: ValidationCase, loop: str, car, frames, log: pathlib.Path) -
         "log": log.name,
         "time_base": "seconds since the log's first frame",
         "stable": bool(out["stable"]),
-        "loss_of_control_t": _shift(out.get("loss_of_control_t"), offset),
+        "loss_of_control_t": shift_time(out.get("loss_of_control_t"), offset),
         "loss_of_control_criterion": out.get("loss_of_control_criterion"),
         "rear_lock": lock_t is not None,
-        "rear_lock_t": _shift(lock_t, offset),
+        "rear_lock_t": shift_time(lock_t, offset),
         "rear_lock_criterion": {"slip_ratio_max": LOCK_SLIP, "hold_s": LOCK_HOLD_S},
         "min_rear_slip_ratio": round(float(slip.min()), 4),
         "max_abs_beta_deg": round(out["max_abs_beta_deg"], 3),
@@ -306,9 +291,9 @@ def _expected(case: ValidationCase, loop: str, car, frames, log: pathlib.Path) -
         "excitation": {
             "torque_nm": e["torque_nm"], "bias": e["bias"], "ramp_s": e["ramp_s"], "hold_s": e["hold_s"],
             "planned_duration_s": round(2 * e["ramp_s"] + e["hold_s"], 6),
-            "planned_start_t": _shift(e["start_s"], offset),
-            "t_request": _shift(e.get("t_request"), offset), "t_apply": _shift(e.get("t_apply"), offset),
-            "t_abort": _shift(e.get("t_abort"), offset), "t_end": _shift(e.get("t_end"), offset),
+            "planned_start_t": shift_time(e["start_s"], offset),
+            "t_request": shift_time(e.get("t_request"), offset), "t_apply": shift_time(e.get("t_apply"), offset),
+            "t_abort": shift_time(e.get("t_abort"), offset), "t_end": shift_time(e.get("t_end"), offset),
             "abort_cause": e.get("abort_cause"),
         },
         "frames": len(frames),
@@ -324,6 +309,7 @@ def run_case(case: ValidationCase, out_dir: pathlib.Path, make_core, *, period_s
     """Simulate ``case`` open loop and closed loop (``make_core()``: a fresh
     monitor core for the closed loop); write both logs and their expected
     outcomes into ``out_dir``; return ``{loop: (log path, expected)}``."""
+    from monitor.sim.can_output import write_candump_gz
     from monitor.sim.car import CarSetup, SimulatedCar
     from monitor.sim.closed_loop import LockstepLoop
 
@@ -339,7 +325,7 @@ def run_case(case: ValidationCase, out_dir: pathlib.Path, make_core, *, period_s
             lockstep.run()
             frames = sorted(lockstep.frames, key=lambda m: m.timestamp)
         log = out_dir / log_name(case.name, loop)
-        _write_log(frames, log)
+        write_candump_gz(frames, log, compresslevel=1)
         exp = _expected(case, loop, car, frames, log)
         log.with_name(f"{case.name}.{loop}.expected.json").write_text(json.dumps(exp, indent=2) + "\n",
                                                                       encoding="utf-8")
