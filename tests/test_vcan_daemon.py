@@ -173,13 +173,6 @@ def _period_s(mdb: MonitorDatabase) -> float:
     return cycle_ms / 1000.0 if cycle_ms else 0.01
 
 
-def _wait_first_command(recorder: Recorder, mdb: MonitorDatabase, daemon: DaemonProcess) -> float:
-    """Bus time of the daemon's first command frame (it needs a while to start under emulation)."""
-    watch = CommandWatch(recorder, mdb)
-    commands = wait_for(watch.commands, START_TIMEOUT_S, "the daemon's first command frame", daemon)
-    return commands[0].t
-
-
 def _play(play_log, tmp_path, name: str = "canplayer") -> Process:
     return Process(["canplayer", "-I", str(play_log), f"{CHANNEL}=can0"], tmp_path / f"{name}.out")
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import difflib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 from cantools.database.can import Message, Signal
 
@@ -161,12 +161,8 @@ def protection_for(message: Message, entry: MessageConfig | None, defaults: Supe
                               counter_modulus=entry.counter_modulus if entry else None,
                               max_counter_delta=entry.max_counter_delta if entry else None)
         if counter_name is None or (kind == "e2e_p01" and crc_name is None):
-            problems.append(
-                (
-                    path,
-                    f"database says {db_profile} protection but has no *_Counter/*_CRC signal; configure mapping.messages.{message.name}",
-                )
-            )
+            problems.append((path, f"database says {db_profile} protection but has no *_Counter/*_CRC signal; "
+                                   f"configure mapping.messages.{message.name}"))
             return NO_PROTECTION
     protection = entry.protection
     if protection is None or protection == "none":
@@ -175,30 +171,18 @@ def protection_for(message: Message, entry: MessageConfig | None, defaults: Supe
     crc_byte = None
     counter = message.get_signal_by_name(entry.counter_signal) if entry.counter_signal in names else None
     if counter is None:
-        problems.append(
-            (
-                f"{path}.counter_signal",
-                f"signal {entry.counter_signal!r} not in message {message.name}{_suggest(entry.counter_signal or '', names)}",
-            )
-        )
+        problems.append((f"{path}.counter_signal", f"signal {entry.counter_signal!r} not in message {message.name}"
+                                                   f"{_suggest(entry.counter_signal or '', names)}"))
     if entry.protection == "e2e_p01":
         crc = message.get_signal_by_name(entry.crc_signal) if entry.crc_signal in names else None
         if crc is None:
-            problems.append(
-                (
-                    f"{path}.crc_signal",
-                    f"signal {entry.crc_signal!r} not in message {message.name}{_suggest(entry.crc_signal or '', names)}",
-                )
-            )
+            problems.append((f"{path}.crc_signal", f"signal {entry.crc_signal!r} not in message {message.name}"
+                                                   f"{_suggest(entry.crc_signal or '', names)}"))
         else:
             crc_byte = byte_aligned_index(crc)
             if crc_byte is None:
-                problems.append(
-                    (
-                        f"{path}.crc_signal",
-                        f"CRC signal {crc.name} must be 8 bits on a byte boundary (start {crc.start}, length {crc.length})",
-                    )
-                )
+                problems.append((f"{path}.crc_signal", f"CRC signal {crc.name} must be 8 bits on a byte boundary "
+                                                       f"(start {crc.start}, length {crc.length})"))
     default_modulus = E2E_P01_COUNTER_MODULUS if entry.protection == "e2e_p01" else (1 << counter.length if counter else 16)
     modulus = _pick(entry.counter_modulus, default_modulus)
     if counter is not None and modulus > (1 << counter.length):
@@ -241,6 +225,9 @@ def active_timeout(timeout_s: float | None, period_s: float | None, cycle_s: flo
 def _message_spec(name: str, message: Message, file: str | None, entry: MessageConfig | None,
                   defaults: SupervisionDefaults, path: str, problems: list[tuple[str, str]], *, need_period: bool,
                   cycle_s: float = 0.01) -> MessageSpec:
+    def setting(name: str) -> Any:  # the entry's value, else the supervision default
+        return _pick(getattr(entry, name, None), getattr(defaults, name))
+
     protection = protection_for(message, entry, defaults, path, problems)
     period = entry.period_s if entry and entry.period_s is not None else (
         message.cycle_time / 1000.0 if message.cycle_time else None)
@@ -248,13 +235,12 @@ def _message_spec(name: str, message: Message, file: str | None, entry: MessageC
     if entry and entry.timeout_s is not None:
         timeout = entry.timeout_s
     elif period is not None:
-        timeout = _pick(entry.timeout_periods if entry else None, defaults.timeout_periods) * period
+        timeout = setting("timeout_periods") * period
     if need_period and timeout is None:
-        problems.append(
-            (path, f"message {name} has no cycle time (GenMsgCycleTime) in {file}; expected mapping.messages.{name}.period_s or timeout_s")
-        )
-    window = _pick(entry.failure_window if entry else None, defaults.failure_window)
-    to_invalid = _pick(entry.failures_to_invalid if entry else None, defaults.failures_to_invalid)
+        problems.append((path, f"message {name} has no cycle time (GenMsgCycleTime) in {file}; "
+                               f"expected mapping.messages.{name}.period_s or timeout_s"))
+    window = setting("failure_window")
+    to_invalid = setting("failures_to_invalid")
     if to_invalid > window:
         problems.append((f"{path}.failures_to_invalid", f"expected at most failure_window ({window}), got {to_invalid}"))
     frame_id = entry.frame_id if entry and entry.frame_id is not None else message.frame_id
@@ -263,9 +249,8 @@ def _message_spec(name: str, message: Message, file: str | None, entry: MessageC
     return MessageSpec(
         name=name, message=message, file=file, frame_id=frame_id, period_s=period, timeout_s=timeout, protection=protection,
         failure_window=window, failures_to_invalid=to_invalid,
-        good_frames_to_recover=_pick(entry.good_frames_to_recover if entry else None, defaults.good_frames_to_recover),
-        check_length=_pick(entry.check_length if entry else None, defaults.check_length),
-        check_range=_pick(entry.check_range if entry else None, defaults.check_range),
+        good_frames_to_recover=setting("good_frames_to_recover"), check_length=setting("check_length"),
+        check_range=setting("check_range"),
         active_timeout_s=active_timeout(timeout, period, cycle_s, entry),
         long_timeout_reason=entry.long_timeout_reason if entry else None,
     )
@@ -352,12 +337,8 @@ def resolve_mapping(cfg: StabmonConfig, database: CanDatabase | None = None,
     for mname, spec in messages.items():
         id_key = (spec.frame_id, bool(spec.message.is_extended_frame))
         if id_key in by_id:
-            problems.append(
-                (
-                    f"mapping.messages.{mname}",
-                    f"frame ID 0x{id_key[0]:X} is also used by mapped message {by_id[id_key]}; expected distinct IDs",
-                )
-            )
+            problems.append((f"mapping.messages.{mname}", f"frame ID 0x{id_key[0]:X} is also used by mapped message "
+                                                          f"{by_id[id_key]}; expected distinct IDs"))
         by_id[id_key] = mname
     db_ids: dict[tuple[int, bool], str] = {}
     for m in database.messages:
@@ -366,9 +347,8 @@ def resolve_mapping(cfg: StabmonConfig, database: CanDatabase | None = None,
         id_key = (spec.frame_id, bool(spec.message.is_extended_frame))
         other = db_ids.get(id_key)
         if spec.frame_id != spec.message.frame_id and other is not None and other != mname:
-            problems.append(
-                (f"mapping.messages.{mname}.frame_id", f"0x{id_key[0]:X} is used by {other} in the database; expected a free ID")
-            )
+            problems.append((f"mapping.messages.{mname}.frame_id",
+                             f"0x{id_key[0]:X} is used by {other} in the database; expected a free ID"))
 
     signals: dict[str, SignalSpec] = {}
     radius = cfg.vehicle.wheel_radius_m
@@ -400,12 +380,8 @@ def resolve_mapping(cfg: StabmonConfig, database: CanDatabase | None = None,
         ok_values: frozenset[int] = frozenset()
         if sm.qualifier is not None:
             if sm.qualifier.signal not in names:
-                problems.append(
-                    (
-                        f"{path}.qualifier.signal",
-                        f"signal {sm.qualifier.signal!r} not in message {sm.message}{_suggest(sm.qualifier.signal, names)}",
-                    )
-                )
+                problems.append((f"{path}.qualifier.signal", f"signal {sm.qualifier.signal!r} not in message "
+                                                             f"{sm.message}{_suggest(sm.qualifier.signal, names)}"))
             else:
                 qualifier = msg.get_signal_by_name(sm.qualifier.signal)
                 ok_values = frozenset(sm.qualifier.ok_values)
@@ -422,12 +398,8 @@ def resolve_mapping(cfg: StabmonConfig, database: CanDatabase | None = None,
         if name not in available:
             problems.append((f"mapping.signals.{name}", "required canonical signal is not mapped (nor derived)"))
     if not any(n.startswith("brake_pressure") for n in available):
-        problems.append(
-            (
-                "mapping.signals",
-                "no brake pressure is mapped; expected brake_pressure_fl/_fr/_rl/_rr, brake_pressure_front/_rear or brake_pressure_master",
-            )
-        )
+        problems.append(("mapping.signals", "no brake pressure is mapped; expected brake_pressure_fl/_fr/_rl/_rr, "
+                                             "brake_pressure_front/_rear or brake_pressure_master"))
     source = cfg.estimators.propulsion_source
     need = ("engine_torque", "gear") if source == "engine" else ("front_axle_torque",)
     for name in need:
@@ -435,9 +407,8 @@ def resolve_mapping(cfg: StabmonConfig, database: CanDatabase | None = None,
             problems.append((f"mapping.signals.{name}", f"not mapped, but estimators.propulsion_source is {source!r}"))
     for name in ("excitation_request", "requested_torque", "requested_bias"):
         if name not in available:
-            problems.append(
-                (f"mapping.signals.{name}", "not mapped (nor derived); the monitor can never ACTIVATE without the excitation request")
-            )
+            problems.append((f"mapping.signals.{name}",
+                             "not mapped (nor derived); the monitor can never ACTIVATE without the excitation request"))
 
     outputs: dict[str, MessageSpec] = {}
     out_names = output_database.message_names()
@@ -457,13 +428,8 @@ def resolve_mapping(cfg: StabmonConfig, database: CanDatabase | None = None,
         id_key = (ospec.frame_id, bool(msg.is_extended_frame))
         clash = by_id.get(id_key) or (db_ids.get(id_key) if db_ids.get(id_key) != oname else None)
         if clash:
-            problems.append(
-                (
-                    f"mapping.messages.{oname}",
-                    f"output frame ID 0x{id_key[0]:X} is also used by {clash} on the input bus; "
-                    f"expected a free ID (set mapping.messages.{oname}.frame_id)",
-                )
-            )
+            problems.append((f"mapping.messages.{oname}", f"output frame ID 0x{id_key[0]:X} is also used by {clash} on "
+                                                          f"the input bus; expected a free ID (set mapping.messages.{oname}.frame_id)"))
     sec = getattr(cfg, "security", None)
     if sec is not None and sec.key_file is not None:
         _secure(sec, messages, outputs, dbc.command_message, problems)

@@ -31,10 +31,6 @@ class SignalStatus(enum.Enum):
     #: (Enum's own hash is a Python-level hash of the name, slow in per-frame dicts and sets)
     __hash__ = object.__hash__
 
-    @property
-    def usable(self) -> bool:
-        return self is SignalStatus.OK
-
 
 #: canonical name -> (SI unit, required, description). "required" marks the
 #: signals every cycle needs; groups with alternatives (engine vs. e-axle

@@ -34,31 +34,18 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "  stabmon build-table --upgrade old.npz                # rewrite an older table file in the current format"
         ),
     )
-    parser.add_argument(
-        "--config", metavar="FILE", help="stabmon config with the vehicle, tires and table sections (default config/default.yaml)"
-    )
-    parser.add_argument(
-        "--grid",
-        metavar="FILE",
-        help="YAML mapping of table.grid keys (mu, speed_kmh, steer_deg, torque_nm, bias_front, beta0_deg, r0_degps, ...) "
-        "replacing the config's grid",
-    )
-    parser.add_argument("--out", metavar="FILE", help="table file to write (default: the config's table.path)")
-    parser.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: all cores; 1 = in this process)")
-    parser.add_argument(
-        "--scheduler", metavar="ADDRESS", help="run the work units on this Dask distributed scheduler instead of local processes"
-    )
-    parser.add_argument(
-        "--resume", action="store_true", help="continue from the partial-results file of an interrupted build of the same table"
-    )
-    parser.add_argument("--partial", metavar="FILE", help="partial-results file (default: OUT + .partial.jsonl)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    parser.add_argument(
-        "--upgrade",
-        metavar="FILE",
-        help="build nothing: read the table FILE (any readable format version) and write it in the current format "
-        "to --out (default: FILE itself)",
-    )
+    arg = parser.add_argument
+    arg("--config", metavar="FILE", help="stabmon config with the vehicle, tires and table sections (default config/default.yaml)")
+    arg("--grid", metavar="FILE", help="YAML mapping of table.grid keys (mu, speed_kmh, steer_deg, torque_nm, bias_front, "
+                                       "beta0_deg, r0_degps, ...) replacing the config's grid")
+    arg("--out", metavar="FILE", help="table file to write (default: the config's table.path)")
+    arg("--workers", type=int, metavar="N", help="local worker processes (default: all cores; 1 = in this process)")
+    arg("--scheduler", metavar="ADDRESS", help="run the work units on this Dask distributed scheduler instead of local processes")
+    arg("--resume", action="store_true", help="continue from the partial-results file of an interrupted build of the same table")
+    arg("--partial", metavar="FILE", help="partial-results file (default: OUT + .partial.jsonl)")
+    arg("--no-progress", action="store_true", help="no progress bar on stderr")
+    arg("--upgrade", metavar="FILE", help="build nothing: read the table FILE (any readable format version) and write it in the "
+                                          "current format to --out (default: FILE itself)")
     parser.set_defaults(func=run)
     return parser
 
@@ -81,8 +68,7 @@ def _load_grid(path: str):
 
 
 def upgrade(src: Path, out: Path) -> int:
-    """Rewrite a readable table file in the current format (version 2 stores
-    the node distance fields the lookup would otherwise compute at start)."""
+    """Rewrite a readable table file in the current format."""
     from monitor.regions.table import FORMAT_VERSION, load_table, save_table
 
     table = load_table(src)
@@ -117,23 +103,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"stabmon build-table: no partial results at {partial}; building from the start", file=sys.stderr)
     ctx = BuildContext(cfg.vehicle, cfg.driveline, cfg.tires, table_cfg, None)
     signal.signal(signal.SIGTERM, _terminate)  # stop the workers and keep the partial file on `kill`
-    report = build_table(
-        ctx,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        partial_path=partial,
-        resume=args.resume,
-        progress=not args.no_progress,
-    )
+    report = build_table(ctx, workers=args.workers, scheduler=args.scheduler, partial_path=partial, resume=args.resume,
+                         progress=not args.no_progress)
     out.parent.mkdir(parents=True, exist_ok=True)
     save_table(report.table, out)
     partial.unlink(missing_ok=True)
     t = report.table
     n = t.status.size
     empty = int((t.status == STATUS_NO_STABLE_EQUILIBRIUM).sum())
-    print(
-        f"wrote {out} ({os.path.getsize(out) / 1e6:.2f} MB): {n} conditions ({empty} without stable equilibrium), "
-        f"{report.trajectories} trajectories, {format_duration(report.seconds)}"
-        + (f", {report.units_resumed} of {report.units_total} units resumed" if report.units_resumed else "")
-    )
+    print(f"wrote {out} ({os.path.getsize(out) / 1e6:.2f} MB): {n} conditions ({empty} without stable equilibrium), "
+          f"{report.trajectories} trajectories, {format_duration(report.seconds)}"
+          + (f", {report.units_resumed} of {report.units_total} units resumed" if report.units_resumed else ""))
     return 0

@@ -255,8 +255,6 @@ def _closed_loop(car, args):
         bus.shutdown()
     line = (f"closed loop ({args.pace}): {stats.periods} periods, {stats.frames_sent} frames sent, "
             f"{stats.commands_received} monitor commands, {stats.missed_replies} missed replies, "
-            f"{stats.late_periods} late periods, first ABORT at "
-            f"{car.first_abort_t:.3f} s" if car.first_abort_t is not None else
-            f"closed loop ({args.pace}): {stats.periods} periods, {stats.frames_sent} frames sent, "
-            f"{stats.commands_received} monitor commands, {stats.missed_replies} missed replies, no ABORT")
+            + (f"{stats.late_periods} late periods, first ABORT at {car.first_abort_t:.3f} s"
+               if car.first_abort_t is not None else "no ABORT"))
     return stats.log, line

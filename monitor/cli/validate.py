@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     period = cfg.bus.command_period_s
     kw = dict(period_s=period, fallback_delay_s=cfg.service.fallback_delay_periods * period, jobs=jobs,
               progress=progress_logger())
-    settings = {"config": str(config_path), "table": table_path, "table_sha256": _sha256(table_path),
+    settings: dict[str, object] = {"config": str(config_path), "table": table_path, "table_sha256": _sha256(table_path),
                 "jobs": jobs}
     out = pathlib.Path(args.out)
     t0 = time.monotonic()

@@ -256,8 +256,3 @@ def link_counters(channel: str = "vcan0") -> dict[str, int]:
 def set_link(channel: str, up: bool) -> None:
     """``ip link set CHANNEL up|down`` (needs CAP_NET_ADMIN)."""
     subprocess.run(["ip", "link", "set", channel, "up" if up else "down"], check=True, capture_output=True, timeout=30)
-
-
-def link_is_up(channel: str = "vcan0") -> bool:
-    flags = int(Path(f"/sys/class/net/{channel}/flags").read_text(), 16)
-    return bool(flags & 0x1)
