@@ -188,6 +188,56 @@ def test_node_distances_are_stored_and_equal_the_computed_ones(tmp_path):
     assert ((u.node_distance >= 0) == u.masks).all()
 
 
+def test_loaded_table_keeps_the_distances_only_and_makes_the_regions_on_read(tmp_path):
+    """A loaded table holds the node distances alone (the lookup reads no
+    region); ``masks``, read, are the stored regions, and a lookup's
+    intersected region is the same as from the regions."""
+    from monitor.regions.lookup import RegionLookup
+
+    t = small_table()
+    p = tmp_path / "t.npz"
+    save_table(t, p)
+    u = load_table(p)
+    lk = RegionLookup(u)
+    assert not u.masks_held
+    mu, vx = 0.8, 15.0  # a cell without the condition that has no stable equilibrium
+    region, res = lk.intersected_region(mu, vx, 0.01, 10.0, 0.5)
+    assert not u.masks_held
+    assert np.array_equal(u.masks, t.masks) and u.masks_held and u.masks is u.masks
+    assert res.cell is not None and not res.mirrored
+    sl = tuple(slice(lo, hi + 1) for lo, hi in res.cell)
+    want = u.masks[sl].reshape(-1, *u.grid.shape).all(axis=0)
+    assert want.any() and not want.all()
+    assert np.array_equal(region.mask, want)
+    assert np.array_equal(dataclasses.replace(u).masks, t.masks)
+
+
+def test_distances_inside_a_condition_without_equilibrium_are_refused(tmp_path):
+    """The regions are read as the distances' signs: a condition without a
+    stable equilibrium whose distance field has an inside node is refused
+    (with the regions and the content hash made to match)."""
+    from monitor.regions.table import STATUS_NO_STABLE_EQUILIBRIUM
+
+    t = small_table()
+    p = tmp_path / "t.npz"
+    save_table(t, p)
+    entries = _entries(p)
+    empty = np.argwhere(entries["status"] == STATUS_NO_STABLE_EQUILIBRIUM)
+    if not empty.size:
+        status = entries["status"].copy()
+        status[(0,) * status.ndim] = STATUS_NO_STABLE_EQUILIBRIUM
+        entries["status"] = status
+        empty = np.argwhere(status == STATUS_NO_STABLE_EQUILIBRIUM)
+    sd = entries["node_distance"].copy()
+    sd[(*empty[0], 0, 0)] = 5
+    entries["node_distance"] = sd
+    masks = sd >= 0
+    entries["regions_packed"] = np.packbits(masks.reshape(-1))
+    _rewrite(p, entries, FORMAT_VERSION)
+    with pytest.raises(TableError, match="without stable equilibrium has a non-empty region"):
+        load_table(p)
+
+
 def test_version_1_file_is_read_and_its_distances_computed(tmp_path, caplog):
     from monitor.cli.build_table import upgrade
 

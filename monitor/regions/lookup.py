@@ -363,9 +363,9 @@ class RegionLookup:
         sl = tuple(slice(lo, hi + 1) for lo, hi in res.cell)
         nb, nr = self.grid.shape
         mu_top = float(self.table.axes["mu"][-1])
-        masks = self.table.masks[sl].reshape(-1, nb, nr)
-        mask = np.asarray(masks.all(axis=0))
-        sd = self._node_distance[sl].reshape(-1, nb, nr).min(axis=0).astype(np.float32) / SD_SCALE
+        nd = self._node_distance[sl].reshape(-1, nb, nr).min(axis=0)
+        mask = nd >= 0  # every corner's region (a region is its distance field's sign, RegionTable.validate)
+        sd = nd.astype(np.float32) / SD_SCALE
         if res.mirrored:
             mask = mask[::-1, ::-1]
             sd = sd[::-1, ::-1]

@@ -114,11 +114,14 @@ class RegionTable:
     ``equilibrium`` (*input_shape, 2). ``node_distance``: the regions'
     int16 node distance fields (same shape as ``masks``), None until
     :meth:`node_distance_fixed` computes them (tables read from version 1
-    files, tables made in memory)."""
+    files, tables made in memory). ``masks`` None with ``node_distance``
+    given (load_table): the regions are the distance fields' signs (inside
+    nodes >= 0), made on the first read of ``masks``, so that a lookup,
+    which reads the distances only, does not hold them twice."""
 
     axes: dict[str, np.ndarray]
     grid: StateGrid
-    masks: np.ndarray
+    masks: np.ndarray  #: None to the constructor: the signs of node_distance (class doc)
     status: np.ndarray
     equilibrium: np.ndarray
     n_simulated: np.ndarray
@@ -132,6 +135,26 @@ class RegionTable:
     state_scaling: str = "none"  #: how a condition's state grid follows mu and speed (:data:`STATE_SCALINGS`)
     state_reference_speed_mps: float = 0.0  #: v_ref of state scaling mu_speed [m/s]
     state_speed_floor_mps: float = 0.0  #: below this speed r scales as at it (state scaling mu_speed) [m/s]
+
+    def __post_init__(self) -> None:
+        if self.masks is None:
+            if self.node_distance is None:
+                raise ValueError("RegionTable: masks None needs the node distance fields")
+            object.__delattr__(self, "masks")  # read through __getattr__
+
+    def __getattr__(self, name: str):
+        # reached only for attributes not set: ``masks`` of a table holding the distance fields alone
+        d = object.__getattribute__(self, "__dict__")
+        if name != "masks" or d.get("node_distance") is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        masks = d["node_distance"] >= 0
+        object.__setattr__(self, "masks", masks)
+        return masks
+
+    @property
+    def masks_held(self) -> bool:
+        """False while ``masks`` has not been made from the distance fields (class doc)."""
+        return "masks" in self.__dict__
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -220,24 +243,32 @@ class RegionTable:
         if self.state_scaling == "mu_speed" and not (np.isfinite(self.state_reference_speed_mps)
                                                       and self.state_reference_speed_mps > 0):
             raise TableError(f"{source}: state scaling mu_speed needs a positive state_reference_speed_mps")
-        if self.masks.shape != (*shp, *self.grid.shape) or self.masks.dtype != bool:
-            raise TableError(f"{source}: regions have shape {self.masks.shape}, expected {(*shp, *self.grid.shape)}")
+        held = self.masks_held
+        shape = (*shp, *self.grid.shape)
+        if held and (self.masks.shape != shape or self.masks.dtype != bool):
+            raise TableError(f"{source}: regions have shape {self.masks.shape}, expected {shape}")
         if self.status.shape != shp or self.n_simulated.shape != shp or self.equilibrium.shape != (*shp, 2):
             raise TableError(f"{source}: per-condition arrays do not match the input grid {shp}")
         if not np.isin(self.status, list(STATUS_NAMES)).all():
             raise TableError(f"{source}: unknown status codes {sorted(set(np.unique(self.status)) - set(STATUS_NAMES))}")
         empty_status = self.status == STATUS_NO_STABLE_EQUILIBRIUM
-        if self.masks[empty_status].any():
+        if held and self.masks[empty_status].any():
             raise TableError(f"{source}: a condition without stable equilibrium has a non-empty region")
         if self.node_distance is not None:
             sd = self.node_distance
-            if sd.shape != self.masks.shape or sd.dtype != np.int16:
+            if sd.shape != shape or sd.dtype != np.int16:
                 raise TableError(
                     f"{source}: node distances have shape {sd.shape} and type {sd.dtype}, "
-                    f"expected {self.masks.shape} int16"
+                    f"expected {shape} int16"
                 )
-            if not np.array_equal(sd >= 0, self.masks):
+            if held and not np.array_equal(sd >= 0, self.masks):
                 raise TableError(f"{source}: node distances disagree with the regions (sign differs from membership)")
+        if not held:  # the regions are the distances' signs; a thousand conditions at a time (memory)
+            assert self.node_distance is not None  # __post_init__: masks None needs the distances
+            rows = self.node_distance.reshape(-1, self.grid.beta_rad.size * self.grid.r_radps.size)
+            idx = np.flatnonzero(empty_status.reshape(-1))
+            if any(bool((rows[idx[k:k + 1024]] >= 0).any()) for k in range(0, idx.size, 1024)):
+                raise TableError(f"{source}: a condition without stable equilibrium has a non-empty region")
 
 
 def _canonical_json(obj) -> str:
@@ -261,7 +292,7 @@ def _content_hash(arrays: dict[str, np.ndarray], fmt: str, fmt_version: int, met
     for key in keys:
         a = np.ascontiguousarray(arrays[key])
         h.update(f"{key}\0{a.dtype.str}\0{a.shape}\0".encode())
-        h.update(a.tobytes())
+        h.update(a.data)  # the array's bytes through its buffer (tobytes() would copy them)
     h.update(meta_json.encode())
     return h.hexdigest()
 
@@ -305,6 +336,18 @@ def save_table(table: RegionTable, path: str | os.PathLike) -> None:
     }
     np.savez_compressed(tmp, **payload)  # type: ignore[arg-type]  # numpy's stub types **kwds as its keyword flags
     os.replace(tmp, path)
+
+
+def _check_signs(src: str, node_distance: np.ndarray, packed: np.ndarray, chunk: int = 1 << 22) -> None:
+    """TableError unless the flat distance fields are >= 0 exactly at the
+    regions' bits (``packed``, numpy.packbits order), compared a chunk of
+    ``chunk`` (a multiple of 8) nodes at a time."""
+    n = node_distance.size
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        bits = np.unpackbits(packed[a // 8:(b + 7) // 8], count=b - a).view(bool)
+        if not np.array_equal(node_distance[a:b] >= 0, bits):
+            raise TableError(f"{src}: node distances disagree with the regions (sign differs from membership)")
 
 
 def load_table(
@@ -398,14 +441,19 @@ def load_table(
         packed = raw["regions_packed"]
         if packed.dtype != np.uint8 or packed.ndim != 1 or packed.size != (n_bits + 7) // 8:
             raise TableError(f"{src}: packed regions hold {packed.size} bytes, shape {shape} needs {(n_bits + 7) // 8}")
-        masks = np.unpackbits(packed, count=n_bits).astype(bool).reshape(shape)
+        node_distance = np.asarray(raw["node_distance"]) if fmt_version >= 2 else None
+        if node_distance is None or node_distance.shape != shape or node_distance.dtype != np.int16:
+            masks = np.unpackbits(packed, count=n_bits).view(bool).reshape(shape)
+        else:  # only the distances are kept; their signs must be the stored regions
+            masks = None
+            _check_signs(src, node_distance.reshape(-1), packed)
         grid = StateGrid(raw["state_beta_rad"], raw["state_r_radps"], beta_scale, r_scale)
     except ValueError as exc:
         raise TableError(f"{src}: malformed region arrays ({exc})") from None
     table = RegionTable(
         axes={n: np.asarray(raw[f"axis_{n}"], np.float64) for n in AXES_BY_KIND[kind]},
         grid=grid,
-        masks=masks,
+        masks=masks,  # type: ignore[arg-type]  # None: the distances' signs (RegionTable doc)
         status=np.asarray(raw["status"]),
         equilibrium=np.asarray(raw["equilibrium"], np.float64),
         n_simulated=np.asarray(raw["n_simulated"]),
@@ -413,7 +461,7 @@ def load_table(
         params_hash=params_hash,
         settings=settings,
         builder_version=builder_version,
-        node_distance=np.asarray(raw["node_distance"]) if fmt_version >= 2 else None,
+        node_distance=node_distance,
         kind=kind,
         normalization=normalization,
         state_scaling=state_scaling,
