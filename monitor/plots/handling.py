@@ -17,7 +17,6 @@ open: unstable), which should lie on the curves.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +31,7 @@ from monitor.analysis.handling import (
     handling_curve,
     handling_points_5dof,
 )
+from monitor.plots import save_figure, write_rows
 from monitor.vehicle.axle_lateral import TireAxle
 from monitor.vehicle.excitation import excitation_axle_torques
 
@@ -115,29 +115,25 @@ def plot_cases(cases: list[HandlingCase], title: str, path: Path) -> None:
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def write_csv(cases: list[HandlingCase], path: Path) -> None:
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["case", "Tf [Nm]", "Tr [Nm]", "quantity", "x", "y"])
+    def rows():
         for c in cases:
+            case = [c.label, c.torque_front_nm, c.torque_rear_nm]
             for axle, ch in (("front", c.front), ("rear", c.rear)):
                 for a, m in zip(ch.alpha, ch.mu_y):
-                    w.writerow([c.label, c.torque_front_nm, c.torque_rear_nm, f"{axle} characteristic: alpha [rad], |Fy|/Fz,static [-]",
-                                f"{a:.8g}", f"{m:.8g}"])
+                    yield case + [f"{axle} characteristic: alpha [rad], |Fy|/Fz,static [-]", f"{a:.8g}", f"{m:.8g}"]
             for x, y in zip(c.curve.delta_minus_kinematic, c.curve.ay_g):
-                w.writerow([c.label, c.torque_front_nm, c.torque_rear_nm, "handling curve: delta - L/R [rad], ay/g [-]",
-                            f"{x:.8g}", f"{y:.8g}"])
+                yield case + ["handling curve: delta - L/R [rad], ay/g [-]", f"{x:.8g}", f"{y:.8g}"]
             if c.points is not None:
                 for x, y, s, ok in zip(c.points.delta_minus_kinematic, c.points.ay_g, c.points.stable, c.points.converged):
                     if ok:
-                        w.writerow([c.label, c.torque_front_nm, c.torque_rear_nm,
-                                    f"5-DoF equilibrium ({'stable' if s else 'unstable'}): delta - L/R [rad], ay/g [-]",
-                                    f"{x:.8g}", f"{y:.8g}"])
+                        yield case + [f"5-DoF equilibrium ({'stable' if s else 'unstable'}): delta - L/R [rad], ay/g [-]",
+                                      f"{x:.8g}", f"{y:.8g}"]
+
+    write_rows(path, ["case", "Tf [Nm]", "Tr [Nm]", "quantity", "x", "y"], rows())
 
 
 def run(args: argparse.Namespace) -> int:

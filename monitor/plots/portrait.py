@@ -14,12 +14,12 @@ conservative region the monitor uses). Angles in deg, yaw rate in deg/s.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 from pathlib import Path
 
 import numpy as np
 
+from monitor.plots import save_figure, write_rows
 from monitor.regions.region import Region, StateGrid
 
 DEG = math.pi / 180
@@ -102,19 +102,15 @@ def plot_portrait(data: dict, title: str, path: Path) -> None:
     ax.set_title("Phase portrait, 5-DoF model\n" + title, fontsize=11)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", fontsize=9, framealpha=0.9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def write_region_csv(region: Region, path: Path) -> None:
     """Node classification: beta [deg], r [deg/s], stable (0/1)."""
     B, R = region.grid.mesh()
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["beta0 [deg]", "r0 [deg/s]", "stable [-]"])
-        w.writerows(np.column_stack([np.rad2deg(B.ravel()).round(6), np.rad2deg(R.ravel()).round(6),
-                                     region.mask.ravel().astype(int)]).tolist())
+    write_rows(path, ["beta0 [deg]", "r0 [deg/s]", "stable [-]"],
+               np.column_stack([np.rad2deg(B.ravel()).round(6), np.rad2deg(R.ravel()).round(6),
+                                region.mask.ravel().astype(int)]).tolist())
 
 
 def solver_from_config(config: str | None):

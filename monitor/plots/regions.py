@@ -10,11 +10,12 @@ deg/s, speed in km/h.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 from pathlib import Path
 
 import numpy as np
+
+from monitor.plots import save_figure, write_rows
 
 DEG = math.pi / 180
 
@@ -120,9 +121,7 @@ def plot_regions(items, base: dict[str, float], vary: str, path: Path) -> None:
     ax.set_title(f"Stable regions as {VARY[vary][1]} varies (area: % of the state grid)\n{held}", fontsize=11)
     ax.grid(True, alpha=0.3)
     ax.legend(handles=handles, loc="upper left", fontsize=9, framealpha=0.9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -137,11 +136,9 @@ def run(args: argparse.Namespace) -> int:
     if args.csv:
         p = out / f"regions_{args.vary}.csv"
         _, label, unit, f = VARY[args.vary]
-        with p.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow([f"{args.vary} [{unit or '-'}]", "area fraction [-]", "reason"])
-            for v, region, reason in items:
-                w.writerow([round(v * f, 6), "" if region is None else round(region.area_fraction(), 6), reason])
+        write_rows(p, [f"{args.vary} [{unit or '-'}]", "area fraction [-]", "reason"],
+                   ([round(v * f, 6), "" if region is None else round(region.area_fraction(), 6), reason]
+                    for v, region, reason in items))
         print(p)
     return 0
 

@@ -10,11 +10,11 @@ inputs' grid values (dashed, the input's overall effect).
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import numpy as np
 
+from monitor.plots import save_figure, write_rows
 from monitor.plots.regions import ORDER, VARY, add_input_arguments, base_inputs, display, load_lookup, regions_varying
 
 
@@ -57,9 +57,7 @@ def plot_sensitivity(data, base: dict[str, float], path: Path) -> None:
     axes[0].legend(loc="upper left", fontsize=9)
     fig.suptitle("Sensitivity of the stable region to each input; base point: "
                  + ", ".join(display(k, base[k]) for k in ORDER), fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,14 +71,9 @@ def run(args: argparse.Namespace) -> int:
     print(png)
     if args.csv:
         p = out / "sensitivity.csv"
-        with p.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["input", "value [display unit]", "area at base point [-]", "mean area over other inputs [-]"])
-            for name in ORDER:
-                values, at_base, mean = data[name]
-                f = VARY[name][3]
-                for v, a, m in zip(values, at_base, mean):
-                    w.writerow([name, round(v * f, 6), round(float(a), 6), round(float(m), 6)])
+        write_rows(p, ["input", "value [display unit]", "area at base point [-]", "mean area over other inputs [-]"],
+                   ([name, round(v * VARY[name][3], 6), round(float(a), 6), round(float(m), 6)]
+                    for name in ORDER for v, a, m in zip(*data[name])))
         print(p)
     return 0
 

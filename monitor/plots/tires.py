@@ -11,12 +11,12 @@ normalized by that load). Angles are shown in deg (converted here only).
 from __future__ import annotations
 
 import argparse
-import csv
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from monitor.plots import save_figure, write_rows
 from monitor.tires.factory import MODEL_NAMES, axle_tire_models
 
 #: road friction values of the pure-slip panels
@@ -116,17 +116,12 @@ def plot_curves(curves: TireCurves, path: Path) -> None:
     fig.suptitle(
         f"{TITLES.get(curves.model, curves.model)}: {curves.axle} axle, Fz = {curves.fz_n / 1000:.2f} kN", fontsize=12
     )
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _write_table(path: Path, header: list[str], rows: np.ndarray) -> Path:
     """One CSV: the header row, then ``rows`` rounded to 8 decimals."""
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        w.writerows(np.asarray(rows).round(8).tolist())
+    write_rows(path, header, np.asarray(rows).round(8).tolist())
     return path
 
 

@@ -18,7 +18,6 @@ Units convert here only: forces in kN, K_us in deg/g, speeds in km/h.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +32,7 @@ from monitor.analysis.understeer import (
     sweep_understeer_rear_fx,
     tire_axles,
 )
+from monitor.plots import save_figure, write_rows
 from monitor.vehicle.axle_lateral import TireAxle
 from monitor.vehicle.params import G
 
@@ -116,9 +116,7 @@ def plot_stiffness(c: StiffnessCurves, path: Path) -> None:
         ax.grid(alpha=0.3)
     fig.suptitle(f"Rear axle, Fz = {c.fz / 1e3:.2f} kN, C0 = {c.c0 / 1e3:.0f} kN/rad (dFy/dα at α = 0, Fx held)",
                  fontsize=10, y=0.995)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def kus_sweeps(vehicle, test_speed_mps: float, method) -> dict[tuple[float, str], KusSweep]:
@@ -163,36 +161,26 @@ def plot_kus(vehicle, sweeps: dict[tuple[float, str], KusSweep], method_name: st
                 Line2D([], [], color="k", marker="v", ls="", label=f"v_crit = {test_kmh:.0f} km/h")]
     ax.legend(handles=handles, loc="lower left", fontsize=8 if compact else 9, ncol=2 if compact else 1)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def write_kus_csv(sweeps: dict[tuple[float, str], KusSweep], path: Path) -> None:
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["mu [-]", "front [-]", "Fx_rear [N]", "Fx_front [N]", "K_us [rad/(m/s^2)]", "K_us [deg/g]"])
-        for (mu, front), sw in sweeps.items():
-            for fr, ff, k in zip(sw.fx_rear, sw.fx_front, sw.k_us):
-                w.writerow([mu, front, round(float(fr), 4), round(float(ff), 4), f"{k:.8g}", f"{k * KUS_DEG_PER_G:.6g}"])
+    write_rows(path, ["mu [-]", "front [-]", "Fx_rear [N]", "Fx_front [N]", "K_us [rad/(m/s^2)]", "K_us [deg/g]"],
+               ([mu, front, round(float(fr), 4), round(float(ff), 4), f"{k:.8g}", f"{k * KUS_DEG_PER_G:.6g}"]
+                for (mu, front), sw in sweeps.items() for fr, ff, k in zip(sw.fx_rear, sw.fx_front, sw.k_us)))
 
 
 def write_marks_csv(sweeps: dict[tuple[float, str], KusSweep], path: Path) -> None:
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["mu [-]", "front [-]", "Fx_rear at K_us = 0 [N]", "test speed [km/h]", "Fx_rear at v_crit = test speed [N]"])
-        for (mu, front), sw in sweeps.items():
-            w.writerow([mu, front, f"{sw.fx_oversteer:.1f}", f"{sw.test_speed_mps * 3.6:.1f}", f"{sw.fx_critical:.1f}"])
+    write_rows(path, ["mu [-]", "front [-]", "Fx_rear at K_us = 0 [N]", "test speed [km/h]", "Fx_rear at v_crit = test speed [N]"],
+               ([mu, front, f"{sw.fx_oversteer:.1f}", f"{sw.test_speed_mps * 3.6:.1f}", f"{sw.fx_critical:.1f}"]
+                for (mu, front), sw in sweeps.items()))
 
 
 def write_stiffness_csv(c: StiffnessCurves, path: Path) -> None:
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["mu [-]", "Fx [N]", "brush slip ratio [-]", "C_brush [N/rad]", "C_friction_circle [N/rad]",
-                    f"C_{c.tire_name} [N/rad]"])
-        for mu in MU_VALUES:
-            for row in zip(c.fx[mu], c.slip[mu], c.c_brush[mu], c.c_circle[mu], c.c_tire[mu]):
-                w.writerow([mu] + [f"{v:.8g}" for v in row])
+    write_rows(path, ["mu [-]", "Fx [N]", "brush slip ratio [-]", "C_brush [N/rad]", "C_friction_circle [N/rad]",
+                      f"C_{c.tire_name} [N/rad]"],
+               ([mu] + [f"{v:.8g}" for v in row]
+                for mu in MU_VALUES for row in zip(c.fx[mu], c.slip[mu], c.c_brush[mu], c.c_circle[mu], c.c_tire[mu])))
 
 
 def _config(path: str | None):

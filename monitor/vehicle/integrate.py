@@ -26,13 +26,9 @@ Accuracy and step: the wheel modes (time constant J v / (Re^2 Cx), a few ms
 at low speed) do not limit dt. The body modes are explicit; their rate is
 about (Cf + Cr) / (m vx) (~35 1/s at 20 km/h). Because the wheel modes'
 couplings to vy, r (through the combined slip) and the lagged load transfer
-are not in J, the observed convergence against scipy's Radau lies between
-first and second order. Measured differences to Radau (rtol 1e-9) on the
-manoeuvres of tests/test_vehicle_integrate.py: at dt = 2 ms (DEFAULT_DT_S)
-below 0.03 deg in beta, 0.05 deg/s in r, 3 mm/s in vx and 0.04 in rear slip
-ratio during a lock-up (far less away from lock-up); at dt = 5 ms about
-3 to 5 times that (0.12 deg, 0.21 deg/s, 0.11 in slip in the lock-up case).
-For the region builder's tolerances (1 deg, 3 deg/s) dt = 4-5 ms is adequate.
+are not in J, the convergence against scipy's Radau (:func:`simulate_reference`)
+lies between first and second order; tests/test_vehicle_integrate.py bounds
+the difference at DEFAULT_DT_S.
 
 Stop rule (:class:`StopRule`), checked at every step on the current state:
 non-finite -> NONFINITE; |beta| > beta_max -> BETA_BOUND; |r| > r_max ->
