@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike
 
 from monitor.analysis.linearize import eigenvalues, is_stable, jacobian_fd
 from monitor.analysis.newton import newton_batch
+from monitor.analysis.understeer import understeer_gradient
 from monitor.vehicle.fivedof import VX, VY, WF, WR, FiveDofEvaluation, FiveDofInputs, FiveDofModel, R
 from monitor.vehicle.twodof import TwoDofInputs, TwoDofModel
 
@@ -70,7 +71,7 @@ def linear_guess_2dof(model: TwoDofModel, inputs: TwoDofInputs, n: int) -> np.nd
     cf = np.maximum(model.front.cornering_stiffness(fxf, fz_f, mu), 1.0)
     cr = np.maximum(model.rear.cornering_stiffness(fxr, fz_r, mu), 1.0)
     L = v.wheelbase_m
-    k = v.mass_kg / L * (v.lr_m / cf - v.lf_m / cr)
+    k = understeer_gradient(v, cf, cr)
     r = vx * delta / (L + k * vx * vx)
     vy = v.lr_m * r - v.mass_kg * v.lf_m * vx * vx * r / (L * cr)
     return np.stack([vy, r], axis=1)

@@ -445,14 +445,7 @@ class EstimatorBank:
         self.longitudinal = LongitudinalForceEstimator(vehicle, **views("longitudinal", LO_NP, LO_NS))
         self.lateral = LateralForceEstimator(vehicle, **views("lateral", LA_NP, LA_NS))
         self.utilization = UtilizationEstimator(**views("utilization", 0, UT_NS))
-        sc = cfg.speed
-        self.speed = VehicleSpeedEstimator(
-            vehicle, sigma_ax=sc.sigma_ax, sigma_bias_rw=sc.sigma_bias_rw, sigma_wheel=sc.sigma_wheel,
-            sigma_wheel_rel=sc.sigma_wheel_rel, slip_uncertainty=sc.slip_uncertainty,
-            utilization_linear=sc.utilization_linear, saturation_sigma_rel=sc.saturation_sigma_rel,
-            sigma_ground=sc.sigma_ground, gate_sigmas=sc.gate_sigmas, accel_mismatch_mps2=sc.accel_mismatch_mps2,
-            slip_hold_s=sc.slip_hold_s, **views("speed", SP_NP, SP_NS),
-        )
+        self.speed = VehicleSpeedEstimator(vehicle, cfg.speed, **views("speed", SP_NP, SP_NS))
         oc = cfg.sideslip
         self.observer = SideslipObserver(
             vehicle, front_tire, rear_tire, sigma_vy=oc.sigma_vy, sigma_bias_rw=oc.sigma_bias_rw,

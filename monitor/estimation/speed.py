@@ -47,6 +47,7 @@ import numpy as np
 from numba import njit
 
 from monitor.estimation._state import bind, flag, slot
+from monitor.estimation.config import SpeedEstimatorConfig
 from monitor.vehicle.params import VehicleParams
 
 _NAN = math.nan
@@ -202,8 +203,10 @@ def speed_update(s, p, dt, w_fl, w_fr, w_rl, w_rr, ax_mps2, yaw_rate_radps, vy_m
 class VehicleSpeedEstimator:
     """Fused longitudinal speed vx [m/s] and accelerometer bias [m/s^2] (module doc).
 
-    ``params``/``state``: float64 vectors of SP_NP/SP_NS to keep them in
-    (views into the estimator bank's arrays), else the estimator owns its own."""
+    ``cfg``: the noise and gating settings (SpeedEstimatorConfig, default
+    values when None); ``params``/``state``: float64 vectors of SP_NP/SP_NS to
+    keep them in (views into the estimator bank's arrays), else the estimator
+    owns its own."""
 
     __slots__ = ("_p", "_s")
 
@@ -213,18 +216,18 @@ class VehicleSpeedEstimator:
     half_tr = slot(SP_HALF_TR, params=True)
     cx_f = slot(SP_CX_F, params=True)
     cx_r = slot(SP_CX_R, params=True)
-    sigma_ax = slot(SP_SIGMA_AX, "accelerometer noise density [m/s^2 / sqrt(Hz)-ish]", params=True)
-    sigma_bias_rw = slot(SP_SIGMA_BIAS_RW, "bias random walk [m/s^2 per sqrt(s)]", params=True)
-    sigma_wheel = slot(SP_SIGMA_WHEEL, "wheel-speed noise floor [m/s]", params=True)
-    sigma_wheel_rel = slot(SP_SIGMA_WHEEL_REL, "rolling-radius uncertainty [-]", params=True)
-    slip_uncertainty = slot(SP_SLIP_UNC, "relative error of the linear slip correction [-]", params=True)
-    utilization_linear = slot(SP_U_LIN, "|Fx|/(mu Fz) up to which the slip is linear", params=True)
-    saturation_sigma_rel = slot(SP_SAT_SIGMA_REL, "extra relative noise at full utilization", params=True)
-    sigma_ground = slot(SP_SIGMA_GROUND, "ground-speed noise [m/s]", params=True)
+    sigma_ax = slot(SP_SIGMA_AX, params=True)
+    sigma_bias_rw = slot(SP_SIGMA_BIAS_RW, params=True)
+    sigma_wheel = slot(SP_SIGMA_WHEEL, params=True)
+    sigma_wheel_rel = slot(SP_SIGMA_WHEEL_REL, params=True)
+    slip_uncertainty = slot(SP_SLIP_UNC, params=True)
+    utilization_linear = slot(SP_U_LIN, params=True)
+    saturation_sigma_rel = slot(SP_SAT_SIGMA_REL, params=True)
+    sigma_ground = slot(SP_SIGMA_GROUND, params=True)
     max_expected_slip = slot(SP_MAX_SLIP, params=True)
-    gate_sigmas = slot(SP_GATE, "innovation gate [standard deviations]", params=True)
-    accel_mismatch_mps2 = slot(SP_ACCEL_MISMATCH, "|w' Re - vx'| that marks a slipping axle", params=True)
-    slip_hold_s = slot(SP_SLIP_HOLD_S, "how long a slipping axle stays distrusted", params=True)
+    gate_sigmas = slot(SP_GATE, params=True)
+    accel_mismatch_mps2 = slot(SP_ACCEL_MISMATCH, params=True)
+    slip_hold_s = slot(SP_SLIP_HOLD_S, params=True)
     vx_mps = slot(SP_VX)
     ax_bias_mps2 = slot(SP_BIAS)
     p11 = slot(SP_P11)
@@ -241,25 +244,9 @@ class VehicleSpeedEstimator:
     valid = flag(SP_VALID)
     _init = flag(SP_INIT)
 
-    def __init__(
-        self,
-        vehicle: VehicleParams,
-        sigma_ax: float = 0.3,
-        sigma_bias_rw: float = 0.002,
-        sigma_wheel: float = 0.08,
-        sigma_wheel_rel: float = 0.004,
-        slip_uncertainty: float = 0.5,
-        utilization_linear: float = 0.4,
-        saturation_sigma_rel: float = 0.5,
-        sigma_ground: float = 0.05,
-        max_expected_slip: float = 0.3,
-        gate_sigmas: float = 5.0,
-        accel_mismatch_mps2: float = 2.0,
-        slip_hold_s: float = 0.5,
-        *,
-        params: np.ndarray | None = None,
-        state: np.ndarray | None = None,
-    ):
+    def __init__(self, vehicle: VehicleParams, cfg: SpeedEstimatorConfig | None = None, max_expected_slip: float = 0.3,
+                 *, params: np.ndarray | None = None, state: np.ndarray | None = None):
+        c = cfg if cfg is not None else SpeedEstimatorConfig()
         p = self._p = bind(params, SP_NP, "VehicleSpeedEstimator parameters")
         p[SP_RE] = vehicle.wheel_radius_m
         p[SP_LF] = vehicle.lf_m
@@ -267,18 +254,18 @@ class VehicleSpeedEstimator:
         p[SP_HALF_TR] = 0.5 * vehicle.track_rear_m
         p[SP_CX_F] = vehicle.slip_stiffness_front_n
         p[SP_CX_R] = vehicle.slip_stiffness_rear_n
-        p[SP_SIGMA_AX] = sigma_ax
-        p[SP_SIGMA_BIAS_RW] = sigma_bias_rw
-        p[SP_SIGMA_WHEEL] = sigma_wheel
-        p[SP_SIGMA_WHEEL_REL] = sigma_wheel_rel
-        p[SP_SLIP_UNC] = slip_uncertainty
-        p[SP_U_LIN] = utilization_linear
-        p[SP_SAT_SIGMA_REL] = saturation_sigma_rel
-        p[SP_SIGMA_GROUND] = sigma_ground
+        p[SP_SIGMA_AX] = c.sigma_ax
+        p[SP_SIGMA_BIAS_RW] = c.sigma_bias_rw
+        p[SP_SIGMA_WHEEL] = c.sigma_wheel
+        p[SP_SIGMA_WHEEL_REL] = c.sigma_wheel_rel
+        p[SP_SLIP_UNC] = c.slip_uncertainty
+        p[SP_U_LIN] = c.utilization_linear
+        p[SP_SAT_SIGMA_REL] = c.saturation_sigma_rel
+        p[SP_SIGMA_GROUND] = c.sigma_ground
         p[SP_MAX_SLIP] = max_expected_slip
-        p[SP_GATE] = gate_sigmas
-        p[SP_ACCEL_MISMATCH] = accel_mismatch_mps2
-        p[SP_SLIP_HOLD_S] = slip_hold_s
+        p[SP_GATE] = c.gate_sigmas
+        p[SP_ACCEL_MISMATCH] = c.accel_mismatch_mps2
+        p[SP_SLIP_HOLD_S] = c.slip_hold_s
         s = self._s = bind(state, SP_NS, "VehicleSpeedEstimator state")
         s[:] = 0.0
         s[SP_VX] = _NAN

@@ -467,8 +467,18 @@ def _run_all(items: list, job: Callable, jobs: int, progress: Callable[[int, int
     return records
 
 
-def _report(records: list[dict], settings: dict) -> dict:
+def _report(items: list, job: Callable, job_state: tuple, jobs: int, progress: Callable[[int, int], None] | None,
+            settings: dict | None) -> dict:
+    """Run ``job`` over ``items`` with ``_JOB`` = ``job_state`` (what the
+    forked workers inherit), then aggregate and judge the records."""
+    global _JOB
+    _JOB = job_state
+    try:
+        records = _run_all(items, job, jobs, progress)
+    finally:
+        _JOB = None
     records = sorted(records, key=lambda r: (r["case"], r["loop"]))
+    settings = dict(settings or {})
     report = {"settings": settings, **aggregate(records)}
     report["criteria"] = criteria(report)
     report["ok"] = all(k["ok"] for k in report["criteria"])
@@ -482,17 +492,14 @@ def validate_cases(cases: list, make_core: Callable[[], Any], *, period_s: float
     """Simulate, replay and score ``cases`` (monitor.sim.validation_set);
     the logs go to ``logs_dir`` (kept) or a temporary folder (removed).
     Returns the report (aggregate, criteria, ``ok``, per-run records)."""
-    global _JOB
     keep = logs_dir is not None
     folder = pathlib.Path(logs_dir) if logs_dir is not None else pathlib.Path(tempfile.mkdtemp(prefix="stabmon-validate-"))
-    _JOB = (make_core, {"period_s": period_s, "fallback_delay_s": fallback_delay_s}, folder, keep)
+    kw = {"period_s": period_s, "fallback_delay_s": fallback_delay_s}
     try:
-        records = _run_all(list(cases), _case_job, jobs, progress)
+        return _report(list(cases), _case_job, (make_core, kw, folder, keep), jobs, progress, settings)
     finally:
-        _JOB = None
         if not keep:
             shutil.rmtree(folder, ignore_errors=True)
-    return _report(records, dict(settings or {}))
 
 
 def validate_folder(folder: pathlib.Path, make_core: Callable[[], Any], *, period_s: float,
@@ -500,7 +507,6 @@ def validate_folder(folder: pathlib.Path, make_core: Callable[[], Any], *, perio
                     progress: Callable[[int, int], None] | None = None) -> dict:
     """Replay and score a stored set: every ``*.open.log.gz`` /
     ``*.closed.log.gz`` in ``folder`` with its ``.expected.json``."""
-    global _JOB
     from monitor.replay.verdict import expected_path_for, load_expected
 
     folder = pathlib.Path(folder)
@@ -518,12 +524,8 @@ def validate_folder(folder: pathlib.Path, make_core: Callable[[], Any], *, perio
         items.append((p, exp))
     if not items:
         raise StabmonError(f"{folder}: no validation logs (*.open.log.gz, *.closed.log.gz)")
-    _JOB = (make_core, {"period_s": period_s, "fallback_delay_s": fallback_delay_s}, folder, True)
-    try:
-        records = _run_all(items, _file_job, jobs, progress)
-    finally:
-        _JOB = None
-    return _report(records, dict(settings or {}))
+    kw = {"period_s": period_s, "fallback_delay_s": fallback_delay_s}
+    return _report(items, _file_job, (make_core, kw, folder, True), jobs, progress, settings)
 
 
 def write_report(report: dict, path: pathlib.Path) -> None:
