@@ -182,8 +182,7 @@ class MessagePlan:
         if spec.auth is not None:
             from monitor.busio.secoc import Authenticator
 
-            key, data_id, layout, window = spec.auth
-            self.auth = Authenticator(key, data_id, layout, window)
+            self.auth = Authenticator(*spec.auth)
         self.received = self.accepted = self.lost = self.range_violations = self.qualifier_invalid = 0
 
     def layout(self, signal: Signal) -> FieldLayout | None:

@@ -209,8 +209,7 @@ class OutputSender:
         if spec is not None and spec.auth is not None:
             from monitor.busio.secoc import Authenticator
 
-            key, data_id, layout, window = spec.auth
-            auth = Authenticator(key, data_id, layout, window)
+            auth = Authenticator(*spec.auth)
         return cls(bus, MonitorCommandEncoder(enc, m.command_message, auth), diag, cfg.bus.diagnostics_period_s)
 
     def frames(self, t: float, command: Any, state: Any, reason: Any = AbortReason.NONE,

@@ -17,6 +17,8 @@ import threading
 import time
 from typing import Literal
 
+from monitor.errors import ConfigError
+
 log = logging.getLogger("stabmon.run")
 
 #: python-can interfaces whose frames carry receive stamps of the local clock (time.time)
@@ -79,8 +81,6 @@ def request_realtime_priority(priority: int) -> bool:
     Returns False, with a warning, where that is not allowed or not Linux."""
     import os
 
-    from monitor.errors import ConfigError
-
     lo, hi = (os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)) \
         if hasattr(os, "SCHED_FIFO") else (1, 99)
     if not lo <= priority <= hi:
@@ -118,13 +118,9 @@ def run(args: argparse.Namespace) -> int:
     core = build_core(cfg, mapping)  # TableError / ConfigError -> exit 2 via the CLI
     health = args.health_interval if args.health_interval is not None else cfg.logging.health_period_s
     if not health > 0:
-        from monitor.errors import ConfigError
-
         raise ConfigError(f"--health-interval: expected a positive number of seconds, got {health}")
     if args.demo:
         if args.interface or args.channel:
-            from monitor.errors import ConfigError
-
             raise ConfigError("--demo: runs on its own virtual bus; leave out --interface/--channel")
         from monitor.runtime.busio_link import DEMO_CHANNEL, BusSettings
 
@@ -133,8 +129,6 @@ def run(args: argparse.Namespace) -> int:
         settings = resolve_bus_settings(args.interface, args.channel, args.bitrate or None, cfg.bus)
     if not scale.real_time:
         if settings.demo:  # the demo's car and bus bridge keep real time
-            from monitor.errors import ConfigError
-
             raise ConfigError(f"${TIME_SCALE_ENV}={scale.k:g}: the demo runs in real time only; "
                               "unset it or name a bus (--interface/--channel)")
         log.warning("%s from $%s: every period, timeout and deadline lasts %g times longer on the wall clock "
@@ -151,15 +145,9 @@ def run(args: argparse.Namespace) -> int:
     if not lag_guard:
         log.info("lag guard off: %s stamps frames with its own clock", settings.interface,
                  extra={"fields": {"event": "lag_guard_off", "interface": settings.interface}})
-    daemon = Daemon(
-        core,
-        link,
-        period_s=period,
-        fallback_delay_s=cfg.service.fallback_delay_periods * period,
-        health_interval_s=health,
-        max_lag_s=cfg.service.max_lag_periods * period if lag_guard else math.inf,
-        clock=time.time if scale.real_time else scale.time,
-    )
+    daemon = Daemon(core, link, period_s=period, fallback_delay_s=cfg.service.fallback_delay_periods * period,
+                    health_interval_s=health, max_lag_s=cfg.service.max_lag_periods * period if lag_guard else math.inf,
+                    clock=time.time if scale.real_time else scale.time)
     keys = ", ".join(f"0x{k:03X}" for k in sorted(core.key_ids))
     log.info(
         "stabmon monitoring %s; cycle %.0f ms on key frame(s) %s, timer after %.0f ms of silence; config %s; table %s",

@@ -237,13 +237,9 @@ class BusLink:
         """A frame went through: end an outage and reset the backoff."""
         if self._down_since is not None:
             down = self._clock() - self._down_since
-            log.warning(
-                "bus %s %s works again after %.1f s down; inputs count as stale until fresh frames arrive",
-                self.settings.interface,
-                self.settings.channel,
-                down,
-                extra={"fields": {"event": "bus_up", "down_s": round(down, 3)}},
-            )
+            log.warning("bus %s %s works again after %.1f s down; inputs count as stale until fresh frames arrive",
+                        self.settings.interface, self.settings.channel, down,
+                        extra={"fields": {"event": "bus_up", "down_s": round(down, 3)}})
             self._down_since = None
         self._delay = self.reconnect.initial_s
 
@@ -265,22 +261,11 @@ class BusLink:
             level = logging.WARNING if what != self._last_error else logging.INFO
         self._last_error = what
         self.retry_at = now + self._delay
-        log.log(
-            level,
-            "bus error: %s; retrying in %.2f s",
-            what,
-            self._delay,
-            extra={"fields": {"event": "bus_error", "error": what, "retry_in_s": round(self._delay, 3)}},
-        )
+        log.log(level, "bus error: %s; retrying in %.2f s", what, self._delay,
+                extra={"fields": {"event": "bus_error", "error": what, "retry_in_s": round(self._delay, 3)}})
 
     def _drop(self, what: str) -> None:
-        self._unregister()
-        bus, self.bus = self.bus, None
-        if bus is not None:
-            try:
-                bus.shutdown()
-            except Exception:  # noqa: BLE001 - a broken bus may fail to close; it is dropped anyway
-                pass
+        self.close()
         self._failed(what)
 
     def poll(self) -> None:
@@ -339,5 +324,5 @@ class BusLink:
         if bus is not None:
             try:
                 bus.shutdown()
-            except BUS_ERRORS:
+            except Exception:  # noqa: BLE001 - a broken bus may fail to close; it is dropped anyway
                 pass

@@ -353,24 +353,10 @@ class Daemon:
         self._last_state = key
         reason = getattr(d.reason, "label", _name(d.reason).lower())
         was = f"{before[0]}/{before[1]}" if before else "start"
-        log.info(
-            "state %s -> %s, command %s, reason %s",
-            was,
-            key[0],
-            key[1],
-            reason,
-            extra={
-                "fields": {
-                    "event": "state_change",
-                    "t": round(t, 6),
-                    "state": key[0],
-                    "command": key[1],
-                    "reason": reason,
-                    "previous_state": before[0] if before else None,
-                    "margin": d.margin,
-                }
-            },
-        )
+        log.info("state %s -> %s, command %s, reason %s", was, key[0], key[1], reason,
+                 extra={"fields": {"event": "state_change", "t": round(t, 6), "state": key[0], "command": key[1],
+                                   "reason": reason, "previous_state": before[0] if before else None,
+                                   "margin": d.margin}})
 
     def _health(self, now: float) -> None:
         state = self._last_state[0] if self._last_state else ""
@@ -399,10 +385,8 @@ class Daemon:
         if sent:
             log.info("stopped; final command INHIBIT sent", extra={"fields": {"event": "stopped", "final_command": "INHIBIT"}})
         else:
-            log.warning(
-                "stopped; the final INHIBIT could not be sent (bus down)",
-                extra={"fields": {"event": "stopped", "final_command": None}},
-            )
+            log.warning("stopped; the final INHIBIT could not be sent (bus down)",
+                        extra={"fields": {"event": "stopped", "final_command": None}})
         self._health(now)
         self.link.close()
         self.notifier.close()
