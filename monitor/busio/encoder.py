@@ -20,7 +20,7 @@ from cantools.database.can import Database, Message, Signal
 
 from monitor.busio.bitcodec import FieldLayout
 from monitor.busio.config import SupervisionDefaults
-from monitor.busio.crc import CRC8_TABLE, e2e_p01_crc, e2e_p01_start
+from monitor.busio.crc import CRC8_TABLE, e2e_p01_payload, e2e_p01_start
 from monitor.busio.database import CanDatabase
 from monitor.busio.mapping import ProtectionSpec, ResolvedMapping, protection_for, resolve_mapping
 from monitor.errors import DatabaseError
@@ -53,6 +53,20 @@ class _Entry:
             self.crc_byte = None
         self.plan = _fast_plan(message)
         self.mixed = self.plan is not None and any(f[2] for f in self.plan)
+
+    def take_counter(self, counter: int | None) -> int:
+        """The alive counter of the next frame (``counter``, else the running
+        one), the running one advanced past it."""
+        c = self.next_counter if counter is None else int(counter)
+        self.next_counter = (c + 1) % self.protection.modulus
+        return c
+
+    def write_crc(self, data: bytearray, corrupt: bool) -> None:
+        """The E2E Profile 1 CRC into its byte of ``data`` (inverted when ``corrupt``), if protected."""
+        k = self.crc_byte
+        if self.crc_start is not None and k is not None:
+            crc = e2e_p01_payload(self.crc_start, data, self.length, k, CRC8_TABLE)
+            data[k] = crc ^ 0xFF if corrupt else crc
 
 
 def _fast_plan(message: Message) -> tuple[tuple[Any, ...], ...] | None:
@@ -147,7 +161,6 @@ class FrameEncoder:
                 return can.Message(arbitration_id=entry.frame_id, is_extended_id=entry.extended, data=packed,
                                    dlc=entry.length, timestamp=timestamp, is_fd=entry.length > 8)
         message = entry.message
-        prot = entry.protection
         full = dict(entry.defaults)
         if values:
             unknown = [k for k in values if k not in full]
@@ -162,15 +175,10 @@ class FrameEncoder:
             data = bytearray(self._encode_saturated(message, full))
         n = len(data)
         if entry.counter is not None:
-            c = entry.next_counter if counter is None else int(counter)
-            entry.next_counter = (c + 1) % prot.modulus
-            le = int.from_bytes(data, "little")
-            be = int.from_bytes(data, "big")
-            le, be = entry.counter.insert(le, be, c)
+            le, be = entry.counter.insert(int.from_bytes(data, "little"), int.from_bytes(data, "big"),
+                                          entry.take_counter(counter))
             data = bytearray(be.to_bytes(n, "big") if entry.counter.big_endian else le.to_bytes(n, "little"))
-        if prot.crc_byte is not None and prot.data_id is not None:
-            crc = e2e_p01_crc(prot.data_id, data, prot.crc_byte)
-            data[prot.crc_byte] = crc ^ 0xFF if corrupt_crc else crc
+        entry.write_crc(data, corrupt_crc)
         return can.Message(arbitration_id=self._frame_ids.get(name, message.frame_id), is_extended_id=bool(message.is_extended_frame),
                            data=bytes(data), dlc=n, timestamp=timestamp, is_fd=n > 8)
 
@@ -202,22 +210,13 @@ class FrameEncoder:
             else:
                 le |= (r & mask) << shift
         if entry.counter is not None:
-            c = entry.next_counter if counter is None else int(counter)
-            entry.next_counter = (c + 1) % entry.protection.modulus
-            le, be = entry.counter.insert(le, be, c)
+            le, be = entry.counter.insert(le, be, entry.take_counter(counter))
         n = entry.length
         if entry.mixed:
             data = bytearray((int.from_bytes(le.to_bytes(n, "little"), "big") | be).to_bytes(n, "big"))
         else:
             data = bytearray(le.to_bytes(n, "little"))
-        k = entry.crc_byte
-        if entry.crc_start is not None and k is not None:
-            table = CRC8_TABLE
-            crc = entry.crc_start
-            for i in range(n):
-                if i != k:
-                    crc = table[crc ^ data[i]]
-            data[k] = crc ^ 0xFF if corrupt_crc else crc
+        entry.write_crc(data, corrupt_crc)
         return bytes(data)
 
     @staticmethod
