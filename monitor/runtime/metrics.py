@@ -11,11 +11,14 @@ deadline that passed without a cycle (the loop was blocked).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 __all__ = ["HealthMetrics", "HealthReport"]
+
+#: decimals of the rounded fields of HealthReport.as_fields
+_ROUNDING = {"interval_s": 3, "frames_per_s": 1}
 
 
 @dataclass(frozen=True)
@@ -41,28 +44,18 @@ class HealthReport:
     state: str = ""
 
     def as_fields(self) -> dict[str, object]:
-        """Flat, JSON-ready view for structured logs."""
-        out = {
-            "event": "health",
-            "interval_s": round(self.interval_s, 3),
-            "frames": self.frames,
-            "frames_per_s": round(self.frames_per_s, 1),
-            "rejected": dict(self.rejected),
-            "cycles": self.cycles,
-            "key_cycles": self.key_cycles,
-            "timer_cycles": self.timer_cycles,
-            "cycle_time_p50_ms": round(self.cycle_time_p50_s * 1e3, 4),
-            "cycle_time_p99_ms": round(self.cycle_time_p99_s * 1e3, 4),
-            "cycle_time_max_ms": round(self.cycle_time_max_s * 1e3, 4),
-            "missed_deadlines": self.missed_deadlines,
-            "send_errors": self.send_errors,
-            "bus_errors": self.bus_errors,
-            "bus_up": self.bus_up,
-            "total_cycles": self.total_cycles,
-            "total_frames": self.total_frames,
-        }
-        if self.state:
-            out["state"] = self.state
+        """Flat, JSON-ready view for structured logs (times in ms, ``state`` when known)."""
+        out: dict[str, object] = {"event": "health"}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name.startswith("cycle_time_"):
+                out[f.name[:-1] + "ms"] = round(v * 1e3, 4)
+            elif f.name in _ROUNDING:
+                out[f.name] = round(v, _ROUNDING[f.name])
+            elif f.name == "rejected":
+                out[f.name] = dict(v)
+            elif f.name != "state" or v:
+                out[f.name] = v
         return out
 
     def text(self) -> str:
@@ -141,25 +134,9 @@ class HealthMetrics:
         self._rejected_base = {k: int(v) for k, v in rejected_total.items()}
         self.total_cycles += self.cycles
         self.total_frames += self.frames
-        rep = HealthReport(
-            interval_s=dt,
-            frames=self.frames,
-            frames_per_s=self.frames / dt,
-            rejected=rejected,
-            cycles=self.cycles,
-            key_cycles=self.key_cycles,
-            timer_cycles=self.timer_cycles,
-            cycle_time_p50_s=float(p50),
-            cycle_time_p99_s=float(p99),
-            cycle_time_max_s=mx,
-            missed_deadlines=self.missed_deadlines,
-            send_errors=self.send_errors,
-            bus_errors=self.bus_errors,
-            bus_up=bus_up,
-            total_cycles=self.total_cycles,
-            total_frames=self.total_frames,
-            state=state,
-        )
+        rep = HealthReport(dt, self.frames, self.frames / dt, rejected, self.cycles, self.key_cycles, self.timer_cycles,
+                           float(p50), float(p99), mx, self.missed_deadlines, self.send_errors, self.bus_errors, bus_up,
+                           self.total_cycles, self.total_frames, state)
         self.frames = self.cycles = self.key_cycles = self.timer_cycles = 0
         self.missed_deadlines = self.send_errors = self.bus_errors = 0
         self._n = 0
