@@ -254,18 +254,9 @@ def test_cycles_csv_reads_back_with_the_csv_module(tmp_path):
     of text cells with commas/quotes/line breaks, an int column holding a
     float later, a cell of another type (the per-cell path)."""
     from monitor.replay.engine import CycleTable
+    from tests.test_replay_stream import tricky_rows
 
-    nan = float("nan")
-    cols = ("t", "trigger", "time", "x", "n", "cell", "state")
-    rows = []
-    for k in range(9001):
-        cell = "" if k % 3 else f"((1, {k % 7}), (2, 3))"
-        state = 'say "hi"\nnow' if k == 7000 else ("IDLE" if k % 5 else "ACTIVE")
-        x = nan if k % 11 == 0 else 0.1 * k - 3.0
-        n = k % 4 if k != 8000 else 2.5
-        if k == 4500:
-            x = "text in a float column"
-        rows.append((0.01 * k, "key" if k % 2 else "timer", 1.7e9 + 0.01 * k, x, n, cell, state))
+    cols, rows = tricky_rows()
     table = CycleTable(cols, rows)
     one = tmp_path / "one.csv"
     table.write_csv(one)

@@ -199,10 +199,10 @@ def _quiet(bridge, still_s: float = 0.2, timeout_s: float = 5.0) -> None:
 
 
 @contextlib.contextmanager
-def _filtered_bridge():
+def _filtered_bridge(deliver_ids=(0x10,)):
     """A PipeBus participant bridged onto a virtual bus whose receivers want
-    only 0x10 (deliver_ids); yields (participant, bridge, a receiver, the
-    channel) and takes it all down after."""
+    only ``deliver_ids`` (None: every ID); yields (participant, bridge, a
+    receiver, the channel) and takes it all down after."""
     import multiprocessing
 
     from monitor.sim.bus_bridge import BusBridge, PipeBus
@@ -213,7 +213,7 @@ def _filtered_bridge():
     participant = PipeBus(up_tx, down_rx)
     bus = can.Bus(interface="virtual", channel=channel)
     receiver = can.Bus(interface="virtual", channel=channel)
-    bridge = BusBridge(bus, up_rx, down_tx, forward_ids=(), deliver_ids=(0x10,))
+    bridge = BusBridge(bus, up_rx, down_tx, forward_ids=(), deliver_ids=deliver_ids)
     bridge.start()
     try:
         yield participant, bridge, receiver, channel
@@ -265,26 +265,9 @@ def test_frames_no_receiver_wants_stay_in_the_participant_and_are_counted():
 
 
 def test_a_bridge_without_deliver_ids_delivers_every_frame():
-    import multiprocessing
-
-    from monitor.sim.bus_bridge import BusBridge, PipeBus
-
-    channel = f"bridge-test-{uuid.uuid4().hex}"
-    up_rx, up_tx = multiprocessing.Pipe(duplex=False)
-    down_rx, down_tx = multiprocessing.Pipe(duplex=False)
-    participant = PipeBus(up_tx, down_rx)
-    bus = can.Bus(interface="virtual", channel=channel)
-    late = can.Bus(interface="virtual", channel=channel)
-    bridge = BusBridge(bus, up_rx, down_tx, forward_ids=())
-    bridge.start()
-    try:
+    with _filtered_bridge(None) as (participant, _, receiver, _):
         _burst(participant, 7)
         got = []
-        while (m := late.recv(0.5)) is not None:
+        while (m := receiver.recv(0.5)) is not None:
             got.append((m.arbitration_id, bytes(m.data)))
         assert got == [(0x10, b"\x07")] + [(0x99, b"\x00")] * 9 and participant.wanted is None
-    finally:
-        bridge.stop()
-        participant.shutdown()
-        for b in (bus, late):
-            b.shutdown()
