@@ -266,6 +266,28 @@ def test_cycles_csv_reads_back_with_the_csv_module(tmp_path):
     assert back[1 + 7000][6] == 'say "hi"\nnow' and back[1][5] == "((1, 0), (2, 3))" and back[1][3] == ""
 
 
+def test_cycles_csv_empties_exactly_the_nan_cells(tmp_path):
+    """NaN cells are empty whether their column is NaN in every row (an
+    unmapped signal), in some rows or next to another NaN; a NaN in the
+    first column and a quoted text ending in "nan" stay as they are, a
+    text cell "nan" is empty."""
+    from monitor.replay.engine import CycleTable
+
+    nan = float("nan")
+    cols = ("t", "unmapped", "x", "also_unmapped", "time", "note", "last")
+    rows = [(0.0, nan, 1.5, nan, nan, "a,nan", nan),
+            (nan, nan, nan, nan, 1.7e9, "nan", -0.0),
+            (0.02, nan, nan, nan, nan, "ok", nan)]
+    p = tmp_path / "c.csv"
+    CycleTable(cols, rows).write_csv(p)
+    assert p.read_text().splitlines() == [
+        ",".join(cols),
+        '0,,1.5,,,"a,nan",',
+        "nan,,,,1700000000.000000,,-0",
+        "0.02,,,,,ok,",
+    ]
+
+
 def test_logs_replayed_in_worker_processes_give_the_same_outputs_in_order(excited_run, tmp_path):
     """`stabmon replay --jobs 2` forks workers (in a fresh process: the test
     session runs other threads, and replay_logs forks only without them): the

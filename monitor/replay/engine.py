@@ -110,6 +110,7 @@ class CycleTable:
         quote or line break quoted."""
         part = rows[start:stop]
         quote = self._quoting(text_columns, part)
+        fmt = _blank_nan_columns(fmt, part)
         chunk: list[str] = []
         for row in part:
             quoted = row
@@ -178,7 +179,31 @@ def _cell(v: Any) -> str:
 
 def _blank_nan(text: str) -> str:
     """Empty the cells that hold exactly "nan" (two passes catch neighbours)."""
+    if ",nan" not in text:  # nothing to empty (the usual case: see _blank_nan_columns)
+        return text
     return text.replace(",nan,", ",,").replace(",nan,", ",,").replace(",nan\n", ",\n")
+
+
+def _blank_nan_columns(fmt: str, rows: list[tuple]) -> str:
+    """``fmt`` (a CSV line format of %-specs) with the number columns after
+    the first that hold NaN in every row of ``rows`` formatted as empty
+    cells (``%.0s``): what :func:`_blank_nan` makes of their "nan", without
+    the text passes (a log's unmapped signals)."""
+    if not rows:
+        return fmt
+    specs = fmt[:-1].split(",")  # no spec holds a comma
+    first = rows[0]
+    changed = False
+    for j in range(1, min(len(specs), len(first))):
+        v = first[j]
+        if specs[j] in ("%.9g", "%.6f") and v.__class__ is float and v != v:
+            try:
+                if all(map(math.isnan, map(operator.itemgetter(j), rows))):
+                    specs[j] = "%.0s"
+                    changed = True
+            except (TypeError, ValueError, IndexError):  # a cell that is no number, or a short row: formatted as is
+                pass
+    return ",".join(specs) + "\n" if changed else fmt
 
 
 @dataclass
