@@ -281,6 +281,11 @@ class Pipeline:
         ))
         self._measured_sideslip = estimators.sideslip_source == "measured"
         self._required = tuple(CANONICAL_INDEX[n] for n in REQUIRED_SIGNALS)
+        #: the required signals and the first alternative of every propulsion and brake group: when all
+        #: are usable, signal_health's required and group checks find nothing (its short cut)
+        first = (*self._required, *(i for alts in self._propulsion_groups for i in alts[0]),
+                 *(i for _, axle in self._brake_groups for i in axle[0]))
+        self._pick_first = operator.itemgetter(*first, first[0])  # two or more indices: always a tuple
         self._hard_brake_pa = activation.hard_brake_pressure_bar * _PA_PER_BAR
         self.record_fields: tuple[str, ...] = self._record_template()
         self.last_error: str = ""
@@ -332,21 +337,23 @@ class Pipeline:
         """NONE when every required signal is usable, else the reason (module doc, step 1)."""
         u, svs = snap.usable_values(), snap.canonical()  # a usable signal's value is finite, else NaN or inf
         worst = _NONE
-        for i in self._required:
-            x = u[i]
-            if x - x != 0.0:
-                worst = _worst(worst, signal_reason(svs[i]))
-        for alts in self._propulsion_groups:
-            worst = _worst(worst, _any_of(u, svs, alts))
-        for alts, axle in self._brake_groups:
-            # the master-cylinder pressure stands in only for an axle with no pressure of its own mapped:
-            # it shows the driver's pedal, not an excitation's braking of that axle; an axle
-            # pressure that is usable is mapped, so the examination of the rest waits for a first failure
-            r = _any_of(u, svs, axle)
-            if r is not _NONE:
-                own = tuple(g for g in axle if any(svs[i].status is not _NOT_MAPPED for i in g))
-                r = _any_of(u, svs, own or alts)
-            worst = _worst(worst, r)
+        total = sum(self._pick_first(u))  # finite only when each of them is: then all below give NONE
+        if total - total != 0.0:
+            for i in self._required:
+                x = u[i]
+                if x - x != 0.0:
+                    worst = _worst(worst, signal_reason(svs[i]))
+            for alts in self._propulsion_groups:
+                worst = _worst(worst, _any_of(u, svs, alts))
+            for alts, axle in self._brake_groups:
+                # the master-cylinder pressure stands in only for an axle with no pressure of its own mapped:
+                # it shows the driver's pedal, not an excitation's braking of that axle; an axle
+                # pressure that is usable is mapped, so the examination of the rest waits for a first failure
+                r = _any_of(u, svs, axle)
+                if r is not _NONE:
+                    own = tuple(g for g in axle if any(svs[i].status is not _NOT_MAPPED for i in g))
+                    r = _any_of(u, svs, own or alts)
+                worst = _worst(worst, r)
         for name, i in _SAFETY_FLAGS:
             # a flag the snapshot carries is mapped: it must be usable, whatever its status says
             # (a carried flag reporting NOT_MAPPED is unknown, hence unsafe); absent flags are not configured
