@@ -18,21 +18,11 @@ import argparse
 import json
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 
+from monitor.config.loader import model_config
 from monitor.errors import ConfigError
-
-
-def _config(path: str | None):
-    from monitor.config.model import StabmonConfig
-
-    if path:
-        from monitor.config.loader import load_config
-
-        return load_config(path, check_database=False), Path(path).resolve().parent
-    return StabmonConfig(), None
 
 
 def _eig_list(ev: np.ndarray) -> list[list[float]]:
@@ -166,7 +156,7 @@ def run_steady_state(args: argparse.Namespace) -> int:
         raise ConfigError(f"analyze steady-state: --bias must lie in [0, 1], got {args.bias}")
     if not 0 < args.mu <= 1.5:
         raise ConfigError(f"analyze steady-state: --mu must lie in (0, 1.5], got {args.mu}")
-    cfg, config_dir = _config(args.config)
+    cfg, config_dir = model_config(args.config)
     if args.gear is not None and not 1 <= args.gear <= len(cfg.driveline.gear_ratios):
         raise ConfigError(f"analyze steady-state: --gear must be 1..{len(cfg.driveline.gear_ratios)}, got {args.gear}")
     rep = steady_state_report(cfg, config_dir, args.speed, args.steer_deg, args.torque, args.bias, args.mu, args.gear)
@@ -195,7 +185,7 @@ def run_understeer(args: argparse.Namespace) -> int:
 
     if not 0 < args.mu <= 1.5 or not args.test_speed_kmh > 0:
         raise ConfigError("analyze understeer: need 0 < --mu <= 1.5 and --test-speed-kmh > 0")
-    cfg, config_dir = _config(args.config)
+    cfg, config_dir = model_config(args.config)
     method = args.method
     if method == "tire":
         method = tire_axles(*axle_tire_models(cfg.tires, cfg.vehicle, config_dir=config_dir))

@@ -22,7 +22,7 @@ from monitor.config.model import StabmonConfig
 from monitor.config.schema import build
 from monitor.errors import ConfigError
 
-__all__ = ["load_config", "load_config_and_mapping", "default_config_path", "parse_yaml"]
+__all__ = ["load_config", "load_config_and_mapping", "model_config", "default_config_path", "parse_yaml"]
 
 #: (section, field) pairs holding file paths, resolved against the config file
 _PATH_FIELDS: tuple[tuple[str, str], ...] = (
@@ -272,6 +272,15 @@ def load_config(path: str | os.PathLike, *, check_database: bool = True) -> Stab
     missing message or signal is named in one error.
     """
     return _load(path, check_database)[0]
+
+
+def model_config(path: str | os.PathLike | None) -> tuple[StabmonConfig, Path | None]:
+    """(config, its folder) for the analysis tools: the file at ``path``
+    without its databases checked, or the built-in defaults and no folder
+    when ``path`` is None."""
+    if not path:
+        return StabmonConfig(), None
+    return load_config(path, check_database=False), Path(path).resolve().parent
 
 
 def load_config_and_mapping(path: str | os.PathLike):

@@ -137,8 +137,8 @@ def write_csv(cases: list[HandlingCase], path: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from monitor.config.loader import model_config
     from monitor.errors import ConfigError
-    from monitor.plots.understeer import _config
     from monitor.tires.factory import axle_tire_models
     from monitor.vehicle.driveline import front_axle_inertia_for_speed
     from monitor.vehicle.fivedof import FiveDofModel
@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.mu <= 1.5 or args.speed <= 0 or not 0 <= args.bias <= 1 or args.torque < 0 \
             or any(t < 0 for t in args.torques):
         raise ConfigError("plot handling: need 0 < --mu <= 1.5, --speed > 0, 0 <= --bias <= 1, torques >= 0")
-    cfg, config_dir = _config(args.config)
+    cfg, config_dir = model_config(args.config)
     vehicle = cfg.vehicle
     tires = axle_tire_models(cfg.tires, vehicle, config_dir=config_dir)
     speed = args.speed / 3.6

@@ -146,15 +146,9 @@ def write_csv(curves: TireCurves, out_dir: Path) -> list[Path]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from monitor.config.model import StabmonConfig
+    from monitor.config.loader import model_config
 
-    if args.config:
-        from monitor.config.loader import load_config
-
-        cfg = load_config(args.config, check_database=False)
-        config_dir = Path(args.config).resolve().parent
-    else:
-        cfg, config_dir = StabmonConfig(), None
+    cfg, config_dir = model_config(args.config)
     names = MODEL_NAMES if args.model == "all" else (args.model,)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

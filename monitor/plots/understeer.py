@@ -183,23 +183,14 @@ def write_stiffness_csv(c: StiffnessCurves, path: Path) -> None:
                 for mu in MU_VALUES for row in zip(c.fx[mu], c.slip[mu], c.c_brush[mu], c.c_circle[mu], c.c_tire[mu])))
 
 
-def _config(path: str | None):
-    from monitor.config.model import StabmonConfig
-
-    if path:
-        from monitor.config.loader import load_config
-
-        return load_config(path, check_database=False), Path(path).resolve().parent
-    return StabmonConfig(), None
-
-
 def run(args: argparse.Namespace) -> int:
+    from monitor.config.loader import model_config
     from monitor.errors import ConfigError
     from monitor.tires.factory import axle_tire_models
 
     if not args.test_speed_kmh > 0:
         raise ConfigError("plot understeer: --test-speed-kmh must be > 0")
-    cfg, config_dir = _config(args.config)
+    cfg, config_dir = model_config(args.config)
     vehicle = cfg.vehicle
     front, rear = axle_tire_models(cfg.tires, vehicle, config_dir=config_dir)
     out = Path(args.out)
