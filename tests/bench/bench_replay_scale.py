@@ -149,7 +149,10 @@ def compare_parquet(csv_path: pathlib.Path, pq_path: pathlib.Path) -> str:
         wv = w.to_numpy(zero_copy_only=False).astype(float)
         if not np.array_equal(np.isnan(gv), np.isnan(wv)):
             raise SystemExit(f"parquet column {n}: NaN cells differ from the CSV's empty cells")
-        ok = ~np.isnan(wv)
+        inf = np.isinf(wv)
+        if not np.array_equal(gv[inf], wv[inf]):
+            raise SystemExit(f"parquet column {n}: infinite cells differ from the CSV")
+        ok = ~np.isnan(wv) & ~inf
         rel = np.abs(gv[ok] - wv[ok]) / np.maximum(np.abs(wv[ok]), 1e-300)
         tol = 5e-9 if n in ("t", "time") else 1.2e-7
         if rel.size and rel.max() > tol:
