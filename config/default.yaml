@@ -159,6 +159,11 @@ tires:
 estimators:
   propulsion_source: engine
   sideslip_source: auto
+  # the tires' rolling resistance, taken off the torque balance's axle Fx
+  # (f_rr Fz: about 70 N on the rear axle); the region table's models run
+  # without driving resistances (vehicle.rolling_resistance 0). A passenger
+  # car tire on asphalt: 0.008-0.015
+  rolling_resistance: 0.010
 
 monitors:
   rear_slip:

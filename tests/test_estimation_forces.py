@@ -3,6 +3,7 @@ against their closed forms."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -45,6 +46,33 @@ def test_longitudinal_forces_from_the_wheel_spin_equation():
     assert e.fxf_n == pytest.approx((900 - 100 - j * 3.0) / V.wheel_radius_m)
     assert e.fxr_n == pytest.approx((-450 + j * 4.0) / V.wheel_radius_m)
     assert e.fxr_n < 0 < e.fxf_n
+
+
+def test_rolling_resistance_is_not_slip_force():
+    """The plant's wheel: J w' = T - Re Fx - Re f_rr Fz. A free-rolling
+    wheel (T = 0, w' = 0) has the slip force -f_rr Fz (it is pushed along by
+    a braking slip), not 0; the resistance opposes the rotation (reversing:
+    +f_rr Fz), fades out at standstill, and a coefficient of 0 books it as
+    slip force as before."""
+    frr, fzf, fzr = 0.012, 10500.0, 7600.0
+    e = LongitudinalForceEstimator(V, rolling_resistance=frr)
+    e.update(0.0, 0.0, 0.0, 0.0, 0.0, fzf, fzr, 40.0, 40.0)
+    assert e.fxf_n == pytest.approx(-frr * fzf) and e.fxr_n == pytest.approx(-frr * fzr)
+    e.update(900.0, 100.0, 450.0, 3.0, -4.0, fzf, fzr, 40.0, 40.0)
+    j = 2 * V.wheel_inertia_kgm2
+    assert e.fxr_n == pytest.approx((-450 + j * 4.0) / V.wheel_radius_m - frr * fzr)
+    e.update(0.0, 0.0, 0.0, 0.0, 0.0, fzf, fzr, -40.0, -40.0)
+    assert e.fxf_n == pytest.approx(frr * fzf) and e.fxr_n == pytest.approx(frr * fzr)
+    e.update(0.0, 0.0, 0.0, 0.0, 0.0, fzf, fzr, 0.0, 0.25)
+    assert e.fxf_n == 0.0 and e.fxr_n == pytest.approx(-0.25 * frr * fzr)
+    # a unit error in the coefficient (percent instead of a ratio) would be 100 times the force
+    assert abs(e.fxr_n) < 0.05 * fzr
+    plain = LongitudinalForceEstimator(dataclasses.replace(V, rolling_resistance=0.0))
+    plain.update(0.0, 0.0, 0.0, 0.0, 0.0, fzf, fzr, 40.0, 40.0)
+    assert plain.fxf_n == 0.0 and plain.fxr_n == 0.0
+    vehicle_default = LongitudinalForceEstimator(dataclasses.replace(V, rolling_resistance=frr))
+    vehicle_default.update(0.0, 0.0, 0.0, 0.0, 0.0, fzf, fzr, 40.0, 40.0)
+    assert vehicle_default.fxr_n == pytest.approx(-frr * fzr)
 
 
 @pytest.mark.parametrize("delta_deg", [0.0, 3.0, -8.0])

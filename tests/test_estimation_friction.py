@@ -41,7 +41,7 @@ def _rear_data(s, alpha, mu, fz=FZR):
     return float(fx), float(fy)
 
 
-def _run(est, s_r, alpha_r, fx_r, fy_r, fz_r=FZR, cycles=20, dt=0.01, t0=0.0):
+def _run(est, s_r, alpha_r, fx_r, fy_r, fz_r=FZR, cycles=20, dt=0.01, t0=0.0, excited=True):
     """Feed the same rear-axle state for ``cycles`` cycles: wheel speed from
     the slip ratio, vy from the slip angle at r = 0 (alpha_r = atan(vy / vx))."""
     vy = VX * math.tan(alpha_r)
@@ -51,7 +51,7 @@ def _run(est, s_r, alpha_r, fx_r, fy_r, fz_r=FZR, cycles=20, dt=0.01, t0=0.0):
     wf = VX / V.wheel_radius_m
     res = None
     for k in range(cycles):
-        res = est.step(t0 + k * dt, 0.0, 0.0, FZF, fx_r, fy_r, fz_r, wf, wr, VX, vy, 0.0, 0.0)
+        res = est.step(t0 + k * dt, 0.0, 0.0, FZF, fx_r, fy_r, fz_r, wf, wr, VX, vy, 0.0, 0.0, excited)
     return res
 
 
@@ -157,7 +157,10 @@ def test_wrong_sign_force_gives_no_estimate(make):
     s, alpha, mu = -0.03, 0.0, 0.3
     fx, _ = _rear_data(s, alpha, mu)
     res = _run(make(), s, alpha, -fx, 0.0)
-    assert math.isnan(res.mu_any) and math.isnan(res.mu_rear)
+    assert math.isnan(res.mu_rear) and not res.valid
+    # the two-axle fit, its slip offset free, is left with the lower bound's information (no mu below what
+    # the force needs): never a mismatch with the road's mu
+    assert math.isnan(res.mu_any) or res.mu_any + CFG.mismatch_sigmas * res.sigma > 1.0
     # and a lateral force pushing the same way as the slip angle
     alpha = math.radians(3.0)
     _, fy = _rear_data(0.0, alpha, mu)
@@ -208,7 +211,12 @@ def test_estimate_fades_without_new_data(make):
     s, alpha, mu = -0.15, 0.0, 0.3
     fx, fy = _rear_data(s, alpha, mu)
     assert _run(est, s, alpha, fx, fy).valid
-    later = _run(est, 0.0, 0.0, 0.0, 0.0, cycles=200, t0=1.0)
+    later = _run(est, 0.0, 0.0, 0.0, 0.0, cycles=200, t0=1.0, excited=False)
+    assert not later.valid and math.isnan(later.mu)  # the excitation is over
+    est = make()
+    assert _run(est, s, alpha, fx, fy).valid
+    # free rolling with the excitation still flagged: the fit forgets within a few of its time constants
+    later = _run(est, 0.0, 0.0, 0.0, 0.0, cycles=int(5 * CFG.fit_tau_s / 0.01), t0=1.0)
     assert not later.valid and math.isnan(later.mu)
 
 

@@ -5,7 +5,8 @@
    state-variable filters, monitor.estimation.filters), steering rate (the
    signal, else derived);
 2. propulsion torque (needs the front wheel acceleration), brake torques;
-3. vertical axle loads (ax), longitudinal axle forces;
+3. vertical axle loads (ax), longitudinal axle forces (the tires' slip forces: net of
+   the rolling resistance);
 4. friction used: the bus estimate when usable (and of sufficient quality),
    else the configured conservative default;
 5. lateral axle forces (they need no speed);
@@ -344,7 +345,7 @@ def bank_step(st, pp, pf, pr, inp, t, quality_mapped, out):  # pragma: no cover 
     fzf, fzr = sl[AL_FZF], sl[AL_FZR]
     out[E.fz_front_n], out[E.fz_rear_n] = fzf, fzr
     so = st[S_LON:S_LON + LO_NS]
-    longitudinal_update(so, pp[P_LON:P_LON + LO_NP], tp, tb_front, tb_rear, wf_dot, wr_dot)
+    longitudinal_update(so, pp[P_LON:P_LON + LO_NP], tp, tb_front, tb_rear, wf_dot, wr_dot, fzf, fzr, wf, wr)
     fxf, fxr = so[LO_FXF], so[LO_FXR]
     out[E.fx_front_n], out[E.fx_rear_n] = fxf, fxr
 
@@ -442,7 +443,8 @@ class EstimatorBank:
         )
         self.brakes = BrakeTorqueEstimator(brakes, **views("brakes", BT_NP, BT_NS))
         self.loads = AxleLoadEstimator(vehicle, **views("loads", AL_NP, AL_NS))
-        self.longitudinal = LongitudinalForceEstimator(vehicle, **views("longitudinal", LO_NP, LO_NS))
+        self.longitudinal = LongitudinalForceEstimator(vehicle, rolling_resistance=cfg.rolling_resistance,
+                                                       **views("longitudinal", LO_NP, LO_NS))
         self.lateral = LateralForceEstimator(vehicle, **views("lateral", LA_NP, LA_NS))
         self.utilization = UtilizationEstimator(**views("utilization", 0, UT_NS))
         self.speed = VehicleSpeedEstimator(vehicle, cfg.speed, **views("speed", SP_NP, SP_NS))

@@ -27,9 +27,11 @@ AL_M, AL_LF, AL_LR, AL_H, AL_L = range(5)
 AL_NP = 5
 AL_FZF, AL_FZR, AL_VALID = range(3)
 AL_NS = 3
-#: longitudinal forces: parameters Re, J per axle; state Fxf, Fxr, valid
-LO_RE, LO_J = range(2)
-LO_NP = 2
+#: longitudinal forces: parameters Re, J per axle, rolling resistance coefficient; state Fxf, Fxr, valid
+LO_RE, LO_J, LO_FRR = range(3)
+LO_NP = 3
+#: wheel speed [rad/s] below which the rolling resistance fades out linearly (it opposes the rotation)
+LO_W_ROLL = 1.0
 LO_FXF, LO_FXR, LO_VALID = range(3)
 LO_NS = 3
 #: lateral forces: parameters m, Iz, lf, lr, L; state Fyf, Fyr, valid
@@ -56,11 +58,25 @@ def axle_load_update(s, p, ax_mps2):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _rolling_resistance(frr, fz_n, w_radps):  # pragma: no cover - compiled
+    """Rolling resistance [N] of an axle at load fz_n turning at w_radps:
+    f_rr Fz, opposing the rotation, faded out linearly below LO_W_ROLL; 0
+    when the load or the speed is unknown."""
+    if not (frr > 0.0 and fz_n > 0.0 and w_radps == w_radps):
+        return 0.0
+    x = w_radps / LO_W_ROLL
+    return frr * fz_n * (x if -1.0 < x < 1.0 else (1.0 if x > 0.0 else -1.0))
+
+
+@njit(cache=True, nogil=True)
 def longitudinal_update(s, p, propulsion_nm, brake_front_nm, brake_rear_nm, front_wheel_accel_radps2,
-                        rear_wheel_accel_radps2):  # pragma: no cover - compiled
+                        rear_wheel_accel_radps2, fz_front_n=0.0, fz_rear_n=0.0, front_wheel_radps=0.0,
+                        rear_wheel_radps=0.0):  # pragma: no cover - compiled
     """LongitudinalForceEstimator.update on state s, parameters p."""
-    fxf = (propulsion_nm - brake_front_nm - p[LO_J] * front_wheel_accel_radps2) / p[LO_RE]
-    fxr = (-brake_rear_nm - p[LO_J] * rear_wheel_accel_radps2) / p[LO_RE]
+    fxf = ((propulsion_nm - brake_front_nm - p[LO_J] * front_wheel_accel_radps2) / p[LO_RE]
+           - _rolling_resistance(p[LO_FRR], fz_front_n, front_wheel_radps))
+    fxr = ((-brake_rear_nm - p[LO_J] * rear_wheel_accel_radps2) / p[LO_RE]
+           - _rolling_resistance(p[LO_FRR], fz_rear_n, rear_wheel_radps))
     if math.isfinite(fxf) and math.isfinite(fxr):
         s[LO_FXF], s[LO_FXR], s[LO_VALID] = fxf, fxr, 1.0
     else:
@@ -109,9 +125,11 @@ def axle_load_params(vehicle: VehicleParams, out: np.ndarray | None = None) -> n
     return p
 
 
-def longitudinal_params(vehicle: VehicleParams, out: np.ndarray | None = None) -> np.ndarray:
+def longitudinal_params(vehicle: VehicleParams, out: np.ndarray | None = None,
+                        rolling_resistance: float | None = None) -> np.ndarray:
     p = bind(out, LO_NP, "LongitudinalForceEstimator parameters")
-    p[:] = (vehicle.wheel_radius_m, 2.0 * vehicle.wheel_inertia_kgm2)
+    frr = vehicle.rolling_resistance if rolling_resistance is None else rolling_resistance
+    p[:] = (vehicle.wheel_radius_m, 2.0 * vehicle.wheel_inertia_kgm2, frr)
     return p
 
 
@@ -153,14 +171,21 @@ class AxleLoadEstimator:
 
 
 class LongitudinalForceEstimator:
-    """Longitudinal axle forces from the wheel spin equations (seed 6.1.3): J w' = T - Re Fx, so
+    """Longitudinal axle forces from the wheel spin equations (seed 6.1.3):
+    J w' = T - Re Fx - Re f_rr Fz sgn(w), so
 
-        Fxf = (Tp - Tb_f - J_wf w_f') / Re,   Fxr = (-Tb_r - J_wr w_r') / Re,
+        Fxf = (Tp - Tb_f - J_wf w_f') / Re - f_rr Fzf,   Fxr = (-Tb_r - J_wr w_r') / Re - f_rr Fzr,
 
     with the propulsion torque Tp already net of the driveline inertia it
     reflects (see PropulsionTorqueEstimator), J_w = 2 x wheel spin inertia per
     axle, and w' the filtered wheel accelerations [rad/s^2] (never a raw
-    finite difference)."""
+    finite difference). Fx is the tires' slip force, the force the road
+    puts on the car through the tire's slip; the rolling resistance f_rr Fz
+    (the contact patch's pressure ahead of the axle: a moment on the wheel,
+    no slip) is the rest of the torque balance, taken off with the axle
+    load Fz [N] and opposing the wheel's rotation (faded out below 1 rad/s).
+    The coefficient is ``rolling_resistance`` (the estimators' setting), by
+    default the vehicle's; 0 books it as slip force."""
 
     __slots__ = ("_p", "_s")
 
@@ -170,8 +195,9 @@ class LongitudinalForceEstimator:
     fxr_n = slot(LO_FXR)
     valid = flag(LO_VALID)
 
-    def __init__(self, vehicle: VehicleParams, *, params: np.ndarray | None = None, state: np.ndarray | None = None):
-        self._p = longitudinal_params(vehicle, params)
+    def __init__(self, vehicle: VehicleParams, *, params: np.ndarray | None = None, state: np.ndarray | None = None,
+                 rolling_resistance: float | None = None):
+        self._p = longitudinal_params(vehicle, params, rolling_resistance)
         self._s = _nan_state(state, LO_NS, LO_VALID, "LongitudinalForceEstimator state")
 
     def update(
@@ -181,9 +207,17 @@ class LongitudinalForceEstimator:
         brake_rear_nm: float,
         front_wheel_accel_radps2: float,
         rear_wheel_accel_radps2: float,
+        fz_front_n: float = 0.0,
+        fz_rear_n: float = 0.0,
+        front_wheel_radps: float = 0.0,
+        rear_wheel_radps: float = 0.0,
     ) -> None:
+        """Axle torques [Nm], filtered wheel accelerations [rad/s^2]; the
+        axle loads [N] and mean wheel speeds [rad/s] for the rolling
+        resistance (0: none taken off)."""
         longitudinal_update(self._s, self._p, float(propulsion_nm), float(brake_front_nm), float(brake_rear_nm),
-                            float(front_wheel_accel_radps2), float(rear_wheel_accel_radps2))
+                            float(front_wheel_accel_radps2), float(rear_wheel_accel_radps2), float(fz_front_n),
+                            float(fz_rear_n), float(front_wheel_radps), float(rear_wheel_radps))
 
 
 class LateralForceEstimator:

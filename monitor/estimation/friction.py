@@ -86,7 +86,7 @@ from monitor.vehicle.params import VehicleParams
 drop_stale_cache(__file__, [_tire_eval, _bank])
 
 from monitor.estimation.bank import wheel_slip_ratio  # noqa: E402
-from monitor.estimation.tire_eval import ScalarTire, tire_forces  # noqa: E402
+from monitor.estimation.tire_eval import ScalarTire, slip_for_fx_nb, tire_forces  # noqa: E402
 
 _NAN = math.nan
 _INF = math.inf
@@ -94,12 +94,23 @@ _INF = math.inf
 # ---- parameters -------------------------------------------------------------------
 (FP_MU_MIN, FP_MU_MAX, FP_SFX, FP_SFY, FP_SREL, FP_SSLIP, FP_SALPHA, FP_SIGMA_MAX, FP_SIGMA_CYCLE, FP_KPEAK_F,
  FP_KPEAK_R, FP_PEAK_MARGIN, FP_FZ_REL, FP_BX_ABS, FP_BY_ABS, FP_B_REL, FP_FORCE_MIN, FP_ROLL_MAX, FP_TAU, FP_N_MIN,
- FP_LF, FP_LR, FP_RE, FP_V_MIN, FP_ITER, FP_KREL, FP_STEER_RATE, FP_STEER_HOLD) = range(28)
-FP_N = 28
+ FP_LF, FP_LR, FP_RE, FP_V_MIN, FP_ITER, FP_KREL, FP_STEER_RATE, FP_STEER_HOLD, FP_H, FP_TF, FP_TR, FP_FIT_TAU,
+ FP_SIG_D, FP_C0_SIG, FP_FIT_SD0, FP_FIT_REL) = range(36)
+FP_N = 36
 # ---- state: filter sums, then the latest outputs ----------------------------------------
 (FS_T_PREV, FS_INFO, FS_SUM, FS_COUNT, FS_MU, FS_SIGMA, FS_VALID, FS_LB, FS_LB_F, FS_LB_R, FS_MU_F, FS_SIG_F,
- FS_MU_R, FS_SIG_R, FS_MU_CYCLE, FS_SIG_CYCLE, FS_S_F, FS_S_R, FS_A_F, FS_A_R, FS_MU_ANY, FS_T_STEER) = range(22)
-FS_N = 22
+ FS_MU_R, FS_SIG_R, FS_MU_CYCLE, FS_SIG_CYCLE, FS_S_F, FS_S_R, FS_A_F, FS_A_R, FS_MU_ANY, FS_T_STEER, FS_FIT_HAVE,
+ FS_FIT_DPREV, FS_FIT_MU, FS_FIT_SIG) = range(26)
+FS_N = 26
+# ---- the two-axle slip fit: one row of forgetting sums per friction value of its grid ------------------
+#: x = (1, S_f, -S_r) the regressors, d the front-minus-rear slip ratio: G = sum x x^T (3 x 3), B = sum x d,
+#: DD = sum d^2, W = sum of the weights; the lag-1 sums L = sum x_k x_(k-1)^T, U = sum x_k d_(k-1),
+#: V = sum x_(k-1) d_k, DDL = sum d_k d_(k-1), WL; P the force-deficit penalty (forgetting maximum); XP the
+#: previous sample's x; S0 the wheel inversions' warm starts (front light, heavy; rear light, heavy); X this
+#: sample's S_f, -S_r and penalty
+FA_G, FA_B, FA_DD, FA_W, FA_L, FA_U, FA_V, FA_DDL, FA_WL, FA_P, FA_XP, FA_S0, FA_X = (0, 9, 12, 13, 14, 23, 26, 29, 30,
+                                                                                      31, 32, 35, 39)
+FA_N = 42
 
 
 @njit(cache=True, nogil=True)
@@ -232,14 +243,230 @@ def axle_friction(kind, slot, tp, pp, s, alpha, fx, fy, fz, k_peak, sigma_s, exc
     return _NAN, _INF, lb
 
 
+@njit(cache=True, nogil=True)
+def _wheel_slip(kind, slot, p, f, fz, mu, alpha, row, k, s_max):  # pragma: no cover - compiled
+    """(slip ratio [-], force deficit [N]) of one wheel of the axle model
+    at load fz [N] carrying f [N] at friction mu, on the force curve's
+    branch before the peak; the deficit is the part of |f| the model cannot
+    carry at mu (the slip then stops at the peak). Warm start in row[k]."""
+    s_pre = slip_for_fx_nb(kind, slot, p, f, fz, mu, alpha, row[k], s_max, 8)
+    e = abs(f) - abs(tire_forces(kind, slot, s_pre, alpha, fz, mu, p)[0])
+    # keep a converged slip as the next warm start; one stopped at the peak would stop the next one too
+    row[k] = s_pre if abs(e) < 1.0 else 0.0
+    return s_pre, (e if e > 0.0 else 0.0)
+
+
+@njit(cache=True, nogil=True)
+def _wheel_pair_slip(kind, slot, p, f, fz, dfz, alpha, mu, row, k0, s_max):  # pragma: no cover - compiled
+    """(mean slip ratio [-], force deficit [N]) of an axle carrying f [N]
+    on two wheels at loads fz / 2 -+ dfz [N], each wheel half the force
+    (the same torque on both: open differential, equal brake pressures).
+    A wheel at load fz_w is the axle model at 2 fz_w carrying f (the axle
+    model is two wheels at half its load). Warm starts in row[k0],
+    row[k0 + 1]."""
+    fz_l = fz - 2.0 * dfz
+    if fz_l < 0.05 * fz:
+        fz_l = 0.05 * fz
+    fz_h = fz + 2.0 * dfz
+    s_l, e_l = _wheel_slip(kind, slot, p, f, fz_l, mu, alpha, row, k0, s_max)
+    if fz_h - fz_l < 1.0:  # no load transfer: the two wheels are alike
+        return s_l, e_l
+    s_h, e_h = _wheel_slip(kind, slot, p, f, fz_h, mu, alpha, row, k0 + 1, s_max)
+    return 0.5 * (s_l + s_h), 0.5 * (e_l + e_h)
+
+
+@njit(cache=True, nogil=True)
+def fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, sf_meas, sr_meas, fxf, fzf, dfzf, af,
+               fxr, fzr, dfzr, ar):  # pragma: no cover - compiled
+    """One cycle of the two-axle slip fit (module doc): the sums of every
+    grid row forget with exp(-dt / tau); an accepted sample (the measured
+    slip ratios s_meas, whose difference d = sf - sr is fitted, axle
+    forces fx [N], loads fz [N], lateral load transfers dfz [N], slip
+    angles a [rad]) enters each row with the model's slips at that row's
+    friction."""
+    a = math.exp(-dt / pp[FP_FIT_TAU]) if dt > 0.0 else 1.0
+    m = grid.shape[0]
+    if a < 1.0:
+        for j in range(m):
+            for k in range(FA_P + 1):
+                fa[j, k] *= a
+    if not accept:
+        st[FS_FIT_HAVE] = 0.0
+        return
+    have = st[FS_FIT_HAVE] == 1.0
+    d_prev = st[FS_FIT_DPREV]
+    d = sf_meas - sr_meas
+    rel = pp[FP_SREL]
+    sig_f = pp[FP_SFX] + rel * abs(fxf)
+    sig_r = pp[FP_SFX] + rel * abs(fxr)
+    s_max = pp[FP_ROLL_MAX]
+    # the model's slips before the peak at every row's friction, and the largest of those rows that carry
+    # the force: the peak slip at the lowest friction that can
+    pk_f = pk_r = 0.0
+    for j in range(m):
+        row = fa[j]
+        mu = grid[j]
+        s_f, def_f = _wheel_pair_slip(kf, slf, tpf, fxf, fzf, dfzf, af, mu, row, FA_S0, s_max)
+        s_r, def_r = _wheel_pair_slip(kr, slr, tpr, fxr, fzr, dfzr, ar, mu, row, FA_S0 + 2, s_max)
+        row[FA_X], row[FA_X + 1] = s_f, -s_r
+        row[FA_X + 2] = (def_f / sig_f) ** 2 + (def_r / sig_r) ** 2
+        if def_f <= 1.0 and abs(s_f) > pk_f:
+            pk_f = abs(s_f)
+        if def_r <= 1.0 and abs(s_r) > pk_r:
+            pk_r = abs(s_r)
+    # a measured slip beyond that (by more than the stiffness and offset errors make) is past the peak at
+    # any friction: the fit models the curve before the peak (past it, the per-cycle channels tell mu)
+    if abs(sf_meas) > 1.5 * pk_f + 0.01 or abs(sr_meas) > 1.5 * pk_r + 0.01:
+        st[FS_FIT_HAVE] = 0.0
+        return
+    x = np.empty(3)
+    for j in range(m):
+        row = fa[j]
+        x[0], x[1], x[2] = 1.0, row[FA_X], row[FA_X + 1]
+        pen = row[FA_X + 2]
+        if pen > row[FA_P]:
+            row[FA_P] = pen
+        for i in range(3):
+            for k in range(3):
+                row[FA_G + 3 * i + k] += x[i] * x[k]
+            row[FA_B + i] += x[i] * d
+        row[FA_DD] += d * d
+        row[FA_W] += 1.0
+        if have:
+            for i in range(3):
+                for k in range(3):
+                    row[FA_L + 3 * i + k] += x[i] * row[FA_XP + k]
+                row[FA_U + i] += x[i] * d_prev
+                row[FA_V + i] += row[FA_XP + i] * d
+            row[FA_DDL] += d * d_prev
+            row[FA_WL] += 1.0
+        for i in range(3):
+            row[FA_XP + i] = x[i]
+    st[FS_FIT_HAVE] = 1.0
+    st[FS_FIT_DPREV] = d
+
+
+@njit(cache=True, nogil=True)
+def _fit_row(row, prec, lam, theta):  # pragma: no cover - compiled
+    """theta = argmin prec (residual sum of squares) + prior, the prior
+    sum lam_i (theta_i - theta0_i)^2 with theta0 = (0, 1, 1): the 3 x 3
+    normal equations by Cholesky (symmetric positive definite: the prior);
+    returns the residual sum of squares at theta (written into theta)."""
+    g = row[FA_G:FA_G + 9]
+    b = row[FA_B:FA_B + 3]
+    a00 = prec * g[0] + lam[0]
+    a10 = prec * g[3]
+    a11 = prec * g[4] + lam[1]
+    a20 = prec * g[6]
+    a21 = prec * g[7]
+    a22 = prec * g[8] + lam[2]
+    r0 = prec * b[0]
+    r1 = prec * b[1] + lam[1]
+    r2 = prec * b[2] + lam[2]
+    l00 = math.sqrt(a00)
+    l10 = a10 / l00
+    l20 = a20 / l00
+    l11 = math.sqrt(a11 - l10 * l10)
+    l21 = (a21 - l20 * l10) / l11
+    l22 = math.sqrt(a22 - l20 * l20 - l21 * l21)
+    y0 = r0 / l00
+    y1 = (r1 - l10 * y0) / l11
+    y2 = (r2 - l20 * y0 - l21 * y1) / l22
+    t2 = y2 / l22
+    t1 = (y1 - l21 * t2) / l11
+    t0 = (y0 - l10 * t1 - l20 * t2) / l00
+    theta[0], theta[1], theta[2] = t0, t1, t2
+    rss = (row[FA_DD] - 2.0 * (t0 * b[0] + t1 * b[1] + t2 * b[2])
+           + t0 * t0 * g[0] + t1 * t1 * g[4] + t2 * t2 * g[8]
+           + 2.0 * (t0 * t1 * g[1] + t0 * t2 * g[2] + t1 * t2 * g[5]))
+    return rss if rss > 0.0 else 0.0
+
+
+@njit(cache=True, nogil=True)
+def fit_result(fa, grid, pp):  # pragma: no cover - compiled
+    """(mu, sigma) [-] of the two-axle slip fit: the posterior over the
+    grid (uniform in mu) of the profile chi-square (module doc); (NaN,
+    inf) before any sample."""
+    m = grid.shape[0]
+    w_sum = fa[0, FA_W]
+    if not w_sum > 3.0:
+        return _NAN, _INF
+    lam = np.empty(3)
+    lam[0] = 1.0 / pp[FP_C0_SIG] ** 2
+    lam[1] = lam[2] = 1.0 / pp[FP_KREL] ** 2
+    theta = np.empty(3)
+    sig2 = pp[FP_SIG_D] ** 2
+    # pass 1: the noise from the best row's residuals (never below the configured floor), and their lag-1
+    # correlation rho: n_corr = (1 + rho) / (1 - rho) samples carry the information of one
+    best, rss_best = 0, _INF
+    for j in range(m):
+        rss = _fit_row(fa[j], 1.0 / sig2, lam, theta)
+        if rss < rss_best:
+            best, rss_best = j, rss
+    s2 = rss_best / (w_sum - 3.0)
+    if s2 > sig2:
+        sig2 = s2
+    row = fa[best]
+    rss = _fit_row(row, 1.0 / sig2, lam, theta)
+    rho = 0.0
+    if row[FA_WL] > 3.0 and rss > 0.0:
+        rl = row[FA_DDL]
+        for i in range(3):
+            rl -= theta[i] * (row[FA_U + i] + row[FA_V + i])
+            for k in range(3):
+                rl += theta[i] * row[FA_L + 3 * i + k] * theta[k]
+        rho = (rl / row[FA_WL]) / (rss / w_sum)
+        rho = 0.0 if rho < 0.0 else (0.9 if rho > 0.9 else rho)
+    prec = (1.0 - rho) / ((1.0 + rho) * sig2)
+    # pass 2: chi-square per row, the posterior's mean and standard deviation (cell widths d mu ~ mu)
+    q = np.empty(m)
+    q_min, j_min = _INF, 0
+    for j in range(m):
+        rss = _fit_row(fa[j], prec, lam, theta)
+        qj = prec * rss + lam[0] * theta[0] ** 2 + lam[1] * (theta[1] - 1.0) ** 2 + lam[2] * (theta[2] - 1.0) ** 2
+        qj += fa[j, FA_P]
+        q[j] = qj
+        if qj < q_min:
+            q_min, j_min = qj, j
+    w_tot = mean = 0.0
+    for j in range(m):
+        w = math.exp(-0.5 * (q[j] - q_min)) * grid[j]
+        w_tot += w
+        mean += w * grid[j]
+    mean /= w_tot
+    var = 0.0
+    for j in range(m):
+        w = math.exp(-0.5 * (q[j] - q_min)) * grid[j]
+        var += w * (grid[j] - mean) ** 2
+    var /= w_tot
+    sd = math.sqrt(var)
+    if not sd < pp[FP_FIT_SD0]:
+        return _NAN, _INF  # the data leave (nearly) the whole prior range: nothing learnt
+    # a posterior narrower than the grid's spacing: the parabola through the chi-square's three lowest grid
+    # points in ln mu (equal steps h), q = q0 + (x - x0)^2 / sx^2, gives the mean exp(x0) and sd exp(x0) sx
+    h = math.log(grid[1] / grid[0])
+    if sd < mean * h and 0 < j_min < m - 1:
+        qa, qb, qc = q[j_min - 1], q[j_min], q[j_min + 1]
+        c2 = qa - 2.0 * qb + qc
+        if c2 > 0.0:
+            off = 0.5 * h * (qa - qc) / c2
+            off = -h if off < -h else (h if off > h else off)
+            mean = grid[j_min] * math.exp(off)
+            sd = mean * h * math.sqrt(2.0 / c2)
+    # the road's tire is not the model (its peak, load sensitivity and shape): a relative floor
+    floor = pp[FP_FIT_REL] * mean
+    return mean, (sd if sd > floor else floor)
+
+
 @njit(cache=True)
-def friction_step(st, pp, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf, fxr, fyr, fzr, wf, wr, vx, vy, r,
+def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf, fxr, fyr, fzr, wf, wr, vx, vy, r,
                   delta, excited, vx_sigma, steer_rate):  # pragma: no cover - compiled
     """One cycle at time t [s]: axle forces [N], mean axle wheel speeds
     [rad/s], vx, vy [m/s], yaw rate r [rad/s], road-wheel angle delta
     [rad], whether an excitation runs, the speed estimate's standard
     deviation vx_sigma [m/s], the steering-wheel rate [rad/s] (NaN: unknown,
-    taken as a transient); results in the state vector st (FS_*)."""
+    taken as a transient); results in the state vector st (FS_*), the
+    two-axle slip fit's sums in fa (rows: the friction values of grid)."""
     t_prev = st[FS_T_PREV]
     dt = t - t_prev if (t_prev == t_prev and t > t_prev) else 0.0
     st[FS_T_PREV] = t
@@ -254,6 +481,8 @@ def friction_step(st, pp, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf, fxr, fyr
     lb_f = lb_r = 0.0
     s_f = s_r = a_f = a_r = _NAN
     mu_c, sg_c = _NAN, _INF
+    accept = False
+    dfz_f = dfz_r = 0.0
     if vx == vx and vx >= pp[FP_V_MIN] and vy == vy and r == r and delta == delta:
         v_wf = vx * math.cos(delta) + (vy + lf * r) * math.sin(delta)
         s_f = wheel_slip_ratio(wf * re, v_wf)
@@ -276,6 +505,20 @@ def friction_step(st, pp, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf, fxr, fyr
             wm += mu_r / (sg_r * sg_r)
         if w > 0.0:
             mu_c, sg_c = wm / w, 1.0 / math.sqrt(w)
+        # the two-axle slip fit's sample: both axles rolling, forces and loads known, no steering transient
+        # (the load transfer comes from the lateral forces), and the excitation running or both axles free
+        # rolling (those samples tell the slip difference's offset)
+        roll_max, f_min = pp[FP_ROLL_MAX], pp[FP_FORCE_MIN]
+        if (abs(s_f) <= roll_max and abs(s_r) <= roll_max and fxf == fxf and fxr == fxr and fzf > 0.0
+                and fzr > 0.0 and lateral and a_f == a_f and a_r == a_r):
+            free = abs(fxf) <= f_min * fzf and abs(fxr) <= f_min * fzr
+            accept = excited or free
+            dfz_f = pp[FP_H] * abs(fyf) / pp[FP_TF] if fyf == fyf else 0.0
+            dfz_r = pp[FP_H] * abs(fyr) / pp[FP_TR] if fyr == fyr else 0.0
+    fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, s_f, s_r, fxf, fzf, dfz_f, a_f, fxr, fzr,
+               dfz_r, a_r)
+    mu_fit, sg_fit = fit_result(fa, grid, pp)
+    st[FS_FIT_MU], st[FS_FIT_SIG] = mu_fit, sg_fit
     # exponentially forgetting mean of the per-cycle estimates (weights 1 / sigma^2)
     a = math.exp(-dt / pp[FP_TAU]) if dt > 0.0 else 1.0
     info, total, count = a * st[FS_INFO], a * st[FS_SUM], a * st[FS_COUNT]
@@ -288,9 +531,13 @@ def friction_step(st, pp, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf, fxr, fyr
     if info > 0.0 and count >= pp[FP_N_MIN]:
         mu = total / info
         sigma = math.sqrt(count / info)  # the window's RMS sigma: errors of one run are correlated
-        valid = sigma <= pp[FP_SIGMA_MAX]
     else:
-        mu, sigma, valid = _NAN, _INF, False
+        mu, sigma = _NAN, _INF
+    # while the excitation runs: the fit or the per-cycle channels, whichever is the more certain (they share
+    # the data: not combined); the fit's window outlasts the excitation, its result is the excitation's
+    if excited and mu_fit == mu_fit and (not sigma <= sg_fit):
+        mu, sigma = mu_fit, sg_fit
+    valid = mu == mu and sigma <= pp[FP_SIGMA_MAX]
     st[FS_MU_ANY] = mu
     st[FS_MU] = mu if valid else _NAN
     st[FS_SIGMA] = sigma
@@ -359,6 +606,8 @@ class TireFriction:
     alpha_front_rad: float
     alpha_rear_rad: float
     mu_any: float  #: the filtered estimate whatever its sigma (NaN: nothing known), for the mismatch test
+    mu_fit: float = _NAN  #: the two-axle slip fit's friction (NaN: no sample yet)
+    sigma_fit: float = _INF  #: its standard deviation
 
 
 class TireFrictionEstimator:
@@ -388,6 +637,13 @@ class TireFrictionEstimator:
         p[FP_LF], p[FP_LR], p[FP_RE] = vehicle.lf_m, vehicle.lr_m, vehicle.wheel_radius_m
         p[FP_V_MIN], p[FP_ITER] = cfg.min_speed_kmh / 3.6, 12
         p[FP_STEER_RATE], p[FP_STEER_HOLD] = math.radians(cfg.steady_steering_rate_degps), cfg.steering_hold_s
+        p[FP_H], p[FP_TF], p[FP_TR] = vehicle.cog_height_m, vehicle.track_front_m, vehicle.track_rear_m
+        p[FP_FIT_TAU], p[FP_SIG_D], p[FP_C0_SIG] = cfg.fit_tau_s, cfg.sigma_slip_difference, cfg.fit_offset_sigma
+        p[FP_FIT_REL] = cfg.fit_model_sigma_rel
+        self.grid = g = np.geomspace(cfg.mu_min, cfg.mu_max, int(cfg.fit_grid_points))
+        # the fit says nothing while its posterior is nearly the prior (uniform in mu on the grid): 0.8 of its sd
+        p[FP_FIT_SD0] = 0.8 * float(np.sqrt(np.average((g - np.average(g, weights=g)) ** 2, weights=g)))
+        self._fa = np.zeros((self.grid.size, FA_N))
         self._s = np.zeros(FS_N)
         self.reset()
 
@@ -398,6 +654,9 @@ class TireFrictionEstimator:
         s[FS_SIGMA] = _INF
         s[FS_VALID] = 0.0
         s[FS_LB] = s[FS_LB_F] = s[FS_LB_R] = 0.0
+        s[FS_FIT_HAVE] = 0.0
+        s[FS_FIT_SIG] = _INF
+        self._fa[:] = 0.0
 
     def step(self, t: float, fxf: float, fyf: float, fzf: float, fxr: float, fyr: float, fzr: float,
              wheel_front_radps: float, wheel_rear_radps: float, vx_mps: float, vy_mps: float,
@@ -405,7 +664,8 @@ class TireFrictionEstimator:
              vx_sigma_mps: float = 0.0, steering_rate_radps: float = 0.0) -> TireFriction:
         """One cycle from explicit inputs (SI; see friction_step)."""
         f, r = self._front, self._rear
-        friction_step(self._s, self._p, f.kind, f.slot, f.params, r.kind, r.slot, r.params, float(t), float(fxf),
+        friction_step(self._s, self._p, self._fa, self.grid, f.kind, f.slot, f.params, r.kind, r.slot, r.params,
+                      float(t), float(fxf),
                       float(fyf), float(fzf), float(fxr), float(fyr), float(fzr), float(wheel_front_radps),
                       float(wheel_rear_radps), float(vx_mps), float(vy_mps),
                       float(yaw_rate_radps), float(delta_rad), bool(excited), float(vx_sigma_mps),
@@ -421,7 +681,8 @@ class TireFrictionEstimator:
     def result(self) -> TireFriction:
         s = self._s.tolist()
         return TireFriction(s[FS_MU], s[FS_SIGMA], s[FS_VALID] != 0.0, s[FS_LB], s[FS_LB_F], s[FS_LB_R], s[FS_MU_F],
-                            s[FS_SIG_F], s[FS_MU_R], s[FS_SIG_R], s[FS_S_F], s[FS_S_R], s[FS_A_F], s[FS_A_R], s[FS_MU_ANY])
+                            s[FS_SIG_F], s[FS_MU_R], s[FS_SIG_R], s[FS_S_F], s[FS_S_R], s[FS_A_F], s[FS_A_R], s[FS_MU_ANY],
+                            s[FS_FIT_MU], s[FS_FIT_SIG])
 
 
 class FrictionBelief:
