@@ -419,7 +419,7 @@ class Pipeline:
         prev_state = sm.state
         signal_fault = self.signal_health(snap)
         requested, request_fault = self.request_state(snap)
-        e = self.bank.update(snap)
+        e = self.bank.update(snap, self.belief.mu)  # the observer with last cycle's believed friction
 
         act = snap["excitation_active"]
         flag = act.status is _OK and act.value >= 0.5

@@ -329,3 +329,107 @@ def test_steering_transient_leaves_the_lateral_channel_out(make):
         res = braking.step(k * 0.01, 0.0, 0.0, FZF, fx, fy2, FZR, w, VX * (1 + s) / V.wheel_radius_m, VX, 0.0, 0.0,
                            0.0, steering_rate_radps=math.nan)
     assert res.valid and res.mu == pytest.approx(mu, abs=0.02)
+
+
+# ---- the two-axle slip fit ------------------------------------------------------------------------------
+
+
+def _excitation(mu, share, *, rear_sign=1.0, force_scale=1.0, offset=0.004, seed=0, hold_s=1.5, saturate=False):
+    """A straight-line probe excitation on the monitor's own tire model: 1 s
+    free rolling, a 0.5 s ramp of the rear brake force to ``share`` of the
+    rear axle's peak (the front driving with the same force), a hold. The
+    slips the estimator sees carry a common error drifting up to ``offset``
+    (the speed estimate's) and wheel-speed noise of 0.0003; rear_sign -1
+    flips the rear force (a sign error), force_scale scales both (a unit
+    error). ``saturate``: the rear brake then locks the axle up to s = -0.2
+    with the force past the peak. Yields the step arguments per cycle."""
+    rng = np.random.default_rng(seed)
+    dt = 0.01
+    n0, nr, nh = 100, 50, int(hold_s / dt)
+    peak_r = float(np.max(np.abs(REAR.forces(-np.linspace(0.0, 0.3, 3001), 0.0, FZR, mu)[0])))
+    for k in range(n0 + nr + nh):
+        t = k * dt
+        a = 0.0 if k < n0 else min(1.0, (k - n0 + 1) / nr)
+        f = a * share * peak_r
+        s_r = REAR.slip_for_fx(-f, FZR, mu, 0.0) if f > 0 else 0.0
+        s_f = FRONT.slip_for_fx(f, FZF, mu, 0.0) if f > 0 else 0.0
+        fx_r = -f
+        if saturate and k >= n0 + nr:
+            s_r = -min(0.2, 0.03 + 0.01 * (k - n0 - nr))
+            fx_r = float(REAR.forces(s_r, 0.0, FZR, mu)[0])
+        e = offset * (0.5 + 0.5 * math.sin(2 * math.pi * t / 1.7)) + 0.0003 * rng.standard_normal()
+        e_f, e_r = e + 0.0003 * rng.standard_normal(), e + 0.0003 * rng.standard_normal()
+
+        def w(s):  # wheel speed [rad/s] giving slip s at VX (seed eq. 2.1)
+            w_re = VX * (1.0 + s) if s <= 0 else VX / (1.0 - s)
+            return w_re / V.wheel_radius_m
+
+        yield (t, force_scale * f, 0.0, FZF, force_scale * rear_sign * fx_r, 0.0, FZR, w(s_f + e_f), w(s_r + e_r), VX,
+               0.0, 0.0, 0.0, k >= n0, 0.05, 0.0)
+
+
+def _feed(est, cycles):
+    return [est.step(*c) for c in cycles]
+
+
+@pytest.mark.parametrize("mu", [0.2, 0.3, 0.5, 1.0])
+def test_fit_tells_mu_at_0_7_of_the_capacity(make, mu):
+    """At 0.7 of the rear axle's peak the force at the measured slip alone
+    does not tell mu (the per-cycle channels stay silent), but the
+    front-minus-rear slip, free of the common speed error, against both
+    axles' forces does: published within 0.1 of the model's mu."""
+    res = _feed(make(), _excitation(mu, 0.7))
+    assert all(math.isnan(r.mu_rear) for r in res)  # the single-axle channel: no upper bound on mu
+    last = res[-1]
+    assert last.valid and last.mu == pytest.approx(mu, abs=0.1) and last.sigma <= CFG.sigma_max
+    assert last.mu_fit == last.mu
+    pub = [r.mu for r in res if r.valid]
+    assert len(pub) >= 100 and max(abs(m - mu) for m in pub) <= 0.1
+
+
+@pytest.mark.parametrize("mu", [0.3, 0.5])
+def test_fit_at_0_4_of_the_capacity_says_it_cannot_tell(make, mu):
+    """At 0.4 of the peak the curve's bend is within the slip errors: no
+    published estimate and no mismatch with the right bus value."""
+    res = _feed(make(), _excitation(mu, 0.4))
+    assert not any(r.valid for r in res)
+    assert all(math.isnan(r.mu_any) or r.mu_any + CFG.mismatch_sigmas * r.sigma >= mu for r in res)
+
+
+def test_fit_common_speed_error_cancels(make):
+    """The same excitation with a common slip error of 0.012 instead of
+    0.004 (a speed estimate 0.18 m/s off at 54 km/h, three times the
+    largest seen): the slip difference does not see it."""
+    a = _feed(make(), _excitation(0.3, 0.7, offset=0.004))[-1]
+    b = _feed(make(), _excitation(0.3, 0.7, offset=0.012))[-1]
+    assert a.valid and b.valid and b.mu == pytest.approx(a.mu, abs=0.02)
+
+
+def test_fit_wrong_sign_of_the_rear_force_gives_no_estimate(make):
+    """A rear brake force booked as propulsion (sign error in the brake
+    chain): the slips contradict the forces at every friction; never a
+    published value, never a mismatch with the road's mu."""
+    res = _feed(make(), _excitation(0.5, 0.7, rear_sign=-1.0))
+    assert not any(r.valid and abs(r.mu - 0.5) > 0.1 for r in res)
+    assert all(math.isnan(r.mu_fit) or r.sigma_fit > CFG.sigma_max or abs(r.mu_fit - 0.5) <= 0.1 for r in res)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e3])
+def test_fit_wrong_force_unit_gives_no_made_up_value(make, scale):
+    """Forces in kN (1e-3) or mN (1e3) instead of N: no published value
+    within 0.1 of nothing: either none, or (forces far beyond any tire)
+    none below the lower bound."""
+    res = _feed(make(), _excitation(0.5, 0.7, force_scale=scale))
+    assert not any(r.valid and r.mu < 1.0 for r in res)  # the kN forces never read as a low-friction road
+
+
+def test_fit_with_a_saturated_axle_stays_right_or_silent(make):
+    """The rear brake locks the axle up (s to -0.2, the force past its
+    peak) after a ramp to 0.9 of the peak: samples past the peak do not
+    enter the fit (the per-cycle channels judge them), every published
+    value stays within 0.1 of the model's mu."""
+    mu = 0.3
+    res = _feed(make(), _excitation(mu, 0.9, saturate=True))
+    pub = [r.mu for r in res if r.valid]
+    assert pub and max(abs(m - mu) for m in pub) <= 0.1
+    assert res[-1].valid

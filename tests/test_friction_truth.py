@@ -76,39 +76,34 @@ def run(request, default_config, default_mapping):
 
 def test_estimate_within_0_1_of_the_road_where_the_excitation_reaches_half_the_capacity(run):
     """Every published estimate before the loss of control is within 0.1 of
-    the road's mu. Runs whose rear axle passes its force peak publish
-    estimates; below the peak the data do not tell mu from a higher one and
-    nothing is published (the straight run holds 0.8 of the capacity for
-    1.5 s without an estimate)."""
+    the road's mu. The runs whose rear axle reaches 0.8 of its capacity
+    publish one (the saturating runs and the straight run holding 0.8 for
+    1.5 s: the two-axle slip fit); the dry-road corner stays below half its
+    capacity and publishes none."""
     rec, mu = run["rec"], run["mu"]
     est = rec[:, 1]
     published = np.isfinite(est) & run["before"]
     assert np.all(np.abs(est[published] - mu) <= 0.1), (run["name"], np.nanmax(np.abs(est[published] - mu)))
     half = (run["use"] >= 0.5) & run["before"]
-    if run["name"] in SATURATING:
-        assert half.sum() >= 20 and published.sum() >= 10, (run["name"], half.sum(), published.sum())
-    elif run["name"] == "corner_mu1.0":  # the dry-road excitation stays well inside the linear range
+    if run["name"] == "corner_mu1.0":  # the dry-road excitation stays well inside the linear range
         assert not half.any() and not published.any()
         assert not np.any(rec[:, 4] > 0.5)  # and never a mismatch with the (right) bus value
     else:
-        assert half.sum() >= 100 and not published.any()
+        assert half.sum() >= 20 and published.sum() >= 10, (run["name"], half.sum(), published.sum())
+    if run["name"] == "straight_mu0.5":  # 0.8 of the capacity for 1.5 s: published for most of the hold
+        assert published.sum() >= 100, published.sum()
 
 
 def test_weak_excitation_gives_no_estimate(run):
     """Until the plant's rear axle has used half its capacity there is no
     published estimate: too weak to tell, never a made-up value, nor a
-    mismatch. Up to 0.8 of it there is none either: below the force peak the
-    force at the measured slip changes with mu by less than the force, slip
-    and stiffness errors (README: sigma above 0.1 below 0.8 of the peak on
-    every road)."""
+    mismatch (README: which excitation levels make mu observable)."""
     rec = run["rec"]
     peak_use = np.maximum.accumulate(run["use"])
     weak = (peak_use < 0.5) & run["before"]
     assert weak.sum() >= 50
     assert not np.isfinite(rec[weak, 1]).any()
     assert not np.any(rec[weak, 4] > 0.5)  # nor a mismatch
-    below_peak = (peak_use < 0.8) & run["before"]
-    assert not np.isfinite(rec[below_peak, 1]).any()
 
 
 def test_lower_bound_below_the_road_mu_until_the_loss_of_control(run):
@@ -119,15 +114,19 @@ def test_lower_bound_below_the_road_mu_until_the_loss_of_control(run):
 def test_too_high_bus_estimate_is_seen_as_a_mismatch(run):
     """The saturating runs lose control on a road with less friction than
     the bus says and show the mismatch at least 0.3 s before the loss of
-    control; the others stay stable and show none (the bus is right, or the
-    rear axle stays below its force peak, where the tires tell nothing)."""
+    control; the straight run on mu 0.5 under a bus value of 1.0 stays
+    stable and shows it too (its excitation reaches 0.8 of the capacity);
+    the dry-road corner, whose bus value is right, shows none."""
     rec = run["rec"]
     shown = (rec[:, 4] > 0.5) & run["before"]
-    if run["name"] not in SATURATING:
+    if run["name"] == "corner_mu1.0":
         assert run["loss"] is None and not shown.any(), run["name"]
         return
-    assert run["bus"] > run["mu"] and run["loss"] is not None, run["name"]
-    assert shown.any(), run["name"]
+    assert run["bus"] > run["mu"] and shown.any(), run["name"]
+    if run["name"] not in SATURATING:
+        assert run["loss"] is None, run["name"]
+        return
+    assert run["loss"] is not None, run["name"]
     first = rec[np.argmax(shown), 0]
     assert first <= run["loss"] - 0.3, (run["name"], first, run["loss"])
 
@@ -137,9 +136,8 @@ def test_force_estimates_stay_inside_the_lower_bounds_error_bounds(run, default_
     its configured error bounds (bound_fx_n / bound_fy_n plus
     bound_force_rel of the force): on the simulator's truth they do, in
     every cycle with the excitation applied, the rear wheels rolling and
-    before any loss of control (measured: Fx errors of 80 +- 70 N, at most
-    150 N, Fy at most 230 N in the saturating corners; the Fx bias is the
-    plant's rolling resistance, which the torque balance books as force)."""
+    before any loss of control (Fy at most 230 N in the saturating corners;
+    the Fx estimate is net of the configured rolling resistance)."""
     c = default_config.estimators.friction
     rec = run["rec"]
     sel = (rec[:, 10] > 0.5) & run["before"] & run["rolling"]

@@ -13,7 +13,8 @@
 6. vehicle speed (wheel speeds + ax; uses vy of the previous cycle), utilization;
 7. side-slip: the measurement when configured/usable, else the observer
    (which runs every cycle regardless, so it is warm when needed and its
-   error against a measurement can be reported);
+   error against a measurement can be reported; with the friction the
+   monitor believes when the tires showed less than the bus value);
 8. rear wheel slip ratios (lock-up detection).
 
 Signals that are not usable enter as NaN; every output is NaN while its
@@ -83,6 +84,7 @@ from monitor.estimation.forces import (  # noqa: E402
     axle_load_update,
     lateral_update,
     longitudinal_update,
+    utilization,
     utilization_update,
 )
 from monitor.estimation.sideslip import (  # noqa: E402
@@ -293,11 +295,12 @@ def _deriv(st, pp, s0, p0, u, dt):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def bank_step(st, pp, pf, pr, inp, t, quality_mapped, out):  # pragma: no cover - compiled
+def bank_step(st, pp, pf, pr, inp, t, quality_mapped, out, mu_cap=math.nan):  # pragma: no cover - compiled
     """One cycle of every estimator (module doc, steps 1-8): state st and
     parameters pp (the bank's layout, S_* / P_*), front and rear tire kernel
     parameters pf, pr, the input signals inp (order of _INPUTS, NaN when not
-    usable) at time t [s]; writes the Estimates fields into out."""
+    usable) at time t [s], the friction the side-slip observer uses at most
+    (mu_cap, NaN: the friction used); writes the Estimates fields into out."""
     t_prev = st[S_BANK + BK_T_PREV]
     dt = t - t_prev if t_prev == t_prev else 0.0
     st[S_BANK + BK_T_PREV] = t
@@ -374,8 +377,17 @@ def bank_step(st, pp, pf, pr, inp, t, quality_mapped, out):  # pragma: no cover 
 
     # 7. side-slip
     sv = st[S_OBS:S_OBS + SO_NS]
-    observer_update(sv, pp[P_OBS:P_OBS + SO_NP], pf, pr, dt, vx, r, ay, ax, delta, fxf, fxr, fzf, fzr, mu, u_front,
-                    u_rear)
+    # the observer's tire model and its linearity weight with the friction the monitor believes when the tires
+    # have shown less than the bus value (mu_cap, the previous cycle's): with the bus's too high friction the
+    # model calls a saturating axle linear and pins the slip angles short of the truth
+    if mu_cap == mu_cap and 0.0 < mu_cap < mu:
+        mu_obs = mu_cap
+        u_front_obs = utilization(fxf, fyf, fzf, mu_obs)
+        u_rear_obs = utilization(fxr, fyr, fzr, mu_obs)
+    else:
+        mu_obs, u_front_obs, u_rear_obs = mu, u_front, u_rear
+    observer_update(sv, pp[P_OBS:P_OBS + SO_NP], pf, pr, dt, vx, r, ay, ax, delta, fxf, fxr, fzf, fzr, mu_obs,
+                    u_front_obs, u_rear_obs)
     out[E.beta_observer_rad] = sv[SO_BETA]
     out[E.ay_bias_mps2], out[E.observer_weight] = sv[SO_BIAS], sv[SO_WEIGHT]
     beta_meas = measured_beta(inp[IN.sideslip_angle], inp[IN.lateral_velocity], vx)
@@ -487,13 +499,15 @@ class EstimatorBank:
                                      self.cfg.friction_quality_min, self.default_friction)
         return float(mu), bool(from_bus)
 
-    def update(self, snap: SignalSnapshot) -> Estimates:
-        """Run every estimator once on this cycle's snapshot."""
+    def update(self, snap: SignalSnapshot, mu_cap: float = _NAN) -> Estimates:
+        """Run every estimator once on this cycle's snapshot; the side-slip
+        observer uses at most the friction mu_cap (the monitor's belief when
+        the tires show less than the bus; NaN: the friction used)."""
         inp = self._inp
         inp[:] = _PICK_INPUTS(snap.usable_values())
         q_mapped = self._quality_checked and snap["friction_quality"].status is not _NOT_MAPPED
         out = self._out
-        bank_step(self._st, self._pp, self._pf, self._pr, inp, float(snap.time), q_mapped, out)
+        bank_step(self._st, self._pp, self._pf, self._pr, inp, float(snap.time), q_mapped, out, float(mu_cap))
         vals = out.tolist()
         for k in _E_INT:
             vals[k] = int(vals[k])

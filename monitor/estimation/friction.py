@@ -383,10 +383,10 @@ def _fit_row(row, prec, lam, theta):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def fit_result(fa, grid, pp):  # pragma: no cover - compiled
+def fit_result(fa, grid, pp, mu_low):  # pragma: no cover - compiled
     """(mu, sigma) [-] of the two-axle slip fit: the posterior over the
-    grid (uniform in mu) of the profile chi-square (module doc); (NaN,
-    inf) before any sample."""
+    grid (uniform in mu, none below the lower bound mu_low) of the profile
+    chi-square (module doc); (NaN, inf) before any sample."""
     m = grid.shape[0]
     w_sum = fa[0, FA_W]
     if not w_sum > 3.0:
@@ -425,9 +425,13 @@ def fit_result(fa, grid, pp):  # pragma: no cover - compiled
         rss = _fit_row(fa[j], prec, lam, theta)
         qj = prec * rss + lam[0] * theta[0] ** 2 + lam[1] * (theta[1] - 1.0) ** 2 + lam[2] * (theta[2] - 1.0) ** 2
         qj += fa[j, FA_P]
+        if grid[j] < mu_low:  # the axles transmit more than the tires give at this friction
+            qj = _INF
         q[j] = qj
         if qj < q_min:
             q_min, j_min = qj, j
+    if not q_min < _INF:
+        return _NAN, _INF
     w_tot = mean = 0.0
     for j in range(m):
         w = math.exp(-0.5 * (q[j] - q_min)) * grid[j]
@@ -448,7 +452,7 @@ def fit_result(fa, grid, pp):  # pragma: no cover - compiled
     if sd < mean * h and 0 < j_min < m - 1:
         qa, qb, qc = q[j_min - 1], q[j_min], q[j_min + 1]
         c2 = qa - 2.0 * qb + qc
-        if c2 > 0.0:
+        if c2 > 0.0 and c2 < _INF:
             off = 0.5 * h * (qa - qc) / c2
             off = -h if off < -h else (h if off > h else off)
             mean = grid[j_min] * math.exp(off)
@@ -512,12 +516,15 @@ def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf
         if (abs(s_f) <= roll_max and abs(s_r) <= roll_max and fxf == fxf and fxr == fxr and fzf > 0.0
                 and fzr > 0.0 and lateral and a_f == a_f and a_r == a_r):
             free = abs(fxf) <= f_min * fzf and abs(fxr) <= f_min * fzr
-            accept = excited or free
+            # an axle near its force peak (its per-cycle channel bounds mu from above) is the channels' case:
+            # the fit models the curve before the peak, where the per-cycle data do not tell mu
+            near_peak = (mu_f == mu_f and sg_f <= pp[FP_SIGMA_CYCLE]) or (mu_r == mu_r and sg_r <= pp[FP_SIGMA_CYCLE])
+            accept = (excited or free) and not near_peak
             dfz_f = pp[FP_H] * abs(fyf) / pp[FP_TF] if fyf == fyf else 0.0
             dfz_r = pp[FP_H] * abs(fyr) / pp[FP_TR] if fyr == fyr else 0.0
     fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, s_f, s_r, fxf, fzf, dfz_f, a_f, fxr, fzr,
                dfz_r, a_r)
-    mu_fit, sg_fit = fit_result(fa, grid, pp)
+    mu_fit, sg_fit = fit_result(fa, grid, pp, lb_f if lb_f > lb_r else lb_r)
     st[FS_FIT_MU], st[FS_FIT_SIG] = mu_fit, sg_fit
     # exponentially forgetting mean of the per-cycle estimates (weights 1 / sigma^2)
     a = math.exp(-dt / pp[FP_TAU]) if dt > 0.0 else 1.0
