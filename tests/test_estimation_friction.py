@@ -107,7 +107,10 @@ def test_half_the_capacity_is_too_weak_to_tell(mu, comp):
         m, sigma = observability(REAR, FZR, mu, u, comp)
         assert sigma > CFG.sigma_max, (mu, comp, u, sigma)
     m, sigma = observability(REAR, FZR, mu, 1.0, comp)
-    assert sigma <= CFG.sigma_max and m == pytest.approx(mu, abs=0.01)
+    assert m == pytest.approx(mu, abs=0.01)
+    # at the peak: braking always, cornering from mu 0.5 (on 0.3 the slip angle's 0.6 deg error is a
+    # quarter of the peak's slip angle: mu 0.3 +- 0.16)
+    assert sigma <= CFG.sigma_max or (comp == 1 and mu < 0.5 and sigma <= 2 * CFG.sigma_max), sigma
 
 
 @pytest.mark.parametrize("stiffness_error", [-0.08, 0.08])
@@ -144,8 +147,9 @@ def test_speed_uncertainty_widens_the_estimate(make):
                        vx_sigma_mps=0.01)
         b = blurred.step(k * 0.01, 0.0, 0.0, FZF, fx, fy, FZR, VX / V.wheel_radius_m, w_rear, VX, vy, 0.0, 0.0,
                          vx_sigma_mps=0.5)
-    assert a.mu_rear == pytest.approx(mu, abs=0.02) and b.mu_rear == pytest.approx(mu, abs=0.02)
-    assert b.sigma_rear > a.sigma_rear + 0.01
+    assert a.mu_rear == pytest.approx(mu, abs=0.02) and a.sigma_rear < CFG.sigma_max
+    # a slip error of half the slip: the slip it leaves cannot carry the force at any mu up to mu_max
+    assert b.sigma_rear > a.sigma_rear + 0.01 and not b.valid
     nan = make().step(0.0, 0.0, 0.0, FZF, fx, fy, FZR, VX / V.wheel_radius_m, w_rear, VX, vy, 0.0, 0.0,
                       vx_sigma_mps=math.nan)
     assert math.isnan(nan.mu_rear) or nan.sigma_rear == math.inf  # an unknown speed error: no estimate
@@ -372,14 +376,16 @@ def _feed(est, cycles):
     return [est.step(*c) for c in cycles]
 
 
-@pytest.mark.parametrize("mu", [0.2, 0.3, 0.5, 1.0])
-def test_fit_tells_mu_at_0_7_of_the_capacity(make, mu):
-    """At 0.7 of the rear axle's peak the force at the measured slip alone
+@pytest.mark.parametrize("mu, share", [(0.2, 0.9), (0.3, 0.7), (0.5, 0.7), (1.0, 0.7)])
+def test_fit_tells_mu_at_0_7_of_the_capacity(make, mu, share):
+    """At 0.7 of the rear axle's peak (on mu 0.2, whose forces are small
+    against the slip noise, 0.9) the force at the measured slip alone
     does not tell mu (the per-cycle channels stay silent), but the
     front-minus-rear slip, free of the common speed error, against both
     axles' forces does: published within 0.1 of the model's mu."""
-    res = _feed(make(), _excitation(mu, 0.7))
-    assert all(math.isnan(r.mu_rear) for r in res)  # the single-axle channel: no upper bound on mu
+    res = _feed(make(), _excitation(mu, share))
+    if share < 0.9:
+        assert all(math.isnan(r.mu_rear) for r in res)  # the single-axle channel: no upper bound on mu
     last = res[-1]
     assert last.valid and last.mu == pytest.approx(mu, abs=0.1) and last.sigma <= CFG.sigma_max
     assert last.mu_fit == last.mu

@@ -72,6 +72,7 @@ class FrictionEstimatorConfig:
     fit_grid_points: int = field(default=32, metadata={"min": 8, "max": 200, "unit": "-", "doc": "friction values of the two-axle slip fit, geometric from mu_min to mu_max"})
     sigma_slip_difference: float = field(default=0.0008, metadata={"gt": 0, "unit": "-", "doc": "two-axle slip fit: smallest error of one cycle's front-minus-rear slip ratio (wheel-speed noise); the fit's residuals raise it"})
     fit_offset_sigma: float = field(default=0.01, metadata={"gt": 0, "unit": "-", "doc": "two-axle slip fit: prior standard deviation of the constant slip-difference offset (the axles' rolling radii)"})
+    speed_error_cycles: float = field(default=20.0, metadata={"min": 1, "unit": "cycles", "doc": "two-axle slip fit: cycles over which the speed estimate's error stays correlated; the rear slip's own residuals (the common error) count once per this many"})
     fit_model_sigma_rel: float = field(default=0.05, metadata={"min": 0, "lt": 1, "unit": "-", "doc": "two-axle slip fit: smallest standard deviation relative to its mu, for the road's tire against the configured model (peak, load sensitivity, shape)"})
     mismatch_sigmas: float = field(default=2.0, metadata={"min": 0, "unit": "-", "doc": "tires show less friction when estimate + this many sigma is below the bus value"})
     believe_sigmas: float = field(default=1.0, metadata={"min": 0, "unit": "-", "doc": "on a mismatch the monitor believes the tires' estimate plus this many sigma (never below the lower bound, never above the bus value); 0: the estimate itself"})

@@ -9,18 +9,17 @@ model ``F(s, alpha, Fz, mu)`` (its slip and cornering stiffness):
   model force grows monotonically with mu and saturates at the linear value
   (C s, C alpha), so ``F(s, alpha, Fz, mu) = F_measured`` is solved for mu by
   bisection on [mu_min, mu_max]. Its uncertainty comes from the same
-  equation solved one standard deviation up: the force raised by sigma_F,
-  the force estimate's error (sigma_F_abs + rel |F|) and the slips' errors
-  combined through the model's slopes at the operating point,
+  equation solved again under one standard deviation of each error, the
+  changes added in quadrature: the force raised by sigma_F (the force
+  estimate's error, sigma_F_abs + rel |F|), the slip ratio and the slip
+  angle each reduced in magnitude by
 
-      sigma_F^2 = sigma_f^2 + (dF/ds sigma_s')^2 + (dF/dalpha sigma_alpha')^2,
+      sigma_s' = hypot(sigma_s, k |s|), sigma_alpha' = hypot(sigma_alpha, k |alpha|),
 
-  sigma_s' = hypot(sigma_s, k |s|), sigma_alpha' = hypot(sigma_alpha, k |alpha|),
   where sigma_s holds the speed estimate's sigma (ds/dvx ~ -1 / vx) and k
   is the model's relative stiffness error (a stiffness error shifts the
-  curve like a slip error in proportion to the slip: B x = K x / (C D));
-  sigma_mu is the distance to the mu that gives the raised force. The
-  force's sensitivity to mu grows from nothing in the linear range (about
+  curve like a slip error in proportion to the slip: B x = K x / (C D)).
+  The force's sensitivity to mu grows from nothing in the linear range (about
   0.08 Fz per unit mu at half the peak force, against errors of 0.1 F and
   more) to its largest at the peak, so the point estimate's sigma reaches
   0.1 only near the force peak (README: which excitations make it
@@ -95,8 +94,8 @@ _INF = math.inf
 (FP_MU_MIN, FP_MU_MAX, FP_SFX, FP_SFY, FP_SREL, FP_SSLIP, FP_SALPHA, FP_SIGMA_MAX, FP_SIGMA_CYCLE, FP_KPEAK_F,
  FP_KPEAK_R, FP_PEAK_MARGIN, FP_FZ_REL, FP_BX_ABS, FP_BY_ABS, FP_B_REL, FP_FORCE_MIN, FP_ROLL_MAX, FP_TAU, FP_N_MIN,
  FP_LF, FP_LR, FP_RE, FP_V_MIN, FP_ITER, FP_KREL, FP_STEER_RATE, FP_STEER_HOLD, FP_H, FP_TF, FP_TR, FP_FIT_TAU,
- FP_SIG_D, FP_C0_SIG, FP_FIT_SD0, FP_FIT_REL) = range(36)
-FP_N = 36
+ FP_SIG_D, FP_C0_SIG, FP_FIT_SD0, FP_FIT_REL, FP_SPEED_CYC) = range(37)
+FP_N = 37
 # ---- state: filter sums, then the latest outputs ----------------------------------------
 (FS_T_PREV, FS_INFO, FS_SUM, FS_COUNT, FS_MU, FS_SIGMA, FS_VALID, FS_LB, FS_LB_F, FS_LB_R, FS_MU_F, FS_SIG_F,
  FS_MU_R, FS_SIG_R, FS_MU_CYCLE, FS_SIG_CYCLE, FS_S_F, FS_S_R, FS_A_F, FS_A_R, FS_MU_ANY, FS_T_STEER, FS_FIT_HAVE,
@@ -107,10 +106,11 @@ FS_N = 26
 #: DD = sum d^2, W = sum of the weights; the lag-1 sums L = sum x_k x_(k-1)^T, U = sum x_k d_(k-1),
 #: V = sum x_(k-1) d_k, DDL = sum d_k d_(k-1), WL; P the force-deficit penalty (forgetting maximum); XP the
 #: previous sample's x; S0 the wheel inversions' warm starts (front light, heavy; rear light, heavy); X this
-#: sample's S_f, -S_r and penalty
-FA_G, FA_B, FA_DD, FA_W, FA_L, FA_U, FA_V, FA_DDL, FA_WL, FA_P, FA_XP, FA_S0, FA_X = (0, 9, 12, 13, 14, 23, 26, 29, 30,
-                                                                                      31, 32, 35, 39)
-FA_N = 42
+#: sample's S_f, -S_r and penalty; E the rear slip's own sums (y = measured rear slip over its error):
+#: sum y^2, sum x_2 y, sum x_2^2 (x_2 over the same error)
+FA_G, FA_B, FA_DD, FA_W, FA_L, FA_U, FA_V, FA_DDL, FA_WL, FA_E, FA_P, FA_XP, FA_S0, FA_X = (
+    0, 9, 12, 13, 14, 23, 26, 29, 30, 31, 34, 35, 38, 42)
+FA_N = 45
 
 
 @njit(cache=True, nogil=True)
@@ -141,35 +141,25 @@ def solve_mu(kind, slot, p, s, alpha, fz, target, comp, sgn, mu_min, mu_max, ite
 
 
 @njit(cache=True, nogil=True)
-def _slope(kind, slot, p, s, alpha, fz, mu, comp, sgn, var, h):  # pragma: no cover - compiled
-    """d(sgn F_comp) / d(var) [N per unit] at (s, alpha, mu): central
-    difference of step h in var (0: the slip ratio s, 1: the slip angle alpha)."""
-    if var == 0:
-        return sgn * (_component(kind, slot, p, s + h, alpha, fz, mu, comp)
-                      - _component(kind, slot, p, s - h, alpha, fz, mu, comp)) / (2.0 * h)
-    return sgn * (_component(kind, slot, p, s, alpha + h, fz, mu, comp)
-                  - _component(kind, slot, p, s, alpha - h, fz, mu, comp)) / (2.0 * h)
-
-
-@njit(cache=True, nogil=True)
 def channel_mu(kind, slot, p, s, alpha, fz, f_meas, comp, sigma_f, sigma_s, sigma_a, k_rel, mu_min, mu_max,
                iterations):  # pragma: no cover - compiled
     """(mu, sigma_mu) [-] of one channel (comp 0: Fx against the slip ratio
     s, 1: Fy against the slip angle alpha [rad]) from the measured force
     f_meas [N] at load fz [N]; (NaN, inf) without information.
 
-    mu solves model force = |f_meas|; mu + sigma_mu solves it for the force
-    one standard deviation up, sigma_F of the force and the slips combined
-    through the model's slopes at that point (module doc):
-
-        sigma_F^2 = sigma_f^2 + (dF/ds sigma_s')^2 + (dF/dalpha sigma_a')^2
-
-    with the slip errors sigma_s' = hypot(sigma_s, k_rel |s|), sigma_a' =
+    mu solves model force = |f_meas|; sigma_mu adds in quadrature the
+    changes of that solution under one standard deviation of each error:
+    the force raised by sigma_f, the slip ratio and the slip angle each
+    reduced in magnitude by its error (less slip for the force is more
+    friction), sigma_s' = hypot(sigma_s, k_rel |s|), sigma_a' =
     hypot(sigma_a, k_rel |alpha|): a relative stiffness error k_rel of the
     model against the road's tire moves the curve like a slip error in
-    proportion to the slip (the Magic Formula's B x = K x / (C D)). sigma_mu
-    is inf when no mu up to mu_max reaches the raised force (the data do not
-    bound mu from above: the linear range)."""
+    proportion to the slip (the Magic Formula's B x = K x / (C D)). Solving
+    again rather than through the slopes keeps the curve's bend: near the
+    peak the force hardly changes with the slip, but the friction that
+    explains it does. sigma_mu is inf when some such solution does not
+    exist up to mu_max (the data do not bound mu from above: the linear
+    range), or when a slip error reaches zero slip."""
     if not (fz > 0.0 and f_meas == f_meas and s == s and alpha == alpha):
         return _NAN, _INF
     g_hi = _component(kind, slot, p, s, alpha, fz, mu_max, comp)
@@ -179,15 +169,32 @@ def channel_mu(kind, slot, p, s, alpha, fz, f_meas, comp, sigma_f, sigma_s, sigm
     mu = solve_mu(kind, slot, p, s, alpha, fz, abs(f_meas), comp, sgn, mu_min, mu_max, iterations)
     if mu != mu:
         return _NAN, _INF
-    g_s = _slope(kind, slot, p, s, alpha, fz, mu, comp, sgn, 0, 1e-5)
-    g_a = _slope(kind, slot, p, s, alpha, fz, mu, comp, sgn, 1, 1e-5)
-    es = g_s * math.hypot(sigma_s, k_rel * s)
-    ea = g_a * math.hypot(sigma_a, k_rel * alpha)
-    sigma_force = math.sqrt(sigma_f * sigma_f + es * es + ea * ea)
-    mu_up = solve_mu(kind, slot, p, s, alpha, fz, abs(f_meas) + sigma_force, comp, sgn, mu_min, mu_max, iterations)
-    if mu_up != mu_up:
+    # one standard deviation of each error, carried through the model by solving again with it (a secant,
+    # not the tangent: near the peak a slip error moves mu far more than the force's slope there says)
+    es = math.hypot(sigma_s, k_rel * s)
+    ea = math.hypot(sigma_a, k_rel * alpha)
+    target = abs(f_meas)
+    mu_f = solve_mu(kind, slot, p, s, alpha, fz, target + sigma_f, comp, sgn, mu_min, mu_max, iterations)
+    # less slip for the same force is more friction: each slip reduced in magnitude by its error; the
+    # channel's own slip (s for Fx, alpha for Fy) not through zero (no information), the other one to zero
+    # at most (it only weights the combined force)
+    s_lo = s - es if s > 0.0 else s + es
+    a_lo = alpha - ea if alpha > 0.0 else alpha + ea
+    if s_lo * s <= 0.0:
+        s_lo = _NAN if comp == 0 else 0.0
+    if a_lo * alpha <= 0.0:
+        a_lo = _NAN if comp == 1 else 0.0
+    mu_s = mu_a = mu
+    if s != 0.0:
+        mu_s = solve_mu(kind, slot, p, s_lo, alpha, fz, target, comp, sgn, mu_min, mu_max, iterations) \
+            if s_lo == s_lo else _NAN
+    if alpha != 0.0:
+        mu_a = solve_mu(kind, slot, p, s, a_lo, fz, target, comp, sgn, mu_min, mu_max, iterations) \
+            if a_lo == a_lo else _NAN
+    if mu_f != mu_f or mu_s != mu_s or mu_a != mu_a:
         return mu, _INF
-    return mu, max(mu_up - mu, 1e-3)
+    sigma = math.sqrt((mu_f - mu) ** 2 + (mu_s - mu) ** 2 + (mu_a - mu) ** 2)
+    return mu, max(sigma, 1e-3)
 
 
 @njit(cache=True, nogil=True)
@@ -277,13 +284,13 @@ def _wheel_pair_slip(kind, slot, p, f, fz, dfz, alpha, mu, row, k0, s_max):  # p
 
 @njit(cache=True, nogil=True)
 def fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, sf_meas, sr_meas, fxf, fzf, dfzf, af,
-               fxr, fzr, dfzr, ar):  # pragma: no cover - compiled
+               fxr, fzr, dfzr, ar, sigma_s):  # pragma: no cover - compiled
     """One cycle of the two-axle slip fit (module doc): the sums of every
     grid row forget with exp(-dt / tau); an accepted sample (the measured
     slip ratios s_meas, whose difference d = sf - sr is fitted, axle
     forces fx [N], loads fz [N], lateral load transfers dfz [N], slip
-    angles a [rad]) enters each row with the model's slips at that row's
-    friction."""
+    angles a [rad], the measured slip ratio's error sigma_s) enters each
+    row with the model's slips at that row's friction."""
     a = math.exp(-dt / pp[FP_FIT_TAU]) if dt > 0.0 else 1.0
     m = grid.shape[0]
     if a < 1.0:
@@ -332,6 +339,10 @@ def fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, sf_meas
             row[FA_B + i] += x[i] * d
         row[FA_DD] += d * d
         row[FA_W] += 1.0
+        ye, xe = sr_meas / sigma_s, x[2] / sigma_s
+        row[FA_E] += ye * ye
+        row[FA_E + 1] += xe * ye
+        row[FA_E + 2] += xe * xe
         if have:
             for i in range(3):
                 for k in range(3):
@@ -347,22 +358,29 @@ def fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, sf_meas
 
 
 @njit(cache=True, nogil=True)
-def _fit_row(row, prec, lam, theta):  # pragma: no cover - compiled
-    """theta = argmin prec (residual sum of squares) + prior, the prior
-    sum lam_i (theta_i - theta0_i)^2 with theta0 = (0, 1, 1): the 3 x 3
-    normal equations by Cholesky (symmetric positive definite: the prior);
-    returns the residual sum of squares at theta (written into theta)."""
+def _fit_row(row, prec, prec_e, lam, theta):  # pragma: no cover - compiled
+    """theta = (c0, lambda_f, lambda_r) minimizing
+
+        prec sum (d - x theta)^2 + prec_e sum ((s_r - lambda_r S_r) / sigma_s)^2
+            + sum lam_i (theta_i - theta0_i)^2,   theta0 = (0, 1, 1):
+
+    the slip difference's residuals, the rear slip's own (the common speed
+    error, correlated over many cycles: prec_e small) and the prior; the
+    3 x 3 normal equations by Cholesky (positive definite: the prior).
+    Returns (the slip difference's residual sum of squares, the rear slip
+    term's) at theta, written into theta."""
     g = row[FA_G:FA_G + 9]
     b = row[FA_B:FA_B + 3]
+    eyy, exy, exx = row[FA_E], row[FA_E + 1], row[FA_E + 2]
     a00 = prec * g[0] + lam[0]
     a10 = prec * g[3]
     a11 = prec * g[4] + lam[1]
     a20 = prec * g[6]
     a21 = prec * g[7]
-    a22 = prec * g[8] + lam[2]
+    a22 = prec * g[8] + prec_e * exx + lam[2]
     r0 = prec * b[0]
     r1 = prec * b[1] + lam[1]
-    r2 = prec * b[2] + lam[2]
+    r2 = prec * b[2] - prec_e * exy + lam[2]
     l00 = math.sqrt(a00)
     l10 = a10 / l00
     l20 = a20 / l00
@@ -379,7 +397,8 @@ def _fit_row(row, prec, lam, theta):  # pragma: no cover - compiled
     rss = (row[FA_DD] - 2.0 * (t0 * b[0] + t1 * b[1] + t2 * b[2])
            + t0 * t0 * g[0] + t1 * t1 * g[4] + t2 * t2 * g[8]
            + 2.0 * (t0 * t1 * g[1] + t0 * t2 * g[2] + t1 * t2 * g[5]))
-    return rss if rss > 0.0 else 0.0
+    rss_e = eyy + 2.0 * t2 * exy + t2 * t2 * exx  # sum (y + lambda_r x_2)^2, x_2 = -S_r / sigma_s
+    return (rss if rss > 0.0 else 0.0), (rss_e if rss_e > 0.0 else 0.0)
 
 
 @njit(cache=True, nogil=True)
@@ -396,18 +415,19 @@ def fit_result(fa, grid, pp, mu_low):  # pragma: no cover - compiled
     lam[1] = lam[2] = 1.0 / pp[FP_KREL] ** 2
     theta = np.empty(3)
     sig2 = pp[FP_SIG_D] ** 2
+    prec_e = 1.0 / pp[FP_SPEED_CYC]
     # pass 1: the noise from the best row's residuals (never below the configured floor), and their lag-1
     # correlation rho: n_corr = (1 + rho) / (1 - rho) samples carry the information of one
     best, rss_best = 0, _INF
     for j in range(m):
-        rss = _fit_row(fa[j], 1.0 / sig2, lam, theta)
+        rss = _fit_row(fa[j], 1.0 / sig2, prec_e, lam, theta)[0]
         if rss < rss_best:
             best, rss_best = j, rss
     s2 = rss_best / (w_sum - 3.0)
     if s2 > sig2:
         sig2 = s2
     row = fa[best]
-    rss = _fit_row(row, 1.0 / sig2, lam, theta)
+    rss = _fit_row(row, 1.0 / sig2, prec_e, lam, theta)[0]
     rho = 0.0
     if row[FA_WL] > 3.0 and rss > 0.0:
         rl = row[FA_DDL]
@@ -422,8 +442,9 @@ def fit_result(fa, grid, pp, mu_low):  # pragma: no cover - compiled
     q = np.empty(m)
     q_min, j_min = _INF, 0
     for j in range(m):
-        rss = _fit_row(fa[j], prec, lam, theta)
-        qj = prec * rss + lam[0] * theta[0] ** 2 + lam[1] * (theta[1] - 1.0) ** 2 + lam[2] * (theta[2] - 1.0) ** 2
+        rss, rss_e = _fit_row(fa[j], prec, prec_e, lam, theta)
+        qj = (prec * rss + prec_e * rss_e + lam[0] * theta[0] ** 2 + lam[1] * (theta[1] - 1.0) ** 2
+              + lam[2] * (theta[2] - 1.0) ** 2)
         qj += fa[j, FA_P]
         if grid[j] < mu_low:  # the axles transmit more than the tires give at this friction
             qj = _INF
@@ -431,6 +452,13 @@ def fit_result(fa, grid, pp, mu_low):  # pragma: no cover - compiled
         if qj < q_min:
             q_min, j_min = qj, j
     if not q_min < _INF:
+        return _NAN, _INF
+    # goodness of fit at the best friction: the stiffness scales within 3 of their sigma and the implied
+    # common slip error within 3 of its; data no friction explains so (a force of the wrong sign or unit)
+    # give no estimate
+    rss, rss_e = _fit_row(fa[j_min], prec, prec_e, lam, theta)
+    if (lam[1] * (theta[1] - 1.0) ** 2 > 9.0 or lam[2] * (theta[2] - 1.0) ** 2 > 9.0
+            or rss_e > 9.0 * w_sum):
         return _NAN, _INF
     w_tot = mean = 0.0
     for j in range(m):
@@ -487,6 +515,7 @@ def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf
     mu_c, sg_c = _NAN, _INF
     accept = False
     dfz_f = dfz_r = 0.0
+    sigma_s_fit = 1.0
     if vx == vx and vx >= pp[FP_V_MIN] and vy == vy and r == r and delta == delta:
         v_wf = vx * math.cos(delta) + (vy + lf * r) * math.sin(delta)
         s_f = wheel_slip_ratio(wf * re, v_wf)
@@ -495,6 +524,7 @@ def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf
         a_r = math.atan((vy - lr * r) / vx)
         # slip-ratio error: the configured part and the speed estimate's, ds/dvx = -(1 + s) / vx ~ -1 / vx
         sigma_s = math.hypot(pp[FP_SSLIP], vx_sigma / vx)
+        sigma_s_fit = sigma_s if sigma_s > 0.0 else 1.0
         mu_f, sg_f, lb_f = axle_friction(kf, slf, tpf, pp, s_f, a_f, fxf, fyf, fzf, pp[FP_KPEAK_F], sigma_s, excited,
                                          lateral)
         mu_r, sg_r, lb_r = axle_friction(kr, slr, tpr, pp, s_r, a_r, fxr, fyr, fzr, pp[FP_KPEAK_R], sigma_s, excited,
@@ -523,7 +553,7 @@ def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf
             dfz_f = pp[FP_H] * abs(fyf) / pp[FP_TF] if fyf == fyf else 0.0
             dfz_r = pp[FP_H] * abs(fyr) / pp[FP_TR] if fyr == fyr else 0.0
     fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, s_f, s_r, fxf, fzf, dfz_f, a_f, fxr, fzr,
-               dfz_r, a_r)
+               dfz_r, a_r, sigma_s_fit)
     mu_fit, sg_fit = fit_result(fa, grid, pp, lb_f if lb_f > lb_r else lb_r)
     st[FS_FIT_MU], st[FS_FIT_SIG] = mu_fit, sg_fit
     # exponentially forgetting mean of the per-cycle estimates (weights 1 / sigma^2)
@@ -646,7 +676,7 @@ class TireFrictionEstimator:
         p[FP_STEER_RATE], p[FP_STEER_HOLD] = math.radians(cfg.steady_steering_rate_degps), cfg.steering_hold_s
         p[FP_H], p[FP_TF], p[FP_TR] = vehicle.cog_height_m, vehicle.track_front_m, vehicle.track_rear_m
         p[FP_FIT_TAU], p[FP_SIG_D], p[FP_C0_SIG] = cfg.fit_tau_s, cfg.sigma_slip_difference, cfg.fit_offset_sigma
-        p[FP_FIT_REL] = cfg.fit_model_sigma_rel
+        p[FP_FIT_REL], p[FP_SPEED_CYC] = cfg.fit_model_sigma_rel, cfg.speed_error_cycles
         self.grid = g = np.geomspace(cfg.mu_min, cfg.mu_max, int(cfg.fit_grid_points))
         # the fit says nothing while its posterior is nearly the prior (uniform in mu on the grid): 0.8 of its sd
         p[FP_FIT_SD0] = 0.8 * float(np.sqrt(np.average((g - np.average(g, weights=g)) ** 2, weights=g)))
