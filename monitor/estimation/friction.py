@@ -94,8 +94,8 @@ _INF = math.inf
 (FP_MU_MIN, FP_MU_MAX, FP_SFX, FP_SFY, FP_SREL, FP_SSLIP, FP_SALPHA, FP_SIGMA_MAX, FP_SIGMA_CYCLE, FP_KPEAK_F,
  FP_KPEAK_R, FP_PEAK_MARGIN, FP_FZ_REL, FP_BX_ABS, FP_BY_ABS, FP_B_REL, FP_FORCE_MIN, FP_ROLL_MAX, FP_TAU, FP_N_MIN,
  FP_LF, FP_LR, FP_RE, FP_V_MIN, FP_ITER, FP_KREL, FP_STEER_RATE, FP_STEER_HOLD, FP_H, FP_TF, FP_TR, FP_FIT_TAU,
- FP_SIG_D, FP_C0_SIG, FP_FIT_SD0, FP_FIT_REL, FP_SPEED_CYC) = range(37)
-FP_N = 37
+ FP_SIG_D, FP_C0_SIG, FP_FIT_SD0, FP_FIT_REL, FP_SPEED_CYC, FP_FIT_ON) = range(38)
+FP_N = 38
 # ---- state: filter sums, then the latest outputs ----------------------------------------
 (FS_T_PREV, FS_INFO, FS_SUM, FS_COUNT, FS_MU, FS_SIGMA, FS_VALID, FS_LB, FS_LB_F, FS_LB_R, FS_MU_F, FS_SIG_F,
  FS_MU_R, FS_SIG_R, FS_MU_CYCLE, FS_SIG_CYCLE, FS_S_F, FS_S_R, FS_A_F, FS_A_R, FS_MU_ANY, FS_T_STEER, FS_FIT_HAVE,
@@ -552,9 +552,11 @@ def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf
             accept = (excited or free) and not near_peak
             dfz_f = pp[FP_H] * abs(fyf) / pp[FP_TF] if fyf == fyf else 0.0
             dfz_r = pp[FP_H] * abs(fyr) / pp[FP_TR] if fyr == fyr else 0.0
-    fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, s_f, s_r, fxf, fzf, dfz_f, a_f, fxr, fzr,
-               dfz_r, a_r, sigma_s_fit)
-    mu_fit, sg_fit = fit_result(fa, grid, pp, lb_f if lb_f > lb_r else lb_r)
+    mu_fit, sg_fit = _NAN, _INF
+    if pp[FP_FIT_ON] != 0.0:
+        fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, s_f, s_r, fxf, fzf, dfz_f, a_f, fxr, fzr,
+                   dfz_r, a_r, sigma_s_fit)
+        mu_fit, sg_fit = fit_result(fa, grid, pp, lb_f if lb_f > lb_r else lb_r)
     st[FS_FIT_MU], st[FS_FIT_SIG] = mu_fit, sg_fit
     # exponentially forgetting mean of the per-cycle estimates (weights 1 / sigma^2)
     a = math.exp(-dt / pp[FP_TAU]) if dt > 0.0 else 1.0
@@ -677,6 +679,7 @@ class TireFrictionEstimator:
         p[FP_H], p[FP_TF], p[FP_TR] = vehicle.cog_height_m, vehicle.track_front_m, vehicle.track_rear_m
         p[FP_FIT_TAU], p[FP_SIG_D], p[FP_C0_SIG] = cfg.fit_tau_s, cfg.sigma_slip_difference, cfg.fit_offset_sigma
         p[FP_FIT_REL], p[FP_SPEED_CYC] = cfg.fit_model_sigma_rel, cfg.speed_error_cycles
+        p[FP_FIT_ON] = 1.0 if cfg.slip_fit else 0.0
         self.grid = g = np.geomspace(cfg.mu_min, cfg.mu_max, int(cfg.fit_grid_points))
         # the fit says nothing while its posterior is nearly the prior (uniform in mu on the grid): 0.8 of its sd
         p[FP_FIT_SD0] = 0.8 * float(np.sqrt(np.average((g - np.average(g, weights=g)) ** 2, weights=g)))
