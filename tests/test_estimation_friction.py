@@ -388,7 +388,7 @@ def test_fit_tells_mu_at_0_7_of_the_capacity(make, mu, share):
         assert all(math.isnan(r.mu_rear) for r in res)  # the single-axle channel: no upper bound on mu
     last = res[-1]
     assert last.valid and last.mu == pytest.approx(mu, abs=0.1) and last.sigma <= CFG.sigma_max
-    assert last.mu_fit == last.mu
+    assert last.mu_fit == pytest.approx(last.mu, abs=0.01)  # the published value is the filtered fit
     pub = [r.mu for r in res if r.valid]
     assert len(pub) >= 100 and max(abs(m - mu) for m in pub) <= 0.1
 

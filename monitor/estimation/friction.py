@@ -44,6 +44,45 @@ model ``F(s, alpha, Fz, mu)`` (its slip and cornering stiffness):
   model (load sensitivity, tire spread). The bound holds as long as the
   estimation errors stay inside these bounds.
 
+* **two-axle slip fit**, the curve before the peak: the probe excitation
+  drives the front axle and brakes the rear at once, and the difference of
+  their slip ratios d = s_f - s_r does not depend on the vehicle-speed
+  estimate, whose error (common to both slips, drifting slowly) is larger
+  than the bend of the force curve that tells mu below the peak. With the
+  model's slip S(F, alpha, Fz, mu) at the measured force (the inverse of
+  the tire model, per wheel: each wheel of an axle carries half its force
+  at its load Fz / 2 -+ h |Fy| / t, the lateral load transfer of the
+  axle's own lateral force), every cycle's sample is
+
+      d = c0 + lambda_f S_f(Fx_f; mu) - lambda_r S_r(Fx_r; mu) + noise,
+
+  with an offset c0 (the axles' rolling radii; prior sigma
+  ``fit_offset_sigma``) and stiffness scales lambda (the road's tire against
+  the model; prior 1 +- ``sigma_stiffness_rel``); the rear slip itself,
+  s_r = lambda_r S_r + the common speed error, enters too, weighted as one
+  sample per ``speed_error_cycles`` (that error is correlated over many
+  cycles). For each mu of a geometric grid the sums of the normal
+  equations are kept with exponential forgetting (``fit_tau_s``), so a
+  cycle costs one inverse per wheel and grid point and one 3 x 3 solve per
+  grid point. The noise is the residuals' (never below
+  ``sigma_slip_difference``), its lag-1 correlation rho counting
+  (1 + rho) / (1 - rho) samples as one; a force the model cannot carry at a
+  grid point's mu (beyond the force errors) and mu below the lower bound
+  exclude it. The result is the posterior over the grid (uniform in mu):
+  its mean and standard deviation (a parabola through the three lowest
+  chi-square points when narrower than the grid, and at least
+  ``fit_model_sigma_rel`` of mu for the road's tire against the model);
+  none while the posterior is nearly the prior, or when no friction
+  explains the data with stiffness scales and a speed error within three
+  of their sigma (a force of the wrong sign or unit). Samples enter while
+  the excitation runs or both axles roll free (|Fx| below
+  ``force_min_ratio`` Fz: they tell c0), both axles roll, no steering
+  transient, and neither axle is near its peak (its per-cycle channel
+  bounds mu from above: the channels' case; past the peak the fit's curve
+  does not hold). While the excitation runs, each cycle's estimate is the
+  fit's or the channels', whichever has the smaller sigma (they share the
+  data: they are not combined), and enters the forgetting mean below.
+
 The point estimate runs only while an excitation runs (the bus shows it
 applied): the excitation is the known, slowly varying input under which the
 force estimates hold; a fast steering transient, where the lateral force
@@ -558,7 +597,13 @@ def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf
                    dfz_r, a_r, sigma_s_fit)
         mu_fit, sg_fit = fit_result(fa, grid, pp, lb_f if lb_f > lb_r else lb_r)
     st[FS_FIT_MU], st[FS_FIT_SIG] = mu_fit, sg_fit
-    # exponentially forgetting mean of the per-cycle estimates (weights 1 / sigma^2)
+    # while the excitation runs, this cycle's estimate is the fit's or the per-cycle channels', whichever is
+    # the more certain (they share the data: not combined); the fit's window outlasts the excitation, its
+    # result counts only during it
+    if excited and mu_fit == mu_fit and sg_fit <= pp[FP_SIGMA_CYCLE] and (not sg_c <= sg_fit):
+        mu_c, sg_c = mu_fit, sg_fit
+    # exponentially forgetting mean of the per-cycle estimates (weights 1 / sigma^2): one cycle's jump (a
+    # transient at the excitation's start) does not decide
     a = math.exp(-dt / pp[FP_TAU]) if dt > 0.0 else 1.0
     info, total, count = a * st[FS_INFO], a * st[FS_SUM], a * st[FS_COUNT]
     if mu_c == mu_c:
@@ -572,10 +617,6 @@ def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf
         sigma = math.sqrt(count / info)  # the window's RMS sigma: errors of one run are correlated
     else:
         mu, sigma = _NAN, _INF
-    # while the excitation runs: the fit or the per-cycle channels, whichever is the more certain (they share
-    # the data: not combined); the fit's window outlasts the excitation, its result is the excitation's
-    if excited and mu_fit == mu_fit and (not sigma <= sg_fit):
-        mu, sigma = mu_fit, sg_fit
     valid = mu == mu and sigma <= pp[FP_SIGMA_MAX]
     st[FS_MU_ANY] = mu
     st[FS_MU] = mu if valid else _NAN
