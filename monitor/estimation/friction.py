@@ -81,7 +81,8 @@ model ``F(s, alpha, Fz, mu)`` (its slip and cornering stiffness):
   bounds mu from above: the channels' case; past the peak the fit's curve
   does not hold). While the excitation runs, each cycle's estimate is the
   fit's or the channels', whichever has the smaller sigma (they share the
-  data: they are not combined), and enters the forgetting mean below.
+  data: they are not combined), and enters the forgetting mean below;
+  without an excitation the fit keeps its sums but gives no result.
 
 The point estimate runs only while an excitation runs (the bus shows it
 applied): the excitation is the known, slowly varying input under which the
@@ -595,7 +596,9 @@ def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf
     if pp[FP_FIT_ON] != 0.0:
         fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, s_f, s_r, fxf, fzf, dfz_f, a_f, fxr, fzr,
                    dfz_r, a_r, sigma_s_fit)
-        mu_fit, sg_fit = fit_result(fa, grid, pp, lb_f if lb_f > lb_r else lb_r)
+        # the fit's result counts only while the excitation runs (below): evaluated then only
+        if excited:
+            mu_fit, sg_fit = fit_result(fa, grid, pp, lb_f if lb_f > lb_r else lb_r)
     st[FS_FIT_MU], st[FS_FIT_SIG] = mu_fit, sg_fit
     # while the excitation runs, this cycle's estimate is the fit's or the per-cycle channels', whichever is
     # the more certain (they share the data: not combined); the fit's window outlasts the excitation, its
@@ -686,7 +689,7 @@ class TireFriction:
     alpha_front_rad: float
     alpha_rear_rad: float
     mu_any: float  #: the filtered estimate whatever its sigma (NaN: nothing known), for the mismatch test
-    mu_fit: float = _NAN  #: the two-axle slip fit's friction (NaN: no sample yet)
+    mu_fit: float = _NAN  #: the two-axle slip fit's friction while an excitation runs (NaN: none, or no excitation)
     sigma_fit: float = _INF  #: its standard deviation
 
 
