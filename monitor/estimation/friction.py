@@ -296,7 +296,15 @@ def _wheel_slip(kind, slot, p, f, fz, mu, alpha, row, k, s_max):  # pragma: no c
     at load fz [N] carrying f [N] at friction mu, on the force curve's
     branch before the peak; the deficit is the part of |f| the model cannot
     carry at mu (the slip then stops at the peak). Warm start in row[k]."""
-    s_pre = slip_for_fx_nb(kind, slot, p, f, fz, mu, alpha, row[k], s_max, 8)
+    s0 = row[k]
+    s_pre = slip_for_fx_nb(kind, slot, p, f, fz, mu, alpha, s0, s_max, 8)
+    step = abs(s_pre - s0)
+    if 0.0 < step < 1e-7 and abs(s_pre) < s_max:
+        # the inversion ended less than its own step tolerance (1e-7) from the warm start: it converged there
+        # (a stop at the peak or at s_max leaves the slip where it was), the force's residual is below
+        # slope x 1e-7 (under 0.1 N): no deficit, no force to evaluate
+        row[k] = s_pre
+        return s_pre, 0.0
     e = abs(f) - abs(tire_forces(kind, slot, s_pre, alpha, fz, mu, p)[0])
     # keep a converged slip as the next warm start; one stopped at the peak would stop the next one too
     row[k] = s_pre if abs(e) < 1.0 else 0.0
@@ -350,11 +358,32 @@ def fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, sf_meas
     # the model's slips before the peak at every row's friction, and the largest of those rows that carry
     # the force: the peak slip at the lowest friction that can
     pk_f = pk_r = 0.0
+    # warm starts: a row's previous-cycle slip moved by this cycle's change of the slip in the rows below
+    # (linear in the row index from the two rows below, else the one row's; only changes between converged
+    # slips, 0 marking a force deficit); that change varies little from row to row, so this start is within
+    # the inversion's tolerance of the row's root far more often than its previous slip: the same root, in
+    # fewer steps
+    ds = np.zeros(4)
+    ds2 = np.zeros(4)
+    ok = np.zeros(4, np.bool_)
+    ok2 = np.zeros(4, np.bool_)
+    s_prev = np.empty(4)
     for j in range(m):
         row = fa[j]
         mu = grid[j]
+        for k in range(4):
+            s_prev[k] = row[FA_S0 + k]
+            if ok[k] and ok2[k] and s_prev[k] != 0.0:
+                row[FA_S0 + k] = s_prev[k] + 2.0 * ds[k] - ds2[k]
+            elif ok[k] and s_prev[k] != 0.0:
+                row[FA_S0 + k] = s_prev[k] + ds[k]
         s_f, def_f = _wheel_pair_slip(kf, slf, tpf, fxf, fzf, dfzf, af, mu, row, FA_S0, s_max)
         s_r, def_r = _wheel_pair_slip(kr, slr, tpr, fxr, fzr, dfzr, ar, mu, row, FA_S0 + 2, s_max)
+        for k in range(4):
+            s_now = row[FA_S0 + k]  # the converged slip, 0 after a force deficit (_wheel_slip)
+            ok2[k], ds2[k] = ok[k], ds[k]
+            ok[k] = s_now != 0.0 and s_prev[k] != 0.0
+            ds[k] = s_now - s_prev[k]
         row[FA_X], row[FA_X + 1] = s_f, -s_r
         row[FA_X + 2] = (def_f / sig_f) ** 2 + (def_r / sig_r) ** 2
         if def_f <= 1.0 and abs(s_f) > pk_f:
