@@ -291,18 +291,36 @@ def axle_friction(kind, slot, tp, pp, s, alpha, fx, fy, fz, k_peak, sigma_s, exc
 
 
 @njit(cache=True, nogil=True)
-def _wheel_slip(kind, slot, p, f, fz, mu, alpha, row, k, s_max):  # pragma: no cover - compiled
+def _converged_at(s_start, s_end, s_max):  # pragma: no cover - compiled
+    """Whether the slip inversion (slip_for_fx_nb) that went from s_start
+    to s_end converged there on the force curve's rising branch: it ended
+    less than its step tolerance (1e-7) away, by a step taken (a stop at the
+    peak or at s_max leaves the slip where it was). The force's residual is
+    then below slope x 1e-7 (under 0.1 N): no deficit."""
+    step = abs(s_end - s_start)
+    return 0.0 < step < 1e-7 and abs(s_end) < s_max
+
+
+@njit(cache=True, nogil=True)
+def _wheel_slip(kind, slot, p, f, fz, mu, alpha, row, k, s_max, guess):  # pragma: no cover - compiled
     """(slip ratio [-], force deficit [N]) of one wheel of the axle model
     at load fz [N] carrying f [N] at friction mu, on the force curve's
     branch before the peak; the deficit is the part of |f| the model cannot
-    carry at mu (the slip then stops at the peak). Warm start in row[k]."""
-    s0 = row[k]
-    s_pre = slip_for_fx_nb(kind, slot, p, f, fz, mu, alpha, s0, s_max, 8)
-    step = abs(s_pre - s0)
-    if 0.0 < step < 1e-7 and abs(s_pre) < s_max:
-        # the inversion ended less than its own step tolerance (1e-7) from the warm start: it converged there
-        # (a stop at the peak or at s_max leaves the slip where it was), the force's residual is below
-        # slope x 1e-7 (under 0.1 N): no deficit, no force to evaluate
+    carry at mu (the slip then stops at the peak). Warm start in row[k];
+    first one inversion step from ``guess`` (NaN: none), kept where it
+    converges in that step; the inversion goes on from there where the
+    force rises at the guess, and starts from row[k] where it does not (a
+    guess past the peak would stop there)."""
+    s0, it = row[k], 8
+    if guess == guess:
+        s_g = slip_for_fx_nb(kind, slot, p, f, fz, mu, alpha, guess, s_max, 1)
+        if _converged_at(guess, s_g, s_max):
+            row[k] = s_g
+            return s_g, 0.0
+        if s_g != guess:  # the step was taken: the force rises at the guess (before the peak), go on from there
+            s0, it = s_g, 7
+    s_pre = slip_for_fx_nb(kind, slot, p, f, fz, mu, alpha, s0, s_max, it)
+    if _converged_at(s0, s_pre, s_max):
         row[k] = s_pre
         return s_pre, 0.0
     e = abs(f) - abs(tire_forces(kind, slot, s_pre, alpha, fz, mu, p)[0])
@@ -312,21 +330,22 @@ def _wheel_slip(kind, slot, p, f, fz, mu, alpha, row, k, s_max):  # pragma: no c
 
 
 @njit(cache=True, nogil=True)
-def _wheel_pair_slip(kind, slot, p, f, fz, dfz, alpha, mu, row, k0, s_max):  # pragma: no cover - compiled
+def _wheel_pair_slip(kind, slot, p, f, fz, dfz, alpha, mu, row, k0, s_max, guess):  # pragma: no cover - compiled
     """(mean slip ratio [-], force deficit [N]) of an axle carrying f [N]
     on two wheels at loads fz / 2 -+ dfz [N], each wheel half the force
     (the same torque on both: open differential, equal brake pressures).
     A wheel at load fz_w is the axle model at 2 fz_w carrying f (the axle
     model is two wheels at half its load). Warm starts in row[k0],
-    row[k0 + 1]."""
+    row[k0 + 1], first guesses in guess[k0 - FA_S0], guess[k0 - FA_S0 + 1]
+    (_wheel_slip)."""
     fz_l = fz - 2.0 * dfz
     if fz_l < 0.05 * fz:
         fz_l = 0.05 * fz
     fz_h = fz + 2.0 * dfz
-    s_l, e_l = _wheel_slip(kind, slot, p, f, fz_l, mu, alpha, row, k0, s_max)
+    s_l, e_l = _wheel_slip(kind, slot, p, f, fz_l, mu, alpha, row, k0, s_max, guess[k0 - FA_S0])
     if fz_h - fz_l < 1.0:  # no load transfer: the two wheels are alike
         return s_l, e_l
-    s_h, e_h = _wheel_slip(kind, slot, p, f, fz_h, mu, alpha, row, k0 + 1, s_max)
+    s_h, e_h = _wheel_slip(kind, slot, p, f, fz_h, mu, alpha, row, k0 + 1, s_max, guess[k0 - FA_S0 + 1])
     return 0.5 * (s_l + s_h), 0.5 * (e_l + e_h)
 
 
@@ -358,27 +377,29 @@ def fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, sf_meas
     # the model's slips before the peak at every row's friction, and the largest of those rows that carry
     # the force: the peak slip at the lowest friction that can
     pk_f = pk_r = 0.0
-    # warm starts: a row's previous-cycle slip moved by this cycle's change of the slip in the rows below
+    # first guesses: a row's previous-cycle slip moved by this cycle's change of the slip in the rows below
     # (linear in the row index from the two rows below, else the one row's; only changes between converged
-    # slips, 0 marking a force deficit); that change varies little from row to row, so this start is within
+    # slips, 0 marking a force deficit); that change varies little from row to row, so the guess is within
     # the inversion's tolerance of the row's root far more often than its previous slip: the same root, in
-    # fewer steps
+    # one step
     ds = np.zeros(4)
     ds2 = np.zeros(4)
     ok = np.zeros(4, np.bool_)
     ok2 = np.zeros(4, np.bool_)
     s_prev = np.empty(4)
+    guess = np.empty(4)
     for j in range(m):
         row = fa[j]
         mu = grid[j]
         for k in range(4):
             s_prev[k] = row[FA_S0 + k]
+            guess[k] = _NAN
             if ok[k] and ok2[k] and s_prev[k] != 0.0:
-                row[FA_S0 + k] = s_prev[k] + 2.0 * ds[k] - ds2[k]
+                guess[k] = s_prev[k] + 2.0 * ds[k] - ds2[k]
             elif ok[k] and s_prev[k] != 0.0:
-                row[FA_S0 + k] = s_prev[k] + ds[k]
-        s_f, def_f = _wheel_pair_slip(kf, slf, tpf, fxf, fzf, dfzf, af, mu, row, FA_S0, s_max)
-        s_r, def_r = _wheel_pair_slip(kr, slr, tpr, fxr, fzr, dfzr, ar, mu, row, FA_S0 + 2, s_max)
+                guess[k] = s_prev[k] + ds[k]
+        s_f, def_f = _wheel_pair_slip(kf, slf, tpf, fxf, fzf, dfzf, af, mu, row, FA_S0, s_max, guess)
+        s_r, def_r = _wheel_pair_slip(kr, slr, tpr, fxr, fzr, dfzr, ar, mu, row, FA_S0 + 2, s_max, guess)
         for k in range(4):
             s_now = row[FA_S0 + k]  # the converged slip, 0 after a force deficit (_wheel_slip)
             ok2[k], ds2[k] = ok[k], ds[k]
