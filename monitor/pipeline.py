@@ -482,6 +482,7 @@ class Pipeline:
             lookup_in_table=lk.in_table,
             lookup_stable=lk.stable,
             lookup_margin=lk.margin,
+            lookup_input_side=lk.input_side,
             rear_slip_tripped=rs.tripped,
             envelope_slip_ok=env.slip_ok,
             envelope_yaw_ok=env.yaw_ok,

@@ -31,6 +31,7 @@ class HandResult:
     margin: float
     cell: tuple | None
     reason: str
+    input_side: bool = False  #: no region for the inputs (the hand grid has no empty regions)
 
 
 def semi_axes(mu: float, vx: float, steer: float, torque: float, bias: float) -> tuple[float, float]:
@@ -90,7 +91,7 @@ class HandRegionLookup:
         for name, x in zip(AXES, (mu, vx_mps, steer_wheel_rad, torque_nm, bias_front)):
             b = self._bounds(AXES[name], x)
             if b is None:
-                return HandResult(False, -9.9, None, f"no region: {name} outside the grid")
+                return HandResult(False, -9.9, None, f"no region: {name} outside the grid", input_side=True)
             cell.append(b)
         mask = np.ones((BETA_NODES.size, R_NODES.size), bool)
         for corner in itertools.product(*({lo, hi} for lo, hi in cell)):

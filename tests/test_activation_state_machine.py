@@ -48,6 +48,18 @@ class Run:
     def steps(self, n: int, **kw):
         return [self.step(**kw) for _ in range(n)]
 
+    def activate_after_debounce(self, **kw):
+        """A request that passes every gate from now on: INHIBIT (ARMED, reason
+        none) for activate_debounce_cycles - 1 cycles, then ACTIVATE; returns
+        the ACTIVATE cycle's result."""
+        n = self.sm.cfg.activate_debounce_cycles
+        waiting = self.steps(n - 1, **kw)
+        assert all(r.command is Command.INHIBIT and r.state is State.ARMED and r.reason is Reason.NONE
+                   for r in waiting), waiting
+        res = self.step(**kw)
+        assert res.command is Command.ACTIVATE and res.state is State.ACTIVE, res
+        return res
+
     def activate(self):
         """From start-up to ACTIVE; returns the ACTIVATE cycle's result."""
         for _ in range(200):
@@ -63,9 +75,9 @@ def test_start_up_waits_for_fresh_valid_signals_then_activates_on_request():
     assert all(r.state is State.INIT and r.command is Command.INHIBIT for r in first)
     res = run.step(request=False)
     assert res.state is State.ARMED and res.command is Command.INHIBIT and res.reason is Reason.NONE
-    res = run.step(request=True)
-    assert res.command is Command.ACTIVATE and res.state is State.ACTIVE and res.reason is Reason.NONE
-    assert res.previous_state is State.ARMED
+    assert run.sm.cfg.activate_debounce_cycles == 3  # the default: 30 ms of a request passing every gate
+    res = run.activate_after_debounce(request=True)
+    assert res.reason is Reason.NONE and res.previous_state is State.ARMED
 
 
 def test_missing_signals_at_start_keep_init_broken_ones_fault():
@@ -107,16 +119,22 @@ def test_every_precondition_blocks_activate_with_its_reason(bad, reason):
     assert all(r.command is not Command.ACTIVATE for r in results)
     assert results[-1].reason is reason
     assert results[-1].state in (State.STANDBY, State.ARMED)
-    # once the precondition holds again, ACTIVATE follows at once
-    assert run.step().command is Command.ACTIVATE
+    # once the precondition holds again, ACTIVATE follows after the activation debounce
+    run.activate_after_debounce()
 
 
-def test_abort_within_one_cycle_of_leaving_the_region():
+def test_abort_within_one_cycle_of_leaving_the_region_far_within_the_debounce_near():
     run = Run()
     run.activate()
     run.steps(20)
-    res = run.step(lookup_stable=False, lookup_margin=-0.01)
+    res = run.step(lookup_stable=False, lookup_margin=-0.3)  # beyond debounce_margin (0.05): at once
     assert res.command is Command.ABORT and res.reason is Reason.OUTSIDE_REGION and res.state is State.ABORTED
+    run = Run()
+    run.activate()
+    run.steps(20)
+    near = run.steps(3, lookup_stable=False, lookup_margin=-0.01)  # just outside: abort_debounce_cycles (3)
+    assert [r.command for r in near] == [Command.ACTIVATE, Command.ACTIVATE, Command.ABORT]
+    assert near[-1].reason is Reason.OUTSIDE_REGION
 
 
 def test_inside_but_below_required_margin_does_not_abort():
@@ -133,7 +151,7 @@ def test_required_margin_at_the_lookups_fixed_point_resolution():
     for margin, expected in ((102 / 2048, Command.ACTIVATE), (101 / 2048, Command.INHIBIT)):
         run = Run(ActivationConfig(required_margin=0.05))
         run.steps(51, request=False, lookup_margin=margin)  # start-up to ARMED
-        res = run.step(request=True, lookup_margin=margin)
+        res = run.steps(run.sm.cfg.activate_debounce_cycles, request=True, lookup_margin=margin)[-1]
         assert res.command is expected, margin
         if expected is Command.INHIBIT:
             assert res.reason is Reason.OUTSIDE_REGION
@@ -164,7 +182,8 @@ ABORTS = [
     ({"driver_braking": True}, Reason.DRIVER_INTERVENTION, State.ABORTED),
     ({"steering_rate_radps": math.radians(350.0)}, Reason.DRIVER_INTERVENTION, State.ABORTED),
     ({"rear_slip_tripped": True}, Reason.REAR_SLIP_LIMIT, State.ABORTED),
-    ({"lookup_in_table": False, "lookup_stable": False}, Reason.NO_REGION, State.ABORTED),
+    # the lookup could not answer (unknown inputs): NaN margin, not a grid crossing
+    ({"lookup_in_table": False, "lookup_stable": False, "lookup_margin": math.nan}, Reason.NO_REGION, State.ABORTED),
 ]
 
 
@@ -225,7 +244,7 @@ def test_hold_off_after_abort_and_request_release():
     assert res.command is Command.INHIBIT and res.state is State.ARMED  # request never released
     assert all(r.command is Command.INHIBIT for r in run.steps(50))
     run.step(request=False)
-    assert run.step().command is Command.ACTIVATE  # a fresh request
+    run.activate_after_debounce()  # a fresh request
 
 
 def test_normal_end_when_the_request_drops():
@@ -233,8 +252,8 @@ def test_normal_end_when_the_request_drops():
     run.activate()
     res = run.step(request=False)
     assert res.command is Command.INHIBIT and res.state is State.ARMED and res.reason is Reason.NONE
-    # no hold-off after a normal end: a new request activates at once
-    assert run.step().command is Command.ACTIVATE
+    # no hold-off after a normal end: a new request activates after the activation debounce
+    run.activate_after_debounce()
 
 
 def test_fault_clears_only_after_fresh_valid_signals_for_the_clear_time():
@@ -251,7 +270,7 @@ def test_fault_clears_only_after_fresh_valid_signals_for_the_clear_time():
     assert all(r.reason is Reason.SIGNAL_INVALID for r in good_run)
     run.step(request=False)  # 0.5 s after the last bad cycle: leaves FAULT
     assert run.log[-1].state is State.ARMED
-    assert run.step().command is Command.ACTIVATE
+    run.activate_after_debounce()
 
 
 def test_fault_after_abort_keeps_abort_during_hold_off():
@@ -458,8 +477,46 @@ def test_normal_end_is_not_an_abort_for_inputs_off_the_table_but_is_for_the_car(
     run.steps(20, excitation_flag=True)
     end = run.step(request=False, excitation_flag=True, lookup_in_table=False, rear_slip_ratio=-0.5)
     assert end.command is Command.ABORT and end.reason is Reason.REAR_WHEEL_LOCK
-    # while the request stands, inputs off the table abort at once
+    # while the request stands, inputs off the table abort after the debounce (a grid crossing)
     run = Run(ActivationConfig(fault_clear_s=0.1, holdoff_s=0.5))
     run.activate()
-    res = run.step(excitation_flag=True, lookup_in_table=False, lookup_stable=False)
-    assert res.command is Command.ABORT and res.reason is Reason.NO_REGION
+    res = run.steps(3, excitation_flag=True, lookup_in_table=False, lookup_stable=False, lookup_margin=-4.0,
+                    lookup_input_side=True)
+    assert [r.command for r in res] == [Command.ACTIVATE, Command.ACTIVATE, Command.ABORT]
+    assert res[-1].reason is Reason.NO_REGION
+
+
+def test_one_cycle_of_permission_is_not_an_activate():
+    """Signal noise moves the inputs across a grid line: a request whose
+    region answer flickers (inside one cycle, an empty corner the next) is
+    never ACTIVATEd; a steady one is, after activate_debounce_cycles."""
+    run = Run()
+    run.steps(51, request=False)
+    empty = {"lookup_stable": False, "lookup_margin": -4.0, "lookup_input_side": True}
+    flicker = [run.step(**(empty if k % 2 else {})) for k in range(40)]
+    assert all(r.command is Command.INHIBIT for r in flicker)
+    assert {r.reason for r in flicker} == {Reason.NONE, Reason.OUTSIDE_REGION}
+    two = run.steps(2)
+    assert all(r.command is Command.INHIBIT for r in two)
+    assert run.step(**empty).command is Command.INHIBIT  # the count restarts
+    run.activate_after_debounce()
+
+
+def test_an_empty_corner_for_one_cycle_does_not_abort_an_excitation():
+    """During ACTIVE, an input-side answer (no region for the inputs, or a
+    corner of their cell without a stable equilibrium) must persist for
+    abort_debounce_cycles; the same margin with the state outside an
+    existing region aborts at once."""
+    empty = {"lookup_stable": False, "lookup_margin": -4.0, "lookup_input_side": True}
+    run = Run()
+    run.activate()
+    for _ in range(10):  # single-cycle crossings, each followed by a cycle inside
+        assert run.step(**empty).command is Command.ACTIVATE
+        assert run.step().command is Command.ACTIVATE
+    res = run.steps(3, **empty)
+    assert [r.command for r in res] == [Command.ACTIVATE, Command.ACTIVATE, Command.ABORT]
+    assert res[-1].reason is Reason.OUTSIDE_REGION
+    run = Run()
+    run.activate()
+    res = run.step(lookup_stable=False, lookup_margin=-4.0)  # the state far outside its region
+    assert res.command is Command.ABORT and res.reason is Reason.OUTSIDE_REGION

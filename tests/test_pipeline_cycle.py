@@ -62,19 +62,21 @@ def test_activates_on_request_and_stays_active(straight):
     tr, snaps = straight
     d = run(pipeline(), snaps)
     k_req = int(round(1.0 / 0.01))
-    assert all(x.command is Command.INHIBIT for x in d[:k_req])
-    assert d[k_req - 1].state is State.ARMED
-    assert d[k_req].command is Command.ACTIVATE and d[k_req].state is State.ACTIVE
-    assert all(x.command is Command.ACTIVATE for x in d[k_req:])
-    assert d[k_req].record["lookup_torque_source"] == "request"
+    n = ActivationConfig().activate_debounce_cycles  # cycles of a request passing every gate
+    k_act = k_req + n - 1
+    assert all(x.command is Command.INHIBIT for x in d[:k_act])
+    assert all(x.state is State.ARMED and x.reason is Reason.NONE for x in d[k_req - 1:k_act])
+    assert d[k_act].command is Command.ACTIVATE and d[k_act].state is State.ACTIVE
+    assert all(x.command is Command.ACTIVATE for x in d[k_act:])
+    assert d[k_act].record["lookup_torque_source"] == "request"
     # running: the larger of the request and the estimated excitation, which excludes the driver's
     # 60 Nm of cruise propulsion (with it, 660 Nm at b_f 0.55)
     rec = [x.record for x in d[150:]]
     assert all(r["lookup_torque_nm"] == pytest.approx(600.0, rel=0.03) for r in rec)
     assert all(r["lookup_bias_front"] == pytest.approx(0.5, abs=0.02) for r in rec)
     assert any(r["lookup_torque_source"] == "estimated" for r in rec)
-    assert d[-1].active_time_s == pytest.approx(tr.t[-1] - 1.0)
-    assert 0.1 <= d[k_req].margin <= 3.0
+    assert d[-1].active_time_s == pytest.approx(tr.t[-1] - tr.t[k_act])
+    assert 0.1 <= d[k_act].margin <= 3.0
 
 
 @pytest.mark.parametrize("status,reason", [
@@ -137,11 +139,12 @@ def test_optional_signals_fall_back_or_fault_by_kind(straight):
 
 def test_request_signals_gate_activate_but_are_no_fault(straight):
     tr, snaps = straight
-    # the request's torque lost until 1.03 s, before the controller applies it (1.05 s)
-    d = run(pipeline(), with_status(snaps, "requested_torque", SignalStatus.TIMEOUT, 0, 103))
-    assert all(x.command is Command.INHIBIT for x in d[:103])
+    # the request's torque lost until 1.02 s: ACTIVATE after the activation debounce (3 cycles),
+    # before the controller applies it (1.05 s)
+    d = run(pipeline(), with_status(snaps, "requested_torque", SignalStatus.TIMEOUT, 0, 102))
+    assert all(x.command is Command.INHIBIT for x in d[:104])
     assert d[101].reason is Reason.SIGNAL_TIMEOUT and d[101].state is State.ARMED
-    assert d[103].command is Command.ACTIVATE
+    assert d[104].command is Command.ACTIVATE
     # lost until 1.5 s: the controller applies its excitation anyway from 1.05 s, never permitted
     d = run(pipeline(), with_status(snaps, "requested_torque", SignalStatus.TIMEOUT, 0, 150))
     assert all(x.command is Command.INHIBIT for x in d[:105])
@@ -172,13 +175,14 @@ def test_abort_within_one_cycle_of_leaving_the_region_and_before_the_spin(satura
     tr, snaps = saturating
     # a larger hand-built region, so that the cornering car starts inside it at mu 0.4
     d = run(pipeline(lookup=HandRegionLookup(shrink=4.0)), snaps)
+    cfg = ActivationConfig()
     k_act = next(k for k, x in enumerate(d) if x.command is Command.ACTIVATE)
-    assert tr.t[k_act] == pytest.approx(1.0)
+    assert tr.t[k_act] == pytest.approx(1.0 + 0.01 * (cfg.activate_debounce_cycles - 1))
     k_out = next(k for k in range(k_act, len(d)) if d[k].record["lookup_stable"] == 0)
-    assert d[k_out].command is Command.ABORT and d[k_out].reason in (Reason.OUTSIDE_REGION, Reason.REAR_SLIP_LIMIT,
-                                                                     Reason.NO_REGION)
     k_abort = next(k for k, x in enumerate(d) if x.command is Command.ABORT)
-    assert k_abort <= k_out
+    # within the abort debounce of leaving the region (at once when far outside)
+    assert k_abort <= k_out + cfg.abort_debounce_cycles - 1
+    assert d[k_abort].reason in (Reason.OUTSIDE_REGION, Reason.REAR_SLIP_LIMIT, Reason.NO_REGION)
     assert abs(math.degrees(tr.beta[k_abort])) < 2.0  # long before loss of control
     assert math.degrees(tr.beta[-1]) < -10.0  # which would follow without the abort
     assert d[-1].state is State.ABORTED and d[-1].command is Command.ABORT

@@ -10,9 +10,14 @@ States INIT -> STANDBY <-> ARMED -> ACTIVE -> ABORTED / FAULT; one command
 * ARMED: healthy and every precondition but the request holds: INHIBIT,
   reason none. With a request, the region gate (the requested excitation's
   region contains the state with at least ``required_margin``) decides:
-  ACTIVATE (-> ACTIVE) or INHIBIT with outside_region / no_region. After an
-  excitation the request must drop once before the next ACTIVATE
-  (``require_request_release``).
+  ACTIVATE (-> ACTIVE) once the request has passed every gate in
+  ``activate_debounce_cycles`` consecutive cycles (INHIBIT, reason none,
+  before that), or INHIBIT with outside_region / no_region. One cycle's
+  answer is not a permission: signal noise moves the inputs across a grid
+  line of the region table, and a cell that touches a condition without a
+  stable equilibrium one cycle and not the next would otherwise give
+  ACTIVATE and then ABORT. After an excitation the request must drop once
+  before the next ACTIVATE (``require_request_release``).
 * ACTIVE: ACTIVATE every cycle while nothing aborts; the request dropping
   ends the excitation normally (INHIBIT, none), unless an abort condition of
   the car holds in that cycle (no region for the ramp-down's inputs and the
@@ -41,8 +46,11 @@ slip, ...) are still evaluated and reported in
 Abort conditions while ACTIVE, first match wins: signal fault; request
 signal fault; ESC/ABS/TCS; driver (hard braking, fast steering); rear wheel
 lock (slip ratio below ``rear_lock_slip`` for ``rear_lock_time_s``); the
-lookup monitor (no region; outside the region - at once when the margin is
-below -``debounce_margin``, else after ``abort_debounce_cycles``; reason
+lookup monitor (the state outside the inputs' region by more than
+``debounce_margin``: at once; outside by less, no region for the inputs, or
+a corner of their cell without a stable equilibrium: after
+``abort_debounce_cycles`` consecutive cycles, since an input crossing a grid
+line for one cycle is noise, not a state leaving its region; reason
 friction_mismatch instead when the region is the one of the lower friction
 the tires show); the rear slip monitor; the utilization monitor; gating
 comparison monitors; the maximum duration. Which monitors gate is
@@ -85,6 +93,7 @@ class CycleConditions:
     lookup_in_table: bool = False  #: the lookup found a region for the inputs
     lookup_stable: bool = False  #: (beta, r) inside it
     lookup_margin: float = _NAN  #: its signed normalized margin
+    lookup_input_side: bool = False  #: not stable because of the inputs' cell (no region, an empty corner)
     rear_slip_tripped: bool = True
     envelope_slip_ok: bool = False
     envelope_yaw_ok: bool = False
@@ -137,6 +146,8 @@ class ActivationStateMachine:
         self.good_since = _NAN
         self.lock_since = _NAN
         self.outside_cycles = 0
+        self.permit_cycles = 0  #: consecutive cycles the request has passed every gate (ARMED)
+        self._permit_before = 0
         self.request_released = True
         self.applied_since = _NAN  #: first cycle of the current estimated-torque excitation signature
         self.permitted_until = -math.inf  #: last cycle in ACTIVE [s]
@@ -223,15 +234,19 @@ class ActivationStateMachine:
         if locked:
             out.append(Reason.REAR_WHEEL_LOCK)
         if self.lookup_gates:
-            if not c.lookup_in_table:
-                out.append(Reason.FRICTION_MISMATCH if c.friction_mismatch else Reason.NO_REGION)
-            elif c.lookup_stable and c.lookup_margin >= 0.0:
+            if c.lookup_in_table and c.lookup_stable and c.lookup_margin >= 0.0:
                 self.outside_cycles = 0
             else:
                 self.outside_cycles += 1
-                far = not c.lookup_margin >= -self.cfg.debounce_margin
+                # no debounce when the state is far outside an existing region (it has left it)
+                # or the lookup could not answer (unknown inputs, no lookup; a NaN margin is far)
+                far = not c.lookup_input_side and not (c.lookup_in_table
+                                                       and c.lookup_margin >= -self.cfg.debounce_margin)
                 if far or self.outside_cycles >= self.cfg.abort_debounce_cycles:
-                    out.append(Reason.FRICTION_MISMATCH if c.friction_mismatch else Reason.OUTSIDE_REGION)
+                    if c.friction_mismatch:
+                        out.append(Reason.FRICTION_MISMATCH)
+                    else:
+                        out.append(Reason.OUTSIDE_REGION if c.lookup_in_table else Reason.NO_REGION)
         if self.rear_slip_gates and c.rear_slip_tripped:
             out.append(Reason.REAR_SLIP_LIMIT)
         if self.utilization_gates and c.utilization_tripped:
@@ -247,6 +262,8 @@ class ActivationStateMachine:
     def step(self, c: CycleConditions) -> StepResult:
         t = c.time
         prev = self.state
+        # the permission count survives only a cycle that passes every gate again (_idle)
+        self._permit_before, self.permit_cycles = self.permit_cycles, 0
         locked = self._rear_locked(c)
         healthy = c.signal_fault is Reason.NONE
         if healthy:
@@ -336,6 +353,10 @@ class ActivationStateMachine:
         region = self.region_reason(c)
         if region is not Reason.NONE:
             return self._result(Command.INHIBIT, State.ARMED, region, prev, t, locked)
+        self.permit_cycles = self._permit_before + 1
+        if self.permit_cycles < self.cfg.activate_debounce_cycles:
+            return self._result(Command.INHIBIT, State.ARMED, Reason.NONE, prev, t, locked)
+        self.permit_cycles = 0
         self.active_since = t
         self.outside_cycles = 0
         self.request_released = False

@@ -39,6 +39,11 @@ class LookupResultLike(Protocol):
     def reason(self) -> str:
         """Explanation, e.g. why no region was found."""
 
+    @property
+    def input_side(self) -> bool:
+        """Not inside because of the inputs' cell: no region for the inputs, or
+        a corner of their cell without a stable equilibrium."""
+
 
 class RegionLookupLike(Protocol):
     """The region lookup the monitor needs (monitor.regions.RegionLookup)."""
@@ -85,9 +90,13 @@ def excitation_from_request(
 
 
 class LookupMonitor:
-    """Per-cycle region lookup: ``stable``, ``margin``, ``cell``, ``in_table``."""
+    """Per-cycle region lookup: ``stable``, ``margin``, ``cell``, ``in_table``
+    and ``input_side``: the answer is "not stable" because of the inputs'
+    cell (no region for them, or a corner of their cell without a stable
+    equilibrium), not because the state lies outside an existing region."""
 
-    __slots__ = ("lookup", "stable", "margin", "cell", "in_table", "reason", "torque_nm", "bias_front")
+    __slots__ = ("lookup", "stable", "margin", "cell", "in_table", "input_side", "reason", "torque_nm",
+                 "bias_front")
 
     def __init__(self, lookup: RegionLookupLike | None):
         self.lookup = lookup
@@ -95,6 +104,7 @@ class LookupMonitor:
         self.margin = _NAN
         self.cell: tuple[tuple[int, int], ...] | None = None
         self.in_table = False
+        self.input_side = False
         self.reason = "no_lookup"
         self.torque_nm = _NAN
         self.bias_front = _NAN
@@ -106,6 +116,7 @@ class LookupMonitor:
         self.torque_nm, self.bias_front = torque_nm, bias_front
         self.cell = None
         self.in_table = False
+        self.input_side = False
         self.stable = False
         self.margin = _NAN
         if self.lookup is None:
@@ -123,4 +134,5 @@ class LookupMonitor:
         self.reason = str(res.reason)
         self.margin = margin
         self.stable = bool(res.inside) and self.in_table and math.isfinite(margin)
+        self.input_side = bool(res.input_side)
         return self.stable

@@ -107,7 +107,9 @@ class LookupResult:
     input axis (mu, vx, steer, T, b_f) of the bounding corners, or None when
     the inputs are outside the grid; reason: one of the REASON_* texts;
     mirrored: negative steering answered through the point reflection;
-    clamped: names of inputs that were clamped (module docstring)."""
+    clamped: names of inputs that were clamped (module docstring);
+    input_side: not inside because of the inputs, not the state (no region
+    for them, or an empty region at a corner of their cell)."""
 
     inside: bool
     margin: float
@@ -115,6 +117,7 @@ class LookupResult:
     reason: str
     mirrored: bool = False
     clamped: tuple[str, ...] = ()
+    input_side: bool = False
 
 
 #: what :func:`_query_kernel` found (its first result)
@@ -341,10 +344,11 @@ class RegionLookup:
             name = axis_names[(flags >> _AXIS_SHIFT) & 7]
             side = "above" if flags & _F_ABOVE else "below"
             return LookupResult(False, -FAR_OUTSIDE, None, f"{REASON_NO_REGION}: {name} {side} the grid", mirrored,
-                                clamped)
+                                clamped, input_side=True)
         in_cell = _cell_of_key(key, lengths)
         if what != _Q_REGION:
-            return LookupResult(False, -FAR_OUTSIDE, in_cell, _REASON_TEXT[what], mirrored, clamped)
+            return LookupResult(False, -FAR_OUTSIDE, in_cell, _REASON_TEXT[what], mirrored, clamped,
+                                input_side=what == _Q_EMPTY)
         inside = q >= 0
         return LookupResult(inside, q / SD_SCALE, in_cell, REASON_INSIDE if inside else REASON_OUTSIDE, mirrored,
                             clamped)
