@@ -73,7 +73,6 @@ check the monotonicity each clamp relies on):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numba
@@ -292,15 +291,6 @@ class RegionLookup:
         self._memo: dict[tuple, LookupResult] = {}
         self.query(float(axes[0][0]), float(axes[1][0]), 0.0, 0.0, float(axes[4][0]), 0.0,
                    0.0)  # compile (or load) the kernel now, not in the first cycle
-
-    # ---------------------------------------------------------------- inputs
-    def bracket_inputs(
-        self, mu: float, vx_mps: float, steer_wheel_rad: float, torque_nm: float, bias_front: float
-    ) -> tuple[tuple[tuple[int, int], ...] | None, str, bool, tuple[str, ...]]:
-        """(cell, reason, mirrored, clamped) for a set of inputs; cell is None
-        when there is no region (reason says why)."""
-        res = self.query(mu, vx_mps, steer_wheel_rad, torque_nm, bias_front, math.nan, math.nan)
-        return res.cell, ("" if res.cell is not None else res.reason), res.mirrored, res.clamped
 
     # ----------------------------------------------------------------- query
     def query(
