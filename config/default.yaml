@@ -194,7 +194,7 @@ activation:
   speed_min_kmh: 20.0
   speed_max_kmh: 120.0
   default_friction: 0.3
-  required_margin: 0.05
+  required_margin: 0.02          # normalized region margin to ACTIVATE (one state cell = 0.05)
   activate_debounce_cycles: 3    # a request passes every gate this many cycles in a row before ACTIVATE
   abort_debounce_cycles: 3       # grid crossings of the inputs and near misses of the state, before ABORT
   rear_lock_slip: -0.15

@@ -104,7 +104,7 @@ PRECONDITIONS = [
     ({"speed_mps": math.nan}, Reason.NO_REGION),
     ({"yaw_rate_radps": math.radians(41.0)}, Reason.OUTSIDE_REGION),
     ({"rear_slip_tripped": True}, Reason.REAR_SLIP_LIMIT),
-    ({"lookup_margin": 0.04}, Reason.OUTSIDE_REGION),  # inside, but below the required 0.05
+    ({"lookup_margin": 0.015}, Reason.OUTSIDE_REGION),  # inside, but below the required 0.02
     ({"lookup_stable": False, "lookup_margin": -0.2}, Reason.OUTSIDE_REGION),
     ({"lookup_in_table": False, "lookup_stable": False}, Reason.NO_REGION),
     ({"request_fault": Reason.SIGNAL_TIMEOUT}, Reason.SIGNAL_TIMEOUT),

@@ -14,7 +14,7 @@ class ActivationConfig:
     speed_min_kmh: float = field(default=20.0, metadata={"min": 0, "unit": "km/h", "doc": "ACTIVATE only above"})
     speed_max_kmh: float = field(default=120.0, metadata={"gt": 0, "unit": "km/h", "doc": "ACTIVATE only below"})
     default_friction: float = field(default=0.3, metadata={"gt": 0, "max": 1.5, "unit": "-", "doc": "mu when no estimate is on the bus"})
-    required_margin: float = field(default=0.05, metadata={"min": 0, "max": 1, "unit": "-", "doc": "region margin needed to ACTIVATE, in the state grid's normalized units (0.05 = one state cell of the default grid: 1 deg of beta or 3 deg/s of r at mu = 1, mu times that on friction mu)"})
+    required_margin: float = field(default=0.02, metadata={"min": 0, "max": 1, "unit": "-", "doc": "region margin needed to ACTIVATE, in the state grid's normalized units (0.05 = one state cell of the default grid: 1 deg of beta or 3 deg/s of r at mu = 1, mu times that on friction mu); 0.02: no node of the state's cell has an outside node beside it, so the nearest unstable node is at least 1.4 cells away"})
     rear_lock_slip: float = field(default=-0.15, metadata={"min": -1, "lt": 0, "unit": "-", "doc": "rear slip ratio below this is lock-up"})
     rear_lock_time_s: float = field(default=0.05, metadata={"min": 0, "unit": "s"})
     max_duration_s: float = field(default=3.0, metadata={"gt": 0, "unit": "s", "doc": "maximum excitation duration"})

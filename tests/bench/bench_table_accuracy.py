@@ -36,6 +36,7 @@ import math
 import os
 import sys
 import time
+from collections import Counter
 
 import numpy as np
 
@@ -64,10 +65,12 @@ def sample_inputs(rng: np.random.Generator, n: int, args) -> np.ndarray:
     ])
 
 
-def lookup_inside(lookup: RegionLookup, rows: np.ndarray, beta: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lookup verdicts and per-query times [s]."""
+def lookup_inside(lookup: RegionLookup, rows: np.ndarray, beta: np.ndarray,
+                  r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lookup verdicts, per-query times [s] and the lookup's reasons."""
     inside = np.zeros(rows.shape[0], bool)
     times = np.empty(rows.shape[0])
+    reasons = np.empty(rows.shape[0], dtype=object)
     q = lookup.query
     clock = time.perf_counter
     for k in range(rows.shape[0]):
@@ -76,7 +79,8 @@ def lookup_inside(lookup: RegionLookup, rows: np.ndarray, beta: np.ndarray, r: n
         res = q(mu, vx, st, T, bf, beta[k], r[k])
         times[k] = clock() - t0
         inside[k] = res.inside
-    return inside, times
+        reasons[k] = res.reason.split(":")[0] if not res.reason.startswith("no region") else res.reason
+    return inside, times, reasons
 
 
 def truth(solver: ConditionSolver, rows: np.ndarray, beta: np.ndarray, r: np.ndarray, batch: int = 4000) -> np.ndarray:
@@ -102,8 +106,8 @@ def in_domain(table, rows: np.ndarray) -> np.ndarray:
     return ok
 
 
-def report(name: str, inside: np.ndarray, stable: np.ndarray, valid: np.ndarray) -> dict:
-    inside, stable = inside[valid], stable[valid]
+def report(name: str, inside: np.ndarray, stable: np.ndarray, valid: np.ndarray, reasons: np.ndarray) -> dict:
+    inside, stable, reasons = inside[valid], stable[valid], reasons[valid]
     n_stable = int(stable.sum())
     sbd = int((inside & ~stable).sum())
     ubc = int((~inside & stable).sum())
@@ -113,6 +117,11 @@ def report(name: str, inside: np.ndarray, stable: np.ndarray, valid: np.ndarray)
     print(f"{name:<44} queries {rec['queries']:6d}  truly stable {n_stable:6d}  lookup inside {rec['lookup_inside']:6d}  "
           f"stable-but-diverges {sbd:4d}  unstable-but-converges {ubc:6d} "
           f"({100 * rec['unstable_but_converges_share']:.1f} % of the stable)")
+    # why the lookup refused the states that converge: outside a region, an empty corner, no region ...
+    why = Counter(reasons[~inside & stable].tolist())
+    rec["unstable_but_converges_reasons"] = dict(why.most_common())
+    if why:
+        print("    " + ", ".join(f"{k} {v}" for k, v in why.most_common()))
     return rec
 
 
@@ -172,12 +181,12 @@ def main(argv: list[str] | None = None) -> int:
         recs = []
         dom = in_domain(lookup.table, rows)
         for name, (beta, r, valid) in sets.items():
-            inside, times = lookup_inside(lookup, rows, beta, r)
+            inside, times, reasons = lookup_inside(lookup, rows, beta, r)
             all_times.append(times)
-            recs.append(report(name, inside, truths[name], valid))
+            recs.append(report(name, inside, truths[name], valid, reasons))
         for name, (beta, r, valid) in sets.items():
-            inside, _ = lookup_inside(lookup, rows, beta, r)
-            recs.append(report(name + ", in the table's ranges", inside, truths[name], valid & dom))
+            inside, _, reasons = lookup_inside(lookup, rows, beta, r)
+            recs.append(report(name + ", in the table's ranges", inside, truths[name], valid & dom, reasons))
         times = np.concatenate(all_times) * 1e6
         cost = {"p50": float(np.percentile(times, 50)), "p99": float(np.percentile(times, 99)), "max": float(times.max())}
         print(f"   lookup per query: p50 {cost['p50']:.1f} us, p99 {cost['p99']:.1f} us")
