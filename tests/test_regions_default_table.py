@@ -65,7 +65,7 @@ def test_table_has_the_default_grid_and_settings(table, cfg):
 
 
 def test_rebuilding_a_slice_gives_identical_regions(table, cfg):
-    idx = {"mu": [1, 3], "vx_mps": [2, 5], "lateral_utilization": [0, 3], "rear_utilization": [0, 3],
+    idx = {"mu": [1, 2], "vx_mps": [2, 5], "lateral_utilization": [0, 3], "rear_utilization": [0, 3],
            "front_utilization": [1]}
     g = cfg.table.grid
     sub = dataclasses.replace(
@@ -206,7 +206,7 @@ def test_negative_steering_is_the_reflection(lookup):
         assert (pos.inside, pos.margin, pos.cell) == (neg.inside, neg.margin, neg.cell)
 
 
-@pytest.mark.parametrize("index", [(3, 4, 0, 0, 2), (2, 5, 2, 3, 1), (1, 2, 4, 2, 0), (0, 6, 1, 4, 2)])
+@pytest.mark.parametrize("index", [(2, 7, 0, 0, 2), (1, 8, 2, 3, 1), (1, 3, 4, 2, 0), (0, 9, 1, 4, 2)])
 def test_shipped_membership_matches_fresh_simulation(table, cfg, index):
     """Random off-grid initial states of a grid condition, simulated afresh
     (dt 1 ms instead of the builder's step): >= 98 % agreement with the table

@@ -98,3 +98,6 @@ driveline:
 
 table:
   path: regions_hyundai_2015.npz
+  grid:                          # the grid its table was built on
+    mu: [0.2, 0.35, 0.6, 1.0]
+    speed_kmh: [15, 20, 30, 45, 60, 80, 100, 120]

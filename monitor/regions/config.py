@@ -48,8 +48,8 @@ class RegionGrid:
     * ``none``: the same grid at every condition."""
 
     axes: Literal["utilization", "excitation"] = field(default="utilization", metadata={"doc": "input axes of the table: shares of the friction capacity, or steering angle and torque"})
-    mu: tuple[float, ...] = field(default=(0.2, 0.35, 0.6, 1.0), metadata={"gt": 0, "increasing": True, "min_len": 1, "doc": "with state scaling mu the regions at neighbouring values nearly coincide, so few values suffice"})
-    speed_kmh: tuple[float, ...] = field(default=(15, 20, 30, 45, 60, 80, 100, 120), metadata={"gt": 0, "increasing": True, "min_len": 1, "doc": "from below the activation window (an excitation that brakes the car under 20 km/h stays inside the table)"})
+    mu: tuple[float, ...] = field(default=(0.2, 0.45, 1.0), metadata={"gt": 0, "increasing": True, "min_len": 1, "doc": "with state scaling mu the regions at neighbouring values nearly coincide, so few values suffice"})
+    speed_kmh: tuple[float, ...] = field(default=(15, 20, 25, 30, 37.5, 45, 52.5, 60, 80, 100, 120), metadata={"gt": 0, "increasing": True, "min_len": 1, "doc": "from below the activation window (an excitation that brakes the car under 20 km/h stays inside the table); fine below 60 km/h, where the stable region in r narrows with speed and a speed cell crosses the end of the stable equilibrium most often"})
     steer_deg: tuple[float, ...] = field(default=(0, 10, 20, 30, 45, 60, 90), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "steering-wheel angle >= 0; negative by symmetry"})
     torque_nm: tuple[float, ...] = field(default=(0, 200, 400, 600, 800, 1000, 1200), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "excitation torque T"})
     lateral_utilization: tuple[float, ...] = field(default=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8), metadata={"min": 0, "increasing": True, "min_len": 1, "doc": "linear steady-state lateral acceleration / (mu g) (utilization axes)"})
