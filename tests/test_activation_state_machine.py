@@ -520,3 +520,15 @@ def test_an_empty_corner_for_one_cycle_does_not_abort_an_excitation():
     run.activate()
     res = run.step(lookup_stable=False, lookup_margin=-4.0)  # the state far outside its region
     assert res.command is Command.ABORT and res.reason is Reason.OUTSIDE_REGION
+
+
+def test_debounce_margin_at_the_lookups_fixed_point_resolution():
+    """A state exactly one state cell (0.05) outside reads -103 / 2048 from the
+    lookup's int16 distances (rounded down): still the debounced near miss;
+    one fixed-point step further aborts at once."""
+    sm = ActivationStateMachine(ActivationConfig(debounce_margin=0.05))
+    assert sm.far_margin == -103 / 2048
+    for margin, first in ((-103 / 2048, Command.ACTIVATE), (-104 / 2048, Command.ABORT)):
+        run = Run(ActivationConfig(debounce_margin=0.05, abort_debounce_cycles=3))
+        run.activate()
+        assert run.step(lookup_stable=False, lookup_margin=margin).command is first, margin

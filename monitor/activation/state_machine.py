@@ -130,6 +130,9 @@ class ActivationStateMachine:
         # requirement is rounded down to the same resolution (0.05 is then one
         # state cell, not one cell and one fixed-point step)
         self.margin_needed = math.floor(cfg.required_margin * SD_SCALE) / SD_SCALE
+        # likewise a state exactly debounce_margin outside reads one step beyond it: "outside by more
+        # than debounce_margin" starts below the fixed-point value of -debounce_margin
+        self.far_margin = math.floor(-cfg.debounce_margin * SD_SCALE) / SD_SCALE
         self.rear_slip_gates = cfg.fusion in ("either", "rear_slip")
         self.envelope_gates = envelope_gates
         self.phase_plane_gates = phase_plane_gates
@@ -240,8 +243,7 @@ class ActivationStateMachine:
                 self.outside_cycles += 1
                 # no debounce when the state is far outside an existing region (it has left it)
                 # or the lookup could not answer (unknown inputs, no lookup; a NaN margin is far)
-                far = not c.lookup_input_side and not (c.lookup_in_table
-                                                       and c.lookup_margin >= -self.cfg.debounce_margin)
+                far = not c.lookup_input_side and not (c.lookup_in_table and c.lookup_margin >= self.far_margin)
                 if far or self.outside_cycles >= self.cfg.abort_debounce_cycles:
                     if c.friction_mismatch:
                         out.append(Reason.FRICTION_MISMATCH)
