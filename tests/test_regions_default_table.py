@@ -132,9 +132,10 @@ def test_regions_grow_with_friction(table, cfg):
     1.3); and on the table's axes the physical area (the stored fraction
     times k_beta k_r, each condition's grid being the stored one scaled by
     its mu and speed) grows with mu at the same utilizations wherever the
-    higher friction has a stable equilibrium at all (near the end of the
-    equilibria, at the largest shares, it can end at a lower share on more
-    friction: there the lookup's intersection over the mu bracket is empty).
+    higher friction has a stable equilibrium at all and the front axle's
+    combined share hypot(u_y, u_f) is below 0.9 (at the front axle's limit
+    the equilibria can end at a lower share on more friction: there the
+    lookup's intersection over the mu bracket is empty or small).
     The area check is made at the speeds where even the top mu's state grid
     lies inside the classification's yaw-rate bound (below, the fixed bound
     cuts the grid more on more friction, which says nothing of the model)."""
@@ -146,8 +147,12 @@ def test_regions_grow_with_friction(table, cfg):
     _, k_r = table.state_factors(np.full(table.axes["vx_mps"].size, top), table.axes["vx_mps"])
     within = k_r * table.grid.r_radps[-1] <= cfg.table.classification.r_bound_radps
     assert within.sum() >= 4  # 45 km/h and faster on the default grid
-    sel = has_eq & within.reshape(1, -1, 1, 1, 1)
-    assert (d[sel] >= -0.01).mean() >= 0.99
+    u_y = table.axes["lateral_utilization"].reshape(1, 1, -1, 1, 1)
+    u_f = table.axes["front_utilization"].reshape(1, 1, 1, 1, -1)
+    front_below_limit = np.broadcast_to(np.hypot(u_y, u_f) < 0.9, has_eq.shape)
+    sel = has_eq & within.reshape(1, -1, 1, 1, 1) & front_below_limit
+    assert sel.sum() > 2000
+    assert (d[sel] >= -0.01).all()
     solver = ConditionSolver.from_context(BuildContext(cfg.vehicle, cfg.driveline, cfg.tires, cfg.table))
     rng = np.random.default_rng(11)
     n = 400
