@@ -14,9 +14,10 @@ import math
 
 import numpy as np
 import pytest
-from pipeline_scenarios import BRAKES, DRIVELINE, VEHICLE, const, ramp, signals, simulate, snapshots, tires
+from pipeline_scenarios import BRAKES, DRIVELINE, VEHICLE, const, ramp, signals, simulate, snapshots, tires, with_status
 
 from monitor.estimation.bank import EstimatorBank
+from monitor.busio.signals import SignalStatus
 from monitor.estimation.config import EstimatorConfig
 
 
@@ -190,3 +191,27 @@ def test_ground_speed_is_trusted_when_mapped(straight_excitation):
     e = run_bank(tr, extra_values={"ground_speed": tr.vx + 0.2}, ax_bias=0.1)
     w = tr.window(1.0, 6.0)
     assert np.max(np.abs(e["vx_mps"][w] - (tr.vx[w] + 0.2))) < 0.08
+
+
+def test_beta_after_a_spin_and_an_input_gap_starts_again_from_the_next_drive():
+    """A daemon hears a spin (the rear locked, beta past -10 deg), then a silent bus (every input timed
+    out, cycles by the timer every 10 ms), then a straight drive on another road: the observer must not
+    carry the spin's vy into it. That vy puts the rear slip angle past the peak of the force-slip curve,
+    where the correction is withheld: the estimate would stay near the spin's beta on a straight road."""
+    spin = simulate(15.0, 3.6, delta=const(math.radians(2.0)), propulsion=ramp(2.0, 2.5, 80.0, 680.0),
+                    brake_rear=ramp(2.0, 2.5, 0.0, 1000.0), mu=0.4)
+    straight = simulate(8.3, 3.0, propulsion=const(60.0), mu=0.3)
+    front, rear = tires()
+    bank = EstimatorBank(VEHICLE, DRIVELINE, BRAKES, front, rear, EstimatorConfig(), 0.3)
+    est = [bank.update(s) for s in snapshots(signals(spin), spin.t)]
+    assert math.degrees(est[-1].beta_rad) < -8.0  # the spin left the observer far from zero
+    gap = 100  # 1 s of cycles with every input timed out
+    t_next = spin.t[-1] + 0.01 * (1 + np.arange(gap + len(straight.t)))
+    drive = snapshots(signals(straight), t_next[gap:])
+    silent = snapshots(signals(straight), t_next[:gap])
+    for name in list(silent[0]):
+        silent = with_status(silent, name, SignalStatus.TIMEOUT, 0)
+    out = [bank.update(s) for s in [*silent, *drive]]
+    assert all(math.isnan(e.beta_rad) for e in out[:gap])
+    beta = np.rad2deg([e.beta_rad for e in out[gap:]])
+    assert np.max(np.abs(beta - np.rad2deg(straight.beta))) < 0.5

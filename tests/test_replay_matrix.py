@@ -5,6 +5,7 @@ in unstable ones), and which monitor flags first is reported, not assumed."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import pathlib
 import subprocess
@@ -117,3 +118,45 @@ def test_cycles_csv_of_a_real_run_parses(replayed):
     cells = [r[header.index("lookup_cell")] for r in body]
     assert any(c.startswith("((") and "," in c for c in cells)
     assert {r[header.index("command")] for r in body} >= {"INHIBIT", "ACTIVATE", "ABORT"}
+
+
+def test_a_stable_run_after_an_unstable_one_is_permitted_again(tmp_path):
+    """A daemon hears drive after drive: the stable excitation run, the unstable one (the rear locks,
+    the car spins), the stable one again, with 3 s of silence between (every input times out). What
+    the estimators learnt in the spin must not refuse the next drive: its excitation is permitted
+    and not aborted, as the first time."""
+    import gzip
+
+    from monitor.replay.logread import LogSource
+
+    names = ["straight_30kmh_mu0.3_excitation", "step_steer_65kmh_mu0.3_excitation", "straight_30kmh_mu0.3_excitation"]
+    lines, t0, starts = [], 0.0, []
+    for name in names:
+        exp = json.loads((REPLAY / f"{name}.expected.json").read_text())
+        until = exp["loss_of_control_t"] + 0.5 if exp["loss_of_control_t"] is not None else exp["excitation"]["t_end"] + 1.0
+        msgs = [m for m in LogSource(REPLAY / f"{name}.log.gz") if not m.is_error_frame]
+        first = msgs[0].timestamp
+        starts.append(t0)
+        for m in msgs:
+            if m.timestamp - first <= until:
+                lines.append(f"({t0 + m.timestamp - first:.6f}) can0 {m.arbitration_id:03X}#{bytes(m.data).hex().upper()}")
+        t0 += until + 3.0
+    log = tmp_path / "three_drives.log.gz"
+    with gzip.open(log, "wt") as fh:
+        fh.write("\n".join(lines) + "\n")
+    out = tmp_path / "out"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
+    proc = subprocess.run([sys.executable, "-m", "monitor", "replay", str(log), "--out", str(out), "--no-plots"],
+                          capture_output=True, text=True, timeout=600, cwd=ROOT, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    transitions = json.loads(next(out.glob("*/summary.json")).read_text())["transitions"]
+
+    def commands(i: int) -> list[dict]:
+        t_end = starts[i + 1] if i + 1 < len(starts) else math.inf
+        return [e for e in transitions if starts[i] <= e["t"] < t_end]
+
+    for i in (0, 2):
+        assert any(e["command"] == "ACTIVATE" for e in commands(i)), f"drive {i + 1}: never ACTIVATE: {commands(i)}"
+        assert not any(e["command"] == "ABORT" for e in commands(i)), f"drive {i + 1}: {commands(i)}"
+    aborts = [e for e in commands(1) if e["command"] == "ABORT"]
+    assert aborts and aborts[0]["reason"] not in INPUT_REASONS, commands(1)

@@ -24,7 +24,9 @@ mu), so a conservative default mu does not make the model contradict the
 measured forces.
 
 Below ``min_speed_mps`` the side-slip is not defined by the tires; the
-observer holds vy = 0 there.
+observer holds vy = 0 there. It starts from the linear model's steady
+state (steady_vy_nb) at its first cycle, after more than 0.5 s between two
+cycles and after any cycle with an input missing.
 
 The observer's equations are numba functions over its float64 parameter
 and state vectors (monitor.estimation._state), with the tires evaluated by
@@ -118,6 +120,10 @@ def observer_update(s, p, pf, pr, dt, vx_mps, yaw_rate_radps, ay_mps2, ax_mps2, 
     if not (math.isfinite(vx) and r == r and ay == ay and delta == delta and mu == mu and mu > 0.0):
         s[SO_VALID] = 0.0
         s[SO_BETA] = s[SO_BETA_DOT] = math.nan
+        # vy was not integrated while an input was missing: the next valid cycle starts from the steady
+        # state, not from the vy of before the gap (after a spin that vy lies past the rear tire's peak,
+        # where the correction is withheld and the estimate would stay there on a straight road)
+        s[SO_INIT] = 0.0
         return math.nan
     if vx < p[SO_MIN_SPEED]:
         s[SO_VY] = 0.0
