@@ -215,3 +215,28 @@ def test_beta_after_a_spin_and_an_input_gap_starts_again_from_the_next_drive():
     assert all(math.isnan(e.beta_rad) for e in out[:gap])
     beta = np.rad2deg([e.beta_rad for e in out[gap:]])
     assert np.max(np.abs(beta - np.rad2deg(straight.beta))) < 0.5
+
+
+def test_the_observer_tire_model_rolls_again_after_a_rear_wheel_lock():
+    """The rear wheels lock for 1 s in a straight line on mu 0.3 (brake torque beyond the axle's
+    grip), then roll again. The observer inverts its tire model for the slip of the estimated Fx,
+    warm-started from the previous cycle; from a warm start at the force peak the inversion cannot
+    move (the curve does not rise there). Once the wheels roll, its rear slip must return to the
+    true slip and its model to the linear range (the slope d ay / d vy it had before the lock): a
+    model left at the peak halves the correction and stops the accelerometer bias from being learnt."""
+    tr = simulate(15.0, 4.0, brake_rear=lambda t: 1500.0 if 1.0 <= t < 2.0 else 0.0, propulsion=const(60.0), mu=0.3)
+    slip_true = tr.x[:, 4] * VEHICLE.wheel_radius_m / tr.vx - 1.0
+    assert slip_true[tr.window(1.5, 1.95)].max() < -0.9  # locked
+    front, rear = tires()
+    bank = EstimatorBank(VEHICLE, DRIVELINE, BRAKES, front, rear, EstimatorConfig(), 0.3)
+    obs = bank.observer
+    slip, slope = [], []
+    for s in snapshots(signals(tr), tr.t):
+        bank.update(s)
+        slip.append(obs.slip_rear)
+        slope.append(obs.ay_slope_1ps)
+    slip, slope = np.array(slip), np.array(slope)
+    before, after = tr.window(0.5, 0.95), tr.window(2.3, 4.0)
+    assert np.min(slip[tr.window(1.2, 1.95)]) < -0.03  # the model saw the saturated axle
+    assert np.max(np.abs(slip[after] - slip_true[after])) < 0.005
+    assert np.all(np.abs(slope[after] / np.median(slope[before]) - 1.0) < 0.1)

@@ -112,6 +112,19 @@ def steady_vy_nb(p, pr, vx, r, ay, fzr, mu):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def axle_slip_nb(kind, slot, pt, fx, fz, mu, alpha, s_warm):  # pragma: no cover - compiled
+    """The slip ratio [-] at which the axle's tire model gives the estimated fx [N] (slip_for_fx_nb,
+    3 steps, |s| <= 0.3), from the previous cycle's slip s_warm. The inversion stops where the force
+    curve does not rise; a warm start past the peak (left by a wheel that locked or spun) would hold
+    it there once the wheel rolls again, so when the force at the result misses fx by more than 1 N
+    it is done again from s = 0, the rising branch."""
+    s = slip_for_fx_nb(kind, slot, pt, fx, fz, mu, alpha, s_warm, 0.3, 3)
+    if s_warm != 0.0 and abs(tire_forces(kind, slot, s, alpha, fz, mu, pt)[0] - fx) > 1.0:
+        s = slip_for_fx_nb(kind, slot, pt, fx, fz, mu, alpha, 0.0, 0.3, 3)
+    return s
+
+
+@njit(cache=True, nogil=True)
 def observer_update(s, p, pf, pr, dt, vx_mps, yaw_rate_radps, ay_mps2, ax_mps2, delta_rad, fxf_n, fxr_n, fzf_n,
                     fzr_n, mu, eta_front, eta_rear):  # pragma: no cover - compiled
     """SideslipObserver.update on state s, parameters p, front and rear tire
@@ -160,8 +173,8 @@ def observer_update(s, p, pf, pr, dt, vx_mps, yaw_rate_radps, ay_mps2, ax_mps2, 
     s[SO_ALPHA_F], s[SO_ALPHA_R] = af, ar
     if fzf_n > 0.0 and fzr_n > 0.0:
         kf, sl_f, kr, sl_r = int(p[SO_KIND_F]), int(p[SO_SLOT_F]), int(p[SO_KIND_R]), int(p[SO_SLOT_R])
-        s_f = slip_for_fx_nb(kf, sl_f, pf, fxf, fzf_n, mu_m, af, s[SO_SLIP_F], 0.3, 3)
-        s_r = slip_for_fx_nb(kr, sl_r, pr, fxr, fzr_n, mu_m, ar, s[SO_SLIP_R], 0.3, 3)
+        s_f = axle_slip_nb(kf, sl_f, pf, fxf, fzf_n, mu_m, af, s[SO_SLIP_F])
+        s_r = axle_slip_nb(kr, sl_r, pr, fxr, fzr_n, mu_m, ar, s[SO_SLIP_R])
         s[SO_SLIP_F], s[SO_SLIP_R] = s_f, s_r
         # model_ay at vy (slip angles af, ar above) and at vy + dv, inlined
         m, dv = p[SO_M], p[SO_DV]
