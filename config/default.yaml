@@ -191,7 +191,7 @@ monitors:
     redundant_pressure_tol_bar: 10.0  # per-axle pressure vs the mean of its wheels
 
 activation:
-  speed_min_kmh: 20.0
+  speed_min_kmh: 18.0             # ACTIVATE only above (the table starts at 15 km/h: room for the excitation to brake the car)
   speed_max_kmh: 120.0
   default_friction: 0.3
   required_margin: 0.02          # normalized region margin to ACTIVATE (one state cell = 0.05)

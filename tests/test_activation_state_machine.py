@@ -99,7 +99,7 @@ PRECONDITIONS = [
     ({"driver_braking": True}, Reason.DRIVER_INTERVENTION),
     ({"steering_angle_rad": math.radians(95.0)}, Reason.DRIVER_INTERVENTION),
     ({"steering_rate_radps": math.radians(-400.0)}, Reason.DRIVER_INTERVENTION),
-    ({"speed_mps": 19.0 / 3.6}, Reason.NO_REGION),
+    ({"speed_mps": 17.0 / 3.6}, Reason.NO_REGION),
     ({"speed_mps": 121.0 / 3.6}, Reason.NO_REGION),
     ({"speed_mps": math.nan}, Reason.NO_REGION),
     ({"yaw_rate_radps": math.radians(41.0)}, Reason.OUTSIDE_REGION),

@@ -194,7 +194,7 @@ def test_empty_exactly_where_no_stable_equilibrium(table):
     assert not table.masks[empty].any()
     assert np.isnan(table.equilibrium[empty]).all()
     # rear braking at the axle's capacity on top of cornering near the limit: no equilibrium in the
-    # activation window (from 20 km/h; at 15 km/h on mu 1 the slow car still has one)
+    # activation window (grid speeds from 20 km/h; at 15 km/h on mu 1 the slow car still has one)
     assert empty[:, 1:, -1, -1, 0].all()
     # and none is empty without an excitation (no axle torque) and with no more than half the lateral
     # capacity used

@@ -11,7 +11,7 @@ from monitor.config.schema import field
 
 @dataclass(frozen=True)
 class ActivationConfig:
-    speed_min_kmh: float = field(default=20.0, metadata={"min": 0, "unit": "km/h", "doc": "ACTIVATE only above"})
+    speed_min_kmh: float = field(default=18.0, metadata={"min": 0, "unit": "km/h", "doc": "ACTIVATE only above"})
     speed_max_kmh: float = field(default=120.0, metadata={"gt": 0, "unit": "km/h", "doc": "ACTIVATE only below"})
     default_friction: float = field(default=0.3, metadata={"gt": 0, "max": 1.5, "unit": "-", "doc": "mu when no estimate is on the bus"})
     required_margin: float = field(default=0.02, metadata={"min": 0, "max": 1, "unit": "-", "doc": "region margin needed to ACTIVATE, in the state grid's normalized units (0.05 = one state cell of the default grid: 1 deg of beta or 3 deg/s of r at mu = 1, mu times that on friction mu); 0.02: no node of the state's cell has an outside node beside it, so the nearest unstable node is at least 1.4 cells away"})

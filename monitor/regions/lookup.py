@@ -54,7 +54,7 @@ check the monotonicity each clamp relies on):
   at the top grid value is the conservative one (tests check that regions
   grow with mu).
 * vx below the lowest or above the highest grid speed: no region -> not stable
-  (the activation window, 20..120 km/h by default, lies inside the grid).
+  (the activation window, 18..120 km/h by default, lies inside the grid).
 * |delta_sw| above the largest grid angle, or u_y above the largest lateral
   utilization: no region -> not stable.
 * T above the largest grid torque, or u_r above the largest rear utilization:
