@@ -73,7 +73,7 @@ check the monotonicity each clamp relies on):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -98,8 +98,7 @@ _REL_SNAP = 1e-9
 BIAS_SNAP = 0.01
 
 
-@dataclass(frozen=True)
-class LookupResult:
+class LookupResult(NamedTuple):
     """One lookup. inside: the state is in the conservative region; margin:
     signed distance to its boundary [normalized units, beta/beta_scale and
     r/r_scale], >= 0 exactly when inside; cell: (lo, hi) grid indices per
@@ -125,19 +124,10 @@ _Q_REGION, _Q_INVALID, _Q_NO_REGION, _Q_STATE_INVALID, _Q_OUTSIDE_STATE, _Q_EMPT
 #: index (bits 4-6) and whether the input was above the grid (bit 7)
 _F_MIRRORED, _F_MU_CLAMPED, _F_BIAS_CLAMPED, _F_ABOVE = 1, 2, 4, 128
 _AXIS_SHIFT = 4
+#: the names of the clamped inputs by flags & (_F_MU_CLAMPED | _F_BIAS_CLAMPED)
+_CLAMPED = ((), (), ("mu",), ("mu",), ("bias_front",), ("bias_front",), ("mu", "bias_front"))
 _REASON_TEXT = {_Q_INVALID: REASON_INVALID, _Q_STATE_INVALID: REASON_INVALID,
                 _Q_OUTSIDE_STATE: REASON_OUTSIDE_STATE_GRID, _Q_EMPTY: REASON_EMPTY}
-_MEMO_SIZE = 4096  #: query answers kept (they repeat from cycle to cycle)
-
-
-def _cell_of_key(key: int, lengths: tuple[int, ...]) -> tuple[tuple[int, int], ...]:
-    """The input cell ((lo, hi) per axis) from the kernel's key."""
-    out = []
-    for n in reversed(lengths):
-        key, d = divmod(key, 2)
-        key, lo = divmod(key, n)
-        out.append((lo, lo + d))
-    return tuple(reversed(out))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -187,23 +177,30 @@ def _state_bounds(x, x0, h, n, cell, k):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
+def _answer(what, q, flags, cell):  # pragma: no cover - compiled
+    """The kernel's result tuple: what, q, flags and the input cell's (lo, hi) per axis."""
+    return (what, q, flags, cell[0], cell[1], cell[2], cell[3], cell[4], cell[5], cell[6], cell[7], cell[8],
+            cell[9])
+
+
+@numba.njit(cache=True, nogil=True)
 def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, scaling, norm, mu, vx, steer, torque,
                   bias, beta, r):  # pragma: no cover - compiled
-    """One query (:meth:`RegionLookup.query`): (what, q, flags, key) with
+    """One query (:meth:`RegionLookup.query`): (what, q, flags, lo_0, hi_0, ..., lo_4, hi_4) with
     ``what`` one of _Q_*, q the minimum node distance over the cell (int16
-    units, valid for _Q_REGION), flags _F_* and key the input cell in mixed
-    radix, ((lo_0 n_1 + ...) * 2 + (hi - lo)) per axis (:func:`_cell_of_key`)."""
-    cell = np.empty(14, dtype=np.int64)  # (lo, hi) per input axis, then the state cell
+    units, valid for _Q_REGION), flags _F_* and the input cell's grid indices
+    per axis (valid from _Q_STATE_INVALID on; zeros before)."""
+    cell = np.zeros(14, dtype=np.int64)  # (lo, hi) per input axis, then the state cell
     if not (np.isfinite(mu) and np.isfinite(vx) and np.isfinite(steer) and np.isfinite(torque)
             and np.isfinite(bias)):
-        return _Q_INVALID, 0, 0, 0
+        return _answer(_Q_INVALID, 0, 0, cell)
     flags = 0
     mirrored = steer < 0
     if mirrored:
         flags |= _F_MIRRORED
         steer = -steer
     if torque < 0:
-        return _Q_INVALID, 0, flags, 0
+        return _answer(_Q_INVALID, 0, flags, cell)
     n_mu = lengths[0]
     if mu > axes[0, n_mu - 1]:
         mu = axes[0, n_mu - 1]
@@ -219,7 +216,6 @@ def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, scali
             bias = min(max(bias, b_lo), b_hi)
             flags |= _F_BIAS_CLAMPED
         xs = (mu, vx, steer, torque, bias)
-    key = 0
     for k in range(5):
         x = xs[k]
         n = lengths[k]
@@ -227,17 +223,16 @@ def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, scali
             flags |= k << _AXIS_SHIFT
             if not x < axes[k, 0]:
                 flags |= _F_ABOVE
-            return _Q_NO_REGION, 0, flags, 0
-        key = (key * n + cell[2 * k]) * 2 + (cell[2 * k + 1] - cell[2 * k])
+            return _answer(_Q_NO_REGION, 0, flags, cell)
     if not (np.isfinite(beta) and np.isfinite(r)):
-        return _Q_STATE_INVALID, 0, flags, key
+        return _answer(_Q_STATE_INVALID, 0, flags, cell)
     if mirrored:
         beta, r = -beta, -r
     kb, kr = state_scale(scaling[0], scaling[1], scaling[2], scaling[3], mu, vx)  # into the stored grid's coordinates
     beta, r = beta / kb, r / kr
     if not (_state_bounds(beta, sgrid[0], sgrid[1], sgrid[2], cell, 5)
             and _state_bounds(r, sgrid[3], sgrid[4], sgrid[5], cell, 6)):
-        return _Q_OUTSIDE_STATE, 0, flags, key
+        return _answer(_Q_OUTSIDE_STATE, 0, flags, cell)
     a0, a1, b0, b1, c0, c1, d0, d1, e0, e1 = (cell[0], cell[1], cell[2], cell[3], cell[4], cell[5], cell[6],
                                               cell[7], cell[8], cell[9])
     i0, i1, j0, j1 = cell[10], cell[11], cell[12], cell[13]
@@ -247,7 +242,7 @@ def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, scali
                 for d in range(d0, d1 + 1):
                     for e in range(e0, e1 + 1):
                         if empty[a, b, c, d, e]:
-                            return _Q_EMPTY, 0, flags, key
+                            return _answer(_Q_EMPTY, 0, flags, cell)
     q = np.int64(node_distance[a0, b0, c0, d0, e0, i0, j0])
     for a in range(a0, a1 + 1):
         for b in range(b0, b1 + 1):
@@ -259,7 +254,7 @@ def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, scali
                                 v = np.int64(node_distance[a, b, c, d, e, i, j])
                                 if v < q:
                                     q = v
-    return _Q_REGION, q, flags, key
+    return _answer(_Q_REGION, q, flags, cell)
 
 
 class RegionLookup:
@@ -280,7 +275,6 @@ class RegionLookup:
         self._axis_names = table.axis_names
         axes = [np.asarray(table.axes[n], dtype=np.float64) for n in table.axis_names]
         self._lengths = np.array([a.size for a in axes], dtype=np.int64)
-        self._lengths_t = tuple(int(n) for n in self._lengths)
         self._axes = np.zeros((len(axes), int(self._lengths.max())), dtype=np.float64)
         for k, a in enumerate(axes):
             self._axes[k, :a.size] = a
@@ -288,7 +282,6 @@ class RegionLookup:
         r = table.grid.r_radps
         self._sgrid = np.array([beta[0], beta[1] - beta[0], beta.size - 1, r[0], r[1] - r[0], r.size - 1],
                                dtype=np.float64)
-        self._memo: dict[tuple, LookupResult] = {}
         self.query(float(axes[0][0]), float(axes[1][0]), 0.0, 0.0, float(axes[4][0]), 0.0,
                    0.0)  # compile (or load) the kernel now, not in the first cycle
 
@@ -307,38 +300,23 @@ class RegionLookup:
         for road friction mu [-], speed vx [m/s], steering-wheel angle [rad],
         excitation torque T [Nm] and front bias b_f [-]? (module docstring)
 
-        One compiled kernel brackets the inputs and takes the minimum; the
-        answers, immutable, are kept by (what the kernel found, the cell)."""
-        what, q, flags, key = _query_kernel(self._axes, self._lengths, self._node_distance, self._empty,
-                                            self._sgrid, self._utilization, self._scaling, self._norm, float(mu),
-                                            float(vx_mps), float(steer_wheel_rad),
-                                            float(torque_nm), float(bias_front), float(beta_rad), float(r_radps))
-        memo_key = (what, q, flags, key)
-        res = self._memo.get(memo_key)
-        if res is None:
-            res = self._result(what, q, flags, key, self._lengths_t, self._axis_names)
-            if len(self._memo) >= _MEMO_SIZE:
-                self._memo.clear()
-            self._memo[memo_key] = res
-        return res
-
-    @staticmethod
-    def _result(what: int, q: int, flags: int, key: int, lengths: tuple[int, ...],
-                axis_names: tuple[str, ...]) -> LookupResult:
-        """The LookupResult of a kernel answer (_query_kernel)."""
+        One compiled kernel brackets the inputs and takes the minimum."""
+        what, q, flags, a0, a1, b0, b1, c0, c1, d0, d1, e0, e1 = _query_kernel(
+            self._axes, self._lengths, self._node_distance, self._empty, self._sgrid, self._utilization, self._scaling,
+            self._norm, float(mu), float(vx_mps), float(steer_wheel_rad), float(torque_nm), float(bias_front),
+            float(beta_rad), float(r_radps))
         mirrored = bool(flags & _F_MIRRORED)
-        clamped = tuple(n for n, f in (("mu", _F_MU_CLAMPED), ("bias_front", _F_BIAS_CLAMPED)) if flags & f)
+        clamped = _CLAMPED[flags & (_F_MU_CLAMPED | _F_BIAS_CLAMPED)]
         if what == _Q_INVALID:
             return LookupResult(False, -FAR_OUTSIDE, None, REASON_INVALID, mirrored, ())
         if what == _Q_NO_REGION:
-            name = axis_names[(flags >> _AXIS_SHIFT) & 7]
+            name = self._axis_names[(flags >> _AXIS_SHIFT) & 7]
             side = "above" if flags & _F_ABOVE else "below"
             return LookupResult(False, -FAR_OUTSIDE, None, f"{REASON_NO_REGION}: {name} {side} the grid", mirrored,
-                                clamped, input_side=True)
-        in_cell = _cell_of_key(key, lengths)
+                                clamped, True)
+        in_cell = ((a0, a1), (b0, b1), (c0, c1), (d0, d1), (e0, e1))
         if what != _Q_REGION:
-            return LookupResult(False, -FAR_OUTSIDE, in_cell, _REASON_TEXT[what], mirrored, clamped,
-                                input_side=what == _Q_EMPTY)
+            return LookupResult(False, -FAR_OUTSIDE, in_cell, _REASON_TEXT[what], mirrored, clamped, what == _Q_EMPTY)
         inside = q >= 0
         return LookupResult(inside, q / SD_SCALE, in_cell, REASON_INSIDE if inside else REASON_OUTSIDE, mirrored,
                             clamped)
