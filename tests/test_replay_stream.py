@@ -152,10 +152,13 @@ def test_kept_columns_cover_what_the_summary_and_figures_read():
 
 
 def test_replay_without_plots_imports_no_matplotlib(tmp_path):
+    """Start-up without work it does not need: no figures library, no
+    columnar or cluster library unasked, no scipy.optimize (numba's own BLAS
+    check loads scipy.linalg)."""
     code = ("import sys; from monitor.cli import main; "
             f"rc = main(['replay', {str(REPLAY / 'straight_30kmh_mu1.0_control.log.gz')!r}, '--out', {str(tmp_path)!r}, "
             "'--no-plots', '--jobs', '1']); "
-            "print(rc, sorted(m for m in ('matplotlib', 'pyarrow', 'dask', 'distributed') if m in sys.modules))")
+            "print(rc, sorted(m for m in ('matplotlib', 'pyarrow', 'dask', 'distributed', 'scipy.optimize') if m in sys.modules))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.strip().splitlines()[-1] == "0 []"

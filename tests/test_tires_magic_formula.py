@@ -190,3 +190,27 @@ def test_invalid_parameter_sets_are_rejected():
         MagicFormula.from_coefficients({"PXX9": 1.0})
     with pytest.raises(ValueError):
         MagicFormula.from_coefficients({"FNOMIN": 4000.0, "PCX1": 1.6})  # PCY1 = 0
+
+
+def test_bracketed_root_ends_at_adjacent_floats_and_needs_a_sign_change():
+    from monitor.tires.magic_formula import bracketed_root
+
+    r = bracketed_root(lambda x: x * x - 2.0, 0.0, 2.0)
+    assert abs(r - math.sqrt(2.0)) <= math.ulp(math.sqrt(2.0))
+    # the Dottie number, cos(x) = x, by its closed-form-free fixed point
+    d = bracketed_root(lambda x: math.cos(x) - x, 0.0, 1.0)
+    assert abs(math.cos(d) - d) < 2e-16
+    assert bracketed_root(lambda x: x - 0.25, 0.25, 1.0) == 0.25  # a root on the bracket's end
+    with pytest.raises(ValueError, match="no sign change"):
+        bracketed_root(lambda x: x * x + 1.0, -1.0, 1.0)
+
+
+def test_shape_factor_passes_the_curve_through_the_sliding_value():
+    from monitor.tires.magic_formula import shape_factor_for_sliding
+
+    k, peak, sliding, e = 20.0, 1.1, 0.8, -0.5
+    c = shape_factor_for_sliding(k, peak, sliding, e, 1.0)
+    bx = k / (c * peak)
+    phase = c * math.atan(bx - e * (bx - math.atan(bx)))
+    assert math.pi / 2 < phase < math.pi  # on the branch past the peak
+    assert peak * math.sin(phase) == pytest.approx(sliding, abs=1e-14)

@@ -20,12 +20,11 @@ file's PAC2002 load laws. Road friction mu scales D (LMUX, LMUY), not K.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import brentq
 
 from monitor.tires.base import KernelTireModel
 from monitor.tires.magic_formula_kernel import (
@@ -39,6 +38,31 @@ from monitor.tires.magic_formula_kernel import (
 
 #: combined-slip coefficient names settable through the config / from_shape
 COMBINED_NAMES = ("RBX1", "RBX2", "RCX1", "REX1", "RHX1", "RBY1", "RBY2", "RBY3", "RCY1", "REY1", "RHY1")
+
+
+def bracketed_root(f: Callable[[float], float], lo: float, hi: float) -> float:
+    """The root of ``f`` in [lo, hi] (``f(lo)`` and ``f(hi)`` of opposite
+    signs, or one of them zero) by bisection down to two adjacent floats; the
+    one with the smaller ``|f|``. About 60 evaluations: for the few shape
+    factors of a config, without loading a numerical library at start-up."""
+    f_lo, f_hi = f(lo), f(hi)
+    if f_lo == 0.0:
+        return lo
+    if f_hi == 0.0:
+        return hi
+    if (f_lo < 0.0) == (f_hi < 0.0) or not (math.isfinite(f_lo) and math.isfinite(f_hi)):
+        raise ValueError(f"no sign change of the function between {lo!r} ({f_lo!r}) and {hi!r} ({f_hi!r})")
+    while True:
+        mid = 0.5 * (lo + hi)
+        if not lo < mid < hi:
+            return lo if abs(f_lo) <= abs(f_hi) else hi
+        f_mid = f(mid)
+        if f_mid == 0.0:
+            return mid
+        if (f_mid < 0.0) == (f_lo < 0.0):
+            lo, f_lo = mid, f_mid
+        else:
+            hi, f_hi = mid, f_mid
 
 
 def shape_factor_for_sliding(stiffness_per_load: float, peak_mu: float, sliding_mu: float, e: float, slip_end: float) -> float:
@@ -60,16 +84,16 @@ def shape_factor_for_sliding(stiffness_per_load: float, peak_mu: float, sliding_
     lo = 1.0 + 1e-9
     if phase(lo) >= math.pi / 2:
         # even C = 1 peaks before slip_end; start just past the peak
-        lo = brentq(lambda c: phase(c) - math.pi / 2, 1e-6, lo)
+        lo = bracketed_root(lambda c: phase(c) - math.pi / 2, 1e-6, lo)
     hi = lo
     while phase(hi) < math.pi:
         hi += 0.05
         if hi > 10:
             raise ValueError("no shape factor reaches the sliding value (stiffness too low for the peak)")
-    hi = brentq(lambda c: phase(c) - math.pi, lo, hi)
+    hi = bracketed_root(lambda c: phase(c) - math.pi, lo, hi)
     if phase(lo) >= math.pi / 2 and residual(lo) < 0:
         raise ValueError("sliding value above what the stiffness allows")
-    return brentq(residual, lo, hi * (1 - 1e-12), xtol=1e-14, rtol=1e-14)
+    return bracketed_root(residual, lo, hi * (1 - 1e-12))
 
 
 @dataclass(frozen=True, eq=False)
