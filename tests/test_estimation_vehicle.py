@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from pipeline_scenarios import BRAKES, DRIVELINE, VEHICLE, const, ramp, signals, simulate, snapshots, tires, with_status
 
-from monitor.estimation.bank import EstimatorBank
 from monitor.busio.signals import SignalStatus
+from monitor.estimation.bank import EstimatorBank
 from monitor.estimation.config import EstimatorConfig
 
 
