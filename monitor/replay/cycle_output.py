@@ -84,17 +84,20 @@ class ColumnStore:
     def __len__(self) -> int:
         return self._n
 
-    def _read(self, name: str) -> np.ndarray:
+    def _read(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Rows start..stop-1 (default all) of a kept column as stored."""
         if name not in self._kinds:
             raise KeyError(f"column {name!r} is not kept for the summary and the figures; "
                            f"add it to monitor.replay.cycle_output.PLOT_COLUMNS")
+        stop = self._n if stop is None else min(int(stop), self._n)
+        start = min(max(0, int(start)), stop)
         if self._held is not None:
-            return self._held[name]
-        kind = self._kinds[name]
-        dtype = {"t": np.float64, "f": np.float32, "s": np.uint8}[kind]
-        arr = np.fromfile(self._folder / f"{name}.bin", dtype=dtype)
-        if arr.size != self._n:
-            raise RuntimeError(f"kept column {name} holds {arr.size} values for {self._n} cycles")
+            return self._held[name][start:stop]
+        dtype = np.dtype({"t": np.float64, "f": np.float32, "s": np.uint8}[self._kinds[name]])
+        arr = np.fromfile(self._folder / f"{name}.bin", dtype=dtype, count=stop - start, offset=start * dtype.itemsize)
+        if arr.size != stop - start:
+            raise RuntimeError(f"kept column {name} holds {arr.size} values for rows {start}..{stop - 1} "
+                               f"of {self._n} cycles")
         return arr
 
     def hold(self) -> ColumnStore:
@@ -105,19 +108,27 @@ class ColumnStore:
 
     def numeric(self, name: str) -> np.ndarray:
         """A column as float64 (NaN where not a number; NaN for a name not recorded)."""
+        return self.numeric_range(name, 0, self._n)
+
+    def strings(self, name: str) -> np.ndarray:
+        return self.strings_range(name, 0, self._n)
+
+    def numeric_range(self, name: str, start: int, stop: int) -> np.ndarray:
+        """Rows start..stop-1 of :meth:`numeric`, read alone."""
         if name not in self.columns:
-            return np.full(self._n, np.nan)
-        arr = self._read(name)
+            return np.full(len(range(start, min(stop, self._n))), np.nan)
+        arr = self._read(name, start, stop)
         if self._kinds[name] == "s":
             values = np.array([v if isinstance(v, (int, float)) and not isinstance(v, bool) else np.nan
                                for v in self._codes[name]] or [np.nan], dtype=float)
             return values[arr]
         return arr.astype(np.float64)
 
-    def strings(self, name: str) -> np.ndarray:
+    def strings_range(self, name: str, start: int, stop: int) -> np.ndarray:
+        """Rows start..stop-1 of :meth:`strings`, read alone."""
         if name not in self.columns:
-            return np.full(self._n, "nan", dtype=object)
-        arr = self._read(name)
+            return np.full(len(range(start, min(stop, self._n))), "nan", dtype=object)
+        arr = self._read(name, start, stop)
         if self._kinds[name] != "s":
             return arr.astype(np.float64).astype(str).astype(object)
         return np.array(self._codes[name] or [""], dtype=object)[arr]

@@ -96,6 +96,17 @@ class CycleTable:
     def strings(self, name: str) -> np.ndarray:
         return np.asarray(self.column(name), dtype=object)
 
+    def numeric_range(self, name: str, start: int, stop: int) -> np.ndarray:
+        """Rows start..stop-1 of :meth:`numeric`."""
+        return self.numeric(name)[start:stop]
+
+    def strings_range(self, name: str, start: int, stop: int) -> np.ndarray:
+        """Rows start..stop-1 of :meth:`strings`."""
+        if name not in self.columns:
+            return np.full(len(self.rows[start:stop]), "nan", dtype=object)
+        j = self.columns.index(name)
+        return np.array([row[j] for row in self.rows[start:stop]], dtype=object)
+
     def write_csv(self, path: pathlib.Path) -> None:
         """Write as CSV (RFC 4180): floats with 9 significant digits (the
         absolute ``time`` with microseconds), NaN as an empty cell, text

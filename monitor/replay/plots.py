@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import pathlib
 import textwrap
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import matplotlib
@@ -39,13 +40,26 @@ _COMMAND_LEVEL = {"INHIBIT": 0, "ACTIVATE": 1, "ABORT": 2}
 _MAX_POINTS = 4000
 
 
+def _bucket(n: int, max_points: int = _MAX_POINTS) -> int:
+    """Samples per min/max bucket for a line of ``n`` samples (1: drawn as is)."""
+    return 1 if n <= max_points else int(np.ceil(2 * n / max_points))
+
+
 def _envelope(t: np.ndarray, y: np.ndarray, max_points: int = _MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
     """(t, y) reduced to the min and max of each of ``max_points / 2`` buckets
     in time order, so a 10-minute replay draws fast and no spike is lost."""
+    return _bucket_envelope(t, y, _bucket(len(t), max_points))
+
+
+def _bucket_envelope(t: np.ndarray, y: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) as the samples of min and max y of each bucket of ``k``
+    samples from the first, in time order (a bucket without a finite value:
+    NaN), and the last ``len(t) % k`` samples as they are; ``k`` 1: as is.
+    Buckets start at multiples of ``k``, so the envelope of a line read in
+    parts of multiples of ``k`` samples is that of the whole line."""
     n = len(t)
-    if n <= max_points:
+    if k <= 1:
         return t, y
-    k = int(np.ceil(2 * n / max_points))
     m = (n // k) * k
     tb = t[:m].reshape(-1, k)
     yb = y[:m].reshape(-1, k)
@@ -64,15 +78,158 @@ def _envelope(t: np.ndarray, y: np.ndarray, max_points: int = _MAX_POINTS) -> tu
     return np.concatenate((tt, t[m:])), np.concatenate((yy, y[m:]))
 
 
-def _changes(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A step signal reduced to its change points (and the last sample)."""
-    if len(t) < 2:
+#: rows the figures read from the table at a time (rounded down to a multiple of the envelope's bucket)
+_CHUNK_ROWS = 1 << 16
+#: a beta-r track longer than this many samples is drawn from every k-th sample
+_MAX_TRACK = 16 * _MAX_POINTS
+
+class _Part:
+    """Rows a..b-1 of the table: ``part(name)`` a column as float64 (NaN
+    where not a number), ``part.text(name)`` as text."""
+
+    def __init__(self, table: Any, a: int, b: int):
+        self.table, self.a, self.b = table, a, b
+
+    def __call__(self, name: str) -> np.ndarray:
+        return np.asarray(self.table.numeric_range(name, self.a, self.b), dtype=float)
+
+    def text(self, name: str) -> np.ndarray:
+        return self.table.strings_range(name, self.a, self.b)
+
+
+Column = _Part
+
+
+class _Columns:
+    """What the figures draw, read from the table (a CycleTable or the
+    streamed replay's ColumnStore) in parts of at most ``_CHUNK_ROWS`` rows:
+    lines as their min/max envelopes (at most ``max_points`` samples), step
+    signals as their change points, per-bucket ranges, windows and single
+    cycles. The figures' memory is that of one part and what they draw,
+    whatever the log's length."""
+
+    def __init__(self, table: Any, max_points: int = _MAX_POINTS):
+        self.table = table
+        self.n = len(table)
+        self.k = _bucket(self.n, max_points)
+        self.step = self.k * max(1, _CHUNK_ROWS // self.k)
+
+    def parts(self) -> Iterator[tuple[int, int]]:
+        for a in range(0, self.n, self.step):
+            yield a, min(self.n, a + self.step)
+
+    def column(self, a: int, b: int) -> _Part:
+        return _Part(self.table, a, b)
+
+    def _y(self, fn: str | Callable[[Column], np.ndarray], c: Column) -> np.ndarray:
+        return c(fn) if isinstance(fn, str) else np.asarray(fn(c), dtype=float)
+
+    def line(self, fn: str | Callable[[Column], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """The envelope of a column (by name) or of ``fn`` of the columns."""
+        tt, yy = [], []
+        for a, b in self.parts():
+            c = self.column(a, b)
+            t_part, y_part = _bucket_envelope(c("t"), self._y(fn, c), self.k)
+            tt.append(t_part)
+            yy.append(y_part)
+        return _joined(tt), _joined(yy)
+
+    def steps(self, fn: str | Callable[[Column], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """A step signal's change points and its last sample (:func:`_changes`)."""
+        tt, yy = [], []
+        prev: float | None = None
+        for a, b in self.parts():
+            c = self.column(a, b)
+            y = self._y(fn, c)
+            t_part, y_part = _changes(c("t"), y, prev, last=b == self.n)
+            prev = float(y[-1])
+            tt.append(t_part)
+            yy.append(y_part)
+        return _joined(tt), _joined(yy)
+
+    def ranges(self, fn: str | Callable[[Column], np.ndarray], reduce: np.ufunc) -> tuple[np.ndarray, np.ndarray]:
+        """``fn`` reduced per bucket by ``reduce`` (np.fmin, np.fmax: NaN
+        where a bucket has no number), at the bucket's first and last time;
+        the last ``n % k`` samples as they are. The same times for every
+        ``fn``: for bands between two reductions."""
+        tt, yy = [], []
+        for a, b in self.parts():
+            c = self.column(a, b)
+            t, y = c("t"), self._y(fn, c)
+            k = self.k
+            m = (len(t) // k) * k if k > 1 else 0
+            if m:
+                tb = t[:m].reshape(-1, k)
+                tt.append(np.column_stack((tb[:, 0], tb[:, -1])).ravel())
+                yy.append(np.repeat(reduce.reduce(y[:m].reshape(-1, k), axis=1), 2))
+            tt.append(t[m:])
+            yy.append(y[m:])
+        return _joined(tt), _joined(yy)
+
+    def index(self, x: float, side: str = "left") -> int:
+        """np.searchsorted of the (rising) time column for ``x``."""
+        for a, b in self.parts():
+            t = self.column(a, b)("t")
+            i = int(np.searchsorted(t, x, side=side))  # type: ignore[call-overload]
+            if i < len(t):
+                return a + i
+        return self.n
+
+    def at(self, name: str, k: int) -> float:
+        return float(self.column(k, k + 1)(name)[0])
+
+    def window(self, name: str, a: int, b: int) -> np.ndarray:
+        """Rows a..b-1 of a column; every k-th of them where there are more than _MAX_TRACK."""
+        stride = max(1, -(-(b - a) // _MAX_TRACK))
+        out = []
+        for p in range(a, b, self.step):
+            q = min(b, p + self.step)
+            out.append(self.column(p, q)(name)[(a - p) % stride :: stride])
+        return _joined(out)
+
+    def nanargmin(self, name: str, a: int, b: int) -> int | None:
+        """The row of the smallest finite value in rows a..b-1 (the first of equals), None without one."""
+        best, where = np.inf, None
+        for p in range(a, b, self.step):
+            v = self.column(p, min(b, p + self.step))(name)
+            if np.isfinite(v).any():
+                i = int(np.nanargmin(v))
+                if v[i] < best:
+                    best, where = float(v[i]), p + i
+        return where
+
+    def any_finite(self, name: str) -> bool:
+        return any(bool(np.isfinite(self.column(a, b)(name)).any()) for a, b in self.parts())
+
+    def nanmax(self, name: str) -> float:
+        """The largest number of a column (NaN without one)."""
+        out = np.nan
+        for a, b in self.parts():
+            out = np.fmax(out, np.fmax.reduce(self.column(a, b)(name), initial=-np.inf))
+        return float(out) if np.isfinite(out) else float("nan")
+
+
+def _joined(parts: list[np.ndarray]) -> np.ndarray:
+    return np.concatenate(parts) if parts else np.empty(0)
+
+
+def _changes(t: np.ndarray, y: np.ndarray, prev: float | None = None,
+             last: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """A step signal reduced to its change points (and the last sample).
+    ``prev``: the value before ``t[0]`` (None: ``t[0]`` is the signal's first
+    sample, kept); ``last`` False: a part of the signal that goes on."""
+    if len(t) == 0:
         return t, y
-    keep = np.ones(len(t), dtype=bool)
-    same = (y[1:] == y[:-1]) | (np.isnan(y[1:]) & np.isnan(y[:-1]))
-    keep[1:] = ~same
-    keep[-1] = True
+    keep = np.empty(len(t), dtype=bool)
+    keep[1:] = ~_same(y[1:], y[:-1])
+    keep[0] = prev is None or not bool(_same(y[:1], np.array([prev], dtype=float))[0])
+    if last:
+        keep[-1] = True
     return t[keep], y[keep]
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a == b) | (np.isnan(a) & np.isnan(b))
 
 
 def _finish(fig, axes, summary: dict, title: str, path: pathlib.Path) -> None:
@@ -93,14 +250,14 @@ def _save(fig, path: pathlib.Path) -> None:
     fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})
 
 
-def _line(ax, t, y, *args, **kw):
-    tt, yy = _envelope(t, np.asarray(y, dtype=float))
-    return ax.plot(tt, yy, *args, **kw)
+def _line(ax, data: _Columns, fn, *args, **kw):
+    """A column (by name) or ``fn`` of the columns against time, as its envelope."""
+    return ax.plot(*data.line(fn), *args, **kw)
 
 
-def _step(ax, t, y, **kw):
-    tt, yy = _changes(t, np.asarray(y, dtype=float))
-    return ax.step(tt, yy, where="post", **kw)
+def _step(ax, data: _Columns, fn, **kw):
+    """A step signal (by name or ``fn`` of the columns) at its change points."""
+    return ax.step(*data.steps(fn), where="post", **kw)
 
 
 def _mark_events(ax, summary: dict) -> None:
@@ -126,68 +283,67 @@ def _legend_handles():
     ]
 
 
-def _monitors_figure(table, summary: dict, path: pathlib.Path, title: str) -> None:
-    t = table.numeric("t")
-    num = table.numeric
+def _monitors_figure(data: _Columns, summary: dict, path: pathlib.Path, title: str) -> None:
     fig, axes = plt.subplots(7, 1, figsize=(10, 14), sharex=True)
     ax = axes[0]
-    _line(ax, t, num("vx_mps") * 3.6, label="vx estimate [km/h]")
+    _line(ax, data, lambda c: c("vx_mps") * 3.6, label="vx estimate [km/h]")
     ax.set_ylabel("speed [km/h]")
     ax2 = ax.twinx()
-    _line(ax2, t, num("steering_wheel_angle") * _DEG, color="tab:gray", lw=0.8, label="steering wheel [deg]")
+    _line(ax2, data, lambda c: c("steering_wheel_angle") * _DEG, color="tab:gray", lw=0.8,
+          label="steering wheel [deg]")
     ax2.set_ylabel("steering [deg]")
     ax.legend(loc="upper left", fontsize=7)
     ax2.legend(loc="upper right", fontsize=7)
 
     ax = axes[1]
-    _line(ax, t, num("lookup_torque_nm"), label="T used by the lookup [Nm]")
-    _line(ax, t, num("requested_torque"), lw=0.8, ls="--", label="requested T [Nm]")
-    _line(ax, t, num("front_net_torque_nm"), lw=0.8, label="front axle net torque est. [Nm]")
-    _line(ax, t, num("brake_torque_rear_nm"), lw=0.8, label="rear brake torque est. [Nm]")
+    _line(ax, data, "lookup_torque_nm", label="T used by the lookup [Nm]")
+    _line(ax, data, "requested_torque", lw=0.8, ls="--", label="requested T [Nm]")
+    _line(ax, data, "front_net_torque_nm", lw=0.8, label="front axle net torque est. [Nm]")
+    _line(ax, data, "brake_torque_rear_nm", lw=0.8, label="rear brake torque est. [Nm]")
     ax.set_ylabel("torque [Nm]")
     ax.legend(loc="upper left", fontsize=7)
 
     ax = axes[2]
-    _line(ax, t, num("beta_rad") * _DEG, label="beta estimate [deg]")
-    if np.isfinite(num("sideslip_angle")).any():
-        _line(ax, t, num("sideslip_angle") * _DEG, lw=0.8, ls="--", label="beta measured [deg]")
+    _line(ax, data, lambda c: c("beta_rad") * _DEG, label="beta estimate [deg]")
+    if data.any_finite("sideslip_angle"):
+        _line(ax, data, lambda c: c("sideslip_angle") * _DEG, lw=0.8, ls="--", label="beta measured [deg]")
     ax.set_ylabel("beta [deg]")
     ax2 = ax.twinx()
-    _line(ax2, t, num("yaw_rate_radps") * _DEG, color="tab:brown", lw=0.8, label="yaw rate [deg/s]")
+    _line(ax2, data, lambda c: c("yaw_rate_radps") * _DEG, color="tab:brown", lw=0.8, label="yaw rate [deg/s]")
     ax2.set_ylabel("r [deg/s]")
     ax.legend(loc="upper left", fontsize=7)
     ax2.legend(loc="upper right", fontsize=7)
 
     ax = axes[3]
-    _line(ax, t, num("rear_slip_alpha_rad") * _DEG, label="rear slip angle alpha_r [deg]")
-    lim = num("rear_slip_limit_rad") * _DEG
-    _line(ax, t, lim, color="k", lw=0.8, ls="--", label="+- limit [deg]")
-    _line(ax, t, -lim, color="k", lw=0.8, ls="--")
+    _line(ax, data, lambda c: c("rear_slip_alpha_rad") * _DEG, label="rear slip angle alpha_r [deg]")
+    _line(ax, data, lambda c: c("rear_slip_limit_rad") * _DEG, color="k", lw=0.8, ls="--", label="+- limit [deg]")
+    _line(ax, data, lambda c: -c("rear_slip_limit_rad") * _DEG, color="k", lw=0.8, ls="--")
     ax.set_ylabel("alpha_r [deg]")
     ax.legend(loc="upper left", fontsize=7)
 
     ax = axes[4]
-    _line(ax, t, np.clip(num("lookup_margin"), -1.5, 3.0), label="region margin (lookup) [-]")
-    _line(ax, t, np.clip(num("rear_slip_margin"), -1.5, 3.0), lw=0.8, label="rear-slip margin [-]")
+    _line(ax, data, lambda c: np.clip(c("lookup_margin"), -1.5, 3.0), label="region margin (lookup) [-]")
+    _line(ax, data, lambda c: np.clip(c("rear_slip_margin"), -1.5, 3.0), lw=0.8, label="rear-slip margin [-]")
     ax.axhline(0.0, color="k", lw=0.6)
     ax.set_ylabel("margin [-]")
     ax.legend(loc="upper left", fontsize=7)
     ax2 = ax.twinx()
-    _step(ax2, t, num("lookup_stable"), lw=0.8, color="tab:purple", label="lookup stable (1/0)")
-    _step(ax2, t, 1.0 - num("rear_slip_tripped") - 0.03, lw=0.8, color="tab:green", label="rear slip ok (1/0)")
+    _step(ax2, data, "lookup_stable", lw=0.8, color="tab:purple", label="lookup stable (1/0)")
+    _step(ax2, data, lambda c: 1.0 - c("rear_slip_tripped") - 0.03, lw=0.8, color="tab:green",
+          label="rear slip ok (1/0)")
     ax2.set_ylim(-0.2, 1.2)
     ax2.set_yticks([0, 1], ["no", "yes"])
     ax2.legend(loc="upper right", fontsize=7)
 
     ax = axes[5]
-    _line(ax, t, num("utilization_front_believed"), label="utilization front [-]")
-    _line(ax, t, num("utilization_rear_believed"), label="utilization rear [-]")
+    _line(ax, data, "utilization_front_believed", label="utilization front [-]")
+    _line(ax, data, "utilization_rear_believed", label="utilization rear [-]")
     ax.set_ylabel("eta [-]")
     ax.legend(loc="upper left", fontsize=7)
 
     ax = axes[6]
-    cmd = np.array([_COMMAND_LEVEL.get(str(c), np.nan) for c in table.column("command")], dtype=float)
-    _step(ax, t, cmd, color="k", label="command")
+    _step(ax, data, lambda c: np.array([_COMMAND_LEVEL.get(str(v), np.nan) for v in c.text("command")], dtype=float),
+          color="k", label="command")
     ax.set_yticks([0, 1, 2], ["INHIBIT", "ACTIVATE", "ABORT"])
     ax.set_ylim(-0.3, 2.3)
     ax.set_xlabel("time since the log's first frame [s]")
@@ -206,33 +362,30 @@ def _monitors_figure(table, summary: dict, path: pathlib.Path, title: str) -> No
     plt.close(fig)
 
 
-def _comparison_figure(table, summary: dict, path: pathlib.Path, title: str) -> None:
-    t = table.numeric("t")
-    num = table.numeric
+def _comparison_figure(data: _Columns, summary: dict, path: pathlib.Path, title: str) -> None:
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     for w, lab in (("fl", "FL"), ("fr", "FR"), ("rl", "RL"), ("rr", "RR")):
-        _line(a1, t, num(f"wheel_speed_{w}"), lw=0.9, label=f"wheel {lab} [rad/s]")
+        _line(a1, data, f"wheel_speed_{w}", lw=0.9, label=f"wheel {lab} [rad/s]")
     a1.set_ylabel("wheel speed [rad/s]")
     a1.legend(loc="upper left", fontsize=7, ncol=4)
-    _step(a2, t, num("lookup_stable"), color="tab:purple", label="lookup monitor stable")
-    _step(a2, t, 1 - num("rear_slip_tripped") - 0.05, color="tab:green", label="rear-slip monitor ok")
+    _step(a2, data, "lookup_stable", color="tab:purple", label="lookup monitor stable")
+    _step(a2, data, lambda c: 1 - c("rear_slip_tripped") - 0.05, color="tab:green", label="rear-slip monitor ok")
     a2.set_yticks([0, 1], ["unstable", "stable"])
     a2.set_xlabel("time since the log's first frame [s]")
     a2.legend(loc="lower left", fontsize=7)
     _finish(fig, (a1, a2), summary, title, path)
 
 
-def _worst_index(table, a: int, b: int) -> int:
-    m = table.numeric("lookup_margin")[a : b + 1]
-    if not np.isfinite(m).any():
-        return a
-    return a + int(np.nanargmin(m))
+def _worst_index(data: _Columns, a: int, b: int) -> int:
+    """The cycle of smallest region margin in a..b (a without one)."""
+    k = data.nanargmin("lookup_margin", a, b + 1)
+    return a if k is None else k
 
 
-def _draw_region(ax, lookup: Any, num, k: int, color: str, alpha: float) -> str:
+def _draw_region(ax, lookup: Any, data: _Columns, k: int, color: str, alpha: float) -> str:
     """Shade the region the lookup used at cycle ``k``; returns a note."""
-    inputs = (num("mu_believed")[k], num("vx_mps")[k], num("steering_wheel_angle_rad")[k],
-              num("lookup_torque_nm")[k], num("lookup_bias_front")[k])
+    inputs = tuple(data.at(name, k) for name in ("mu_believed", "vx_mps", "steering_wheel_angle_rad",
+                                                 "lookup_torque_nm", "lookup_bias_front"))
     if not all(np.isfinite(inputs)):
         return "no region (inputs unknown)"
     try:
@@ -253,24 +406,20 @@ def _draw_region(ax, lookup: Any, num, k: int, color: str, alpha: float) -> str:
     return f"region shaded ({what})"
 
 
-def _plane_figure(table, summary: dict, path: pathlib.Path, title: str, lookup: Any) -> None:
-    t = table.numeric("t")
-    num = table.numeric
-    beta = num("beta_rad") * _DEG
-    r = num("yaw_rate_radps") * _DEG
+def _plane_figure(data: _Columns, summary: dict, path: pathlib.Path, title: str, lookup: Any) -> None:
     exc = summary.get("excitations", [])[:4]
     windows = []
     for e in exc:
-        a = int(np.searchsorted(t, e["t_start"]))
-        b = max(a, int(np.searchsorted(t, e["t_end"], side="right")) - 1)
+        a = data.index(e["t_start"])
+        b = max(a, data.index(e["t_end"], side="right") - 1)
         windows.append((e, a, b))
     if not windows:  # no excitation: the whole log, worst moment overall
-        windows.append((None, 0, len(t) - 1))
+        windows.append((None, 0, data.n - 1))
     fig, axes = plt.subplots(1, len(windows), figsize=(6.5 * len(windows), 6), squeeze=False)
     for ax, (e, a, b) in zip(axes[0], windows):
-        k = _worst_index(table, a, b)
-        lo = int(np.searchsorted(t, t[a] - 1.0))
-        hi = min(len(t), int(np.searchsorted(t, t[b] + 1.0)))
+        k = _worst_index(data, a, b)
+        lo = data.index(data.at("t", a) - 1.0)
+        hi = min(data.n, data.index(data.at("t", b) + 1.0))
         notes = []
         if lookup is None:
             notes.append("no region table given")
@@ -279,15 +428,18 @@ def _plane_figure(table, summary: dict, path: pathlib.Path, title: str, lookup: 
             if e is not None and a != k:
                 moments.insert(0, (a, "tab:green", 0.12, "excitation start"))
             for idx, color, alpha, label in moments:
-                notes.append(f"{label} t={t[idx]:.2f} s: " + _draw_region(ax, lookup, num, idx, color, alpha))
-        ax.plot(beta[lo:hi], r[lo:hi], color="0.6", lw=0.8, label="track (+-1 s)")
-        ax.plot(beta[a : b + 1], r[a : b + 1], color="tab:orange", lw=1.4, label="during excitation" if e else "track")
-        ax.plot(beta[k], r[k], "kx", ms=8, label="worst moment (smallest margin)")
+                notes.append(f"{label} t={data.at('t', idx):.2f} s: " + _draw_region(ax, lookup, data, idx, color, alpha))
+        fb, fr = data.window("beta_rad", lo, hi) * _DEG, data.window("yaw_rate_radps", lo, hi) * _DEG
+        ax.plot(fb, fr, color="0.6", lw=0.8, label="track (+-1 s)")
+        ax.plot(data.window("beta_rad", a, b + 1) * _DEG, data.window("yaw_rate_radps", a, b + 1) * _DEG,
+                color="tab:orange", lw=1.4, label="during excitation" if e else "track")
+        ax.plot(data.at("beta_rad", k) * _DEG, data.at("yaw_rate_radps", k) * _DEG, "kx", ms=8,
+                label="worst moment (smallest margin)")
         if e and e.get("first_abort_t") is not None:
-            j = int(np.searchsorted(t, e["first_abort_t"]))
-            if j < len(t):
-                ax.plot(beta[j], r[j], "o", color="tab:red", ms=6, label="first ABORT")
-        fb, fr = beta[lo:hi], r[lo:hi]
+            j = data.index(e["first_abort_t"])
+            if j < data.n:
+                ax.plot(data.at("beta_rad", j) * _DEG, data.at("yaw_rate_radps", j) * _DEG, "o", color="tab:red", ms=6,
+                        label="first ABORT")
         if np.isfinite(fb).any() and np.isfinite(fr).any():
             span_b = max(2.0, 1.5 * np.nanmax(np.abs(fb)))
             span_r = max(5.0, 1.5 * np.nanmax(np.abs(fr)))
@@ -305,28 +457,34 @@ def _plane_figure(table, summary: dict, path: pathlib.Path, title: str, lookup: 
     plt.close(fig)
 
 
-def _friction_figure(table, summary: dict, path: pathlib.Path, title: str, utilization_limit: float | None) -> None:
-    t = table.numeric("t")
-    num = table.numeric
+def _friction_figure(data: _Columns, summary: dict, path: pathlib.Path, title: str,
+                     utilization_limit: float | None) -> None:
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
-    mu_t, sig = num("mu_tires"), num("mu_tires_sigma")
-    _line(a1, t, num("mu"), color="k", lw=1.0, ls="--", label="friction estimate on the bus (or default) [-]")
-    _line(a1, t, num("mu_believed"), color="tab:red", lw=3.0, alpha=0.45, label="friction judged with [-]")
-    _line(a1, t, mu_t, color="tab:blue", lw=1.4, label="friction the tires show [-]")
-    band = np.isfinite(mu_t) & np.isfinite(sig)
-    if band.any():
-        a1.fill_between(t, np.where(band, mu_t - sig, np.nan), np.where(band, mu_t + sig, np.nan),
-                        color="tab:blue", alpha=0.2, lw=0, label="+- one sigma")
-    _line(a1, t, num("mu_lower_bound"), color="tab:green", lw=0.9, label="lower bound from the forces [-]")
-    mm = num("friction_mismatch")
-    if np.nansum(mm) > 0:
-        a1.fill_between(t, 0, 1, where=mm > 0.5, transform=a1.get_xaxis_transform(), color="tab:red", alpha=0.08,
-                        lw=0, label="tires show less than the bus")
+    _line(a1, data, "mu", color="k", lw=1.0, ls="--", label="friction estimate on the bus (or default) [-]")
+    _line(a1, data, "mu_believed", color="tab:red", lw=3.0, alpha=0.45, label="friction judged with [-]")
+    _line(a1, data, "mu_tires", color="tab:blue", lw=1.4, label="friction the tires show [-]")
+
+    def band(sign: float) -> Callable[[Column], np.ndarray]:
+        def edge(c: Column) -> np.ndarray:
+            mu_t, sig = c("mu_tires"), c("mu_tires_sigma")
+            return np.where(np.isfinite(mu_t) & np.isfinite(sig), mu_t + sign * sig, np.nan)
+        return edge
+
+    tb, lower = data.ranges(band(-1.0), np.fmin)
+    _, upper = data.ranges(band(1.0), np.fmax)
+    if np.isfinite(lower).any():
+        a1.fill_between(tb, lower, upper, color="tab:blue", alpha=0.2, lw=0, label="+- one sigma")
+    _line(a1, data, "mu_lower_bound", color="tab:green", lw=0.9, label="lower bound from the forces [-]")
+    tm, mismatch = data.ranges(lambda c: (c("friction_mismatch") > 0.5).astype(float), np.fmax)
+    if (mismatch > 0.5).any():
+        a1.fill_between(tm, 0, 1, where=mismatch > 0.5, transform=a1.get_xaxis_transform(), color="tab:red",
+                        alpha=0.08, lw=0, label="tires show less than the bus")
     a1.set_ylabel("mu [-]")
-    a1.set_ylim(0.0, max(1.2, float(np.nanmax(num("mu"))) + 0.1) if np.isfinite(num("mu")).any() else 1.6)
+    mu_max = data.nanmax("mu")
+    a1.set_ylim(0.0, max(1.2, mu_max + 0.1) if np.isfinite(mu_max) else 1.6)
     a1.legend(loc="upper left", fontsize=7)
-    _line(a2, t, num("utilization_front_believed"), label="utilization front [-]")
-    _line(a2, t, num("utilization_rear_believed"), label="utilization rear [-]")
+    _line(a2, data, "utilization_front_believed", label="utilization front [-]")
+    _line(a2, data, "utilization_rear_believed", label="utilization rear [-]")
     if utilization_limit is not None:
         a2.axhline(utilization_limit, color="k", lw=0.8, ls="--", label="rear limit")
     a2.set_ylabel("sqrt(Fx^2 + Fy^2) / (mu Fz) [-]")
@@ -335,7 +493,7 @@ def _friction_figure(table, summary: dict, path: pathlib.Path, title: str, utili
     a2.legend(loc="upper left", fontsize=7)
     exc = summary.get("excitations", [])
     if exc:
-        a2.set_xlim(max(float(t[0]), exc[0]["t_start"] - 1.0), min(float(t[-1]), exc[-1]["t_end"] + 1.0))
+        a2.set_xlim(max(data.at("t", 0), exc[0]["t_start"] - 1.0), min(data.at("t", data.n - 1), exc[-1]["t_end"] + 1.0))
     _finish(fig, (a1, a2), summary, title, path)
 
 
@@ -347,9 +505,10 @@ def plot_replay(table, summary: dict, out_dir: pathlib.Path, lookup: Any = None,
     name = pathlib.Path(summary.get("log", "log")).name
     out = [out_dir / "monitors.png", out_dir / "beta_r_plane.png", out_dir / "monitor_comparison.png",
            out_dir / "friction.png"]
-    _monitors_figure(table, summary, out[0], f"{name}: monitoring variables")
-    _plane_figure(table, summary, out[1], f"{name}: states in the beta-r plane", lookup)
-    _comparison_figure(table, summary, out[2], f"{name}: both monitors against the wheel speeds")
-    _friction_figure(table, summary, out[3], f"{name}: friction on the bus and from the tires, utilization",
+    data = _Columns(table)
+    _monitors_figure(data, summary, out[0], f"{name}: monitoring variables")
+    _plane_figure(data, summary, out[1], f"{name}: states in the beta-r plane", lookup)
+    _comparison_figure(data, summary, out[2], f"{name}: both monitors against the wheel speeds")
+    _friction_figure(data, summary, out[3], f"{name}: friction on the bus and from the tires, utilization",
                      utilization_limit)
     return out
