@@ -29,6 +29,10 @@ RUNS = {
     "corner_mu1.0": ("constant-radius", 55.0, 1.0, 1.0, 800.0, 0.3, 2.0),
     # the excitation starts with the steering: the lateral force estimates trail the slip angles at first
     "step_steer_mu0.4": ("step-steer", 65.0, 0.4, 0.8, 1100.0, 0.3, 2.0),
+    # braked corners at 0.82-0.87 of the rear capacity: the light (inner) rear wheel locks while the heavy one
+    # rolls near its peak, then rolls again as the excitation ramps down; the bus right on mu 1.0
+    "braked_corner_mu0.7": ("constant-radius", 55.0, 0.7, 1.0, 1900.0, 0.3, 2.0),
+    "braked_corner_mu1.0": ("constant-radius", 55.0, 1.0, 1.0, 2700.0, 0.3, 2.0),
 }
 #: runs whose rear axle passes its force peak (the others stay below it)
 SATURATING = {"corner_mu0.3", "corner_mu0.5", "step_steer_mu0.4"}
@@ -69,9 +73,15 @@ def run(request, default_config, default_mapping):
     capacity = _peak_ratio(rear_tire, float(np.median(fz)) / 2, mu) * fz  # the rear axle's friction capacity [N]
     loss = car.outcome()["loss_of_control_t"]
     before = rec[:, 0] < (loss if loss is not None else math.inf)
-    rolling = np.maximum(np.abs(tr[:, 6]), np.abs(tr[:, 7])) <= 0.3  # both rear wheels roll (true slip)
+    # both rear wheels roll (true slip), and have rolled for the estimator's slide hold (its Fx trails a
+    # wheel's spin-up after a slide and is not used then)
+    c = default_config.estimators.friction
+    t = rec[:, 0]
+    slide = np.maximum(np.abs(tr[:, 6]), np.abs(tr[:, 7])) > c.rolling_slip_max
+    t_slide = np.maximum.accumulate(np.where(slide, t, -math.inf))
+    rolling = ~slide & (t - t_slide >= c.slide_hold_s)
     return {"name": request.param, "mu": mu, "bus": est, "rec": rec, "use": np.hypot(fx, fy) / capacity,
-            "before": before, "loss": loss, "fx": fx, "fy": fy, "rolling": rolling}
+            "before": before, "loss": loss, "fx": fx, "fy": fy, "rolling": rolling, "slid": slide.any()}
 
 
 def test_estimate_within_0_1_of_the_road_where_the_excitation_reaches_half_the_capacity(run):
@@ -79,7 +89,10 @@ def test_estimate_within_0_1_of_the_road_where_the_excitation_reaches_half_the_c
     the road's mu. The runs whose rear axle reaches 0.8 of its capacity
     publish one (the saturating runs and the straight run holding 0.8 for
     1.5 s: the two-axle slip fit); the dry-road corner stays below half its
-    capacity and publishes none."""
+    capacity and publishes none. In the braked corners the inner rear wheel
+    locks while the outer one rolls near its peak: the axle's mean slip is
+    neither wheel's, and read at it (one wheel) the rear channels published
+    0.2-0.3 below the road's mu."""
     rec, mu = run["rec"], run["mu"]
     est = rec[:, 1]
     published = np.isfinite(est) & run["before"]
@@ -92,6 +105,8 @@ def test_estimate_within_0_1_of_the_road_where_the_excitation_reaches_half_the_c
         assert half.sum() >= 20 and published.sum() >= 10, (run["name"], half.sum(), published.sum())
     if run["name"] == "straight_mu0.5":  # 0.8 of the capacity for 1.5 s: published for most of the hold
         assert published.sum() >= 100, published.sum()
+    if run["name"].startswith("braked_corner"):  # the inner rear wheel locks, and the estimate holds through it
+        assert run["slid"] and published.sum() >= 150, published.sum()
 
 
 def test_weak_excitation_gives_no_estimate(run):
@@ -116,10 +131,11 @@ def test_too_high_bus_estimate_is_seen_as_a_mismatch(run):
     the bus says and show the mismatch at least 0.3 s before the loss of
     control; the straight run on mu 0.5 under a bus value of 1.0 stays
     stable and shows it too (its excitation reaches 0.8 of the capacity);
-    the dry-road corner, whose bus value is right, shows none."""
+    the runs whose bus value is right (the dry-road corners, one braked
+    until its inner rear wheel locks) show none."""
     rec = run["rec"]
     shown = (rec[:, 4] > 0.5) & run["before"]
-    if run["name"] == "corner_mu1.0":
+    if run["bus"] <= run["mu"]:
         assert run["loss"] is None and not shown.any(), run["name"]
         return
     assert run["bus"] > run["mu"] and shown.any(), run["name"]
@@ -137,7 +153,8 @@ def test_force_estimates_stay_inside_the_lower_bounds_error_bounds(run, default_
     bound_force_rel of the force): on the simulator's truth they do, in
     every cycle with the excitation applied, the rear wheels rolling and
     before any loss of control (Fy at most 230 N in the saturating corners;
-    the Fx estimate is net of the configured rolling resistance)."""
+    the Fx estimate is net of the configured rolling resistance); after a
+    rear wheel slid, once the estimator's slide hold has passed."""
     c = default_config.estimators.friction
     rec = run["rec"]
     sel = (rec[:, 10] > 0.5) & run["before"] & run["rolling"]

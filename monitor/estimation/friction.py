@@ -134,13 +134,13 @@ _INF = math.inf
 (FP_MU_MIN, FP_MU_MAX, FP_SFX, FP_SFY, FP_SREL, FP_SSLIP, FP_SALPHA, FP_SIGMA_MAX, FP_SIGMA_CYCLE, FP_KPEAK_F,
  FP_KPEAK_R, FP_PEAK_MARGIN, FP_FZ_REL, FP_BX_ABS, FP_BY_ABS, FP_B_REL, FP_FORCE_MIN, FP_ROLL_MAX, FP_TAU, FP_N_MIN,
  FP_LF, FP_LR, FP_RE, FP_V_MIN, FP_ITER, FP_KREL, FP_STEER_RATE, FP_STEER_HOLD, FP_H, FP_TF, FP_TR, FP_FIT_TAU,
- FP_SIG_D, FP_C0_SIG, FP_FIT_SD0, FP_FIT_REL, FP_SPEED_CYC, FP_FIT_ON) = range(38)
-FP_N = 38
+ FP_SIG_D, FP_C0_SIG, FP_FIT_SD0, FP_FIT_REL, FP_SPEED_CYC, FP_FIT_ON, FP_SLIDE_HOLD) = range(39)
+FP_N = 39
 # ---- state: filter sums, then the latest outputs ----------------------------------------
 (FS_T_PREV, FS_INFO, FS_SUM, FS_COUNT, FS_MU, FS_SIGMA, FS_VALID, FS_LB, FS_LB_F, FS_LB_R, FS_MU_F, FS_SIG_F,
  FS_MU_R, FS_SIG_R, FS_MU_CYCLE, FS_SIG_CYCLE, FS_S_F, FS_S_R, FS_A_F, FS_A_R, FS_MU_ANY, FS_T_STEER, FS_FIT_HAVE,
- FS_FIT_DPREV, FS_FIT_MU, FS_FIT_SIG) = range(26)
-FS_N = 26
+ FS_FIT_DPREV, FS_FIT_MU, FS_FIT_SIG, FS_T_SLIDE_F, FS_T_SLIDE_R) = range(28)
+FS_N = 28
 # ---- the two-axle slip fit: one row of forgetting sums per friction value of its grid ------------------
 #: x = (1, S_f, -S_r) the regressors, d the front-minus-rear slip ratio: G = sum x x^T (3 x 3), B = sum x d,
 #: DD = sum d^2, W = sum of the weights; the lag-1 sums L = sum x_k x_(k-1)^T, U = sum x_k d_(k-1),
@@ -154,26 +154,50 @@ FA_N = 45
 
 
 @njit(cache=True, nogil=True)
-def _component(kind, slot, p, s, alpha, fz, mu, comp):  # pragma: no cover - compiled
-    f = tire_forces(kind, slot, s, alpha, fz, mu, p)
-    return f[0] if comp == 0 else f[1]
+def _pair_loads(fz, dfz):  # pragma: no cover - compiled
+    """The axle model's loads [N] for the light and the heavy wheel of an
+    axle at load fz [N] with the lateral load transfer dfz [N] per wheel: a
+    wheel at load fz / 2 -+ dfz is the axle model (two wheels at half its
+    load) at twice that, the light one at least 0.05 fz."""
+    fz_l = fz - 2.0 * dfz
+    if fz_l < 0.05 * fz:
+        fz_l = 0.05 * fz
+    return fz_l, fz + 2.0 * dfz
 
 
 @njit(cache=True, nogil=True)
-def solve_mu(kind, slot, p, s, alpha, fz, target, comp, sgn, mu_min, mu_max, iterations):  # pragma: no cover - compiled
-    """mu [-] at which the model's force component comp (0: Fx, 1: Fy),
-    taken with the sign sgn, equals target > 0 [N] at slips (s, alpha) and
-    load fz [N]: bisection on [mu_min, mu_max] (the force grows with mu at
-    fixed slips). mu_min when even mu_min gives that much; NaN when mu_max
-    does not (no upper limit on mu)."""
-    if not target < sgn * _component(kind, slot, p, s, alpha, fz, mu_max, comp):
+def _component(kind, slot, p, s, s_h, alpha, fz, dfz, mu, comp):  # pragma: no cover - compiled
+    """The axle's force component comp (0: Fx, 1: Fy) [N] at friction mu:
+    the mean of the axle model at its light wheel (slip ratio s, load
+    fz / 2 - dfz) and at its heavy wheel (s_h, fz / 2 + dfz) (_pair_loads),
+    each wheel carrying half the axle's force; one evaluation at fz when
+    the wheels are alike (dfz 0, s_h = s)."""
+    if dfz == 0.0 and s_h == s:
+        f = tire_forces(kind, slot, s, alpha, fz, mu, p)
+        return f[0] if comp == 0 else f[1]
+    fz_l, fz_h = _pair_loads(fz, dfz)
+    f_l = tire_forces(kind, slot, s, alpha, fz_l, mu, p)
+    f_h = tire_forces(kind, slot, s_h, alpha, fz_h, mu, p)
+    return 0.5 * (f_l[0] + f_h[0]) if comp == 0 else 0.5 * (f_l[1] + f_h[1])
+
+
+@njit(cache=True, nogil=True)
+def solve_mu(kind, slot, p, s, s_h, alpha, fz, dfz, target, comp, sgn, mu_min, mu_max,
+             iterations):  # pragma: no cover - compiled
+    """mu [-] at which the axle's force component comp (0: Fx, 1: Fy),
+    taken with the sign sgn, equals target > 0 [N] at the slip angle alpha,
+    the light and heavy wheels' slip ratios s, s_h, load fz [N] and load
+    transfer dfz [N] (_component): bisection on [mu_min, mu_max] (the force
+    grows with mu at fixed slips). mu_min when even mu_min gives that much;
+    NaN when mu_max does not (no upper limit on mu)."""
+    if not target < sgn * _component(kind, slot, p, s, s_h, alpha, fz, dfz, mu_max, comp):
         return _NAN
-    if target <= sgn * _component(kind, slot, p, s, alpha, fz, mu_min, comp):
+    if target <= sgn * _component(kind, slot, p, s, s_h, alpha, fz, dfz, mu_min, comp):
         return mu_min
     lo, hi = mu_min, mu_max
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
-        if sgn * _component(kind, slot, p, s, alpha, fz, mid, comp) < target:
+        if sgn * _component(kind, slot, p, s, s_h, alpha, fz, dfz, mid, comp) < target:
             lo = mid
         else:
             hi = mid
@@ -181,17 +205,20 @@ def solve_mu(kind, slot, p, s, alpha, fz, target, comp, sgn, mu_min, mu_max, ite
 
 
 @njit(cache=True, nogil=True)
-def channel_mu(kind, slot, p, s, alpha, fz, f_meas, comp, sigma_f, sigma_s, sigma_a, k_rel, mu_min, mu_max,
+def channel_mu(kind, slot, p, s, s_h, alpha, fz, dfz, f_meas, comp, sigma_f, sigma_s, sigma_a, k_rel, mu_min, mu_max,
                iterations):  # pragma: no cover - compiled
-    """(mu, sigma_mu) [-] of one channel (comp 0: Fx against the slip ratio
-    s, 1: Fy against the slip angle alpha [rad]) from the measured force
-    f_meas [N] at load fz [N]; (NaN, inf) without information.
+    """(mu, sigma_mu) [-] of one channel of an axle (comp 0: Fx against the
+    slip ratios, 1: Fy against the slip angle alpha [rad]) from the
+    measured force f_meas [N] at load fz [N], its light wheel at slip ratio
+    s and load fz / 2 - dfz, its heavy one at s_h and fz / 2 + dfz
+    (_component; s_h = s, dfz = 0: one wheel at the axle's mean slip);
+    (NaN, inf) without information.
 
     mu solves model force = |f_meas|; sigma_mu adds in quadrature the
     changes of that solution under one standard deviation of each error:
-    the force raised by sigma_f, the slip ratio and the slip angle each
+    the force raised by sigma_f, the slip ratios and the slip angle each
     reduced in magnitude by its error (less slip for the force is more
-    friction), sigma_s' = hypot(sigma_s, k_rel |s|), sigma_a' =
+    friction), sigma_s' = hypot(sigma_s, k_rel |s|) per wheel, sigma_a' =
     hypot(sigma_a, k_rel |alpha|): a relative stiffness error k_rel of the
     model against the road's tire moves the curve like a slip error in
     proportion to the slip (the Magic Formula's B x = K x / (C D)). Solving
@@ -199,37 +226,43 @@ def channel_mu(kind, slot, p, s, alpha, fz, f_meas, comp, sigma_f, sigma_s, sigm
     peak the force hardly changes with the slip, but the friction that
     explains it does. sigma_mu is inf when some such solution does not
     exist up to mu_max (the data do not bound mu from above: the linear
-    range), or when a slip error reaches zero slip."""
-    if not (fz > 0.0 and f_meas == f_meas and s == s and alpha == alpha):
+    range), or when a slip error reaches zero slip (both wheels' slip
+    ratios for Fx)."""
+    if not (fz > 0.0 and f_meas == f_meas and s == s and s_h == s_h and alpha == alpha and dfz == dfz):
         return _NAN, _INF
-    g_hi = _component(kind, slot, p, s, alpha, fz, mu_max, comp)
+    g_hi = _component(kind, slot, p, s, s_h, alpha, fz, dfz, mu_max, comp)
     if not g_hi * f_meas > 0.0:
         return _NAN, _INF  # no force at these slips, or the measured one has the wrong sign
     sgn = 1.0 if g_hi > 0.0 else -1.0
-    mu = solve_mu(kind, slot, p, s, alpha, fz, abs(f_meas), comp, sgn, mu_min, mu_max, iterations)
+    mu = solve_mu(kind, slot, p, s, s_h, alpha, fz, dfz, abs(f_meas), comp, sgn, mu_min, mu_max, iterations)
     if mu != mu:
         return _NAN, _INF
     # one standard deviation of each error, carried through the model by solving again with it (a secant,
     # not the tangent: near the peak a slip error moves mu far more than the force's slope there says)
-    es = math.hypot(sigma_s, k_rel * s)
     ea = math.hypot(sigma_a, k_rel * alpha)
     target = abs(f_meas)
-    mu_f = solve_mu(kind, slot, p, s, alpha, fz, target + sigma_f, comp, sgn, mu_min, mu_max, iterations)
-    # less slip for the same force is more friction: each slip reduced in magnitude by its error; the
-    # channel's own slip (s for Fx, alpha for Fy) not through zero (no information), the other one to zero
-    # at most (it only weights the combined force)
-    s_lo = s - es if s > 0.0 else s + es
+    mu_f = solve_mu(kind, slot, p, s, s_h, alpha, fz, dfz, target + sigma_f, comp, sgn, mu_min, mu_max, iterations)
+    # less slip for the same force is more friction: each slip reduced in magnitude by its error (the speed
+    # error is common to both wheels), a wheel's slip ratio to zero at most; the channel's own slip not
+    # through zero (no information: both wheels' slip ratios for Fx, alpha for Fy), the other one to zero at
+    # most (it only weights the combined force)
+    s_lo = s - math.hypot(sigma_s, k_rel * s) if s > 0.0 else s + math.hypot(sigma_s, k_rel * s)
+    sh_lo = s_h - math.hypot(sigma_s, k_rel * s_h) if s_h > 0.0 else s_h + math.hypot(sigma_s, k_rel * s_h)
     a_lo = alpha - ea if alpha > 0.0 else alpha + ea
-    if s_lo * s <= 0.0:
-        s_lo = _NAN if comp == 0 else 0.0
+    s_zero = s_lo * s <= 0.0
+    sh_zero = sh_lo * s_h <= 0.0
+    if s_zero:
+        s_lo = 0.0
+    if sh_zero:
+        sh_lo = 0.0
     if a_lo * alpha <= 0.0:
         a_lo = _NAN if comp == 1 else 0.0
     mu_s = mu_a = mu
-    if s != 0.0:
-        mu_s = solve_mu(kind, slot, p, s_lo, alpha, fz, target, comp, sgn, mu_min, mu_max, iterations) \
-            if s_lo == s_lo else _NAN
+    if s != 0.0 or s_h != 0.0:
+        mu_s = _NAN if (comp == 0 and s_zero and sh_zero) else \
+            solve_mu(kind, slot, p, s_lo, sh_lo, alpha, fz, dfz, target, comp, sgn, mu_min, mu_max, iterations)
     if alpha != 0.0:
-        mu_a = solve_mu(kind, slot, p, s, a_lo, fz, target, comp, sgn, mu_min, mu_max, iterations) \
+        mu_a = solve_mu(kind, slot, p, s, s_h, a_lo, fz, dfz, target, comp, sgn, mu_min, mu_max, iterations) \
             if a_lo == a_lo else _NAN
     if mu_f != mu_f or mu_s != mu_s or mu_a != mu_a:
         return mu, _INF
@@ -254,16 +287,20 @@ def lower_bound(fx, fy, fz, fx_err_n, fy_err_n, rel_err, k_peak, fz_rel):  # pra
 
 
 @njit(cache=True, nogil=True)
-def axle_friction(kind, slot, tp, pp, s, alpha, fx, fy, fz, k_peak, sigma_s, excited, lateral=True):  # pragma: no cover - compiled
-    """(mu, sigma, lower bound) of one axle from both channels (module doc);
-    the point estimate only while ``excited``, its lateral channel only
-    while ``lateral`` (no steering transient)."""
+def axle_friction(kind, slot, tp, pp, s, s_h, alpha, fx, fy, fz, dfz, k_peak, sigma_s, excited, lateral,
+                  sliding, recovering):  # pragma: no cover - compiled
+    """(mu, sigma, lower bound) of one axle from both channels (module doc),
+    its light and heavy wheels at slip ratios s, s_h and loads fz / 2 -+
+    dfz (channel_mu); the point estimate only while ``excited``, its
+    lateral channel only while ``lateral`` (no steering transient); its Fx
+    (in both) not while ``sliding`` (a wheel slides) or ``recovering`` (a
+    wheel slid within slide_hold_s), its Fy not while ``recovering``."""
     rel = pp[FP_SREL]
     sfx = pp[FP_SFX] + rel * abs(fx) if fx == fx else _INF
     sfy = pp[FP_SFY] + rel * abs(fy) if fy == fy else _INF
-    sliding = not abs(s) <= pp[FP_ROLL_MAX]
-    fx_use = _NAN if sliding else fx
-    lb = lower_bound(fx_use, fy, fz, pp[FP_BX_ABS], pp[FP_BY_ABS], pp[FP_B_REL], k_peak * (1.0 + pp[FP_PEAK_MARGIN]),
+    fx_use = _NAN if (sliding or recovering) else fx
+    fy_use = _NAN if recovering else fy
+    lb = lower_bound(fx_use, fy_use, fz, pp[FP_BX_ABS], pp[FP_BY_ABS], pp[FP_B_REL], k_peak * (1.0 + pp[FP_PEAK_MARGIN]),
                      pp[FP_FZ_REL])
     if not excited:
         return _NAN, _INF, lb
@@ -271,15 +308,15 @@ def axle_friction(kind, slot, tp, pp, s, alpha, fx, fy, fz, k_peak, sigma_s, exc
     w = 0.0
     wm = 0.0
     it = int(pp[FP_ITER])
-    if not sliding and abs(fx) > f_min:
-        m, sg = channel_mu(kind, slot, tp, s, alpha, fz, fx, 0, sfx, sigma_s, pp[FP_SALPHA], pp[FP_KREL],
+    if fx_use == fx_use and abs(fx) > f_min:
+        m, sg = channel_mu(kind, slot, tp, s, s_h, alpha, fz, dfz, fx, 0, sfx, sigma_s, pp[FP_SALPHA], pp[FP_KREL],
                            pp[FP_MU_MIN], pp[FP_MU_MAX], it)
         if m == m and sg < _INF:
             wi = 1.0 / (sg * sg)
             w += wi
             wm += wi * m
-    if lateral and abs(fy) > f_min:
-        m, sg = channel_mu(kind, slot, tp, s, alpha, fz, fy, 1, sfy, sigma_s, pp[FP_SALPHA], pp[FP_KREL],
+    if lateral and fy_use == fy_use and abs(fy) > f_min:
+        m, sg = channel_mu(kind, slot, tp, s, s_h, alpha, fz, dfz, fy, 1, sfy, sigma_s, pp[FP_SALPHA], pp[FP_KREL],
                            pp[FP_MU_MIN], pp[FP_MU_MAX], it)
         if m == m and sg < _INF:
             wi = 1.0 / (sg * sg)
@@ -338,10 +375,7 @@ def _wheel_pair_slip(kind, slot, p, f, fz, dfz, alpha, mu, row, k0, s_max, guess
     model is two wheels at half its load). Warm starts in row[k0],
     row[k0 + 1], first guesses in guess[k0 - FA_S0], guess[k0 - FA_S0 + 1]
     (_wheel_slip)."""
-    fz_l = fz - 2.0 * dfz
-    if fz_l < 0.05 * fz:
-        fz_l = 0.05 * fz
-    fz_h = fz + 2.0 * dfz
+    fz_l, fz_h = _pair_loads(fz, dfz)
     s_l, e_l = _wheel_slip(kind, slot, p, f, fz_l, mu, alpha, row, k0, s_max, guess[k0 - FA_S0])
     if fz_h - fz_l < 1.0:  # no load transfer: the two wheels are alike
         return s_l, e_l
@@ -582,13 +616,15 @@ def fit_result(fa, grid, pp, mu_low):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf, fxr, fyr, fzr, wf, wr, vx, vy, r,
-                  delta, excited, vx_sigma, steer_rate):  # pragma: no cover - compiled
+                  delta, excited, vx_sigma, steer_rate, slip_rl, slip_rr):  # pragma: no cover - compiled
     """One cycle at time t [s]: axle forces [N], mean axle wheel speeds
     [rad/s], vx, vy [m/s], yaw rate r [rad/s], road-wheel angle delta
     [rad], whether an excitation runs, the speed estimate's standard
     deviation vx_sigma [m/s], the steering-wheel rate [rad/s] (NaN: unknown,
-    taken as a transient); results in the state vector st (FS_*), the
-    two-axle slip fit's sums in fa (rows: the friction values of grid)."""
+    taken as a transient), the rear wheels' own slip ratios [-] (NaN:
+    unknown, both at the axle's mean); results in the state vector st
+    (FS_*), the two-axle slip fit's sums in fa (rows: the friction values
+    of grid)."""
     t_prev = st[FS_T_PREV]
     dt = t - t_prev if (t_prev == t_prev and t > t_prev) else 0.0
     st[FS_T_PREV] = t
@@ -615,10 +651,35 @@ def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf
         # slip-ratio error: the configured part and the speed estimate's, ds/dvx = -(1 + s) / vx ~ -1 / vx
         sigma_s = math.hypot(pp[FP_SSLIP], vx_sigma / vx)
         sigma_s_fit = sigma_s if sigma_s > 0.0 else 1.0
-        mu_f, sg_f, lb_f = axle_friction(kf, slf, tpf, pp, s_f, a_f, fxf, fyf, fzf, pp[FP_KPEAK_F], sigma_s, excited,
-                                         lateral)
-        mu_r, sg_r, lb_r = axle_friction(kr, slr, tpr, pp, s_r, a_r, fxr, fyr, fzr, pp[FP_KPEAK_R], sigma_s, excited,
-                                         lateral)
+        # each axle's lateral load transfer from its own lateral force, dFz = h |Fy| / t per wheel
+        dfz_f = pp[FP_H] * abs(fyf) / pp[FP_TF] if fyf == fyf else 0.0
+        dfz_r = pp[FP_H] * abs(fyr) / pp[FP_TR] if fyr == fyr else 0.0
+        # the rear wheels one by one: under the excitation's braking the light (inner) wheel locks first while
+        # the heavy one still rolls near its peak, and the axle's mean slip is neither wheel's; the light wheel
+        # is the one on the side the axle's lateral force points to (Fy > 0, to the left: the left wheel)
+        if slip_rl == slip_rl and slip_rr == slip_rr:
+            s_rl_w, s_rh_w = (slip_rr, slip_rl) if fyr < 0.0 else (slip_rl, slip_rr)
+        else:
+            s_rl_w = s_rh_w = s_r
+        # a sliding wheel (locked or spinning) brakes or drives with more torque than the road transmits: the
+        # axle's Fx is not used while any of its wheels slides; as the wheel rolls again its forces rise within
+        # a few hundredths of a second, and the estimates trail them (Fx from the filtered wheel acceleration,
+        # Fy from the filtered ay and yaw acceleration): neither is used for slide_hold_s after
+        roll_max, hold = pp[FP_ROLL_MAX], pp[FP_SLIDE_HOLD]
+        sliding_f = not abs(s_f) <= roll_max
+        sliding_r = not (abs(s_rl_w) <= roll_max and abs(s_rh_w) <= roll_max)
+        if sliding_f:
+            st[FS_T_SLIDE_F] = t
+        if sliding_r:
+            st[FS_T_SLIDE_R] = t
+        t_sf, t_sr = st[FS_T_SLIDE_F], st[FS_T_SLIDE_R]
+        recovering_f = not sliding_f and t_sf == t_sf and t - t_sf < hold
+        recovering_r = not sliding_r and t_sr == t_sr and t - t_sr < hold
+        # the front wheels' own slips are not estimated: the axle's mean slip on one wheel at its load
+        mu_f, sg_f, lb_f = axle_friction(kf, slf, tpf, pp, s_f, s_f, a_f, fxf, fyf, fzf, 0.0, pp[FP_KPEAK_F], sigma_s,
+                                         excited, lateral, sliding_f, recovering_f)
+        mu_r, sg_r, lb_r = axle_friction(kr, slr, tpr, pp, s_rl_w, s_rh_w, a_r, fxr, fyr, fzr, dfz_r, pp[FP_KPEAK_R],
+                                         sigma_s, excited, lateral, sliding_r, recovering_r)
         w = 0.0
         wm = 0.0
         if mu_f == mu_f and sg_f <= pp[FP_SIGMA_CYCLE]:
@@ -632,16 +693,22 @@ def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf
         # the two-axle slip fit's sample: both axles rolling, forces and loads known, no steering transient
         # (the load transfer comes from the lateral forces), and the excitation running or both axles free
         # rolling (those samples tell the slip difference's offset)
-        roll_max, f_min = pp[FP_ROLL_MAX], pp[FP_FORCE_MIN]
-        if (abs(s_f) <= roll_max and abs(s_r) <= roll_max and fxf == fxf and fxr == fxr and fzf > 0.0
+        f_min = pp[FP_FORCE_MIN]
+        if (not (sliding_f or recovering_f or sliding_r or recovering_r) and fxf == fxf and fxr == fxr and fzf > 0.0
                 and fzr > 0.0 and lateral and a_f == a_f and a_r == a_r):
             free = abs(fxf) <= f_min * fzf and abs(fxr) <= f_min * fzr
             # an axle near its force peak (its per-cycle channel bounds mu from above) is the channels' case:
             # the fit models the curve before the peak, where the per-cycle data do not tell mu
             near_peak = (mu_f == mu_f and sg_f <= pp[FP_SIGMA_CYCLE]) or (mu_r == mu_r and sg_r <= pp[FP_SIGMA_CYCLE])
+            # and so is a rear axle whose light wheel nears its own peak before the axle does: that wheel alone
+            # (the axle model at twice its load carrying the axle's force, as in the fit) bounds mu from above
+            if excited and not near_peak and (s_rl_w != s_rh_w or dfz_r > 0.0) and abs(fxr) > f_min * fzr:
+                fz_lw = _pair_loads(fzr, dfz_r)[0]
+                sfx_r = pp[FP_SFX] + pp[FP_SREL] * abs(fxr)
+                m_l, sg_l = channel_mu(kr, slr, tpr, s_rl_w, s_rl_w, a_r, fz_lw, 0.0, fxr, 0, sfx_r, sigma_s,
+                                       pp[FP_SALPHA], pp[FP_KREL], pp[FP_MU_MIN], pp[FP_MU_MAX], int(pp[FP_ITER]))
+                near_peak = m_l == m_l and sg_l <= pp[FP_SIGMA_CYCLE]
             accept = (excited or free) and not near_peak
-            dfz_f = pp[FP_H] * abs(fyf) / pp[FP_TF] if fyf == fyf else 0.0
-            dfz_r = pp[FP_H] * abs(fyr) / pp[FP_TR] if fyr == fyr else 0.0
     mu_fit, sg_fit = _NAN, _INF
     if pp[FP_FIT_ON] != 0.0:
         fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, s_f, s_r, fxf, fzf, dfz_f, a_f, fxr, fzr,
@@ -706,7 +773,7 @@ def observability(tire: TireModel, fz_n: float, mu: float, utilization: float, c
     f_meas = (sgn if comp == 0 else -1.0) * float(f[i])
     sigma_s = math.hypot(cfg.sigma_slip, vx_sigma_mps / vx_mps)
     sigma_f = (cfg.sigma_fx_n if comp == 0 else cfg.sigma_fy_n) + cfg.sigma_force_rel * abs(f_meas)
-    return channel_mu(st.kind, st.slot, st.params, s, alpha, float(fz_n), f_meas, comp, sigma_f, sigma_s,
+    return channel_mu(st.kind, st.slot, st.params, s, s, alpha, float(fz_n), 0.0, f_meas, comp, sigma_f, sigma_s,
                       math.radians(cfg.sigma_slip_angle_deg), cfg.sigma_stiffness_rel, cfg.mu_min, cfg.mu_max, 30)
 
 
@@ -770,6 +837,7 @@ class TireFrictionEstimator:
         p[FP_LF], p[FP_LR], p[FP_RE] = vehicle.lf_m, vehicle.lr_m, vehicle.wheel_radius_m
         p[FP_V_MIN], p[FP_ITER] = cfg.min_speed_kmh / 3.6, 12
         p[FP_STEER_RATE], p[FP_STEER_HOLD] = math.radians(cfg.steady_steering_rate_degps), cfg.steering_hold_s
+        p[FP_SLIDE_HOLD] = cfg.slide_hold_s
         p[FP_H], p[FP_TF], p[FP_TR] = vehicle.cog_height_m, vehicle.track_front_m, vehicle.track_rear_m
         p[FP_FIT_TAU], p[FP_SIG_D], p[FP_C0_SIG] = cfg.fit_tau_s, cfg.sigma_slip_difference, cfg.fit_offset_sigma
         p[FP_FIT_REL], p[FP_SPEED_CYC] = cfg.fit_model_sigma_rel, cfg.speed_error_cycles
@@ -795,7 +863,8 @@ class TireFrictionEstimator:
     def step(self, t: float, fxf: float, fyf: float, fzf: float, fxr: float, fyr: float, fzr: float,
              wheel_front_radps: float, wheel_rear_radps: float, vx_mps: float, vy_mps: float,
              yaw_rate_radps: float, delta_rad: float, excited: bool = True,
-             vx_sigma_mps: float = 0.0, steering_rate_radps: float = 0.0) -> TireFriction:
+             vx_sigma_mps: float = 0.0, steering_rate_radps: float = 0.0, slip_rl: float = _NAN,
+             slip_rr: float = _NAN) -> TireFriction:
         """One cycle from explicit inputs (SI; see friction_step)."""
         f, r = self._front, self._rear
         friction_step(self._s, self._p, self._fa, self.grid, f.kind, f.slot, f.params, r.kind, r.slot, r.params,
@@ -803,14 +872,15 @@ class TireFrictionEstimator:
                       float(fyf), float(fzf), float(fxr), float(fyr), float(fzr), float(wheel_front_radps),
                       float(wheel_rear_radps), float(vx_mps), float(vy_mps),
                       float(yaw_rate_radps), float(delta_rad), bool(excited), float(vx_sigma_mps),
-                      float(steering_rate_radps))
+                      float(steering_rate_radps), float(slip_rl), float(slip_rr))
         return self.result()
 
     def update(self, t: float, e, excited: bool) -> TireFriction:
         """One cycle from the bank's Estimates ``e`` at time t [s]."""
         return self.step(t, e.fx_front_n, e.fy_front_n, e.fz_front_n, e.fx_rear_n, e.fy_rear_n, e.fz_rear_n,
                          e.wheel_speed_front_radps, e.wheel_speed_rear_radps, e.vx_mps, e.vy_mps,
-                         e.yaw_rate_radps, e.delta_rad, excited, e.vx_sigma_mps, e.steering_wheel_rate_radps)
+                         e.yaw_rate_radps, e.delta_rad, excited, e.vx_sigma_mps, e.steering_wheel_rate_radps,
+                         e.slip_rl, e.slip_rr)
 
     def result(self) -> TireFriction:
         s = self._s.tolist()
