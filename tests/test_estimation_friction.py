@@ -205,6 +205,81 @@ def test_sliding_axle_fx_is_not_a_transmitted_force(make):
     assert abs(fx_true) < abs(fx_torque)
 
 
+def _split_axle(mu, s_light, s_heavy, alpha):
+    """Rear-axle forces of two wheels of the monitor's model at their own slip
+    ratios, the light one at FZR / 2 - dFz, the heavy one at FZR / 2 + dFz
+    with dFz = h |Fy| / t of the axle's lateral force (a wheel at load fz_w:
+    half the axle model at 2 fz_w); the light wheel on the side the lateral
+    force points to. A fixed point in dFz (it depends on Fy)."""
+    dfz = 0.0
+    for _ in range(30):
+        fx_l, fy_l = REAR.forces(s_light, alpha, FZR - 2 * dfz, mu)
+        fx_h, fy_h = REAR.forces(s_heavy, alpha, FZR + 2 * dfz, mu)
+        fx, fy = 0.5 * float(fx_l + fx_h), 0.5 * float(fy_l + fy_h)
+        dfz = V.cog_height_m * abs(fy) / V.track_rear_m
+    return fx, fy
+
+
+def test_split_rear_wheels_are_read_one_by_one(make):
+    """Braked in a corner, the light rear wheel is past its peak (s -0.15)
+    while the heavy one rolls below it (s -0.04): with each wheel at its own
+    slip and load the rear channels give the road's mu; read at the axle's
+    mean slip on one wheel (the wheels' slips unknown) they read it far too
+    low, and with the wheels swapped (the light one rolling) not the same."""
+    mu, alpha = 0.7, math.radians(-1.5)  # alpha < 0: Fy > 0, to the left, the left (rl) wheel light
+    fx, fy = _split_axle(mu, -0.15, -0.04, alpha)
+    assert fy > 0
+    s_mean = 0.5 * (-0.15 - 0.04)
+    vy = VX * math.tan(alpha)
+    wr = VX * (1.0 + s_mean) / V.wheel_radius_m
+    wf = VX / V.wheel_radius_m
+
+    def feed(slip_rl, slip_rr):
+        est, res = make(), None
+        for k in range(20):
+            res = est.step(k * 0.01, 0.0, 0.0, FZF, fx, fy, FZR, wf, wr, VX, vy, 0.0, 0.0, True,
+                           slip_rl=slip_rl, slip_rr=slip_rr)
+        return res
+
+    split = feed(-0.15, -0.04)
+    assert split.mu_rear == pytest.approx(mu, abs=0.03), split.mu_rear
+    assert split.mu_any == pytest.approx(mu, abs=0.03)
+    mean = feed(math.nan, math.nan)
+    assert mean.mu_rear < mu - 0.1, mean.mu_rear
+    swapped = feed(-0.04, -0.15)  # the heavy wheel past its peak instead: another axle force
+    assert not swapped.mu_rear == pytest.approx(split.mu_rear, abs=0.02)
+
+
+def test_no_axle_force_while_a_wheel_slides_and_just_after(make):
+    """One rear wheel locked (s -0.6), the other rolling: the axle's Fx is
+    not a transmitted force (lower bound from Fy only); once both roll
+    again, neither Fx nor Fy counts for slide_hold_s (their estimates trail
+    the recovering wheel), then both do."""
+    est = make()
+    fx, fy = -0.6 * FZR, 0.3 * FZR
+    wf = VX / V.wheel_radius_m
+    hold_cycles = int(round(CFG.slide_hold_s / 0.01))
+    t = 0.0
+    res = None
+    for _ in range(10):  # the left wheel locked
+        res = est.step(t, 0.0, 0.0, FZF, fx, fy, FZR, wf, VX * 0.7 / V.wheel_radius_m, VX, 0.0, 0.0, 0.0, True,
+                       slip_rl=-0.6, slip_rr=-0.02)
+        t += 0.01
+    lb_fy = lower_bound(math.nan, fy, FZR, CFG.bound_fx_n, CFG.bound_fy_n, CFG.bound_force_rel,
+                        est.k_peak_rear * (1 + CFG.peak_margin), CFG.bound_fz_rel)
+    assert res.lower_bound_rear == pytest.approx(lb_fy, rel=1e-9)
+    wr = VX * 0.97 / V.wheel_radius_m
+    lbs = []
+    for _ in range(hold_cycles + 5):  # rolling again
+        lbs.append(est.step(t, 0.0, 0.0, FZF, fx, fy, FZR, wf, wr, VX, 0.0, 0.0, 0.0, True,
+                            slip_rl=-0.03, slip_rr=-0.03).lower_bound_rear)
+        t += 0.01
+    assert all(x == 0.0 for x in lbs[:hold_cycles - 1])
+    lb_both = lower_bound(fx, fy, FZR, CFG.bound_fx_n, CFG.bound_fy_n, CFG.bound_force_rel,
+                          est.k_peak_rear * (1 + CFG.peak_margin), CFG.bound_fz_rel)
+    assert lbs[-1] == pytest.approx(lb_both, rel=1e-9) and lb_both > lb_fy
+
+
 def test_peak_ratio_of_the_magic_formula():
     est = TireFrictionEstimator(V, FRONT, REAR, CFG)
     assert est.k_peak_rear == pytest.approx(1.10, abs=0.01)  # the default tire: Dy / Fz about 1.10

@@ -19,7 +19,21 @@ two-axle slip fit and the per-cycle channels) and, measured in the same
 run, the baseline with the per-cycle channels alone
 (estimators.friction.slip_fit false).
 
-Run: .venv/bin/python tests/bench/bench_friction_observability.py [--only SUBSTRING] [--shares 0.5,0.7]
+``--bend`` prints instead what the two-axle slip fit can learn at all at
+a given share, on the monitor's own tire model without any error in the
+model: the rear axle (static load, pure braking slip) ramps from free
+rolling to ``share`` of its peak force in 0.5 s and holds it for 1.5 s
+(100 Hz, the fit's window), and the slips of the same forces on mu +- 0.1
+are fitted to it with the fit's own free parameters (the offset, prior
+sigma fit_offset_sigma, and the stiffness scale, prior 1 +- the model's
+stiffness error sigma_stiffness_rel). Printed per road mu and share: the
+largest slip difference left after that fit (the bend of the curve that
+tells mu), and the chi-square it adds at the slip difference's smallest
+error sigma_slip_difference with uncorrelated cycles (the most the data
+could tell); below 4 the data do not tell mu +- 0.1 at two sigma even
+then.
+
+Run: .venv/bin/python tests/bench/bench_friction_observability.py [--only SUBSTRING] [--shares 0.5,0.7] [--bend]
 """
 
 from __future__ import annotations
@@ -104,12 +118,74 @@ def run(kind: str, mu: float, share: float, configs: dict) -> dict:
     return out
 
 
+def _rear_axle_tire():
+    from monitor.tires.factory import axle_tire_models
+    return axle_tire_models(CONFIG.tires, CONFIG.vehicle)[1]
+
+
+def bend(mu: float, share: float, d_mu: float, tire=None) -> tuple[float, float]:
+    """(largest slip residual [-], chi-square) that replacing mu by mu + d_mu
+    leaves in the rear axle's braking ramp to ``share`` of its peak after the
+    fit's offset and stiffness scale have taken up what they can (module
+    doc); the slips are the model's inverse on the force curve's rising
+    branch."""
+    fr = CONFIG.estimators.friction
+    tire = tire if tire is not None else _rear_axle_tire()
+    fz = CONFIG.vehicle.static_axle_loads_n()[1]
+    s = -np.linspace(0.0, 0.4, 40001)
+    out = []
+    for m in (mu, mu + d_mu):
+        f = -np.asarray(tire.forces(s, 0.0, fz, m)[0], dtype=float)
+        k = int(np.argmax(f))
+        out.append((s[:k + 1], f[:k + 1]))
+    (s0, f0), (s1, f1) = out
+    f_target = share * f0[-1]
+    if f_target > f1[-1]:
+        return math.inf, math.inf  # mu + d_mu cannot carry the force: the bound says so
+    ramp = np.linspace(0.0, f_target, 51)
+    force = np.concatenate([ramp, np.full(150, f_target)])
+    y = np.interp(force, f0, s0)  # the data: the slips on mu
+    x = np.interp(force, f1, s1)  # the model on mu + d_mu
+    # min over c0, lambda of sum (y - c0 - lambda x)^2 / sd^2 + c0^2 / sc^2 + (lambda - 1)^2 / sl^2
+    sd, sc, sl = fr.sigma_slip_difference, fr.fit_offset_sigma, fr.sigma_stiffness_rel
+    a = np.array([[force.size / sd**2 + 1 / sc**2, x.sum() / sd**2],
+                  [x.sum() / sd**2, (x * x).sum() / sd**2 + 1 / sl**2]])
+    b = np.array([y.sum() / sd**2, (x * y).sum() / sd**2 + 1 / sl**2])
+    c0, lam = np.linalg.solve(a, b)
+    r = y - c0 - lam * x
+    chi2 = float((r * r).sum() / sd**2 + c0**2 / sc**2 + (lam - 1) ** 2 / sl**2)
+    return float(np.max(np.abs(r))), chi2
+
+
+def main_bend(shares: list[float]) -> int:
+    tire = _rear_axle_tire()
+    print("rear axle, braking ramp to the share of its peak and hold: largest slip residual (x 1e-3) / chi-square "
+          "after the fit's offset and stiffness scale, for mu - 0.1 | mu + 0.1")
+    print(f"{'mu':>4s} " + " ".join(f"{'share ' + str(sh):>27s}" for sh in shares))
+    for mu in (0.2, 0.3, 0.5, 0.7, 1.0):
+        cells = []
+        for sh in shares:
+            parts = []
+            for d in (-0.1, 0.1):
+                if mu + d < CONFIG.estimators.friction.mu_min:
+                    parts.append(f"{'-':>12s}")
+                    continue
+                r, c = bend(mu, sh, d, tire)
+                parts.append(f"{'bound':>12s}" if r == math.inf else f"{r * 1e3:5.2f} / {c:5.1f}")
+            cells.append(" | ".join(parts))
+        print(f"{mu:4.1f} " + " ".join(f"{c:>27s}" for c in cells), flush=True)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", default="", help="only runs whose name contains this")
     ap.add_argument("--shares", default=",".join(str(s) for s in SHARES), help="rear capacity shares to aim at")
+    ap.add_argument("--bend", action="store_true", help="what the fit can learn at each share (module doc)")
     args = ap.parse_args(argv)
     shares = [float(x) for x in args.shares.split(",")]
+    if args.bend:
+        return main_bend(shares)
     fr = CONFIG.estimators.friction
     configs = {
         "fit": CONFIG,
