@@ -240,3 +240,27 @@ def test_the_observer_tire_model_rolls_again_after_a_rear_wheel_lock():
     assert np.min(slip[tr.window(1.2, 1.95)]) < -0.03  # the model saw the saturated axle
     assert np.max(np.abs(slip[after] - slip_true[after])) < 0.005
     assert np.all(np.abs(slope[after] / np.median(slope[before]) - 1.0) < 0.1)
+
+
+def test_speed_after_an_input_gap_starts_again_from_the_wheels():
+    """A drive at 30 km/h, a silent bus for 1 s (every input timed out, cycles by the timer), then a
+    drive at 55 km/h: the speed filter did not follow the car through the gap, and predicting from the
+    30 km/h it knew, every wheel of the next drive lies outside its innovation gate; it must start again
+    from the wheels, and keep the accelerometer bias it learnt (0.1 m/s^2 here)."""
+    first = simulate(8.3, 4.0, propulsion=const(60.0), mu=0.3)
+    second = simulate(15.3, 3.0, propulsion=const(120.0), mu=0.3)
+    front, rear = tires()
+    bank = EstimatorBank(VEHICLE, DRIVELINE, BRAKES, front, rear, EstimatorConfig(), 0.3)
+    [bank.update(s) for s in snapshots(signals(first, ax_bias=0.1), first.t)]
+    bias = bank.speed.ax_bias_mps2
+    assert bias == pytest.approx(0.1, abs=0.05)
+    gap = 100
+    t_next = first.t[-1] + 0.01 * (1 + np.arange(gap + len(second.t)))
+    silent = snapshots(signals(second, ax_bias=0.1), t_next[:gap])
+    for name in list(silent[0]):
+        silent = with_status(silent, name, SignalStatus.TIMEOUT, 0)
+    out = [bank.update(s) for s in [*silent, *snapshots(signals(second, ax_bias=0.1), t_next[gap:])]]
+    assert all(math.isnan(e.vx_mps) for e in out[:gap])
+    vx = np.array([e.vx_mps for e in out[gap:]])
+    assert np.max(np.abs(vx - second.vx)) < 0.15
+    assert bank.speed.ax_bias_mps2 == pytest.approx(bias, abs=0.02)

@@ -33,6 +33,12 @@ more than ``accel_mismatch_mps2`` is distrusted for ``slip_hold_s`` (its
 slip is changing faster than any model of it). A ground-speed signal
 (GNSS/INS), when usable, is one more measurement with a small noise.
 
+The filter starts from the wheels (or the ground speed) at its first cycle,
+after more than 0.5 s between two cycles, and at the first valid cycle after
+one with an input missing: it did not follow the car meanwhile, and a speed
+left behind would put every wheel outside the innovation gate for good. That
+restart keeps the accelerometer bias it has learnt.
+
 The filter's equations are numba functions over the estimator's float64
 parameter and state vectors (monitor.estimation._state), called by the
 class and, in one compiled call, by the estimator bank.
@@ -153,8 +159,13 @@ def speed_update(s, p, dt, w_fl, w_fr, w_rl, w_rr, ax_mps2, yaw_rate_radps, vy_m
     if not (wheels_ok and r == r and delta_rad == delta_rad and ax_mps2 == ax_mps2):
         s[SP_VALID] = 0.0
         s[SP_VX_FRONT] = s[SP_VX_REAR] = math.nan
+        # vx was not followed while an input was missing (the car may have braked or sped up meanwhile,
+        # and the wheels' speeds would then lie outside the innovation gate for good): the next valid
+        # cycle starts again from the wheels, keeping the accelerometer bias learnt
+        if s[SP_INIT] == 1.0:
+            s[SP_INIT] = 2.0
         return math.nan
-    init = s[SP_INIT] != 0.0
+    init = s[SP_INIT] == 1.0  # following vx (0: never started, 2: to start again after a gap)
     vx0 = s[SP_VX]
     v_ref = abs(vx0) if init and vx0 == vx0 else 0.0
     vf, sf = _axle(p, w_fl, w_fr, fxf_n, fyf_n, fzf_n, mu, p[SP_CX_F], p[SP_HALF_TF], r, True, vy_mps, delta_rad,
@@ -181,8 +192,10 @@ def speed_update(s, p, dt, w_fl, w_fr, w_rl, w_rr, ax_mps2, yaw_rate_radps, vy_m
         else:
             wf, wr = 1.0 / (sf * sf), 1.0 / (sr * sr)
             s[SP_VX] = (wf * vf + wr * vr) / (wf + wr)
-        s[SP_BIAS] = 0.0
-        s[SP_P11], s[SP_P12], s[SP_P22] = min(sf, sr) ** 2, 0.0, 0.3**2
+        if s[SP_INIT] != 2.0:  # a first start (or a long pause): the bias is not known yet
+            s[SP_BIAS] = 0.0
+            s[SP_P22] = 0.3**2
+        s[SP_P11], s[SP_P12] = min(sf, sr) ** 2, 0.0
         s[SP_INIT] = 1.0
     elif dt > 0.0:
         vy = vy_mps if vy_mps == vy_mps else 0.0
