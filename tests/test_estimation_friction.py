@@ -514,3 +514,26 @@ def test_fit_with_a_saturated_axle_stays_right_or_silent(make):
     pub = [r.mu for r in res if r.valid]
     assert pub and max(abs(m - mu) for m in pub) <= 0.1
     assert res[-1].valid
+
+
+def test_a_gap_in_the_inputs_drops_the_evidence_of_the_road_before(make):
+    """An excitation on mu 1.0, then 0.3 s with the speed unknown (an input missing: a silent bus
+    between two drives), then one on mu 0.3. The fit's window forgets over fit_tau_s, and the second
+    drive's free rolling tells nothing of mu: were the first road's sums kept over the gap, the second
+    excitation's first samples would be read against them (its fit near 1.0 on the slippery road).
+    After the gap the estimator answers as a fresh one does."""
+    est = make()
+    first = _feed(est, _excitation(1.0, 0.7))
+    assert first[-1].valid and first[-1].mu == pytest.approx(1.0, abs=0.1)
+    nan = math.nan
+    for k in range(30):  # (the steering rate known: an unknown one would hold the lateral data back after the gap)
+        gap = est.step(2.5 + 0.01 * k, nan, nan, FZF, nan, nan, FZR, nan, nan, nan, nan, nan, nan, False, nan, 0.0)
+    assert not gap.valid and math.isnan(gap.mu)
+    t0 = 2.8
+    second = [est.step(t0 + c[0], *c[1:]) for c in _excitation(0.3, 0.7)]
+    fresh = _feed(make(), _excitation(0.3, 0.7))
+    assert [r.valid for r in second] == [r.valid for r in fresh]
+    for a, b in zip(second, fresh):
+        for x, y in ((a.mu, b.mu), (a.mu_fit, b.mu_fit)):
+            assert (math.isnan(x) and math.isnan(y)) or x == pytest.approx(y, abs=1e-9)
+    assert second[-1].valid and second[-1].mu == pytest.approx(0.3, abs=0.1)

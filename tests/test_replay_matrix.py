@@ -11,6 +11,7 @@ import pathlib
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from monitor.replay.verdict import expected_path_for
@@ -120,43 +121,77 @@ def test_cycles_csv_of_a_real_run_parses(replayed):
     assert {r[header.index("command")] for r in body} >= {"INHIBIT", "ACTIVATE", "ABORT"}
 
 
-def test_a_stable_run_after_an_unstable_one_is_permitted_again(tmp_path):
-    """A daemon hears drive after drive: the stable excitation run, the unstable one (the rear locks,
-    the car spins), the stable one again, with 3 s of silence between (every input times out). What
-    the estimators learnt in the spin must not refuse the next drive: its excitation is permitted
-    and not aborted, as the first time."""
+def _drive_after_drive(names: list[str], gap_s: float, path: pathlib.Path) -> list[tuple[str, float, float, dict]]:
+    """One log of the matrix's runs one after another (each cut 1 s after its excitation ends, or 0.5 s
+    after its loss of control), ``gap_s`` of silence between them; returns (name, start [s since the
+    log's first frame], length played [s], expected) per run."""
     import gzip
 
     from monitor.replay.logread import LogSource
 
-    names = ["straight_30kmh_mu0.3_excitation", "step_steer_65kmh_mu0.3_excitation", "straight_30kmh_mu0.3_excitation"]
-    lines, t0, starts = [], 0.0, []
+    lines, t0, runs = [], 0.0, []
     for name in names:
         exp = json.loads((REPLAY / f"{name}.expected.json").read_text())
         until = exp["loss_of_control_t"] + 0.5 if exp["loss_of_control_t"] is not None else exp["excitation"]["t_end"] + 1.0
         msgs = [m for m in LogSource(REPLAY / f"{name}.log.gz") if not m.is_error_frame]
         first = msgs[0].timestamp
-        starts.append(t0)
+        runs.append((name, t0, until, exp))
         for m in msgs:
             if m.timestamp - first <= until:
                 lines.append(f"({t0 + m.timestamp - first:.6f}) can0 {m.arbitration_id:03X}#{bytes(m.data).hex().upper()}")
-        t0 += until + 3.0
-    log = tmp_path / "three_drives.log.gz"
-    with gzip.open(log, "wt") as fh:
+        t0 += until + gap_s
+    with gzip.open(path, "wt") as fh:
         fh.write("\n".join(lines) + "\n")
+    return runs
+
+
+def test_drive_after_drive_each_is_judged_on_its_own_state(tmp_path, replayed):
+    """A daemon hears drive after drive with 3 s of silence between (every input times out): each
+    unstable excitation run (the rear locks, the car spins) followed by a stable one, then the other
+    stable ones. What the estimators integrated in one drive must not carry into the next: every
+    stable run is permitted and not aborted, every unstable one aborted before its loss of control for
+    a reason of the car's, and the speed and side-slip estimates follow the same log replayed alone
+    (speed within 0.15 m/s from 0.2 s into the drive, side-slip within 0.2 deg from 1 s). The
+    accelerometer biases it learnt it keeps, and each of the matrix's runs was simulated with sensors
+    of its own: hence the speed's tolerance (a bias 0.05 m/s^2 apart, integrated while both axles
+    slip)."""
+    import csv
+
+    # each unstable run followed by a stable one; the straight run after the step steer's spin (the
+    # daemon-over-vcan tests hear these two in this order)
+    order = ["constant_radius_30kmh_mu0.3_excitation", "constant_radius_30kmh_mu1.0_excitation",
+             "constant_radius_55kmh_mu0.3_excitation", "constant_radius_55kmh_mu1.0_excitation",
+             "step_steer_65kmh_mu0.3_excitation", "straight_30kmh_mu0.3_excitation",
+             "step_steer_65kmh_mu1.0_excitation", "straight_30kmh_mu1.0_excitation"]
+    assert sorted(order) == sorted(c.name for c in MATRIX if c.name.endswith("_excitation"))
+    log = tmp_path / "drives.log.gz"
+    runs = _drive_after_drive(order, 3.0, log)
     out = tmp_path / "out"
     env = {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
     proc = subprocess.run([sys.executable, "-m", "monitor", "replay", str(log), "--out", str(out), "--no-plots"],
                           capture_output=True, text=True, timeout=600, cwd=ROOT, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     transitions = json.loads(next(out.glob("*/summary.json")).read_text())["transitions"]
-
-    def commands(i: int) -> list[dict]:
-        t_end = starts[i + 1] if i + 1 < len(starts) else math.inf
-        return [e for e in transitions if starts[i] <= e["t"] < t_end]
-
-    for i in (0, 2):
-        assert any(e["command"] == "ACTIVATE" for e in commands(i)), f"drive {i + 1}: never ACTIVATE: {commands(i)}"
-        assert not any(e["command"] == "ABORT" for e in commands(i)), f"drive {i + 1}: {commands(i)}"
-    aborts = [e for e in commands(1) if e["command"] == "ABORT"]
-    assert aborts and aborts[0]["reason"] not in INPUT_REASONS, commands(1)
+    rows = list(csv.DictReader(open(next(out.glob("*/cycles.csv")))))
+    t_rows = np.array([float(r["t"]) for r in rows])
+    _, _, alone_out = replayed
+    ends = [start for _, start, _, _ in runs[1:]] + [math.inf]
+    for (name, start, played, exp), end in zip(runs, ends):
+        here = [e for e in transitions if start <= e["t"] < end]
+        if exp["stable"]:
+            assert any(e["command"] == "ACTIVATE" for e in here), f"{name} after {order[:order.index(name)]}: {here}"
+            assert not any(e["command"] == "ABORT" for e in here), f"{name}: {here}"
+        else:
+            aborts = [e for e in here if e["command"] == "ABORT"]
+            assert aborts and aborts[0]["reason"] not in INPUT_REASONS, f"{name}: {here}"
+            assert aborts[0]["t"] - start <= exp["loss_of_control_t"], f"{name}: {aborts[0]}"
+        own = list(csv.DictReader(open(alone_out / name / "cycles.csv")))
+        t_own = np.array([float(r["t"]) for r in own])
+        for col, t_from, tol in (("vx_mps", 0.2, 0.15), ("beta_rad", 1.0, math.radians(0.2))):
+            k = np.flatnonzero((t_rows >= start + t_from) & (t_rows <= start + played))
+            j = np.clip(np.searchsorted(t_own, t_rows[k] - start - 1e-4), 0, len(own) - 1)
+            mine = np.array([float(rows[i][col] or "nan") for i in k])
+            theirs = np.array([float(own[i][col] or "nan") for i in j])
+            both = np.isfinite(mine) & np.isfinite(theirs)
+            assert both.sum() > 0.8 * k.size, (name, col)
+            assert np.max(np.abs(mine[both] - theirs[both])) < tol, (name, col, np.max(np.abs(mine[both] - theirs[both])))

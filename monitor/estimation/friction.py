@@ -628,6 +628,13 @@ def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf
     t_prev = st[FS_T_PREV]
     dt = t - t_prev if (t_prev == t_prev and t > t_prev) else 0.0
     st[FS_T_PREV] = t
+    if not vx == vx:
+        # the speed is unknown: an input is missing (a silent bus between two drives, a broken sensor). The
+        # windows hold the road of before the gap; the drive after it may be on another road, whose first weak
+        # excitation samples would be read against that evidence: it is dropped
+        fa[:, :] = 0.0
+        st[FS_INFO] = st[FS_SUM] = st[FS_COUNT] = 0.0
+        st[FS_FIT_HAVE] = 0.0
     # a steering transient: the lateral force estimates (from the filtered ay and yaw acceleration) lag the
     # slip angles, which follow the steering at once; no lateral channel during it and for a hold after it
     if not abs(steer_rate) <= pp[FP_STEER_RATE]:
