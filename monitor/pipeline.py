@@ -495,7 +495,7 @@ class Pipeline:
         res = sm.step(c)
         margin = self._margin()
         lk_cell = lk.cell
-        if lk_cell is not self._cell_seen:  # the lookup hands out the same cell object while it repeats
+        if lk_cell != self._cell_seen:  # the cell repeats from cycle to cycle: its text made when it changes
             self._cell_seen, self._cell_text = lk_cell, (str(lk_cell) if lk_cell is not None else "")
         tail = (  # copied now: the monitors change in the next cycle (snapshot and estimates do not)
             int(lk.stable), int(lk.in_table), lk.margin, self._cell_text, lk.reason,
