@@ -241,3 +241,43 @@ def test_shipped_membership_matches_fresh_simulation(table, cfg, index):
     assert away.sum() > 100
     assert (inside == stable)[away].mean() >= 0.98
     assert not (inside & ~stable & away).any()
+
+
+def test_a_front_utilization_above_the_grid_has_no_region_for_a_reason(table, cfg, lookup):
+    """The lookup gives no region above the top front utilization (0.95), although more front drive
+    makes the car understeer. Taking the top value's region there instead would not be conservative:
+    beyond its capacity the front axle cannot transmit the drive torque, so less load moves to the rear
+    axle than the coordinates assume and the same u_r is more brake torque than the rear tires carry.
+    States inside the regions at u_f = 0.95, simulated at the same conditions with u_f 1.2, lock the
+    rear wheels (the builder's stop rule) from some of them; at 0.95 from none."""
+    from monitor.regions.portrait import ConditionSolver
+    from monitor.vehicle.integrate import Status
+
+    solver = ConditionSolver.from_context(BuildContext(cfg.vehicle, cfg.driveline, cfg.tires, cfg.table))
+    empty = table.status == STATUS_NO_STABLE_EQUILIBRIUM
+    ax = [np.asarray(table.axes[n]) for n in table.axis_names]
+    top = len(ax[4]) - 1
+    rng = np.random.default_rng(0)
+    cond = np.argwhere(~empty[:, :, :, :, top])
+    cond = cond[rng.choice(len(cond), 30, replace=False)]
+    rows, b0, r0, tag = [], [], [], []
+    for a, b, c, d in cond:
+        inside = np.argwhere(table.masks[a, b, c, d, top])
+        for uf in (float(ax[4][top]), 1.2):
+            row = physical_rows(table.kind, table.normalization, np.array([[ax[0][a], ax[1][b], ax[2][c], ax[3][d], uf]]))[0]
+            kb, kr = solver.state_scale(row[None])
+            for i, j in inside[rng.choice(len(inside), min(4, len(inside)), replace=False)]:
+                rows.append(row)
+                b0.append(table.grid.beta_rad[i] * kb[0])
+                r0.append(table.grid.r_radps[j] * kr[0])
+                tag.append(uf)
+    rows, tag = np.array(rows), np.array(tag)
+    nan = np.full(len(rows), np.nan)
+    res = solver.simulate(rows, np.array(b0), np.array(r0), (nan, nan))
+    locked = res.status == Status.REAR_LOCK
+    assert not locked[tag < 1.0].any()
+    assert locked[tag > 1.0].mean() > 0.05, locked[tag > 1.0].mean()  # 15 % of these
+    # and the lookup answers no region there
+    mu, v, s, t, bias = _physical(table, [ax[0][1], ax[1][5], ax[2][2], ax[3][3], 1.2])
+    res = lookup.query(mu, v, s, t, bias, 0.0, 0.0)
+    assert res.cell is None and res.reason.startswith("no region: front_utilization above")
