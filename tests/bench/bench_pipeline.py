@@ -15,6 +15,7 @@ machine:
   ``forces`` API (no scalar kernel), i.e. what the per-cycle tire calls
   would cost without the scalar path; ratio baseline / pipeline;
 * the same pipeline with the plausibility checks off: their cost per cycle;
+* the same pipeline without the two-axle friction fit: its cost per cycle;
 * the share of the 1 ms budget the p99 uses.
 
 Run: .venv/bin/python tests/bench/bench_pipeline.py [--repeat N]
@@ -23,6 +24,7 @@ Run: .venv/bin/python tests/bench/bench_pipeline.py [--repeat N]
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import math
 import pathlib
@@ -168,6 +170,11 @@ def main(argv=None) -> int:
     no_checks = MonitorsConfig(plausibility=PlausibilityConfig(enabled=False))
     pwall, pcpu = time_cycles(lambda: Pipeline(VEHICLE, DRIVELINE, BRAKES, front, rear, EstimatorConfig(), no_checks,
                                                ActivationConfig(), lookup), runs, args.repeat)
+    # the two-axle friction fit off (estimators.friction.slip_fit: false): its cost is the difference
+    base = EstimatorConfig()
+    no_fit = dataclasses.replace(base, friction=dataclasses.replace(base.friction, slip_fit=False))
+    fwall, fcpu = time_cycles(lambda: Pipeline(VEHICLE, DRIVELINE, BRAKES, front, rear, no_fit, MonitorsConfig(),
+                                               ActivationConfig(), lookup), runs, args.repeat)
     print(f"pipeline cycle over {n * args.repeat} cycles (states seen: {', '.join(sorted(states))})")
     print(f"  region lookup built in {t_lookup:.2f} s, first pipeline (peak-slip table) in {t_build:.2f} s")
     print(line("pipeline, wall time", wall))
@@ -175,9 +182,12 @@ def main(argv=None) -> int:
     print(line("baseline (numpy tires), wall", bwall))
     print(line("baseline (numpy tires), CPU", bcpu))
     print(line("without plausibility, CPU", pcpu))
+    print(line("without friction fit, CPU", fcpu))
     (med, p99, _), (bmed, bp99, _) = stats(cpu), stats(bcpu)
     pmed, pp99, _ = stats(pcpu)
     print(f"  plausibility checks (CPU): median +{(med - pmed) * 1e6:.1f} us   p99 +{(p99 - pp99) * 1e6:.1f} us per cycle")
+    fmed, fp99, _ = stats(fcpu)
+    print(f"  friction fit (CPU): median +{(med - fmed) * 1e6:.1f} us   p99 +{(p99 - fp99) * 1e6:.1f} us per cycle")
     print(f"  ratio baseline / pipeline (CPU): median {bmed / med:5.2f}x   p99 {bp99 / p99:5.2f}x")
     print(f"  p99 uses {100 * p99 / 1e-3:5.1f} % (CPU) / {100 * stats(wall)[1] / 1e-3:5.1f} % (wall) of the 1 ms budget")
     return 0
