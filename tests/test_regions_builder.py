@@ -63,6 +63,23 @@ def test_reference_table_is_physical(reference):
     assert np.all(area[:, :, :, 1, 0] <= area[:, :, :, 0, 0])
 
 
+def test_equilibria_found_in_batches_give_the_same_regions(ctx, monkeypatch):
+    """The builder finds the equilibria of many units' conditions in batches before solving them
+    (builder.find_equilibria_of); each condition's are its own, so every unit's regions, statuses and
+    equilibria are those it finds alone, also with batches that split units."""
+    import monitor.regions.builder as builder
+
+    monkeypatch.setattr(builder, "EQUILIBRIA_BATCH", 3)  # 16 conditions in 6 batches, units of 4 split
+    units = make_units(ctx.table)
+    batched = builder.find_equilibria_of(ctx, units)
+    assert all(u.equilibria is not None and u.equilibria.ok.shape == (u.inputs.shape[0],) for u in batched)
+    for alone, with_eq in zip(units, batched):
+        a, b = builder.solve_unit(ctx, alone), builder.solve_unit(ctx, with_eq)
+        assert np.array_equal(a.masks, b.masks) and np.array_equal(a.status, b.status)
+        np.testing.assert_array_equal(a.equilibrium, b.equilibrium)
+        assert np.array_equal(a.n_simulated, b.n_simulated)
+
+
 def test_process_pool_gives_identical_results(ctx, reference):
     _same(build_table(ctx, workers=2, progress=False).table, reference)
 

@@ -21,6 +21,7 @@ file of another build (TableError), and computes only the missing units.
 from __future__ import annotations
 
 import base64
+import dataclasses
 import hashlib
 import json
 import multiprocessing
@@ -44,7 +45,7 @@ from monitor.regions.region import StateGrid
 from monitor.regions.table import RegionTable
 
 if TYPE_CHECKING:
-    from monitor.regions.portrait import ConditionSolver
+    from monitor.regions.portrait import ConditionEquilibria, ConditionSolver
 
 
 @dataclass(frozen=True)
@@ -81,11 +82,13 @@ class BuildContext:
 class WorkUnit:
     """One (mu, vx, steer) grid point: ``index`` its position in unit order,
     ``flat`` the flat indices (into the input grid) of its conditions and
-    ``inputs`` their (mu, vx [m/s], steer [rad], T [Nm], b_f) rows."""
+    ``inputs`` their (mu, vx [m/s], steer [rad], T [Nm], b_f) rows;
+    ``equilibria`` their equilibria when found beforehand (find_equilibria_of)."""
 
     index: int
     flat: np.ndarray
     inputs: np.ndarray
+    equilibria: ConditionEquilibria | None = None
 
 
 @dataclass
@@ -157,11 +160,13 @@ def make_units(table_cfg: TableConfig, vehicle=None) -> list[WorkUnit]:
 
 # ----------------------------------------------------------------- workers
 _SOLVER_CACHE: dict[str, ConditionSolver] = {}
+#: conditions per batch of the equilibrium solve (find_equilibria_of): large enough that numpy's work per
+#: call no longer dominates, small enough to spread over the workers
+EQUILIBRIA_BATCH = 2048
 
 
-def solve_unit(ctx: BuildContext, unit: WorkUnit) -> UnitResult:
-    """Classify every condition of a unit (runs in a worker). The condition
-    solver (model, compiled kernels) is built once per process."""
+def _solver(ctx: BuildContext) -> ConditionSolver:
+    """The condition solver of ``ctx`` (model, compiled kernels), built once per process."""
     from monitor.regions.portrait import ConditionSolver
 
     key = ctx.fingerprint()
@@ -170,8 +175,51 @@ def solve_unit(ctx: BuildContext, unit: WorkUnit) -> UnitResult:
         solver = ConditionSolver.from_context(ctx)
         _SOLVER_CACHE.clear()
         _SOLVER_CACHE[key] = solver
-    res = solver.solve(unit.inputs)
+    return solver
+
+
+def solve_unit(ctx: BuildContext, unit: WorkUnit) -> UnitResult:
+    """Classify every condition of a unit (runs in a worker)."""
+    res = _solver(ctx).solve(unit.inputs, equilibria=unit.equilibria)
     return UnitResult(unit.index, unit.flat, res.masks, res.status, res.equilibrium, res.n_simulated)
+
+
+def equilibria_batch(ctx: BuildContext, rows: np.ndarray) -> ConditionEquilibria:
+    """ConditionSolver.condition_equilibria of condition rows (runs in a worker)."""
+    return _solver(ctx).condition_equilibria(rows)
+
+
+def find_equilibria_of(ctx: BuildContext, units: list[WorkUnit], workers: int = 1, scheduler=None) -> list[WorkUnit]:
+    """The units with their conditions' equilibria found beforehand, in
+    batches of EQUILIBRIA_BATCH conditions over the same executor as the
+    units (a condition's equilibria do not depend on the batch it is in, so
+    the regions are the same as when each unit finds its own)."""
+    if not units:
+        return units
+    rows = np.concatenate([u.inputs for u in units])
+    bounds = list(range(0, rows.shape[0], EQUILIBRIA_BATCH)) + [rows.shape[0]]
+    chunks = [rows[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+    if scheduler is not None:
+        from monitor.dask_client import dask_client
+
+        with dask_client(scheduler, TableError) as client:
+            ctx_future = client.scatter(ctx, broadcast=True)
+            parts = client.gather([client.submit(equilibria_batch, ctx_future, c, pure=False) for c in chunks])
+    elif workers <= 1 or len(chunks) == 1:
+        parts = [equilibria_batch(ctx, c) for c in chunks]
+    else:
+        mp = multiprocessing.get_context("spawn")
+        with mp.Pool(processes=min(workers, len(chunks)), initializer=_init_worker, initargs=(ctx,)) as pool:
+            parts = pool.map(_equilibria_in_worker, chunks, chunksize=1)
+    from monitor.regions.portrait import ConditionEquilibria
+
+    whole = ConditionEquilibria.concatenate(parts)
+    out, k0 = [], 0
+    for u in units:
+        n = u.inputs.shape[0]
+        out.append(dataclasses.replace(u, equilibria=whole.take(np.arange(k0, k0 + n))))
+        k0 += n
+    return out
 
 
 _WORKER_CTX: list[BuildContext] = []
@@ -184,6 +232,10 @@ def _init_worker(ctx: BuildContext) -> None:
 
 def _solve_in_worker(unit: WorkUnit) -> UnitResult:
     return solve_unit(_WORKER_CTX[0], unit)
+
+
+def _equilibria_in_worker(rows: np.ndarray) -> ConditionEquilibria:
+    return equilibria_batch(_WORKER_CTX[0], rows)
 
 
 def _run_local(ctx: BuildContext, units: list[WorkUnit], workers: int) -> Iterator[UnitResult]:
@@ -314,12 +366,14 @@ def build_table(
                 store(rec)
     resumed = int(have.sum())
     todo = [u for u in units if not have[u.index]]
+    n_workers = workers if workers is not None else (os.cpu_count() or 1)
+    todo = find_equilibria_of(ctx, todo, n_workers, scheduler)
     bar = ProgressBar(n_cond, already=sum(u.flat.size for u in units if have[u.index]), enabled=progress)
     try:
         if scheduler is not None:
             stream = _run_dask(ctx, todo, scheduler)
         else:
-            stream = _run_local(ctx, todo, workers if workers is not None else (os.cpu_count() or 1))
+            stream = _run_local(ctx, todo, n_workers)
         for res in stream:
             store(res)
             if partial is not None:

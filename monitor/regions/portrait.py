@@ -102,6 +102,34 @@ class ConditionBatch:
     n_simulated: np.ndarray
 
 
+@dataclass(frozen=True)
+class ConditionEquilibria:
+    """Per condition row: its frozen-speed equilibria ``e0``, whether each is
+    an acceptable stable one (``ok``), and for those the equilibria along the
+    speed drift over the horizon (``speeds``, ``beta_tab`` [rad], ``r_tab``
+    [rad/s], (n, 3), NaN for the others) (ConditionSolver.condition_equilibria).
+    Every row's values depend on that row only, so they may be found for many
+    conditions in one batch and handed to the solve of each."""
+
+    e0: Equilibria
+    ok: np.ndarray
+    speeds: np.ndarray
+    beta_tab: np.ndarray
+    r_tab: np.ndarray
+
+    def take(self, idx: np.ndarray) -> ConditionEquilibria:
+        return ConditionEquilibria(_take(self.e0, idx), self.ok[idx], self.speeds[idx], self.beta_tab[idx],
+                                   self.r_tab[idx])
+
+    @classmethod
+    def concatenate(cls, parts: list[ConditionEquilibria]) -> ConditionEquilibria:
+        """The rows of ``parts`` one after another."""
+        e0 = Equilibria(*(np.concatenate([getattr(p.e0, f.name) for p in parts])
+                          for f in dataclasses.fields(Equilibria)))
+        return cls(e0, *(np.concatenate([getattr(p, name) for p in parts])
+                         for name in ("ok", "speeds", "beta_tab", "r_tab")))
+
+
 class ConditionSolver:
     """Classifies initial-state grids of conditions (module docstring)."""
 
@@ -197,6 +225,20 @@ class ConditionSolver:
         take = np.take_along_axis
         return take(speeds, order, 1), take(beta, order, 1), take(r, order, 1)
 
+    def condition_equilibria(self, rows: np.ndarray) -> ConditionEquilibria:
+        """The equilibria a solve of the condition rows needs (ConditionEquilibria):
+        Newton's method runs vectorized over the rows, so one call for many
+        conditions costs far less than one per few (the numpy work per call
+        dominates small batches)."""
+        rows = np.atleast_2d(np.asarray(rows, float))
+        n = rows.shape[0]
+        e0, ok = self.equilibria(rows)
+        speeds, beta_tab, r_tab = (np.full((n, 3), np.nan) for _ in range(3))
+        live = np.flatnonzero(ok)
+        if live.size:
+            speeds[live], beta_tab[live], r_tab[live] = self._drift_tables(rows[live], _take(e0, live))
+        return ConditionEquilibria(e0, ok, speeds, beta_tab, r_tab)
+
     # -------------------------------------------------------------- simulate
     def simulate(self, rows: np.ndarray, beta0: np.ndarray, r0: np.ndarray, targets, record_every: int = 0,
                  stop: StopRule | None = None) -> BatchResult:
@@ -249,20 +291,22 @@ class ConditionSolver:
         beta0 = np.asarray(beta0, float).reshape(-1)
         r0 = np.asarray(r0, float).reshape(-1)
         stable = np.zeros(rows.shape[0], bool)
-        e0, ok = self.equilibria(rows)
-        live = np.flatnonzero(ok)
+        eq = self.condition_equilibria(rows)
+        live = np.flatnonzero(eq.ok)
         if live.size == 0:
             return stable
         sub = rows[live]
-        sub_e = _take(e0, live)
-        speeds, beta_tab, r_tab = self._drift_tables(sub, sub_e)
-        res = self.simulate(sub, beta0[live], r0[live], (sub_e.beta_rad, sub_e.r_radps))
-        stable[live] = self.classify(res, sub, speeds, beta_tab, r_tab)
+        sub_eq = eq.take(live)
+        res = self.simulate(sub, beta0[live], r0[live], (sub_eq.e0.beta_rad, sub_eq.e0.r_radps))
+        stable[live] = self.classify(res, sub, sub_eq.speeds, sub_eq.beta_tab, sub_eq.r_tab)
         return stable
 
     # ----------------------------------------------------------------- solve
-    def solve(self, rows: np.ndarray, stride: int | None = None) -> ConditionBatch:
-        """Regions of the conditions ``rows`` (n, 5) (module docstring).
+    def solve(self, rows: np.ndarray, stride: int | None = None,
+              equilibria: ConditionEquilibria | None = None) -> ConditionBatch:
+        """Regions of the conditions ``rows`` (n, 5) (module docstring);
+        ``equilibria``: their condition_equilibria, when found beforehand
+        (the builder finds them for many work units at once).
 
         Work saved without changing any result: conditions with T = 0 differ
         only in b_f, which then has no effect, so they are solved once; at
@@ -271,31 +315,34 @@ class ConditionSolver:
         rows = np.atleast_2d(np.asarray(rows, float))
         key = rows.copy()
         key[key[:, 3] == 0.0, 4] = 0.5
-        uniq, inverse = np.unique(key, axis=0, return_inverse=True)
-        res = self._solve_unique(uniq, stride or self.stride)
+        uniq, index, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        # (a T = 0 row's equilibria are its key row's: both axle torques are zero whatever b_f)
+        res = self._solve_unique(uniq, stride or self.stride, equilibria.take(index) if equilibria is not None else None)
         inverse = inverse.reshape(-1)
         first = np.zeros(rows.shape[0], bool)  # the work is counted once, at the first duplicate
         first[np.unique(inverse, return_index=True)[1]] = True
         return ConditionBatch(res.masks[inverse], res.status[inverse], res.equilibrium[inverse],
                               np.where(first, res.n_simulated[inverse], 0).astype(np.int32))
 
-    def _solve_unique(self, rows: np.ndarray, stride: int) -> ConditionBatch:
+    def _solve_unique(self, rows: np.ndarray, stride: int, eq: ConditionEquilibria | None = None) -> ConditionBatch:
         n = rows.shape[0]
         nb, nr = self.beta_nodes.size, self.r_nodes.size
         masks = np.zeros((n, nb, nr), bool)
         status = np.full(n, STATUS_NO_STABLE_EQUILIBRIUM, np.int8)
         equilibrium = np.full((n, 2), np.nan)
         n_sim = np.zeros(n, np.int32)
-        e0, ok = self.equilibria(rows)
-        live = np.flatnonzero(ok)
+        if eq is None:
+            eq = self.condition_equilibria(rows)
+        live = np.flatnonzero(eq.ok)
         if live.size == 0:
             return ConditionBatch(masks, status, equilibrium, n_sim)
         status[live] = STATUS_SIMULATED
-        equilibrium[live, 0] = e0.beta_rad[live]
-        equilibrium[live, 1] = e0.r_radps[live]
+        equilibrium[live, 0] = eq.e0.beta_rad[live]
+        equilibrium[live, 1] = eq.e0.r_radps[live]
         sub = rows[live]
-        sub_e = _take(e0, live)
-        speeds, beta_tab, r_tab = self._drift_tables(sub, sub_e)
+        sub_eq = eq.take(live)
+        sub_e = sub_eq.e0
+        speeds, beta_tab, r_tab = sub_eq.speeds, sub_eq.beta_tab, sub_eq.r_tab
         scale_b, scale_r = self.state_scale(sub)
         refs = [RegionRefinement((nb, nr), stride, seeds=self._seeds(sub_e.beta_rad[k] / scale_b[k],
                                                                      sub_e.r_radps[k] / scale_r[k]))

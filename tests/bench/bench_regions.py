@@ -8,10 +8,12 @@ Measured in one run:
    transfer, terminal events at the bounds) per trajectory, on initial states
    of the same slice; the ratio builder / baseline, and what a naive build of
    the full grid (every node of every condition) would cost with it;
-3. the full default-grid build time on this machine with 2 workers: with
+3. the work units solved with the equilibria of all of them found in one
+   batch first (as build_table does) against each finding its own;
+4. the full default-grid build time on this machine with 2 workers: with
    --full it is built (minutes); otherwise estimated from the CPU time per
    condition of a random sample of the grid divided by 2 cores;
-4. the lookup cost per query (mean, p50, p99; goal p99 <= 20 us).
+5. the lookup cost per query (mean, p50, p99; goal p99 <= 20 us).
 
     python tests/bench/bench_regions.py [--full] [--workers 2] [--table FILE]
 
@@ -93,6 +95,37 @@ def estimate_full(solver: ConditionSolver, table: TableConfig, n_sample: int = 6
             "estimate_2_cores_s": per * rows.shape[0] / 2}
 
 
+def bench_equilibria(solver: ConditionSolver, table: TableConfig, n_units: int = 24, seed: int = 3) -> dict:
+    """The builder's work units solved as each finds its own equilibria (the baseline) and with the
+    equilibria of all of them found in one batch first (what build_table does): CPU time of both, and
+    whether the results are the same."""
+    from monitor.regions.portrait import ConditionEquilibria
+
+    units = make_units(table, solver.model.vehicle)
+    rng = np.random.default_rng(seed)
+    picked = [units[k] for k in rng.choice(len(units), n_units, replace=False)]
+    c0 = time.process_time()
+    for u in picked:
+        solver.condition_equilibria(u.inputs)
+    eq_alone = time.process_time() - c0
+    c0 = time.process_time()
+    alone = [solver.solve(u.inputs) for u in picked]
+    cpu_alone = time.process_time() - c0
+    c0 = time.process_time()
+    rows = np.concatenate([u.inputs for u in picked])
+    eq = ConditionEquilibria.concatenate([solver.condition_equilibria(rows)])
+    t_eq = time.process_time() - c0
+    batched, k0 = [], 0
+    for u in picked:
+        n = u.inputs.shape[0]
+        batched.append(solver.solve(u.inputs, equilibria=eq.take(np.arange(k0, k0 + n))))
+        k0 += n
+    cpu_batched = time.process_time() - c0
+    same = all(np.array_equal(a.masks, b.masks) and np.array_equal(a.status, b.status) for a, b in zip(alone, batched))
+    return {"units": n_units, "conditions": rows.shape[0], "cpu_alone_s": cpu_alone, "cpu_batched_s": cpu_batched,
+            "cpu_equilibria_alone_s": eq_alone, "cpu_equilibria_batch_s": t_eq, "same": same}
+
+
 def bench_lookup(path: str | None) -> dict | None:
     from monitor.regions.lookup import RegionLookup
     from monitor.regions.table import load_table
@@ -148,6 +181,11 @@ def main() -> int:
     n_nodes = solver.beta_nodes.size * solver.r_nodes.size
     naive = 15435 * n_nodes / s["traj_per_cpu_s"] / 2
     print(f"naive build (solve_ivp for all {n_nodes} nodes of all 15435 conditions) on 2 cores: ~{naive / 3600:.0f} h")
+    q = bench_equilibria(solver, table)
+    print(f"builder, {q['units']} random work units ({q['conditions']} conditions), 1 process: equilibria unit by unit "
+          f"{q['cpu_equilibria_alone_s']:.1f} s CPU (baseline), in one batch {q['cpu_equilibria_batch_s']:.1f} s; "
+          f"the units solved finding their own {q['cpu_alone_s']:.1f} s, with the batch's {q['cpu_batched_s']:.1f} s "
+          f"({q['cpu_alone_s'] / q['cpu_batched_s']:.2f}x); regions {'identical' if q['same'] else 'DIFFERENT'}")
     e = estimate_full(solver, table)
     print(f"full default grid, estimate from {e['sample']} random conditions: {e['cpu_per_condition_s'] * 1e3:.0f} ms CPU "
           f"per condition -> {e['estimate_2_cores_s'] / 60:.1f} min on 2 dedicated cores")
