@@ -3,8 +3,12 @@
 Work units: one per grid point of the first three input axes (mu, vx and
 the steering axis: delta_sw or u_y), holding all its conditions of the last
 two (T or u_r, and b_f), so the integrator gets big batches and the units are
-small enough to balance 2..N workers. On utilization axes every grid node is
-simulated at its physical inputs (monitor.regions.axes.physical_rows). Every
+small enough to balance 2..N workers. Before the units, the frozen-speed
+equilibria of all their conditions are found in batches of EQUILIBRIA_BATCH
+(find_equilibria_of: Newton's method is vectorized, and on a unit's 60
+conditions numpy's work per call would set its cost). On utilization axes
+every grid node is simulated at its physical inputs
+(monitor.regions.axes.physical_rows). Every
 condition's result depends only on that condition (trajectories never
 interact, see :mod:`monitor.regions.portrait`), so results are identical for
 any number of workers, either executor, and any resume history.
@@ -367,9 +371,9 @@ def build_table(
     resumed = int(have.sum())
     todo = [u for u in units if not have[u.index]]
     n_workers = workers if workers is not None else (os.cpu_count() or 1)
-    todo = find_equilibria_of(ctx, todo, n_workers, scheduler)
     bar = ProgressBar(n_cond, already=sum(u.flat.size for u in units if have[u.index]), enabled=progress)
     try:
+        todo = find_equilibria_of(ctx, todo, n_workers, scheduler)  # (the bar's clock runs through it)
         if scheduler is not None:
             stream = _run_dask(ctx, todo, scheduler)
         else:
