@@ -19,7 +19,9 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
             "Classify phase-portrait trajectories of the 5-DoF bicycle model over the input grid "
-            "(mu, speed, steering-wheel angle >= 0, excitation torque T, front bias b_f) and write the "
+            "(mu, speed and, on the default utilization axes, the lateral utilization and each axle's "
+            "excitation force as a share of its friction capacity; on excitation axes the steering-wheel "
+            "angle >= 0, the excitation torque T and the front bias b_f) and write the "
             "stability-region table (one .npz file with the grid, the regions, the vehicle/tire parameters "
             "and their hash, the classification settings and the builder version).\n\n"
             "Excitation: front axle +b_f*T propulsive, rear axle -(1-b_f)*T braking. Negative steering is "
@@ -36,7 +38,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     arg = parser.add_argument
     arg("--config", metavar="FILE", help="stabmon config with the vehicle, tires and table sections (default config/default.yaml)")
-    arg("--grid", metavar="FILE", help="YAML mapping of table.grid keys (mu, speed_kmh, steer_deg, torque_nm, bias_front, "
+    arg("--grid", metavar="FILE", help="YAML mapping of table.grid keys (axes, mu, speed_kmh, lateral_utilization, "
+                                       "rear_utilization, front_utilization, steer_deg, torque_nm, bias_front, "
                                        "beta0_deg, r0_degps, ...) replacing the config's grid")
     arg("--out", metavar="FILE", help="table file to write (default: the config's table.path)")
     arg("--workers", type=int, metavar="N", help="local worker processes (default: all cores; 1 = in this process)")
