@@ -1,4 +1,4 @@
-# stabmon default configuration: the default vehicle of design 07-defaults.md
+# stabmon default configuration: the default vehicle (a mid-size front-wheel-drive estate car)
 # on the project's own database dbc/stabmon.dbc.
 #
 # Units are in the key names (…_kmh, …_deg, …_s) or stated in the comments;
@@ -30,7 +30,7 @@ database:
 
 # --- mapping: canonical signals <- database messages/signals -----------------
 mapping:
-  # supervision defaults for every mapped message (design 05 5.2)
+  # supervision defaults for every mapped message (README: The CAN database and the mapping)
   defaults:
     timeout_periods: 3.0         # message timeout = 3 x its cycle time
     max_counter_delta: 2         # counter jump 2..this = OK_SOME_LOST, more = WRONG_SEQUENCE
@@ -40,7 +40,7 @@ mapping:
     check_length: true           # DLC must equal the database length
     check_range: true            # decoded values outside the database min/max are RANGE
 
-  # The three-cycle rule (design 04-monitor.md 4.5): while ACTIVE, a message's
+  # The three-cycle rule (README: Guarantees): while ACTIVE, a message's
   # timeout is the shorter of its own and its period + 2 monitor cycles, so its
   # loss aborts within 3 cycles of the first missing frame (50 Hz: 40 ms
   # instead of 60 ms). active_timeout_s sets it per message; long_timeout_reason
@@ -112,12 +112,12 @@ mapping:
 
   # canonical signals computed from mapped ones (used where a database only
   # carries the alternative form, e.g. T and b_f from front/rear torques:
-  # T = front - rear, b_f = front / T; see 03-stability-regions.md).
+  # T = front - rear, b_f = front / T; README: Stability regions).
   derived: {}
   #  requested_torque: {function: excitation_torque, inputs: [requested_front_torque, requested_rear_torque]}
   #  requested_bias:   {function: excitation_front_bias, inputs: [requested_front_torque, requested_rear_torque]}
 
-# --- vehicle, driveline, brakes (07-defaults.md) ------------------------------
+# --- vehicle, driveline, brakes --------------------------------------------------
 vehicle:
   mass_kg: 1850.0
   yaw_inertia_kgm2: 3100.0

@@ -101,4 +101,5 @@ table:
   grid:                          # the grid its table was built on
     mu: [0.2, 0.35, 0.6, 1.0]
     speed_kmh: [15, 20, 30, 45, 60, 80, 100, 120]
+    lateral_utilization: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]
     front_utilization: [0.0, 0.3, 0.6, 0.85]
