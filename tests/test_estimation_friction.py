@@ -18,7 +18,7 @@ from monitor.sim.plant_params import PlantParams
 from monitor.sim.plant_tires import plant_tire_models
 from monitor.tires.config import TireConfig
 from monitor.tires.factory import axle_tire_models
-from monitor.vehicle.params import VehicleParams
+from monitor.vehicle.params import G, VehicleParams
 
 V = VehicleParams()
 FRONT, REAR = axle_tire_models(TireConfig(), V)
@@ -208,15 +208,17 @@ def test_sliding_axle_fx_is_not_a_transmitted_force(make):
 def _split_axle(mu, s_light, s_heavy, alpha):
     """Rear-axle forces of two wheels of the monitor's model at their own slip
     ratios, the light one at FZR / 2 - dFz, the heavy one at FZR / 2 + dFz
-    with dFz = h |Fy| / t of the axle's lateral force (a wheel at load fz_w:
-    half the axle model at 2 fz_w); the light wheel on the side the lateral
-    force points to. A fixed point in dFz (it depends on Fy)."""
+    with dFz = (1 - phi_f) h |Fy| / t, the rear's share of the load transfer
+    of the body's lateral force (the front axle carries none here: Fy is the
+    rear's; a wheel at load fz_w: half the axle model at 2 fz_w); the light
+    wheel on the side the lateral force points to. A fixed point in dFz (it
+    depends on Fy)."""
     dfz = 0.0
     for _ in range(30):
         fx_l, fy_l = REAR.forces(s_light, alpha, FZR - 2 * dfz, mu)
         fx_h, fy_h = REAR.forces(s_heavy, alpha, FZR + 2 * dfz, mu)
         fx, fy = 0.5 * float(fx_l + fx_h), 0.5 * float(fy_l + fy_h)
-        dfz = V.cog_height_m * abs(fy) / V.track_rear_m
+        dfz = (1.0 - CFG.load_transfer_front_share) * V.cog_height_m * abs(fy) / V.track_rear_m
     return fx, fy
 
 
@@ -475,6 +477,107 @@ def test_fit_at_0_4_of_the_capacity_says_it_cannot_tell(make, mu):
     res = _feed(make(), _excitation(mu, 0.4))
     assert not any(r.valid for r in res)
     assert all(math.isnan(r.mu_any) or r.mu_any + CFG.mismatch_sigmas * r.sigma >= mu for r in res)
+
+
+
+_S_GRID = np.linspace(0.0, 0.3, 601)
+
+
+def _wheel_slip(tire, f, fz_w, mu, alpha):
+    """Slip ratio of one wheel at load fz_w [N] carrying f [N] (the axle
+    model at 2 fz_w carrying 2 f) on the force curve's branch before the
+    peak; None past the peak."""
+    if f == 0.0:
+        return 0.0
+    s = _S_GRID if f > 0 else -_S_GRID
+    fx = np.abs(tire.forces(s, alpha, 2.0 * fz_w, mu)[0])
+    k = int(np.argmax(fx))
+    if abs(2.0 * f) >= fx[k]:
+        return None
+    return float(np.interp(abs(2.0 * f), fx[:k + 1], _S_GRID[:k + 1])) * (1.0 if f > 0 else -1.0)
+
+
+def _cornering_axle(tire, f, fz, dfz, mu, fy):
+    """(slip angle, light wheel's slip, heavy wheel's slip) of an axle whose
+    two wheels, at loads fz / 2 -+ dfz [N] and carrying f / 2 [N] each,
+    carry the lateral force fy > 0 [N] together: bisection on the slip angle
+    (negative for a force to the left)."""
+    lo, hi = -0.15, 0.0
+    a = s_l = s_h = 0.0
+    for _ in range(30):
+        a = 0.5 * (lo + hi)
+        s_l, s_h = _wheel_slip(tire, f / 2, fz / 2 - dfz, mu, a), _wheel_slip(tire, f / 2, fz / 2 + dfz, mu, a)
+        if s_l is None or s_h is None:
+            lo = a  # a wheel past its peak: less slip angle
+            continue
+        got = 0.5 * float(tire.forces(s_l, a, fz - 2 * dfz, mu)[1] + tire.forces(s_h, a, fz + 2 * dfz, mu)[1])
+        hi, lo = (a, lo) if got < fy else (hi, a)
+    return a, s_l, s_h
+
+
+def _braked_corner(mu, share, ay_g, rear_fy_share, seed=0):
+    """A left-hand corner at VX and lateral acceleration ay_g [g] held while
+    the probe excitation runs (1 s free rolling, a 0.5 s ramp of the rear
+    brake force to ``share`` of the rear axle's straight-line peak, the
+    front driving with the same force, a 1.5 s hold), on the monitor's own
+    tire model, every wheel at its own slip: each wheel carries half its
+    axle's force at its load Fz / 2 -+ phi h m ay / t, the body's lateral
+    force split by the roll stiffness (phi = load_transfer_front_share
+    front, 1 - phi rear), the rear axle carrying ``rear_fy_share`` of m ay
+    and the front the rest (the slip angles solved for it). The slips carry
+    a common error drifting up to 0.004 (the speed estimate's) and
+    wheel-speed noise of 0.0003, as in _excitation. Yields the step
+    arguments per cycle."""
+    rng = np.random.default_rng(seed)
+    phi, h = CFG.load_transfer_front_share, V.cog_height_m
+    fy_b = V.mass_kg * ay_g * G
+    r = ay_g * G / VX
+    dfz_f, dfz_r = phi * h * fy_b / V.track_front_m, (1.0 - phi) * h * fy_b / V.track_rear_m
+    peak_r = float(np.max(np.abs(REAR.forces(-_S_GRID, 0.0, FZR, mu)[0])))
+    n0, nr, nh = 100, 50, 150
+    states = {}
+    for k in range(n0 + nr + nh):
+        a = 0.0 if k < n0 else min(1.0, (k - n0 + 1) / nr)
+        if a not in states:
+            f = a * share * peak_r
+            delta = 0.0
+            for _ in range(3):  # the steer angle enters the body's lateral force (Fxf sin delta)
+                a_r, s_rl, s_rh = _cornering_axle(REAR, -f, FZR, dfz_r, mu, rear_fy_share * fy_b)
+                fyf = ((1.0 - rear_fy_share) * fy_b - f * math.sin(delta)) / math.cos(delta)
+                a_f, s_fl, s_fh = _cornering_axle(FRONT, f, FZF, dfz_f, mu, fyf)
+                vy = VX * math.tan(a_r) + V.lr_m * r
+                delta = math.atan((vy + V.lf_m * r) / VX) - a_f
+            states[a] = (f, fyf, vy, delta, 0.5 * (s_fl + s_fh), s_rl, s_rh)
+        f, fyf, vy, delta, s_f, s_rl, s_rh = states[a]
+        e = 0.004 * (0.5 + 0.5 * math.sin(2 * math.pi * k * 0.01 / 1.7)) + 0.0003 * rng.standard_normal()
+        e_f, e_r = e + 0.0003 * rng.standard_normal(), e + 0.0003 * rng.standard_normal()
+
+        def w(s, v):  # wheel speed [rad/s] giving slip s at the wheel-centre speed v (seed eq. 2.1)
+            return (v * (1.0 + s) if s <= 0 else v / (1.0 - s)) / V.wheel_radius_m
+
+        v_wf = VX * math.cos(delta) + (vy + V.lf_m * r) * math.sin(delta)
+        # the left (light) rear wheel first: the body's lateral force points left
+        yield (k * 0.01, f, fyf, FZF, -f, rear_fy_share * fy_b, FZR, w(s_f + e_f, v_wf),
+               w(0.5 * (s_rl + s_rh) + e_r, VX), VX, vy, r, delta, k >= n0, 0.05, 0.0, s_rl + e_r, s_rh + e_r)
+
+
+@pytest.mark.parametrize("rear_fy_share", [V.lf_m / V.wheelbase_m, 0.46])
+def test_fit_in_a_braked_corner_on_mu_1_reads_the_road(make, rear_fy_share):
+    """A braked corner on mu 1.0 at 0.35 g and 0.6 of the rear capacity:
+    the light rear wheel rolls near its own peak (slip -0.07), where its
+    slip for the force depends steeply on its load. The wheels' loads
+    follow the body's lateral force split by the roll stiffness, not each
+    axle's own lateral force: in the steady corner (the rear axle carrying
+    lf / L of m ay) and with the rear carrying more (0.46, the car yawing
+    into the corner as the rear is braked) every published estimate is
+    within 0.05 of the road's mu. The rear axle's own Fy taken for its load
+    transfer (h |Fyr| / t) puts the light wheel 180 N too light in the
+    second case, and the fit then reads 1.08."""
+    res = _feed(make(), _braked_corner(1.0, 0.6, 0.35, rear_fy_share))
+    last = res[-1]
+    assert last.valid and last.mu_fit == pytest.approx(1.0, abs=0.05)
+    pub = [r.mu for r in res if r.valid]
+    assert len(pub) >= 100 and max(abs(m - 1.0) for m in pub) <= 0.05
 
 
 def test_fit_common_speed_error_cancels(make):

@@ -51,8 +51,11 @@ model ``F(s, alpha, Fz, mu)`` (its slip and cornering stiffness):
   than the bend of the force curve that tells mu below the peak. With the
   model's slip S(F, alpha, Fz, mu) at the measured force (the inverse of
   the tire model, per wheel: each wheel of an axle carries half its force
-  at its load Fz / 2 -+ h |Fy| / t, the lateral load transfer of the
-  axle's own lateral force), every cycle's sample is
+  at its load Fz / 2 -+ phi h |Fy_b| / t, the roll moment of the body's
+  lateral force Fy_b = m ay = Fyf cos(delta) + Fxf sin(delta) + Fyr split
+  between the axles by their roll stiffness, phi = phi_f =
+  ``load_transfer_front_share`` front and 1 - phi_f rear), every cycle's
+  sample is
 
       d = c0 + lambda_f S_f(Fx_f; mu) - lambda_r S_r(Fx_r; mu) + noise,
 
@@ -134,8 +137,8 @@ _INF = math.inf
 (FP_MU_MIN, FP_MU_MAX, FP_SFX, FP_SFY, FP_SREL, FP_SSLIP, FP_SALPHA, FP_SIGMA_MAX, FP_SIGMA_CYCLE, FP_KPEAK_F,
  FP_KPEAK_R, FP_PEAK_MARGIN, FP_FZ_REL, FP_BX_ABS, FP_BY_ABS, FP_B_REL, FP_FORCE_MIN, FP_ROLL_MAX, FP_TAU, FP_N_MIN,
  FP_LF, FP_LR, FP_RE, FP_V_MIN, FP_ITER, FP_KREL, FP_STEER_RATE, FP_STEER_HOLD, FP_H, FP_TF, FP_TR, FP_FIT_TAU,
- FP_SIG_D, FP_C0_SIG, FP_FIT_SD0, FP_FIT_REL, FP_SPEED_CYC, FP_FIT_ON, FP_SLIDE_HOLD) = range(39)
-FP_N = 39
+ FP_SIG_D, FP_C0_SIG, FP_FIT_SD0, FP_FIT_REL, FP_SPEED_CYC, FP_FIT_ON, FP_SLIDE_HOLD, FP_LT_F) = range(40)
+FP_N = 40
 # ---- state: filter sums, then the latest outputs ----------------------------------------
 (FS_T_PREV, FS_INFO, FS_SUM, FS_COUNT, FS_MU, FS_SIGMA, FS_VALID, FS_LB, FS_LB_F, FS_LB_R, FS_MU_F, FS_SIG_F,
  FS_MU_R, FS_SIG_R, FS_MU_CYCLE, FS_SIG_CYCLE, FS_S_F, FS_S_R, FS_A_F, FS_A_R, FS_MU_ANY, FS_T_STEER, FS_FIT_HAVE,
@@ -658,14 +661,19 @@ def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf
         # slip-ratio error: the configured part and the speed estimate's, ds/dvx = -(1 + s) / vx ~ -1 / vx
         sigma_s = math.hypot(pp[FP_SSLIP], vx_sigma / vx)
         sigma_s_fit = sigma_s if sigma_s > 0.0 else 1.0
-        # each axle's lateral load transfer from its own lateral force, dFz = h |Fy| / t per wheel
-        dfz_f = pp[FP_H] * abs(fyf) / pp[FP_TF] if fyf == fyf else 0.0
-        dfz_r = pp[FP_H] * abs(fyr) / pp[FP_TR] if fyr == fyr else 0.0
+        # the lateral load transfer: the body's lateral force m ay = Fyf cos(delta) + Fxf sin(delta) + Fyr (its
+        # roll moment h m ay) split between the axles by their roll stiffness, dFz = phi h |m ay| / t per wheel
+        # (phi_f front, 1 - phi_f rear); under braking the rear axle's own Fy falls while ay and the rear's
+        # share of the roll moment stay
+        fy_b = fyf * math.cos(delta) + (fxf * math.sin(delta) if fxf == fxf else 0.0) + fyr
+        phi_f = pp[FP_LT_F]
+        dfz_f = phi_f * pp[FP_H] * abs(fy_b) / pp[FP_TF] if fy_b == fy_b else 0.0
+        dfz_r = (1.0 - phi_f) * pp[FP_H] * abs(fy_b) / pp[FP_TR] if fy_b == fy_b else 0.0
         # the rear wheels one by one: under the excitation's braking the light (inner) wheel locks first while
         # the heavy one still rolls near its peak, and the axle's mean slip is neither wheel's; the light wheel
-        # is the one on the side the axle's lateral force points to (Fy > 0, to the left: the left wheel)
+        # is the one on the side the body's lateral force points to (m ay > 0, to the left: the left wheel)
         if slip_rl == slip_rl and slip_rr == slip_rr:
-            s_rl_w, s_rh_w = (slip_rr, slip_rl) if fyr < 0.0 else (slip_rl, slip_rr)
+            s_rl_w, s_rh_w = (slip_rr, slip_rl) if fy_b < 0.0 else (slip_rl, slip_rr)
         else:
             s_rl_w = s_rh_w = s_r
         # a sliding wheel (locked or spinning) brakes or drives with more torque than the road transmits: the
@@ -849,6 +857,7 @@ class TireFrictionEstimator:
         p[FP_FIT_TAU], p[FP_SIG_D], p[FP_C0_SIG] = cfg.fit_tau_s, cfg.sigma_slip_difference, cfg.fit_offset_sigma
         p[FP_FIT_REL], p[FP_SPEED_CYC] = cfg.fit_model_sigma_rel, cfg.speed_error_cycles
         p[FP_FIT_ON] = 1.0 if cfg.slip_fit else 0.0
+        p[FP_LT_F] = cfg.load_transfer_front_share
         self.grid = g = np.geomspace(cfg.mu_min, cfg.mu_max, int(cfg.fit_grid_points))
         # the fit says nothing while its posterior is nearly the prior (uniform in mu on the grid): 0.8 of its sd
         p[FP_FIT_SD0] = 0.8 * float(np.sqrt(np.average((g - np.average(g, weights=g)) ** 2, weights=g)))
