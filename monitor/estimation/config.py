@@ -78,7 +78,7 @@ class FrictionEstimatorConfig:
     speed_error_cycles: float = field(default=20.0, metadata={"min": 1, "unit": "cycles", "doc": "two-axle slip fit: cycles over which the speed estimate's error stays correlated; the rear slip's own residuals (the common error) count once per this many"})
     fit_model_sigma_rel: float = field(default=0.08, metadata={"min": 0, "lt": 1, "unit": "-", "doc": "two-axle slip fit: smallest standard deviation relative to its mu, for the road's tire against the configured model (peak, load sensitivity, shape)"})
     mismatch_sigmas: float = field(default=2.0, metadata={"min": 0, "unit": "-", "doc": "tires show less friction when estimate + this many sigma is below the bus value"})
-    believe_sigmas: float = field(default=1.0, metadata={"min": 0, "unit": "-", "doc": "on a mismatch the monitor believes the tires' estimate plus this many sigma (never below the lower bound, never above the bus value); 0: the estimate itself"})
+    believe_sigmas: float = field(default=0.0, metadata={"min": 0, "unit": "-", "doc": "on a mismatch the monitor believes the tires' estimate plus this many sigma (never below the lower bound, never above the bus value); 0: the estimate itself, the safe side: the estimate may lie below the road's mu, the band's upper end above it"})
     mismatch_hold_s: float = field(default=1.0, metadata={"min": 0, "unit": "s", "doc": "a mismatch keeps the lower friction this long after it was last seen"})
 
     def validate(self) -> None:

@@ -912,16 +912,17 @@ class FrictionBelief:
     The tires show less when their filtered estimate plus ``mismatch_sigmas``
     standard deviations is below the bus value: then the monitor believes
     the tires' estimate plus ``believe_sigmas`` standard deviations (default
-    1: the upper end of the estimate's one-sigma band, never below their
-    lower bound, never above the bus value) and reports a mismatch, and
-    keeps both for ``mismatch_hold_s`` after the tires last showed it. The
-    mismatch can be shown before the estimate is published (sigma above
-    sigma_max): the data then exclude the bus value without telling the
-    road's mu to 0.1, and judging with the point estimate itself would judge
-    with a value the data do not support (up to sigma below the road's).
-    With a published estimate the believed value is within sigma_max of it.
-    Tires showing more friction than the bus never raise the friction used
-    (the lower value is the safe one).
+    0: the estimate itself; never below their lower bound, never above the
+    bus value) and reports a mismatch, and keeps both for
+    ``mismatch_hold_s`` after the tires last showed it. The mismatch can be
+    shown before the estimate is published (sigma above sigma_max): the
+    data then exclude the bus value without telling the road's mu to 0.1,
+    and the estimate may lie up to a sigma below the road's mu; judging with
+    less friction than the road has can abort a harmless excitation, while
+    the upper end of the band (a sigma of 0.06-0.07 above the estimate) can
+    lie inside a region the road's friction does not give. Tires showing
+    more friction than the bus never raise the friction used (the lower
+    value is the safe one).
     """
 
     __slots__ = ("k", "k_believe", "hold_s", "mu_low", "last_t", "mu", "mismatch")
