@@ -479,7 +479,6 @@ def test_fit_at_0_4_of_the_capacity_says_it_cannot_tell(make, mu):
     assert all(math.isnan(r.mu_any) or r.mu_any + CFG.mismatch_sigmas * r.sigma >= mu for r in res)
 
 
-
 _S_GRID = np.linspace(0.0, 0.3, 601)
 
 
