@@ -144,6 +144,19 @@ def test_empty_where_no_stable_equilibrium(solver):
     assert res.status[1] in (Status.BETA_BOUND, Status.YAW_BOUND, Status.REAR_LOCK)  # perturbed: it spins
 
 
+def test_equilibria_do_not_depend_on_the_batch(solver):
+    """A condition on a frictionless road (mu 0: no tire force, a singular
+    Jacobian) in the batch leaves every other row's equilibrium, eigenvalues
+    and all, bit for bit as when solved alone: the builder finds equilibria
+    in batches whose make-up depends on the grid and on a resumed build."""
+    rows = np.stack([row(0.8, 72, 17, 600, 0.5), row(0.5, 54, -11, 300, 0.4)])
+    alone, _ = solver.equilibria(rows)
+    mixed, _ = solver.equilibria(np.vstack([rows, row(0.0, 72, 17, 600, 0.5)[None]]))
+    for name in ("state", "max_real_eig", "slip_rear", "ax_mps2"):
+        a, b = getattr(alone, name), getattr(mixed, name)[:2]
+        assert np.array_equal(a, b, equal_nan=True), (name, a - b)
+
+
 def test_equilibrium_is_steady_and_matches_linear_theory(solver):
     """Small steering, no excitation: the equilibrium yaw rate is the linear
     one, vx delta / (L + K_us vx^2), and the state derivatives vanish."""

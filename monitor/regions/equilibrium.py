@@ -122,6 +122,23 @@ def find_equilibria(model: FiveDofModel, vx_mps, inputs: FiveDofInputs) -> Equil
                         for fa, fb in zip(_astuple(a), _astuple(b))))
 
 
+def _newton_step(J: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Newton steps -J^-1 f of a batch (J (m, 4, 4), f (m, 4)); a row whose
+    Jacobian is singular takes the least-squares step instead, that row
+    alone, so every row's step (and equilibrium) is the same in any batch."""
+    try:
+        return -np.linalg.solve(J, f[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:
+        pass
+    step = np.empty_like(f)
+    for k in range(f.shape[0]):  # only when some row is singular
+        try:
+            step[k] = -np.linalg.solve(J[k], f[k])
+        except np.linalg.LinAlgError:
+            step[k] = -np.linalg.lstsq(J[k], f[k], rcond=None)[0]
+    return step
+
+
 def _newton(model: FiveDofModel, vx: np.ndarray, inputs: FiveDofInputs, z: np.ndarray) -> Equilibria:
     n = vx.size
     d, tf, tr, mu, jf = inputs.arrays(n, model.front_inertia)
@@ -136,10 +153,7 @@ def _newton(model: FiveDofModel, vx: np.ndarray, inputs: FiveDofInputs, z: np.nd
         idx = np.flatnonzero(todo)
         sub = FiveDofInputs(d[idx], tf[idx], tr[idx], mu[idx], jf[idx])
         J = _jacobian(model, vx[idx], z[idx], sub, f[idx])
-        try:
-            step = -np.linalg.solve(J, f[idx][:, :, None])[:, :, 0]
-        except np.linalg.LinAlgError:
-            step = np.stack([-np.linalg.lstsq(Jk, fk, rcond=None)[0] for Jk, fk in zip(J, f[idx])])
+        step = _newton_step(J, f[idx])
         lam = np.ones(idx.size)
         accepted = np.zeros(idx.size, bool)
         z_new = z[idx].copy()
