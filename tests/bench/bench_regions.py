@@ -99,8 +99,6 @@ def bench_equilibria(solver: ConditionSolver, table: TableConfig, n_units: int =
     """The builder's work units solved as each finds its own equilibria (the baseline) and with the
     equilibria of all of them found in one batch first (what build_table does): CPU time of both, and
     whether the results are the same."""
-    from monitor.regions.portrait import ConditionEquilibria
-
     units = make_units(table, solver.model.vehicle)
     rng = np.random.default_rng(seed)
     picked = [units[k] for k in rng.choice(len(units), n_units, replace=False)]
@@ -113,7 +111,7 @@ def bench_equilibria(solver: ConditionSolver, table: TableConfig, n_units: int =
     cpu_alone = time.process_time() - c0
     c0 = time.process_time()
     rows = np.concatenate([u.inputs for u in picked])
-    eq = ConditionEquilibria.concatenate([solver.condition_equilibria(rows)])
+    eq = solver.condition_equilibria(rows)
     t_eq = time.process_time() - c0
     batched, k0 = [], 0
     for u in picked:
