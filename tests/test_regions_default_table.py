@@ -87,6 +87,38 @@ def test_rebuilding_a_slice_gives_identical_regions(table, cfg):
     assert rebuilt.params_hash == table.params_hash
 
 
+def test_states_inside_the_regions_do_not_diverge_when_run_to_the_horizon(table, cfg):
+    """The builder stops a trajectory once it has settled; run instead to the
+    horizon without that stop, states inside a stored region must not lock
+    the rear wheels or leave the bounds later, as they did when the settle
+    test left out the rear slip (10 of 8,988 sampled states, 6 inside each of
+    1,500 random non-empty nodes; a rear wheel still sliding towards its
+    peak). At most 2 remain: conditions at the edge of their stable
+    equilibrium's existence, which the car's own speed drift over the
+    horizon leaves behind (README, stability regions)."""
+    from monitor.regions.portrait import ConditionSolver
+    from monitor.vehicle.integrate import Status
+
+    solver = ConditionSolver.from_context(BuildContext(cfg.vehicle, cfg.driveline, cfg.tires, cfg.table))
+    ax = [np.asarray(table.axes[n]) for n in table.axis_names]
+    rng = np.random.default_rng(3)
+    nodes = np.argwhere(table.masks.any(axis=(-2, -1)))
+    rows, b0, r0 = [], [], []
+    for node in nodes[rng.choice(len(nodes), 1500, replace=False)]:
+        row = physical_rows(table.kind, table.normalization, np.array([[ax[k][i] for k, i in enumerate(node)]]))[0]
+        kb, kr = solver.state_scale(row[None])
+        inside = np.argwhere(table.masks[tuple(node)])
+        for i, j in inside[rng.choice(len(inside), min(6, len(inside)), replace=False)]:
+            rows.append(row)
+            b0.append(table.grid.beta_rad[i] * kb[0])
+            r0.append(table.grid.r_radps[j] * kr[0])
+    nan = np.full(len(rows), np.nan)
+    res = solver.simulate(np.array(rows), np.array(b0), np.array(r0), (nan, nan, nan))
+    assert len(rows) > 7000
+    diverged = np.isin(res.status, [Status.REAR_LOCK, Status.BETA_BOUND, Status.YAW_BOUND, Status.NONFINITE])
+    assert diverged.sum() <= 2, np.array(rows)[diverged][:5]
+
+
 def _physical(table, coords):
     """(mu, vx, steer, T, b_f) of a point given in the table's coordinates."""
     return [float(v) for v in physical_rows(table.kind, table.normalization, np.array([coords]))[0]]
@@ -252,10 +284,7 @@ def test_a_front_utilization_above_the_grid_has_no_region_for_a_reason(table, cf
     beyond its capacity the front axle cannot transmit the drive torque, so less load moves to the rear
     axle than the coordinates assume and the same u_r is more brake torque than the rear tires carry.
     States inside the regions at u_f = 0.95, simulated at the same conditions with u_f 1.2, lock the
-    rear wheels (the builder's stop rule) from some of them (6 % of the sample); at 0.95 from at most
-    a quarter as many (one of 112 sampled states: mu 0.2, 60 km/h, u_y 0.4 at the full rear capacity,
-    u_r 1.0, where a node the builder calls stable locks the rear wheels when simulated without a
-    convergence target)."""
+    rear wheels (the builder's stop rule) from some of them (7 % of the sample); at 0.95 from none."""
     from monitor.regions.portrait import ConditionSolver
     from monitor.vehicle.integrate import Status
 
@@ -279,10 +308,10 @@ def test_a_front_utilization_above_the_grid_has_no_region_for_a_reason(table, cf
                 tag.append(uf)
     rows, tag = np.array(rows), np.array(tag)
     nan = np.full(len(rows), np.nan)
-    res = solver.simulate(rows, np.array(b0), np.array(r0), (nan, nan))
+    res = solver.simulate(rows, np.array(b0), np.array(r0), (nan, nan, nan))
     locked = res.status == Status.REAR_LOCK
     assert locked[tag > 1.0].mean() > 0.05, locked[tag > 1.0].mean()
-    assert locked[tag < 1.0].mean() <= 0.25 * locked[tag > 1.0].mean(), locked[tag < 1.0].mean()
+    assert not locked[tag < 1.0].any(), locked[tag < 1.0].mean()
     # and the lookup answers no region there
     mu, v, s, t, bias = _physical(table, [ax[0][1], ax[1][5], ax[2][2], ax[3][3], 1.2])
     res = lookup.query(mu, v, s, t, bias, 0.0, 0.0)

@@ -302,6 +302,59 @@ def test_a_car_braked_to_a_stop_is_stable_a_spinning_one_is_not(solver):
     assert ok.all()
     beta0 = np.append(e.beta_rad[:2], math.radians(15.0))
     r0 = np.append(e.r_radps[:2], -1.5)
-    res = solver.simulate(rows, beta0, r0, (e.beta_rad, e.r_radps))
+    res = solver.simulate(rows, beta0, r0, (e.beta_rad, e.r_radps, e.slip_rear))
     assert (res.status[:2] == Status.SLOW).all()  # the excitation brakes the car below the floor
     assert solver.classify_states(rows, beta0, r0).tolist() == [True, True, False]
+
+
+def test_a_rear_wheel_that_locks_after_the_body_settled_is_unstable(solver):
+    """At the full rear capacity on mu 0.2 (u_r 1.0, u_y 0.4, u_f 0.95, 60 km/h)
+    a start a little off the equilibrium (beta -0.2..1.4 deg, r 3-4 deg/s)
+    brings beta and r within the settle tolerances while the rear wheel still
+    slides past its equilibrium slip towards the force peak; simulated to the
+    horizon it locks 0.5 s in. Judged by the body states alone the trajectory
+    settles (0.3-0.7 s); with the rear slip in the settle test it does not,
+    and it is unstable. The equilibrium itself stays stable."""
+    import dataclasses
+
+    from monitor.regions.axes import normalization_for, physical_rows
+
+    row = physical_rows("utilization", normalization_for(solver.model.vehicle),
+                        np.array([[0.2, 60 / 3.6, 0.4, 1.0, 0.95]]))
+    e, ok = solver.equilibria(row)
+    assert ok[0] and -0.05 < e.slip_rear[0] < 0.0
+    b0 = np.radians([-0.2, 0.0, 0.4, 1.0, 1.4])
+    r0 = np.radians([3.0, 3.6, 4.2, 3.6, 3.6])
+    rows = np.repeat(row, b0.size, axis=0)
+    nan = np.full(b0.size, np.nan)
+    free = solver.simulate(rows, b0, r0, (nan, nan, nan))
+    assert (free.status == Status.REAR_LOCK).all()
+    body_only = dataclasses.replace(solver.stop_rule, settle_rear_slip_tol=math.inf)
+    target = (np.repeat(e.beta_rad, b0.size), np.repeat(e.r_radps, b0.size))
+    assert (solver.simulate(rows, b0, r0, target, stop=body_only).status == Status.SETTLED).all()
+    assert not solver.classify_states(rows, b0, r0).any()
+    assert solver.classify_states(row, e.beta_rad, e.r_radps).all()
+
+
+def test_the_speed_drift_follows_the_body_frame_rate_of_vx(solver):
+    """The equilibria along the horizon's speed drift are tabulated at the
+    body-frame rate of vx, ax + r vy. In a 20 km/h turn on mu 0.45 (u_y 0.5,
+    u_r 0.8, u_f 0.6) the net force brakes a little (ax < 0) while the yaw rate
+    turns the lateral velocity into forward speed (vx' > 0): the speeds
+    tabulated rise. With more front drive (52.5 km/h, u_f 0.95) the car,
+    simulated from its equilibrium, gains 7 km/h over the horizon, within 40 %
+    of the drift's prediction."""
+    from monitor.regions.axes import normalization_for, physical_rows
+
+    norm = normalization_for(solver.model.vehicle)
+    row = physical_rows("utilization", norm, np.array([[0.45, 20 / 3.6, 0.5, 0.8, 0.6]]))
+    ce = solver.condition_equilibria(row)
+    assert ce.ok[0] and ce.e0.ax_mps2[0] < 0.0 < ce.e0.ax_mps2[0] + ce.e0.r_radps[0] * ce.e0.state[0, 1]
+    assert ce.speeds[0, 0] == row[0, 1] and ce.speeds[0, 2] > row[0, 1] + 0.2
+
+    row = physical_rows("utilization", norm, np.array([[0.45, 52.5 / 3.6, 0.5, 0.85, 0.95]]))
+    ce = solver.condition_equilibria(row)
+    nan = np.full(1, np.nan)
+    free = solver.simulate(row, ce.e0.beta_rad, ce.e0.r_radps, (nan, nan, nan))
+    gained, predicted = free.x_final[0, 0] - row[0, 1], ce.speeds[0, 2] - row[0, 1]
+    assert free.status[0] == Status.HORIZON and 1.5 < gained and abs(gained - predicted) < 0.4 * predicted

@@ -139,6 +139,32 @@ def test_settle_to_target_and_records_layout(model, vehicle):
         simulate_batch(model, x0, u, n_steps=10, stop=near)
 
 
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_settle_needs_the_rear_slip_at_its_target(model, vehicle, backend):
+    """With a rear slip tolerance the settle test also compares the rear slip
+    ratio with the target's, the tolerance per unit of the trajectory's mu: at
+    the true final slip it settles as without the tolerance (not sooner), a
+    target slip 0.01 away (per unit of mu 0.5: 0.02 > 0.005) never settles."""
+    u = inputs(vehicle, 20, 400, 0.5, 0.5)
+    x0 = model.free_rolling_state(55 * KMH)
+    long = simulate_batch(model, x0, u, n_steps=3000, stop=StopRule.never(), backend=backend)
+    s_final = long.x_final[:, WR] * vehicle.wheel_radius_m / long.x_final[:, VX] - 1.0
+    assert -0.05 < s_final[0] < -0.002  # braked, rolling
+    rule = StopRule(settle_beta_tol_rad=math.radians(0.5), settle_r_tol_radps=math.radians(1.0),
+                    settle_rear_slip_tol=0.005)
+    at = simulate_batch(model, x0, u, n_steps=1500, stop=rule, backend=backend,
+                        targets=(long.beta_final, long.x_final[:, R], s_final))
+    plain = simulate_batch(model, x0, u, n_steps=1500, backend=backend, targets=(long.beta_final, long.x_final[:, R]),
+                           stop=StopRule(settle_beta_tol_rad=math.radians(0.5), settle_r_tol_radps=math.radians(1.0)))
+    assert at.status[0] == plain.status[0] == Status.SETTLED
+    assert at.t_stop[0] >= plain.t_stop[0]
+    off = simulate_batch(model, x0, u, n_steps=1500, stop=rule, backend=backend,
+                         targets=(long.beta_final, long.x_final[:, R], s_final + 0.01))
+    assert off.status[0] == Status.HORIZON
+    with pytest.raises(ValueError, match="rear slip"):
+        simulate_batch(model, x0, u, n_steps=10, stop=rule, targets=(0.0, 0.0), backend=backend)
+
+
 def test_bad_arguments(model, vehicle):
     from monitor.tires.linear import LinearTire
 

@@ -112,6 +112,7 @@ class ClassificationSettings:
     horizon_s: float = field(default=3.0, metadata={"gt": 0, "unit": "s"})
     beta_tol_deg: float = field(default=1.0, metadata={"gt": 0, "unit": "deg", "doc": "final distance to the equilibrium"})
     r_tol_degps: float = field(default=3.0, metadata={"gt": 0, "unit": "deg/s"})
+    rear_slip_tol: float = field(default=0.01, metadata={"gt": 0, "unit": "-", "doc": "final distance of the rear slip ratio to the equilibrium's, per unit of mu (slips scale with mu): a trajectory whose rear wheel still slides towards its peak is not settled"})
     beta_bound_deg: float = field(default=30.0, metadata={"gt": 0, "unit": "deg", "doc": "leaving this is unstable"})
     r_bound_radps: float = field(default=2.0, metadata={"gt": 0, "unit": "rad/s"})
     rear_lock_max_s: float = field(default=0.5, metadata={"min": 0, "unit": "s", "doc": "rear wheel locked longer is unstable"})

@@ -19,14 +19,19 @@ Classification of one trajectory (settings: ClassificationSettings):
   within the horizon): stable when the rear wheel rolls and the yaw rate is
   within r_tol of the kinematic vx tan(delta) / L at that speed (a car
   braked to a stop without spinning is not unstable), else unstable;
-* stable when it settles early: within half the tolerances (beta_tol, r_tol)
-  of the equilibrium at the initial speed with |beta'|, |r'| below half their
-  rate tolerances for settle_hold_s, and the rear wheel not locked;
-* otherwise, at the horizon: stable when it ends within beta_tol / r_tol of
-  the equilibrium *at its final speed* (vx drifts when b_f != 0.5; the
-  equilibrium is tabulated at three speeds along the drift and interpolated)
-  with |beta'| < beta_rate_tol and |r'| < r_rate_tol and the rear wheel not
-  locked (slip ratio above rear_lock_slip).
+* stable when it settles early: within half the tolerances (beta_tol, r_tol,
+  rear_slip_tol mu) of the equilibrium at the initial speed with |beta'|,
+  |r'| below half their rate tolerances for settle_hold_s, and the rear wheel
+  not locked. The rear slip ratio is part of "near": the wheel modes are
+  fast, so a trajectory at the equilibrium's (beta, r) has its rear slip
+  there too, unless the rear wheel is still sliding towards its force peak
+  under a brake torque it cannot carry at the trajectory's slip angle, and
+  locks after the body states looked settled;
+* otherwise, at the horizon: stable when it ends within beta_tol / r_tol /
+  rear_slip_tol mu of the equilibrium *at its final speed* (vx drifts when
+  b_f != 0.5; the equilibrium is tabulated at three speeds along the drift
+  and interpolated) with |beta'| < beta_rate_tol and |r'| < r_rate_tol and
+  the rear wheel not locked (slip ratio above rear_lock_slip).
 
 Empty region, without simulating: when no frozen-speed equilibrium exists, or
 it is unstable (an eigenvalue in the right half plane), or it violates the
@@ -107,7 +112,7 @@ class ConditionEquilibria:
     """Per condition row: its frozen-speed equilibria ``e0``, whether each is
     an acceptable stable one (``ok``), and for those the equilibria along the
     speed drift over the horizon (``speeds``, ``beta_tab`` [rad], ``r_tab``
-    [rad/s], (n, 3), NaN for the others) (ConditionSolver.condition_equilibria).
+    [rad/s], ``slip_tab`` [-] the rear slip ratio, (n, 3), NaN for the others) (ConditionSolver.condition_equilibria).
     Every row's values depend on that row only, so they may be found for many
     conditions in one batch and handed to the solve of each."""
 
@@ -116,10 +121,11 @@ class ConditionEquilibria:
     speeds: np.ndarray
     beta_tab: np.ndarray
     r_tab: np.ndarray
+    slip_tab: np.ndarray
 
     def take(self, idx: np.ndarray) -> ConditionEquilibria:
         return ConditionEquilibria(_take(self.e0, idx), self.ok[idx], self.speeds[idx], self.beta_tab[idx],
-                                   self.r_tab[idx])
+                                   self.r_tab[idx], self.slip_tab[idx])
 
     @classmethod
     def concatenate(cls, parts: list[ConditionEquilibria]) -> ConditionEquilibria:
@@ -127,7 +133,7 @@ class ConditionEquilibria:
         e0 = Equilibria(*(np.concatenate([getattr(p.e0, f.name) for p in parts])
                           for f in dataclasses.fields(Equilibria)))
         return cls(e0, *(np.concatenate([getattr(p, name) for p in parts])
-                         for name in ("ok", "speeds", "beta_tab", "r_tab")))
+                         for name in ("ok", "speeds", "beta_tab", "r_tab", "slip_tab")))
 
 
 class ConditionSolver:
@@ -153,6 +159,7 @@ class ConditionSolver:
         self.r_tol = math.radians(c.r_tol_degps)
         self.beta_rate_tol = math.radians(c.beta_rate_tol_degps)
         self.r_rate_tol = math.radians(c.r_rate_tol_degps2)
+        self.slip_tol = c.rear_slip_tol
         self.stop_rule = StopRule(
             beta_max_rad=math.radians(c.beta_bound_deg),
             r_max_radps=c.r_bound_radps,
@@ -166,6 +173,7 @@ class ConditionSolver:
             settle_hold_s=c.settle_hold_s,
             settle_beta_tol_rad=0.5 * self.beta_tol,
             settle_r_tol_radps=0.5 * self.r_tol,
+            settle_rear_slip_tol=0.5 * self.slip_tol,
         )
 
     @classmethod
@@ -210,20 +218,25 @@ class ConditionSolver:
         )
         return e, ok
 
-    def _drift_tables(self, rows: np.ndarray, e0: Equilibria) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Equilibria at vx0, vx0 + ax H/2, vx0 + ax H (H the horizon): speeds
-        (n, 3) increasing, beta_eq and r_eq (n, 3); NaN where none."""
+    def _drift_tables(self, rows: np.ndarray, e0: Equilibria) -> tuple[np.ndarray, ...]:
+        """Equilibria at vx0, vx0 + vx' H/2, vx0 + vx' H (H the horizon, vx'
+        = ax + r vy the body-frame rate of vx at the equilibrium: in a turn the
+        yaw rate turns the lateral velocity into forward speed, which outweighs
+        a small net braking force at low speed): speeds (n, 3) increasing,
+        beta_eq, r_eq and the rear slip ratio (n, 3); NaN where none."""
         n = rows.shape[0]
-        drift = np.nan_to_num(e0.ax_mps2) * self.cls.horizon_s
+        vx_rate = e0.ax_mps2 + e0.r_radps * e0.state[:, 1]
+        drift = np.nan_to_num(vx_rate) * self.cls.horizon_s
         speeds = rows[:, 1:2] + drift[:, None] * np.array([0.0, 0.5, 1.0])[None, :]
         rep = np.repeat(rows, 3, axis=0)
         rep[:, 1] = speeds.reshape(-1)
         e, ok = self.equilibria(rep)
         beta = np.where(ok, e.beta_rad, np.nan).reshape(n, 3)
         r = np.where(ok, e.r_radps, np.nan).reshape(n, 3)
+        slip = np.where(ok, e.slip_rear, np.nan).reshape(n, 3)
         order = np.argsort(speeds, axis=1)
         take = np.take_along_axis
-        return take(speeds, order, 1), take(beta, order, 1), take(r, order, 1)
+        return take(speeds, order, 1), take(beta, order, 1), take(r, order, 1), take(slip, order, 1)
 
     def condition_equilibria(self, rows: np.ndarray) -> ConditionEquilibria:
         """The equilibria a solve of the condition rows needs (ConditionEquilibria):
@@ -233,11 +246,11 @@ class ConditionSolver:
         rows = np.atleast_2d(np.asarray(rows, float))
         n = rows.shape[0]
         e0, ok = self.equilibria(rows)
-        speeds, beta_tab, r_tab = (np.full((n, 3), np.nan) for _ in range(3))
+        speeds, beta_tab, r_tab, slip_tab = (np.full((n, 3), np.nan) for _ in range(4))
         live = np.flatnonzero(ok)
         if live.size:
-            speeds[live], beta_tab[live], r_tab[live] = self._drift_tables(rows[live], _take(e0, live))
-        return ConditionEquilibria(e0, ok, speeds, beta_tab, r_tab)
+            speeds[live], beta_tab[live], r_tab[live], slip_tab[live] = self._drift_tables(rows[live], _take(e0, live))
+        return ConditionEquilibria(e0, ok, speeds, beta_tab, r_tab, slip_tab)
 
     # -------------------------------------------------------------- simulate
     def simulate(self, rows: np.ndarray, beta0: np.ndarray, r0: np.ndarray, targets, record_every: int = 0,
@@ -253,9 +266,9 @@ class ConditionSolver:
                               record_every=record_every, backend=self.backend)
 
     def classify(self, res: BatchResult, rows: np.ndarray, speeds: np.ndarray, beta_tab: np.ndarray,
-                 r_tab: np.ndarray) -> np.ndarray:
+                 r_tab: np.ndarray, slip_tab: np.ndarray) -> np.ndarray:
         """Stable flags of simulated trajectories (module docstring).
-        speeds / beta_tab / r_tab: per trajectory (n, 3) equilibrium tables."""
+        speeds / beta_tab / r_tab / slip_tab: per trajectory (n, 3) equilibrium tables."""
         x = res.x_final
         s_r = eq.slip_ratio_and_rate(x[:, 4] * self.model.vehicle.wheel_radius_m, x[:, 0],
                                      self.model.standstill_speed_mps)[0]
@@ -275,7 +288,9 @@ class ConditionSolver:
             r_dot = ev.xdot[:, 2]
             b_eq = _interp_rows(x[:, 0], speeds[open_], beta_tab[open_])
             r_eq = _interp_rows(x[:, 0], speeds[open_], r_tab[open_])
-            near = (np.abs(beta - b_eq) < self.beta_tol) & (np.abs(x[:, 2] - r_eq) < self.r_tol)
+            s_eq = _interp_rows(x[:, 0], speeds[open_], slip_tab[open_])
+            near = ((np.abs(beta - b_eq) < self.beta_tol) & (np.abs(x[:, 2] - r_eq) < self.r_tol)
+                    & (np.abs(s_r[open_] - s_eq) < self.slip_tol * rows[open_, 0]))
             calm = (np.abs(beta_dot) < self.beta_rate_tol) & (np.abs(r_dot) < self.r_rate_tol)
             stable[open_] = near & calm
         return stable
@@ -297,8 +312,8 @@ class ConditionSolver:
             return stable
         sub = rows[live]
         sub_eq = eq.take(live)
-        res = self.simulate(sub, beta0[live], r0[live], (sub_eq.e0.beta_rad, sub_eq.e0.r_radps))
-        stable[live] = self.classify(res, sub, sub_eq.speeds, sub_eq.beta_tab, sub_eq.r_tab)
+        res = self.simulate(sub, beta0[live], r0[live], (sub_eq.e0.beta_rad, sub_eq.e0.r_radps, sub_eq.e0.slip_rear))
+        stable[live] = self.classify(res, sub, sub_eq.speeds, sub_eq.beta_tab, sub_eq.r_tab, sub_eq.slip_tab)
         return stable
 
     # ----------------------------------------------------------------- solve
@@ -342,7 +357,7 @@ class ConditionSolver:
         sub = rows[live]
         sub_eq = eq.take(live)
         sub_e = sub_eq.e0
-        speeds, beta_tab, r_tab = sub_eq.speeds, sub_eq.beta_tab, sub_eq.r_tab
+        speeds, beta_tab, r_tab, slip_tab = sub_eq.speeds, sub_eq.beta_tab, sub_eq.r_tab, sub_eq.slip_tab
         scale_b, scale_r = self.state_scale(sub)
         refs = [RegionRefinement((nb, nr), stride, seeds=self._seeds(sub_e.beta_rad[k] / scale_b[k],
                                                                      sub_e.r_radps[k] / scale_r[k]))
@@ -374,8 +389,8 @@ class ConditionSolver:
                 bi_s, ri_s = np.divmod(rem, nr)
                 trows = sub[own_s]
                 result = self.simulate(trows, self.beta_nodes[bi_s] * scale_b[own_s], self.r_nodes[ri_s] * scale_r[own_s],
-                                       (sub_e.beta_rad[own_s], sub_e.r_radps[own_s]))
-                stable = self.classify(result, trows, speeds[own_s], beta_tab[own_s], r_tab[own_s])
+                                       (sub_e.beta_rad[own_s], sub_e.r_radps[own_s], sub_e.slip_rear[own_s]))
+                stable = self.classify(result, trows, speeds[own_s], beta_tab[own_s], r_tab[own_s], slip_tab[own_s])
                 cache.reshape(-1)[flat] = stable.astype(np.int8)
                 np.add.at(n_sim, live[own_s], 1)
             for k, ref in enumerate(refs):
@@ -415,15 +430,16 @@ class ConditionSolver:
         row = np.asarray(row, float).reshape(1, 5)
         e0, ok = self.equilibria(row)
         rows = np.repeat(row, np.size(beta0), axis=0)
-        rule = dataclasses.replace(self.stop_rule, settle=False, settle_beta_tol_rad=math.inf, settle_r_tol_radps=math.inf)
+        rule = dataclasses.replace(self.stop_rule, settle=False, settle_beta_tol_rad=math.inf, settle_r_tol_radps=math.inf,
+                                   settle_rear_slip_tol=math.inf)
         res = self.simulate(rows, np.asarray(beta0, float).ravel(), np.asarray(r0, float).ravel(), None,
                             record_every, stop=rule)
         if not ok[0]:
             return res, None, e0
         sub_e = _take(e0, np.array([0]))
-        speeds, beta_tab, r_tab = self._drift_tables(row, sub_e)
+        tabs = self._drift_tables(row, sub_e)
         n = rows.shape[0]
-        stable = self.classify(res, rows, np.repeat(speeds, n, 0), np.repeat(beta_tab, n, 0), np.repeat(r_tab, n, 0))
+        stable = self.classify(res, rows, *(np.repeat(a, n, 0) for a in tabs))
         return res, stable, e0
 
 

@@ -35,7 +35,9 @@ non-finite -> NONFINITE; |beta| > beta_max -> BETA_BOUND; |r| > r_max ->
 YAW_BOUND; vx < vx_min -> SLOW; rear slip ratio below lock_slip for longer
 than rear_lock_max_s -> REAR_LOCK; settled (|beta'|, |r'|, |wheel slip
 acceleration w' Re - vx'| below their tolerances, and within tolerances of
-the optional target (beta_eq, r_eq)) for settle_hold_s -> SETTLED; otherwise
+the optional target (beta_eq, r_eq, and the rear slip ratio s_eq, its
+tolerance per unit of the trajectory's mu: slips scale with mu)) for
+settle_hold_s -> SETTLED; otherwise
 HORIZON after n_steps.
 
 Backends: ``"numba"`` (compiled, :mod:`monitor.vehicle.kernel`) for Magic
@@ -95,6 +97,9 @@ class StopRule:
     settle_hold_s: float = 0.1
     settle_beta_tol_rad: float = math.inf  #: distance to target beta_eq (used when targets are given)
     settle_r_tol_radps: float = math.inf
+    #: distance of the rear slip ratio to the target's s_eq per unit of mu [-]: near the equilibrium in
+    #: (beta, r) with the rear wheel still sliding towards its peak is not settled
+    settle_rear_slip_tol: float = math.inf
 
     @classmethod
     def never(cls) -> StopRule:
@@ -117,6 +122,7 @@ class StopRule:
         v[kn.RULE_SETTLE_HOLD_S] = self.settle_hold_s
         v[kn.RULE_SETTLE_BETA_TOL] = self.settle_beta_tol_rad
         v[kn.RULE_SETTLE_R_TOL] = self.settle_r_tol_radps
+        v[kn.RULE_SETTLE_SLIP_TOL] = self.settle_rear_slip_tol
         return v
 
 
@@ -168,12 +174,13 @@ def _kernel_tires(model: FiveDofModel):
 
 
 def simulate_batch(model: FiveDofModel, x0: ArrayLike, inputs: FiveDofInputs, dt: float = DEFAULT_DT_S,
-                   n_steps: int = 1500, stop: StopRule | None = None, targets: tuple[ArrayLike, ArrayLike] | None = None,
+                   n_steps: int = 1500, stop: StopRule | None = None, targets: tuple[ArrayLike, ...] | None = None,
                    record_every: int = 0, backend: str = "auto") -> BatchResult:
     """Integrate N trajectories of the 5-DoF model from x0 (N, 5) with constant
     inputs (broadcast to N) for n_steps fixed steps of dt [s], stopping each
     early by ``stop`` (default StopRule()). ``targets`` = (beta_eq [rad],
-    r_eq [rad/s]) per trajectory for the settle test. ``backend``: "auto",
+    r_eq [rad/s]) or (beta_eq, r_eq, s_eq [-], the rear slip ratio) per
+    trajectory for the settle test. ``backend``: "auto",
     "numba" or "numpy" (module doc)."""
     x0 = np.ascontiguousarray(np.atleast_2d(np.asarray(x0, dtype=float)))
     if x0.ndim != 2 or x0.shape[1] != 5:
@@ -184,13 +191,15 @@ def simulate_batch(model: FiveDofModel, x0: ArrayLike, inputs: FiveDofInputs, dt
     stop = StopRule() if stop is None else stop
     delta, tf, tr, mu, jf = inputs.arrays(n, model.front_inertia)
     if targets is None:
-        beta_eq = np.zeros(n)
-        r_eq = np.zeros(n)
+        targets = (0.0, 0.0)
         if math.isfinite(stop.settle_beta_tol_rad) or math.isfinite(stop.settle_r_tol_radps):
             raise ValueError("settle tolerances to a target need targets=(beta_eq, r_eq)")
-    else:
-        beta_eq = np.ascontiguousarray(np.broadcast_to(np.asarray(targets[0], dtype=float), (n,)))
-        r_eq = np.ascontiguousarray(np.broadcast_to(np.asarray(targets[1], dtype=float), (n,)))
+    if len(targets) not in (2, 3):
+        raise ValueError("targets must be (beta_eq, r_eq) or (beta_eq, r_eq, s_eq)")
+    if len(targets) == 2 and math.isfinite(stop.settle_rear_slip_tol):
+        raise ValueError("a rear slip tolerance needs targets=(beta_eq, r_eq, s_eq)")
+    beta_eq, r_eq, s_eq = (np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n,)))
+                           for a in (*targets, 0.0)[:3])
     kt = _kernel_tires(model)
     if backend == "auto":
         backend = "numba" if kt is not None else "numpy"
@@ -205,17 +214,18 @@ def simulate_batch(model: FiveDofModel, x0: ArrayLike, inputs: FiveDofInputs, dt
         rec = records if records is not None else np.empty((0, 0, 5))
         # fresh writable C arrays: one compiled signature whatever the callers pass
         c = [np.array(a, dtype=np.float64, order="C", copy=True)
-             for a in (x0, delta, tf, tr, mu, jf, model.params, kt[0], kt[1], stop.vector(), beta_eq, r_eq)]
+             for a in (x0, delta, tf, tr, mu, jf, model.params, kt[0], kt[1], stop.vector(), beta_eq, r_eq, s_eq)]
         kn.simulate_kernel(c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], float(dt), int(n_steps), c[9],
-                           c[10], c[11], int(record_every), out_x, out_status, out_t, out_lock, out_b, out_r, rec)
+                           c[10], c[11], c[12], int(record_every), out_x, out_status, out_t, out_lock, out_b, out_r,
+                           rec)
         return BatchResult(out_x, out_status, out_t, out_lock, out_b, out_r, records, float(dt), int(record_every))
     if backend != "numpy":
         raise ValueError(f"unknown backend {backend!r}; expected 'auto', 'numba' or 'numpy'")
-    return _simulate_numpy(model, x0, (delta, tf, tr, mu, jf), float(dt), int(n_steps), stop, beta_eq, r_eq,
+    return _simulate_numpy(model, x0, (delta, tf, tr, mu, jf), float(dt), int(n_steps), stop, beta_eq, r_eq, s_eq,
                            int(record_every), records)
 
 
-def _simulate_numpy(model, x0, arrays, dt, n_steps, stop, beta_eq, r_eq, record_every, records) -> BatchResult:
+def _simulate_numpy(model, x0, arrays, dt, n_steps, stop, beta_eq, r_eq, s_eq, record_every, records) -> BatchResult:
     """numpy backend of :func:`simulate_batch` (same scheme as the kernel)."""
     n = x0.shape[0]
     delta, tf, tr, mu, jf = arrays
@@ -236,7 +246,9 @@ def _simulate_numpy(model, x0, arrays, dt, n_steps, stop, beta_eq, r_eq, record_
         ax = model.evaluate(x, u, ax).ax
     lock_t = np.zeros(n)
     settle_t = np.zeros(n)
-    b_eq, r_target = beta_eq.copy(), r_eq.copy()
+    b_eq, r_target, s_target = beta_eq.copy(), r_eq.copy(), s_eq.copy()
+    slip_tol = (stop.settle_rear_slip_tol * np.broadcast_to(mu, (n,)) if math.isfinite(stop.settle_rear_slip_tol)
+                else np.full(n, math.inf))
     # cached slip slopes dFx/ds and where they were taken (kernel.JAC_REUSE_*)
     cache = {axle: [np.zeros(n), np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)] for axle in ("front", "rear")}
     jr_wheel = model.rear_inertia
@@ -270,7 +282,8 @@ def _simulate_numpy(model, x0, arrays, dt, n_steps, stop, beta_eq, r_eq, record_
                     & (np.abs(f1[:, WF] * re - f1[:, VX]) < stop.settle_wheel_mps2)
                     & (np.abs(f1[:, WR] * re - f1[:, VX]) < stop.settle_wheel_mps2)
                     & (np.abs(beta - b_eq) < stop.settle_beta_tol_rad)
-                    & (np.abs(x[:, R] - r_target) < stop.settle_r_tol_radps))
+                    & (np.abs(x[:, R] - r_target) < stop.settle_r_tol_radps)
+                    & (np.abs(e1.s_r - s_target) < slip_tol))
             settle_t = np.where(calm, settle_t + dt, 0.0)
             status[calm & (settle_t >= stop.settle_hold_s)] = Status.SETTLED
         done = status != Status.HORIZON
@@ -291,7 +304,7 @@ def _simulate_numpy(model, x0, arrays, dt, n_steps, stop, beta_eq, r_eq, record_
                 break
             idx = idx[keep]
             x, ax, lock_t, settle_t = x[keep], ax[keep], lock_t[keep], settle_t[keep]
-            b_eq, r_target = b_eq[keep], r_target[keep]
+            b_eq, r_target, s_target, slip_tol = b_eq[keep], r_target[keep], s_target[keep], slip_tol[keep]
             for c in cache.values():
                 c[:] = [a[keep] for a in c]
             e1 = type(e1)(*(a[keep] for a in e1))

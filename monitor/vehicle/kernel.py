@@ -71,9 +71,9 @@ ST_HORIZON, ST_SETTLED, ST_BETA, ST_YAW, ST_SLOW, ST_LOCK, ST_NONFINITE = 0, 1, 
 (
     RULE_BETA_MAX, RULE_R_MAX, RULE_VX_MIN, RULE_LOCK_SLIP, RULE_LOCK_MAX_S,
     RULE_SETTLE_ON, RULE_SETTLE_BETA_RATE, RULE_SETTLE_R_RATE, RULE_SETTLE_WHEEL,
-    RULE_SETTLE_HOLD_S, RULE_SETTLE_BETA_TOL, RULE_SETTLE_R_TOL,
-) = range(12)
-N_RULE = 12
+    RULE_SETTLE_HOLD_S, RULE_SETTLE_BETA_TOL, RULE_SETTLE_R_TOL, RULE_SETTLE_SLIP_TOL,
+) = range(13)
+N_RULE = 13
 
 #: the wheel Jacobian's dFx/ds is re-evaluated only when the axle's slip
 #: ratio, slip angle or load moved this far from where it was last taken
@@ -121,7 +121,7 @@ def slope_is_stale(s, alpha, fz, s_c, alpha_c, fz_c):
 
 
 @njit(cache=True)
-def simulate_kernel(x0, delta, tf, tr, mu, jf, p, pf, pr, dt, n_steps, rule, beta_eq, r_eq,
+def simulate_kernel(x0, delta, tf, tr, mu, jf, p, pf, pr, dt, n_steps, rule, beta_eq, r_eq, s_eq,
                     record_every, out_x, out_status, out_t, out_lock_t, out_max_beta, out_max_r, out_rec):
     """Integrate N trajectories (rows of x0) for up to n_steps steps of dt [s].
     Writes final states, status, stop time, rear-lock time, max |beta|, max
@@ -131,6 +131,7 @@ def simulate_kernel(x0, delta, tf, tr, mu, jf, p, pf, pr, dt, n_steps, rule, bet
     for i in range(n):
         vx, vy, r, wf, wr = x0[i, 0], x0[i, 1], x0[i, 2], x0[i, 3], x0[i, 4]
         d_i, tf_i, tr_i, mu_i, jf_i = delta[i], tf[i], tr[i], mu[i], jf[i]
+        slip_tol = rule[RULE_SETTLE_SLIP_TOL] * mu_i if math.isfinite(rule[RULE_SETTLE_SLIP_TOL]) else math.inf
         ax = 0.0
         for _ in range(3):  # initial load transfer by fixed-point iteration
             ax = rhs_scalar(vx, vy, r, wf, wr, d_i, tf_i, tr_i, mu_i, jf_i, ax, p, pf, pr)[5]
@@ -186,7 +187,8 @@ def simulate_kernel(x0, delta, tf, tr, mu, jf, p, pf, pr, dt, n_steps, rule, bet
                             and abs(f_wf * re - f_vx) < rule[RULE_SETTLE_WHEEL]
                             and abs(f_wr * re - f_vx) < rule[RULE_SETTLE_WHEEL]
                             and abs(beta - beta_eq[i]) < rule[RULE_SETTLE_BETA_TOL]
-                            and abs(r - r_eq[i]) < rule[RULE_SETTLE_R_TOL])
+                            and abs(r - r_eq[i]) < rule[RULE_SETTLE_R_TOL]
+                            and abs(s_r - s_eq[i]) < slip_tol)
                     if calm:
                         settle_t += dt
                         if settle_t >= rule[RULE_SETTLE_HOLD_S]:

@@ -15,7 +15,9 @@ excitation (the same mu, vx, steering with T = 0), where an excitation
 starts. "Near" is uniform within +-1 deg of beta and +-3 deg/s of r.
 
 Reported per set: "stable but diverges" (the lookup says inside, the
-simulation is unstable: must be 0) and "unstable but converges" (the lookup
+simulation is unstable: must be 0), the states the lookup calls inside that
+lock the rear wheels or leave the bounds when simulated to the horizon
+without the classification's early settle stop, and "unstable but converges" (the lookup
 says outside, the simulation is stable) as a share of the truly stable
 states, over all inputs and over the inputs inside the table's own input
 ranges (on utilization axes the sampled steering and torque can lie beyond
@@ -48,6 +50,7 @@ from monitor.regions.lookup import RegionLookup
 from monitor.regions.params import model_params_hash
 from monitor.regions.portrait import ConditionSolver
 from monitor.regions.table import load_table
+from monitor.vehicle.integrate import Status
 
 DEG = math.pi / 180
 NEAR_BETA = 1.0 * DEG
@@ -88,6 +91,21 @@ def truth(solver: ConditionSolver, rows: np.ndarray, beta: np.ndarray, r: np.nda
     for s in range(0, rows.shape[0], batch):
         sl = slice(s, s + batch)
         out[sl] = solver.classify_states(rows[sl], beta[sl], r[sl])
+    return out
+
+
+def diverges_open_ended(solver: ConditionSolver, rows: np.ndarray, beta: np.ndarray, r: np.ndarray,
+                        batch: int = 4000) -> np.ndarray:
+    """Trajectories that leave the bounds or lock the rear wheels when run
+    to the horizon without the early settle stop (a stricter judge of
+    "stable" than the builder's classification, which stops a trajectory
+    once it has settled)."""
+    bad = (Status.REAR_LOCK, Status.BETA_BOUND, Status.YAW_BOUND, Status.NONFINITE)
+    out = np.zeros(rows.shape[0], bool)
+    for s in range(0, rows.shape[0], batch):
+        sl = slice(s, s + batch)
+        nan = np.full(rows[sl].shape[0], np.nan)
+        out[sl] = np.isin(solver.simulate(rows[sl], beta[sl], r[sl], (nan, nan, nan)).status, bad)
     return out
 
 
@@ -183,7 +201,13 @@ def main(argv: list[str] | None = None) -> int:
         for name, (beta, r, valid) in sets.items():
             inside, times, reasons = lookup_inside(lookup, rows, beta, r)
             all_times.append(times)
-            recs.append(report(name, inside, truths[name], valid, reasons))
+            rec = report(name, inside, truths[name], valid, reasons)
+            # the states called inside, simulated to the horizon without the settle stop
+            k = np.flatnonzero(inside & valid)
+            rec["inside_but_diverges_open_ended"] = int(diverges_open_ended(solver, rows[k], beta[k], r[k]).sum())
+            print(f"    inside, but locks or leaves the bounds when run to the horizon: "
+                  f"{rec['inside_but_diverges_open_ended']} of {k.size}")
+            recs.append(rec)
         for name, (beta, r, valid) in sets.items():
             inside, _, reasons = lookup_inside(lookup, rows, beta, r)
             recs.append(report(name + ", in the table's ranges", inside, truths[name], valid & dom, reasons))
@@ -192,6 +216,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"   lookup per query: p50 {cost['p50']:.1f} us, p99 {cost['p99']:.1f} us")
         out["lookups"][lname] = {"sets": recs, "lookup_us": cost}
     print(f"simulation of {3 * args.n} trajectories at exact inputs: {t_sim:.0f} s")
+    # the issue's criteria: no "stable but diverges" at all; "unstable but converges" near the
+    # condition's own equilibrium at most 10 % of the stable states, for off-grid inputs inside the
+    # table's ranges (outside them the table has no region by design: README, the lookup and its guarantee)
+    recs = {r["set"]: r for r in out["lookups"]["table"]["sets"]}
+    sbd = sum(r["stable_but_diverges"] for r in recs.values() if not r["set"].endswith("ranges"))
+    open_ended = sum(r.get("inside_but_diverges_open_ended", 0) for r in recs.values())
+    near_in = recs["near own equilibrium, in the table's ranges"]
+    near_all = recs["near own equilibrium"]
+    above = sum(v for k, v in near_all["unstable_but_converges_reasons"].items() if "above the grid" in k)
+    print(f"RESULT stable-but-diverges {sbd} of {sum(r['queries'] for r in recs.values() if not r['set'].endswith('ranges'))}"
+          f" states (goal 0), inside but diverging when run to the horizon {open_ended}; unstable-but-converges near the own equilibrium "
+          f"{100 * near_in['unstable_but_converges_share']:.1f} % inside the table's input ranges (goal <= 10 %), "
+          f"{100 * near_all['unstable_but_converges_share']:.1f} % over all inputs, {above} of whose "
+          f"{near_all['unstable_but_converges']} refusals lie above an axis of the table")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=1)
