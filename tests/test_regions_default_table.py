@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from monitor.config.loader import default_config_path, load_config
+from monitor.regions import BUILDER_VERSION
 from monitor.regions.axes import normalization_for, physical_rows
 from monitor.regions.builder import BuildContext, build_table
 from monitor.regions.config import RegionGrid
@@ -60,6 +61,7 @@ def test_table_has_the_default_grid_and_settings(table, cfg):
     assert table.normalization == pytest.approx(normalization_for(cfg.vehicle))
     assert table.grid.shape == (41, 41)
     assert table.settings == BuildContext(cfg.vehicle, cfg.driveline, cfg.tires, cfg.table).settings_document()
+    assert table.builder_version == BUILDER_VERSION  # built by today's physics and classification
     assert table.masks.shape == (len(g.mu), len(g.speed_kmh), len(g.lateral_utilization), len(g.rear_utilization),
                                  len(g.front_utilization), 41, 41)
 
