@@ -17,17 +17,18 @@ starts. "Near" is uniform within +-1 deg of beta and +-3 deg/s of r.
 Reported per set: "stable but diverges" (the lookup says inside, the
 simulation is unstable: must be 0), the states the lookup calls inside that
 lock the rear wheels or leave the bounds when simulated to the horizon
-without the classification's early settle stop, and "unstable but converges" (the lookup
-says outside, the simulation is stable) as a share of the truly stable
-states, over all inputs and over the inputs inside the table's own input
-ranges (on utilization axes the sampled steering and torque can lie beyond
-them); the lookup's cost per query (p50/p99).
+without the classification's early settle stop (must be 0), and "unstable
+but converges" (the lookup says outside, the simulation is stable) as a
+share of the truly stable states, over all inputs and over the inputs inside
+the table's own input ranges (on utilization axes the sampled steering and
+torque can lie beyond them); the lookup's cost per query (p50/p99).
 
     python tests/bench/bench_table_accuracy.py [--n 10000] [--seed 1] [--table FILE] [--config FILE]
         [--json FILE]
 
 A plain script, not collected by pytest. Exit 1 when a "stable but diverges"
-case is found.
+case is found, or a state the lookup calls inside diverges when run to the
+horizon.
 """
 
 from __future__ import annotations
@@ -216,24 +217,26 @@ def main(argv: list[str] | None = None) -> int:
         print(f"   lookup per query: p50 {cost['p50']:.1f} us, p99 {cost['p99']:.1f} us")
         out["lookups"][lname] = {"sets": recs, "lookup_us": cost}
     print(f"simulation of {3 * args.n} trajectories at exact inputs: {t_sim:.0f} s")
-    # the issue's criteria: no "stable but diverges" at all; "unstable but converges" near the
-    # condition's own equilibrium at most 10 % of the stable states, for off-grid inputs inside the
-    # table's ranges (outside them the table has no region by design: README, the lookup and its guarantee)
-    recs = {r["set"]: r for r in out["lookups"]["table"]["sets"]}
-    sbd = sum(r["stable_but_diverges"] for r in recs.values() if not r["set"].endswith("ranges"))
-    open_ended = sum(r.get("inside_but_diverges_open_ended", 0) for r in recs.values())
-    near_in = recs["near own equilibrium, in the table's ranges"]
-    near_all = recs["near own equilibrium"]
+    # the goals: no state the lookup permits diverges (by the builder's classification or run to the
+    # horizon); "unstable but converges" near the condition's own equilibrium at most 10 % of the stable
+    # states for off-grid inputs inside the table's ranges (outside them the table has no region by
+    # design: README, the lookup and its guarantee)
+    all_sets = [r for r in out["lookups"]["table"]["sets"] if not r["set"].endswith("ranges")]
+    by_name = {r["set"]: r for r in out["lookups"]["table"]["sets"]}
+    sbd = sum(r["stable_but_diverges"] for r in all_sets)
+    open_ended = sum(r["inside_but_diverges_open_ended"] for r in all_sets)
+    near_in = by_name["near own equilibrium, in the table's ranges"]
+    near_all = by_name["near own equilibrium"]
     above = sum(v for k, v in near_all["unstable_but_converges_reasons"].items() if "above the grid" in k)
-    print(f"RESULT stable-but-diverges {sbd} of {sum(r['queries'] for r in recs.values() if not r['set'].endswith('ranges'))}"
-          f" states (goal 0), inside but diverging when run to the horizon {open_ended}; unstable-but-converges near the own equilibrium "
-          f"{100 * near_in['unstable_but_converges_share']:.1f} % inside the table's input ranges (goal <= 10 %), "
-          f"{100 * near_all['unstable_but_converges_share']:.1f} % over all inputs, {above} of whose "
-          f"{near_all['unstable_but_converges']} refusals lie above an axis of the table")
+    print(f"RESULT stable-but-diverges {sbd} of {sum(r['queries'] for r in all_sets)} states (goal 0), "
+          f"inside but diverging when run to the horizon {open_ended} (goal 0); unstable-but-converges near the "
+          f"own equilibrium {100 * near_in['unstable_but_converges_share']:.1f} % inside the table's input ranges "
+          f"(goal <= 10 %), {100 * near_all['unstable_but_converges_share']:.1f} % over all inputs, {above} of "
+          f"whose {near_all['unstable_but_converges']} refusals lie above an axis of the table")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=1)
-    return 1 if any(s["stable_but_diverges"] for s in out["lookups"]["table"]["sets"]) else 0
+    return 1 if sbd or open_ended else 0
 
 
 if __name__ == "__main__":
