@@ -92,12 +92,13 @@ def test_rebuilding_a_slice_gives_identical_regions(table, cfg):
 def test_states_inside_the_regions_do_not_diverge_when_run_to_the_horizon(table, cfg):
     """The builder stops a trajectory once it has settled; run instead to the
     horizon without that stop, states inside a stored region must not lock
-    the rear wheels or leave the bounds later, as they did when the settle
-    test left out the rear slip (10 of 8,988 sampled states, 6 inside each of
-    1,500 random non-empty nodes; a rear wheel still sliding towards its
-    peak). At most 2 remain: conditions at the edge of their stable
-    equilibrium's existence, which the car's own speed drift over the
-    horizon leaves behind (README, stability regions)."""
+    the rear wheels or leave the bounds later (a rear wheel still sliding
+    towards its peak when beta and r look settled would: the settle test
+    includes the rear slip for that). Of the states sampled here (6 inside
+    each of 1,500 random non-empty nodes, about 9,000) at most 2 may:
+    conditions at the edge of their stable equilibrium's existence, which the
+    car's own speed drift over the horizon leaves behind (README, stability
+    regions)."""
     from monitor.regions.portrait import ConditionSolver
     from monitor.vehicle.integrate import Status
 
