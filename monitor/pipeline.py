@@ -120,6 +120,11 @@ _BRAKING_VALUES = ("brake_pressure_master", "brake_pressure_fl", "brake_pressure
 _PICK_REQUEST = operator.itemgetter(*(CANONICAL_INDEX[n] for n in _REQUEST_VALUES))
 _PICK_INTERVENTION = operator.itemgetter(*(CANONICAL_INDEX[n] for n in _INTERVENTION_FLAGS))
 _PICK_BRAKING = operator.itemgetter(*(CANONICAL_INDEX[n] for n in _BRAKING_VALUES))
+#: the frames the friction estimator's inputs come from: the rear wheel speeds (its kinematics) and the rear
+#: brake pressures (the rear axle's force, the one that nears its peak), per wheel or per axle
+_PICK_KINEMATICS_FRAMES = operator.itemgetter(*(CANONICAL_INDEX[n] for n in ("wheel_speed_rl", "wheel_speed_rr")))
+_PICK_FORCE_FRAMES = operator.itemgetter(*(CANONICAL_INDEX[n] for n in ("brake_pressure_rl", "brake_pressure_rr",
+                                                                        "brake_pressure_rear")))
 
 
 def _alternatives(*groups: tuple[str, ...]) -> tuple[tuple[int, ...], ...]:
@@ -430,7 +435,7 @@ class Pipeline:
 
         # -- friction the tires show (its point estimate while the excitation runs), and the friction
         # judged with
-        tf = self.friction.update(t, e, started)
+        tf = self.friction.update(t, e, started, *self._frame_times(snap))
         mu, mismatch = self.belief.update(t, e.mu, tf)
 
         # -- monitors
@@ -514,6 +519,21 @@ class Pipeline:
         )
         return Decision(t, res.command, res.state, res.reason, margin, res.active_time_s,
                         fields=self.record_fields, lazy=(self._record_head, snap, e, tail))
+
+    @staticmethod
+    def _frame_times(snap: SignalSnapshot) -> tuple[float, float]:
+        """(kinematics, force) frame times [s] for the friction estimator: the
+        newest usable rear wheel speed's and rear brake pressure's receive
+        times, NaN when none is usable."""
+        canon = snap.canonical()
+        t_kin = t_force = _NAN
+        for sv in _PICK_KINEMATICS_FRAMES(canon):
+            if sv.status is _OK and not sv.timestamp <= t_kin:
+                t_kin = sv.timestamp
+        for sv in _PICK_FORCE_FRAMES(canon):
+            if sv.status is _OK and not sv.timestamp <= t_force:
+                t_force = sv.timestamp
+        return t_kin, t_force
 
     @staticmethod
     def _estimates_finite(e: Estimates) -> bool:

@@ -588,6 +588,69 @@ def test_fit_common_speed_error_cancels(make):
     assert a.valid and b.valid and b.mu == pytest.approx(a.mu, abs=0.02)
 
 
+def _slow_force_frames(cycles):
+    """The cycles of _excitation with the forces as a 50 Hz brake and
+    torque frame gives them to 100 Hz cycles: each cycle's forces are those
+    of the latest even cycle before it (10 or 20 ms old), with that cycle's
+    time as the force frame's; the wheel frame is the cycle's own. Yields
+    (step arguments, kinematics_time, force_time)."""
+    cycles = list(cycles)
+    for k, c in enumerate(cycles):
+        j = max(0, 2 * ((k - 1) // 2))
+        old = cycles[j]
+        args = list(c)
+        args[1], args[4] = old[1], old[4]  # fxf, fxr
+        yield args, c[0], old[0]
+
+
+def test_kinematics_are_taken_at_the_force_frames_time():
+    """align_kinematics: linear inputs are interpolated exactly between the
+    wheel frames that enclose the force frame's time; unchanged without a
+    force time or with one not older than the wheels'; the oldest row kept
+    for an older one; a wheel frame older than the newest row starts anew."""
+    from monitor.estimation.friction import KH_N, KH_ROWS, align_kinematics
+
+    hist = np.full((KH_ROWS, KH_N), np.nan)
+    x_at = lambda t: np.array([10.0 + t, -3.0 * t, 15.0, 0.1 * t, 0.0, 0.02, 0.05, 0.0, -t, 2.0 * t])  # noqa: E731
+    for k in range(6):
+        t = 0.01 * k
+        x = x_at(t)
+        align_kinematics(hist, t, np.nan, x)
+        np.testing.assert_array_equal(x, x_at(t))
+    x = x_at(0.06)
+    align_kinematics(hist, 0.06, 0.043, x)
+    np.testing.assert_allclose(x, x_at(0.043), rtol=0, atol=1e-12)
+    x = x_at(0.06)  # the same wheel frame again: the row renewed, not a new one
+    align_kinematics(hist, 0.06, 0.061, x)
+    np.testing.assert_array_equal(x, x_at(0.06))
+    x = x_at(0.06)
+    align_kinematics(hist, 0.06, 0.0, x)  # older than the history (0.03 .. 0.06): its oldest row
+    np.testing.assert_allclose(x, x_at(0.06 - 0.01 * (KH_ROWS - 1)), atol=1e-12)
+    x = x_at(0.02)
+    align_kinematics(hist, 0.02, 0.015, x)  # another log: no history older than its first frame
+    np.testing.assert_array_equal(x, x_at(0.02))
+
+
+@pytest.mark.parametrize("mu", [0.3, 1.0])
+def test_fit_pairs_forces_with_the_slips_of_their_frames(make, mu):
+    """The excitation of the fit tests with its forces from 50 Hz frames
+    (10-20 ms older than the 100 Hz wheel speeds): given both frames' times,
+    the estimator reads the slips of the forces' time and finds the mu of
+    forces and slips measured together; without them the ramp's forces
+    trail its slips and the reading comes out 0.08-0.25 too high."""
+    ref = _feed(make(), _excitation(mu, 0.8))[-1]
+    aligned = [make()]
+    est = aligned[0]
+    for args, t_kin, t_force in _slow_force_frames(_excitation(mu, 0.8)):
+        last = est.step(*args, kinematics_time=t_kin, force_time=t_force)
+    est_plain = make()
+    for args, _, _ in _slow_force_frames(_excitation(mu, 0.8)):
+        plain = est_plain.step(*args)
+    assert ref.valid and last.valid
+    assert last.mu == pytest.approx(ref.mu, abs=0.01)
+    assert abs(plain.mu_any - ref.mu) > 0.05  # 0.08 on mu 0.3, 0.25 on mu 1.0
+
+
 def test_fit_wrong_sign_of_the_rear_force_gives_no_estimate(make):
     """A rear brake force booked as propulsion (sign error in the brake
     chain): the slips contradict the forces at every friction; never a

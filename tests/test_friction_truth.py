@@ -13,12 +13,14 @@ import pytest
 
 from monitor.busio.decoder import SignalDecoder
 from monitor.pipeline import Pipeline
+from monitor.runtime.core import key_message_ids
 from monitor.sim.car import CarSetup, SimulatedCar
 from monitor.sim.manoeuvres import ExcitationSchedule, build_manoeuvre
 from monitor.sim.plant_params import PlantParams
 from monitor.sim.plant_tires import plant_tire_models
 from monitor.sim.truth import TRUTH_COLUMNS
 
+SEED = 3
 TRUTH_NAMES = [n for n, _ in TRUTH_COLUMNS]
 
 #: (manoeuvre, speed km/h, road mu, friction estimate on the bus, T Nm, b_f, excitation start s)
@@ -27,6 +29,9 @@ RUNS = {
     "straight_mu0.5": ("straight", 40.0, 0.5, 1.0, 1400.0, 0.3, 1.5),
     "corner_mu0.5": ("constant-radius", 55.0, 0.5, 1.0, 1400.0, 0.3, 2.0),
     "corner_mu1.0": ("constant-radius", 55.0, 1.0, 1.0, 800.0, 0.3, 2.0),
+    # a tight corner braked to 0.8 of the rear capacity without passing the peak: the fit alone tells mu, from
+    # the ramp, where forces (from 50 Hz frames) and slips (100 Hz) must be paired by their frames' times
+    "slow_corner_mu0.5": ("constant-radius", 30.0, 0.5, 1.0, 1100.0, 0.3, 2.0),
     # the excitation starts with the steering: the lateral force estimates trail the slip angles at first
     "step_steer_mu0.4": ("step-steer", 65.0, 0.4, 0.8, 1100.0, 0.3, 2.0),
     # braked corners at 0.82-0.87 of the rear capacity: the light (inner) rear wheel locks while the heavy one
@@ -34,6 +39,10 @@ RUNS = {
     "braked_corner_mu0.7": ("constant-radius", 55.0, 0.7, 1.0, 1900.0, 0.3, 2.0),
     "braked_corner_mu1.0": ("constant-radius", 55.0, 1.0, 1.0, 2700.0, 0.3, 2.0),
 }
+#: runs whose cycles run at the key frame (the wheel speeds), as the daemon's and the replay's do, so that
+#: frames sent after it in the same period wait for the next cycle (the others: every frame of the period,
+#: then the cycle)
+KEY_FRAME_CYCLES = {"slow_corner_mu0.5"}
 #: runs whose rear axle passes its force peak (the others stay below it)
 SATURATING = {"corner_mu0.3", "corner_mu0.5", "step_steer_mu0.4"}
 
@@ -51,15 +60,23 @@ def run(request, default_config, default_mapping):
     kind, speed, mu, est, torque, bias, start = RUNS[request.param]
     exc = ExcitationSchedule(torque_nm=torque, bias=bias, start_s=start, ramp_s=0.5, hold_s=1.5)
     man = build_manoeuvre(kind, speed_kmh=speed, mu=mu, excitation=exc, duration_s=start + 3.0)
-    car = SimulatedCar(man, CarSetup(friction_estimate=est), seed=3)
+    car = SimulatedCar(man, CarSetup(friction_estimate=est), seed=SEED)
     decoder = SignalDecoder(default_mapping)
     pipeline = Pipeline.from_config(default_config, None)  # no table: never ACTIVATE; the estimators run
     recs, truth = [], []
     cols = [f"{q}_{w}_n" for q in ("fx", "fy", "fz") for w in ("rl", "rr")] + ["slip_ratio_rl", "slip_ratio_rr"]
+    keys = key_message_ids(default_mapping, default_config.service.key_messages)
     while not car.finished:
-        for f in car.step():
+        frames = sorted(car.step(), key=lambda f: f.timestamp)
+        k, t_cycle = len(frames) - 1, car.time
+        if request.param in KEY_FRAME_CYCLES:
+            k = next((i for i, f in enumerate(frames) if f.arbitration_id in keys), k)
+            t_cycle = frames[k].timestamp if frames else car.time
+        for f in frames[:k + 1]:
             decoder.feed(f)
-        d = pipeline.step(decoder.snapshot(car.time))
+        d = pipeline.step(decoder.snapshot(t_cycle))
+        for f in frames[k + 1:]:
+            decoder.feed(f)
         r = d.record
         recs.append((r["time"], r["mu_tires"], r["mu_tires_sigma"], r["mu_lower_bound"], r["friction_mismatch"],
                      r["excitation_active"], r["mu_tires_any"], r["mu_tires_rear_cycle"], r["fx_rear_n"],
@@ -103,6 +120,8 @@ def test_estimate_within_0_1_of_the_road_where_the_excitation_reaches_half_the_c
         assert not np.any(rec[:, 4] > 0.5)  # and never a mismatch with the (right) bus value
     else:
         assert half.sum() >= 20 and published.sum() >= 10, (run["name"], half.sum(), published.sum())
+    if run["name"] == "slow_corner_mu0.5":  # forces and slips paired by their frames' times: 0.03 (0.09 unpaired)
+        assert np.max(np.abs(est[published] - mu)) <= 0.05
     if run["name"] == "straight_mu0.5":  # 0.8 of the capacity for 1.5 s: published for most of the hold
         assert published.sum() >= 100, published.sum()
     if run["name"].startswith("braked_corner"):  # the inner rear wheel locks, and the estimate holds through it

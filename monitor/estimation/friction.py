@@ -87,6 +87,13 @@ model ``F(s, alpha, Fz, mu)`` (its slip and cornering stiffness):
   data: they are not combined), and enters the forgetting mean below;
   without an excitation the fit keeps its sums but gives no result.
 
+Forces and slips are paired as measured: the forces come from the brake
+pressures and the propulsion torque, sent less often than the wheel speeds
+(50 Hz against 100 Hz), so each cycle's kinematic inputs (wheel speeds to the
+rear wheels' slips) are taken at the receive time of the rear brake
+pressures' frame, interpolated between the last cycles' wheel frames
+(:func:`align_kinematics`).
+
 The point estimate runs only while an excitation runs (the bus shows it
 applied): the excitation is the known, slowly varying input under which the
 force estimates hold; a fast steering transient, where the lateral force
@@ -617,17 +624,76 @@ def fit_result(fa, grid, pp, mu_low):  # pragma: no cover - compiled
     return mean, (sd if sd > floor else floor)
 
 
+#: columns of the kinematics history (align_kinematics): the wheel speeds' frame time, then the inputs
+KH_T = 0
+KH_N = 11
+#: cycles of kinematics kept: the forces' frames (50 Hz) are up to two 100 Hz cycles older than the wheels'
+KH_ROWS = 4
+
+
+@njit(cache=True, nogil=True)
+def align_kinematics(hist, t_kin, t_force, x):  # pragma: no cover - compiled
+    """The kinematic inputs x (friction_step's wf .. slip_rr, in that
+    order; changed in place) at the time t_force [s] the forces were
+    measured, from the history hist (KH_ROWS x KH_N, newest row first: the
+    wheel speeds' frame time t_kin [s], then x) of the last cycles.
+
+    The force estimates come from the brake pressures and the propulsion
+    torque, sent less often than the wheel speeds (50 Hz against 100 Hz in
+    the project's DBC): a cycle's forces are 0-20 ms older than its slips.
+    On the excitation's ramp that age moves each force against its slip by
+    about as much as the curve's bend that tells mu (README: friction from
+    the excitation). The inputs are interpolated linearly between the two
+    cycles whose wheel frames enclose t_force, the oldest row kept when
+    t_force is older; no change when t_force is unknown (NaN) or not older
+    than t_kin. A t_kin older than the newest row (another log) or unknown
+    starts the history anew."""
+    if not t_kin == t_kin:
+        hist[:, KH_T] = _NAN
+        return
+    t_new = hist[0, KH_T]
+    if t_new == t_new and t_kin < t_new:
+        hist[:, KH_T] = _NAN
+        t_new = _NAN
+    if not t_kin == t_new:  # a new wheel frame: the rows move down by one (the same frame again: row 0 renewed)
+        for i in range(hist.shape[0] - 1, 0, -1):
+            hist[i, :] = hist[i - 1, :]
+    hist[0, KH_T] = t_kin
+    hist[0, 1:] = x
+    if not (t_force == t_force and t_force < t_kin):
+        return
+    for i in range(1, hist.shape[0]):
+        t_i = hist[i, KH_T]
+        if not t_i == t_i:
+            i -= 1  # no older row: the oldest kept
+            break
+        if t_i <= t_force:
+            t_j = hist[i - 1, KH_T]
+            w = (t_force - t_i) / (t_j - t_i)
+            for k in range(x.size):
+                x[k] = hist[i, 1 + k] + w * (hist[i - 1, 1 + k] - hist[i, 1 + k])
+            return
+    x[:] = hist[i, 1:]
+
+
 @njit(cache=True)
 def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf, fxr, fyr, fzr, wf, wr, vx, vy, r,
-                  delta, excited, vx_sigma, steer_rate, slip_rl, slip_rr):  # pragma: no cover - compiled
+                  delta, excited, vx_sigma, steer_rate, slip_rl, slip_rr, hist, t_kin,
+                  t_force):  # pragma: no cover - compiled
     """One cycle at time t [s]: axle forces [N], mean axle wheel speeds
     [rad/s], vx, vy [m/s], yaw rate r [rad/s], road-wheel angle delta
     [rad], whether an excitation runs, the speed estimate's standard
     deviation vx_sigma [m/s], the steering-wheel rate [rad/s] (NaN: unknown,
     taken as a transient), the rear wheels' own slip ratios [-] (NaN:
-    unknown, both at the axle's mean); results in the state vector st
-    (FS_*), the two-axle slip fit's sums in fa (rows: the friction values
-    of grid)."""
+    unknown, both at the axle's mean); the kinematic inputs (wf .. slip_rr)
+    are taken at the forces' time t_force [s] from their history hist
+    (align_kinematics; t_kin [s] the wheel speeds' frame time, NaN for
+    both: as given); results in the state vector st (FS_*), the two-axle
+    slip fit's sums in fa (rows: the friction values of grid)."""
+    x = np.array((wf, wr, vx, vy, r, delta, vx_sigma, steer_rate, slip_rl, slip_rr))
+    align_kinematics(hist, t_kin, t_force, x)
+    wf, wr, vx, vy, r, delta, vx_sigma, steer_rate, slip_rl, slip_rr = (
+        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9])
     t_prev = st[FS_T_PREV]
     dt = t - t_prev if (t_prev == t_prev and t > t_prev) else 0.0
     st[FS_T_PREV] = t
@@ -863,6 +929,7 @@ class TireFrictionEstimator:
         p[FP_FIT_SD0] = 0.8 * float(np.sqrt(np.average((g - np.average(g, weights=g)) ** 2, weights=g)))
         self._fa = np.zeros((self.grid.size, FA_N))
         self._s = np.zeros(FS_N)
+        self._hist = np.full((KH_ROWS, KH_N), _NAN)
         self.reset()
 
     def reset(self) -> None:
@@ -875,28 +942,35 @@ class TireFrictionEstimator:
         s[FS_FIT_HAVE] = 0.0
         s[FS_FIT_SIG] = _INF
         self._fa[:] = 0.0
+        self._hist[:] = _NAN
 
     def step(self, t: float, fxf: float, fyf: float, fzf: float, fxr: float, fyr: float, fzr: float,
              wheel_front_radps: float, wheel_rear_radps: float, vx_mps: float, vy_mps: float,
              yaw_rate_radps: float, delta_rad: float, excited: bool = True,
              vx_sigma_mps: float = 0.0, steering_rate_radps: float = 0.0, slip_rl: float = _NAN,
-             slip_rr: float = _NAN) -> TireFriction:
-        """One cycle from explicit inputs (SI; see friction_step)."""
+             slip_rr: float = _NAN, kinematics_time: float = _NAN, force_time: float = _NAN) -> TireFriction:
+        """One cycle from explicit inputs (SI; see friction_step): the
+        kinematic inputs measured at ``kinematics_time`` [s] (the wheel
+        speeds' frame), the forces at ``force_time`` [s] (the rear brake
+        pressures' frame); NaN: both at t."""
         f, r = self._front, self._rear
         friction_step(self._s, self._p, self._fa, self.grid, f.kind, f.slot, f.params, r.kind, r.slot, r.params,
                       float(t), float(fxf),
                       float(fyf), float(fzf), float(fxr), float(fyr), float(fzr), float(wheel_front_radps),
                       float(wheel_rear_radps), float(vx_mps), float(vy_mps),
                       float(yaw_rate_radps), float(delta_rad), bool(excited), float(vx_sigma_mps),
-                      float(steering_rate_radps), float(slip_rl), float(slip_rr))
+                      float(steering_rate_radps), float(slip_rl), float(slip_rr), self._hist,
+                      float(kinematics_time), float(force_time))
         return self.result()
 
-    def update(self, t: float, e, excited: bool) -> TireFriction:
-        """One cycle from the bank's Estimates ``e`` at time t [s]."""
+    def update(self, t: float, e, excited: bool, kinematics_time: float = _NAN,
+               force_time: float = _NAN) -> TireFriction:
+        """One cycle from the bank's Estimates ``e`` at time t [s] (frame
+        times as in :meth:`step`)."""
         return self.step(t, e.fx_front_n, e.fy_front_n, e.fz_front_n, e.fx_rear_n, e.fy_rear_n, e.fz_rear_n,
                          e.wheel_speed_front_radps, e.wheel_speed_rear_radps, e.vx_mps, e.vy_mps,
                          e.yaw_rate_radps, e.delta_rad, excited, e.vx_sigma_mps, e.steering_wheel_rate_radps,
-                         e.slip_rl, e.slip_rr)
+                         e.slip_rl, e.slip_rr, kinematics_time, force_time)
 
     def result(self) -> TireFriction:
         s = self._s.tolist()
