@@ -702,3 +702,27 @@ def test_a_gap_in_the_inputs_drops_the_evidence_of_the_road_before(make):
         for x, y in ((a.mu, b.mu), (a.mu_fit, b.mu_fit)):
             assert (math.isnan(x) and math.isnan(y)) or x == pytest.approx(y, abs=1e-9)
     assert second[-1].valid and second[-1].mu == pytest.approx(0.3, abs=0.1)
+
+
+def test_a_gap_with_frame_times_drops_the_evidence_too(make):
+    """The gap test with the forces from 50 Hz frames and both frames'
+    times (no wheel frame usable during the gap): the second drive, at 0.8
+    of the capacity on mu 0.3, reads as a fresh estimator does."""
+    def timed(est, cycles, t0=0.0):
+        return [est.step(t0 + a[0], *a[1:], kinematics_time=t0 + tk, force_time=t0 + tf)
+                for a, tk, tf in _slow_force_frames(cycles)]
+
+    est = make()
+    first = timed(est, _excitation(1.0, 0.7))
+    assert first[-1].valid and first[-1].mu == pytest.approx(1.0, abs=0.1)
+    nan = math.nan
+    for k in range(30):
+        est.step(2.5 + 0.01 * k, nan, nan, FZF, nan, nan, FZR, nan, nan, nan, nan, nan, nan, False, nan, 0.0,
+                 kinematics_time=nan, force_time=2.5 + 0.02 * (k // 2))
+    second = timed(est, _excitation(0.3, 0.8), t0=2.8)
+    fresh = timed(make(), _excitation(0.3, 0.8), t0=2.8)
+    assert [r.valid for r in second] == [r.valid for r in fresh]
+    for a, b in zip(second, fresh):
+        for x, y in ((a.mu, b.mu), (a.mu_fit, b.mu_fit)):
+            assert (math.isnan(x) and math.isnan(y)) or x == pytest.approx(y, abs=1e-9)
+    assert second[-1].valid and second[-1].mu == pytest.approx(0.3, abs=0.1)

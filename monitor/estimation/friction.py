@@ -691,7 +691,8 @@ def friction_step(st, pp, fa, grid, kf, slf, tpf, kr, slr, tpr, t, fxf, fyf, fzf
     both: as given); results in the state vector st (FS_*), the two-axle
     slip fit's sums in fa (rows: the friction values of grid)."""
     x = np.array((wf, wr, vx, vy, r, delta, vx_sigma, steer_rate, slip_rl, slip_rr))
-    align_kinematics(hist, t_kin, t_force, x)
+    # without a speed estimate the cycle is taken as it is: the gap rule below sees it at once
+    align_kinematics(hist, t_kin, t_force if vx == vx else _NAN, x)
     wf, wr, vx, vy, r, delta, vx_sigma, steer_rate, slip_rl, slip_rr = (
         x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9])
     t_prev = st[FS_T_PREV]
