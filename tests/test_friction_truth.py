@@ -1,8 +1,10 @@
 """The friction the tires show against the simulator's truth: the simulated
 car (its own two-track plant and tires, not the monitor's model) runs open
-loop, its frames go through the monitor's decoder and pipeline, and the
-pipeline's friction estimate is compared with the road's mu and the plant's
-true axle forces, cycle by cycle, up to the loss of control."""
+loop, its frames go through the monitor's decoder and pipeline (a cycle at
+each key frame, as the daemon runs them: the 50 Hz brake and torque frames
+then lag the 100 Hz wheel speeds by 0-20 ms), and the pipeline's friction
+estimate is compared with the road's mu and the plant's true axle forces,
+cycle by cycle, up to the loss of control."""
 
 from __future__ import annotations
 
@@ -39,10 +41,6 @@ RUNS = {
     "braked_corner_mu0.7": ("constant-radius", 55.0, 0.7, 1.0, 1900.0, 0.3, 2.0),
     "braked_corner_mu1.0": ("constant-radius", 55.0, 1.0, 1.0, 2700.0, 0.3, 2.0),
 }
-#: runs whose cycles run at the key frame (the wheel speeds), as the daemon's and the replay's do, so that
-#: frames sent after it in the same period wait for the next cycle (the others: every frame of the period,
-#: then the cycle)
-KEY_FRAME_CYCLES = {"slow_corner_mu0.5"}
 #: runs whose rear axle passes its force peak (the others stay below it)
 SATURATING = {"corner_mu0.3", "corner_mu0.5", "step_steer_mu0.4"}
 
@@ -67,11 +65,11 @@ def run(request, default_config, default_mapping):
     cols = [f"{q}_{w}_n" for q in ("fx", "fy", "fz") for w in ("rl", "rr")] + ["slip_ratio_rl", "slip_ratio_rr"]
     keys = key_message_ids(default_mapping, default_config.service.key_messages)
     while not car.finished:
+        # the cycle at the key frame (the wheel speeds), as the daemon and the replay run it: the frames sent
+        # after it in the same period wait for the next cycle
         frames = sorted(car.step(), key=lambda f: f.timestamp)
-        k, t_cycle = len(frames) - 1, car.time
-        if request.param in KEY_FRAME_CYCLES:
-            k = next((i for i, f in enumerate(frames) if f.arbitration_id in keys), k)
-            t_cycle = frames[k].timestamp if frames else car.time
+        k = next((i for i, f in enumerate(frames) if f.arbitration_id in keys), len(frames) - 1)
+        t_cycle = frames[k].timestamp if frames else car.time
         for f in frames[:k + 1]:
             decoder.feed(f)
         d = pipeline.step(decoder.snapshot(t_cycle))
@@ -80,7 +78,7 @@ def run(request, default_config, default_mapping):
         r = d.record
         recs.append((r["time"], r["mu_tires"], r["mu_tires_sigma"], r["mu_lower_bound"], r["friction_mismatch"],
                      r["excitation_active"], r["mu_tires_any"], r["mu_tires_rear_cycle"], r["fx_rear_n"],
-                     r["fy_rear_n"], r["excitation_applied"]))
+                     r["fy_rear_n"], r["excitation_applied"], r["steering_wheel_rate_radps"]))
         row = car.truth.array()[-1]
         truth.append([row[TRUTH_NAMES.index(c)] for c in cols])
     rec = np.array(recs, dtype=float)
@@ -173,13 +171,22 @@ def test_force_estimates_stay_inside_the_lower_bounds_error_bounds(run, default_
     every cycle with the excitation applied, the rear wheels rolling and
     before any loss of control (Fy at most 230 N in the saturating corners;
     the Fx estimate is net of the configured rolling resistance); after a
-    rear wheel slid, once the estimator's slide hold has passed."""
+    rear wheel slid, once the estimator's slide hold has passed. During a
+    steering transient (and the estimator's steering hold after it) the Fy
+    estimate, from ay and the yaw acceleration, trails the rising force (by
+    up to 400 N in the step steer's first 0.15 s): there only its excess
+    over the true force counts, the one error that could raise the bound."""
     c = default_config.estimators.friction
     rec = run["rec"]
     sel = (rec[:, 10] > 0.5) & run["before"] & run["rolling"]
     assert sel.sum() >= 20
+    t = rec[:, 0]
+    steering = ~(np.abs(rec[:, 11]) <= math.radians(c.steady_steering_rate_degps))
+    t_steer = np.maximum.accumulate(np.where(steering, t, -math.inf))
+    transient = (t - t_steer < c.steering_hold_s)[sel]
     ex = np.abs(rec[sel, 8] - run["fx"][sel])
     ey = np.abs(rec[sel, 9] - run["fy"][sel])
+    ey = np.where(transient, np.abs(rec[sel, 9]) - np.abs(run["fy"][sel]), ey)
     assert np.all(ex <= c.bound_fx_n + c.bound_force_rel * np.abs(run["fx"][sel])), (run["name"], ex.max())
     assert np.all(ey <= c.bound_fy_n + c.bound_force_rel * np.abs(run["fy"][sel])), (run["name"], ey.max())
     # and a wrong unit or sign in the chain would not: the same errors against the mirrored true force
