@@ -639,8 +639,7 @@ def test_fit_pairs_forces_with_the_slips_of_their_frames(make, mu):
     forces and slips measured together; without them the ramp's forces
     trail its slips and the reading comes out 0.08-0.25 too high."""
     ref = _feed(make(), _excitation(mu, 0.8))[-1]
-    aligned = [make()]
-    est = aligned[0]
+    est = make()
     for args, t_kin, t_force in _slow_force_frames(_excitation(mu, 0.8)):
         last = est.step(*args, kinematics_time=t_kin, force_time=t_force)
     est_plain = make()
