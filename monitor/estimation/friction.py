@@ -161,6 +161,8 @@ FS_N = 28
 FA_G, FA_B, FA_DD, FA_W, FA_L, FA_U, FA_V, FA_DDL, FA_WL, FA_E, FA_P, FA_XP, FA_S0, FA_X = (
     0, 9, 12, 13, 14, 23, 26, 29, 30, 31, 34, 35, 38, 42)
 FA_N = 45
+#: an axle force below this share of its light wheel's mu Fz is in the linear range for the fit (fit_update)
+LINEAR_SHARE = 0.1
 
 
 @njit(cache=True, nogil=True)
@@ -432,6 +434,21 @@ def fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, sf_meas
     ok2 = np.zeros(4, np.bool_)
     s_prev = np.empty(4)
     guess = np.empty(4)
+    # far below the peak the slip hardly depends on mu (the Magic Formula's stiffness B C D does not): where
+    # an axle's combined force (its Fx, and the Fy of its slip angle) is under LINEAR_SHARE of its light
+    # wheel's mu Fz, the rows share the slips at the grid's highest friction (the difference is under 1e-5 of
+    # slip, against a slip-difference noise of 8e-4)
+    top = fa[m - 1]
+    mu_top = grid[m - 1]
+    nan4 = np.full(4, _NAN)
+    sf_top, _ = _wheel_pair_slip(kf, slf, tpf, fxf, fzf, dfzf, af, mu_top, top, FA_S0, s_max, nan4)
+    sr_top, _ = _wheel_pair_slip(kr, slr, tpr, fxr, fzr, dfzr, ar, mu_top, top, FA_S0 + 2, s_max, nan4)
+    top_slips = top[FA_S0:FA_S0 + 4].copy()
+    fz_lf, fz_lr = _pair_loads(fzf, dfzf)[0], _pair_loads(fzr, dfzr)[0]
+    fy_f = tire_forces(kf, slf, top_slips[0], af, fz_lf, mu_top, tpf)[1]
+    fy_r = tire_forces(kr, slr, top_slips[2], ar, fz_lr, mu_top, tpr)[1]
+    lin_f = math.hypot(fxf, fy_f) / (LINEAR_SHARE * fz_lf)  # the rows with mu above this share
+    lin_r = math.hypot(fxr, fy_r) / (LINEAR_SHARE * fz_lr)
     for j in range(m):
         row = fa[j]
         mu = grid[j]
@@ -442,8 +459,16 @@ def fit_update(fa, grid, pp, kf, slf, tpf, kr, slr, tpr, st, dt, accept, sf_meas
                 guess[k] = s_prev[k] + 2.0 * ds[k] - ds2[k]
             elif ok[k] and s_prev[k] != 0.0:
                 guess[k] = s_prev[k] + ds[k]
-        s_f, def_f = _wheel_pair_slip(kf, slf, tpf, fxf, fzf, dfzf, af, mu, row, FA_S0, s_max, guess)
-        s_r, def_r = _wheel_pair_slip(kr, slr, tpr, fxr, fzr, dfzr, ar, mu, row, FA_S0 + 2, s_max, guess)
+        if mu > lin_f:
+            s_f, def_f = sf_top, 0.0
+            row[FA_S0], row[FA_S0 + 1] = top_slips[0], top_slips[1]
+        else:
+            s_f, def_f = _wheel_pair_slip(kf, slf, tpf, fxf, fzf, dfzf, af, mu, row, FA_S0, s_max, guess)
+        if mu > lin_r:
+            s_r, def_r = sr_top, 0.0
+            row[FA_S0 + 2], row[FA_S0 + 3] = top_slips[2], top_slips[3]
+        else:
+            s_r, def_r = _wheel_pair_slip(kr, slr, tpr, fxr, fzr, dfzr, ar, mu, row, FA_S0 + 2, s_max, guess)
         for k in range(4):
             s_now = row[FA_S0 + k]  # the converged slip, 0 after a force deficit (_wheel_slip)
             ok2[k], ds2[k] = ok[k], ds[k]
