@@ -70,7 +70,7 @@ class FrictionEstimatorConfig:
     steering_hold_s: float = field(default=0.3, metadata={"min": 0, "unit": "s", "doc": "... nor for this long after"})
     slide_hold_s: float = field(default=0.2, metadata={"min": 0, "unit": "s", "doc": "an axle's Fx is not used while one of its wheels slides (|s| above rolling_slip_max), neither its Fx nor its Fy for this long after (the force estimates, from filtered wheel and yaw accelerations and ay, trail the wheel's recovery)"})
     load_transfer_front_share: float = field(default=0.62, metadata={"gt": 0, "lt": 1, "unit": "-", "doc": "the front axle's share of the lateral load transfer m h ay (the roll-stiffness distribution): the wheel loads of the two-axle slip fit and of the rear channel, Fz / 2 -+ share h |Fy| / t with Fy the body's lateral force"})
-    slip_fit: bool = field(default=True, metadata={"doc": "the two-axle slip fit (0.05-0.1 ms per cycle: it learns its slip offset also while the car rolls freely); false: the per-cycle channels alone"})
+    slip_fit: bool = field(default=True, metadata={"doc": "the two-axle slip fit (0.03-0.1 ms per cycle: it learns its slip offset also while the car rolls freely); false: the per-cycle channels alone"})
     fit_tau_s: float = field(default=2.0, metadata={"gt": 0, "unit": "s", "doc": "forgetting time constant of the two-axle slip fit"})
     fit_grid_points: int = field(default=32, metadata={"min": 8, "max": 200, "unit": "-", "doc": "friction values of the two-axle slip fit, geometric from mu_min to mu_max"})
     sigma_slip_difference: float = field(default=0.0008, metadata={"gt": 0, "unit": "-", "doc": "two-axle slip fit: smallest error of one cycle's front-minus-rear slip ratio (wheel-speed noise); the fit's residuals raise it"})

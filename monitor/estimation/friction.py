@@ -66,7 +66,9 @@ model ``F(s, alpha, Fz, mu)`` (its slip and cornering stiffness):
   sample per ``speed_error_cycles`` (that error is correlated over many
   cycles). For each mu of a geometric grid the sums of the normal
   equations are kept with exponential forgetting (``fit_tau_s``), so a
-  cycle costs one inverse per wheel and grid point and one 3 x 3 solve per
+  cycle costs one inverse per wheel and grid point (one for all the grid
+  points at which an axle's force is in the curve's linear range, where the
+  slip does not depend on mu: ``LINEAR_SHARE``) and one 3 x 3 solve per
   grid point. The noise is the residuals' (never below
   ``sigma_slip_difference``), its lag-1 correlation rho counting
   (1 + rho) / (1 - rho) samples as one; a force the model cannot carry at a
