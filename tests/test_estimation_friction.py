@@ -725,3 +725,31 @@ def test_a_gap_with_frame_times_drops_the_evidence_too(make):
         for x, y in ((a.mu, b.mu), (a.mu_fit, b.mu_fit)):
             assert (math.isnan(x) and math.isnan(y)) or x == pytest.approx(y, abs=1e-9)
     assert second[-1].valid and second[-1].mu == pytest.approx(0.3, abs=0.1)
+
+
+@pytest.mark.parametrize("axle", ["front", "rear"])
+def test_linear_range_slips_do_not_depend_on_mu(axle):
+    """The premise of the fit's shared slips (LINEAR_SHARE): where an
+    axle's combined force is under that share of mu Fz, the model's slip for
+    its Fx differs from the slip at the grid's highest friction by less than
+    1e-5 (the slip difference's noise is 8e-4), on every friction of the
+    grid and at slip angles up to 1 deg; at three times the share it does
+    not any more on the lower frictions (the share is not far too loose)."""
+    from monitor.estimation.friction import LINEAR_SHARE
+
+    tire, fz = (FRONT, FZF) if axle == "front" else (REAR, FZR)
+    grid = np.geomspace(CFG.mu_min, CFG.mu_max, int(CFG.fit_grid_points))
+    worst = {1.0: 0.0, 3.0: 0.0}
+    for mu in grid:
+        for alpha in np.radians([0.0, 0.5, 1.0]):
+            fy = abs(float(tire.forces(0.0, alpha, fz, CFG.mu_max)[1]))
+            for k in worst:
+                f_c = k * LINEAR_SHARE * mu * fz
+                if fy >= 0.9 * f_c:
+                    continue  # the lateral force alone uses the share
+                fx = -math.sqrt(f_c ** 2 - fy ** 2)
+                s = tire.slip_for_fx(fx, fz, mu, alpha)
+                s_top = tire.slip_for_fx(fx, fz, CFG.mu_max, alpha)
+                worst[k] = max(worst[k], abs(s - s_top))
+    assert worst[1.0] < 1e-5
+    assert worst[3.0] > 1e-4
