@@ -1,6 +1,6 @@
 """Replay rows streamed to the outputs (monitor.replay.cycle_output): the
 streamed cycles.csv is byte for byte the CSV of the whole table, whatever the
-block size; the kept columns
+block size and whether a writer process or this one writes it; the kept columns
 read back as the table's; cycles.parquet holds the same rows; a replay with
 --no-plots imports no matplotlib."""
 
@@ -15,7 +15,14 @@ import sys
 import numpy as np
 import pytest
 
-from monitor.replay.cycle_output import PARQUET_ROW_GROUP, PLOT_COLUMNS, SUMMARY_COLUMNS, CycleStream
+from monitor.replay.cycle_output import (
+    PARQUET_ROW_GROUP,
+    PLOT_COLUMNS,
+    SUMMARY_COLUMNS,
+    ChildCycleStream,
+    CycleStream,
+    open_stream,
+)
 from monitor.replay.engine import CycleTable
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -25,7 +32,8 @@ NAN = float("nan")
 
 def tricky_rows(n: int = 9001) -> tuple[tuple[str, ...], list[tuple]]:
     """NaN cells, text with commas/quotes/line breaks, an int column holding
-    a float later, text in a float column (the per-cell path), enum-like text."""
+    a float later, text in a float column (the per-cell path), enum-like text,
+    numpy scalars among the floats (rows a writer process gets pickled)."""
     cols = ("t", "trigger", "time", "x", "n", "cell", "state", "lookup_stable")
     rows = []
     for k in range(n):
@@ -35,12 +43,19 @@ def tricky_rows(n: int = 9001) -> tuple[tuple[str, ...], list[tuple]]:
         nn = k % 4 if k != 8000 else 2.5
         if k == 4500:
             x = "text in a float column"
+        if k in (123, 5000):
+            x = np.float64(x)
         rows.append((0.01 * k, "key" if k % 2 else "timer", 1.7e9 + 0.01 * k, x, nn, cell, state, k % 2))
     return cols, rows
 
 
-def stream(cols, rows, out: pathlib.Path, block: int, parquet: bool = False, keep=None):
-    s = CycleStream(cols, out, parquet=parquet, block=block, **({} if keep is None else {"keep": keep}))
+@pytest.fixture(params=[CycleStream, ChildCycleStream], ids=["this process", "writer process"])
+def writer(request):
+    return request.param
+
+
+def stream(cols, rows, out: pathlib.Path, block: int, parquet: bool = False, keep=None, writer=CycleStream):
+    s = writer(cols, out, parquet=parquet, block=block, **({} if keep is None else {"keep": keep}))
     for r in rows:
         s.rows.append(r)
         if len(s.rows) >= s.block:
@@ -49,10 +64,10 @@ def stream(cols, rows, out: pathlib.Path, block: int, parquet: bool = False, kee
 
 
 @pytest.mark.parametrize("block", [1000, 4096, 20000])
-def test_streamed_csv_is_the_bytes_of_the_whole_table(tmp_path, block):
+def test_streamed_csv_is_the_bytes_of_the_whole_table(tmp_path, block, writer):
     cols, rows = tricky_rows()
     CycleTable(cols, rows).write_csv(tmp_path / "whole.csv")
-    s, store = stream(cols, rows, tmp_path / "out", block)
+    s, store = stream(cols, rows, tmp_path / "out", block, writer=writer)
     assert (tmp_path / "out" / "cycles.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
     assert len(store) == len(rows)
     s.close()
@@ -61,10 +76,10 @@ def test_streamed_csv_is_the_bytes_of_the_whole_table(tmp_path, block):
     assert back[1 + 7000][6] == 'say "hi"\nnow' and back[1][3] == ""
 
 
-def test_kept_columns_read_back_as_the_table(tmp_path):
+def test_kept_columns_read_back_as_the_table(tmp_path, writer):
     cols, rows = tricky_rows(3000)
     table = CycleTable(cols, rows)
-    s, store = stream(cols, rows, tmp_path / "out", 700, keep=("t", "x", "state", "lookup_stable"))
+    s, store = stream(cols, rows, tmp_path / "out", 700, keep=("t", "x", "state", "lookup_stable"), writer=writer)
     np.testing.assert_array_equal(store.numeric("t"), table.numeric("t"))  # float64: exact
     np.testing.assert_allclose(store.numeric("x"), table.numeric("x").astype(np.float32), rtol=0, equal_nan=True)
     assert store.strings("state").tolist() == table.strings("state").tolist()
@@ -77,20 +92,20 @@ def test_kept_columns_read_back_as_the_table(tmp_path):
 
 
 @pytest.mark.parametrize("parquet", [False, True])
-def test_one_kept_column(tmp_path, parquet):
+def test_one_kept_column(tmp_path, parquet, writer):
     """A single kept column (its cells picked alone, not as a tuple per row)."""
     if parquet:
         pytest.importorskip("pyarrow")
     cols, rows = tricky_rows(2500)
-    s, store = stream(cols, rows, tmp_path / "out", 700, parquet=parquet, keep=("t",))
+    s, store = stream(cols, rows, tmp_path / "out", 700, parquet=parquet, keep=("t",), writer=writer)
     np.testing.assert_array_equal(store.numeric("t"), CycleTable(cols, rows).numeric("t"))
     s.close()
 
 
-def test_parquet_holds_the_rows_of_the_csv(tmp_path):
+def test_parquet_holds_the_rows_of_the_csv(tmp_path, writer):
     pq = pytest.importorskip("pyarrow.parquet")
     cols, rows = tricky_rows(20000)
-    s, _ = stream(cols, rows, tmp_path / "out", 1200, parquet=True)
+    s, _ = stream(cols, rows, tmp_path / "out", 1200, parquet=True, writer=writer)
     s.close()
     table = pq.read_table(tmp_path / "out" / "cycles.parquet")
     assert table.column_names == list(cols) and table.num_rows == len(rows)
@@ -110,6 +125,51 @@ def test_parquet_holds_the_rows_of_the_csv(tmp_path):
         got = np.array([NAN if v is None else v for v in got], dtype=float)
         tol = 5e-9 if name in ("t", "time") else 1.2e-7  # CSV 9 digits; float32 beyond the times
         np.testing.assert_allclose(got, want, rtol=tol, atol=0, equal_nan=True, err_msg=name)
+
+
+def test_writer_process_error_is_raised_in_the_replay(tmp_path):
+    """An error in the writer process (here: a kept text column with more
+    distinct values than its 8-bit codes hold) is raised by the replay's
+    stream, with its type and text; the writer is gone and its temporary
+    folder removed."""
+    cols = ("t", "state")
+    rows = [(0.01 * k, f"S{k}") for k in range(600)]
+    s = ChildCycleStream(cols, tmp_path / "out", block=100, keep=cols)
+    with pytest.raises(ValueError, match="more than 255 distinct values"):
+        for r in rows:
+            s.rows.append(r)
+            if len(s.rows) >= s.block:
+                s.flush()
+        s.finish()
+    s.close()
+    assert s.returncode == 0  # the writer answered with its error and exited
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["cycles.csv"]
+
+
+def test_writer_process_left_midway_cleans_up(tmp_path):
+    """A replay that fails between blocks closes its stream without
+    finishing: the writer sees the pipe end without the end of the rows,
+    removes its temporary folder and exits; the rows written so far stay in
+    cycles.csv."""
+    cols, rows = tricky_rows(3000)
+    s = ChildCycleStream(cols, tmp_path / "out", block=1000)
+    s.rows.extend(rows[:1000])
+    s.flush()
+    s.close()
+    assert s.returncode == 1
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["cycles.csv"]
+    assert len((tmp_path / "out" / "cycles.csv").read_text().splitlines()) <= 1 + 1000
+
+
+def test_open_stream_uses_a_writer_process_with_two_cpus(tmp_path, monkeypatch):
+    cols, rows = tricky_rows(10)
+    for cpus, want in ((1, CycleStream), (2, ChildCycleStream)):
+        monkeypatch.setattr("os.sched_getaffinity", lambda pid, n=cpus: set(range(n)))
+        s = open_stream(cols, tmp_path / f"out{cpus}")
+        assert type(s) is want
+        s.finish()
+        s.close()
+    assert type(open_stream(cols, tmp_path / "out3", process=False)) is CycleStream
 
 
 def test_replay_streams_the_same_outputs_as_the_whole_table(tmp_path):

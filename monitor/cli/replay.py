@@ -66,6 +66,10 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument("--frame-by-frame", action="store_true",
                         help="decode frame by frame in Python (the reference) instead of the compiled frame path; "
                              "the same outputs, slower (to cross-check a result)")
+    parser.add_argument("--one-process", action="store_true",
+                        help="write the outputs in the replay's own process (default: a writer process formats "
+                             "them while the replay goes on, when this process may use two CPUs and replays one "
+                             "log at a time)")
     parser.add_argument("--strict", action="store_true",
                         help="exit 3 when a log gives a warning (no frames, frame times going backwards)")
     rt = parser.add_argument_group("real time onto a bus")
@@ -144,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
             plot_context={"lookup": lookup, "utilization_limit": cfg.monitors.utilization.limit},
             jobs=jobs,
             parquet=args.parquet,
+            writer_process=False if args.one_process else None,
         )
     finally:
         if pace is not None:

@@ -50,7 +50,9 @@ def _loaded(config: str):
 
 
 def replay_task(path: str, out_dir: str | None, expected: dict | None, config: str, options: dict):
-    """One log on a worker (module doc); the ReplayResult without its table."""
+    """One log on a worker (module doc); the ReplayResult without its table.
+    Its outputs are written in the worker's process (no writer process: the
+    cluster fills its CPUs with tasks)."""
     from monitor.replay.engine import replay_log
     from monitor.runtime.core import build_core
 
@@ -59,7 +61,7 @@ def replay_task(path: str, out_dir: str | None, expected: dict | None, config: s
     res = replay_log(path, build_core(cfg, mapping, lookup=lookup), period_s=period,
                      fallback_delay_s=cfg.service.fallback_delay_periods * period,
                      out_dir=pathlib.Path(out_dir) if out_dir is not None else None, expected=expected,
-                     plot_context={"lookup": lookup}, keep_columns=False, **options)
+                     plot_context={"lookup": lookup}, keep_columns=False, writer_process=False, **options)
     res.table = None
     return res
 

@@ -1,9 +1,9 @@
 """A replay's per-cycle rows streamed to its outputs as they are made, so
 that memory does not grow with the log's length:
 
-* ``cycles.csv``: every ``block`` rows (1024: about 5 MB of row tuples) are formatted (the CSV rules of
-  :class:`monitor.replay.engine.CycleTable`, per row, so the bytes do not
-  depend on the block size) and appended;
+* ``cycles.csv``: every ``block`` rows (1024: about 5 MB of row tuples) are
+  formatted (:func:`write_csv_rows`, per row, so the bytes do not depend on
+  the block size) and appended;
 * ``cycles.parquet`` (optional, pyarrow): the same rows and columns as
   Parquet row groups of :data:`PARQUET_ROW_GROUP` rows: the times (``t``, ``time``) as float64,
   every other number as float32 (7 significant digits, relative error at
@@ -18,6 +18,14 @@ that memory does not grow with the log's length:
   other numbers float32, text as 8-bit codes of the column's values), read
   back one column at a time by :class:`ColumnStore`.
 
+With two or more CPUs the replay hands its rows to a writer process
+(:class:`ChildCycleStream`, :func:`open_stream`): formatting a row for the
+CSV, Parquet and the kept columns costs about 40 us, a third of a cycle's
+work, and the writer does it while the replay computes the next block; the
+replay pays the rows' serialization (pickle, about 6 us a row) and the
+writer's interpreter, numpy and (with Parquet) pyarrow: 30-70 MB. The files
+are the same bytes either way.
+
 Parquet (Apache Arrow's columnar file) rather than ASAM MDF4: pyarrow is one
 binary wheel, writes a file row group by row group (so memory stays bounded)
 and every data tool reads it (pandas, polars, DuckDB, Spark, MATLAB);
@@ -28,16 +36,23 @@ a table of estimates and decisions, not a sampled bus measurement.
 
 from __future__ import annotations
 
+import math
 import operator
+import os
 import pathlib
+import pickle
 import shutil
+import struct
+import subprocess
+import sys
 import tempfile
 from collections.abc import Sequence
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
-__all__ = ["SUMMARY_COLUMNS", "PLOT_COLUMNS", "CycleStream", "ColumnStore", "parquet_available"]
+__all__ = ["SUMMARY_COLUMNS", "PLOT_COLUMNS", "CycleStream", "ChildCycleStream", "ColumnStore", "open_stream",
+           "parquet_available"]
 
 #: columns build_summary reads
 SUMMARY_COLUMNS = ("t", "command", "state", "reason", "excitation_active", "excitation_active_status",
@@ -59,13 +74,115 @@ PARQUET_FLOAT64 = ("t", "time")
 _MAX_CODES = 255
 
 
+# --- the CSV rules (cycles.csv, CycleTable.write_csv) -----------------------
+def write_csv_rows(f: IO[str], columns: Sequence[str], rows: list[tuple]) -> None:
+    """``rows`` as CSV lines (RFC 4180) to ``f``: each column formatted by
+    its first row's type (floats with 9 significant digits, the absolute
+    ``time`` with microseconds, integers as such), NaN as an empty cell,
+    text cells with a comma, quote or line break quoted; a cell of another
+    type than its column's first value formatted on its own. The bytes do
+    not depend on how the rows are split into calls."""
+    if not rows:
+        return
+    kinds = _kinds(rows)
+    fmt = ",".join(
+        "%s" if k == "s" else ("%d" if k == "i" else ("%.6f" if c == "time" else "%.9g"))
+        for k, c in zip(kinds, columns)
+    ) + "\n"
+    quote = _quoting([j for j, k in enumerate(kinds) if k == "s"], rows)
+    fmt = _blank_nan_columns(fmt, rows)
+    chunk: list[str] = []
+    for row in rows:
+        quoted = row
+        if quote:
+            cells = list(row)
+            for j, table in quote:
+                cells[j] = table.get(cells[j], cells[j])
+            quoted = tuple(cells)
+        try:
+            chunk.append(fmt % quoted)
+        except (TypeError, ValueError):  # a cell of another type than its column's first value
+            chunk.append(",".join(_cell(v) for v in row) + "\n")  # _cell quotes the text itself
+        if len(chunk) >= 4096:
+            f.write(_blank_nan("".join(chunk)))
+            chunk.clear()
+    if chunk:
+        f.write(_blank_nan("".join(chunk)))
+
+
+def _quoting(text_columns: list[int], rows: list[tuple]) -> list[tuple[int, dict]]:
+    """(column, {value: quoted value}) for the text columns holding a
+    comma, quote or line break in any value of ``rows``."""
+    out = []
+    for j in text_columns:
+        values = set(map(operator.itemgetter(j), rows))
+        special = {v: '"' + str(v).replace('"', '""') + '"' for v in values
+                   if isinstance(v, str) and any(c in v for c in ',"\n\r')}
+        if special:
+            out.append((j, special))
+    return out
+
+
+def _kinds(rows: list[tuple]) -> list[str]:
+    """Per column "i" (integers), "f" (floats) or "s" (text) by the first
+    row; a column whose first value is an int and that holds floats later is "f"."""
+    kinds = []
+    for v in rows[0]:
+        if isinstance(v, bool) or isinstance(v, (int, np.integer)):
+            kinds.append("i")
+        elif isinstance(v, (float, np.floating)):
+            kinds.append("f")
+        else:
+            kinds.append("s")
+    for j, k in enumerate(kinds):
+        if k == "i" and not all(issubclass(t, (int, np.integer))
+                                for t in set(map(type, map(operator.itemgetter(j), rows)))):
+            kinds[j] = "f"
+    return kinds
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, float):
+        return "" if v != v else format(v, ".9g")
+    v = str(v)
+    return '"' + v.replace('"', '""') + '"' if any(c in v for c in ',"\n\r') else v
+
+
+def _blank_nan(text: str) -> str:
+    """Empty the cells that hold exactly "nan" (two passes catch neighbours)."""
+    if ",nan" not in text:  # nothing to empty (the usual case: see _blank_nan_columns)
+        return text
+    return text.replace(",nan,", ",,").replace(",nan,", ",,").replace(",nan\n", ",\n")
+
+
+def _blank_nan_columns(fmt: str, rows: list[tuple]) -> str:
+    """``fmt`` (a CSV line format of %-specs) with the number columns after
+    the first that hold NaN in every row of ``rows`` formatted as empty
+    cells (``%.0s``): what :func:`_blank_nan` makes of their "nan", without
+    the text passes (a log's unmapped signals)."""
+    if not rows:
+        return fmt
+    specs = fmt[:-1].split(",")  # no spec holds a comma
+    first = rows[0]
+    changed = False
+    for j in range(1, min(len(specs), len(first))):
+        v = first[j]
+        if specs[j] in ("%.9g", "%.6f") and v.__class__ is float and v != v:
+            try:
+                if all(map(math.isnan, map(operator.itemgetter(j), rows))):
+                    specs[j] = "%.0s"
+                    changed = True
+            except (TypeError, ValueError, IndexError):  # a cell that is no number, or a short row: formatted as is
+                pass
+    return ",".join(specs) + "\n" if changed else fmt
+
+
 def parquet_available() -> bool:
-    try:
-        import pyarrow  # noqa: F401
-        import pyarrow.parquet  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    """Whether pyarrow is installed: found, not imported (the replay's
+    writer process imports it; this process need not hold it)."""
+    import importlib.util
+
+    return importlib.util.find_spec("pyarrow") is not None
 
 
 class ColumnStore:
@@ -146,13 +263,10 @@ class CycleStream:
 
     def __init__(self, columns: Sequence[str], out_dir: pathlib.Path, *, parquet: bool = False,
                  block: int = 1024, keep: Sequence[str] = SUMMARY_COLUMNS + PLOT_COLUMNS):
-        from monitor.replay.engine import CycleTable
-
         self.columns = tuple(columns)
         self.block = int(block)
         self.rows: list[tuple] = []
         self.n = 0
-        self._fmt_table = CycleTable(self.columns)
         out_dir.mkdir(parents=True, exist_ok=True)
         self.csv_path = out_dir / "cycles.csv"
         self._csv = open(self.csv_path, "w", encoding="utf-8", newline="")
@@ -212,8 +326,7 @@ class CycleStream:
             arr.tofile(self._files[name])
 
     def _csv_block(self, rows: list[tuple]) -> None:
-        fmt, text_columns = self._fmt_table._format(rows)
-        self._fmt_table._write_rows(self._csv, rows, 0, len(rows), fmt, text_columns)
+        write_csv_rows(self._csv, self.columns, rows)
 
     def _parquet_block(self, cols: list[tuple]) -> None:
         import pyarrow as pa
@@ -291,3 +404,166 @@ class CycleStream:
             self._pq_writer.close()
             self._pq_writer = None
         shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+def open_stream(columns: Sequence[str], out_dir: pathlib.Path, *, parquet: bool = False, block: int = 1024,
+                keep: Sequence[str] = SUMMARY_COLUMNS + PLOT_COLUMNS,
+                process: bool | None = None) -> CycleStream | ChildCycleStream:
+    """The replay's row stream: in a writer process (:class:`ChildCycleStream`)
+    when ``process`` is True, or None and this process may run on two CPUs or
+    more; else in this process (:class:`CycleStream`)."""
+    if process is None:
+        process = len(os.sched_getaffinity(0)) > 1 if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1) > 1
+    cls = ChildCycleStream if process else CycleStream
+    return cls(columns, out_dir, parquet=parquet, block=block, keep=keep)
+
+
+# The writer process's pipe protocol: each message an 8-byte little-endian
+# length and a pickle; the first message is the stream's arguments, then
+# blocks of rows, then a length of 0. The writer answers once on its stdout:
+# ("ok", folder, rows, kinds, codes) or ("error", exception). (Not marshal,
+# although it is twice as fast: it writes a numpy scalar as its buffer's bytes.)
+_LEN = struct.Struct("<Q")
+
+
+def _send(pipe: IO[bytes], obj: Any) -> None:
+    payload = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    pipe.write(_LEN.pack(len(payload)))
+    pipe.write(payload)
+
+
+def _receive(pipe: IO[bytes]) -> Any:
+    """The next message; None at the end of the rows; EOFError when the sender is gone."""
+    head = pipe.read(_LEN.size)
+    if len(head) < _LEN.size:
+        raise EOFError("the replay closed the pipe before the end of the rows")
+    (n,) = _LEN.unpack(head)
+    if n == 0:
+        return None
+    data = pipe.read(n)
+    if len(data) < n:
+        raise EOFError("the replay closed the pipe in the middle of a block")
+    return pickle.loads(data)
+
+
+class ChildCycleStream:
+    """:class:`CycleStream` run by a writer process: the same interface and
+    the same files. :meth:`flush` sends the rows and returns while the writer
+    formats them; an error in the writer is raised here, at the next
+    :meth:`flush` or at :meth:`finish`."""
+
+    def __init__(self, columns: Sequence[str], out_dir: pathlib.Path, *, parquet: bool = False,
+                 block: int = 1024, keep: Sequence[str] = SUMMARY_COLUMNS + PLOT_COLUMNS):
+        self.columns = tuple(columns)
+        self.block = int(block)
+        self.rows: list[tuple] = []
+        self.n = 0
+        out_dir.mkdir(parents=True, exist_ok=True)
+        self.csv_path = out_dir / "cycles.csv"
+        self.parquet_path = out_dir / "cycles.parquet" if parquet else None
+        self._tmp: pathlib.Path | None = None
+        root = str(pathlib.Path(__file__).resolve().parents[2])  # the folder holding the monitor package
+        code = f"import sys; sys.path.insert(0, {root!r}); from monitor.replay.cycle_output import _writer; _writer()"
+        self._proc = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                      stderr=subprocess.PIPE)
+        assert self._proc.stdin is not None
+        self._stdin: IO[bytes] = self._proc.stdin
+        self._write((self.columns, str(out_dir), parquet, self.block, tuple(keep)))
+
+    @property
+    def returncode(self) -> int | None:
+        """The writer's exit code (0: it answered), None while it runs."""
+        return self._proc.returncode
+
+    def _write(self, obj: Any) -> None:
+        try:
+            _send(self._stdin, obj)
+        except BrokenPipeError:
+            self._raise_answer()
+
+    def flush(self) -> None:
+        """Send the rows so far to the writer and empty :attr:`rows`."""
+        if self.rows:
+            self._write(self.rows)
+            self.n += len(self.rows)
+            self.rows.clear()
+
+    def finish(self) -> ColumnStore:
+        """Send the remaining rows, wait for the writer; the kept columns."""
+        self.flush()
+        try:
+            self._stdin.write(_LEN.pack(0))
+            self._stdin.close()
+        except BrokenPipeError:
+            pass
+        _, folder, n, kinds, codes = self._answer()
+        self._tmp = pathlib.Path(folder)
+        return ColumnStore(self.columns, self._tmp, n, kinds, codes)
+
+    def _answer(self) -> tuple:
+        """The writer's answer (waits for it to exit); raises its error."""
+        assert self._proc.stdout is not None and self._proc.stderr is not None
+        out = self._proc.stdout.read()
+        err = self._proc.stderr.read()
+        self._proc.wait()
+        try:
+            answer = pickle.loads(out) if out else None
+        except Exception:  # noqa: BLE001 - a writer that died mid-answer: its stderr says why
+            answer = None
+        if not isinstance(answer, tuple) or not answer or answer[0] not in ("ok", "error"):
+            text = err.decode("utf-8", "replace").strip().splitlines()
+            raise RuntimeError(f"the cycles writer for {self.csv_path} exited with code {self._proc.returncode}"
+                               + (f": {text[-1]}" if text else ""))
+        if answer[0] == "error":
+            raise answer[1]
+        return answer
+
+    def _raise_answer(self) -> None:
+        self._answer()
+        raise RuntimeError(f"the cycles writer for {self.csv_path} stopped reading")
+
+    def close(self) -> None:
+        """Stop the writer if it still runs (a replay that failed) and remove the temporary folder."""
+        if self._proc.poll() is None:
+            try:
+                self._stdin.close()  # without the end of the rows: the writer removes its files and exits
+            except BrokenPipeError:
+                pass
+            try:
+                self._proc.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+        for pipe in (self._proc.stdout, self._proc.stderr):
+            if pipe is not None:
+                pipe.close()
+        if self._tmp is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+def _writer() -> None:
+    """The writer process of :class:`ChildCycleStream`: a CycleStream fed from stdin."""
+    stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
+    stream = None
+    try:
+        columns, out_dir, parquet, block, keep = _receive(stdin)
+        stream = CycleStream(columns, pathlib.Path(out_dir), parquet=parquet, block=block, keep=keep)
+        while (rows := _receive(stdin)) is not None:
+            stream.rows.extend(rows)
+            stream.flush()
+        store = stream.finish()
+        answer: tuple = ("ok", str(store._folder), store._n, store._kinds, store._codes)
+    except EOFError:  # the replay stopped (failed or was killed): nothing to answer
+        if stream is not None:
+            stream.close()
+        sys.exit(1)
+    except Exception as exc:  # noqa: BLE001 - sent to the replay, which raises it
+        if stream is not None:
+            stream.close()
+        try:
+            pickle.dumps(exc)
+        except Exception:  # noqa: BLE001 - an exception that does not pickle: its text
+            exc = RuntimeError(f"{type(exc).__name__}: {exc}")
+        answer = ("error", exc)
+    stdout.write(pickle.dumps(answer, protocol=pickle.HIGHEST_PROTOCOL))
+    stdout.flush()

@@ -47,6 +47,7 @@ from monitor.busio.frame_block import FrameBlock
 from monitor.busio.scheduler import CycleScheduler
 from monitor.errors import StabmonError
 from monitor.replay import summary as summ
+from monitor.replay.cycle_output import write_csv_rows
 from monitor.replay.logread import LogProblem, LogSource
 from monitor.replay.verdict import describe, expected_path_for, judge, load_expected
 
@@ -108,113 +109,12 @@ class CycleTable:
         return np.array([row[j] for row in self.rows[start:stop]], dtype=object)
 
     def write_csv(self, path: pathlib.Path) -> None:
-        """Write as CSV (RFC 4180): floats with 9 significant digits (the
-        absolute ``time`` with microseconds), NaN as an empty cell, text
-        cells with commas or quotes quoted."""
-        fmt, text_columns = self._format()
+        """Write as CSV (cycle_output.write_csv_rows: RFC 4180, floats with 9
+        significant digits, the absolute ``time`` with microseconds, NaN as an
+        empty cell, text cells with commas or quotes quoted)."""
         with open(path, "w", encoding="utf-8", newline="") as f:
             f.write(",".join(self.columns) + "\n")
-            self._write_rows(f, self.rows, 0, len(self.rows), fmt, text_columns)
-
-    def _write_rows(self, f, rows: list[tuple], start: int, stop: int, fmt: str, text_columns: list[int]) -> None:
-        """Rows start..stop as CSV lines (write_csv); text cells with a comma,
-        quote or line break quoted."""
-        part = rows[start:stop]
-        quote = self._quoting(text_columns, part)
-        fmt = _blank_nan_columns(fmt, part)
-        chunk: list[str] = []
-        for row in part:
-            quoted = row
-            if quote:
-                cells = list(row)
-                for j, table in quote:
-                    cells[j] = table.get(cells[j], cells[j])
-                quoted = tuple(cells)
-            try:
-                chunk.append(fmt % quoted)
-            except (TypeError, ValueError):  # a cell of another type than its column's first value
-                chunk.append(",".join(_cell(v) for v in row) + "\n")  # _cell quotes the text itself
-            if len(chunk) >= 4096:
-                f.write(_blank_nan("".join(chunk)))
-                chunk.clear()
-        if chunk:
-            f.write(_blank_nan("".join(chunk)))
-
-    def _quoting(self, text_columns: list[int], rows: list[tuple] | None = None) -> list[tuple[int, dict]]:
-        """(column, {value: quoted value}) for the text columns holding a
-        comma, quote or line break in any value (of ``rows``, default all)."""
-        out = []
-        rows = self.rows if rows is None else rows
-        for j in text_columns:
-            values = set(map(operator.itemgetter(j), rows))
-            special = {v: '"' + str(v).replace('"', '""') + '"' for v in values
-                       if isinstance(v, str) and any(c in v for c in ',"\n\r')}
-            if special:
-                out.append((j, special))
-        return out
-
-    def _format(self, rows: list[tuple] | None = None) -> tuple[str, list[int]]:
-        """(the CSV line format, the text columns) for ``rows`` (default all)."""
-        kinds = self._kinds(rows)
-        fmt = ",".join(
-            "%s" if k == "s" else ("%d" if k == "i" else ("%.6f" if c == "time" else "%.9g"))
-            for k, c in zip(kinds, self.columns)
-        ) + "\n"
-        return fmt, [j for j, k in enumerate(kinds) if k == "s"]
-
-    def _kinds(self, rows: list[tuple] | None = None) -> list[str]:
-        rows = self.rows if rows is None else rows
-        if not rows:
-            return ["s"] * len(self.columns)
-        kinds = []
-        for v in rows[0]:
-            if isinstance(v, bool) or isinstance(v, (int, np.integer)):
-                kinds.append("i")
-            elif isinstance(v, (float, np.floating)):
-                kinds.append("f")
-            else:
-                kinds.append("s")
-        # a column whose first value is an int may hold floats (NaN) later: format it as float
-        for j, k in enumerate(kinds):
-            if k == "i" and not all(issubclass(t, (int, np.integer)) for t in set(map(type, map(operator.itemgetter(j), rows)))):
-                kinds[j] = "f"
-        return kinds
-
-
-def _cell(v: Any) -> str:
-    if isinstance(v, float):
-        return "" if v != v else format(v, ".9g")
-    v = str(v)
-    return '"' + v.replace('"', '""') + '"' if any(c in v for c in ',"\n\r') else v
-
-
-def _blank_nan(text: str) -> str:
-    """Empty the cells that hold exactly "nan" (two passes catch neighbours)."""
-    if ",nan" not in text:  # nothing to empty (the usual case: see _blank_nan_columns)
-        return text
-    return text.replace(",nan,", ",,").replace(",nan,", ",,").replace(",nan\n", ",\n")
-
-
-def _blank_nan_columns(fmt: str, rows: list[tuple]) -> str:
-    """``fmt`` (a CSV line format of %-specs) with the number columns after
-    the first that hold NaN in every row of ``rows`` formatted as empty
-    cells (``%.0s``): what :func:`_blank_nan` makes of their "nan", without
-    the text passes (a log's unmapped signals)."""
-    if not rows:
-        return fmt
-    specs = fmt[:-1].split(",")  # no spec holds a comma
-    first = rows[0]
-    changed = False
-    for j in range(1, min(len(specs), len(first))):
-        v = first[j]
-        if specs[j] in ("%.9g", "%.6f") and v.__class__ is float and v != v:
-            try:
-                if all(map(math.isnan, map(operator.itemgetter(j), rows))):
-                    specs[j] = "%.0s"
-                    changed = True
-            except (TypeError, ValueError, IndexError):  # a cell that is no number, or a short row: formatted as is
-                pass
-    return ",".join(specs) + "\n" if changed else fmt
+            write_csv_rows(f, self.columns, self.rows)
 
 
 @dataclass
@@ -264,6 +164,7 @@ def replay_log(
     compiled: bool = True,
     parquet: bool = False,
     keep_columns: bool = True,
+    writer_process: bool | None = None,
 ) -> ReplayResult:
     """Replay one log through ``core`` (a fresh monitor.runtime.core.MonitorCore).
 
@@ -277,7 +178,9 @@ def replay_log(
     made (monitor.replay.cycle_output; ``parquet`` adds cycles.parquet) and
     the result's table holds the kept columns (cycle_output.SUMMARY_COLUMNS
     and PLOT_COLUMNS, in memory; None with ``keep_columns`` False); without,
-    the result's table holds every row."""
+    the result's table holds every row. ``writer_process``: the rows are
+    written by a second process (cycle_output.open_stream; None: when this
+    process may use two CPUs)."""
     path = pathlib.Path(path)
     source = LogSource(path)
     sched = CycleScheduler(period_s, core.key_ids, fallback_delay_s)
@@ -289,9 +192,9 @@ def replay_log(
     memory: CycleTable | None = None  # every row, when they do not stream to the outputs
     flush_at: float
     if out_dir is not None:
-        from monitor.replay.cycle_output import CycleStream
+        from monitor.replay.cycle_output import open_stream
 
-        stream = CycleStream(columns, out_dir, parquet=parquet)
+        stream = open_stream(columns, out_dir, parquet=parquet, process=writer_process)
         rows = stream.rows
         flush_at = stream.block
     else:
@@ -562,6 +465,7 @@ def replay_logs(
     jobs: int = 1,
     compiled: bool = True,
     parquet: bool = False,
+    writer_process: bool | None = None,
 ) -> list[ReplayResult]:
     """Replay each log with a fresh core; logs a one-line result per log, in
     the order of ``paths``.
@@ -572,7 +476,8 @@ def replay_logs(
     log's outputs and sends back the result without its per-cycle table
     (``table`` None). Otherwise one after the other in this process (with
     ``out_root``, also without tables: the rows went to the files).
-    ``compiled``: as in :func:`replay_log`."""
+    ``compiled``, ``writer_process``: as in :func:`replay_log` (no writer
+    processes beside more than one worker)."""
     jobs_list = []
     taken: set[str] = set()
     for p in paths:
@@ -581,14 +486,17 @@ def replay_logs(
         expected_file = expected_path_for(p)
         expected = load_expected(expected_file) if expected_file is not None else None
         jobs_list.append((p, out_dir, expected))
+    # keep_columns False: a fleet's results must not hold every log's columns
     kwargs = dict(period_s=period_s, fallback_delay_s=fallback_delay_s, plots=plots, pace=pace,
                   send_commands=send_commands, plot_context=plot_context, compiled=compiled, parquet=parquet,
-                  keep_columns=False)  # a fleet's results must not hold every log's columns
+                  keep_columns=False, writer_process=writer_process)
     n_workers = min(int(jobs), len(jobs_list))
     if n_workers > 1 and (pace is not None or not hasattr(os, "fork") or threading.active_count() != 1):
         n_workers = 1
     if n_workers > 1:
         import multiprocessing
+
+        kwargs["writer_process"] = False  # the workers fill the CPUs already
 
         global _WORKER_JOB
         _WORKER_JOB = (make_core, kwargs)  # inherited by the forked workers

@@ -13,11 +13,12 @@ cached in .cache/bench/. Figures per stage, each measured in this run:
   BlockDecoder with the snapshot of every cycle made;
 * parse + decode + pipeline (the replay without outputs), frame by frame
   (replay_log(compiled=False), the reference) and compiled (the default);
-* full replay: + cycles.csv and summary.json;
+* full replay: + cycles.csv and summary.json (by the writer process with two
+  CPUs: monitor.replay.cycle_output.ChildCycleStream), and the same written
+  in this process (the files compared byte for byte);
 * full replay with plots.
 
-The CPU column counts this process and its children (a large cycles.csv is
-written by two processes). On a loaded machine use --repeat N (each stage's
+The CPU column counts this process and its children (the writer process). On a loaded machine use --repeat N (each stage's
 fastest of N runs).
 
 Run: .venv/bin/python tests/bench/bench_replay.py [--minutes M] [--no-plots] [--repeat N]
@@ -154,6 +155,12 @@ def main() -> int:
                      duration, base)
         size = (out / "a" / "cycles.csv").stat().st_size / 1e6
         print(f"  cycles.csv {size:.0f} MB")
+        timed("  the same, written in this process",
+              lambda: replay_log(path, core(), period_s=cfg.bus.command_period_s, out_dir=out / "c", plots=False,
+                                 writer_process=False),
+              duration, base)
+        if (out / "c" / "cycles.csv").read_bytes() != (out / "a" / "cycles.csv").read_bytes():
+            raise SystemExit("cycles.csv of the writer process differs from the one written in this process")
         with_plots = None
         if not args.no_plots:
             with_plots = timed("full replay with plots",

@@ -1,5 +1,5 @@
 """Replay at fleet scale: whole-process time and memory of `stabmon replay`
-for a 10- and a 60-minute log in one run (goals: peak RSS under
+for a 10- and a 60-minute log in one run (goals: peak memory under
 400 MB and flat in the log's length, whole process >= 100x real time, the
 columnar file >= 5x smaller than cycles.csv with the same values).
 
@@ -9,18 +9,21 @@ circle with the default DBC's traffic, cached in .cache/bench/), and a
 ones before (the same traffic, continuous time).
 
 Each replay is a separate process, as a user runs it: `stabmon replay LOG
---out DIR --jobs 1` with `--no-plots --parquet`, then with the figures. A
-replay of the log's first second, run first, fills numba's on-disk cache (so
-every figure below is a warm start) and measures the start-up alone: imports,
-config, region table, the pipeline and its compiled kernels loaded from the
-cache. Every line ends with the 1-minute load average when it was taken. Its
-resident memory is sampled every 0.1 s (VmRSS) and its peak taken from the
-kernel (wait4 ru_maxrss); printed as the peak and the RSS at a quarter, half,
-three quarters of the run. Baseline in the same run: python-can's LogReader
-plus cantools decoding every frame of the 10-minute log, also as a whole
-process. Then cycles.parquet is read back and compared with cycles.csv cell by
-cell (times to the CSV's 9 digits, the other numbers to float32 precision,
-text equal).
+--out DIR --jobs 1` with `--no-plots --parquet` (with two CPUs the rows are
+written by a writer process: cycle_output.ChildCycleStream), the same with
+`--one-process` (the same-run comparison for the writer process), then with
+the figures. A replay of the log's first second, run first, fills numba's
+on-disk cache (so every figure below is a warm start) and measures the
+start-up alone: imports, config, region table, the pipeline and its
+compiled kernels loaded from the cache. Every line ends with the 1-minute
+load average when it was taken. Memory is sampled every 0.1 s over the
+replay's processes (run_measured): the summed PSS, printed as its peak and
+its value at a quarter, half and three quarters of the run, and the sum of
+the processes' VmHWM, an upper bound. Baseline in the same run: python-can's
+LogReader plus cantools decoding every frame of the 10-minute log, also as a
+whole process. Then cycles.parquet is read back and compared with cycles.csv
+cell by cell (times to the CSV's 9 digits, the other numbers to float32
+precision, text equal).
 
 Run: .venv/bin/python tests/bench/bench_replay_scale.py [--minutes 10 60] [--keep DIR]
 """
@@ -38,12 +41,20 @@ import threading
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "bench"))
 
-from bench_replay import make_log  # noqa: E402
+#: the replays run this checkout's package, whatever is installed
+STABMON = [sys.executable, "-c", f"import sys; sys.path.insert(0, {str(ROOT)!r}); from monitor.cli import main; "
+           "sys.exit(main(sys.argv[1:]))"]
 
-STABMON = [sys.executable, "-m", "monitor"]
+
+def make_log(minutes: int) -> pathlib.Path:
+    """bench_replay.make_log in a process of its own: this process stays
+    small (its pages would count in its children's kernel peak, and shared
+    libraries it maps would lower their PSS)."""
+    code = (f"import sys; sys.path[:0] = [{str(ROOT)!r}, {str(ROOT / 'tests' / 'bench')!r}]; "
+            f"from bench_replay import make_log; print(make_log({minutes}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    return pathlib.Path(out.strip().splitlines()[-1])
 
 
 def long_log(base: pathlib.Path, copies: int) -> pathlib.Path:
@@ -75,34 +86,65 @@ def log_duration(path: pathlib.Path) -> float:
     return float(last.split(")")[0][1:]) - float(first.split(")")[0][1:])
 
 
+def _tree(pid: int) -> list[int]:
+    """``pid`` and its descendants (the replay and its writer process)."""
+    pids, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        pids.append(p)
+        try:
+            for task in os.listdir(f"/proc/{p}/task"):
+                todo += [int(c) for c in open(f"/proc/{p}/task/{task}/children").read().split()]
+        except OSError:  # gone meanwhile
+            pass
+    return pids
+
+
+def _kb(path: str, key: str) -> int:
+    for line in open(path):
+        if line.startswith(key):
+            return int(line.split()[1])
+    return 0
+
+
 def run_measured(cmd: list[str], cwd: pathlib.Path) -> dict:
-    """Run ``cmd``; wall time, peak RSS (kernel) and VmRSS samples."""
-    samples: list[tuple[float, int]] = []
+    """Run ``cmd``; its wall time and memory, sampled every 0.1 s over the
+    process tree: the summed PSS (shared pages split among the processes
+    mapping them: the memory the replay costs), its peak, and the sum of each
+    process's VmHWM (the kernel's resident high-water mark, shared library
+    pages counted in each process: an upper bound). Not wait4's ru_maxrss: it
+    counts this process's pages copied by the fork before the exec."""
+    samples: list[tuple[float, int]] = []  # (time [s], summed PSS [kB])
+    hwm: dict[int, int] = {}
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     done = threading.Event()
 
     def sample() -> None:
         while not done.is_set():
-            try:
-                for line in open(f"/proc/{proc.pid}/status"):
-                    if line.startswith("VmRSS:"):
-                        samples.append((time.perf_counter() - t0, int(line.split()[1])))
-            except OSError:
-                pass
+            pss = 0
+            for p in _tree(proc.pid):
+                try:
+                    pss += _kb(f"/proc/{p}/smaps_rollup", "Pss:")
+                    hwm[p] = max(hwm.get(p, 0), _kb(f"/proc/{p}/status", "VmHWM:"))
+                except OSError:  # gone meanwhile
+                    pass
+            if pss:
+                samples.append((time.perf_counter() - t0, pss))
             done.wait(0.1)
 
     th = threading.Thread(target=sample, daemon=True)
     th.start()
+    assert proc.stdout is not None
     out = proc.stdout.read()
-    _, status, usage = os.wait4(proc.pid, 0)
+    proc.wait()
     wall = time.perf_counter() - t0
     done.set()
     th.join()
-    proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode not in (0, 1):
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{out[-3000:]}")
-    return {"wall": wall, "peak_mb": usage.ru_maxrss / 1024, "samples": samples, "out": out}
+    return {"wall": wall, "peak_mb": max((kb for _, kb in samples), default=0) / 1024,
+            "hwm_mb": sum(hwm.values()) / 1024, "processes": len(hwm), "samples": samples, "out": out}
 
 
 def at(samples: list[tuple[float, int]], frac: float) -> float:
@@ -184,18 +226,21 @@ def main() -> int:
         for label, extra in (("--no-plots", ["--no-plots"]), ("--no-plots --parquet", ["--no-plots", "--parquet"])):
             cold = run_measured([*STABMON, "replay", str(tiny), "--out", str(work / "tiny"), "--jobs", "1", *extra], work)
             r = run_measured([*STABMON, "replay", str(tiny), "--out", str(work / "tiny"), "--jobs", "1", *extra], work)
-            print(f"start-up, 1 s log {label:<22s} {r['wall']:5.2f} s, peak RSS {r['peak_mb']:4.0f} MB (warm cache; "
-                  f"the run before it {cold['wall']:.2f} s, {cold['peak_mb']:.0f} MB); load {os.getloadavg()[0]:.1f}")
+            print(f"start-up, 1 s log {label:<22s} {r['wall']:5.2f} s, peak PSS {r['peak_mb']:4.0f} MB, VmHWM "
+                  f"{r['hwm_mb']:.0f} MB (warm cache; the run before it {cold['wall']:.2f} s); "
+                  f"load {os.getloadavg()[0]:.1f}")
         b = run_measured([sys.executable, "-c", BASELINE, str(base), str(ROOT / "dbc" / "stabmon.dbc")], work)
         print(f"baseline, whole process: python-can LogReader + cantools decode of every frame, 10 min: "
-              f"{b['wall']:.2f} s ({d10 / b['wall']:.0f}x real time), peak {b['peak_mb']:.0f} MB; "
+              f"{b['wall']:.2f} s ({d10 / b['wall']:.0f}x real time), peak PSS {b['peak_mb']:.0f} MB; "
               f"load {os.getloadavg()[0]:.1f}")
         results = []
         for minutes in args.minutes:
             log = base if minutes == 10 else long_log(base, minutes // 10)
             dur = log_duration(log)
-            for label, extra in (("--no-plots --parquet", ["--no-plots", "--parquet"]), ("with figures", [])):
-                out = work / f"out{minutes}{'p' if extra else 'f'}"
+            for label, extra in (("--no-plots --parquet", ["--no-plots", "--parquet"]),
+                                 ("  the same, --one-process", ["--no-plots", "--parquet", "--one-process"]),
+                                 ("with figures", [])):
+                out = work / f"out{minutes}{len(extra)}"
                 shutil.rmtree(out, ignore_errors=True)
                 r = run_measured([*STABMON, "replay", str(log), "--out", str(out), "--jobs", "1", *extra], work)
                 folder = next(out.iterdir())
@@ -204,9 +249,10 @@ def main() -> int:
                 if (folder / "cycles.parquet").exists():
                     pq_mb = (folder / "cycles.parquet").stat().st_size / 1e6
                     pq_note = f"; cycles.parquet {pq_mb:.1f} MB ({csv_mb / pq_mb:.1f}x smaller)"
-                print(f"{minutes:3d} min {label:<22s} {r['wall']:7.2f} s  {dur / r['wall']:6.1f}x real time  "
-                      f"peak RSS {r['peak_mb']:5.0f} MB (at 1/4, 1/2, 3/4: {at(r['samples'], .25):.0f}, "
-                      f"{at(r['samples'], .5):.0f}, {at(r['samples'], .75):.0f} MB); cycles.csv {csv_mb:.0f} MB{pq_note}; "
+                print(f"{minutes:3d} min {label:<26s} {r['wall']:7.2f} s  {dur / r['wall']:6.1f}x real time  "
+                      f"peak PSS {r['peak_mb']:5.0f} MB (at 1/4, 1/2, 3/4: {at(r['samples'], .25):.0f}, "
+                      f"{at(r['samples'], .5):.0f}, {at(r['samples'], .75):.0f} MB; VmHWM {r['hwm_mb']:.0f} MB in "
+                      f"{r['processes']} process(es)); cycles.csv {csv_mb:.0f} MB{pq_note}; "
                       f"load {os.getloadavg()[0]:.1f}")
                 results.append((minutes, label, r, dur, folder))
         for minutes, _label, _r, _dur, folder in results:
@@ -217,10 +263,12 @@ def main() -> int:
         speeds = {(m, lab): d / r["wall"] for m, lab, r, d, _ in results}
         if len(args.minutes) > 1:
             lo, hi = min(args.minutes), max(args.minutes)
-            for lab in ("--no-plots --parquet", "with figures"):
+            for lab in ("--no-plots --parquet", "  the same, --one-process", "with figures"):
                 print(f"memory growth {lo} -> {hi} min ({lab}): {peaks[(hi, lab)] - peaks[(lo, lab)]:+.0f} MB")
-        print(f"result: peak RSS max {max(peaks.values()):.0f} MB (goal < 400 MB), whole process "
-              f"{min(speeds.values()):.0f}-{max(speeds.values()):.0f}x real time (goal >= 100x); "
+        print(f"result: peak PSS max {max(peaks.values()):.0f} MB (goal < 400 MB), whole process "
+              f"{min(speeds.values()):.0f}-{max(speeds.values()):.0f}x real time (goal >= 100x; "
+              f"{args.minutes[-1]} min --no-plots --parquet {speeds[(args.minutes[-1], '--no-plots --parquet')]:.0f}x, "
+              f"--one-process {speeds[(args.minutes[-1], '  the same, --one-process')]:.0f}x); "
               f"load average after: {os.getloadavg()[0]:.2f}")
     finally:
         if not args.keep:
