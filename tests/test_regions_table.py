@@ -212,6 +212,34 @@ def test_loaded_table_keeps_the_distances_only_and_makes_the_regions_on_read(tmp
     assert np.array_equal(dataclasses.replace(u).masks, t.masks)
 
 
+def test_distance_fields_store_the_all_outside_field_once(tmp_path):
+    """The lookup's form of the distances (RegionTable.distance_fields): the
+    fields of every condition, each condition without a region pointing at
+    one shared all-outside field; the full array is let go, and expanded
+    again on request it is the stored one, bit for bit."""
+    from monitor.regions.lookup import RegionLookup
+    from monitor.regions.region import FAR_OUTSIDE, SD_SCALE
+
+    t = small_table()
+    p = tmp_path / "t.npz"
+    save_table(t, p)
+    u = load_table(p)
+    stored = u.node_distance.copy()
+    far = -round(FAR_OUTSIDE * SD_SCALE)
+    outside = (stored == far).all(axis=(-2, -1))  # conditions without a region: every node far outside
+    assert outside.any() and not outside.all()  # the test needs both kinds of condition
+    lk = RegionLookup(u)
+    rows, fields = u.distance_fields()
+    assert lk._fields is fields and u.node_distance is None
+    assert fields.shape == (1 + int((~outside).sum()), *u.grid.shape) and fields.dtype == np.int16
+    assert (fields[0] == far).all() and (rows[outside] == 0).all()
+    assert sorted(rows[~outside].tolist()) == list(range(1, fields.shape[0]))  # each kept field once
+    np.testing.assert_array_equal(u.node_distance_fixed(), stored)
+    np.testing.assert_array_equal(u.masks, t.masks)
+    save_table(u, tmp_path / "again.npz")  # a table in this form saves as before
+    np.testing.assert_array_equal(load_table(tmp_path / "again.npz").node_distance, stored)
+
+
 def test_distances_inside_a_condition_without_equilibrium_are_refused(tmp_path):
     """The regions are read as the distances' signs: a condition without a
     stable equilibrium whose distance field has an inside node is refused

@@ -184,7 +184,7 @@ def _answer(what, q, flags, cell):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, scaling, norm, mu, vx, steer, torque,
+def _query_kernel(axes, lengths, rows, fields, empty, sgrid, utilization, scaling, norm, mu, vx, steer, torque,
                   bias, beta, r):  # pragma: no cover - compiled
     """One query (:meth:`RegionLookup.query`): (what, q, flags, lo_0, hi_0, ..., lo_4, hi_4) with
     ``what`` one of _Q_*, q the minimum node distance over the cell (int16
@@ -243,15 +243,16 @@ def _query_kernel(axes, lengths, node_distance, empty, sgrid, utilization, scali
                     for e in range(e0, e1 + 1):
                         if empty[a, b, c, d, e]:
                             return _answer(_Q_EMPTY, 0, flags, cell)
-    q = np.int64(node_distance[a0, b0, c0, d0, e0, i0, j0])
+    q = np.int64(fields[rows[a0, b0, c0, d0, e0], i0, j0])
     for a in range(a0, a1 + 1):
         for b in range(b0, b1 + 1):
             for c in range(c0, c1 + 1):
                 for d in range(d0, d1 + 1):
                     for e in range(e0, e1 + 1):
+                        k = rows[a, b, c, d, e]  # the condition's field (RegionTable.distance_fields)
                         for i in range(i0, i1 + 1):
                             for j in range(j0, j1 + 1):
-                                v = np.int64(node_distance[a, b, c, d, e, i, j])
+                                v = np.int64(fields[k, i, j])
                                 if v < q:
                                     q = v
     return _answer(_Q_REGION, q, flags, cell)
@@ -263,9 +264,9 @@ class RegionLookup:
     def __init__(self, table: RegionTable):
         self.table = table
         self.grid = table.grid
-        self._node_distance = table.node_distance_fixed()
+        self._rows, self._fields = table.distance_fields()
         self._empty = table.status == STATUS_NO_STABLE_EQUILIBRIUM
-        if self._node_distance.ndim != 7 or self._empty.ndim != 5:
+        if self._rows.ndim != 5 or self._fields.ndim != 3 or self._empty.ndim != 5:
             raise ValueError("region table: expected 5 input axes and a 2-D state grid")
         self._utilization = table.kind == "utilization"
         mu_exp, speed_exp = STATE_SCALINGS[table.state_scaling]
@@ -302,7 +303,7 @@ class RegionLookup:
 
         One compiled kernel brackets the inputs and takes the minimum."""
         what, q, flags, a0, a1, b0, b1, c0, c1, d0, d1, e0, e1 = _query_kernel(
-            self._axes, self._lengths, self._node_distance, self._empty, self._sgrid, self._utilization, self._scaling,
+            self._axes, self._lengths, self._rows, self._fields, self._empty, self._sgrid, self._utilization, self._scaling,
             self._norm, float(mu), float(vx_mps), float(steer_wheel_rad), float(torque_nm), float(bias_front),
             float(beta_rad), float(r_radps))
         mirrored = bool(flags & _F_MIRRORED)
@@ -335,7 +336,7 @@ class RegionLookup:
         sl = tuple(slice(lo, hi + 1) for lo, hi in res.cell)
         nb, nr = self.grid.shape
         mu_top = float(self.table.axes["mu"][-1])
-        nd = self._node_distance[sl].reshape(-1, nb, nr).min(axis=0)
+        nd = self._fields[self._rows[sl].reshape(-1)].min(axis=0)
         mask = nd >= 0  # every corner's region (a region is its distance field's sign, RegionTable.validate)
         sd = nd.astype(np.float32) / SD_SCALE
         if res.mirrored:

@@ -145,9 +145,9 @@ class RegionTable:
     def __getattr__(self, name: str):
         # reached only for attributes not set: ``masks`` of a table holding the distance fields alone
         d = object.__getattribute__(self, "__dict__")
-        if name != "masks" or d.get("node_distance") is None:
+        if name != "masks" or (d.get("node_distance") is None and "_fields" not in d):
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
-        masks = d["node_distance"] >= 0
+        masks = self.node_distance_fixed() >= 0
         object.__setattr__(self, "masks", masks)
         return masks
 
@@ -165,13 +165,49 @@ class RegionTable:
         """The regions' node distance fields, int16 fixed point
         (:func:`~monitor.regions.region.node_signed_distance_fixed`, in units of
         1/SD_SCALE of the normalized state grid), computed on first use when
-        the table does not hold them."""
+        the table does not hold them; after :meth:`distance_fields` expanded
+        from those (a new array each call)."""
         if self.node_distance is None:
+            packed = self.__dict__.get("_fields")
+            if packed is not None:
+                rows, fields = packed
+                return fields[rows]
             from monitor.regions.region import node_signed_distance_fixed
 
             object.__setattr__(self, "node_distance", node_signed_distance_fixed(self.masks, self.grid))
         assert self.node_distance is not None
         return self.node_distance
+
+    def distance_fields(self) -> tuple[np.ndarray, np.ndarray]:
+        """The node distance fields with the all-outside one stored once:
+        (rows, fields), ``rows`` int32 of the input shape indexing ``fields``
+        int16 (n, n_beta, n_r), so that fields[rows[index]] is
+        node_distance_fixed()[index]. Every condition without a region has
+        the same field (each node FAR_OUTSIDE away), a third of the default
+        table's conditions: the region lookup holds this form. The first call
+        makes it and lets go of the full array (:meth:`node_distance_fixed`
+        expands it again, for figures and saving)."""
+        packed = self.__dict__.get("_fields")
+        if packed is None:
+            from monitor.regions.region import FAR_OUTSIDE, SD_SCALE
+
+            full = self.node_distance_fixed()
+            nb, nr = self.grid.shape
+            flat = full.reshape(-1, nb * nr)
+            far = np.int16(-round(FAR_OUTSIDE * SD_SCALE))  # the fixed-point distance of a node far outside
+            outside = np.empty(flat.shape[0], bool)
+            for k in range(0, flat.shape[0], 1024):  # a thousand conditions at a time (memory)
+                outside[k:k + 1024] = (flat[k:k + 1024] == far).all(axis=1)
+            keep = np.flatnonzero(~outside)
+            rows = np.zeros(flat.shape[0], np.int32)  # field 0: the all-outside one
+            rows[keep] = np.arange(1, keep.size + 1, dtype=np.int32)
+            fields = np.empty((keep.size + 1, nb, nr), np.int16)
+            fields[0] = far
+            np.take(full.reshape(-1, nb, nr), keep, axis=0, out=fields[1:], mode="clip")  # no temporary copy
+            packed = (rows.reshape(self.input_shape), fields)
+            object.__setattr__(self, "_fields", packed)
+            object.__setattr__(self, "node_distance", None)
+        return packed
 
     @property
     def input_shape(self) -> tuple[int, ...]:
@@ -254,8 +290,8 @@ class RegionTable:
         empty_status = self.status == STATUS_NO_STABLE_EQUILIBRIUM
         if held and self.masks[empty_status].any():
             raise TableError(f"{source}: a condition without stable equilibrium has a non-empty region")
-        if self.node_distance is not None:
-            sd = self.node_distance
+        if self.node_distance is not None or "_fields" in self.__dict__:
+            sd = self.node_distance_fixed()
             if sd.shape != shape or sd.dtype != np.int16:
                 raise TableError(
                     f"{source}: node distances have shape {sd.shape} and type {sd.dtype}, "
@@ -264,8 +300,7 @@ class RegionTable:
             if held and not np.array_equal(sd >= 0, self.masks):
                 raise TableError(f"{source}: node distances disagree with the regions (sign differs from membership)")
         if not held:  # the regions are the distances' signs; a thousand conditions at a time (memory)
-            assert self.node_distance is not None  # __post_init__: masks None needs the distances
-            rows = self.node_distance.reshape(-1, self.grid.beta_rad.size * self.grid.r_radps.size)
+            rows = self.node_distance_fixed().reshape(-1, self.grid.beta_rad.size * self.grid.r_radps.size)
             idx = np.flatnonzero(empty_status.reshape(-1))
             if any(bool((rows[idx[k:k + 1024]] >= 0).any()) for k in range(0, idx.size, 1024)):
                 raise TableError(f"{source}: a condition without stable equilibrium has a non-empty region")
