@@ -5,13 +5,13 @@ that memory does not grow with the log's length:
   formatted (:func:`write_csv_rows`, per row, so the bytes do not depend on
   the block size) and appended;
 * ``cycles.parquet`` (optional, pyarrow): the same rows and columns as
-  Parquet row groups of :data:`PARQUET_ROW_GROUP` rows: the times (``t``, ``time``) as float64,
-  every other number as float32 (7 significant digits, relative error at
-  most 6e-8; NaN where the CSV cell is empty), text columns as
-  dictionary-encoded strings; zstd-compressed, numbers with the
-  byte-stream-split encoding. float32 because the estimates' noise makes the
-  low mantissa bytes of a float64 incompressible: a float64 file is about
-  3.4x smaller than the CSV, a float32 file about 5.7x;
+  Parquet row groups of :data:`PARQUET_ROW_GROUP` rows: the times (``t``,
+  ``time``) as float64, every other number as float32 (7 significant
+  digits, relative error at most 6e-8; NaN where the CSV cell is empty),
+  text columns as dictionary-encoded strings; zstd-compressed, numbers with
+  the byte-stream-split encoding. float32 because the estimates' noise
+  makes the low mantissa bytes of a float64 incompressible: a float64 file
+  is about 3.4x smaller than the CSV, a float32 file about 5.7x;
 * the reduced column set the summary and the figures read
   (:data:`SUMMARY_COLUMNS` + :data:`PLOT_COLUMNS`): each kept column is
   appended per block to a binary file in a temporary folder (``t`` float64,
@@ -66,7 +66,10 @@ PLOT_COLUMNS = ("vx_mps", "steering_wheel_angle", "steering_wheel_angle_rad", "l
                 "wheel_speed_rr", "mu", "lookup_bias_front", "mu_believed", "mu_tires", "mu_tires_sigma",
                 "mu_lower_bound", "friction_mismatch", "utilization_front_believed", "utilization_rear_believed")
 
-#: rows per Parquet row group (blocks are gathered until this many)
+#: rows per Parquet row group (blocks are gathered until this many). The writer holds a group's
+#: columns until it is written (about 6 MB at 8192 rows) and every written group's metadata
+#: until the file's footer (about 0.2 MB a group of these 180 columns, whatever their statistics:
+#: 7 MB for an hour of cycles); halving the groups doubles the second and makes the file 2 % larger
 PARQUET_ROW_GROUP = 8192
 #: Parquet columns kept as float64 (times); every other number is float32
 PARQUET_FLOAT64 = ("t", "time")
@@ -464,7 +467,9 @@ class ChildCycleStream:
         self._tmp: pathlib.Path | None = None
         root = str(pathlib.Path(__file__).resolve().parents[2])  # the folder holding the monitor package
         code = f"import sys; sys.path.insert(0, {root!r}); from monitor.replay.cycle_output import _writer; _writer()"
-        self._proc = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        # pyarrow's allocator as the C library's: it returns a row group's memory once written (mimalloc keeps it)
+        env = {**os.environ, "ARROW_DEFAULT_MEMORY_POOL": "system"}
+        self._proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       stderr=subprocess.PIPE)
         assert self._proc.stdin is not None
         self._stdin: IO[bytes] = self._proc.stdin
