@@ -161,6 +161,24 @@ def test_writer_process_left_midway_cleans_up(tmp_path):
     assert len((tmp_path / "out" / "cycles.csv").read_text().splitlines()) <= 1 + 1000
 
 
+def test_writer_process_killed_is_an_error_naming_the_file(tmp_path):
+    """A writer that dies without answering (killed, out of memory): the
+    replay gets an error naming its cycles.csv, not a hang or a bare EOF."""
+    import signal
+
+    cols, rows = tricky_rows(2000)
+    s = ChildCycleStream(cols, tmp_path / "out", block=1000)
+    s.rows.extend(rows[:1000])
+    s.flush()
+    s._proc.send_signal(signal.SIGKILL)
+    s._proc.wait()
+    s.rows.extend(rows[1000:])
+    with pytest.raises(RuntimeError, match=r"cycles writer for .*cycles\.csv (exited|stopped)"):
+        s.flush()
+        s.finish()
+    s.close()
+
+
 def test_open_stream_uses_a_writer_process_with_two_cpus(tmp_path, monkeypatch):
     cols, rows = tricky_rows(10)
     for cpus, want in ((1, CycleStream), (2, ChildCycleStream)):

@@ -42,6 +42,7 @@ import os
 import pathlib
 import pickle
 import shutil
+import signal
 import struct
 import subprocess
 import sys
@@ -467,10 +468,12 @@ class ChildCycleStream:
         self._tmp: pathlib.Path | None = None
         root = str(pathlib.Path(__file__).resolve().parents[2])  # the folder holding the monitor package
         code = f"import sys; sys.path.insert(0, {root!r}); from monitor.replay.cycle_output import _writer; _writer()"
-        # pyarrow's allocator as the C library's: it returns a row group's memory once written (mimalloc keeps it)
-        env = {**os.environ, "ARROW_DEFAULT_MEMORY_POOL": "system"}
-        self._proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                      stderr=subprocess.PIPE)
+        env = dict(os.environ)
+        # pyarrow's allocator the C library's: it returns a row group's memory once written (mimalloc keeps it)
+        env.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
+        self._stderr = tempfile.TemporaryFile()  # what the writer prints when it fails (a file: never a full pipe)
+        self._proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, stderr=self._stderr)
         assert self._proc.stdin is not None
         self._stdin: IO[bytes] = self._proc.stdin
         self._write((self.columns, str(out_dir), parquet, self.block, tuple(keep)))
@@ -507,10 +510,11 @@ class ChildCycleStream:
 
     def _answer(self) -> tuple:
         """The writer's answer (waits for it to exit); raises its error."""
-        assert self._proc.stdout is not None and self._proc.stderr is not None
+        assert self._proc.stdout is not None
         out = self._proc.stdout.read()
-        err = self._proc.stderr.read()
         self._proc.wait()
+        self._stderr.seek(0)
+        err = self._stderr.read()
         try:
             answer = pickle.loads(out) if out else None
         except Exception:  # noqa: BLE001 - a writer that died mid-answer: its stderr says why
@@ -539,15 +543,16 @@ class ChildCycleStream:
             except subprocess.TimeoutExpired:
                 self._proc.kill()
                 self._proc.wait()
-        for pipe in (self._proc.stdout, self._proc.stderr):
-            if pipe is not None:
-                pipe.close()
+        if self._proc.stdout is not None:
+            self._proc.stdout.close()
+        self._stderr.close()
         if self._tmp is not None:
             shutil.rmtree(self._tmp, ignore_errors=True)
 
 
 def _writer() -> None:
     """The writer process of :class:`ChildCycleStream`: a CycleStream fed from stdin."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is the replay's: it closes the pipe, and this ends
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     stream = None
     try:

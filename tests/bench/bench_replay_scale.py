@@ -18,8 +18,10 @@ start-up alone: imports, config, region table, the pipeline and its
 compiled kernels loaded from the cache. Every line ends with the 1-minute
 load average when it was taken. Memory is sampled every 0.1 s over the
 replay's processes (run_measured): the summed PSS, printed as its peak and
-its value at a quarter, half and three quarters of the run, and the sum of
-the processes' VmHWM, an upper bound. Baseline in the same run: python-can's
+its value at a quarter, half and three quarters of the run, its anonymous
+part's peak (the file-backed rest, mostly the shared libraries' pages, varies
+from run to run with what the page cache holds), and the sum of the
+processes' VmHWM, an upper bound. Baseline in the same run: python-can's
 LogReader plus cantools decoding every frame of the 10-minute log, also as a
 whole process. Then cycles.parquet is read back and compared with cycles.csv
 cell by cell (times to the CSV's 9 digits, the other numbers to float32
@@ -115,6 +117,7 @@ def run_measured(cmd: list[str], cwd: pathlib.Path) -> dict:
     pages counted in each process: an upper bound). Not wait4's ru_maxrss: it
     counts this process's pages copied by the fork before the exec."""
     samples: list[tuple[float, int]] = []  # (time [s], summed PSS [kB])
+    anon: list[int] = []  # summed anonymous PSS [kB] (heap, arrays; without the mapped libraries' pages)
     hwm: dict[int, int] = {}
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -122,15 +125,17 @@ def run_measured(cmd: list[str], cwd: pathlib.Path) -> dict:
 
     def sample() -> None:
         while not done.is_set():
-            pss = 0
+            pss = pss_anon = 0
             for p in _tree(proc.pid):
                 try:
                     pss += _kb(f"/proc/{p}/smaps_rollup", "Pss:")
+                    pss_anon += _kb(f"/proc/{p}/smaps_rollup", "Pss_Anon:")
                     hwm[p] = max(hwm.get(p, 0), _kb(f"/proc/{p}/status", "VmHWM:"))
                 except OSError:  # gone meanwhile
                     pass
             if pss:
                 samples.append((time.perf_counter() - t0, pss))
+                anon.append(pss_anon)
             done.wait(0.1)
 
     th = threading.Thread(target=sample, daemon=True)
@@ -144,7 +149,8 @@ def run_measured(cmd: list[str], cwd: pathlib.Path) -> dict:
     if proc.returncode not in (0, 1):
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{out[-3000:]}")
     return {"wall": wall, "peak_mb": max((kb for _, kb in samples), default=0) / 1024,
-            "hwm_mb": sum(hwm.values()) / 1024, "processes": len(hwm), "samples": samples, "out": out}
+            "anon_mb": max(anon, default=0) / 1024, "hwm_mb": sum(hwm.values()) / 1024, "processes": len(hwm),
+            "samples": samples, "out": out}
 
 
 def at(samples: list[tuple[float, int]], frac: float) -> float:
@@ -251,7 +257,8 @@ def main() -> int:
                     pq_note = f"; cycles.parquet {pq_mb:.1f} MB ({csv_mb / pq_mb:.1f}x smaller)"
                 print(f"{minutes:3d} min {label:<26s} {r['wall']:7.2f} s  {dur / r['wall']:6.1f}x real time  "
                       f"peak PSS {r['peak_mb']:5.0f} MB (at 1/4, 1/2, 3/4: {at(r['samples'], .25):.0f}, "
-                      f"{at(r['samples'], .5):.0f}, {at(r['samples'], .75):.0f} MB; VmHWM {r['hwm_mb']:.0f} MB in "
+                      f"{at(r['samples'], .5):.0f}, {at(r['samples'], .75):.0f} MB; anonymous {r['anon_mb']:.0f} MB; "
+                      f"VmHWM {r['hwm_mb']:.0f} MB in "
                       f"{r['processes']} process(es)); cycles.csv {csv_mb:.0f} MB{pq_note}; "
                       f"load {os.getloadavg()[0]:.1f}")
                 results.append((minutes, label, r, dur, folder))
@@ -260,11 +267,13 @@ def main() -> int:
                 print(f"{minutes} min parquet vs csv: {compare_parquet(folder / 'cycles.csv', folder / 'cycles.parquet')}")
                 break
         peaks = {(m, lab): r["peak_mb"] for m, lab, r, _, _ in results}
+        anons = {(m, lab): r["anon_mb"] for m, lab, r, _, _ in results}
         speeds = {(m, lab): d / r["wall"] for m, lab, r, d, _ in results}
         if len(args.minutes) > 1:
             lo, hi = min(args.minutes), max(args.minutes)
             for lab in ("--no-plots --parquet", "  the same, --one-process", "with figures"):
-                print(f"memory growth {lo} -> {hi} min ({lab}): {peaks[(hi, lab)] - peaks[(lo, lab)]:+.0f} MB")
+                print(f"memory growth {lo} -> {hi} min ({lab}): peak PSS {peaks[(hi, lab)] - peaks[(lo, lab)]:+.0f} MB, "
+                      f"its anonymous part {anons[(hi, lab)] - anons[(lo, lab)]:+.0f} MB")
         print(f"result: peak PSS max {max(peaks.values()):.0f} MB (goal < 400 MB), whole process "
               f"{min(speeds.values()):.0f}-{max(speeds.values()):.0f}x real time (goal >= 100x; "
               f"{args.minutes[-1]} min --no-plots --parquet {speeds[(args.minutes[-1], '--no-plots --parquet')]:.0f}x, "
