@@ -214,6 +214,52 @@ def test_transitions_and_excitations_from_arrays():
     assert summ.excitations(t, np.zeros(12, bool), np.zeros(12, bool), rsn, lookup_unstable, rear) == []
 
 
+def test_summary_read_in_parts_is_the_summary_of_the_whole(tmp_path):
+    """build_summary reads the rows a part at a time (memory flat in the
+    log's length): for any part size, from a table in memory and from the
+    streamed kept columns, the summary equals the summary functions over the
+    whole arrays, with excitations, transitions and aborts across the parts'
+    borders."""
+    from monitor.replay.cycle_output import CycleStream
+    from monitor.replay.engine import CycleTable, build_summary
+
+    rng = np.random.default_rng(3)
+    n = 5000
+    t = np.round(np.arange(n) * 0.01 + 0.003, 6)
+    cmd = np.array(["INHIBIT", "ACTIVATE", "ABORT"], dtype=object)[np.cumsum(rng.random(n) < 0.02) % 3]
+    st = np.where(cmd == "ACTIVATE", "ACTIVE", np.where(cmd == "ABORT", "ABORTED", "STANDBY")).astype(object)
+    rsn = np.where(cmd == "ABORT", "Outside_Region", "none").astype(object)
+    active = (np.sin(np.arange(n) / 37.0) > 0.6) & (rng.random(n) > 0.02)  # runs with one-cycle gaps (merged)
+    lookup_stable = (rng.random(n) > 0.05).astype(float)
+    rear = (rng.random(n) < 0.01).astype(float)
+    cols = ("t", "trigger", "command", "state", "reason", "excitation_active", "excitation_active_status",
+            "excitation_request", "excitation_request_status", "lookup_stable", "rear_slip_tripped")
+    rows = [(float(t[i]), "key", cmd[i], st[i], rsn[i], float(active[i]), "ok", 0.0, "not_mapped",
+             lookup_stable[i], rear[i]) for i in range(n)]
+    low = [r.lower() for r in rsn]
+    want_tr = summ.transitions(t, cmd, st, low)
+    want_ex = summ.excitations(t, active, cmd == "ABORT", low, lookup_stable == 0, rear == 1)
+    assert len(want_ex) > 5 and len(want_tr) > 20  # borders are crossed
+
+    class Core:
+        @staticmethod
+        def rejected() -> dict:
+            return {}
+
+    s = CycleStream(cols, tmp_path / "out", block=333)
+    s.rows.extend(rows)
+    s.flush()
+    stored = s.finish()
+    for table in (CycleTable(cols, rows), stored):
+        for chunk in (1, 7, 256, 10**9):
+            got = build_summary(tmp_path, table, n, float(t[-1]), Core(), [], 0, 1.0, chunk=chunk)
+            assert got["transitions"] == want_tr, (type(table).__name__, chunk)
+            assert got["excitations"] == want_ex, (type(table).__name__, chunk)
+            assert got["aborts"] == int(np.count_nonzero(cmd == "ABORT"))
+            assert got["excitation_signal"] == "excitation_active"
+    s.close()
+
+
 def test_realtime_replay_paces_the_log_onto_a_bus(make_core, excited_run, tmp_path):
     import time
     import uuid

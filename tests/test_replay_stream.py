@@ -221,11 +221,12 @@ def test_kept_columns_cover_what_the_summary_and_figures_read():
 
     src = (ROOT / "monitor" / "replay" / "plots.py").read_text()
     src += (ROOT / "monitor" / "replay" / "engine.py").read_text().split("def build_summary")[1].split("\ndef ")[0]
-    src += (ROOT / "monitor" / "replay" / "engine.py").read_text().split("def _excitation_flags")[1].split("\ndef ")[0]
-    asked = set(re.findall(r'(?:\bnum|\bc|numeric|strings|column|\.text|\.at|\.window|\.nanargmin|\.any_finite|\.nanmax)'
-                           r'\("([a-z0-9_]+)"', src))
+    src += (ROOT / "monitor" / "replay" / "engine.py").read_text().split("def _excitation_signal")[1].split("\ndef ")[0]
+    asked = set(re.findall(r'(?:\bnum|\bc|numeric|strings|numeric_range|strings_range|column|\.text|\.at|\.window|'
+                           r'\.nanargmin|\.any_finite|\.nanmax)\("([a-z0-9_]+)"', src))
     asked |= set(re.findall(r'_(?:line|step)\(\w+, data, "([a-z0-9_]+)"', src))
-    assert {"t", "command", "vx_mps", "mu_tires_sigma", "lookup_margin", "mu", "beta_rad"} <= asked  # the search finds them
+    assert {"t", "command", "state", "reason", "lookup_stable", "rear_slip_tripped", "vx_mps", "mu_tires_sigma",
+            "lookup_margin", "mu", "beta_rad"} <= asked  # the search finds them
     asked |= {f"wheel_speed_{w}" for w in ("fl", "fr", "rl", "rr")}
     asked |= {f"{n}_status" for n in ("excitation_active", "excitation_request")}
     missing = asked - set(SUMMARY_COLUMNS) - set(PLOT_COLUMNS)

@@ -397,16 +397,22 @@ class _LowerCase(Sequence[str]):
         return str(self._values[i]).lower()
 
 
-def _excitation_flags(table: CycleTable | ColumnStore) -> tuple[np.ndarray, str]:
-    """Per cycle: was the excitation applied, and from which signal."""
+#: rows the summary reads at a time (its memory does not grow with the log's length)
+SUMMARY_CHUNK = 1 << 16
+
+
+def _excitation_signal(table: CycleTable | ColumnStore, chunk: int) -> str | None:
+    """The signal that tells when the excitation was applied: the first of
+    excitation_active, excitation_request with a status other than
+    not_mapped or missing in some cycle; None when neither."""
     for name in ("excitation_active", "excitation_request"):
         if f"{name}_status" not in table.columns:
             continue
-        status = table.strings(f"{name}_status")
-        if np.any((status != "not_mapped") & (status != "missing")):
-            v = table.numeric(name)
-            return np.nan_to_num(v, nan=0.0) >= 0.5, name
-    return np.zeros(len(table), dtype=bool), "none"
+        for a in range(0, len(table), chunk):
+            status = table.strings_range(f"{name}_status", a, a + chunk)
+            if np.any((status != "not_mapped") & (status != "missing")):
+                return name
+    return None
 
 
 def build_summary(
@@ -418,20 +424,35 @@ def build_summary(
     problems: Sequence[LogProblem],
     timer_cycles: int,
     wall_s: float,
+    chunk: int = SUMMARY_CHUNK,
 ) -> dict:
-    """summary.json of one replay (module doc)."""
+    """summary.json of one replay (module doc). The rows are read ``chunk``
+    at a time: the transitions, the aborts and the runs of applied
+    excitation over all of them, then each excitation's own rows for its
+    first ABORT and flags (monitor.replay.summary)."""
     n = len(table)
-    t = table.numeric("t")
-    # per cycle only arrays of references to the columns' few distinct strings (no string per
-    # cycle): the summary's memory is a few bytes a cycle, whatever the log's length
-    cmd = table.strings("command") if n else np.array([], dtype=object)
-    st = table.strings("state") if n else np.array([], dtype=object)
-    rsn = _LowerCase(table.strings("reason") if n else np.array([], dtype=object))
-    trans = summ.transitions(t, cmd, st, rsn)
-    active, source_signal = _excitation_flags(table)
-    lookup_unstable = table.numeric("lookup_stable") == 0
-    rear_trip = table.numeric("rear_slip_tripped") == 1
-    exc = summ.excitations(t, active, cmd == "ABORT", rsn, lookup_unstable, rear_trip)
+    signal = _excitation_signal(table, chunk)
+    trans: list[dict] = []
+    runs: list[summ.Run] = []
+    aborts = 0
+    previous = None
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        t = table.numeric_range("t", a, b)
+        cmd = table.strings_range("command", a, b)
+        st = table.strings_range("state", a, b)
+        trans += summ.transitions(t, cmd, st, _LowerCase(table.strings_range("reason", a, b)), previous)
+        previous = (cmd[-1], st[-1])
+        aborts += int(np.count_nonzero(cmd == "ABORT"))
+        if signal is not None:
+            runs = summ.add_runs(runs, np.nan_to_num(table.numeric_range(signal, a, b), nan=0.0) >= 0.5, t, a)
+    exc = []
+    for a, b, _, _ in summ.merged_windows(runs):
+        exc.append(summ.window_entry(table.numeric_range("t", a, b + 1),
+                                     table.strings_range("command", a, b + 1) == "ABORT",
+                                     _LowerCase(table.strings_range("reason", a, b + 1)),
+                                     table.numeric_range("lookup_stable", a, b + 1) == 0,
+                                     table.numeric_range("rear_slip_tripped", a, b + 1) == 1))
     rejected = core.rejected()
     return {
         "log": str(path),
@@ -441,9 +462,9 @@ def build_summary(
         "rejected_frames": {k: int(v) for k, v in sorted(rejected.items())},
         "transitions": trans,
         "excitations": exc,
-        "excitation_signal": source_signal,
+        "excitation_signal": signal if signal is not None else "none",
         "timer_cycles": timer_cycles,
-        "aborts": int(np.count_nonzero(cmd == "ABORT")) if n else 0,
+        "aborts": aborts,
         "first_abort_t": next((e["t"] for e in trans if e["command"] == "ABORT"), None),
         "unreadable": [{"where": p.where, "what": p.what, "fatal": p.fatal} for p in problems],
         "replay_wall_s": round(wall_s, 3),
