@@ -258,7 +258,21 @@ class ColumnStore:
         return self.strings(name).tolist() if self._kinds.get(name) == "s" else self.numeric(name).tolist()
 
 
-class CycleStream:
+class _RowStream:
+    """What both streams share: :attr:`rows` to append to, flushed every
+    :attr:`block` rows; the output files' paths in ``out_dir`` (made)."""
+
+    def __init__(self, columns: Sequence[str], out_dir: pathlib.Path, parquet: bool, block: int):
+        self.columns = tuple(columns)
+        self.block = int(block)
+        self.rows: list[tuple] = []
+        self.n = 0
+        out_dir.mkdir(parents=True, exist_ok=True)
+        self.csv_path = out_dir / "cycles.csv"
+        self.parquet_path = out_dir / "cycles.parquet" if parquet else None
+
+
+class CycleStream(_RowStream):
     """Streams rows (tuples in ``columns`` order) to ``out_dir``'s outputs
     (module doc). Append rows to :attr:`rows` and call :meth:`flush` when it
     holds :attr:`block` rows or more; :meth:`finish` writes the rest and
@@ -267,12 +281,7 @@ class CycleStream:
 
     def __init__(self, columns: Sequence[str], out_dir: pathlib.Path, *, parquet: bool = False,
                  block: int = 1024, keep: Sequence[str] = SUMMARY_COLUMNS + PLOT_COLUMNS):
-        self.columns = tuple(columns)
-        self.block = int(block)
-        self.rows: list[tuple] = []
-        self.n = 0
-        out_dir.mkdir(parents=True, exist_ok=True)
-        self.csv_path = out_dir / "cycles.csv"
+        super().__init__(columns, out_dir, parquet, block)
         self._csv = open(self.csv_path, "w", encoding="utf-8", newline="")
         self._csv.write(",".join(self.columns) + "\n")
         self._tmp = pathlib.Path(tempfile.mkdtemp(prefix=".cycles-", dir=out_dir))
@@ -281,7 +290,6 @@ class CycleStream:
         self._kinds: dict[str, str] = {}
         self._codes: dict[str, dict] = {}
         self._files: dict[str, Any] = {}
-        self.parquet_path = out_dir / "cycles.parquet" if parquet else None
         self._pq_writer: Any = None  # pyarrow.parquet.ParquetWriter once the first block came (pyarrow is optional)
         self._pq_schema: Any = None
         self._pq_pending: list = []  # blocks (pyarrow tables) of the next row group
@@ -450,7 +458,7 @@ def _receive(pipe: IO[bytes]) -> Any:
     return pickle.loads(data)
 
 
-class ChildCycleStream:
+class ChildCycleStream(_RowStream):
     """:class:`CycleStream` run by a writer process: the same interface and
     the same files. :meth:`flush` sends the rows and returns while the writer
     formats them; an error in the writer is raised here, at the next
@@ -458,13 +466,7 @@ class ChildCycleStream:
 
     def __init__(self, columns: Sequence[str], out_dir: pathlib.Path, *, parquet: bool = False,
                  block: int = 1024, keep: Sequence[str] = SUMMARY_COLUMNS + PLOT_COLUMNS):
-        self.columns = tuple(columns)
-        self.block = int(block)
-        self.rows: list[tuple] = []
-        self.n = 0
-        out_dir.mkdir(parents=True, exist_ok=True)
-        self.csv_path = out_dir / "cycles.csv"
-        self.parquet_path = out_dir / "cycles.parquet" if parquet else None
+        super().__init__(columns, out_dir, parquet, block)
         self._tmp: pathlib.Path | None = None
         root = str(pathlib.Path(__file__).resolve().parents[2])  # the folder holding the monitor package
         code = f"import sys; sys.path.insert(0, {root!r}); from monitor.replay.cycle_output import _writer; _writer()"
