@@ -88,8 +88,9 @@ if TYPE_CHECKING:
 
 #: a cycle's record: every input, estimate, monitor value and the decision by name (floats and names)
 Record = dict[str, Any]
-#: Decision's lazy record values: (head function, snapshot, estimates, tail values)
-_Lazy = tuple[Callable[[SignalSnapshot, "Estimates | None"], list[Any]], SignalSnapshot, "Estimates | None", Sequence[Any]]
+#: Decision's lazy record values: (head function, snapshot, the bank's record values, tail values)
+_Lazy = tuple[Callable[[SignalSnapshot, "Sequence[Any] | None"], list[Any]], SignalSnapshot, "Sequence[Any] | None",
+              Sequence[Any]]
 
 _NAN = math.nan
 _OK = SignalStatus.OK
@@ -105,9 +106,8 @@ _PA_PER_BAR = 1e5
 _SAFETY_FLAGS = tuple((n, CANONICAL_INDEX[n]) for n in ("esc_active", "abs_active", "tcs_active", "brake_pedal"))
 _SIGNAL_NAMES = tuple(CANONICAL_SIGNALS)
 _EST_FIELDS = tuple(f.name for f in fields(Estimates))
-_EST_GETTER = operator.attrgetter(*_EST_FIELDS)
 _EST_NANS = (_NAN,) * len(_EST_FIELDS)
-_EST_BOOL_INDEX = tuple(i for i, f in enumerate(fields(Estimates)) if f.type in (bool, "bool"))
+_STATUS_VALUE = operator.attrgetter("_value_")
 assert _SIGNAL_NAMES == CANONICAL_NAMES  # the record's signal part reads SignalSnapshot.canonical()
 
 
@@ -340,10 +340,11 @@ class Pipeline:
     # ------------------------------------------------------------- health
     def signal_health(self, snap: SignalSnapshot) -> Reason:
         """NONE when every required signal is usable, else the reason (module doc, step 1)."""
-        u, svs = snap.usable_values(), snap.canonical()  # a usable signal's value is finite, else NaN or inf
+        u = snap.usable_values()  # a usable signal's value is finite, else NaN or inf
         worst = _NONE
         total = sum(self._pick_first(u))  # finite only when each of them is: then all below give NONE
         if total - total != 0.0:
+            svs = snap.canonical()
             for i in self._required:
                 x = u[i]
                 if x - x != 0.0:
@@ -364,9 +365,9 @@ class Pipeline:
             # (a carried flag reporting NOT_MAPPED is unknown, hence unsafe); absent flags are not configured
             x = u[i]
             if x - x != 0.0 and name in snap:
-                worst = _worst(worst, signal_reason(svs[i]))
+                worst = _worst(worst, signal_reason(snap.canonical()[i]))
         if self._measured_sideslip:
-            worst = _worst(worst, _any_of(u, svs, _SIDESLIP_GROUP))
+            worst = _worst(worst, _any_of(u, snap.canonical(), _SIDESLIP_GROUP))
         return worst
 
     @staticmethod
@@ -518,21 +519,21 @@ class Pipeline:
             res.reason._name_, margin, res.active_time_s, "",
         )
         return Decision(t, res.command, res.state, res.reason, margin, res.active_time_s,
-                        fields=self.record_fields, lazy=(self._record_head, snap, e, tail))
+                        fields=self.record_fields, lazy=(self._record_head, snap, self.bank.record_values, tail))
 
     @staticmethod
     def _frame_times(snap: SignalSnapshot) -> tuple[float, float]:
         """(kinematics, force) frame times [s] for the friction estimator: the
         newest usable rear wheel speed's and rear brake pressure's receive
         times, NaN when none is usable."""
-        canon = snap.canonical()
+        sts, times = snap.statuses(), snap.timestamps()
         t_kin = t_force = _NAN
-        for sv in _PICK_KINEMATICS_FRAMES(canon):
-            if sv.status is _OK and not sv.timestamp <= t_kin:
-                t_kin = sv.timestamp
-        for sv in _PICK_FORCE_FRAMES(canon):
-            if sv.status is _OK and not sv.timestamp <= t_force:
-                t_force = sv.timestamp
+        for st, ts in zip(_PICK_KINEMATICS_FRAMES(sts), _PICK_KINEMATICS_FRAMES(times)):
+            if st is _OK and not ts <= t_kin:
+                t_kin = ts
+        for st, ts in zip(_PICK_FORCE_FRAMES(sts), _PICK_FORCE_FRAMES(times)):
+            if st is _OK and not ts <= t_force:
+                t_force = ts
         return t_kin, t_force
 
     @staticmethod
@@ -591,30 +592,22 @@ class Pipeline:
         ]
         return tuple(keys)
 
-    def _record(self, snap: SignalSnapshot, e: Estimates | None) -> Record:
+    def _record(self, snap: SignalSnapshot, est: Sequence[Any] | None) -> Record:
         """The record's leading part (time, signals with statuses, estimates)."""
-        return dict(zip(self.record_fields, self._record_head(snap, e)))
+        return dict(zip(self.record_fields, self._record_head(snap, est)))
 
     @staticmethod
-    def _record_head(snap: SignalSnapshot, e: Estimates | None) -> list[Any]:
+    def _record_head(snap: SignalSnapshot, est: Sequence[Any] | None) -> list[Any]:
         """Values of the record's leading fields, in template order: time,
         (signal value or NaN, status value) per canonical signal, estimates
-        (booleans as 0/1, all NaN when ``e`` is None)."""
+        (``est``: EstimatorBank.record_values, all NaN when None)."""
         vals: list[Any] = [snap.time]
-        svs = snap.canonical()  # _SIGNAL_NAMES is the canonical order
-        pairs: list[Any] = [None] * (2 * len(svs))  # value, status value, per signal
+        sts = snap.statuses()  # _SIGNAL_NAMES is the canonical order
+        pairs: list[Any] = [None] * (2 * len(sts))  # value, status value, per signal
         pairs[0::2] = snap.usable_values()
-        pairs[1::2] = [sv.status._value_ for sv in svs]
+        pairs[1::2] = map(_STATUS_VALUE, sts)
         vals += pairs
-        if e is None:
-            vals.extend(_EST_NANS)
-        else:
-            base = len(vals)
-            vals.extend(_EST_GETTER(e))
-            for k in _EST_BOOL_INDEX:  # booleans as 0/1 (only the bool-typed fields hold booleans)
-                v = vals[base + k]
-                if v.__class__ is bool:
-                    vals[base + k] = int(v)
+        vals.extend(_EST_NANS if est is None else est)
         return vals
 
     def fail_safe(self, t: float, error: str, snap: SignalSnapshot | None = None) -> Decision:

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Iterator
-from typing import Any, cast
+from typing import Any
 
 import numba
 import numpy as np
@@ -38,7 +38,7 @@ from monitor.busio.crc import CRC8_TABLE, e2e_p01_payload
 from monitor.busio.decoder import SignalDecoder, derived_value
 from monitor.busio.frame_block import KIND_DATA, FrameBlock
 from monitor.busio.scheduler import CycleScheduler, cycle_time, deadline_rule, key_frame_rule
-from monitor.busio.signals import CANONICAL_NAMES, SignalSnapshot, SignalValue
+from monitor.busio.signals import CANONICAL_NAMES, SignalSnapshot, SignalStatus, SignalValue
 from monitor.busio.supervision import FRAME_STATUSES, SIGNAL_STATUSES, F, S
 from monitor.numba_cache import drop_stale_cache
 
@@ -48,7 +48,6 @@ drop_stale_cache(__file__, [bitcodec, crc, scheduler, signals, supervision, fram
 __all__ = ["BlockDecoder", "unsupported_reason", "TRIGGER_KEY", "TRIGGER_TIMER"]
 
 TRIGGER_KEY, TRIGGER_TIMER = 0, 1
-_ALL_UNMAPPED = (SignalSnapshot._UNMAPPED,) * len(CANONICAL_NAMES)
 
 _SS = {s: i for i, s in enumerate(SIGNAL_STATUSES)}
 _CRC_TABLE = np.array(CRC8_TABLE, np.int64)
@@ -200,37 +199,19 @@ def _emit(n: int, tc: float, trigger: int, sc: _Floats, pi: _Ints, pf: _Floats, 
           out: tuple[Any, ...]) -> None:  # pragma: no cover - compiled
     """Record cycle n at tc: every field's value, time and status as
     SignalDecoder.snapshot sees them (the message's status overrides the
-    field's unless OK: MessageSupervisor.status), and, as a list, the
-    public fields whose value, time or status (bit for bit) differ from the
-    previous cycle's."""
-    (cyc_t, cyc_trigger, out_value, out_time, out_status, value_bits, time_bits, last, pub_pos, chg_pos, chg_v,
-     chg_t, chg_s, chg_off) = out
+    field's unless OK: MessageSupervisor.status)."""
+    cyc_t, cyc_trigger, out_value, out_time, out_status = out
     tc = cycle_time(tc, sc[S_REPLAY_LAST_T])
     sc[S_REPLAY_LAST_T] = tc
     cyc_t[n] = tc
     cyc_trigger[n] = trigger
-    m = chg_off[n]
     for p in range(pi.shape[0]):
         ms = supervision.message_status(pi[p, P_RECEIVED] != 0, pi[p, P_VALID] != 0, pi[p, P_REASON], tc,
                                         pf[p, PF_LAST_GOOD_T], pf[p, PF_TIMEOUT])
         for f in range(pi[p, P_FIELD_START], pi[p, P_FIELD_STOP]):
-            v = ff[f, FF_VALUE]
-            tm = ff[f, FF_TIME]
-            st = fi[f, F_STATUS] if ms == S.OK else ms
-            out_value[n, f] = v
-            out_time[n, f] = tm
-            out_status[n, f] = st
-            k = pub_pos[f]
-            if k >= 0 and (st != last[f, 2] or value_bits[n, f] != last[f, 0] or time_bits[n, f] != last[f, 1]):
-                last[f, 0] = value_bits[n, f]
-                last[f, 1] = time_bits[n, f]
-                last[f, 2] = st
-                chg_pos[m] = k
-                chg_v[m] = v
-                chg_t[m] = tm
-                chg_s[m] = st
-                m += 1
-    chg_off[n + 1] = m
+            out_value[n, f] = ff[f, FF_VALUE]
+            out_time[n, f] = ff[f, FF_TIME]
+            out_status[n, f] = fi[f, F_STATUS] if ms == S.OK else ms
 
 
 @numba.njit(cache=True, nogil=True)
@@ -240,7 +221,6 @@ def _cycles_kernel(start: int, t: _Floats, pidx: _Ints, kind: _Bytes, length: _I
     """Frames from ``start`` on, with the cycles they make, until the block
     ends or the cycle arrays are full: (cycles recorded, next frame)."""
     cap = out[0].shape[0]
-    out[-1][0] = 0
     n = 0
     for i in range(start, t.shape[0]):
         ti = t[i]
@@ -317,23 +297,11 @@ class BlockDecoder:
         self._value = np.zeros((cap, nf))
         self._time = np.zeros((cap, nf))
         self._status = np.zeros((cap, nf), np.int64)
-        pub_pos = np.full(nf, -1, np.int64)
-        for pos, (_, k, _) in enumerate(self._public):
-            pub_pos[k] = pos
-        npub = max(1, len(self._public))
-        # per field the bits of the value, time and status last listed as changed (status -1: none yet)
-        self._last = np.zeros((nf, 3), np.int64)
-        self._last[:, 2] = -1
-        self._out = (self.cycle_t, self.cycle_trigger, self._value, self._time, self._status,
-                     self._value.view(np.int64), self._time.view(np.int64), self._last, pub_pos,
-                     np.zeros(cap * npub, np.int64), np.zeros(cap * npub), np.zeros(cap * npub),
-                     np.zeros(cap * npub, np.int64), np.zeros(cap + 1, np.int64))
-        self._changes: tuple[list[int], list[float], list[float], list[int], list[int]] = ([], [], [], [], [0])
+        self._out = (self.cycle_t, self.cycle_trigger, self._value, self._time, self._status)
         self._n = 0
-        self._next = 0  #: the cycle whose snapshot the incremental one is ready for
-        # the last snapshot's SignalValues, public order (placeholders until the first cycle lists every field)
-        self._svs = cast(dict[str, SignalValue], dict.fromkeys(self._pub_names))
-        self._canonical_svs = list(_ALL_UNMAPPED)
+        # the snapshot's columns in canonical order (SignalSnapshot._columns), per recorded cycle
+        self._carried = {**dict(zip(self._pub_names, self._pub_ci)), **{name: ci for name, _, _, ci in self._derived}}
+        self._rows: tuple[np.ndarray, ...] = ()
 
     # -- state in and out -------------------------------------------------------
     def load(self) -> None:
@@ -492,59 +460,50 @@ class BlockDecoder:
         if scheduler.shape != (S_LAST_KEY_T + 1,) or scheduler.dtype != np.float64:
             raise ValueError(f"scheduler: expected the float64 array of scheduler_state() ({S_LAST_KEY_T + 1} values), "
                              f"got {scheduler.dtype} {scheduler.shape}")
-        if self._next != self._n:  # the last call's snapshots were not all taken in order: list every field anew
-            self._last[:, 2] = -1
         n, nxt = _cycles_kernel(start, block.t, pidx, block.kind, block.length, block.data, is_key, self.pi, self.pf,
                                 self.fi, self.ff, self.qok, self.counts, self.g, scheduler, _CRC_TABLE, self._out)
-        chg_pos, chg_v, chg_t, chg_s, chg_off = self._out[9:]
-        m = int(chg_off[n])
-        self._changes = (chg_pos[:m].tolist(), chg_v[:m].tolist(), chg_t[:m].tolist(), chg_s[:m].tolist(),
-                         chg_off[:n + 1].tolist())
         self._n = int(n)
-        self._next = 0
+        if self._canonical:
+            self._rows = self._column_rows(self._n)
         return int(n), int(nxt)
+
+    def _column_rows(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per recorded cycle (row), in canonical order: the values, receive
+        times, status codes and usable values (the value when OK, else NaN) of
+        the public fields; the derived and unmapped signals NaN, NaN,
+        NOT_MAPPED. Made for the whole block at once; :meth:`snapshot` copies
+        a row into lists of its own."""
+        cols, ci, nc = self._pub_cols, self._pub_ci, len(CANONICAL_NAMES)
+        value = np.full((n, nc), math.nan)
+        value[:, ci] = self._value[:n, cols]
+        time = np.full((n, nc), math.nan)
+        time[:, ci] = self._time[:n, cols]
+        status = np.full((n, nc), _SS[SignalStatus.NOT_MAPPED], np.int64)
+        status[:, ci] = self._status[:n, cols]
+        usable = np.where(status == _SS[SignalStatus.OK], value, math.nan)
+        return value, time, status, usable
 
     def snapshot(self, j: int) -> SignalSnapshot:
         """The SignalSnapshot of recorded cycle ``j`` (0 <= j < cycles
-        recorded). Made from the previous cycle's SignalValues and the
-        fields that changed when asked in order (as the replay does), else
-        from the cycle's whole row."""
+        recorded), valid until the next :meth:`cycles` call's cycles."""
         if not 0 <= j < self._n:
             raise IndexError(f"cycle {j} is not among the {self._n} recorded")
         statuses = SIGNAL_STATUSES
-        names = self._pub_names
-        if j == self._next:
-            pos, vals, times, codes, off = self._changes
-            values = dict(self._svs)
-            canonical: list[SignalValue] | None = list(self._canonical_svs)
-            assert canonical is not None
-            ci = self._pub_ci
-            for k in range(off[j], off[j + 1]):
-                p = pos[k]
-                sv = SignalValue(vals[k], times[k], statuses[codes[k]])
-                values[names[p]] = sv
-                canonical[ci[p]] = sv
-            self._svs, self._canonical_svs = values, canonical
-            self._next = j + 1
-        else:  # out of order: the whole row, and the listed changes are no longer a base
-            cols = self._pub_cols
-            row = zip(self._value[j, cols].tolist(), self._time[j, cols].tolist(), self._status[j, cols].tolist())
-            values = {n: SignalValue(v, tm, statuses[c]) for n, (v, tm, c) in zip(names, row)}
-            canonical = list(_ALL_UNMAPPED)
-            for n, c in zip(names, self._pub_ci):
-                canonical[c] = values[n]
-            self._next = -1
-            self._last[:, 2] = -1  # the next cycles list every field again
-        if not self._canonical:
-            canonical = None
-        if self._derived:
-            values = dict(values)
-            all_v, all_t, all_s = self._value, self._time, self._status
-            for name, fn, dcols, dci in self._derived:
-                sv = values[name] = derived_value(fn, [(float(all_v[j, k]), float(all_t[j, k]), statuses[all_s[j, k]])
-                                                       for k in dcols])
-                if canonical is not None:
-                    canonical = list(canonical) if canonical is self._canonical_svs else canonical
-                    canonical[dci] = sv
-        return SignalSnapshot._own(float(self.cycle_t[j]), values, canonical)
-
+        t = float(self.cycle_t[j])
+        all_v, all_t, all_s = self._value, self._time, self._status
+        if self._canonical:
+            raw, times, codes, usable = (rows[j].tolist() for rows in self._rows)
+            sts = list(map(statuses.__getitem__, codes))
+            for _, fn, dcols, dci in self._derived:
+                sv = derived_value(fn, [(float(all_v[j, k]), float(all_t[j, k]), statuses[all_s[j, k]]) for k in dcols])
+                raw[dci], times[dci], sts[dci] = sv.value, sv.timestamp, sv.status
+                usable[dci] = sv.value if sv.status is SignalStatus.OK else math.nan
+            return SignalSnapshot._columns(t, self._carried, raw, times, sts, usable)
+        # a decoder publishing names outside the canonical set: a dict of SignalValues
+        cols = self._pub_cols
+        row = zip(all_v[j, cols].tolist(), all_t[j, cols].tolist(), all_s[j, cols].tolist())
+        values = {n: SignalValue(v, tm, statuses[c]) for n, (v, tm, c) in zip(self._pub_names, row)}
+        for name, fn, dcols, _ in self._derived:
+            values[name] = derived_value(fn, [(float(all_v[j, k]), float(all_t[j, k]), statuses[all_s[j, k]])
+                                              for k in dcols])
+        return SignalSnapshot._own(t, values)

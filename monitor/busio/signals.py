@@ -96,18 +96,26 @@ class SignalValue:
 
 
 class SignalSnapshot(Mapping[str, SignalValue]):
-    """Every canonical signal at cycle time ``time`` [s]. Unknown or unmapped
-    names read as NOT_MAPPED with a NaN value, never a KeyError."""
+    """Every canonical signal at cycle time ``t`` [s]. Unknown or unmapped
+    names read as NOT_MAPPED with a NaN value, never a KeyError.
 
-    __slots__ = ("time", "_values", "_canonical", "_usable")
+    Held either as a dict of SignalValues (the constructor) or as columns in
+    canonical order (:meth:`_columns`, the compiled replay path); each form
+    gives the other's views when asked, so readers see one snapshot."""
+
+    __slots__ = ("time", "_values", "_canonical", "_usable", "_raw", "_times", "_statuses", "_carried")
 
     _UNMAPPED = SignalValue(float("nan"), float("nan"), SignalStatus.NOT_MAPPED)
 
     def __init__(self, time: float, values: Mapping[str, SignalValue]):
         self.time = float(time)
-        self._values = dict(values)
+        self._values: dict[str, SignalValue] | None = dict(values)
         self._canonical: list[SignalValue] | None = None
         self._usable: list[float] | None = None
+        self._raw: list[float] | None = None
+        self._times: list[float] | None = None
+        self._statuses: list[SignalStatus] | None = None
+        self._carried: dict[str, int] | None = None
 
     @classmethod
     def _own(cls, time: float, values: dict[str, SignalValue],
@@ -118,16 +126,42 @@ class SignalSnapshot(Mapping[str, SignalValue]):
         snap.time = float(time)
         snap._values = values
         snap._canonical = canonical
-        snap._usable = None
+        snap._usable = snap._raw = snap._times = snap._statuses = snap._carried = None
         return snap
+
+    @classmethod
+    def _columns(cls, time: float, carried: dict[str, int], raw: list[float], times: list[float],
+                 statuses: list[SignalStatus], usable: list[float]) -> SignalSnapshot:
+        """A snapshot from lists in canonical order that no one else changes:
+        each signal's value, receive time and status, and :meth:`usable_values`;
+        ``carried``: the canonical names it carries (the others hold NaN, NaN,
+        NOT_MAPPED), in the order they iterate, each with its canonical index."""
+        snap = cls.__new__(cls)
+        snap.time = float(time)
+        snap._values = snap._canonical = None
+        snap._carried, snap._raw, snap._times, snap._statuses, snap._usable = carried, raw, times, statuses, usable
+        return snap
+
+    def _dict(self) -> dict[str, SignalValue]:
+        d = self._values
+        if d is None:
+            carried, c = self._carried, self.canonical()
+            assert carried is not None  # the column form
+            d = self._values = {n: c[i] for n, i in carried.items()}
+        return d
 
     def canonical(self) -> list[SignalValue]:
         """The SignalValue of every canonical signal in CANONICAL_SIGNALS order
         (NOT_MAPPED for those the snapshot does not carry). Do not modify."""
         c = self._canonical
         if c is None:
-            get = self._values.get
-            c = self._canonical = [get(n, _UNMAPPED) for n in CANONICAL_NAMES]
+            if self._values is not None:
+                get = self._values.get
+                c = [get(n, _UNMAPPED) for n in CANONICAL_NAMES]
+            else:
+                assert self._raw is not None and self._times is not None and self._statuses is not None
+                c = list(map(SignalValue, self._raw, self._times, self._statuses))
+            self._canonical = c
         return c
 
     def usable_values(self) -> list[float]:
@@ -139,18 +173,42 @@ class SignalSnapshot(Mapping[str, SignalValue]):
             u = self._usable = [sv.value if sv.status is _OK else nan for sv in self.canonical()]
         return u
 
+    def statuses(self) -> list[SignalStatus]:
+        """Per canonical signal in CANONICAL_SIGNALS order: its status. Do not modify."""
+        s = self._statuses
+        if s is None:
+            s = self._statuses = [sv.status for sv in self.canonical()]
+        return s
+
+    def timestamps(self) -> list[float]:
+        """Per canonical signal in CANONICAL_SIGNALS order: its receive time [s]
+        (NaN if none). Do not modify."""
+        t = self._times
+        if t is None:
+            t = self._times = [sv.timestamp for sv in self.canonical()]
+        return t
+
     def __getitem__(self, name: str) -> SignalValue:
-        return self._values.get(name, _UNMAPPED)
+        if self._values is not None:
+            return self._values.get(name, _UNMAPPED)
+        assert self._carried is not None and self._raw is not None and self._times is not None
+        i = self._carried.get(name)
+        if i is None:
+            return _UNMAPPED
+        c = self._canonical
+        if c is not None:
+            return c[i]
+        return SignalValue(self._raw[i], self._times[i], self._statuses[i])  # type: ignore[index]
 
     def __contains__(self, name: object) -> bool:
         """True for the names this snapshot carries (mapped or derived)."""
-        return name in self._values
+        return name in (self._values if self._values is not None else self._carried)  # type: ignore[operator]
 
     def __iter__(self) -> Iterator[str]:
-        return iter(self._values)
+        return iter(self._dict())
 
     def __len__(self) -> int:
-        return len(self._values)
+        return len(self._values) if self._values is not None else len(self._carried or ())
 
     def ok(self, name: str) -> bool:
         """True when the signal is mapped, fresh and valid."""
@@ -158,7 +216,7 @@ class SignalSnapshot(Mapping[str, SignalValue]):
 
     def value(self, name: str, default: float = float("nan")) -> float:
         """The signal's SI value if it is OK, else ``default``."""
-        v = self._values.get(name, _UNMAPPED)
+        v = self[name]
         return v.value if v.status is _OK else default
 
     def problems(self, names: tuple[str, ...] = REQUIRED_SIGNALS) -> dict[str, SignalStatus]:

@@ -483,6 +483,8 @@ class EstimatorBank:
         self._pr = self.observer.rear.params
         self._inp = np.full(len(_INPUTS), _NAN)
         self._out = np.full(E_N, _NAN)
+        #: the last update's estimates as a record's values: Estimates field order, ints, booleans as 0/1
+        self.record_values: list[float | int] = [_NAN] * E_N
         self._quality_checked = cfg.friction_quality_min > 0.0
 
     @property
@@ -511,6 +513,8 @@ class EstimatorBank:
         vals = out.tolist()
         for k in _E_INT:
             vals[k] = int(vals[k])
+        rec = self.record_values = vals.copy()
         for k in _E_BOOL:
-            vals[k] = vals[k] != 0.0
+            b = vals[k] != 0.0
+            vals[k], rec[k] = b, int(b)
         return Estimates(*vals)

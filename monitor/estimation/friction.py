@@ -896,9 +896,11 @@ def peak_force_ratio(tire: TireModel, fz_n: float) -> float:
     return float(np.max(np.hypot(fx, fy) / (mu * fz_n)))
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class TireFriction:
-    """One cycle's friction from the tires (SI, [-]); NaN where unknown."""
+    """One cycle's friction from the tires (SI, [-]); NaN where unknown. A
+    new one every cycle (not frozen: a frozen dataclass's __init__ sets each
+    of its 17 fields through object.__setattr__, a cost paid every cycle)."""
 
     mu: float  #: filtered point estimate, NaN while its sigma is above sigma_max
     sigma: float  #: its standard deviation (inf while nothing is known)

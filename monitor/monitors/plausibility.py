@@ -47,7 +47,6 @@ __all__ = ["PlausibilityConfig", "PlausibilityMonitor", "CHECKS"]
 CHECKS = ("wheel_speeds", "yaw_vs_ay", "brake_pressures", "request", "redundant")
 
 _BAD_VALUE = frozenset((SignalStatus.RANGE, SignalStatus.INVALID))
-_STATUS_OF = operator.attrgetter("status")
 _PA_PER_BAR = 1e5
 #: the signals the checks read, in the order check() unpacks them
 _NAMES = ("wheel_speed_fl", "wheel_speed_fr", "wheel_speed_rl", "wheel_speed_rr", "accel_y", "yaw_rate",
@@ -113,7 +112,7 @@ class PlausibilityMonitor:
         """The first failing check's name, "" when all pass (module doc)."""
         cfg = self.cfg
         # -- a mapped signal whose own frames carry a bad value is never ignored
-        if not _BAD_VALUE.isdisjoint(map(_STATUS_OF, snap.canonical())):
+        if not _BAD_VALUE.isdisjoint(snap.statuses()):
             return "redundant"
         vals = _PICK(snap.usable_values())
         (wfl, wfr, wrl, wrr, ay, r, sw_rate, esc, abs_, tcs, pm, pfl, pfr, pf, prl, prr, pr, req, act, t_req, bf_req,

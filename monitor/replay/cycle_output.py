@@ -41,14 +41,21 @@ import operator
 import os
 import pathlib
 import pickle
+import queue
 import shutil
 import signal
 import struct
 import subprocess
 import sys
 import tempfile
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 from typing import IO, Any
+
+try:
+    import fcntl
+except ImportError:  # not on Windows
+    fcntl = None  # type: ignore[assignment]
 
 import numpy as np
 
@@ -444,8 +451,22 @@ def _send(pipe: IO[bytes], obj: Any) -> None:
     pipe.write(payload)
 
 
-def _receive(pipe: IO[bytes]) -> Any:
-    """The next message; None at the end of the rows; EOFError when the sender is gone."""
+def _widen_pipe(pipe: IO[bytes]) -> None:
+    """Let ``pipe`` hold a block of rows (about 1 MB) where the system allows:
+    Linux's F_SETPIPE_SZ, up to /proc/sys/fs/pipe-max-size (1 MiB by default).
+    Elsewhere, or above the limit, the pipe keeps its size (the writer's
+    read-ahead thread then empties it as it fills)."""
+    setpipe = getattr(fcntl, "F_SETPIPE_SZ", 1031) if fcntl is not None and sys.platform == "linux" else None
+    if setpipe is None:
+        return
+    try:
+        fcntl.fcntl(pipe.fileno(), setpipe, 1 << 20)
+    except OSError:  # above an administrator's lower pipe-max-size
+        pass
+
+
+def _read_message(pipe: IO[bytes]) -> bytes | None:
+    """The next message's pickled bytes; None at the end of the rows; EOFError when the sender is gone."""
     head = pipe.read(_LEN.size)
     if len(head) < _LEN.size:
         raise EOFError("the replay closed the pipe before the end of the rows")
@@ -455,7 +476,29 @@ def _receive(pipe: IO[bytes]) -> Any:
     data = pipe.read(n)
     if len(data) < n:
         raise EOFError("the replay closed the pipe in the middle of a block")
-    return pickle.loads(data)
+    return data
+
+
+def _read_ahead(pipe: IO[bytes], depth: int = 4) -> Iterator[Any]:
+    """The messages of ``pipe`` until the end of the rows, read by a thread
+    up to ``depth`` messages ahead: the replay's write of a block returns
+    while this process still formats the one before (a pipe holds 64 KiB, a
+    block about 1 MB). EOFError when the sender is gone."""
+    q: queue.Queue[bytes | None | EOFError] = queue.Queue(maxsize=depth)
+
+    def read() -> None:
+        try:
+            while (data := _read_message(pipe)) is not None:
+                q.put(data)
+            q.put(None)
+        except EOFError as exc:
+            q.put(exc)
+
+    threading.Thread(target=read, name="stabmon-rows-reader", daemon=True).start()
+    while (item := q.get()) is not None:
+        if isinstance(item, EOFError):
+            raise item
+        yield pickle.loads(item)
 
 
 class ChildCycleStream(_RowStream):
@@ -478,6 +521,7 @@ class ChildCycleStream(_RowStream):
                                       stdout=subprocess.PIPE, stderr=self._stderr)
         assert self._proc.stdin is not None
         self._stdin: IO[bytes] = self._proc.stdin
+        _widen_pipe(self._stdin)
         self._write((self.columns, str(out_dir), parquet, self.block, tuple(keep)))
 
     @property
@@ -558,9 +602,10 @@ def _writer() -> None:
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     stream = None
     try:
-        columns, out_dir, parquet, block, keep = _receive(stdin)
+        messages = _read_ahead(stdin)
+        columns, out_dir, parquet, block, keep = next(messages)
         stream = CycleStream(columns, pathlib.Path(out_dir), parquet=parquet, block=block, keep=keep)
-        while (rows := _receive(stdin)) is not None:
+        for rows in messages:
             stream.rows.extend(rows)
             stream.flush()
         store = stream.finish()
