@@ -484,8 +484,8 @@ class BlockDecoder:
         return value, time, status, usable
 
     def snapshot(self, j: int) -> SignalSnapshot:
-        """The SignalSnapshot of recorded cycle ``j`` (0 <= j < cycles
-        recorded), valid until the next :meth:`cycles` call's cycles."""
+        """The SignalSnapshot of cycle ``j`` of the last :meth:`cycles` call
+        (0 <= j < cycles it recorded); the snapshot owns its lists."""
         if not 0 <= j < self._n:
             raise IndexError(f"cycle {j} is not among the {self._n} recorded")
         statuses = SIGNAL_STATUSES

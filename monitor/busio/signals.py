@@ -96,7 +96,7 @@ class SignalValue:
 
 
 class SignalSnapshot(Mapping[str, SignalValue]):
-    """Every canonical signal at cycle time ``t`` [s]. Unknown or unmapped
+    """Every canonical signal at cycle time ``time`` [s]. Unknown or unmapped
     names read as NOT_MAPPED with a NaN value, never a KeyError.
 
     Held either as a dict of SignalValues (the constructor) or as columns in
