@@ -16,12 +16,15 @@ the figures. A replay of the log's first second, run first, fills numba's
 on-disk cache (so every figure below is a warm start) and measures the
 start-up alone: imports, config, region table, the pipeline and its
 compiled kernels loaded from the cache. Every line ends with the 1-minute
-load average when it was taken. Memory is sampled every 0.1 s over the
-replay's processes (run_measured): the summed PSS, printed as its peak and
-its value at a quarter, half and three quarters of the run, its anonymous
-part's peak (the file-backed rest, mostly the shared libraries' pages, varies
-from run to run with what the page cache holds), and the sum of the
-processes' VmHWM, an upper bound. Baseline in the same run: python-can's
+load average when it was taken. Each replay runs twice: once for its time,
+with only the processes' VmHWM sampled (cheap), and once for its memory,
+sampled every 0.1 s over the replay's processes (run_measured): the summed
+PSS, printed as its peak and its value at a quarter, half and three
+quarters of the run, its anonymous part's peak (the file-backed rest, mostly
+the shared libraries' pages, varies from run to run with what the page
+cache holds), and the sum of the processes' VmHWM over both runs, an upper
+bound; the memory run's own time is printed too (reading the PSS costs the
+replay CPU). Baseline in the same run: python-can's
 LogReader plus cantools decoding every frame of the 10-minute log, also as a
 whole process. Then cycles.parquet is read back and compared with cycles.csv
 cell by cell (times to the CSV's 9 digits, the other numbers to float32
@@ -102,20 +105,30 @@ def _tree(pid: int) -> list[int]:
     return pids
 
 
-def _kb(path: str, key: str) -> int:
-    for line in open(path):
-        if line.startswith(key):
-            return int(line.split()[1])
-    return 0
+def _kb(path: str, *keys: str) -> list[int]:
+    """The values [kB] of ``keys`` in /proc file ``path``, read once (0 for a missing key)."""
+    got = dict.fromkeys(keys, 0)
+    with open(path) as f:
+        for line in f:
+            key = line.split(":", 1)[0] + ":"
+            if key in got:
+                got[key] = int(line.split()[1])
+    return [got[k] for k in keys]
 
 
-def run_measured(cmd: list[str], cwd: pathlib.Path) -> dict:
+def run_measured(cmd: list[str], cwd: pathlib.Path, pss: bool = True) -> dict:
     """Run ``cmd``; its wall time and memory, sampled every 0.1 s over the
-    process tree: the summed PSS (shared pages split among the processes
-    mapping them: the memory the replay costs), its peak, and the sum of each
-    process's VmHWM (the kernel's resident high-water mark, shared library
-    pages counted in each process: an upper bound). Not wait4's ru_maxrss: it
-    counts this process's pages copied by the fork before the exec."""
+    process tree: the sum of each process's VmHWM (the kernel's resident
+    high-water mark, shared library pages counted in each process: an upper
+    bound), and with ``pss`` the summed PSS (shared pages split among the
+    processes mapping them: the memory the replay costs) and its peak. Not
+    wait4's ru_maxrss: it counts this process's pages copied by the fork
+    before the exec.
+
+    Reading smaps_rollup walks the process's page tables under its memory
+    map lock: about 6 ms of CPU for a 350 MB replay, 10 times a second per
+    process, taken from the two cores the replay uses. Times come from runs
+    with ``pss=False`` (VmHWM from /proc/PID/status costs 0.03 ms)."""
     samples: list[tuple[float, int]] = []  # (time [s], summed PSS [kB])
     anon: list[int] = []  # summed anonymous PSS [kB] (heap, arrays; without the mapped libraries' pages)
     hwm: dict[int, int] = {}
@@ -125,17 +138,19 @@ def run_measured(cmd: list[str], cwd: pathlib.Path) -> dict:
 
     def sample() -> None:
         while not done.is_set():
-            pss = pss_anon = 0
+            total = total_anon = 0
             for p in _tree(proc.pid):
                 try:
-                    pss += _kb(f"/proc/{p}/smaps_rollup", "Pss:")
-                    pss_anon += _kb(f"/proc/{p}/smaps_rollup", "Pss_Anon:")
-                    hwm[p] = max(hwm.get(p, 0), _kb(f"/proc/{p}/status", "VmHWM:"))
+                    if pss:
+                        kb, kb_anon = _kb(f"/proc/{p}/smaps_rollup", "Pss:", "Pss_Anon:")
+                        total += kb
+                        total_anon += kb_anon
+                    hwm[p] = max(hwm.get(p, 0), _kb(f"/proc/{p}/status", "VmHWM:")[0])
                 except OSError:  # gone meanwhile
                     pass
-            if pss:
-                samples.append((time.perf_counter() - t0, pss))
-                anon.append(pss_anon)
+            if total:
+                samples.append((time.perf_counter() - t0, total))
+                anon.append(total_anon)
             done.wait(0.1)
 
     th = threading.Thread(target=sample, daemon=True)
@@ -235,9 +250,9 @@ def main() -> int:
             print(f"start-up, 1 s log {label:<22s} {r['wall']:5.2f} s, peak PSS {r['peak_mb']:4.0f} MB, VmHWM "
                   f"{r['hwm_mb']:.0f} MB (warm cache; the run before it {cold['wall']:.2f} s); "
                   f"load {os.getloadavg()[0]:.1f}")
-        b = run_measured([sys.executable, "-c", BASELINE, str(base), str(ROOT / "dbc" / "stabmon.dbc")], work)
+        b = run_measured([sys.executable, "-c", BASELINE, str(base), str(ROOT / "dbc" / "stabmon.dbc")], work, pss=False)
         print(f"baseline, whole process: python-can LogReader + cantools decode of every frame, 10 min: "
-              f"{b['wall']:.2f} s ({d10 / b['wall']:.0f}x real time), peak PSS {b['peak_mb']:.0f} MB; "
+              f"{b['wall']:.2f} s ({d10 / b['wall']:.0f}x real time), VmHWM {b['hwm_mb']:.0f} MB; "
               f"load {os.getloadavg()[0]:.1f}")
         results = []
         for minutes in args.minutes:
@@ -247,8 +262,13 @@ def main() -> int:
                                  ("  the same, --one-process", ["--no-plots", "--parquet", "--one-process"]),
                                  ("with figures", [])):
                 out = work / f"out{minutes}{len(extra)}"
+                cmd = [*STABMON, "replay", str(log), "--out", str(out), "--jobs", "1", *extra]
                 shutil.rmtree(out, ignore_errors=True)
-                r = run_measured([*STABMON, "replay", str(log), "--out", str(out), "--jobs", "1", *extra], work)
+                timed = run_measured(cmd, work, pss=False)
+                shutil.rmtree(out, ignore_errors=True)
+                r = run_measured(cmd, work)
+                r["sampled_wall"], r["wall"] = r["wall"], timed["wall"]
+                r["hwm_mb"] = max(r["hwm_mb"], timed["hwm_mb"])
                 folder = next(out.iterdir())
                 csv_mb = (folder / "cycles.csv").stat().st_size / 1e6
                 pq_note = ""
@@ -259,8 +279,8 @@ def main() -> int:
                       f"peak PSS {r['peak_mb']:5.0f} MB (at 1/4, 1/2, 3/4: {at(r['samples'], .25):.0f}, "
                       f"{at(r['samples'], .5):.0f}, {at(r['samples'], .75):.0f} MB; anonymous {r['anon_mb']:.0f} MB; "
                       f"VmHWM {r['hwm_mb']:.0f} MB in "
-                      f"{r['processes']} process(es)); cycles.csv {csv_mb:.0f} MB{pq_note}; "
-                      f"load {os.getloadavg()[0]:.1f}")
+                      f"{r['processes']} process(es); that run {r['sampled_wall']:.2f} s); cycles.csv {csv_mb:.0f} MB"
+                      f"{pq_note}; load {os.getloadavg()[0]:.1f}")
                 results.append((minutes, label, r, dur, folder))
         for minutes, _label, _r, _dur, folder in results:
             if (folder / "cycles.parquet").exists():
