@@ -179,6 +179,47 @@ def test_writer_process_killed_is_an_error_naming_the_file(tmp_path):
     s.close()
 
 
+def test_read_ahead_gives_the_messages_in_order_and_an_eof_midway():
+    """The writer's read-ahead thread: every message in order up to the end
+    of the rows, more messages than it holds ahead; a sender gone in the
+    middle of a block is an EOFError, not a short block."""
+    import io
+
+    from monitor.replay.cycle_output import _read_ahead, _send
+
+    buf = io.BytesIO()
+    blocks = [[(k, "row", float(i)) for i in range(k)] for k in range(12)]
+    for b in blocks:
+        _send(buf, b)
+    buf.write(b"\0" * 8)  # the end of the rows
+    assert list(_read_ahead(io.BytesIO(buf.getvalue()), depth=2)) == blocks
+    cut = io.BytesIO(buf.getvalue()[:-30])  # the last block cut short, no end marker
+    got = _read_ahead(cut, depth=2)
+    with pytest.raises(EOFError, match="in the middle of a block"):
+        for _ in got:
+            pass
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="F_SETPIPE_SZ is Linux's")
+def test_writer_pipe_holds_a_block(tmp_path):
+    """On Linux the pipe to the writer holds a whole block of rows (1 MiB at
+    the default pipe-max-size), so the replay's write of a block returns
+    while the writer formats the one before."""
+    import fcntl
+
+    cols, rows = tricky_rows(10)
+    s = ChildCycleStream(cols, tmp_path / "out")
+    limit = int(pathlib.Path("/proc/sys/fs/pipe-max-size").read_text())
+    size = fcntl.fcntl(s._stdin.fileno(), fcntl.F_GETPIPE_SZ)
+    if limit >= 1 << 20:
+        assert size == 1 << 20
+    else:  # a lower limit set by the administrator: the pipe keeps a size of its own
+        assert size >= 4096
+    s.rows.extend(rows)
+    s.finish()
+    s.close()
+
+
 def test_open_stream_uses_a_writer_process_with_two_cpus(tmp_path, monkeypatch):
     cols, rows = tricky_rows(10)
     for cpus, want in ((1, CycleStream), (2, ChildCycleStream)):

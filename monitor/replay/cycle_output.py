@@ -52,11 +52,6 @@ import threading
 from collections.abc import Iterator, Sequence
 from typing import IO, Any
 
-try:
-    import fcntl
-except ImportError:  # not on Windows
-    fcntl = None  # type: ignore[assignment]
-
 import numpy as np
 
 __all__ = ["SUMMARY_COLUMNS", "PLOT_COLUMNS", "CycleStream", "ChildCycleStream", "ColumnStore", "open_stream",
@@ -452,16 +447,17 @@ def _send(pipe: IO[bytes], obj: Any) -> None:
 
 
 def _widen_pipe(pipe: IO[bytes]) -> None:
-    """Let ``pipe`` hold a block of rows (about 1 MB) where the system allows:
-    Linux's F_SETPIPE_SZ, up to /proc/sys/fs/pipe-max-size (1 MiB by default).
-    Elsewhere, or above the limit, the pipe keeps its size (the writer's
-    read-ahead thread then empties it as it fills)."""
-    setpipe = getattr(fcntl, "F_SETPIPE_SZ", 1031) if fcntl is not None and sys.platform == "linux" else None
-    if setpipe is None:
+    """Let ``pipe`` hold a block of rows (about 1 MB) on Linux: F_SETPIPE_SZ,
+    up to /proc/sys/fs/pipe-max-size (1 MiB by default). Elsewhere, or above
+    that limit, the pipe keeps its size, and the writer's read-ahead thread
+    empties it as it fills."""
+    if sys.platform != "linux":
         return
+    import fcntl
+
     try:
-        fcntl.fcntl(pipe.fileno(), setpipe, 1 << 20)
-    except OSError:  # above an administrator's lower pipe-max-size
+        fcntl.fcntl(pipe.fileno(), fcntl.F_SETPIPE_SZ, 1 << 20)
+    except OSError:  # an administrator's pipe-max-size below 1 MiB
         pass
 
 
