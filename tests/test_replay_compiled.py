@@ -20,6 +20,7 @@ from monitor.busio.block_decoder import TRIGGER_TIMER, BlockDecoder, unsupported
 from monitor.busio.decoder import SignalDecoder
 from monitor.busio.frame_block import FrameBlock
 from monitor.busio.scheduler import CycleScheduler, cycle_time
+from monitor.busio.signals import CANONICAL_NAMES
 from monitor.replay.engine import replay_log
 from monitor.replay.logread import LogSource
 from monitor.runtime.core import build_core, key_message_ids
@@ -213,6 +214,10 @@ def _assert_same_snapshots(ref, got):
         assert [sv.status for sv in s1.canonical()] == [sv.status for sv in s0.canonical()]
         u0, u1 = s0.usable_values(), s1.usable_values()
         assert all(map(_same_value, u0, u1))
+        # the list readers the pipeline uses (the compiled path's snapshots hold them as columns)
+        assert s1.statuses() == s0.statuses() and all(map(_same_value, s1.timestamps(), s0.timestamps()))
+        names = (*CANONICAL_NAMES, "not_a_signal")
+        assert [n in s1 for n in names] == [n in s0 for n in names] and len(s1) == len(s0)
     return not_ok
 
 
