@@ -212,3 +212,39 @@ def test_guest_time_scale_from_its_speed_with_a_floor(monkeypatch):
     assert choice.k == 6.5 and env[ENV] == "6.5" and choice.bench_s == ref * 6.1
     assert "6.5" in choice.describe() and "measured" in choice.describe()
     assert speed.fixed_work(1000) == speed.fixed_work(1000)  # the same work every time
+
+
+def test_late_frames_are_the_bus_s_gaps_beyond_the_timeout_that_the_log_did_not_have():
+    from tests.vcan.daemon import late_frames
+
+    def frames(times_and_ids):
+        return [Frame(t=t, channel="vcan0", can_id=i, data=b"", extended=False) for t, i in times_and_ids]
+
+    timeouts = {0x100: 0.03, 0x200: 0.04}
+    # the log: 0x100 every 10 ms, 0x200 every 20 ms but with a 60 ms gap of its own at 0.1 s
+    log = sorted([(0.01 * n, 0x100) for n in range(30)]
+                 + [(0.02 * n, 0x200) for n in range(6)] + [(0.16, 0x200), (0.18, 0x200)])
+    played = frames(log)
+    assert late_frames(played, frames(log), timeouts) == []  # a faithful bus, and the log's own gap is not the bus's
+    # the bus stalls 45 ms before the frame at 0.15 s: everything from 0.15 s on is 45 ms late
+    stalled = frames([(t + (0.045 if t >= 0.15 - 1e-9 else 0.0), i) for t, i in log])
+    late = late_frames(played, stalled, timeouts)
+    assert [(f.can_id, round(f.t, 3)) for f in late] == [(0x100, 0.195)]  # 0x200's gap was the log's (0.06 s > 0.04)
+    assert late[0].gap_s == pytest.approx(0.055) and late[0].log_gap_s == pytest.approx(0.01)
+    assert "0x100" in late[0].describe() and "timeout 30 ms" in late[0].describe()
+    # an ID without a timeout is never late
+    assert late_frames(played, stalled, {0x200: 0.04}) == []
+
+
+def test_late_frames_take_the_daemon_s_timeouts_while_active_from_the_default_config():
+    from monitor.busio.mapping import active_timeout
+    from monitor.config.loader import default_config_path, load_config_and_mapping
+    from tests.vcan.daemon import supervision_timeouts
+
+    timeouts = supervision_timeouts()
+    _, mapping = load_config_and_mapping(default_config_path())
+    assert set(timeouts) == {spec.frame_id for spec in mapping.messages.values()}
+    for spec in mapping.messages.values():
+        assert 0 < timeouts[spec.frame_id] <= spec.timeout_s
+        if spec.period_s is not None and spec.long_timeout_reason is None:
+            assert timeouts[spec.frame_id] == pytest.approx(active_timeout(spec.timeout_s, spec.period_s, 0.01, None))

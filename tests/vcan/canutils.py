@@ -7,6 +7,7 @@ Every process here is started by this module and ended through its own PID
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 import shutil
 import signal
@@ -22,6 +23,15 @@ CAN_UTILS = ("candump", "cansend", "cangen", "canplayer")
 def missing_tools(names: Sequence[str] = CAN_UTILS) -> list[str]:
     """Names of the given programs not found on PATH."""
     return [name for name in names if shutil.which(name) is None]
+
+
+def set_fifo(pid: int, priority: int) -> str | None:
+    """Schedule ``pid`` SCHED_FIFO at ``priority``; None when done, else why not (no root, no RT)."""
+    try:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        return f"SCHED_FIFO {priority} not set: {exc}"
+    return None
 
 
 class Process:
@@ -41,6 +51,7 @@ class Process:
         grace_s: float = 10.0,
         cwd: Path | None = None,
         env: dict[str, str] | None = None,
+        rt_priority: int | None = None,
     ) -> None:
         self.argv = list(argv)
         self.output = output
@@ -58,6 +69,10 @@ class Process:
             cwd=cwd,
             env=env,
         )
+        #: why ``rt_priority`` could not be set (None: set, or not asked for)
+        self.rt_error: str | None = None
+        if rt_priority is not None:
+            self.rt_error = set_fifo(self.proc.pid, rt_priority)
 
     @property
     def pid(self) -> int:

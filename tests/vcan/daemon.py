@@ -37,6 +37,9 @@ COMMANDS = ("INHIBIT", "ACTIVATE", "ABORT")
 START_TIMEOUT_S = 600.0
 #: the daemon's SCHED_FIFO priority in the tests, that of config/systemd/stabmon.service
 RT_PRIORITY = 50
+#: SCHED_FIFO priority of canplayer, which stands for the car's ECUs: above the daemon's, so
+#: that the daemons' cycles on the guest's few CPUs do not delay the frames the car sends
+PLAYER_PRIORITY = RT_PRIORITY + 10
 
 
 def stabmon_argv(*args: str) -> list[str]:
@@ -240,6 +243,58 @@ class DaemonProcess(Process):
             for reason, count in (record.get("rejected") or {}).items():
                 total[reason] = total.get(reason, 0) + int(count)
         return total
+
+
+# --- how faithfully the bus carried a replayed log ------------------------------
+
+
+@functools.cache
+def supervision_timeouts() -> dict[int, float]:
+    """Frame ID -> the daemon's timeout while ACTIVE [s] (the shorter one; the three-cycle rule,
+    monitor.busio.mapping.active_timeout) for every input message of the default config,
+    the one the tests' daemons run with."""
+    from monitor.config.loader import default_config_path, load_config_and_mapping
+
+    _, mapping = load_config_and_mapping(default_config_path())
+    out = {}
+    for spec in mapping.messages.values():
+        timeout = spec.active_timeout_s if spec.active_timeout_s is not None else spec.timeout_s
+        if timeout is not None:
+            out[spec.frame_id] = timeout
+    return out
+
+
+@dataclass(frozen=True)
+class LateFrame:
+    """A frame that reached the bus longer after the previous one of its ID than the daemon's
+    timeout allows, although the log had it in time: the player fell behind, not the car."""
+
+    can_id: int
+    t: float  #: when it was on the bus, logical s
+    gap_s: float  #: since the previous frame of its ID on the bus, logical s
+    log_gap_s: float  #: the same gap in the log, s
+    timeout_s: float
+
+    def describe(self) -> str:
+        return (f"0x{self.can_id:03X} {self.gap_s * 1e3:.0f} ms after the previous one on the bus "
+                f"({self.log_gap_s * 1e3:.0f} ms in the log, timeout {self.timeout_s * 1e3:.0f} ms)")
+
+
+def late_frames(played: Sequence[Frame], replayed: Sequence[Frame], timeouts: dict[int, float]) -> list[LateFrame]:
+    """The frames of ``replayed`` (the recording of ``played``: the same frames in the same order,
+    times logical) that broke their message's timeout on the bus while the log kept it."""
+    last_log: dict[int, float] = {}
+    last_bus: dict[int, float] = {}
+    late = []
+    for logged, bus in zip(played, replayed, strict=True):
+        can_id = logged.can_id
+        timeout = timeouts.get(can_id)
+        if timeout is not None and can_id in last_bus:
+            gap, log_gap = bus.t - last_bus[can_id], logged.t - last_log[can_id]
+            if gap > timeout >= log_gap:
+                late.append(LateFrame(can_id, bus.t, gap, log_gap, timeout))
+        last_log[can_id], last_bus[can_id] = logged.t, bus.t
+    return late
 
 
 def _account(proc: Process) -> str:
