@@ -38,8 +38,9 @@ def test_qemu_refuses_run_directory_the_kernel_command_line_cannot_carry(tmp_pat
 def test_guest_environment_passes_only_chosen_variables(monkeypatch):
     monkeypatch.setenv("SOME_TOKEN_FOR_SOMETHING", "x")
     monkeypatch.setenv("CAN_CHANNEL", "vcan0")
+    monkeypatch.setenv("STABMON_TIME_SCALE", "12")  # a k chosen on the host overrides the guest's measurement
     env = guest.guest_environment({"EXTRA": "1"})
-    assert "SOME_TOKEN_FOR_SOMETHING" not in env
+    assert "SOME_TOKEN_FOR_SOMETHING" not in env and env["STABMON_TIME_SCALE"] == "12"
     assert env["CAN_CHANNEL"] == "vcan0" and env["EXTRA"] == "1"
     assert env[guest.GUEST_ENV] == "1"
     assert env["HOME"].startswith("/tmp")  # the guest's root is read-only

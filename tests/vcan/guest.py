@@ -41,8 +41,9 @@ CPU_ENV = "STABMON_VCAN_CPU"
 #: environment variable set inside the guest (tests run directly there)
 GUEST_ENV = "STABMON_VCAN_GUEST"
 #: host variables handed to the guest command as they are
+#: (``STABMON_TIME_SCALE`` given on the host is the guest's k instead of the measured one: tests.vcan.speed)
 PASSED_ENV = ("PATH", "LANG", "LC_ALL", "TZ", "PYTHONPATH", "CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE",
-              "STABMON_VCAN_REAL_TIME")
+              "STABMON_VCAN_REAL_TIME", "STABMON_TIME_SCALE")
 
 
 class GuestError(RuntimeError):
