@@ -31,6 +31,7 @@ from __future__ import annotations
 import bisect
 import json
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import pytest
@@ -46,9 +47,11 @@ from tests.vcan.daemon import (
     LateFrame,
     MonitorDatabase,
     ReplayCase,
+    Unfaithful,
     cantools_decode,
     command_help,
     command_missing,
+    judged_attempts,
     late_frames,
     monitor_database,
     pick_case,
@@ -74,7 +77,7 @@ HEALTH_INTERVAL_S = 1.0
 AFTER_LOSS_S = 0.5
 #: logical seconds of a stable log played after its excitation ended
 AFTER_EXCITATION_S = 1.0
-#: drives of a log at most, until one the bus carried faithfully (:func:`_faithful_drive`)
+#: drives of a log at most, while the bus does not carry them faithfully (:func:`_judged_drive`)
 ATTEMPTS = 3
 
 
@@ -238,26 +241,27 @@ def _drive(tmp_path, tag: str, case: ReplayCase, mdb: MonitorDatabase, scale: Ti
     return Drive(played, replayed, recorder, t0, t1, late, _events_between(daemon, scale, t0, t1, "late_cycle"))
 
 
-def _faithful_drive(tmp_path, name: str, case: ReplayCase, mdb: MonitorDatabase, scale: TimeScale,
-                    daemon: DaemonProcess, record_property, channel: str = CHANNEL) -> Drive:
-    """The first of up to ATTEMPTS drives of ``case`` that the bus carried faithfully: no frame
-    later than its message's timeout allows, no daemon cycle started late.
+def _judged_drive(tmp_path, name: str, case: ReplayCase, mdb: MonitorDatabase, scale: TimeScale,
+                  daemon: DaemonProcess, record_property, judge: Callable[[Drive], None],
+                  channel: str = CHANNEL) -> Drive:
+    """Drive ``case`` and ``judge`` it (raises AssertionError); a drive judged wrong is played
+    again, up to ATTEMPTS drives, only when the bus did not carry it faithfully (a frame later
+    than its message's timeout allows, or a daemon cycle that started late).
 
     Under emulation a busy host can stall the guest for longer than k times a timeout. On
     such a bus SIGNAL_TIMEOUT, or the lag guard's fail-safe, is the daemon's right answer,
-    and the drive says nothing about its decisions on the car's motion; it is played again.
-    Fails, naming the late frames, when no attempt was faithful."""
-    accounts = []
-    for attempt in range(1, ATTEMPTS + 1):
-        drive = _drive(tmp_path, f"{name}-{attempt}", case, mdb, scale, daemon, channel)
-        if drive.faithful():
-            record_property(f"{name}_attempts", attempt)
-            if accounts:
-                record_property(f"{name}_discarded", "; ".join(accounts))
-            return drive
-        accounts.append(f"attempt {attempt}: {drive.describe()}")
-    pytest.fail(f"the bus did not carry {case.log.name} faithfully at k = {scale.k:g} in {ATTEMPTS} attempts "
-                f"(a slow or busy host; a larger $STABMON_TIME_SCALE gives more margin):\n" + "\n".join(accounts))
+    and the drive says nothing about its decisions on the car's motion. A wrong judgement of
+    a faithful drive fails at once; so do ATTEMPTS unfaithful ones, naming the late frames."""
+    try:
+        drive, discarded = judged_attempts(
+            lambda n: _drive(tmp_path, f"{name}-{n}", case, mdb, scale, daemon, channel), judge, ATTEMPTS)
+    except Unfaithful as exc:
+        pytest.fail(f"the bus did not carry {case.log.name} faithfully at k = {scale.k:g} in {ATTEMPTS} attempts "
+                    f"(a slow or busy host; a larger $STABMON_TIME_SCALE gives more margin):\n{exc}")
+    record_property(f"{name}_attempts", len(discarded) + 1)
+    if discarded:
+        record_property(f"{name}_discarded", " | ".join(discarded))
+    return drive
 
 
 def _replayed(recorder: Recorder, mdb: MonitorDatabase) -> list[Frame]:
@@ -308,43 +312,53 @@ def _judge_unstable(case, played, replayed, commands, mdb, daemon, record_proper
     return t_log
 
 
+def _user_commands(drive: Drive, mdb: MonitorDatabase, scale: TimeScale, tmp_path, tag: str) -> list[tuple]:
+    """The drive's command frames as a user reads them (``candump vcan0,<id>:7FF`` + cantools
+    decode): (logical time, command, reason)."""
+    command_id = f"{mdb.command_message.frame_id:03X}#"
+    commands_log = tmp_path / f"{tag}-commands.log"
+    commands_log.write_text("".join(line + "\n" for line in drive.recorder.raw().splitlines() if f" {command_id}" in line))
+    commands = [
+        (scale.stamp(float(values["__t__"])), values[mdb.command_signal], values.get(mdb.reason_signal or "", ""))
+        for message, values in cantools_decode(commands_log, mdb.path)
+        if message == mdb.command_message.name
+    ]
+    assert len(commands) == len(mdb.commands(drive.recorder.frames())), "cantools decode skipped command frames"
+    return commands
+
+
+def _judge_stable(case, played, replayed, commands, mdb, daemon, record_property) -> None:
+    """The assertions on a stable excitation run: command frames in at least half the cycles,
+    no ABORT, and ACTIVATE (no ABORT proves something only if the excitation was permitted)."""
+    t_first, t_last = replayed[0].t, replayed[-1].t
+    during = [c for c in commands if t_first <= c[0] <= t_last]
+    expected_cycles = (t_last - t_first) / _period_s(mdb)
+    record_property("stable_command_frames_per_cycle", round(len(during) / expected_cycles, 3))
+    assert len(during) >= 0.5 * expected_cycles, f"{len(during)} command frames in {t_last - t_first:.1f} s of stable replay"
+    aborts = [c for c in during if c[1] == "ABORT"]
+    activates = [c for c in during if c[1] == "ACTIVATE"]
+    record_property("stable_activate_frames", len(activates))
+    assert not aborts, (
+        f"ABORT in the stable run {case.log.name}: first after log time "
+        f"{_log_time_at(aborts[0][0], replayed, played)} s, reason {aborts[0][2]}\n{daemon.summary()}"
+    )
+    assert activates, f"no ACTIVATE in the stable run {case.log.name}\n{daemon.summary()}"
+
+
 def test_replayed_logs_abort_the_unstable_run_and_not_the_stable_one(tmp_path, mdb, daemon, scale, record_property):
     """The daemon hears a stable, then an unstable replay log (each played k times slower)."""
     _require_tools("candump", "canplayer", "cansend")
-    cases = {"stable": _case(stable=True), "unstable": _case(stable=False)}
     record_property("time_scale_k", scale.k)
-    for name, case in cases.items():
+    for name, stable in (("stable", True), ("unstable", False)):
+        case = _case(stable=stable)
         record_property(f"{name}_log", case.log.name)
-        drive = _faithful_drive(tmp_path, name, case, mdb, scale, daemon, record_property)
-        # the recording's command frames as a user would read them (``candump vcan0,<id>:7FF`` + cantools decode)
-        command_id = f"{mdb.command_message.frame_id:03X}#"
-        commands_log = tmp_path / f"{name}-commands.log"
-        commands_log.write_text("".join(line + "\n" for line in drive.recorder.raw().splitlines() if f" {command_id}" in line))
-        decoded = cantools_decode(commands_log, mdb.path)
-        commands = [
-            (scale.stamp(float(values["__t__"])), values[mdb.command_signal], values.get(mdb.reason_signal or "", ""))
-            for message, values in decoded
-            if message == mdb.command_message.name
-        ]
-        assert len(commands) == len(mdb.commands(drive.recorder.frames())), "cantools decode skipped command frames"
-        played, replayed = drive.played, drive.replayed
-        if not case.stable:
-            _judge_unstable(case, played, replayed, commands, mdb, daemon, record_property)
-            continue
-        t_first, t_last = replayed[0].t, replayed[-1].t
-        during = [c for c in commands if t_first <= c[0] <= t_last]
-        expected_cycles = (t_last - t_first) / _period_s(mdb)
-        record_property("stable_command_frames_per_cycle", round(len(during) / expected_cycles, 3))
-        assert len(during) >= 0.5 * expected_cycles, f"{len(during)} command frames in {t_last - t_first:.1f} s of stable replay"
-        aborts = [c for c in during if c[1] == "ABORT"]
-        activates = [c for c in during if c[1] == "ACTIVATE"]
-        record_property("stable_activate_frames", len(activates))
-        assert not aborts, (
-            f"ABORT in the stable run {case.log.name}: first after log time "
-            f"{_log_time_at(aborts[0][0], replayed, played)} s, reason {aborts[0][2]}\n{daemon.summary()}"
-        )
-        # "no ABORT" proves something only if the excitation was permitted
-        assert activates, f"no ACTIVATE in the stable run {case.log.name}\n{daemon.summary()}"
+        judge_run = _judge_stable if stable else _judge_unstable
+
+        def judge(drive: Drive, case=case, judge_run=judge_run) -> None:
+            commands = _user_commands(drive, mdb, scale, tmp_path, drive.recorder.path.stem)
+            judge_run(case, drive.played, drive.replayed, commands, mdb, daemon, record_property)
+
+        _judged_drive(tmp_path, name, case, mdb, scale, daemon, record_property, judge)
 
 
 # --- 2. closed loop: simulator and daemon as two processes -----------------------------------
@@ -537,13 +551,15 @@ def test_link_down_and_up_during_run(tmp_path, mdb, daemon, scale, record_proper
     assert reported, f"no warning/error log line about the outage; log lines then: {records[:5]}"
     record_property("outage_reports", len(reported))
     # the stable excitation run is permitted (test 1): so again after the outage, on fresh inputs
-    drive = _faithful_drive(tmp_path, "after-outage", case, mdb, scale, daemon, record_property)
-    commands = mdb.commands(drive.recorder.frames())
-    t_fresh = drive.replayed[0].t
-    assert all(c.command != "ACTIVATE" for c in commands if c.t < t_fresh), "ACTIVATE before the inputs were fresh again"
-    assert any(c.command == "ACTIVATE" for c in commands if c.t >= t_fresh), (
-        f"no ACTIVATE on the stable excitation run {case.log.name} after the outage\n{daemon.summary()}"
-    )
+    def judge(drive: Drive) -> None:
+        commands = mdb.commands(drive.recorder.frames())
+        t_fresh = drive.replayed[0].t
+        assert all(c.command != "ACTIVATE" for c in commands if c.t < t_fresh), "ACTIVATE before the inputs were fresh again"
+        assert any(c.command == "ACTIVATE" for c in commands if c.t >= t_fresh), (
+            f"no ACTIVATE on the stable excitation run {case.log.name} after the outage\n{daemon.summary()}"
+        )
+
+    _judged_drive(tmp_path, "after-outage", case, mdb, scale, daemon, record_property, judge)
 
 
 # --- 5. SIGTERM ------------------------------------------------------------------------------
@@ -627,8 +643,11 @@ def test_the_logical_timing_holds_at_another_time_scale(tmp_path, mdb, fleet, re
     daemon, channel, other = fleet.get("other_k")
     record_property("time_scale_k", other.k)
     case = _case(stable=False)
-    # faithful: no late frame and no late cycle of the daemon while the log played
-    drive = _faithful_drive(tmp_path, "k2-unstable", case, mdb, other, daemon, record_property, channel)
-    commands = [(c.t, c.command, c.reason) for c in mdb.commands(drive.recorder.frames())]
-    _judge_unstable(case, drive.played, drive.replayed, commands, mdb, daemon, record_property, "k2_")
+
+    def judge(drive: Drive) -> None:
+        commands = [(c.t, c.command, c.reason) for c in mdb.commands(drive.recorder.frames())]
+        _judge_unstable(case, drive.played, drive.replayed, commands, mdb, daemon, record_property, "k2_")
+        assert not drive.late_cycles, f"late cycles at k = {other.k:g} while the log played\n{daemon.summary()}"
+
+    _judged_drive(tmp_path, "k2-unstable", case, mdb, other, daemon, record_property, judge, channel)
     assert daemon.stop() == 0

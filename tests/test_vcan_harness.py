@@ -249,3 +249,55 @@ def test_late_frames_take_the_daemon_s_timeouts_while_active_from_the_default_co
         assert 0 < timeouts[spec.frame_id] <= spec.timeout_s
         if spec.period_s is not None and spec.long_timeout_reason is None:
             assert timeouts[spec.frame_id] == pytest.approx(active_timeout(spec.timeout_s, spec.period_s, 0.01, None))
+
+
+def test_a_drive_judged_wrong_is_played_again_only_when_the_bus_was_not_faithful():
+    from dataclasses import dataclass
+
+    from tests.vcan.daemon import Unfaithful, judged_attempts
+
+    @dataclass
+    class Run:
+        n: int
+        ok: bool  # what the judge finds
+        clean: bool  # the bus carried it faithfully
+
+        def faithful(self) -> bool:
+            return self.clean
+
+        def describe(self) -> str:
+            return f"run {self.n}"
+
+    def judge(run: Run) -> None:
+        assert run.ok, f"wrong decision in run {run.n}\nmore text"
+
+    def plays(*runs):
+        played = []
+
+        def play(n):
+            played.append(n)
+            return Run(n, *runs[n - 1])
+
+        return play, played
+
+    # judged right at once: one drive, nothing discarded, even on an unfaithful bus
+    play, played = plays((True, False))
+    assert judged_attempts(play, judge, 3)[1] == [] and played == [1]
+    # judged wrong on a faithful bus: the daemon's error, raised at once
+    play, played = plays((False, True), (True, True))
+    with pytest.raises(AssertionError, match="wrong decision in run 1") as info:
+        judged_attempts(play, judge, 3)
+    assert not isinstance(info.value, Unfaithful) and played == [1]
+    # wrong on an unfaithful bus, then right: the second counts, the first is accounted for
+    play, played = plays((False, False), (True, True))
+    run, discarded = judged_attempts(play, judge, 3)
+    assert run.n == 2 and played == [1, 2] and discarded == ["attempt 1: run 1; judged: wrong decision in run 1"]
+    # wrong, unfaithful, then wrong on a faithful bus: that error
+    play, played = plays((False, False), (False, True))
+    with pytest.raises(AssertionError, match="run 2"):
+        judged_attempts(play, judge, 3)
+    # never faithful: Unfaithful after the allowed attempts, naming each
+    play, played = plays((False, False), (False, False), (False, False), (True, True))
+    with pytest.raises(Unfaithful) as info:
+        judged_attempts(play, judge, 3)
+    assert played == [1, 2, 3] and len(info.value.accounts) == 3 and "run 3" in str(info.value)

@@ -19,9 +19,10 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol, TypeVar
 
 import cantools
 
@@ -295,6 +296,42 @@ def late_frames(played: Sequence[Frame], replayed: Sequence[Frame], timeouts: di
                 late.append(LateFrame(can_id, bus.t, gap, log_gap, timeout))
         last_log[can_id], last_bus[can_id] = logged.t, bus.t
     return late
+
+
+class Unfaithful(AssertionError):
+    """Every attempt of a drive was judged wrong on a bus that did not carry it faithfully."""
+
+    def __init__(self, accounts: list[str]) -> None:
+        super().__init__("\n".join(accounts))
+        self.accounts = accounts
+
+
+class Attempt(Protocol):
+    def faithful(self) -> bool: ...
+    def describe(self) -> str: ...
+
+
+A = TypeVar("A", bound=Attempt)
+
+
+def judged_attempts(play: Callable[[int], A], judge: Callable[[A], None], attempts: int) -> tuple[A, list[str]]:
+    """``play(n)`` (n = 1, 2, ...) until ``judge`` passes on one: (that attempt, the accounts of
+    those discarded). An attempt judged wrong (AssertionError) is discarded only when it was
+    not ``faithful()``: a faithful one's error is raised as it is. Raises :class:`Unfaithful`
+    after ``attempts`` discarded ones."""
+    accounts = []
+    for n in range(1, attempts + 1):
+        result = play(n)
+        try:
+            judge(result)
+        except AssertionError as exc:
+            if result.faithful():
+                raise
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            accounts.append(f"attempt {n}: {result.describe()}; judged: {first}")
+            continue
+        return result, accounts
+    raise Unfaithful(accounts)
 
 
 def _account(proc: Process) -> str:

@@ -16,8 +16,11 @@ of) taken in the guest at the start of its session::
 ``REALTIME_BENCH_S`` is the time the piece may take on a machine that runs
 the daemon tests in real time with margin; ``K_FLOOR`` keeps a margin for the
 host getting busier after the measurement. A slow or busy host gives a
-larger k: the tests take longer instead of failing on time. A host with vcan0
-runs at k = 1 (no measurement).
+larger k: the tests take longer instead of failing on time. A host that gets
+busy later can still stall the guest for longer than k times a timeout; the
+daemon tests play such a drive again (tests/test_vcan_daemon.py,
+``_judged_drive``). A host with vcan0 runs at k = 1 (no measurement), and a
+k set in ``$STABMON_TIME_SCALE`` on the host is kept.
 """
 
 from __future__ import annotations
