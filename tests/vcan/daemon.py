@@ -307,6 +307,8 @@ class Unfaithful(AssertionError):
 
 
 class Attempt(Protocol):
+    """One drive as :func:`judged_attempts` sees it (tests/test_vcan_daemon.py ``Drive``)."""
+
     def faithful(self) -> bool: ...
     def describe(self) -> str: ...
 
