@@ -47,6 +47,7 @@ from tests.vcan.daemon import (
     LateFrame,
     MonitorDatabase,
     ReplayCase,
+    Unexcused,
     Unfaithful,
     cantools_decode,
     command_help,
@@ -246,7 +247,8 @@ def _judged_drive(tmp_path, name: str, case: ReplayCase, mdb: MonitorDatabase, s
                   channel: str = CHANNEL) -> Drive:
     """Drive ``case`` and ``judge`` it (raises AssertionError); a drive judged wrong is played
     again, up to ATTEMPTS drives, only when the bus did not carry it faithfully (a frame later
-    than its message's timeout allows, or a daemon cycle that started late).
+    than its message's timeout allows, or a daemon cycle that started late) and the error is
+    not one that no bus fault excuses (Unexcused).
 
     Under emulation a busy host can stall the guest for longer than k times a timeout. On
     such a bus SIGNAL_TIMEOUT, or the lag guard's fail-safe, is the daemon's right answer,
@@ -298,17 +300,16 @@ def _judge_unstable(case, played, replayed, commands, mdb, daemon, record_proper
     record_property(f"{prefix}unstable_command_frames_per_cycle", round(len(during) / expected_cycles, 3))
     assert len(during) >= 0.5 * expected_cycles, f"{len(during)} command frames in {t_last - t_first:.1f} s of unstable replay"
     aborts = [c for c in during if c[1] == "ABORT"]
-    assert aborts, f"no ABORT while replaying the unstable run {case.log.name}\n{daemon.summary()}"
+    if not aborts:  # whatever the bus did: late inputs while ACTIVE are an ABORT too
+        raise Unexcused(f"no ABORT while replaying the unstable run {case.log.name}\n{daemon.summary()}")
     t_abort, _, reason = aborts[0]
     t_log = _log_time_at(t_abort, replayed, played)
     record_property(f"{prefix}first_abort_log_t_s", t_log)
     record_property(f"{prefix}first_abort_reason", reason)
     record_property("loss_of_control_t_s", case.loss_of_control_t)
     assert reason not in INPUT_REASONS, f"ABORT for reason {reason!r}: the inputs, not the car's stability\n{daemon.summary()}"
-    if case.loss_of_control_t is not None:
-        assert t_log is not None and t_log <= case.loss_of_control_t, (
-            f"first ABORT after log time {t_log} s; the car lost control at {case.loss_of_control_t} s"
-        )
+    if case.loss_of_control_t is not None and not (t_log is not None and t_log <= case.loss_of_control_t):
+        raise Unexcused(f"first ABORT after log time {t_log} s; the car lost control at {case.loss_of_control_t} s")
     return t_log
 
 
@@ -554,7 +555,8 @@ def test_link_down_and_up_during_run(tmp_path, mdb, daemon, scale, record_proper
     def judge(drive: Drive) -> None:
         commands = mdb.commands(drive.recorder.frames())
         t_fresh = drive.replayed[0].t
-        assert all(c.command != "ACTIVATE" for c in commands if c.t < t_fresh), "ACTIVATE before the inputs were fresh again"
+        if any(c.command == "ACTIVATE" for c in commands if c.t < t_fresh):
+            raise Unexcused("ACTIVATE before the inputs were fresh again")
         assert any(c.command == "ACTIVATE" for c in commands if c.t >= t_fresh), (
             f"no ACTIVATE on the stable excitation run {case.log.name} after the outage\n{daemon.summary()}"
         )

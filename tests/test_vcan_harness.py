@@ -254,7 +254,7 @@ def test_late_frames_take_the_daemon_s_timeouts_while_active_from_the_default_co
 def test_a_drive_judged_wrong_is_played_again_only_when_the_bus_was_not_faithful():
     from dataclasses import dataclass
 
-    from tests.vcan.daemon import Unfaithful, judged_attempts
+    from tests.vcan.daemon import Unexcused, Unfaithful, judged_attempts
 
     @dataclass
     class Run:
@@ -296,6 +296,15 @@ def test_a_drive_judged_wrong_is_played_again_only_when_the_bus_was_not_faithful
     play, played = plays((False, False), (False, True))
     with pytest.raises(AssertionError, match="run 2"):
         judged_attempts(play, judge, 3)
+    # an error no bus fault excuses: raised at once, faithful bus or not
+    def strict(run: Run) -> None:
+        if not run.ok:
+            raise Unexcused(f"late ABORT in run {run.n}")
+
+    play, played = plays((False, False), (True, True))
+    with pytest.raises(Unexcused, match="run 1"):
+        judged_attempts(play, strict, 3)
+    assert played == [1]
     # never faithful: Unfaithful after the allowed attempts, naming each
     play, played = plays((False, False), (False, False), (False, False), (True, True))
     with pytest.raises(Unfaithful) as info:

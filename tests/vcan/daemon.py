@@ -306,6 +306,11 @@ class Unfaithful(AssertionError):
         self.accounts = accounts
 
 
+class Unexcused(AssertionError):
+    """A wrong judgement that no fault of the bus excuses (a missing or late ABORT of an unstable
+    run, ACTIVATE on stale inputs): :func:`judged_attempts` raises it at once."""
+
+
 class Attempt(Protocol):
     """One drive as :func:`judged_attempts` sees it (tests/test_vcan_daemon.py ``Drive``)."""
 
@@ -319,15 +324,15 @@ A = TypeVar("A", bound=Attempt)
 def judged_attempts(play: Callable[[int], A], judge: Callable[[A], None], attempts: int) -> tuple[A, list[str]]:
     """``play(n)`` (n = 1, 2, ...) until ``judge`` passes on one: (that attempt, the accounts of
     those discarded). An attempt judged wrong (AssertionError) is discarded only when it was
-    not ``faithful()``: a faithful one's error is raised as it is. Raises :class:`Unfaithful`
-    after ``attempts`` discarded ones."""
+    not ``faithful()`` and the error is not :class:`Unexcused`; any other error is raised as it
+    is. Raises :class:`Unfaithful` after ``attempts`` discarded ones."""
     accounts = []
     for n in range(1, attempts + 1):
         result = play(n)
         try:
             judge(result)
         except AssertionError as exc:
-            if result.faithful():
+            if result.faithful() or isinstance(exc, Unexcused):
                 raise
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             accounts.append(f"attempt {n}: {result.describe()}; judged: {first}")
